@@ -1,0 +1,33 @@
+# The two README commands: `make demo` and `make test`. Each does the whole set-up on a
+# fresh machine (virtual environment, CPU torch, the package with every extra), then runs.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+# torch is pinned to the CPU build these machines hold; a plain `torch` requirement resolved
+# with nothing installed would pull a CUDA build of several GB.
+TORCH  := torch==2.13.0
+export MPLBACKEND ?= Agg
+export SDL_VIDEODRIVER ?= dummy
+
+.PHONY: demo test lint bench clean install
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check $(TORCH)
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e ".[all]"
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/uavugv demo --out runs/demo
+
+test: $(STAMP)
+	$(BIN)/python -m pytest
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+
+clean:
+	rm -rf $(VENV) runs .pytest_cache .hypothesis .ruff_cache

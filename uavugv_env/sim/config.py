@@ -1,0 +1,413 @@
+"""Frozen, validated configuration dataclasses for the simulator.
+
+Every config is immutable; ``__post_init__`` checks each field and raises ``ValueError``
+naming the field, the value and the allowed range. Derived quantities are properties.
+Units are SI (metres, seconds, radians) except where a name says otherwise (``_px``,
+``_deg2``, ``_hz``).
+
+Use :func:`dataclasses.replace` to derive a variant::
+
+    >>> import dataclasses
+    >>> cfg = SimConfig()
+    >>> cfg.camera.width_px, cfg.camera.focal_px, cfg.camera.rate_hz
+    (320, 272.94, 30.0)
+    >>> dataclasses.replace(cfg.camera, detection_prob=0.9).detection_prob
+    0.9
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "CameraConfig",
+    "UAVConfig",
+    "UGVConfig",
+    "CircleObstacle",
+    "PolygonObstacle",
+    "WorldConfig",
+    "SensorConfig",
+    "SimConfig",
+]
+
+
+def _check_finite(name: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name}={value!r} is not a number")
+    if not math.isfinite(float(value)):
+        raise ValueError(f"{name}={value!r} must be finite")
+
+
+def _check_range(
+    name: str,
+    value: Any,
+    low: float | None = None,
+    high: float | None = None,
+    *,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> None:
+    """Raise ``ValueError`` unless ``value`` is a finite number in the given interval."""
+    _check_finite(name, value)
+    v = float(value)
+    bad = (
+        (low is not None and (v < low or (low_open and v == low)))
+        or (high is not None and (v > high or (high_open and v == high)))
+    )
+    if bad:
+        lo = "-inf" if low is None else repr(low)
+        hi = "inf" if high is None else repr(high)
+        lb = "(" if (low_open or low is None) else "["
+        hb = ")" if (high_open or high is None) else "]"
+        raise ValueError(f"{name}={value!r} is outside the allowed range {lb}{lo}, {hi}{hb}")
+
+
+def _check_int(name: str, value: Any, low: int, high: int | None = None) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{name}={value!r} must be an integer")
+    _check_range(name, value, low, high)
+
+
+def _check_divides(fast_name: str, fast: float, slow_name: str, slow: float) -> int:
+    """Return ``fast / slow`` if it is a whole number, else raise."""
+    ratio = fast / slow
+    n = round(ratio)
+    if n < 1 or abs(ratio - n) > 1e-9 * max(1.0, ratio):
+        raise ValueError(
+            f"{fast_name}={fast!r} must be a whole multiple of {slow_name}={slow!r} "
+            f"(ratio {ratio:.6g} is not an integer >= 1)"
+        )
+    return n
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """Calibrated pinhole camera and its detector (defaults: the paper's Sect. VII).
+
+    Attributes:
+        width_px, height_px: image size in pixels.
+        focal_px: focal length in pixels (square pixels).
+        cu_px, cv_px: principal point in pixels; ``None`` means the image centre.
+        rate_hz: frame rate; it is the control rate of the environments.
+        pixel_noise_var_px2: variance of the zero-mean Gaussian noise added to each pixel
+            coordinate of a detection (px²).
+        detection_prob: probability that a UGV inside the image is detected in a frame.
+        clutter_rate: mean number of false positives per frame (Poisson), uniform over
+            the image.
+    """
+
+    width_px: int = 320
+    height_px: int = 240
+    focal_px: float = 272.94
+    cu_px: float | None = None
+    cv_px: float | None = None
+    rate_hz: float = 30.0
+    pixel_noise_var_px2: float = 10.0
+    detection_prob: float = 1.0
+    clutter_rate: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check_int("width_px", self.width_px, 8, 100_000)
+        _check_int("height_px", self.height_px, 8, 100_000)
+        _check_range("focal_px", self.focal_px, 0.0, low_open=True)
+        if self.cu_px is not None:
+            _check_range("cu_px", self.cu_px, 0.0, float(self.width_px))
+        if self.cv_px is not None:
+            _check_range("cv_px", self.cv_px, 0.0, float(self.height_px))
+        _check_range("rate_hz", self.rate_hz, 0.0, 10_000.0, low_open=True)
+        _check_range("pixel_noise_var_px2", self.pixel_noise_var_px2, 0.0)
+        _check_range("detection_prob", self.detection_prob, 0.0, 1.0)
+        _check_range("clutter_rate", self.clutter_rate, 0.0, 1000.0)
+
+    @property
+    def principal_point_px(self) -> tuple[float, float]:
+        """(cu, cv) in pixels."""
+        cu = self.width_px / 2.0 if self.cu_px is None else float(self.cu_px)
+        cv = self.height_px / 2.0 if self.cv_px is None else float(self.cv_px)
+        return cu, cv
+
+    @property
+    def pixel_noise_std_px(self) -> float:
+        return math.sqrt(self.pixel_noise_var_px2)
+
+    @property
+    def dt_s(self) -> float:
+        """Frame period in seconds."""
+        return 1.0 / self.rate_hz
+
+    @property
+    def half_fov_rad(self) -> tuple[float, float]:
+        """Half field of view (horizontal, vertical) about the principal point, worst side."""
+        cu, cv = self.principal_point_px
+        return (
+            math.atan(max(cu, self.width_px - cu) / self.focal_px),
+            math.atan(max(cv, self.height_px - cv) / self.focal_px),
+        )
+
+
+@dataclass(frozen=True)
+class UAVConfig:
+    """Kinematic UAV (design.md §2, eq. 1) limits and drift.
+
+    Attributes:
+        max_speed_xy_mps: limit on the horizontal speed; a larger command is scaled down
+            keeping its direction.
+        max_speed_z_mps: limit on the vertical speed (clipped).
+        max_yaw_rate_radps: limit on the commanded yaw rate (clipped).
+        min_height_m, max_height_m: altitude floor and ceiling; the kinematic model stops
+            at them (vertical velocity zeroed there).
+        drift_tilt_std_rad: stationary standard deviation of the roll/pitch random
+            drift (an Ornstein–Uhlenbeck process); 0 disables rotational drift, so
+            ω_c = (0, 0, yaw rate).
+        drift_time_constant_s: correlation time of that drift.
+        model: ``"kinematic"``; the quadrotor model slots in beside it.
+    """
+
+    max_speed_xy_mps: float = 2.0
+    max_speed_z_mps: float = 1.0
+    max_yaw_rate_radps: float = 1.0
+    min_height_m: float = 0.5
+    max_height_m: float = 20.0
+    drift_tilt_std_rad: float = 0.0
+    drift_time_constant_s: float = 0.5
+    model: str = "kinematic"
+
+    def __post_init__(self) -> None:
+        _check_range("max_speed_xy_mps", self.max_speed_xy_mps, 0.0, 100.0, low_open=True)
+        _check_range("max_speed_z_mps", self.max_speed_z_mps, 0.0, 100.0, low_open=True)
+        _check_range("max_yaw_rate_radps", self.max_yaw_rate_radps, 0.0, 100.0)
+        _check_range("min_height_m", self.min_height_m, 0.0, 1000.0, low_open=True)
+        _check_range("max_height_m", self.max_height_m, 0.0, 1000.0, low_open=True)
+        if self.max_height_m <= self.min_height_m:
+            raise ValueError(
+                f"max_height_m={self.max_height_m!r} must be greater than "
+                f"min_height_m={self.min_height_m!r}"
+            )
+        _check_range("drift_tilt_std_rad", self.drift_tilt_std_rad, 0.0, 0.5)
+        _check_range("drift_time_constant_s", self.drift_time_constant_s, 0.0, 1e4, low_open=True)
+        if self.model not in ("kinematic",):
+            raise ValueError(f"model={self.model!r} is not one of ('kinematic',)")
+
+
+@dataclass(frozen=True)
+class UGVConfig:
+    """Differential-drive UGV (design.md §2).
+
+    Attributes:
+        radius_m: radius of the circular body (its collision shape).
+        mass_kg: body mass.
+        wheel_base_m: distance between the wheels.
+        wheel_radius_m: wheel radius.
+        max_wheel_speed_radps: wheel angular speed limit; commands beyond it are scaled
+            down together so the path curvature is kept.
+        offset_b_m: distance b of the representative point B ahead of the wheel axle
+            (b ≠ 0 is what makes feedback linearization possible).
+        max_traction_n: largest force the wheels' grip can exert (pymunk pivot-joint
+            limit); contacts that need more make the robot slip.
+        max_traction_torque_nm: largest yaw torque from the wheels' grip.
+    """
+
+    radius_m: float = 0.15
+    mass_kg: float = 5.0
+    wheel_base_m: float = 0.25
+    wheel_radius_m: float = 0.04
+    max_wheel_speed_radps: float = 25.0
+    offset_b_m: float = 0.1
+    max_traction_n: float = 60.0
+    max_traction_torque_nm: float = 15.0
+
+    def __post_init__(self) -> None:
+        _check_range("radius_m", self.radius_m, 0.0, 10.0, low_open=True)
+        _check_range("mass_kg", self.mass_kg, 0.0, 1e4, low_open=True)
+        _check_range("wheel_base_m", self.wheel_base_m, 0.0, 10.0, low_open=True)
+        _check_range("wheel_radius_m", self.wheel_radius_m, 0.0, 10.0, low_open=True)
+        _check_range("max_wheel_speed_radps", self.max_wheel_speed_radps, 0.0, 1e4, low_open=True)
+        _check_range("offset_b_m", self.offset_b_m, 0.0, 10.0, low_open=True)
+        _check_range("max_traction_n", self.max_traction_n, 0.0, 1e7, low_open=True)
+        _check_range("max_traction_torque_nm", self.max_traction_torque_nm, 0.0, 1e7, low_open=True)
+
+    @property
+    def max_speed_mps(self) -> float:
+        """Top forward speed of the axle midpoint (both wheels at their limit)."""
+        return self.max_wheel_speed_radps * self.wheel_radius_m
+
+    @property
+    def max_point_speed_mps(self) -> float:
+        """Speed of B that is reachable in every direction at every heading.
+
+        Feedback linearization maps ``u`` to wheel speeds ``(v ± ω L/2)/r`` with
+        ``|v| + |ω| L/2 <= |u| (1 + L/(2b))``·(worst heading); keeping ``|u|`` under this
+        bound means no command is ever saturated.
+        """
+        return self.max_speed_mps / math.sqrt(1.0 + (self.wheel_base_m / (2 * self.offset_b_m)) ** 2)
+
+
+@dataclass(frozen=True)
+class CircleObstacle:
+    """Static circular obstacle: centre (x, y) in metres and radius in metres."""
+
+    center: tuple[float, float]
+    radius: float
+
+    def __post_init__(self) -> None:
+        c = tuple(float(v) for v in self.center)
+        if len(c) != 2:
+            raise ValueError(f"center={self.center!r} must have 2 coordinates")
+        for i, v in enumerate(c):
+            _check_finite(f"center[{i}]", v)
+        object.__setattr__(self, "center", c)
+        _check_range("radius", self.radius, 0.0, 1e4, low_open=True)
+
+
+@dataclass(frozen=True)
+class PolygonObstacle:
+    """Static convex polygon obstacle: vertices ((x, y), ...) in metres, any winding."""
+
+    vertices: tuple[tuple[float, float], ...]
+
+    def __post_init__(self) -> None:
+        try:
+            verts = tuple((float(x), float(y)) for x, y in self.vertices)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"vertices={self.vertices!r} must be a sequence of (x, y)") from exc
+        if len(verts) < 3:
+            raise ValueError(f"vertices={self.vertices!r} must have at least 3 points")
+        for i, (x, y) in enumerate(verts):
+            _check_finite(f"vertices[{i}][0]", x)
+            _check_finite(f"vertices[{i}][1]", y)
+        pts = np.asarray(verts)
+        d = np.roll(pts, -1, axis=0) - pts
+        area2 = float(np.sum(pts[:, 0] * np.roll(pts[:, 1], -1) - np.roll(pts[:, 0], -1) * pts[:, 1]))
+        if abs(area2) < 1e-12:
+            raise ValueError(f"vertices={self.vertices!r} enclose no area")
+        cross = d[:, 0] * np.roll(d[:, 1], -1) - d[:, 1] * np.roll(d[:, 0], -1)
+        if not (np.all(cross * np.sign(area2) >= -1e-12)):
+            raise ValueError(f"vertices={self.vertices!r} must form a convex polygon")
+        object.__setattr__(self, "vertices", verts)
+
+
+Obstacle = CircleObstacle | PolygonObstacle
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """The ground world: arena, obstacles and physics rate.
+
+    Attributes:
+        arena_half_size_m: the arena is the square [-a, a]² with walls on its border.
+        obstacles: static obstacles.
+        physics_rate_hz: pymunk substep rate; it must be a whole multiple of the camera
+            (control) rate. Checked in :class:`SimConfig`.
+        solver_iterations: pymunk solver iterations per substep.
+        collision_slop_m: allowed contact overlap (pymunk ``collision_slop``).
+    """
+
+    arena_half_size_m: float = 10.0
+    obstacles: tuple[Obstacle, ...] = ()
+    physics_rate_hz: float = 240.0
+    solver_iterations: int = 20
+    collision_slop_m: float = 0.002
+
+    def __post_init__(self) -> None:
+        _check_range("arena_half_size_m", self.arena_half_size_m, 0.0, 1e4, low_open=True)
+        object.__setattr__(self, "obstacles", tuple(self.obstacles))
+        for i, ob in enumerate(self.obstacles):
+            if not isinstance(ob, (CircleObstacle, PolygonObstacle)):
+                raise ValueError(
+                    f"obstacles[{i}]={ob!r} must be a CircleObstacle or a PolygonObstacle"
+                )
+        _check_range("physics_rate_hz", self.physics_rate_hz, 0.0, 100_000.0, low_open=True)
+        _check_int("solver_iterations", self.solver_iterations, 1, 1000)
+        _check_range("collision_slop_m", self.collision_slop_m, 0.0, 0.1)
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """Sonar altimeter, IMU and wheel encoders (defaults: the paper's Sect. VII).
+
+    Attributes:
+        sonar_quantum_m: sonar quantization step (2.56 cm in the paper).
+        sonar_noise_std_m: Gaussian noise on the slant range before quantization.
+        sonar_min_range_m, sonar_max_range_m: readings are clipped to this interval and
+            flagged invalid outside it.
+        imu_attitude_noise_var_deg2: variance of the zero-mean noise on each attitude
+            angle (roll, pitch, yaw), in deg² (5 deg² in the paper).
+        gyro_noise_std_radps: Gaussian noise on each gyro rate.
+        encoder_noise_std_rad: Gaussian noise on each wheel-angle increment per frame.
+    """
+
+    sonar_quantum_m: float = 0.0256
+    sonar_noise_std_m: float = 0.01
+    sonar_min_range_m: float = 0.2
+    sonar_max_range_m: float = 30.0
+    imu_attitude_noise_var_deg2: float = 5.0
+    gyro_noise_std_radps: float = 0.005
+    encoder_noise_std_rad: float = 0.005
+
+    def __post_init__(self) -> None:
+        _check_range("sonar_quantum_m", self.sonar_quantum_m, 0.0, 1.0)
+        _check_range("sonar_noise_std_m", self.sonar_noise_std_m, 0.0, 10.0)
+        _check_range("sonar_min_range_m", self.sonar_min_range_m, 0.0, 1000.0)
+        _check_range("sonar_max_range_m", self.sonar_max_range_m, 0.0, 1e4, low_open=True)
+        if self.sonar_max_range_m <= self.sonar_min_range_m:
+            raise ValueError(
+                f"sonar_max_range_m={self.sonar_max_range_m!r} must be greater than "
+                f"sonar_min_range_m={self.sonar_min_range_m!r}"
+            )
+        _check_range("imu_attitude_noise_var_deg2", self.imu_attitude_noise_var_deg2, 0.0, 1e4)
+        _check_range("gyro_noise_std_radps", self.gyro_noise_std_radps, 0.0, 100.0)
+        _check_range("encoder_noise_std_rad", self.encoder_noise_std_rad, 0.0, 100.0)
+
+    @property
+    def imu_attitude_noise_std_rad(self) -> float:
+        return math.radians(math.sqrt(self.imu_attitude_noise_var_deg2))
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Everything the simulator needs: camera, UAV, UGVs, world and sensors.
+
+    Attributes:
+        num_ugvs: number N of identical UGVs.
+        camera, uav, ugv, world, sensors: the component configs.
+    """
+
+    num_ugvs: int = 4
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    uav: UAVConfig = field(default_factory=UAVConfig)
+    ugv: UGVConfig = field(default_factory=UGVConfig)
+    world: WorldConfig = field(default_factory=WorldConfig)
+    sensors: SensorConfig = field(default_factory=SensorConfig)
+
+    def __post_init__(self) -> None:
+        _check_int("num_ugvs", self.num_ugvs, 1, 10_000)
+        for name, cls in (
+            ("camera", CameraConfig),
+            ("uav", UAVConfig),
+            ("ugv", UGVConfig),
+            ("world", WorldConfig),
+            ("sensors", SensorConfig),
+        ):
+            if not isinstance(getattr(self, name), cls):
+                raise ValueError(f"{name}={getattr(self, name)!r} must be a {cls.__name__}")
+        _check_divides(
+            "world.physics_rate_hz", self.world.physics_rate_hz, "camera.rate_hz", self.camera.rate_hz
+        )
+
+    @property
+    def control_dt_s(self) -> float:
+        """Control (camera frame) period in seconds."""
+        return 1.0 / self.camera.rate_hz
+
+    @property
+    def substeps(self) -> int:
+        """Physics substeps per control step."""
+        return round(self.world.physics_rate_hz / self.camera.rate_hz)
+
+    @property
+    def physics_dt_s(self) -> float:
+        return self.control_dt_s / self.substeps
