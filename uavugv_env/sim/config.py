@@ -262,6 +262,19 @@ class CircleObstacle:
         object.__setattr__(self, "center", c)
         _check_range("radius", self.radius, 0.0, 1e4, low_open=True)
 
+    def closest_points(self, points) -> tuple[np.ndarray, np.ndarray]:
+        """Closest boundary points (N, 2) to ``points`` (N, 2) and signed distances (N,),
+        negative inside. At the exact centre the closest point is taken along +x."""
+        p = np.asarray(points, dtype=float).reshape(-1, 2)
+        d = p - np.asarray(self.center)
+        r = np.linalg.norm(d, axis=1)
+        unit = np.where(r[:, None] > 1e-12, d / np.maximum(r, 1e-12)[:, None], [1.0, 0.0])
+        return np.asarray(self.center) + self.radius * unit, r - self.radius
+
+    def signed_distance(self, points) -> np.ndarray:
+        """Signed distance (m) from points (N, 2) to the boundary; negative inside."""
+        return self.closest_points(points)[1]
+
 
 @dataclass(frozen=True)
 class PolygonObstacle:
@@ -287,7 +300,29 @@ class PolygonObstacle:
         cross = d[:, 0] * np.roll(d[:, 1], -1) - d[:, 1] * np.roll(d[:, 0], -1)
         if not (np.all(cross * np.sign(area2) >= -1e-12)):
             raise ValueError(f"vertices={self.vertices!r} must form a convex polygon")
+        if area2 < 0:  # store counter-clockwise
+            verts = verts[::-1]
         object.__setattr__(self, "vertices", verts)
+
+    def closest_points(self, points) -> tuple[np.ndarray, np.ndarray]:
+        """Closest boundary points (N, 2) to ``points`` (N, 2) and signed distances (N,),
+        negative inside."""
+        p = np.asarray(points, dtype=float).reshape(-1, 2)
+        a = np.asarray(self.vertices)
+        ab = np.roll(a, -1, axis=0) - a
+        ap = p[:, None, :] - a[None, :, :]  # (N, V, 2)
+        t = np.clip(np.sum(ap * ab, axis=2) / np.sum(ab * ab, axis=1), 0.0, 1.0)
+        cand = a[None] + t[..., None] * ab[None]  # closest point on each edge
+        dist = np.linalg.norm(p[:, None, :] - cand, axis=2)
+        j = np.argmin(dist, axis=1)
+        idx = np.arange(p.shape[0])
+        inside = np.all(ab[None, :, 0] * ap[..., 1] - ab[None, :, 1] * ap[..., 0] >= 0, axis=1)
+        d = dist[idx, j]
+        return cand[idx, j], np.where(inside, -d, d)
+
+    def signed_distance(self, points) -> np.ndarray:
+        """Signed distance (m) from points (N, 2) to the boundary; negative inside."""
+        return self.closest_points(points)[1]
 
 
 Obstacle = CircleObstacle | PolygonObstacle

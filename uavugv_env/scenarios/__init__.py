@@ -1,0 +1,6 @@
+"""Named scenarios: initial conditions and scripted motions built on :mod:`uavugv_env.sim`."""
+
+from .placement import sample_poses_in_polygon
+from .random_motion import SmoothRandomVelocities
+
+__all__ = ["SmoothRandomVelocities", "sample_poses_in_polygon"]

@@ -1,0 +1,69 @@
+"""Smooth random UGV velocities: the paper's "random motion" phase (Sect. VII).
+
+Each UGV's point velocity follows an independent two-dimensional Ornstein–Uhlenbeck
+process, discretized exactly at the control period ``dt``:
+
+    u_{t+1} = a u_t + sqrt(1 - a²) · speed_std · ξ_t,    a = exp(-dt / time_constant_s)
+
+plus an optional pull ``-k_home (p_k - home)`` towards a home point that keeps the team in a
+region (e.g. under a hovering UAV). Speeds are capped at ``max_speed_mps`` keeping the
+direction. Random numbers come from the generator passed in, in a fixed order.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["SmoothRandomVelocities"]
+
+
+class SmoothRandomVelocities:
+    """Ornstein–Uhlenbeck point velocities for N UGVs (module docstring).
+
+    Args:
+        num_ugvs: N.
+        speed_std_mps: stationary standard deviation of each velocity component.
+        time_constant_s: correlation time of the velocities.
+        max_speed_mps: speed cap per robot.
+        k_home: gain (1/s) of the pull towards ``home`` (0 disables it).
+        home: (2,) point in W the pull aims at.
+    """
+
+    def __init__(
+        self,
+        num_ugvs: int,
+        speed_std_mps: float = 0.25,
+        time_constant_s: float = 2.0,
+        max_speed_mps: float = 0.5,
+        k_home: float = 0.0,
+        home=(0.0, 0.0),
+    ) -> None:
+        if speed_std_mps < 0 or not np.isfinite(speed_std_mps):
+            raise ValueError(f"speed_std_mps={speed_std_mps!r} must be finite and >= 0")
+        if time_constant_s <= 0 or not np.isfinite(time_constant_s):
+            raise ValueError(f"time_constant_s={time_constant_s!r} must be finite and > 0")
+        if max_speed_mps <= 0 or not np.isfinite(max_speed_mps):
+            raise ValueError(f"max_speed_mps={max_speed_mps!r} must be finite and > 0")
+        if k_home < 0 or not np.isfinite(k_home):
+            raise ValueError(f"k_home={k_home!r} must be finite and >= 0")
+        self.n = int(num_ugvs)
+        self.speed_std = float(speed_std_mps)
+        self.tau = float(time_constant_s)
+        self.max_speed = float(max_speed_mps)
+        self.k_home = float(k_home)
+        self.home = np.asarray(home, dtype=float).reshape(2)
+        self.state = np.zeros((self.n, 2))
+
+    def reset(self, rng: np.random.Generator) -> None:
+        """Draw the initial velocities from the stationary distribution."""
+        self.state = rng.standard_normal((self.n, 2)) * self.speed_std
+
+    def __call__(self, positions, dt: float, rng: np.random.Generator) -> np.ndarray:
+        """Next velocities (N, 2) in m/s given the current point positions (N, 2)."""
+        a = np.exp(-dt / self.tau)
+        self.state = a * self.state + np.sqrt(1.0 - a * a) * self.speed_std * rng.standard_normal(
+            (self.n, 2)
+        )
+        u = self.state - self.k_home * (np.asarray(positions, dtype=float) - self.home)
+        speed = np.linalg.norm(u, axis=1, keepdims=True)
+        return np.where(speed > self.max_speed, u * (self.max_speed / np.maximum(speed, 1e-300)), u)

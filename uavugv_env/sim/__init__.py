@@ -1,0 +1,61 @@
+"""Physics and sensors of the air–ground team (no rewards, no Gymnasium).
+
+Frames (design.md §2): world W with x east, y north, z up and the ground at z = 0; camera
+frame C with origin at the focus, z along the optical axis, x image-right, y image-down;
+the camera and the UAV body frames coincide, and a level down-looking camera with yaw ψ
+has ``R_c = Rz(ψ) · diag(1, -1, -1)``. Units are SI (m, s, rad, kg) throughout this
+package; pixels appear only at the camera boundary (names ending in ``_px``).
+
+Modules:
+    geometry   rotations, skew matrices, frame helpers
+    camera     calibrated pinhole, projection, footprint, image Jacobians, detector
+    uav        kinematic UAV model (eq. 1) behind the :class:`UAVModel` interface
+    ground     pymunk world: diff-drive UGVs, feedback linearization, obstacles, walls
+    sensors    sonar altimeter, IMU, wheel encoders and odometry
+    simulator  everything stepped together at the camera rate
+    config     frozen, validated configuration dataclasses
+
+All noise is drawn from one ``np.random.Generator`` passed in explicitly.
+"""
+
+from .camera import Detections, PinholeCamera, image_jacobians
+from .config import (
+    CameraConfig,
+    CircleObstacle,
+    PolygonObstacle,
+    SensorConfig,
+    SimConfig,
+    UAVConfig,
+    UGVConfig,
+    WorldConfig,
+)
+from .ground import GroundWorld, feedback_linearization, limit_wheel_speeds
+from .sensors import IMU, Odometry, Sonar, WheelEncoders
+from .simulator import SensorFrame, Simulator
+from .uav import KinematicUAV, UAVModel, saturate_uav_velocity
+
+__all__ = [
+    "CameraConfig",
+    "CircleObstacle",
+    "Detections",
+    "GroundWorld",
+    "IMU",
+    "KinematicUAV",
+    "Odometry",
+    "PinholeCamera",
+    "PolygonObstacle",
+    "SensorConfig",
+    "SensorFrame",
+    "SimConfig",
+    "Simulator",
+    "Sonar",
+    "UAVConfig",
+    "UAVModel",
+    "UGVConfig",
+    "WheelEncoders",
+    "WorldConfig",
+    "feedback_linearization",
+    "image_jacobians",
+    "limit_wheel_speeds",
+    "saturate_uav_velocity",
+]

@@ -1,0 +1,234 @@
+"""The ground world: N differential-drive UGVs, static obstacles and arena walls in pymunk.
+
+Units are metres, kilograms, seconds and radians; the plane is the world frame's (x, y)
+(x east, y north); headings θ are CCW from +x.
+
+Each UGV is a dynamic pymunk circle of radius ``radius_m`` whose centre is the midpoint of
+its wheel axle. Its wheels are modelled the way pymunk's top-down examples model grip: a
+kinematic *control body* carries the wheel-driven velocity (forward speed ``v`` along the
+heading, yaw rate ``ω``) and a pivot joint and a gear joint, both without position bias,
+transmit it to the robot with at most ``max_traction_n`` of force and
+``max_traction_torque_nm`` of torque. Unobstructed, the robot moves exactly as the
+unicycle ``ẋ = v cos θ, ẏ = v sin θ, θ̇ = ω``; in contact, pymunk's solver resolves the
+collision and the robot is stopped or slides. Nothing is ever teleported after reset.
+
+The representative point B sits ``b = offset_b_m`` ahead of the axle,
+``p_B = p + b (cos θ, sin θ)``. A commanded point velocity ``u ∈ R²`` is realised by static
+feedback linearization (design.md §2), evaluated at every physics substep with the current
+heading:
+
+    v = cos θ u1 + sin θ u2,      ω = (-sin θ u1 + cos θ u2) / b
+
+and the wheel speeds ``ω_R,L = (v ± ω L/2) / r`` are limited to ``max_wheel_speed_radps``
+by scaling both by one factor (the curvature of the path is kept). Wheel angles are
+integrated from the robot's actual motion, so encoders see a blocked robot stand still.
+
+The physics runs at ``physics_rate_hz``, a whole multiple of the camera rate; one call to
+:meth:`GroundWorld.step` advances one control period. Contacts that begin during a step are
+counted per pair type in :attr:`GroundWorld.step_collisions`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pymunk
+
+from .config import CircleObstacle, PolygonObstacle, SimConfig
+
+__all__ = ["GroundWorld", "feedback_linearization", "limit_wheel_speeds"]
+
+# pymunk collision types
+UGV_TYPE = 1
+OBSTACLE_TYPE = 2
+WALL_TYPE = 3
+WALL_RADIUS_M = 0.05
+
+
+def feedback_linearization(u, heading, offset_b: float):
+    """Unicycle inputs ``(v, ω)`` that drive point B at velocity ``u``; vectorized.
+
+    Args:
+        u: (..., 2) point velocity in W (m/s).
+        heading: (...) headings θ (rad).
+        offset_b: b (m), nonzero.
+    Returns:
+        ``(v, ω)`` in m/s and rad/s, each of shape (...).
+    """
+    u = np.asarray(u, dtype=float)
+    c, s = np.cos(heading), np.sin(heading)
+    v = c * u[..., 0] + s * u[..., 1]
+    w = (-s * u[..., 0] + c * u[..., 1]) / offset_b
+    return v, w
+
+
+def limit_wheel_speeds(v, w, wheel_base: float, wheel_radius: float, max_wheel_speed: float):
+    """Scale ``(v, ω)`` so that both wheel speeds respect the limit; vectorized.
+
+    Returns ``(v, ω, wheel_speeds)`` with ``wheel_speeds[..., 0]`` the right wheel and
+    ``[..., 1]`` the left (rad/s). Commands inside the limit are returned unchanged.
+    """
+    v = np.asarray(v, dtype=float)
+    w = np.asarray(w, dtype=float)
+    right = (v + 0.5 * wheel_base * w) / wheel_radius
+    left = (v - 0.5 * wheel_base * w) / wheel_radius
+    peak = np.maximum(np.abs(right), np.abs(left))
+    scale = np.where(peak > max_wheel_speed, max_wheel_speed / np.maximum(peak, 1e-300), 1.0)
+    return v * scale, w * scale, np.stack([right * scale, left * scale], axis=-1)
+
+
+class GroundWorld:
+    """pymunk world of N diff-drive UGVs, obstacles and arena walls (module docstring).
+
+    Args:
+        config: the full simulator config (N, UGV, world and camera rate are used).
+    """
+
+    def __init__(self, config: SimConfig) -> None:
+        self.config = config
+        self.n = config.num_ugvs
+        self.substeps = config.substeps
+        self.dt_physics = config.physics_dt_s
+        self._build(np.zeros((self.n, 3)))
+
+    # --- construction ------------------------------------------------------------
+    def _build(self, poses: np.ndarray) -> None:
+        cfg_u = self.config.ugv
+        cfg_w = self.config.world
+        space = pymunk.Space()
+        space.iterations = cfg_w.solver_iterations
+        space.collision_slop = cfg_w.collision_slop_m
+        space.gravity = (0.0, 0.0)
+        static = space.static_body
+        a = cfg_w.arena_half_size_m + WALL_RADIUS_M
+        corners = [(-a, -a), (a, -a), (a, a), (-a, a)]
+        for i in range(4):
+            wall = pymunk.Segment(static, corners[i], corners[(i + 1) % 4], WALL_RADIUS_M)
+            wall.collision_type = WALL_TYPE
+            wall.friction = 0.0
+            wall.elasticity = 0.0
+            space.add(wall)
+        for ob in cfg_w.obstacles:
+            if isinstance(ob, CircleObstacle):
+                shape = pymunk.Circle(static, ob.radius, ob.center)
+            else:
+                assert isinstance(ob, PolygonObstacle)
+                shape = pymunk.Poly(static, ob.vertices)
+            shape.collision_type = OBSTACLE_TYPE
+            shape.friction = 0.0
+            shape.elasticity = 0.0
+            space.add(shape)
+        moment = pymunk.moment_for_circle(cfg_u.mass_kg, 0.0, cfg_u.radius_m)
+        self.bodies: list[pymunk.Body] = []
+        self.controls: list[pymunk.Body] = []
+        for k in range(self.n):
+            body = pymunk.Body(cfg_u.mass_kg, moment)
+            body.position = (float(poses[k, 0]), float(poses[k, 1]))
+            body.angle = float(poses[k, 2])
+            shape = pymunk.Circle(body, cfg_u.radius_m)
+            shape.collision_type = UGV_TYPE
+            shape.friction = 0.0
+            shape.elasticity = 0.0
+            control = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+            control.position = body.position
+            pivot = pymunk.PivotJoint(control, body, (0.0, 0.0), (0.0, 0.0))
+            pivot.max_bias = 0.0
+            pivot.max_force = cfg_u.max_traction_n
+            gear = pymunk.GearJoint(control, body, 0.0, 1.0)
+            gear.max_bias = 0.0
+            gear.max_force = cfg_u.max_traction_torque_nm
+            space.add(body, shape, control, pivot, gear)
+            self.bodies.append(body)
+            self.controls.append(control)
+        self._collision_counts = {"ugv_ugv": 0, "ugv_obstacle": 0, "ugv_wall": 0}
+        for other, key in ((UGV_TYPE, "ugv_ugv"), (OBSTACLE_TYPE, "ugv_obstacle"), (WALL_TYPE, "ugv_wall")):
+            space.on_collision(UGV_TYPE, other, begin=self._on_begin, data=key)
+        self.space = space
+        self.wheel_angles = np.zeros((self.n, 2))  # (right, left), rad
+        self.last_wheel_speeds = np.zeros((self.n, 2))
+        self.step_collisions = dict(self._collision_counts)
+        self.time_s = 0.0
+
+    def _on_begin(self, arbiter, space, key) -> None:
+        self._collision_counts[key] += 1
+
+    def reset(self, poses) -> None:
+        """Rebuild the world with the UGVs at ``poses`` (N, 3) = (x, y, θ) of the axles.
+
+        Raises ``ValueError`` for a wrong shape or non-finite values.
+        """
+        p = np.asarray(poses, dtype=float)
+        if p.shape != (self.n, 3):
+            raise ValueError(f"poses has shape {p.shape}; expected ({self.n}, 3)")
+        if not np.all(np.isfinite(p)):
+            raise ValueError("poses must be finite")
+        self._build(p)
+
+    # --- state --------------------------------------------------------------------
+    @property
+    def poses(self) -> np.ndarray:
+        """(N, 3) axle-midpoint poses (x, y, θ) with θ wrapped to [-π, π)."""
+        out = np.empty((self.n, 3))
+        for k, b in enumerate(self.bodies):
+            out[k, 0], out[k, 1] = b.position
+            out[k, 2] = b.angle
+        out[:, 2] = (out[:, 2] + np.pi) % (2 * np.pi) - np.pi
+        return out
+
+    @property
+    def point_positions(self) -> np.ndarray:
+        """(N, 2) positions of the representative points B."""
+        p = self.poses
+        b = self.config.ugv.offset_b_m
+        return p[:, :2] + b * np.stack([np.cos(p[:, 2]), np.sin(p[:, 2])], axis=1)
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """(N, 3) body velocities (vx, vy, θ̇) in W."""
+        return np.array([[*b.velocity, b.angular_velocity] for b in self.bodies]).reshape(self.n, 3)
+
+    @property
+    def point_velocities(self) -> np.ndarray:
+        """(N, 2) velocities of the points B in W."""
+        vel = self.velocities
+        th = self.poses[:, 2]
+        b = self.config.ugv.offset_b_m
+        return vel[:, :2] + b * vel[:, 2:3] * np.stack([-np.sin(th), np.cos(th)], axis=1)
+
+    # --- dynamics -----------------------------------------------------------------
+    def step(self, point_velocity_cmd) -> None:
+        """Advance one control period holding the point-velocity commands (N, 2), m/s."""
+        u = np.asarray(point_velocity_cmd, dtype=float)
+        if u.shape != (self.n, 2):
+            raise ValueError(f"point_velocity_cmd has shape {u.shape}; expected ({self.n}, 2)")
+        if not np.all(np.isfinite(u)):
+            raise ValueError("point_velocity_cmd must be finite")
+        cfg_u = self.config.ugv
+        for key in self._collision_counts:
+            self._collision_counts[key] = 0
+        dt = self.dt_physics
+        bodies, controls = self.bodies, self.controls
+        headings = np.empty(self.n)
+        for _ in range(self.substeps):
+            for k, body in enumerate(bodies):
+                headings[k] = body.angle
+            v, w = feedback_linearization(u, headings, cfg_u.offset_b_m)
+            v, w, _ = limit_wheel_speeds(
+                v, w, cfg_u.wheel_base_m, cfg_u.wheel_radius_m, cfg_u.max_wheel_speed_radps
+            )
+            c, s = np.cos(headings), np.sin(headings)
+            vx, vy = (v * c).tolist(), (v * s).tolist()
+            wl = w.tolist()
+            for k, control in enumerate(controls):
+                control.velocity = (vx[k], vy[k])
+                control.angular_velocity = wl[k]
+            self.space.step(dt)
+            # Encoders see the robot's actual motion (forward speed and yaw rate).
+            vel = np.array([(*b.velocity, b.angular_velocity) for b in bodies]).reshape(self.n, 3)
+            th = np.array([b.angle for b in bodies])
+            v_act = vel[:, 0] * np.cos(th) + vel[:, 1] * np.sin(th)
+            half = 0.5 * cfg_u.wheel_base_m * vel[:, 2]
+            speeds = np.stack([v_act + half, v_act - half], axis=1) / cfg_u.wheel_radius_m
+            self.wheel_angles += speeds * dt
+            self.last_wheel_speeds = speeds
+        self.step_collisions = dict(self._collision_counts)
+        self.time_s += dt * self.substeps

@@ -1,0 +1,126 @@
+"""The simulator: UAV, ground world, camera and sensors stepped together.
+
+One :meth:`Simulator.step` is one camera frame (``1 / camera.rate_hz`` seconds): the UAV
+integrates its (saturated) velocity command, the ground world runs its physics substeps
+with the UGV point-velocity commands, and :meth:`Simulator.sense` then reads every sensor
+at the new state. All randomness comes from the generator given to :meth:`reset`, drawn in
+a fixed order, so a seed and a command sequence fix the whole run bit for bit.
+
+Ground truth (poses, the UAV's position and rotation) is available for evaluation and
+rendering; observations that a robot could really have are those of :class:`SensorFrame`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .camera import Detections, PinholeCamera
+from .config import SimConfig
+from .ground import GroundWorld
+from .sensors import IMU, IMUReading, Odometry, Sonar, SonarReading, WheelEncoders
+from .uav import KinematicUAV, UAVModel
+
+__all__ = ["SensorFrame", "Simulator"]
+
+
+@dataclass(frozen=True)
+class SensorFrame:
+    """Everything the robots sense in one frame.
+
+    Attributes:
+        detections: anonymous camera detections.
+        sonar: slant range reading.
+        imu: attitude and gyro.
+        wheel_increments: (N, 2) noisy (right, left) wheel-angle increments (rad).
+        odometry_increments: (N, 3) robot-frame pose increments (Δx, Δy, Δθ) from them.
+        odometry_poses: (N, 3) dead-reckoned axle poses in W.
+    """
+
+    detections: Detections
+    sonar: SonarReading
+    imu: IMUReading
+    wheel_increments: np.ndarray
+    odometry_increments: np.ndarray
+    odometry_poses: np.ndarray
+
+
+def _make_uav(config: SimConfig) -> UAVModel:
+    if config.uav.model == "kinematic":
+        return KinematicUAV(config.uav)
+    raise ValueError(f"uav.model={config.uav.model!r} is not one of ('kinematic',)")
+
+
+class Simulator:
+    """UAV + ground world + sensors (module docstring).
+
+    Args:
+        config: the simulator configuration.
+    """
+
+    def __init__(self, config: SimConfig | None = None) -> None:
+        self.config = config if config is not None else SimConfig()
+        cfg = self.config
+        self.n = cfg.num_ugvs
+        self.dt = cfg.control_dt_s
+        self.camera = PinholeCamera(cfg.camera)
+        self.uav = _make_uav(cfg)
+        self.ground = GroundWorld(cfg)
+        self.sonar = Sonar(cfg.sensors)
+        self.imu = IMU(cfg.sensors)
+        self.encoders = WheelEncoders(self.n, cfg.sensors)
+        self.odometry = Odometry(self.n, cfg.ugv)
+        self.rng = np.random.default_rng(0)
+        self.time_s = 0.0
+        self.steps = 0
+
+    def reset(self, rng: np.random.Generator, uav_position, uav_yaw: float, ugv_poses) -> None:
+        """Start a run: place the UAV and the UGVs, take ``rng`` as the noise source."""
+        if not isinstance(rng, np.random.Generator):
+            raise ValueError(f"rng={rng!r} must be a numpy.random.Generator")
+        self.rng = rng
+        self.uav.reset(uav_position, uav_yaw, rng)
+        self.ground.reset(ugv_poses)
+        self.encoders.reset(self.ground.wheel_angles)
+        self.odometry.reset(self.ground.poses)
+        self.time_s = 0.0
+        self.steps = 0
+
+    def step(self, uav_velocity, uav_yaw_rate: float, ugv_point_velocities) -> None:
+        """Advance one frame. Commands are in W: UAV (3,) m/s and rad/s; UGVs (N, 2) m/s."""
+        v = np.asarray(uav_velocity, dtype=float)
+        if v.shape != (3,) or not np.all(np.isfinite(v)):
+            raise ValueError(f"uav_velocity={uav_velocity!r} must be 3 finite numbers (m/s)")
+        if not np.isfinite(uav_yaw_rate):
+            raise ValueError(f"uav_yaw_rate={uav_yaw_rate!r} must be finite (rad/s)")
+        self.ground.step(ugv_point_velocities)  # validates the UGV commands first
+        self.uav.step(v, uav_yaw_rate, self.dt, self.rng)
+        self.time_s += self.dt
+        self.steps += 1
+
+    def sense(self) -> SensorFrame:
+        """Read every sensor at the current state (draws from the run's generator)."""
+        rng = self.rng
+        pos, rot = self.uav.position, self.uav.rotation
+        det = self.camera.detect(self.ground.point_positions, pos, rot, rng)
+        sonar = self.sonar.read(pos, rot, rng)
+        imu = self.imu.read(self.uav.attitude, self.uav.omega_c, rng)
+        wheel = self.encoders.read(self.ground.wheel_angles, rng)
+        inc = self.odometry.update(wheel)
+        return SensorFrame(
+            detections=det,
+            sonar=sonar,
+            imu=imu,
+            wheel_increments=wheel,
+            odometry_increments=inc,
+            odometry_poses=self.odometry.poses.copy(),
+        )
+
+    # --- ground truth -------------------------------------------------------------
+    def true_features(self):
+        """Noise-free features (N, 2), depths (N,) and in-view mask (N,) of the points B."""
+        pts = self.ground.point_positions
+        pos, rot = self.uav.position, self.uav.rotation
+        s, z = self.camera.project(pts, pos, rot)
+        return s, z, self.camera.in_view(pts, pos, rot)
