@@ -1,9 +1,43 @@
 """uavugv_env: simulation, reference control and benchmarks for one camera-carrying UAV
 supervising N identical, untagged ground robots.
 
-Subpackages: :mod:`uavugv_env.sim` (physics and sensors), :mod:`uavugv_env.control`
-(the paper's controller), :mod:`uavugv_env.scenarios` (initial conditions and scripted
-motions).
+- :func:`parallel_env` — the PettingZoo ``ParallelEnv``; :func:`env` — its AEC version;
+- ``gymnasium.make("UavUgv-v0")`` — the centralized single-agent env (registered on import);
+- subpackages :mod:`uavugv_env.sim` (physics and sensors), :mod:`uavugv_env.control`
+  (the paper's controller), :mod:`uavugv_env.envs`, :mod:`uavugv_env.scenarios`.
 """
 
+from __future__ import annotations
+
+import gymnasium as _gym
+
+from .envs import EnvConfig, UavUgvEnv, UavUgvParallelEnv
+
 __version__ = "0.1.0.dev0"
+
+__all__ = ["EnvConfig", "UavUgvEnv", "UavUgvParallelEnv", "env", "parallel_env", "raw_env"]
+
+
+def parallel_env(**kwargs) -> UavUgvParallelEnv:
+    """The PettingZoo ParallelEnv (see :class:`UavUgvParallelEnv` for the arguments)."""
+    return UavUgvParallelEnv(**kwargs)
+
+
+def raw_env(**kwargs):
+    """The AEC env without PettingZoo's order-enforcing wrapper."""
+    from pettingzoo.utils.conversions import parallel_to_aec
+
+    return parallel_to_aec(parallel_env(**kwargs))
+
+
+def env(**kwargs):
+    """The AEC version of the parallel env (``pettingzoo.utils.parallel_to_aec``)."""
+    return raw_env(**kwargs)
+
+
+if "UavUgv-v0" not in _gym.registry:
+    _gym.register(
+        id="UavUgv-v0",
+        entry_point="uavugv_env.envs.gym_env:UavUgvEnv",
+        max_episode_steps=None,
+    )

@@ -216,14 +216,6 @@ def test_log_so3_at_and_away_from_half_turn(gap, axis):
     assert _half_turn_error(gap, axis) < 1e-7
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG geometry.log_so3 loses accuracy just below a half turn: for angle pi - g "
-    "with 1e-7 <= g <= 1e-4, theta = arccos((tr R - 1)/2) carries an absolute error "
-    "~eps/g that theta/(2 sin theta) amplifies (exp(log R) - R ~ 7e-6 at g = 1e-5, "
-    "~8e-4 at g = 1.1e-6); the half-turn branch (g < 1e-6) also drops the axis sign. "
-    "atan2(|vee(R - R^T)|/2, (tr R - 1)/2) would keep it at machine precision",
-)
 @pytest.mark.parametrize("gap", [1e-5, 1.1e-6])
 def test_log_so3_accurate_just_below_half_turn(gap):
     assert max(_half_turn_error(gap, axis) for axis in AXES) < 1e-8
@@ -259,17 +251,12 @@ def test_wrap_angle_known_values_and_vectorized():
     w = wrap_angle(a)
     assert w.shape == a.shape
     np.testing.assert_allclose(
-        w, [[0.0, -math.pi, -math.pi], [-math.pi / 2, math.pi / 2, 7.0 - 2 * math.pi]],
+        w,
+        [[0.0, -math.pi, -math.pi], [-math.pi / 2, math.pi / 2, 7.0 - 2 * math.pi]],
         atol=1e-15,
     )
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG geometry.wrap_angle: the float just below -pi, "
-    "np.nextafter(-pi, -inf), wraps to +pi, outside the documented [-pi, pi): "
-    "(a + pi) % 2pi rounds to 2pi for a tiny negative a + pi",
-)
 def test_wrap_angle_just_below_minus_pi():
     a = np.nextafter(-math.pi, -math.inf)
     w = float(wrap_angle(a))

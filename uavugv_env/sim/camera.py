@@ -207,16 +207,24 @@ class PinholeCamera:
         """Anonymous, noisy detections of the ground points (see the module docstring).
 
         Random numbers are drawn from ``rng`` in a fixed order (detection draws, pixel
-        noise, clutter count, clutter positions, shuffle), so a seed fixes the stream.
+        noise, clutter count, clutter positions, shuffle), so a seed fixes the stream. The
+        per-point draws are assigned in order of the true pixel coordinates, not of the
+        robot index: relabelling the robots gives the same detections.
         """
         cfg = self.config
         pts = _as_ground_points(points)
         pix = self.project_pixels(pts, cam_pos, rot_c)
         _, z = self.project(pts, cam_pos, rot_c)
         visible = (z > 0) & self.pixels_in_image(pix)
-        hit = rng.random(pts.shape[0]) < cfg.detection_prob
+        # Draw the per-point randomness in an identity-free order (by true pixel), so that
+        # relabelling the robots leaves the detections unchanged.
+        n = pts.shape[0]
+        canonical = np.lexsort((pix[:, 1], pix[:, 0]))
+        hit = np.empty(n, dtype=bool)
+        hit[canonical] = rng.random(n) < cfg.detection_prob
+        noise = np.empty((n, 2))
+        noise[canonical] = rng.standard_normal((n, 2)) * cfg.pixel_noise_std_px
         keep = np.flatnonzero(visible & hit)
-        noise = rng.standard_normal((pts.shape[0], 2)) * cfg.pixel_noise_std_px
         det = pix[keep] + noise[keep]
         n_clutter = int(rng.poisson(cfg.clutter_rate)) if cfg.clutter_rate > 0 else 0
         clutter = rng.random((n_clutter, 2)) * np.array([self.width, self.height], dtype=float)

@@ -254,11 +254,15 @@ class CircleObstacle:
     radius: float
 
     def __post_init__(self) -> None:
-        c = tuple(float(v) for v in self.center)
-        if len(c) != 2:
+        try:
+            raw = tuple(self.center)
+        except TypeError as exc:
+            raise ValueError(f"center={self.center!r} must be a pair (x, y) of numbers") from exc
+        if len(raw) != 2:
             raise ValueError(f"center={self.center!r} must have 2 coordinates")
-        for i, v in enumerate(c):
+        for i, v in enumerate(raw):
             _check_finite(f"center[{i}]", v)
+        c = tuple(float(v) for v in raw)
         object.__setattr__(self, "center", c)
         _check_range("radius", self.radius, 0.0, 1e4, low_open=True)
 
@@ -284,21 +288,28 @@ class PolygonObstacle:
 
     def __post_init__(self) -> None:
         try:
-            verts = tuple((float(x), float(y)) for x, y in self.vertices)
+            raw = tuple((x, y) for x, y in self.vertices)
         except (TypeError, ValueError) as exc:
             raise ValueError(f"vertices={self.vertices!r} must be a sequence of (x, y)") from exc
-        if len(verts) < 3:
+        if len(raw) < 3:
             raise ValueError(f"vertices={self.vertices!r} must have at least 3 points")
-        for i, (x, y) in enumerate(verts):
-            _check_finite(f"vertices[{i}][0]", x)
-            _check_finite(f"vertices[{i}][1]", y)
+        for i, (x, y) in enumerate(raw):
+            for j, v in enumerate((x, y)):
+                if isinstance(v, (str, bytes)):
+                    raise ValueError(f"vertices={self.vertices!r} must be a sequence of (x, y)")
+                _check_finite(f"vertices[{i}][{j}]", v)
+        verts = tuple((float(x), float(y)) for x, y in raw)
         pts = np.asarray(verts)
         d = np.roll(pts, -1, axis=0) - pts
         area2 = float(np.sum(pts[:, 0] * np.roll(pts[:, 1], -1) - np.roll(pts[:, 0], -1) * pts[:, 1]))
         if abs(area2) < 1e-12:
             raise ValueError(f"vertices={self.vertices!r} enclose no area")
         cross = d[:, 0] * np.roll(d[:, 1], -1) - d[:, 1] * np.roll(d[:, 0], -1)
-        if not (np.all(cross * np.sign(area2) >= -1e-12)):
+        # Convex: every turn has the sign of the area, and the turns add up to one full
+        # revolution (a star that winds twice passes the first test, not the second).
+        dot = d[:, 0] * np.roll(d[:, 0], -1) + d[:, 1] * np.roll(d[:, 1], -1)
+        total_turn = float(np.sum(np.arctan2(cross, dot)))
+        if not np.all(cross * np.sign(area2) >= -1e-12) or abs(abs(total_turn) - 2 * np.pi) > 1e-6:
             raise ValueError(f"vertices={self.vertices!r} must form a convex polygon")
         if area2 < 0:  # store counter-clockwise
             verts = verts[::-1]

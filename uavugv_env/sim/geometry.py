@@ -120,23 +120,33 @@ def exp_so3(w) -> np.ndarray:
 
 
 def log_so3(rot: np.ndarray) -> np.ndarray:
-    """Rotation vector ``w`` with ``exp_so3(w) = rot`` (angle in [0, π])."""
-    cos_t = np.clip((np.trace(rot) - 1.0) / 2.0, -1.0, 1.0)
-    theta = float(np.arccos(cos_t))
+    """Rotation vector ``w`` with ``exp_so3(w) = rot`` (angle in [0, π]).
+
+    The angle is ``atan2(|vee(R - R^T)| / 2, (tr R - 1) / 2)``, accurate over the whole
+    range; near a half turn the axis comes from the symmetric part of R, with its sign
+    taken from the skew part.
+    """
+    r = np.asarray(rot, dtype=float)
+    w_sin = unskew(r)  # sin(θ) · axis
+    sin_t = float(np.linalg.norm(w_sin))
+    cos_t = (np.trace(r) - 1.0) / 2.0
+    theta = float(np.arctan2(sin_t, cos_t))
     if theta < 1e-8:
-        return unskew(rot)
-    if np.pi - theta < 1e-6:
-        # Near a half turn: take the axis from the symmetric part.
-        b = (rot + np.eye(3)) / 2.0
-        axis = np.sqrt(np.clip(np.diag(b), 0.0, None))
-        i = int(np.argmax(axis))
-        axis = b[:, i] / axis[i]
-        return theta * axis / np.linalg.norm(axis)
-    return theta / (2.0 * np.sin(theta)) * np.array(
-        [rot[2, 1] - rot[1, 2], rot[0, 2] - rot[2, 0], rot[1, 0] - rot[0, 1]]
-    )
+        return w_sin
+    if cos_t > -0.9:
+        return (theta / sin_t) * w_sin
+    # Near π: (R + R^T)/2 - cos θ I = (1 - cos θ) a a^T.
+    sym = 0.5 * (r + r.T) - cos_t * np.eye(3)
+    i = int(np.argmax(np.diag(sym)))
+    axis = sym[:, i] / np.sqrt(max(sym[i, i], 1e-300))
+    axis /= np.linalg.norm(axis)
+    if float(axis @ w_sin) < 0.0:
+        axis = -axis
+    return theta * axis
 
 
 def wrap_angle(angle):
     """Wrap angles (rad) to [-π, π)."""
-    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+    out = (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+    # (a + π) % 2π can round up to 2π for a + π just below 0.
+    return np.where(out >= np.pi, out - 2.0 * np.pi, out)

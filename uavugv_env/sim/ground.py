@@ -88,6 +88,7 @@ class GroundWorld:
         self.n = config.num_ugvs
         self.substeps = config.substeps
         self.dt_physics = config.physics_dt_s
+        self.obstacles = tuple(config.world.obstacles)
         self._build(np.zeros((self.n, 3)))
 
     # --- construction ------------------------------------------------------------
@@ -107,7 +108,7 @@ class GroundWorld:
             wall.friction = 0.0
             wall.elasticity = 0.0
             space.add(wall)
-        for ob in cfg_w.obstacles:
+        for ob in self.obstacles:
             if isinstance(ob, CircleObstacle):
                 shape = pymunk.Circle(static, ob.radius, ob.center)
             else:
@@ -151,16 +152,25 @@ class GroundWorld:
     def _on_begin(self, arbiter, space, key) -> None:
         self._collision_counts[key] += 1
 
-    def reset(self, poses) -> None:
+    def reset(self, poses, obstacles=None) -> None:
         """Rebuild the world with the UGVs at ``poses`` (N, 3) = (x, y, θ) of the axles.
 
-        Raises ``ValueError`` for a wrong shape or non-finite values.
+        ``obstacles`` (a sequence of Circle/PolygonObstacle) replaces the config's
+        obstacles for this run; ``None`` keeps ``config.world.obstacles``. Raises
+        ``ValueError`` for a wrong shape or non-finite values.
         """
         p = np.asarray(poses, dtype=float)
         if p.shape != (self.n, 3):
             raise ValueError(f"poses has shape {p.shape}; expected ({self.n}, 3)")
         if not np.all(np.isfinite(p)):
             raise ValueError("poses must be finite")
+        if obstacles is None:
+            obstacles = self.config.world.obstacles
+        obstacles = tuple(obstacles)
+        for i, ob in enumerate(obstacles):
+            if not isinstance(ob, (CircleObstacle, PolygonObstacle)):
+                raise ValueError(f"obstacles[{i}]={ob!r} must be a CircleObstacle or PolygonObstacle")
+        self.obstacles = obstacles
         self._build(p)
 
     # --- state --------------------------------------------------------------------

@@ -75,13 +75,18 @@ class Simulator:
         self.time_s = 0.0
         self.steps = 0
 
-    def reset(self, rng: np.random.Generator, uav_position, uav_yaw: float, ugv_poses) -> None:
-        """Start a run: place the UAV and the UGVs, take ``rng`` as the noise source."""
+    def reset(
+        self, rng: np.random.Generator, uav_position, uav_yaw: float, ugv_poses, obstacles=None
+    ) -> None:
+        """Start a run: place the UAV and the UGVs, take ``rng`` as the noise source.
+
+        ``obstacles`` replaces ``config.world.obstacles`` for this run (``None`` keeps them).
+        """
         if not isinstance(rng, np.random.Generator):
             raise ValueError(f"rng={rng!r} must be a numpy.random.Generator")
+        self.ground.reset(ugv_poses, obstacles)
         self.rng = rng
         self.uav.reset(uav_position, uav_yaw, rng)
-        self.ground.reset(ugv_poses)
         self.encoders.reset(self.ground.wheel_angles)
         self.odometry.reset(self.ground.poses)
         self.time_s = 0.0

@@ -1,0 +1,185 @@
+"""Formation on a circle of radius R about the UGVs' centroid (paper Sect. V-A, eq. 16, 19).
+
+Symbols: ``p_k ∈ R²`` the planar position of UGV k (m, any frame consistent with the
+velocities; only relative positions matter), ``p̄ = (1/N) Σ p_k``, ``d_k = p_k - p̄``,
+``q_k = |d_k|²``, ``v_g,k`` the UGV velocity (m/s), ``v̄_g`` their mean.
+
+    e_φ,k  = R²/2 - q_k/2                                  (m²)
+    ė_φ,k  = -d_kᵀ (v_g,k - v̄_g)  =  (J_φ v_g)_k
+    J_φ    = -blockdiag(d_1ᵀ … d_Nᵀ) · ((I_N - 11ᵀ/N) ⊗ I_2)          (N × 2N)
+    ṽ_g    = -J_φ† K_φ e_φ                                  (paper eq. 19, m/s)
+
+so ``ė_φ = -K_φ e_φ`` while ``J_φ`` has full row rank. The pseudoinverse is applied in O(N)
+without building J_φ: ``J_φ† b = J_φᵀ M⁻¹ b`` with
+
+    M = J_φ J_φᵀ = diag(q_k) - (1/N) D Dᵀ                 (D = [d_1 … d_N]ᵀ, N×2)
+
+a diagonal minus a rank-2 matrix, inverted by Woodbury with the 2×2 capacitance matrix
+``C = N I_2 - Dᵀ A⁻¹ D``:
+
+    M_λ⁻¹ = A⁻¹ + A⁻¹ D C⁻¹ Dᵀ A⁻¹,      A = diag(q_k + w_k + μ²)
+
+and finally ``(J_φᵀ y)_k = -(y_k d_k - (1/N) Σ_j y_j d_j)``. Hence
+``ṽ_g,k = y_k d_k - mean_j(y_j d_j)`` with ``y = M_λ⁻¹ K_φ e_φ``: a UGV inside the circle
+moves outward along d_k, and ``Σ_k ṽ_g,k = 0`` (the formation term never moves the
+centroid — the reason for Prop. 2).
+
+Singularities and damping. ``M`` is singular when (a) a UGV sits on the centroid
+(``q_k = 0``) or (b) all ``d_k`` are collinear (``C`` singular; always so for N = 2, whose
+two errors are identical, and trivially for N = 1, where ``J_φ = 0``). With a damping length
+ε (m):
+
+    w_k = ε² (1 - q_k/ε²)²  if q_k < ε²  else 0                (per-robot damping)
+    ρ   = λ_min(C)/N ∈ [0, 1]   (computed with μ = 0; 1/2 for a regular polygon)
+    μ²  = ε² (1 - ρ/ρ₀)²    if ρ < ρ₀ = 1e-3  else 0          (collinearity damping)
+
+Because ``λ_min(M) ≥ min_k q_k · ρ``, both factors together bound ``‖J_φ†‖``; away from the
+singular set (every ``q_k ≥ ε²`` and ``ρ ≥ ρ₀``) there is no damping and the result is the
+exact Moore–Penrose pseudoinverse. The cost is O(N).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import _validation as val
+
+__all__ = [
+    "COLLINEAR_THRESHOLD",
+    "MIN_DAMPING_M",
+    "formation_error",
+    "formation_jacobian",
+    "formation_pinv",
+    "formation_pinv_dense",
+    "formation_velocity",
+    "formation_velocity_dense",
+]
+
+#: ρ₀: collinearity measure below which the uniform damping μ² switches on.
+COLLINEAR_THRESHOLD = 1e-3
+#: Smallest accepted damping length ε (m).
+MIN_DAMPING_M = 1e-9
+
+
+def _check_positions(positions) -> np.ndarray:
+    p = val.check_array("positions", positions, (None, 2), val.MAX_POSITION_M)
+    if p.shape[0] < 1:
+        raise ValueError("positions must hold at least one robot, got shape (0, 2)")
+    return p
+
+
+def formation_error(positions, radius_m: float) -> np.ndarray:
+    """``e_φ,k = R²/2 - |p_k - p̄|²/2`` (N,) in m²."""
+    p = _check_positions(positions)
+    r = val.check_scalar("radius_m", radius_m, 0.0, val.MAX_POSITION_M, low_open=True)
+    d = p - p.mean(axis=0)
+    return 0.5 * r * r - 0.5 * np.einsum("ki,ki->k", d, d)
+
+
+def formation_jacobian(positions) -> np.ndarray:
+    """Dense ``J_φ`` (N × 2N) — reference for tests; O(N²) memory."""
+    p = _check_positions(positions)
+    n = p.shape[0]
+    d = p - p.mean(axis=0)
+    proj = np.kron(np.eye(n) - np.full((n, n), 1.0 / n), np.eye(2))
+    blk = np.zeros((n, 2 * n))
+    blk[np.arange(n)[:, None], 2 * np.arange(n)[:, None] + np.arange(2)] = d
+    return -blk @ proj
+
+
+def _capacitance(ia: np.ndarray, d1: np.ndarray, d2: np.ndarray) -> tuple[float, float, float]:
+    """Entries (c00, c01, c11) of ``C = N I - Dᵀ A⁻¹ D`` for ``ia = diag(A⁻¹)``."""
+    n = ia.shape[0]
+    ad1 = ia * d1
+    ad2 = ia * d2
+    return n - float(ad1 @ d1), -float(ad1 @ d2), n - float(ad2 @ d2)
+
+
+def _pinv_apply(
+    d: np.ndarray, q: np.ndarray, b: np.ndarray, eps2: float
+) -> tuple[np.ndarray, bool]:
+    """``J_φᵀ M_λ⁻¹ b`` (N, 2) and whether damping was active (arrays already checked)."""
+    n = d.shape[0]
+    d1 = d[:, 0]
+    d2 = d[:, 1]
+    damped = q < eps2
+    any_damped = bool(damped.any())
+    a = q + np.where(damped, eps2 * (1.0 - q / eps2) ** 2, 0.0) if any_damped else q
+    ia = 1.0 / a
+    c00, c01, c11 = _capacitance(ia, d1, d2)
+    rho = (0.5 * (c00 + c11) - float(np.hypot(0.5 * (c00 - c11), c01))) / n
+    if rho < COLLINEAR_THRESHOLD:
+        mu2 = eps2 * (1.0 - max(rho, 0.0) / COLLINEAR_THRESHOLD) ** 2
+        ia = 1.0 / (a + mu2)
+        c00, c01, c11 = _capacitance(ia, d1, d2)
+        any_damped = True
+    t = ia * b
+    r0 = float(t @ d1)
+    r1 = float(t @ d2)
+    det = c00 * c11 - c01 * c01
+    z0 = (c11 * r0 - c01 * r1) / det
+    z1 = (c00 * r1 - c01 * r0) / det
+    y = t + ia * (d1 * z0 + d2 * z1)
+    yd = d * y[:, None]
+    return -(yd - yd.mean(axis=0)), any_damped
+
+
+def formation_pinv(positions, rhs, damping_m: float) -> np.ndarray:
+    """``J_φ† b`` (N, 2) in O(N) (damped near singularity; see the module docstring).
+
+    Args:
+        positions: (N, 2) UGV positions (m).
+        rhs: (N,) the vector ``b`` (m²/s for a velocity).
+        damping_m: damping length ε (m) > 0.
+    """
+    p = _check_positions(positions)
+    n = p.shape[0]
+    b = val.check_array("rhs", rhs, (n,), 1e30)
+    eps = val.check_scalar("damping_m", damping_m, MIN_DAMPING_M, val.MAX_POSITION_M)
+    d = p - p.mean(axis=0)
+    return _pinv_apply(d, np.einsum("ki,ki->k", d, d), b, eps * eps)[0]
+
+
+def formation_velocity(
+    positions, radius_m: float, gain: float, damping_m: float | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """The formation term ``ṽ_g = -J_φ† K_φ e_φ`` (paper eq. 19), O(N).
+
+    Args:
+        positions: (N, 2) UGV positions (m).
+        radius_m: circle radius R (m) > 0.
+        gain: K_φ (1/s) > 0.
+        damping_m: damping length ε (m) > 0; ``None`` means ``0.05 R``.
+
+    Returns:
+        ``(velocity (N, 2) m/s, error e_φ (N,) m²)``.
+    """
+    p = _check_positions(positions)
+    r = val.check_scalar("radius_m", radius_m, 0.0, val.MAX_POSITION_M, low_open=True)
+    k = val.check_scalar("gain", gain, 0.0, val.MAX_PARAM, low_open=True)
+    eps = max(0.05 * r, MIN_DAMPING_M) if damping_m is None else val.check_scalar(
+        "damping_m", damping_m, MIN_DAMPING_M, val.MAX_POSITION_M
+    )
+    return formation_velocity_unchecked(p, r, k, eps)
+
+
+def formation_velocity_unchecked(
+    p: np.ndarray, radius_m: float, gain: float, damping_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`formation_velocity` without input validation."""
+    d = p - p.mean(axis=0)
+    q = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]
+    e = 0.5 * radius_m * radius_m - 0.5 * q
+    v, _ = _pinv_apply(d, q, gain * e, damping_m * damping_m)
+    return -v, e
+
+
+def formation_pinv_dense(positions, rhs) -> np.ndarray:
+    """Reference ``J_φ† b`` with ``np.linalg.pinv`` (tests only; O(N³), no damping)."""
+    jac = formation_jacobian(positions)
+    return (np.linalg.pinv(jac) @ np.asarray(rhs, dtype=float)).reshape(-1, 2)
+
+
+def formation_velocity_dense(positions, radius_m: float, gain: float) -> np.ndarray:
+    """Reference ``-J_φ† K_φ e_φ`` with ``np.linalg.pinv`` (tests only)."""
+    return -formation_pinv_dense(positions, gain * formation_error(positions, radius_m))

@@ -1,0 +1,230 @@
+"""Configuration of the environments: :class:`EnvConfig` and :class:`RewardWeights`.
+
+``EnvConfig`` gathers everything an environment needs: the simulator config (camera, UAV,
+UGVs, world, sensors), the observation mode, the action scaling, the task targets, the
+starting-state distribution, the episode limits and the reward weights. It is frozen and
+validated; :func:`make_env_config` builds one from the keyword arguments the environment
+constructors accept (a misspelled keyword raises ``TypeError``, a bad value ``ValueError``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from ..sim.config import (
+    SimConfig,
+    _check_int,
+    _check_range,
+)
+
+__all__ = ["OBSERVATION_MODES", "RewardWeights", "EnvConfig", "make_env_config"]
+
+#: Observation modes (see the environment docstring for the layouts).
+OBSERVATION_MODES = ("known_ids", "anonymous", "image")
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Weights of the team reward's terms (all >= 0; see the env docstring's formula).
+
+    Attributes:
+        centroid: weight of the centroid error, normalized by the image half-diagonal.
+        variance: weight of the relative variance error |γ - γ_d| / γ_d (capped at 1).
+        formation: weight of the RMS formation error normalized by R²/2 (capped at 1).
+        in_view: weight of the fraction of UGVs outside the image.
+        collision: weight per contact that began during the step.
+        effort: weight of the mean squared action.
+    """
+
+    centroid: float = 1.0
+    variance: float = 0.5
+    formation: float = 0.25
+    in_view: float = 1.0
+    collision: float = 0.5
+    effort: float = 0.01
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            _check_range(f"reward_weights.{f.name}", getattr(self, f.name), 0.0, 1e6)
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Everything an environment needs (see the env docstring for how each is used).
+
+    Attributes:
+        sim: simulator config; its ``num_ugvs`` is N.
+        observation_mode: one of :data:`OBSERVATION_MODES`.
+        max_cycles: steps before truncation (900 = 30 s at 30 Hz).
+        max_detections: number M of detection slots in ``"anonymous"`` mode
+            (``None``: N + 4). Extra detections in a frame are dropped.
+        image_shape: (height, width) of the ``"image"`` observation, >= 36 each.
+        uav_speed_mps: scale of the UAV action (horizontal and vertical).
+        ugv_speed_mps: scale of the UGV action (point velocity);
+            ``None`` means ``sim.ugv.max_point_speed_mps``.
+        centroid_target_px: desired centroid σ_d as a pixel offset from the principal
+            point.
+        variance_target_px2: desired variance γ_d in px².
+        formation_radius_m: radius R of the formation circle.
+        init_height_m: (low, high) range of the UAV's starting height.
+        init_spread: UGVs start inside the camera footprint shrunk by this factor.
+        random_yaw: start the UAV at a random yaw (otherwise 0).
+        num_random_obstacles: circular obstacles drawn at each reset, outside the
+            starting footprint, in addition to ``sim.world.obstacles``.
+        obstacle_radius_m: (low, high) radius of those obstacles.
+        obstacle_sensing_m: range of the UGVs' local obstacle sensor.
+        lost_timeout_s: the episode terminates when a UGV has been out of the image
+            this long.
+        reward_weights: the reward's weights.
+    """
+
+    sim: SimConfig = field(default_factory=SimConfig)
+    observation_mode: str = "known_ids"
+    max_cycles: int = 900
+    max_detections: int | None = None
+    image_shape: tuple[int, int] = (84, 84)
+    uav_speed_mps: float = 1.0
+    ugv_speed_mps: float | None = None
+    centroid_target_px: tuple[float, float] = (0.0, 0.0)
+    variance_target_px2: float = 1800.0
+    formation_radius_m: float = 0.8
+    init_height_m: tuple[float, float] = (3.5, 5.0)
+    init_spread: float = 0.6
+    random_yaw: bool = True
+    num_random_obstacles: int = 0
+    obstacle_radius_m: tuple[float, float] = (0.2, 0.5)
+    obstacle_sensing_m: float = 1.0
+    lost_timeout_s: float = 2.0
+    reward_weights: RewardWeights = field(default_factory=RewardWeights)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.sim, SimConfig):
+            raise ValueError(f"sim={self.sim!r} must be a SimConfig")
+        if self.observation_mode not in OBSERVATION_MODES:
+            raise ValueError(
+                f"observation_mode={self.observation_mode!r} is not one of {OBSERVATION_MODES}"
+            )
+        _check_int("max_cycles", self.max_cycles, 1, 10**9)
+        if self.max_detections is not None:
+            _check_int("max_detections", self.max_detections, 1, 100_000)
+        shape = tuple(self.image_shape)
+        if len(shape) != 2:
+            raise ValueError(f"image_shape={self.image_shape!r} must be (height, width)")
+        _check_int("image_shape[0]", shape[0], 36, 4096)
+        _check_int("image_shape[1]", shape[1], 36, 4096)
+        object.__setattr__(self, "image_shape", shape)
+        _check_range("uav_speed_mps", self.uav_speed_mps, 0.0, 100.0, low_open=True)
+        if self.ugv_speed_mps is not None:
+            _check_range("ugv_speed_mps", self.ugv_speed_mps, 0.0, 100.0, low_open=True)
+        cam = self.sim.camera
+        ct = tuple(float(v) for v in self.centroid_target_px)
+        if len(ct) != 2:
+            raise ValueError(f"centroid_target_px={self.centroid_target_px!r} must be (du, dv)")
+        _check_range("centroid_target_px[0]", ct[0], -cam.width_px / 2, cam.width_px / 2)
+        _check_range("centroid_target_px[1]", ct[1], -cam.height_px / 2, cam.height_px / 2)
+        object.__setattr__(self, "centroid_target_px", ct)
+        _check_range("variance_target_px2", self.variance_target_px2, 0.0, 1e8, low_open=True)
+        _check_range("formation_radius_m", self.formation_radius_m, 0.0, 1e3, low_open=True)
+        lo, hi = (float(v) for v in self.init_height_m)
+        uav = self.sim.uav
+        _check_range("init_height_m[0]", lo, uav.min_height_m, uav.max_height_m, low_open=True)
+        _check_range("init_height_m[1]", hi, lo, uav.max_height_m, high_open=True)
+        object.__setattr__(self, "init_height_m", (lo, hi))
+        _check_range("init_spread", self.init_spread, 0.0, 1.0, low_open=True)
+        if not isinstance(self.random_yaw, bool):
+            raise ValueError(f"random_yaw={self.random_yaw!r} must be a bool")
+        _check_int("num_random_obstacles", self.num_random_obstacles, 0, 1000)
+        rlo, rhi = (float(v) for v in self.obstacle_radius_m)
+        _check_range("obstacle_radius_m[0]", rlo, 0.0, 100.0, low_open=True)
+        _check_range("obstacle_radius_m[1]", rhi, rlo, 100.0)
+        object.__setattr__(self, "obstacle_radius_m", (rlo, rhi))
+        _check_range("obstacle_sensing_m", self.obstacle_sensing_m, 0.0, 100.0, low_open=True)
+        _check_range("lost_timeout_s", self.lost_timeout_s, 0.0, 1e6)
+        if not isinstance(self.reward_weights, RewardWeights):
+            raise ValueError(f"reward_weights={self.reward_weights!r} must be a RewardWeights")
+
+    # --- derived ------------------------------------------------------------------
+    @property
+    def num_ugvs(self) -> int:
+        return self.sim.num_ugvs
+
+    @property
+    def num_slots(self) -> int:
+        """M, the detection slots of the anonymous observation."""
+        return self.num_ugvs + 4 if self.max_detections is None else self.max_detections
+
+    @property
+    def ugv_speed(self) -> float:
+        return self.sim.ugv.max_point_speed_mps if self.ugv_speed_mps is None else self.ugv_speed_mps
+
+    @property
+    def gamma_d(self) -> float:
+        """γ_d in normalized image units (px² / f²)."""
+        return self.variance_target_px2 / self.sim.camera.focal_px**2
+
+    @property
+    def sigma_d(self) -> tuple[float, float]:
+        """σ_d in normalized image units."""
+        f = self.sim.camera.focal_px
+        return (self.centroid_target_px[0] / f, self.centroid_target_px[1] / f)
+
+    @property
+    def lost_timeout_steps(self) -> int:
+        return int(math.ceil(self.lost_timeout_s * self.sim.camera.rate_hz))
+
+
+#: Keywords that adjust the simulator config, and where they go.
+_SIM_SHORTCUTS = {
+    "num_ugvs": ("num_ugvs",),
+    "detection_prob": ("camera", "detection_prob"),
+    "clutter_rate": ("camera", "clutter_rate"),
+    "pixel_noise_var_px2": ("camera", "pixel_noise_var_px2"),
+}
+_COMPONENTS = ("camera", "uav", "ugv", "world", "sensors")
+
+
+def make_env_config(config: EnvConfig | None = None, **kwargs: Any) -> EnvConfig:
+    """Build an :class:`EnvConfig` from keywords.
+
+    Accepted keywords: every :class:`EnvConfig` field; the shortcuts ``num_ugvs``,
+    ``detection_prob``, ``clutter_rate`` and ``pixel_noise_var_px2``; and the component
+    configs ``camera``, ``uav``, ``ugv``, ``world``, ``sensors`` (objects that replace
+    those of ``sim``). ``render_mode`` is not part of the config (the env takes it).
+    Unknown keywords raise ``TypeError``.
+
+    >>> make_env_config(num_ugvs=6, clutter_rate=1.0).sim.camera.clutter_rate
+    1.0
+    >>> make_env_config(num_ugv=6)
+    Traceback (most recent call last):
+    ...
+    TypeError: unknown keyword argument 'num_ugv' (did you mean 'num_ugvs'?)
+    """
+    base = config if config is not None else EnvConfig()
+    if not isinstance(base, EnvConfig):
+        raise ValueError(f"config={config!r} must be an EnvConfig")
+    env_fields = {f.name for f in dataclasses.fields(EnvConfig)}
+    allowed = env_fields | set(_SIM_SHORTCUTS) | set(_COMPONENTS)
+    for key in kwargs:
+        if key not in allowed:
+            import difflib
+
+            close = difflib.get_close_matches(key, sorted(allowed), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise TypeError(f"unknown keyword argument {key!r}{hint}")
+    env_kwargs = {k: v for k, v in kwargs.items() if k in env_fields}
+    sim = env_kwargs.pop("sim", base.sim)
+    comps = {c: kwargs[c] for c in _COMPONENTS if c in kwargs}
+    cam_changes = {}
+    for key, path in _SIM_SHORTCUTS.items():
+        if key in kwargs and len(path) == 2:
+            cam_changes[path[1]] = kwargs[key]
+    if cam_changes:
+        comps["camera"] = dataclasses.replace(comps.get("camera", sim.camera), **cam_changes)
+    if "num_ugvs" in kwargs:
+        comps["num_ugvs"] = kwargs["num_ugvs"]
+    if comps:
+        sim = dataclasses.replace(sim, **comps)
+    return dataclasses.replace(base, sim=sim, **env_kwargs)

@@ -1,0 +1,339 @@
+"""PettingZoo ``ParallelEnv`` of one camera UAV and N untagged UGVs."""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from pettingzoo import ParallelEnv
+
+from .config import EnvConfig, make_env_config
+from .core import UavUgvCore
+
+__all__ = ["UavUgvParallelEnv", "validate_action"]
+
+RENDER_MODES = ("human", "rgb_array")
+
+
+def validate_action(agent: str, action, shape: tuple[int, ...]) -> np.ndarray:
+    """Check one agent's action; return it clipped to [-1, 1] as float64.
+
+    Raises ``ValueError`` naming the agent and the entry for NaN/inf, and for a wrong
+    shape.
+    """
+    a = np.asarray(action, dtype=np.float64)
+    if a.shape != shape:
+        raise ValueError(f"action for {agent!r} has shape {a.shape}; expected {shape}")
+    bad = ~np.isfinite(a)
+    if bad.any():
+        i = int(np.flatnonzero(bad.ravel())[0])
+        raise ValueError(
+            f"action for {agent!r} has a non-finite entry [{i}] = {a.ravel()[i]!r}; "
+            "actions must be finite numbers in [-1, 1]"
+        )
+    return np.clip(a, -1.0, 1.0)
+
+
+class UavUgvParallelEnv(ParallelEnv):
+    """One camera UAV supervising N identical, untagged UGVs (PettingZoo Parallel API).
+
+    ## Description
+
+    A UAV hovers over a pymunk ground world of N differential-drive UGVs. Its down-looking
+    camera (320×240 px, f = 272.94 px, 30 Hz) detects the UGVs without identities. The team
+    must keep every UGV in view, place the image centroid σ of the detections at σ_d and
+    their variance γ at γ_d, and hold a circular formation of radius R on the ground, as
+    in Cognetti et al., IROS 2014. Each step is one camera frame (1/30 s); the ground
+    physics runs 8 substeps per frame by default.
+
+    ## Agents
+
+    ``"uav"`` then ``"ugv_0"`` … ``"ugv_{N-1}"`` (``num_ugvs`` = N, default 4).
+
+    ## Action Space
+
+    ``Box(-1, 1)`` float32 per agent, scaled inside; values outside [-1, 1] are clipped,
+    NaN or inf raise ``ValueError`` naming the agent and the entry (the state is left
+    untouched), a wrong shape raises ``ValueError``. A live agent missing from the
+    action dict gets the zero action (stand still).
+
+    | agent | shape | entry | meaning | scale |
+    |---|---|---|---|---|
+    | uav | (3,) | 0, 1, 2 | world-frame velocity vx, vy, vz | × ``uav_speed_mps`` (1 m/s) |
+    | ugv_k | (2,) | 0, 1 | world-frame velocity of the point B | × ``ugv_speed_mps`` (0.62 m/s) |
+
+    The UAV's horizontal speed is further limited by ``UAVConfig.max_speed_xy_mps`` and
+    the UGVs' wheel speeds by ``UGVConfig.max_wheel_speed_radps`` (feedback
+    linearization, design.md §2). The UAV's yaw is not actuated.
+
+    ## Observation Space
+
+    Flat ``Box`` float32 vectors made of named parts (``env.uav_layout`` and
+    ``env.ugv_layout`` give slices and ``unpack``); values are clipped to each part's
+    bounds. All parts come from sensors: detections, sonar, IMU, wheel odometry and
+    each UGV's local obstacle sensor. Shared parts:
+
+    - ``uav_state`` (8): height from sonar and IMU (m), roll, pitch (rad), cos and sin of
+      yaw, gyro rates x, y, z (rad/s, camera frame).
+    - ``task`` (3): e_σ = σ_d − σ image-normalized (px / (W/2), px / (H/2)) and
+      (γ_d − γ)/γ_d, from the detections (zeros when nothing is detected).
+    - ``odometry`` (4, UGVs): forward speed (m/s), yaw rate (rad/s), cos and sin of the
+      odometry heading.
+    - ``obstacle`` (3, UGVs): vector (m, world axes) to the nearest obstacle point within
+      ``obstacle_sensing_m`` and the proximity 1 − d / range (zeros if none in range).
+
+    Per ``observation_mode``:
+
+    | mode | uav | ugv_k |
+    |---|---|---|
+    | ``known_ids`` | ``features`` (N, 2) in identity order, ``visible`` (N), ``uav_state``, ``task`` | ``own_feature`` (2), ``own_visible`` (1), ``rel_position`` (2, m, to the detected team's ground centroid), ``odometry``, ``obstacle``, ``uav_state``, ``task`` |
+    | ``anonymous`` | ``detections`` (M, 2) in random order with clutter, ``mask`` (M), ``uav_state``, ``task`` | ``odometry``, ``obstacle``, ``detections``, ``mask``, ``uav_state``, ``task`` |
+    | ``image`` | ``Dict(image=Box(0, 255, (H, W, 1), uint8), state=uav_state)`` | ``odometry``, ``obstacle``, ``uav_state`` |
+
+    Features are image-normalized: ((u − cu)/(W/2), (v − cv)/(H/2)), in [-1, 1] inside
+    the image. M = ``max_detections`` (default N + 4); in anonymous mode the slot order
+    is random each frame and relabelling the UGVs at reset leaves the UAV's observation
+    unchanged. In ``known_ids`` mode the robots are tagged: clutter is discarded and a
+    missed robot's slot is zero with ``visible`` 0.
+
+    ## Rewards
+
+    One team reward, the same for every agent, computed once per step from ground truth:
+
+        r = − w_c · min(|σ − σ_d|_px / D, 1) − w_v · min(|γ − γ_d|_px² / γ_d, 1)
+            − w_f · min(e_φ / (R²/2), 1) − w_i · (1 − n_in_view / N)
+            − w_col · n_contacts − w_e · mean(a²)
+
+    with D the image half-diagonal (200 px), e_φ the RMS formation error
+    sqrt(mean_k (R²/2 − |p_k − p̄|²/2)²) (m²), n_contacts the contacts (UGV–UGV,
+    UGV–obstacle, UGV–wall) that began during the step and mean(a²) the mean squared
+    action over all agents. Default weights (``RewardWeights``): w_c = 1, w_v = 0.5,
+    w_f = 0.25, w_i = 1, w_col = 0.5, w_e = 0.01. ``info[agent]["reward_terms"]`` holds
+    the six terms (they sum to the reward).
+
+    ## Starting State
+
+    UAV at (0, 0) at a height uniform in ``init_height_m`` (3.5–5 m), level, yaw uniform
+    in [-π, π) (0 if ``random_yaw=False``). UGVs at uniform, non-overlapping positions
+    inside the camera footprint shrunk by ``init_spread`` (0.6) about its centre, clear of
+    obstacles, with uniform headings. ``num_random_obstacles`` circles are drawn outside
+    the footprint. ``reset(options=...)`` may fix ``uav_position``, ``uav_yaw``,
+    ``ugv_poses`` (N, 3) and ``obstacles``.
+
+    ## Episode End
+
+    Terminated (every agent) when the UAV reaches its altitude floor or ceiling
+    (``UAVConfig.min_height_m``/``max_height_m``) or a UGV has been out of the image for
+    more than ``lost_timeout_s`` (2 s). Truncated at ``max_cycles`` steps (900 = 30 s).
+    Agents are removed from ``agents`` when the episode ends.
+
+    ## Info
+
+    ``info[agent]`` = ``{"reward_terms": {...}, "metrics": {...}}`` with the metrics
+    ``centroid_error_px``, ``variance_error_px2``, ``formation_error_m2``, ``ugvs_in_fov``,
+    ``num_ugvs``, ``collisions`` (contacts begun this step) and ``uav_height_m``, all
+    from ground truth. The same dict object is shared by all agents: treat it as
+    read-only.
+
+    ## Arguments
+
+    ``uavugv_env.parallel_env(**kwargs)``: ``num_ugvs``, ``observation_mode``
+    (``"known_ids"``, ``"anonymous"``, ``"image"``), ``detection_prob``,
+    ``clutter_rate``, ``pixel_noise_var_px2``, ``max_cycles``, ``render_mode``
+    (``"human"``, ``"rgb_array"``), the component configs ``camera``, ``uav``, ``ugv``,
+    ``world``, ``sensors``, a whole ``sim`` (``SimConfig``) or ``config``
+    (``EnvConfig``), and every other ``EnvConfig`` field. A misspelled keyword raises
+    ``TypeError``; a bad value ``ValueError``.
+
+    ## Example
+
+    >>> import uavugv_env
+    >>> env = uavugv_env.parallel_env(num_ugvs=3)
+    >>> obs, infos = env.reset(seed=1)
+    >>> env.agents
+    ['uav', 'ugv_0', 'ugv_1', 'ugv_2']
+    >>> obs["uav"].shape, obs["ugv_0"].shape
+    ((20,), (23,))
+    >>> actions = {a: env.action_space(a).sample() * 0 for a in env.agents}
+    >>> obs, rewards, terms, truncs, infos = env.step(actions)
+    >>> infos["uav"]["metrics"]["ugvs_in_fov"]
+    3
+
+    ## Version History
+
+    - v0: initial release.
+    """
+
+    metadata = {
+        "render_modes": list(RENDER_MODES),
+        "name": "uavugv_v0",
+        "render_fps": 30,
+        "is_parallelizable": True,
+    }
+
+    def __init__(self, render_mode: str | None = None, config: EnvConfig | None = None, **kwargs: Any):
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(f"render_mode={render_mode!r} is not one of {(None, *RENDER_MODES)}")
+        self.config = make_env_config(config, **kwargs)
+        self.render_mode = render_mode
+        self.core = UavUgvCore(self.config)
+        cfg = self.config
+        self.max_cycles = cfg.max_cycles
+        self.num_ugvs = cfg.num_ugvs
+        self.possible_agents = ["uav"] + [f"ugv_{k}" for k in range(self.num_ugvs)]
+        self.agents: list[str] = []
+        self.uav_layout = self.core.uav_layout
+        self.ugv_layout = self.core.ugv_layout
+        uav_vec = self.uav_layout.space()
+        if cfg.observation_mode == "image":
+            h, w = cfg.image_shape
+            uav_obs = spaces.Dict(
+                {"image": spaces.Box(0, 255, (h, w, 1), dtype=np.uint8), "state": uav_vec}
+            )
+        else:
+            uav_obs = uav_vec
+        self._observation_spaces = {"uav": uav_obs}
+        self._action_spaces = {"uav": spaces.Box(-1.0, 1.0, (3,), dtype=np.float32)}
+        for k in range(self.num_ugvs):
+            name = f"ugv_{k}"
+            self._observation_spaces[name] = self.ugv_layout.space()
+            self._action_spaces[name] = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        self.observation_spaces = self._observation_spaces
+        self.action_spaces = self._action_spaces
+        self._np_random: np.random.Generator | None = None
+        self._np_random_seed: int | None = None
+        self._renderer = None
+        self._infos: dict = {}
+
+    # --- spaces -------------------------------------------------------------------
+    def observation_space(self, agent: str) -> spaces.Space:
+        return self._observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Space:
+        return self._action_spaces[agent]
+
+    # --- API ------------------------------------------------------------------------
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None or self._np_random is None:
+            self._np_random, self._np_random_seed = seeding.np_random(seed)
+        self.core.initial(self._np_random, options)
+        self.agents = list(self.possible_agents)
+        obs = self._observations()
+        infos = self._make_infos(*self.core.reward())
+        if self.render_mode == "human":
+            self.render()
+        return obs, infos
+
+    def step(self, actions: dict):
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        uav_cmd, ugv_cmd, action_sq = self._commands(actions)
+        self.core.transition(uav_cmd, ugv_cmd, action_sq)
+        reward, terms = self.core.reward()
+        terminated, truncated = self.core.terminal()
+        truncated = truncated or self.core.steps >= self.max_cycles
+        obs = self._observations()
+        infos = self._make_infos(reward, terms)
+        agents = self.agents
+        rewards = dict.fromkeys(agents, reward)
+        terminations = dict.fromkeys(agents, terminated)
+        truncations = dict.fromkeys(agents, bool(truncated and not terminated))
+        if terminated or truncated:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return obs, rewards, terminations, truncations, infos
+
+    def _commands(self, actions: dict):
+        """Validate every action first (state untouched on error), then scale to SI."""
+        if not isinstance(actions, dict):
+            raise ValueError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
+        for agent in actions:
+            if agent not in self._action_spaces:
+                raise ValueError(f"actions has an unknown agent {agent!r}; agents are {self.possible_agents}")
+        cfg = self.config
+        uav = np.zeros(3)
+        ugv = np.zeros((self.num_ugvs, 2))
+        total_sq = 0.0
+        for agent, act in actions.items():
+            if agent not in self.agents:
+                continue
+            if agent == "uav":
+                uav = validate_action(agent, act, (3,))
+                total_sq += float(uav @ uav)
+            else:
+                k = int(agent[4:])
+                ugv[k] = validate_action(agent, act, (2,))
+                total_sq += float(ugv[k] @ ugv[k])
+        n_entries = 3 + 2 * self.num_ugvs
+        return uav * cfg.uav_speed_mps, ugv * cfg.ugv_speed, total_sq / n_entries
+
+    def _observations(self) -> dict:
+        core = self.core
+        uav_vec = core.uav_observation()
+        if self.config.observation_mode == "image":
+            obs = {"uav": {"image": core.camera_image(), "state": uav_vec}}
+        else:
+            obs = {"uav": uav_vec}
+        ugv = core.ugv_observations()
+        for k in range(self.num_ugvs):
+            obs[f"ugv_{k}"] = ugv[k]
+        return obs
+
+    def _make_infos(self, reward: float, terms: dict) -> dict:
+        info = {"reward_terms": terms, "metrics": dict(self.core.metrics)}
+        self._infos = info
+        return dict.fromkeys(self.possible_agents if not self.agents else self.agents, info)
+
+    def state(self) -> np.ndarray:
+        """Global ground-truth state: UAV position (3), yaw, then each UGV (x, y, θ)."""
+        sim = self.core.sim
+        yaw = float(sim.uav.attitude[2])
+        return np.concatenate(
+            [sim.uav.position, [yaw], sim.ground.poses.ravel()]
+        ).astype(np.float32)
+
+    @property
+    def state_space(self) -> spaces.Box:
+        if not hasattr(self, "_state_space"):
+            n = 4 + 3 * self.num_ugvs
+            self._state_space = spaces.Box(-np.inf, np.inf, (n,), dtype=np.float32)
+        return self._state_space
+
+    # --- rendering ----------------------------------------------------------------
+    def render(self):
+        if self.render_mode is None:
+            import gymnasium
+
+            gymnasium.logger.warn("render() called without a render_mode; pass render_mode=...")
+            return None
+        if self._renderer is None:
+            from .rendering import Renderer
+
+            self._renderer = Renderer(self.config, human=self.render_mode == "human")
+        frame = self._renderer.draw(self.core)
+        if self.render_mode == "rgb_array":
+            return frame
+        return None
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # --- copying --------------------------------------------------------------------
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_renderer"] = None  # a pygame window cannot be pickled
+        return state
+
+    def __deepcopy__(self, memo):
+        cls = self.__class__
+        new = cls.__new__(cls)
+        memo[id(self)] = new
+        for k, v in self.__dict__.items():
+            setattr(new, k, None if k == "_renderer" else copy.deepcopy(v, memo))
+        return new
