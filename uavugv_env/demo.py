@@ -49,7 +49,9 @@ class DemoRecord:
     footprint: np.ndarray | None = None  # (4, 2) at the last frame
 
 
-def run_sensing_demo(duration_s: float = 20.0, num_ugvs: int = 4, seed: int = 0, height_m: float = 4.0):
+def run_sensing_demo(
+    duration_s: float = 20.0, num_ugvs: int = 4, seed: int = 0, height_m: float = 4.0
+):
     """Simulate the demo and return a :class:`DemoRecord`."""
     cfg = demo_config(num_ugvs)
     sim = Simulator(cfg)
@@ -113,8 +115,11 @@ def write_sensing_demo(out_dir, record: DemoRecord | None = None, **kwargs) -> d
     out.mkdir(parents=True, exist_ok=True)
     cfg = rec.config
     n = cfg.num_ugvs
-    paths = {"trajectory": out / "trajectory.png", "camera_view": out / "camera_view.png",
-             "csv": out / "timeseries.csv"}
+    paths = {
+        "trajectory": out / "trajectory.png",
+        "camera_view": out / "camera_view.png",
+        "csv": out / "timeseries.csv",
+    }
 
     fig, ax = plt.subplots(figsize=(6, 6))
     a = cfg.world.arena_half_size_m
@@ -124,8 +129,14 @@ def write_sensing_demo(out_dir, record: DemoRecord | None = None, **kwargs) -> d
     ax.plot(fp[:, 0], fp[:, 1], "b--", lw=1, label="camera footprint")
     ax.plot(*rec.uav_position[-1, :2], "b^", ms=10, label="UAV")
     for k in range(n):
-        line, = ax.plot(rec.ugv_poses[:, k, 0], rec.ugv_poses[:, k, 1], lw=1.2, label=f"ugv_{k}")
-        ax.plot(rec.odometry_poses[:, k, 0], rec.odometry_poses[:, k, 1], ":", color=line.get_color(), lw=1)
+        (line,) = ax.plot(rec.ugv_poses[:, k, 0], rec.ugv_poses[:, k, 1], lw=1.2, label=f"ugv_{k}")
+        ax.plot(
+            rec.odometry_poses[:, k, 0],
+            rec.odometry_poses[:, k, 1],
+            ":",
+            color=line.get_color(),
+            lw=1,
+        )
         ax.plot(*rec.ugv_poses[-1, k, :2], "o", color=line.get_color())
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
@@ -138,7 +149,7 @@ def write_sensing_demo(out_dir, record: DemoRecord | None = None, **kwargs) -> d
 
     fig, ax = plt.subplots(figsize=(6.4, 4.8))
     pts = [d for d in rec.detections if len(d)]
-    times = [np.full(len(d), t) for d, t in zip(rec.detections, rec.t_s) if len(d)]
+    times = [np.full(len(d), t) for d, t in zip(rec.detections, rec.t_s, strict=True) if len(d)]
     if pts:
         allp, allt = np.vstack(pts), np.concatenate(times)
         sc = ax.scatter(allp[:, 0], allp[:, 1], c=allt, s=2, cmap="viridis")
@@ -157,15 +168,35 @@ def write_sensing_demo(out_dir, record: DemoRecord | None = None, **kwargs) -> d
 
     with open(paths["csv"], "w", newline="") as fh:
         wr = csv.writer(fh)
-        head = ["t_s", "uav_x_m", "uav_y_m", "uav_z_m", "sonar_range_m", "ugvs_in_fov",
-                "num_detections", "collisions"]
+        head = [
+            "t_s",
+            "uav_x_m",
+            "uav_y_m",
+            "uav_z_m",
+            "sonar_range_m",
+            "ugvs_in_fov",
+            "num_detections",
+            "collisions",
+        ]
         for k in range(n):
-            head += [f"ugv_{k}_x_m", f"ugv_{k}_y_m", f"ugv_{k}_theta_rad",
-                     f"ugv_{k}_odo_x_m", f"ugv_{k}_odo_y_m", f"ugv_{k}_odo_theta_rad"]
+            head += [
+                f"ugv_{k}_x_m",
+                f"ugv_{k}_y_m",
+                f"ugv_{k}_theta_rad",
+                f"ugv_{k}_odo_x_m",
+                f"ugv_{k}_odo_y_m",
+                f"ugv_{k}_odo_theta_rad",
+            ]
         wr.writerow(head)
         for i, t in enumerate(rec.t_s):
-            row = [f"{t:.4f}", *(f"{v:.5f}" for v in rec.uav_position[i]), f"{rec.sonar_range_m[i]:.4f}",
-                   int(rec.ugvs_in_fov[i]), len(rec.detections[i]), int(rec.collisions[i])]
+            row = [
+                f"{t:.4f}",
+                *(f"{v:.5f}" for v in rec.uav_position[i]),
+                f"{rec.sonar_range_m[i]:.4f}",
+                int(rec.ugvs_in_fov[i]),
+                len(rec.detections[i]),
+                int(rec.collisions[i]),
+            ]
             for k in range(n):
                 row += [f"{v:.5f}" for v in (*rec.ugv_poses[i, k], *rec.odometry_poses[i, k])]
             wr.writerow(row)

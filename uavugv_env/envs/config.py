@@ -158,7 +158,9 @@ class EnvConfig:
 
     @property
     def ugv_speed(self) -> float:
-        return self.sim.ugv.max_point_speed_mps if self.ugv_speed_mps is None else self.ugv_speed_mps
+        return (
+            self.sim.ugv.max_point_speed_mps if self.ugv_speed_mps is None else self.ugv_speed_mps
+        )
 
     @property
     def gamma_d(self) -> float:

@@ -30,23 +30,43 @@ _PI = float(np.pi)
 
 
 def _uav_state_part() -> Part:
-    return Part("uav_state", (8,), -30.0, 30.0,
-                "height_m (sonar + IMU), roll, pitch (rad), cos yaw, sin yaw, gyro x, y, z (rad/s)")
+    return Part(
+        "uav_state",
+        (8,),
+        -30.0,
+        30.0,
+        "height_m (sonar + IMU), roll, pitch (rad), cos yaw, sin yaw, gyro x, y, z (rad/s)",
+    )
 
 
 def _task_part() -> Part:
-    return Part("task", (3,), -10.0, 10.0,
-                "e_σ (2, image-normalized: px / half-size) and e_γ / γ_d, from the detections")
+    return Part(
+        "task",
+        (3,),
+        -10.0,
+        10.0,
+        "e_σ (2, image-normalized: px / half-size) and e_γ / γ_d, from the detections",
+    )
 
 
 def _odometry_part() -> Part:
-    return Part("odometry", (4,), -10.0, 10.0,
-                "own forward speed (m/s), yaw rate (rad/s), cos and sin of the odometry heading")
+    return Part(
+        "odometry",
+        (4,),
+        -10.0,
+        10.0,
+        "own forward speed (m/s), yaw rate (rad/s), cos and sin of the odometry heading",
+    )
 
 
 def _obstacle_part() -> Part:
-    return Part("obstacle", (3,), -10.0, 10.0,
-                "vector to the nearest obstacle point in range (m, world axes), proximity 1 - d/range")
+    return Part(
+        "obstacle",
+        (3,),
+        -10.0,
+        10.0,
+        "vector to the nearest obstacle point in range (m, world axes), proximity 1 - d/range",
+    )
 
 
 def uav_layout(cfg: EnvConfig) -> Layout:
@@ -55,14 +75,24 @@ def uav_layout(cfg: EnvConfig) -> Layout:
     mode = cfg.observation_mode
     if mode == "known_ids":
         parts = [
-            Part("features", (n, 2), -1.5, 1.5,
-                 "each UGV's detection in identity order, image-normalized ((u-cu)/(W/2), (v-cv)/(H/2)); 0 if missed"),
+            Part(
+                "features",
+                (n, 2),
+                -1.5,
+                1.5,
+                "each UGV's detection in identity order, image-normalized ((u-cu)/(W/2), (v-cv)/(H/2)); 0 if missed",
+            ),
             Part("visible", (n,), 0.0, 1.0, "1 where that UGV was detected this frame"),
         ]
     elif mode == "anonymous":
         parts = [
-            Part("detections", (m, 2), -1.5, 1.5,
-                 "detections in random order (clutter included), image-normalized; 0 in empty slots"),
+            Part(
+                "detections",
+                (m, 2),
+                -1.5,
+                1.5,
+                "detections in random order (clutter included), image-normalized; 0 in empty slots",
+            ),
             Part("mask", (m,), 0.0, 1.0, "1 for a filled slot"),
         ]
     else:  # image: the picture is a separate Dict entry
@@ -79,14 +109,21 @@ def ugv_layout(cfg: EnvConfig) -> Layout:
         parts = [
             Part("own_feature", (2,), -1.5, 1.5, "own detection, image-normalized; 0 if missed"),
             Part("own_visible", (1,), 0.0, 1.0, "1 if detected this frame"),
-            Part("rel_position", (2,), -20.0, 20.0,
-                 "own ground position minus the detected team's ground centroid (m, world axes)"),
+            Part(
+                "rel_position",
+                (2,),
+                -20.0,
+                20.0,
+                "own ground position minus the detected team's ground centroid (m, world axes)",
+            ),
             *parts,
         ]
     elif mode == "anonymous":
         parts = [
             *parts,
-            Part("detections", (m, 2), -1.5, 1.5, "the UAV's anonymous detections (as for the UAV)"),
+            Part(
+                "detections", (m, 2), -1.5, 1.5, "the UAV's anonymous detections (as for the UAV)"
+            ),
             Part("mask", (m,), 0.0, 1.0, "1 for a filled slot"),
         ]
     parts += [_uav_state_part()]

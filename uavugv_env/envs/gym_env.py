@@ -59,7 +59,9 @@ class UavUgvEnv(gym.Env):
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 30}
 
-    def __init__(self, render_mode: str | None = None, config: EnvConfig | None = None, **kwargs: Any):
+    def __init__(
+        self, render_mode: str | None = None, config: EnvConfig | None = None, **kwargs: Any
+    ):
         self.par = UavUgvParallelEnv(render_mode=render_mode, config=config, **kwargs)
         self.render_mode = render_mode
         self.config = self.par.config
@@ -76,7 +78,7 @@ class UavUgvEnv(gym.Env):
         vector = spaces.Box(low, high, dtype=np.float32)
         self.obs_slices: dict[str, slice] = {}
         i = 0
-        for a, s in zip(self.agents, vec_spaces):
+        for a, s in zip(self.agents, vec_spaces, strict=True):
             self.obs_slices[a] = slice(i, i + s.shape[0])
             i += s.shape[0]
         if image:

@@ -49,8 +49,16 @@ class Layout:
             self.slices[p.name] = slice(i, i + p.size)
             i += p.size
         self.size = i
-        self.low = np.concatenate([np.full(p.size, p.low, np.float32) for p in self.parts]) if self.parts else np.zeros(0, np.float32)
-        self.high = np.concatenate([np.full(p.size, p.high, np.float32) for p in self.parts]) if self.parts else np.zeros(0, np.float32)
+        self.low = (
+            np.concatenate([np.full(p.size, p.low, np.float32) for p in self.parts])
+            if self.parts
+            else np.zeros(0, np.float32)
+        )
+        self.high = (
+            np.concatenate([np.full(p.size, p.high, np.float32) for p in self.parts])
+            if self.parts
+            else np.zeros(0, np.float32)
+        )
         self._by_name = {p.name: p for p in self.parts}
 
     def __contains__(self, name: str) -> bool:
@@ -81,5 +89,7 @@ class Layout:
         rows = ["| slice | part | shape | range | meaning |", "|---|---|---|---|---|"]
         for p in self.parts:
             s = self.slices[p.name]
-            rows.append(f"| {s.start}:{s.stop} | `{p.name}` | {p.shape} | [{p.low}, {p.high}] | {p.doc} |")
+            rows.append(
+                f"| {s.start}:{s.stop} | `{p.name}` | {p.shape} | [{p.low}, {p.high}] | {p.doc} |"
+            )
         return "\n".join(rows)

@@ -174,7 +174,9 @@ class UavUgvParallelEnv(ParallelEnv):
         "is_parallelizable": True,
     }
 
-    def __init__(self, render_mode: str | None = None, config: EnvConfig | None = None, **kwargs: Any):
+    def __init__(
+        self, render_mode: str | None = None, config: EnvConfig | None = None, **kwargs: Any
+    ):
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode={render_mode!r} is not one of {(None, *RENDER_MODES)}")
         self.config = make_env_config(config, **kwargs)
@@ -250,10 +252,14 @@ class UavUgvParallelEnv(ParallelEnv):
     def _commands(self, actions: dict):
         """Validate every action first (state untouched on error), then scale to SI."""
         if not isinstance(actions, dict):
-            raise ValueError(f"actions must be a dict agent -> action, got {type(actions).__name__}")
+            raise ValueError(
+                f"actions must be a dict agent -> action, got {type(actions).__name__}"
+            )
         for agent in actions:
             if agent not in self._action_spaces:
-                raise ValueError(f"actions has an unknown agent {agent!r}; agents are {self.possible_agents}")
+                raise ValueError(
+                    f"actions has an unknown agent {agent!r}; agents are {self.possible_agents}"
+                )
         cfg = self.config
         uav = np.zeros(3)
         ugv = np.zeros((self.num_ugvs, 2))
@@ -292,9 +298,9 @@ class UavUgvParallelEnv(ParallelEnv):
         """Global ground-truth state: UAV position (3), yaw, then each UGV (x, y, θ)."""
         sim = self.core.sim
         yaw = float(sim.uav.attitude[2])
-        return np.concatenate(
-            [sim.uav.position, [yaw], sim.ground.poses.ravel()]
-        ).astype(np.float32)
+        return np.concatenate([sim.uav.position, [yaw], sim.ground.poses.ravel()]).astype(
+            np.float32
+        )
 
     @property
     def state_space(self) -> spaces.Box:

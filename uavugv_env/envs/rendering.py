@@ -19,15 +19,25 @@ from .._optional import import_optional
 __all__ = ["Renderer"]
 
 _COLORS = [
-    (230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200), (245, 130, 48),
-    (145, 30, 180), (70, 240, 240), (240, 50, 230), (210, 245, 60), (250, 190, 212),
+    (230, 25, 75),
+    (60, 180, 75),
+    (255, 225, 25),
+    (0, 130, 200),
+    (245, 130, 48),
+    (145, 30, 180),
+    (70, 240, 240),
+    (240, 50, 230),
+    (210, 245, 60),
+    (250, 190, 212),
 ]
 
 
 class Renderer:
     """Draws frames of an env core (module docstring)."""
 
-    def __init__(self, config, human: bool = False, size_px: int = 640, view_m: float | None = None):
+    def __init__(
+        self, config, human: bool = False, size_px: int = 640, view_m: float | None = None
+    ):
         self.pygame = import_optional("pygame", "render")
         self.config = config
         self.human = human
@@ -79,7 +89,11 @@ class Renderer:
             c = self._to_px(centre, poses[k, :2])[0]
             pg.draw.circle(surf, col, c.tolist(), r_px)
             tip = self._to_px(
-                centre, poses[k, :2] + 1.2 * self.config.sim.ugv.radius_m * np.array([np.cos(poses[k, 2]), np.sin(poses[k, 2])])
+                centre,
+                poses[k, :2]
+                + 1.2
+                * self.config.sim.ugv.radius_m
+                * np.array([np.cos(poses[k, 2]), np.sin(poses[k, 2])]),
             )[0]
             pg.draw.line(surf, (0, 0, 0), c.tolist(), tip.tolist(), 2)
             b = self._to_px(centre, pts_b[k])[0]

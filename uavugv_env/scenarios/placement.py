@@ -46,7 +46,10 @@ def sample_poses_in_polygon(
         theta = rng.uniform(-np.pi, np.pi)
         if not _inside_convex(p[None], poly, margin_m)[0]:
             continue
-        if placed and np.min(np.linalg.norm(out[:placed, :2] - p, axis=1)) < 2 * radius_m + clearance_m:
+        if (
+            placed
+            and np.min(np.linalg.norm(out[:placed, :2] - p, axis=1)) < 2 * radius_m + clearance_m
+        ):
             continue
         if any(ob.signed_distance(p[None])[0] < radius_m + clearance_m for ob in obstacles):
             continue

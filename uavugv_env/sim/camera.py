@@ -232,4 +232,6 @@ class PinholeCamera:
         source = np.concatenate([keep, np.full(n_clutter, -1, dtype=np.int64)])
         order = rng.permutation(pixels.shape[0])
         pixels = pixels[order]
-        return Detections(pixels=pixels, features=self.pixels_to_features(pixels), source=source[order])
+        return Detections(
+            pixels=pixels, features=self.pixels_to_features(pixels), source=source[order]
+        )

@@ -54,9 +54,8 @@ def _check_range(
     """Raise ``ValueError`` unless ``value`` is a finite number in the given interval."""
     _check_finite(name, value)
     v = float(value)
-    bad = (
-        (low is not None and (v < low or (low_open and v == low)))
-        or (high is not None and (v > high or (high_open and v == high)))
+    bad = (low is not None and (v < low or (low_open and v == low))) or (
+        high is not None and (v > high or (high_open and v == high))
     )
     if bad:
         lo = "-inf" if low is None else repr(low)
@@ -243,7 +242,9 @@ class UGVConfig:
         ``|v| + |ω| L/2 <= |u| (1 + L/(2b))``·(worst heading); keeping ``|u|`` under this
         bound means no command is ever saturated.
         """
-        return self.max_speed_mps / math.sqrt(1.0 + (self.wheel_base_m / (2 * self.offset_b_m)) ** 2)
+        return self.max_speed_mps / math.sqrt(
+            1.0 + (self.wheel_base_m / (2 * self.offset_b_m)) ** 2
+        )
 
 
 @dataclass(frozen=True)
@@ -301,7 +302,9 @@ class PolygonObstacle:
         verts = tuple((float(x), float(y)) for x, y in raw)
         pts = np.asarray(verts)
         d = np.roll(pts, -1, axis=0) - pts
-        area2 = float(np.sum(pts[:, 0] * np.roll(pts[:, 1], -1) - np.roll(pts[:, 0], -1) * pts[:, 1]))
+        area2 = float(
+            np.sum(pts[:, 0] * np.roll(pts[:, 1], -1) - np.roll(pts[:, 0], -1) * pts[:, 1])
+        )
         if abs(area2) < 1e-12:
             raise ValueError(f"vertices={self.vertices!r} enclose no area")
         cross = d[:, 0] * np.roll(d[:, 1], -1) - d[:, 1] * np.roll(d[:, 0], -1)
@@ -441,7 +444,10 @@ class SimConfig:
             if not isinstance(getattr(self, name), cls):
                 raise ValueError(f"{name}={getattr(self, name)!r} must be a {cls.__name__}")
         _check_divides(
-            "world.physics_rate_hz", self.world.physics_rate_hz, "camera.rate_hz", self.camera.rate_hz
+            "world.physics_rate_hz",
+            self.world.physics_rate_hz,
+            "camera.rate_hz",
+            self.camera.rate_hz,
         )
 
     @property

@@ -141,7 +141,11 @@ class GroundWorld:
             self.bodies.append(body)
             self.controls.append(control)
         self._collision_counts = {"ugv_ugv": 0, "ugv_obstacle": 0, "ugv_wall": 0}
-        for other, key in ((UGV_TYPE, "ugv_ugv"), (OBSTACLE_TYPE, "ugv_obstacle"), (WALL_TYPE, "ugv_wall")):
+        for other, key in (
+            (UGV_TYPE, "ugv_ugv"),
+            (OBSTACLE_TYPE, "ugv_obstacle"),
+            (WALL_TYPE, "ugv_wall"),
+        ):
             space.on_collision(UGV_TYPE, other, begin=self._on_begin, data=key)
         self.space = space
         self.wheel_angles = np.zeros((self.n, 2))  # (right, left), rad
@@ -169,7 +173,9 @@ class GroundWorld:
         obstacles = tuple(obstacles)
         for i, ob in enumerate(obstacles):
             if not isinstance(ob, (CircleObstacle, PolygonObstacle)):
-                raise ValueError(f"obstacles[{i}]={ob!r} must be a CircleObstacle or PolygonObstacle")
+                raise ValueError(
+                    f"obstacles[{i}]={ob!r} must be a CircleObstacle or PolygonObstacle"
+                )
         self.obstacles = obstacles
         self._build(p)
 

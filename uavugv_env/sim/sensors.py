@@ -83,7 +83,10 @@ class IMU:
 
     def read(self, attitude_rpy, omega_c, rng: np.random.Generator) -> IMUReading:
         cfg = self.config
-        att = np.asarray(attitude_rpy, dtype=float) + rng.standard_normal(3) * cfg.imu_attitude_noise_std_rad
+        att = (
+            np.asarray(attitude_rpy, dtype=float)
+            + rng.standard_normal(3) * cfg.imu_attitude_noise_std_rad
+        )
         att[2] = float(wrap_angle(att[2]))
         gyro = np.asarray(omega_c, dtype=float) + rng.standard_normal(3) * cfg.gyro_noise_std_radps
         return IMUReading(attitude_rpy=att, gyro_radps=gyro)

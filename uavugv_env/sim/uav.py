@@ -63,8 +63,9 @@ class UAVModel(Protocol):
 
     def reset(self, position, yaw: float, rng: np.random.Generator) -> None: ...
 
-    def step(self, velocity_cmd, yaw_rate_cmd: float, dt: float, rng: np.random.Generator) -> None:
-        ...
+    def step(
+        self, velocity_cmd, yaw_rate_cmd: float, dt: float, rng: np.random.Generator
+    ) -> None: ...
 
 
 def saturate_uav_velocity(velocity, config: UAVConfig) -> np.ndarray:
@@ -187,7 +188,9 @@ class KinematicUAV:
         att[2] = att[2] + yaw_rate * dt
         if cfg.drift_tilt_std_rad > 0:
             a = np.exp(-dt / cfg.drift_time_constant_s)
-            att[:2] = a * att[:2] + np.sqrt(1.0 - a * a) * cfg.drift_tilt_std_rad * rng.standard_normal(2)
+            att[:2] = a * att[:2] + np.sqrt(
+                1.0 - a * a
+            ) * cfg.drift_tilt_std_rad * rng.standard_normal(2)
         rot_next = camera_rotation(*att)
         # Body rate (camera frame) that carries R_c to its next value in dt: Ṙ = R S(ω).
         self._omega = log_so3(self._rot.T @ rot_next) / dt
