@@ -381,7 +381,7 @@ class TaskPriorityController:
         if task is not None and np.any(delta):
             b = jg2 @ delta.reshape(-1)
             x, _, lam2 = _right_inverse_apply(jc, None, b, eps)
-            comp[: x.shape[0]] = -x
+            comp[: x.shape[0]] = x
             damped = damped or lam2 > 0.0
         v_c = prim_c + comp + nav_c
 

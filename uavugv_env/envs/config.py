@@ -186,13 +186,15 @@ _SIM_SHORTCUTS = {
     "pixel_noise_var_px2": ("camera", "pixel_noise_var_px2"),
 }
 _COMPONENTS = ("camera", "uav", "ugv", "world", "sensors")
+_WORLD_SHORTCUTS = ("obstacles", "arena_half_size_m")
 
 
 def make_env_config(config: EnvConfig | None = None, **kwargs: Any) -> EnvConfig:
     """Build an :class:`EnvConfig` from keywords.
 
     Accepted keywords: every :class:`EnvConfig` field; the shortcuts ``num_ugvs``,
-    ``detection_prob``, ``clutter_rate`` and ``pixel_noise_var_px2``; and the component
+    ``detection_prob``, ``clutter_rate``, ``pixel_noise_var_px2`` (camera),
+    ``obstacles`` and ``arena_half_size_m`` (world); and the component
     configs ``camera``, ``uav``, ``ugv``, ``world``, ``sensors`` (objects that replace
     those of ``sim``). ``render_mode`` is not part of the config (the env takes it).
     Unknown keywords raise ``TypeError``.
@@ -208,7 +210,7 @@ def make_env_config(config: EnvConfig | None = None, **kwargs: Any) -> EnvConfig
     if not isinstance(base, EnvConfig):
         raise ValueError(f"config={config!r} must be an EnvConfig")
     env_fields = {f.name for f in dataclasses.fields(EnvConfig)}
-    allowed = env_fields | set(_SIM_SHORTCUTS) | set(_COMPONENTS)
+    allowed = env_fields | set(_SIM_SHORTCUTS) | set(_COMPONENTS) | set(_WORLD_SHORTCUTS)
     for key in kwargs:
         if key not in allowed:
             import difflib
@@ -225,6 +227,9 @@ def make_env_config(config: EnvConfig | None = None, **kwargs: Any) -> EnvConfig
             cam_changes[path[1]] = kwargs[key]
     if cam_changes:
         comps["camera"] = dataclasses.replace(comps.get("camera", sim.camera), **cam_changes)
+    world_changes = {k: kwargs[k] for k in _WORLD_SHORTCUTS if k in kwargs}
+    if world_changes:
+        comps["world"] = dataclasses.replace(comps.get("world", sim.world), **world_changes)
     if "num_ugvs" in kwargs:
         comps["num_ugvs"] = kwargs["num_ugvs"]
     if comps:

@@ -71,7 +71,7 @@ class UavUgvEnv(gym.Env):
         self.action_space = spaces.Box(-1.0, 1.0, (3 + 2 * n,), dtype=np.float32)
         image = self.config.observation_mode == "image"
         vec_spaces = [self.par.uav_layout.space()] + [
-            self.par.observation_space(a) for a in self.agents[1:]
+            self.par.ugv_layout.space() for _ in self.agents[1:]
         ]
         low = np.concatenate([s.low for s in vec_spaces])
         high = np.concatenate([s.high for s in vec_spaces])
@@ -99,7 +99,7 @@ class UavUgvEnv(gym.Env):
         image = isinstance(uav, dict)
         vec[self.obs_slices["uav"]] = uav["state"] if image else uav
         for a in self.agents[1:]:
-            vec[self.obs_slices[a]] = obs[a]
+            vec[self.obs_slices[a]] = obs[a]["state"] if image else obs[a]
         if image:
             return {"image": uav["image"], "vector": vec}
         return vec

@@ -91,13 +91,15 @@ class UavUgvParallelEnv(ParallelEnv):
     |---|---|---|
     | ``known_ids`` | ``features`` (N, 2) in identity order, ``visible`` (N), ``uav_state``, ``task`` | ``own_feature`` (2), ``own_visible`` (1), ``rel_position`` (2, m, to the detected team's ground centroid), ``odometry``, ``obstacle``, ``uav_state``, ``task`` |
     | ``anonymous`` | ``detections`` (M, 2) in random order with clutter, ``mask`` (M), ``uav_state``, ``task`` | ``odometry``, ``obstacle``, ``detections``, ``mask``, ``uav_state``, ``task`` |
-    | ``image`` | ``Dict(image=Box(0, 255, (H, W, 1), uint8), state=uav_state)`` | ``odometry``, ``obstacle``, ``uav_state`` |
+    | ``image`` | ``Dict(image=Box(0, 255, (H, W, 1), uint8), state=uav_state)`` | ``Dict(state=[odometry, obstacle, uav_state])`` |
 
     Features are image-normalized: ((u − cu)/(W/2), (v − cv)/(H/2)), in [-1, 1] inside
     the image. M = ``max_detections`` (default N + 4); in anonymous mode the slot order
     is random each frame and relabelling the UGVs at reset leaves the UAV's observation
     unchanged. In ``known_ids`` mode the robots are tagged: clutter is discarded and a
-    missed robot's slot is zero with ``visible`` 0.
+    missed robot's slot is zero with ``visible`` 0. In ``image`` mode every agent's
+    observation is a ``Dict`` (the UGVs' has the single key ``"state"``), so all agents
+    share one observation class.
 
     ## Rewards
 
@@ -199,9 +201,11 @@ class UavUgvParallelEnv(ParallelEnv):
             uav_obs = uav_vec
         self._observation_spaces = {"uav": uav_obs}
         self._action_spaces = {"uav": spaces.Box(-1.0, 1.0, (3,), dtype=np.float32)}
+        image = cfg.observation_mode == "image"
         for k in range(self.num_ugvs):
             name = f"ugv_{k}"
-            self._observation_spaces[name] = self.ugv_layout.space()
+            vec = self.ugv_layout.space()
+            self._observation_spaces[name] = spaces.Dict({"state": vec}) if image else vec
             self._action_spaces[name] = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         self.observation_spaces = self._observation_spaces
         self.action_spaces = self._action_spaces
@@ -285,8 +289,9 @@ class UavUgvParallelEnv(ParallelEnv):
         else:
             obs = {"uav": uav_vec}
         ugv = core.ugv_observations()
+        image = self.config.observation_mode == "image"
         for k in range(self.num_ugvs):
-            obs[f"ugv_{k}"] = ugv[k]
+            obs[f"ugv_{k}"] = {"state": ugv[k]} if image else ugv[k]
         return obs
 
     def _make_infos(self, reward: float, terms: dict) -> dict:

@@ -224,7 +224,7 @@ class PinholeCamera:
         hit[canonical] = rng.random(n) < cfg.detection_prob
         noise = np.empty((n, 2))
         noise[canonical] = rng.standard_normal((n, 2)) * cfg.pixel_noise_std_px
-        keep = np.flatnonzero(visible & hit)
+        keep = canonical[(visible & hit)[canonical]]  # detected points, identity-free order
         det = pix[keep] + noise[keep]
         n_clutter = int(rng.poisson(cfg.clutter_rate)) if cfg.clutter_rate > 0 else 0
         clutter = rng.random((n_clutter, 2)) * np.array([self.width, self.height], dtype=float)
