@@ -60,6 +60,8 @@ class SmoothRandomVelocities:
 
     def __call__(self, positions, dt: float, rng: np.random.Generator) -> np.ndarray:
         """Next velocities (N, 2) in m/s given the current point positions (N, 2)."""
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt={dt!r} must be finite and > 0 (s)")
         a = np.exp(-dt / self.tau)
         self.state = a * self.state + np.sqrt(1.0 - a * a) * self.speed_std * rng.standard_normal(
             (self.n, 2)

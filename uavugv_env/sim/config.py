@@ -161,7 +161,7 @@ class UAVConfig:
             at them (vertical velocity zeroed there).
         drift_tilt_std_rad: stationary standard deviation of the roll/pitch random
             drift (an Ornstein–Uhlenbeck process); 0 disables rotational drift, so
-            ω_c = (0, 0, yaw rate).
+            ω_c = (0, 0, -yaw rate) in the camera frame (its z axis points down).
         drift_time_constant_s: correlation time of that drift.
         model: ``"kinematic"``; the quadrotor model slots in beside it.
     """

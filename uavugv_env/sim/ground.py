@@ -8,9 +8,10 @@ its wheel axle. Its wheels are modelled the way pymunk's top-down examples model
 kinematic *control body* carries the wheel-driven velocity (forward speed ``v`` along the
 heading, yaw rate ``ω``) and a pivot joint and a gear joint, both without position bias,
 transmit it to the robot with at most ``max_traction_n`` of force and
-``max_traction_torque_nm`` of torque. Unobstructed, the robot moves exactly as the
-unicycle ``ẋ = v cos θ, ẏ = v sin θ, θ̇ = ω``; in contact, pymunk's solver resolves the
-collision and the robot is stopped or slides. Nothing is ever teleported after reset.
+``max_traction_torque_nm`` of torque. Unobstructed, the robot moves as the unicycle
+``ẋ = v cos θ, ẏ = v sin θ, θ̇ = ω`` (to second order in the physics step); in contact,
+pymunk's solver resolves the collision and the robot is stopped or slides. Nothing is
+ever teleported after reset.
 
 The representative point B sits ``b = offset_b_m`` ahead of the axle,
 ``p_B = p + b (cos θ, sin θ)``. A commanded point velocity ``u ∈ R²`` is realised by static
@@ -21,7 +22,8 @@ heading:
 
 and the wheel speeds ``ω_R,L = (v ± ω L/2) / r`` are limited to ``max_wheel_speed_radps``
 by scaling both by one factor (the curvature of the path is kept). Wheel angles are
-integrated from the robot's actual motion, so encoders see a blocked robot stand still.
+integrated from the robot's actual motion, clipped to the wheel-speed limit, so encoders
+see a blocked robot stand still and never report an impossible wheel speed.
 
 The physics runs at ``physics_rate_hz``, a whole multiple of the camera rate; one call to
 :meth:`GroundWorld.step` advances one control period. Contacts that begin during a step are
@@ -225,8 +227,11 @@ class GroundWorld:
         bodies, controls = self.bodies, self.controls
         headings = np.empty(self.n)
         for _ in range(self.substeps):
+            # pymunk moves a body with the velocity solved in the previous step, so the
+            # velocity set now acts over the next substep: linearize at the heading
+            # predicted for the middle of it (θ + 1.5 ω dt), not at the current one.
             for k, body in enumerate(bodies):
-                headings[k] = body.angle
+                headings[k] = body.angle + 1.5 * dt * body.angular_velocity
             v, w = feedback_linearization(u, headings, cfg_u.offset_b_m)
             v, w, _ = limit_wheel_speeds(
                 v, w, cfg_u.wheel_base_m, cfg_u.wheel_radius_m, cfg_u.max_wheel_speed_radps
@@ -244,6 +249,9 @@ class GroundWorld:
             v_act = vel[:, 0] * np.cos(th) + vel[:, 1] * np.sin(th)
             half = 0.5 * cfg_u.wheel_base_m * vel[:, 2]
             speeds = np.stack([v_act + half, v_act - half], axis=1) / cfg_u.wheel_radius_m
+            # A wheel cannot turn faster than its motor allows: motion beyond that (the
+            # robot pushed, or coasting after an abrupt command) is slip.
+            np.clip(speeds, -cfg_u.max_wheel_speed_radps, cfg_u.max_wheel_speed_radps, out=speeds)
             self.wheel_angles += speeds * dt
             self.last_wheel_speeds = speeds
         self.step_collisions = dict(self._collision_counts)

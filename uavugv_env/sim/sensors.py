@@ -6,9 +6,9 @@ keeps a generator of its own. Units: metres, radians, seconds.
 - :class:`Sonar`: slant range along the camera's optical axis to the flat ground,
   ``r = h / cos(tilt)`` with ``cos(tilt) = -e3^T R_c e3``; Gaussian noise of standard
   deviation ``sonar_noise_std_m`` is added and the result is rounded to the nearest
-  multiple of ``sonar_quantum_m`` (2.56 cm in the paper). Outside
-  ``[sonar_min_range_m, sonar_max_range_m]`` the reading is clipped to the limit and
-  flagged invalid. :meth:`Sonar.height` turns a range into a height with the IMU attitude.
+  multiple of ``sonar_quantum_m`` (2.56 cm in the paper), then kept between the grid
+  points nearest inside ``[sonar_min_range_m, sonar_max_range_m]``; a true range outside
+  that interval is flagged invalid. :meth:`Sonar.height` turns a range into a height with the IMU attitude.
 - :class:`IMU`: attitude (roll, pitch, yaw) with zero-mean Gaussian noise of variance
   ``imu_attitude_noise_var_deg2`` (deg²) on each angle, and gyro rates (the body rate
   ω_c in the camera frame) with noise ``gyro_noise_std_radps``.
@@ -22,6 +22,7 @@ keeps a generator of its own. Units: metres, radians, seconds.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,9 +59,13 @@ class Sonar:
         if not np.isfinite(r):
             r = cfg.sonar_max_range_m
         r = r + noise
-        if cfg.sonar_quantum_m > 0:
-            r = round(r / cfg.sonar_quantum_m) * cfg.sonar_quantum_m
-        r = min(max(r, cfg.sonar_min_range_m), cfg.sonar_max_range_m)
+        lo, hi = cfg.sonar_min_range_m, cfg.sonar_max_range_m
+        q = cfg.sonar_quantum_m
+        if q > 0:
+            # Round to the grid, then clip to the grid points inside [min, max].
+            r = round(r / q) * q
+            lo, hi = math.ceil(lo / q - 1e-9) * q, math.floor(hi / q + 1e-9) * q
+        r = min(max(r, lo), hi)
         return SonarReading(range_m=float(r), valid=valid)
 
     @staticmethod

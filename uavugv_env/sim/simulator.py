@@ -84,6 +84,7 @@ class Simulator:
         """
         if not isinstance(rng, np.random.Generator):
             raise ValueError(f"rng={rng!r} must be a numpy.random.Generator")
+        self.uav.check_reset(uav_position, uav_yaw)  # validate before changing anything
         self.ground.reset(ugv_poses, obstacles)
         self.rng = rng
         self.uav.reset(uav_position, uav_yaw, rng)

@@ -61,6 +61,8 @@ class UAVModel(Protocol):
     def attitude(self) -> np.ndarray:
         """(roll, pitch, yaw) in rad."""
 
+    def check_reset(self, position, yaw: float) -> np.ndarray: ...
+
     def reset(self, position, yaw: float, rng: np.random.Generator) -> None: ...
 
     def step(
@@ -130,12 +132,8 @@ class KinematicUAV:
         }
 
     # --- dynamics -----------------------------------------------------------------
-    def reset(self, position, yaw: float, rng: np.random.Generator) -> None:
-        """Place the UAV at ``position`` (m, W) with ``yaw`` (rad), at rest.
-
-        With drift enabled the initial roll and pitch are drawn from the drift's
-        stationary distribution.
-        """
+    def check_reset(self, position, yaw: float) -> np.ndarray:
+        """Validate :meth:`reset`'s arguments without changing anything; returns the position."""
         pos = np.asarray(position, dtype=float)
         if pos.shape != (3,) or not np.all(np.isfinite(pos)):
             raise ValueError(f"position={position!r} must be 3 finite numbers (m)")
@@ -147,6 +145,16 @@ class KinematicUAV:
                 f"position[2]={pos[2]!r} is outside the altitude envelope "
                 f"[{cfg.min_height_m}, {cfg.max_height_m}] m"
             )
+        return pos
+
+    def reset(self, position, yaw: float, rng: np.random.Generator) -> None:
+        """Place the UAV at ``position`` (m, W) with ``yaw`` (rad), at rest.
+
+        With drift enabled the initial roll and pitch are drawn from the drift's
+        stationary distribution.
+        """
+        pos = self.check_reset(position, yaw)
+        cfg = self.config
         self._pos = pos.copy()
         tilt = (
             rng.standard_normal(2) * cfg.drift_tilt_std_rad
