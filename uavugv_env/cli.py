@@ -2,6 +2,7 @@
 
 Subcommands:
     demo     run the sensing demo and write its figures and CSV (``--out DIR``)
+    rollout  run a policy (analytic or random) in the env and print a metrics summary
 """
 
 from __future__ import annotations
@@ -24,6 +25,54 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _progress(total: int, desc: str):
+    """A tqdm bar if tqdm is installed, else a no-op."""
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover - tqdm is in the rl extra
+
+        class _Null:
+            def update(self, n=1):
+                pass
+
+            def close(self):
+                pass
+
+        return _Null()
+    return tqdm(total=total, desc=desc, unit="step", file=sys.stderr)
+
+
+def _cmd_rollout(args: argparse.Namespace) -> int:
+    from .envs import UavUgvParallelEnv
+    from .rollout import make_policy, rollout, summarize, write_video
+
+    render_mode = "rgb_array" if args.video else None
+    env = UavUgvParallelEnv(
+        render_mode=render_mode,
+        num_ugvs=args.num_ugvs,
+        observation_mode=args.mode,
+        max_cycles=args.max_cycles,
+        detection_prob=args.detection_prob,
+        clutter_rate=args.clutter_rate,
+        num_random_obstacles=args.obstacles,
+    )
+    policy = make_policy(args.policy, env, seed=args.seed)
+    bar = _progress(args.episodes * args.max_cycles, f"{args.policy}/{args.mode}")
+    frames = [] if args.video else None
+    seeds = range(args.seed, args.seed + args.episodes)
+    results = rollout(env, policy, seeds, frames=frames, on_step=bar.update)
+    bar.close()
+    summary = summarize(results)
+    print(f"policy={args.policy} mode={args.mode} num_ugvs={args.num_ugvs}")
+    width = max(len(k) for k in summary)
+    for key, value in summary.items():
+        print(f"  {key:<{width}}  {value:.4g}")
+    if args.video:
+        path = write_video(args.video, frames, fps=env.metadata["render_fps"])
+        print(f"video: {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="uavugv", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -33,6 +82,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--num-ugvs", type=int, default=4, help="number of UGVs")
     p.add_argument("--seed", type=int, default=0, help="random seed")
     p.set_defaults(func=_cmd_demo)
+
+    p = sub.add_parser("rollout", help="run a policy and print a metrics summary")
+    p.add_argument(
+        "--policy",
+        default="analytic",
+        choices=["analytic", "analytic1", "analytic2", "random"],
+        help="analytic = Scheme 2 with known ids, Scheme 1 otherwise",
+    )
+    p.add_argument(
+        "--mode",
+        default="known_ids",
+        choices=["known_ids", "anonymous", "image"],
+        help="observation mode",
+    )
+    p.add_argument("--episodes", type=int, default=3, help="number of episodes")
+    p.add_argument("--num-ugvs", type=int, default=4, help="number of UGVs")
+    p.add_argument("--max-cycles", type=int, default=900, help="steps per episode")
+    p.add_argument("--detection-prob", type=float, default=1.0, help="detection probability")
+    p.add_argument("--clutter-rate", type=float, default=0.0, help="false positives per frame")
+    p.add_argument("--obstacles", type=int, default=0, help="random obstacles per episode")
+    p.add_argument("--seed", type=int, default=0, help="first episode's seed")
+    p.add_argument("--video", default=None, help="write a video (.mp4 or .gif) of the episodes")
+    p.set_defaults(func=_cmd_rollout)
     return parser
 
 

@@ -1,0 +1,245 @@
+"""Reference policies over the environments' observations.
+
+:class:`AnalyticPolicy` is the paper's task-priority controller
+(:class:`uavugv_env.control.TaskPriorityController`) driven only by what the
+observations contain: the detections, the sonar height, the IMU attitude and gyro, the
+UGVs' odometry and local obstacle sensors, and the camera's calibration (a constant of
+the robot, read from the env's config). It never reads the simulator's state.
+
+Per observation mode:
+
+- ``"known_ids"``: features in identity order. Scheme 1 or 2 on the detected robots,
+  plus the formation term on the relative ground positions back-projected from the
+  detections (a missed robot keeps the position its own observation reported last),
+  plus obstacle avoidance from the UGVs' sensors, compensated on the UAV (eq. 18).
+- ``"anonymous"``: no identities, so the UGVs cannot take part in the primary task and
+  no UGV motion can be compensated (its feature is unknown). The UAV runs Scheme 1 on
+  the detection set (clutter included); each UGV gets only the terms that need no
+  identity: its own obstacle avoidance and the navigation velocity.
+- ``"image"``: raises ``ValueError`` (there are no features to servo on; learn a policy).
+
+Actions are the controller's velocities divided by the env's action scales and clipped
+to [-1, 1].
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .control import TaskPriorityController, repulsive_velocity
+from .sim import CircleObstacle, PinholeCamera
+from .sim.geometry import camera_rotation
+
+__all__ = ["AnalyticPolicy", "RandomPolicy"]
+
+
+def _unwrap(env):
+    """The parallel env under a gym env / wrappers, and whether it was a gym env."""
+    base = getattr(env, "unwrapped", env)
+    par = getattr(base, "par", None)
+    if par is not None:
+        return par, base
+    return base, None
+
+
+class AnalyticPolicy:
+    """The paper's controller as a policy (module docstring).
+
+    Args:
+        env: a :class:`~uavugv_env.envs.UavUgvParallelEnv` or ``UavUgv-v0`` (wrapped or
+            not); only its config and layouts are read.
+        scheme: 1 (the UAV alone holds the primary task) or 2 (cooperative, J†).
+            Anonymous observations always use Scheme 1.
+        k_sigma, k_gamma: primary-task gains K_σ, K_γ (1/s).
+        k_formation: formation gain K_φ (1/s).
+        formation: add the formation term (default: whenever identities are known).
+        obstacle_strategy: ``"add"``, ``"override"`` or ``"priority"``.
+        obstacle_gain: η (m³/s) of the repulsive field; obstacle_influence_m: ρ₀ (m).
+        nav_velocity: common planar velocity v_I (m/s) for the whole team.
+    """
+
+    def __init__(
+        self,
+        env,
+        scheme: int = 1,
+        k_sigma: float = 1.0,
+        k_gamma: float = 1.0,
+        k_formation: float = 0.5,
+        formation: bool | None = None,
+        obstacle_strategy: str = "add",
+        obstacle_gain: float = 0.05,
+        obstacle_influence_m: float = 0.6,
+        nav_velocity=(0.0, 0.0),
+    ) -> None:
+        self.par, self.gym_env = _unwrap(env)
+        cfg = self.par.config
+        self.config = cfg
+        self.mode = cfg.observation_mode
+        if self.mode == "image":
+            raise ValueError(
+                "AnalyticPolicy needs detections; observation_mode='image' has none. "
+                "Use 'known_ids' or 'anonymous', or train a policy on images."
+            )
+        if scheme not in (1, 2):
+            raise ValueError(f"scheme={scheme!r} is not one of (1, 2)")
+        self.scheme = scheme if self.mode == "known_ids" else 1
+        if formation is None:
+            formation = self.mode == "known_ids"
+        if formation and self.mode != "known_ids":
+            raise ValueError("formation=True needs identities (observation_mode='known_ids')")
+        self.camera = PinholeCamera(cfg.sim.camera)
+        cam = cfg.sim.camera
+        self.half_size = np.array([cam.width_px / 2.0, cam.height_px / 2.0])
+        self.f = cam.focal_px
+        self.ugv_radius = cfg.sim.ugv.radius_m
+        self.nav = np.asarray(nav_velocity, dtype=float).reshape(2)
+        self.controller = TaskPriorityController(
+            scheme=self.scheme,
+            k_sigma=k_sigma,
+            k_gamma=k_gamma,
+            sigma_d=cfg.sigma_d,
+            gamma_d=cfg.gamma_d,
+            formation_radius_m=cfg.formation_radius_m if formation else None,
+            k_formation=k_formation,
+            obstacle_strategy=obstacle_strategy,
+            obstacle_gain=obstacle_gain,
+            obstacle_influence_m=obstacle_influence_m,
+            obstacle_max_speed_mps=cfg.ugv_speed,
+            max_uav_speed_mps=cfg.uav_speed_mps,
+            max_ugv_speed_mps=cfg.ugv_speed,
+        )
+        self.n = cfg.num_ugvs
+        self.agents = list(self.par.possible_agents)
+        self.uav_layout = self.par.uav_layout
+        self.ugv_layout = self.par.ugv_layout
+        self._last_rel = np.zeros((self.n, 2))
+
+    def reset(self) -> None:
+        """Forget the remembered positions (call at episode start)."""
+        self._last_rel = np.zeros((self.n, 2))
+
+    # --- decoding -------------------------------------------------------------------
+    def _uav_geometry(self, uav_state: np.ndarray):
+        height = max(float(uav_state[0]), 1e-2)
+        roll, pitch = float(uav_state[1]), float(uav_state[2])
+        yaw = float(np.arctan2(uav_state[4], uav_state[3]))
+        return height, camera_rotation(roll, pitch, yaw), np.asarray(uav_state[5:8], dtype=float)
+
+    def _features(self, image_normalized: np.ndarray) -> np.ndarray:
+        return np.asarray(image_normalized, dtype=float) * self.half_size / self.f
+
+    # --- acting ---------------------------------------------------------------------
+    def act(self, observations: dict) -> dict:
+        """Actions (agent → array) for the parallel env's observations."""
+        uav = self.uav_layout.unpack(observations["uav"])
+        ugv = [self.ugv_layout.unpack(observations[f"ugv_{k}"]) for k in range(self.n)]
+        height, rot, gyro = self._uav_geometry(uav["uav_state"])
+        cfg = self.config
+        if self.mode == "known_ids":
+            vis = uav["visible"] > 0.5
+            s = self._features(uav["features"])
+            rel = np.array([u["rel_position"] for u in ugv], dtype=float)
+            own_vis = np.array([u["own_visible"][0] > 0.5 for u in ugv])
+            self._last_rel = np.where(own_vis[:, None], rel, self._last_rel)
+            positions = self._last_rel
+        else:
+            mask = uav["mask"] > 0.5
+            s = self._features(uav["detections"][mask])
+            vis = np.ones(s.shape[0], dtype=bool)
+            positions = None
+        v_c = np.zeros(3)
+        v_g = np.zeros((self.n, 2))
+        if vis.any():
+            depths = self.camera.ground_depths(np.where(vis[:, None], s, 0.0), height, rot)
+            depths = np.where(vis & np.isfinite(depths), depths, height)
+            if self.mode == "known_ids":
+                obstacles = self._sensed_obstacles(positions, ugv)
+                out = self.controller.command(
+                    s,
+                    depths,
+                    rot,
+                    gyro,
+                    positions=positions,
+                    obstacles=obstacles,
+                    nav_velocity=self.nav,
+                    visible=vis,
+                )
+                v_c, v_g = out.v_c, out.v_g
+            else:
+                out = self.controller.command(s, depths, rot, gyro, nav_velocity=self.nav)
+                v_c = out.v_c
+        if self.mode != "known_ids":
+            v_g = self._identity_free_ugv_terms(ugv)
+        actions = {"uav": np.clip(v_c / cfg.uav_speed_mps, -1, 1).astype(np.float32)}
+        for k in range(self.n):
+            actions[f"ugv_{k}"] = np.clip(v_g[k] / cfg.ugv_speed, -1, 1).astype(np.float32)
+        return actions
+
+    def _sensed_obstacles(self, positions: np.ndarray, ugv: list) -> tuple:
+        """Obstacle points sensed by the UGVs, as small discs in the positions' frame.
+
+        Distances in the repulsive field are those of the point B; each sensed point is
+        inflated by the UGV radius so the body keeps clear.
+        """
+        obs = []
+        for k, u in enumerate(ugv):
+            vec, prox = u["obstacle"][:2], u["obstacle"][2]
+            if prox > 0:
+                c = positions[k] + vec
+                obs.append(
+                    CircleObstacle(center=(float(c[0]), float(c[1])), radius=self.ugv_radius)
+                )
+        return tuple(obs)
+
+    def _identity_free_ugv_terms(self, ugv: list) -> np.ndarray:
+        """Each UGV's own avoidance (from its sensor) plus the navigation velocity."""
+        ctrl = self.controller
+        v = np.tile(self.nav, (self.n, 1))
+        for k, u in enumerate(ugv):
+            vec, prox = u["obstacle"][:2], u["obstacle"][2]
+            if prox > 0:
+                ob = CircleObstacle(center=(float(vec[0]), float(vec[1])), radius=self.ugv_radius)
+                rep, _ = repulsive_velocity(
+                    np.zeros((1, 2)),
+                    (ob,),
+                    ctrl.obstacle_gain,
+                    ctrl.obstacle_influence_m,
+                    ctrl.obstacle_max_speed_mps,
+                )
+                v[k] += rep[0]
+        return v
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        """SB3-style ``(action, state)`` for ``UavUgv-v0`` observations (single or batched)."""
+        if self.gym_env is None:
+            raise ValueError("predict() is for UavUgv-v0; use act() with the parallel env")
+        obs = np.asarray(observation, dtype=np.float32)
+        if obs.ndim == 2:
+            acts = [self.predict(o, deterministic=deterministic)[0] for o in obs]
+            return np.stack(acts), None
+        slices = self.gym_env.obs_slices
+        par_obs = {a: obs[slices[a]] for a in self.agents}
+        acts = self.act(par_obs)
+        return np.concatenate([acts[a] for a in self.agents]).astype(np.float32), None
+
+
+class RandomPolicy:
+    """Uniform random actions from the env's spaces, seeded (a baseline)."""
+
+    def __init__(self, env, seed: int | None = None) -> None:
+        self.par, self.gym_env = _unwrap(env)
+        self.rng = np.random.default_rng(seed)
+
+    def act(self, observations: dict) -> dict:
+        return {
+            a: self.rng.uniform(-1, 1, self.par.action_space(a).shape).astype(np.float32)
+            for a in observations
+        }
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        n = 3 + 2 * self.par.num_ugvs
+        obs = np.asarray(
+            observation if not isinstance(observation, dict) else observation["vector"]
+        )
+        shape = (obs.shape[0], n) if obs.ndim == 2 else (n,)
+        return self.rng.uniform(-1, 1, shape).astype(np.float32), None
