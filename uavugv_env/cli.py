@@ -19,10 +19,28 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     paths = write_sensing_demo(
         args.out, duration_s=args.duration, num_ugvs=args.num_ugvs, seed=args.seed
     )
+    paths["policy_gif"] = _analytic_gif(args)
     print("uavugv demo wrote:")
     for name, p in paths.items():
         print(f"  {name:12s} {p}")
     return 0
+
+
+def _analytic_gif(args: argparse.Namespace):
+    """A GIF of the analytic policy (Scheme 2, known identities) on one episode."""
+    from pathlib import Path
+
+    from .envs import UavUgvParallelEnv
+    from .rollout import make_policy, rollout, write_video
+
+    steps = int(round(args.duration * 30))
+    env = UavUgvParallelEnv(
+        render_mode="rgb_array", num_ugvs=args.num_ugvs, max_cycles=steps, num_random_obstacles=2
+    )
+    frames: list = []
+    rollout(env, make_policy("analytic", env), [args.seed], frames=frames)
+    env.close()
+    return write_video(Path(args.out) / "analytic_policy.gif", frames[::2], fps=15)
 
 
 def _progress(total: int, desc: str):

@@ -48,7 +48,7 @@ class UavUgvEnv(gym.Env):
     >>> env = gym.make("UavUgv-v0", num_ugvs=2)
     >>> obs, info = env.reset(seed=0)
     >>> env.action_space.shape, obs.shape
-    ((7,), (50,))
+    ((7,), (63,))
     >>> sorted(info["metrics"])[:3]
     ['centroid_error_px', 'collisions', 'formation_error_m2']
 
