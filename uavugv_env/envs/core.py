@@ -310,31 +310,25 @@ class UavUgvCore:
 
     def ugv_observations(self) -> np.ndarray:
         """(N, size) UGV observations."""
-        cfg = self.config
-        lay = self.ugv_layout
-        out = np.empty((self.n, lay.size), np.float32)
-        odo = self._odometry()
-        obst = self._obstacle_sensing()
-        mode = cfg.observation_mode
-        shared = {"uav_state": self.uav_state, "task": self.task}
+        mode = self.config.observation_mode
+        vals = {
+            "uav_state": self.uav_state,
+            "task": self.task,
+            "odometry": self._odometry(),
+            "obstacle": self._obstacle_sensing(),
+        }
         if mode == "known_ids":
+            vis = self.id_visible
             ground = self.camera.back_project(
                 self.id_features, np.array([0.0, 0.0, self.est_height]), self.est_rot
             )
-            vis = self.id_visible
             centroid = ground[vis].mean(axis=0) if vis.any() else np.zeros(2)
-            rel = np.where(vis[:, None], ground - centroid, 0.0)
-            feats = self._image_normalized(self.id_features) * vis[:, None]
+            vals["rel_position"] = np.where(vis[:, None], ground - centroid, 0.0)
+            vals["own_feature"] = self._image_normalized(self.id_features) * vis[:, None]
+            vals["own_visible"] = vis.astype(np.float64)[:, None]
         elif mode == "anonymous":
-            slots, mask = self._slots()
-        for k in range(self.n):
-            vals = dict(shared, odometry=odo[k], obstacle=obst[k])
-            if mode == "known_ids":
-                vals.update(own_feature=feats[k], own_visible=[float(vis[k])], rel_position=rel[k])
-            elif mode == "anonymous":
-                vals.update(detections=slots, mask=mask)
-            lay.pack(vals, out=out[k])
-        return out
+            vals["detections"], vals["mask"] = self._slots()
+        return self.ugv_layout.pack_rows(vals, self.n)
 
     def camera_image(self) -> np.ndarray:
         """The ``"image"`` observation: (H, W, 1) uint8 rendered from the camera model."""

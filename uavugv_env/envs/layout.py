@@ -78,6 +78,17 @@ class Layout:
         np.clip(vec, self.low, self.high, out=vec)
         return vec
 
+    def pack_rows(self, values: dict, rows: int) -> np.ndarray:
+        """(rows, size) float32 matrix: each value is (rows, *shape) or one row for all."""
+        mat = np.empty((rows, self.size), np.float32)
+        for p in self.parts:
+            v = np.asarray(values[p.name], dtype=np.float64)
+            mat[:, self.slices[p.name]] = (
+                v.reshape(rows, -1) if v.size == rows * p.size else v.reshape(-1)
+            )
+        np.clip(mat, self.low, self.high, out=mat)
+        return mat
+
     def unpack(self, vec) -> dict[str, np.ndarray]:
         """Split a vector (or a batch (..., size)) into its named parts, reshaped."""
         v = np.asarray(vec)

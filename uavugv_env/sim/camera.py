@@ -211,14 +211,18 @@ class PinholeCamera:
         per-point draws are assigned in order of the true pixel coordinates, not of the
         robot index: relabelling the robots gives the same detections.
         """
-        cfg = self.config
         pts = _as_ground_points(points)
-        pix = self.project_pixels(pts, cam_pos, rot_c)
-        _, z = self.project(pts, cam_pos, rot_c)
+        s, z = self.project(pts, cam_pos, rot_c)
+        return self.detect_projected(self.features_to_pixels(s), z, rng)
+
+    def detect_projected(self, pix, depths, rng: np.random.Generator) -> Detections:
+        """:meth:`detect` from the true pixels (N, 2) and depths (N,) of the points."""
+        cfg = self.config
+        z = depths
         visible = (z > 0) & self.pixels_in_image(pix)
         # Draw the per-point randomness in an identity-free order (by true pixel), so that
         # relabelling the robots leaves the detections unchanged.
-        n = pts.shape[0]
+        n = pix.shape[0]
         canonical = np.lexsort((pix[:, 1], pix[:, 0]))
         hit = np.empty(n, dtype=bool)
         hit[canonical] = rng.random(n) < cfg.detection_prob

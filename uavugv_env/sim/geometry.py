@@ -11,6 +11,8 @@ accepts scalars or arrays where noted and never mutates its inputs.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = [
@@ -61,7 +63,16 @@ def rot2d(angle):
 
 def rpy_to_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
     """Z-Y-X (yaw, pitch, roll) Euler angles to a rotation: ``Rz(yaw) Ry(pitch) Rx(roll)``."""
-    return rot_z(yaw) @ rot_y(pitch) @ rot_x(roll)
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
 
 
 def matrix_to_rpy(rot: np.ndarray) -> tuple[float, float, float]:
@@ -79,7 +90,9 @@ def camera_rotation(roll: float = 0.0, pitch: float = 0.0, yaw: float = 0.0) -> 
     camera looks down: ``R_c = Rz(yaw) Ry(pitch) Rx(roll) · diag(1, -1, -1)``. At zero roll
     and pitch this is design.md's ``Rz(ψ) · diag(1, -1, -1)``.
     """
-    return rpy_to_matrix(roll, pitch, yaw) @ CAMERA_FROM_LEVEL
+    r = rpy_to_matrix(roll, pitch, yaw)
+    r[:, 1:] *= -1.0  # · diag(1, -1, -1)
+    return r
 
 
 def camera_angles(rot_c: np.ndarray) -> tuple[float, float, float]:

@@ -32,6 +32,8 @@ counted per pair type in :attr:`GroundWorld.step_collisions`.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pymunk
 
@@ -154,6 +156,7 @@ class GroundWorld:
         self.last_wheel_speeds = np.zeros((self.n, 2))
         self.step_collisions = dict(self._collision_counts)
         self.time_s = 0.0
+        self._refresh_state()
 
     def _on_begin(self, arbiter, space, key) -> None:
         self._collision_counts[key] += 1
@@ -182,35 +185,38 @@ class GroundWorld:
         self._build(p)
 
     # --- state --------------------------------------------------------------------
+    def _refresh_state(self) -> None:
+        """Read every body once and cache poses and velocities (after build and step)."""
+        st = np.array(
+            [(*b.position, b.angle, *b.velocity, b.angular_velocity) for b in self.bodies]
+        ).reshape(self.n, 6)
+        st[:, 2] = (st[:, 2] + np.pi) % (2 * np.pi) - np.pi
+        c, s = np.cos(st[:, 2]), np.sin(st[:, 2])
+        b = self.config.ugv.offset_b_m
+        self._poses = st[:, :3]
+        self._velocities = st[:, 3:]
+        self._points = st[:, :2] + b * np.stack([c, s], axis=1)
+        self._point_vel = st[:, 3:5] + b * st[:, 5:6] * np.stack([-s, c], axis=1)
+
     @property
     def poses(self) -> np.ndarray:
         """(N, 3) axle-midpoint poses (x, y, θ) with θ wrapped to [-π, π)."""
-        out = np.empty((self.n, 3))
-        for k, b in enumerate(self.bodies):
-            out[k, 0], out[k, 1] = b.position
-            out[k, 2] = b.angle
-        out[:, 2] = (out[:, 2] + np.pi) % (2 * np.pi) - np.pi
-        return out
+        return self._poses.copy()
 
     @property
     def point_positions(self) -> np.ndarray:
         """(N, 2) positions of the representative points B."""
-        p = self.poses
-        b = self.config.ugv.offset_b_m
-        return p[:, :2] + b * np.stack([np.cos(p[:, 2]), np.sin(p[:, 2])], axis=1)
+        return self._points.copy()
 
     @property
     def velocities(self) -> np.ndarray:
         """(N, 3) body velocities (vx, vy, θ̇) in W."""
-        return np.array([[*b.velocity, b.angular_velocity] for b in self.bodies]).reshape(self.n, 3)
+        return self._velocities.copy()
 
     @property
     def point_velocities(self) -> np.ndarray:
         """(N, 2) velocities of the points B in W."""
-        vel = self.velocities
-        th = self.poses[:, 2]
-        b = self.config.ugv.offset_b_m
-        return vel[:, :2] + b * vel[:, 2:3] * np.stack([-np.sin(th), np.cos(th)], axis=1)
+        return self._point_vel.copy()
 
     # --- dynamics -----------------------------------------------------------------
     def step(self, point_velocity_cmd) -> None:
@@ -224,35 +230,49 @@ class GroundWorld:
         for key in self._collision_counts:
             self._collision_counts[key] = 0
         dt = self.dt_physics
-        bodies, controls = self.bodies, self.controls
-        headings = np.empty(self.n)
+        b = cfg_u.offset_b_m
+        half_base = 0.5 * cfg_u.wheel_base_m
+        inv_r = 1.0 / cfg_u.wheel_radius_m
+        w_max = cfg_u.max_wheel_speed_radps
+        lead = 1.5 * dt
+        cos, sin = math.cos, math.sin
+        cmds = u.tolist()
+        pairs = list(zip(self.bodies, self.controls, strict=True))
+        travel = [[0.0, 0.0] for _ in pairs]  # (right, left) wheel angle this step
+        speeds = [[0.0, 0.0] for _ in pairs]
         for _ in range(self.substeps):
             # pymunk moves a body with the velocity solved in the previous step, so the
             # velocity set now acts over the next substep: linearize at the heading
             # predicted for the middle of it (θ + 1.5 ω dt), not at the current one.
-            for k, body in enumerate(bodies):
-                headings[k] = body.angle + 1.5 * dt * body.angular_velocity
-            v, w = feedback_linearization(u, headings, cfg_u.offset_b_m)
-            v, w, _ = limit_wheel_speeds(
-                v, w, cfg_u.wheel_base_m, cfg_u.wheel_radius_m, cfg_u.max_wheel_speed_radps
-            )
-            c, s = np.cos(headings), np.sin(headings)
-            vx, vy = (v * c).tolist(), (v * s).tolist()
-            wl = w.tolist()
-            for k, control in enumerate(controls):
-                control.velocity = (vx[k], vy[k])
-                control.angular_velocity = wl[k]
+            # (Scalar form of feedback_linearization + limit_wheel_speeds, per robot.)
+            for (body, control), (u1, u2) in zip(pairs, cmds, strict=True):
+                th = body.angle + lead * body.angular_velocity
+                c, sn = cos(th), sin(th)
+                v = c * u1 + sn * u2
+                w = (c * u2 - sn * u1) / b
+                peak = max(abs(v + half_base * w), abs(v - half_base * w)) * inv_r
+                if peak > w_max:
+                    scale = w_max / peak
+                    v *= scale
+                    w *= scale
+                control.velocity = (v * c, v * sn)
+                control.angular_velocity = w
             self.space.step(dt)
-            # Encoders see the robot's actual motion (forward speed and yaw rate).
-            vel = np.array([(*b.velocity, b.angular_velocity) for b in bodies]).reshape(self.n, 3)
-            th = np.array([b.angle for b in bodies])
-            v_act = vel[:, 0] * np.cos(th) + vel[:, 1] * np.sin(th)
-            half = 0.5 * cfg_u.wheel_base_m * vel[:, 2]
-            speeds = np.stack([v_act + half, v_act - half], axis=1) / cfg_u.wheel_radius_m
-            # A wheel cannot turn faster than its motor allows: motion beyond that (the
-            # robot pushed, or coasting after an abrupt command) is slip.
-            np.clip(speeds, -cfg_u.max_wheel_speed_radps, cfg_u.max_wheel_speed_radps, out=speeds)
-            self.wheel_angles += speeds * dt
-            self.last_wheel_speeds = speeds
+            # Encoders see the robot's actual motion (forward speed and yaw rate), clipped
+            # to what a wheel can turn: motion beyond that (the robot pushed, or coasting
+            # after an abrupt command) is slip.
+            for k, body in enumerate(self.bodies):
+                vx, vy = body.velocity
+                th = body.angle
+                v_act = vx * cos(th) + vy * sin(th)
+                half = half_base * body.angular_velocity
+                right = min(max((v_act + half) * inv_r, -w_max), w_max)
+                left = min(max((v_act - half) * inv_r, -w_max), w_max)
+                travel[k][0] += right * dt
+                travel[k][1] += left * dt
+                speeds[k][0], speeds[k][1] = right, left
+        self.wheel_angles += np.array(travel).reshape(self.n, 2)
+        self.last_wheel_speeds = np.array(speeds).reshape(self.n, 2)
+        self._refresh_state()
         self.step_collisions = dict(self._collision_counts)
         self.time_s += dt * self.substeps

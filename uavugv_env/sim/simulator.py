@@ -74,6 +74,7 @@ class Simulator:
         self.rng = np.random.default_rng(0)
         self.time_s = 0.0
         self.steps = 0
+        self._projection = None
 
     def reset(
         self, rng: np.random.Generator, uav_position, uav_yaw: float, ugv_poses, obstacles=None
@@ -92,6 +93,7 @@ class Simulator:
         self.odometry.reset(self.ground.poses)
         self.time_s = 0.0
         self.steps = 0
+        self._projection = None
 
     def step(self, uav_velocity, uav_yaw_rate: float, ugv_point_velocities) -> None:
         """Advance one frame. Commands are in W: UAV (3,) m/s and rad/s; UGVs (N, 2) m/s."""
@@ -104,12 +106,14 @@ class Simulator:
         self.uav.step(v, uav_yaw_rate, self.dt, self.rng)
         self.time_s += self.dt
         self.steps += 1
+        self._projection = None
 
     def sense(self) -> SensorFrame:
         """Read every sensor at the current state (draws from the run's generator)."""
         rng = self.rng
         pos, rot = self.uav.position, self.uav.rotation
-        det = self.camera.detect(self.ground.point_positions, pos, rot, rng)
+        _, z, _, pix = self._project()
+        det = self.camera.detect_projected(pix, z, rng)
         sonar = self.sonar.read(pos, rot, rng)
         imu = self.imu.read(self.uav.attitude, self.uav.omega_c, rng)
         wheel = self.encoders.read(self.ground.wheel_angles, rng)
@@ -124,9 +128,16 @@ class Simulator:
         )
 
     # --- ground truth -------------------------------------------------------------
+    def _project(self):
+        """(features, depths, in-view mask, pixels) of the points B, cached per state."""
+        if self._projection is None:
+            cam = self.camera
+            s, z = cam.project(self.ground.point_positions, self.uav.position, self.uav.rotation)
+            pix = cam.features_to_pixels(s)
+            self._projection = (s, z, (z > 0) & cam.pixels_in_image(pix), pix)
+        return self._projection
+
     def true_features(self):
         """Noise-free features (N, 2), depths (N,) and in-view mask (N,) of the points B."""
-        pts = self.ground.point_positions
-        pos, rot = self.uav.position, self.uav.rotation
-        s, z = self.camera.project(pts, pos, rot)
-        return s, z, self.camera.in_view(pts, pos, rot)
+        s, z, vis, _ = self._project()
+        return s.copy(), z.copy(), vis.copy()
