@@ -1,0 +1,93 @@
+"""The analytic reference policy: it keeps every UGV in view and drives the errors down."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import uavugv_env
+from uavugv_env.policies import AnalyticPolicy, RandomPolicy
+
+
+def _run(mode, scheme, n, seed, steps=300, **kw):
+    env = uavugv_env.parallel_env(num_ugvs=n, observation_mode=mode, max_cycles=steps, **kw)
+    policy = AnalyticPolicy(env, scheme=scheme)
+    obs, infos = env.reset(seed=seed)
+    first = infos["uav"]["metrics"]
+    trace = []
+    while env.agents:
+        obs, _, terms, _, infos = env.step(policy.act(obs))
+        trace.append(infos["uav"]["metrics"])
+    return first, trace, any(terms.values())
+
+
+CASES = [
+    (mode, scheme, n, seed)
+    for mode, schemes in (("known_ids", (1, 2)), ("anonymous", (1,)))
+    for scheme in schemes
+    for n in (2, 4, 8)
+    for seed in (0, 1)
+]
+
+
+@pytest.mark.parametrize(("mode", "scheme", "n", "seed"), CASES)
+def test_analytic_policy_keeps_view_and_converges(mode, scheme, n, seed):
+    first, trace, terminated = _run(mode, scheme, n, seed)
+    assert not terminated and len(trace) == 300
+    assert all(m["ugvs_in_fov"] == n for m in trace), "a UGV left the image"
+    last = trace[-1]
+    # pixel noise is 10 px² per axis: the centroid of n detections settles within a few px
+    assert last["centroid_error_px"] < 4.0
+    assert last["centroid_error_px"] < max(first["centroid_error_px"], 4.0)
+    assert last["variance_error_px2"] < 0.25 * first["variance_error_px2"] + 60.0
+
+
+def test_formation_converges_with_known_ids():
+    first, trace, _ = _run("known_ids", 1, 4, 3, steps=600)
+    assert trace[-1]["formation_error_m2"] < 0.1 * first["formation_error_m2"] + 0.02
+
+
+def test_policy_reads_only_observations():
+    """Two envs in the same true state but with different observations (one with its
+    detections swapped for another env's) give different actions: the policy acts on the
+    observations, not on the simulator."""
+    env = uavugv_env.parallel_env(num_ugvs=3)
+    obs, _ = env.reset(seed=0)
+    policy = AnalyticPolicy(env, scheme=1)
+    a1 = policy.act(obs)
+    other = uavugv_env.parallel_env(num_ugvs=3)
+    obs2, _ = other.reset(seed=5)
+    a2 = policy.act(obs2)  # same env object behind the policy, other observations
+    assert not np.allclose(a1["uav"], a2["uav"])
+    again = AnalyticPolicy(env, scheme=1).act(obs2)
+    np.testing.assert_array_equal(a2["uav"], again["uav"])
+
+
+def test_predict_matches_act_on_gym_env():
+    genv = gym.make("UavUgv-v0", num_ugvs=3)
+    obs, _ = genv.reset(seed=2)
+    policy = AnalyticPolicy(genv, scheme=1)
+    action, state = policy.predict(obs)
+    assert state is None and action.shape == genv.action_space.shape
+    assert genv.action_space.contains(action)
+    batch, _ = policy.predict(np.stack([obs, obs]))
+    assert batch.shape == (2, *genv.action_space.shape)
+    np.testing.assert_array_equal(batch[0], action)
+    par_obs = {a: obs[genv.unwrapped.obs_slices[a]] for a in genv.unwrapped.agents}
+    acts = AnalyticPolicy(genv.unwrapped.par, scheme=1).act(par_obs)
+    np.testing.assert_allclose(np.concatenate([acts[a] for a in genv.unwrapped.agents]), action)
+
+
+def test_image_mode_raises_clear_error():
+    env = uavugv_env.parallel_env(observation_mode="image")
+    with pytest.raises(ValueError, match="image"):
+        AnalyticPolicy(env)
+
+
+def test_random_policy_is_seeded_and_in_space():
+    env = uavugv_env.parallel_env(num_ugvs=2)
+    obs, _ = env.reset(seed=0)
+    a = RandomPolicy(env, seed=3).act(obs)
+    b = RandomPolicy(env, seed=3).act(obs)
+    for agent in a:
+        assert env.action_space(agent).contains(a[agent])
+        np.testing.assert_array_equal(a[agent], b[agent])
