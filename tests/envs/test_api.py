@@ -83,7 +83,7 @@ def test_gym_make_registers_and_passes_config():
     assert env.unwrapped.config.sim.camera.clutter_rate == 0.5
     assert env.action_space.shape == (3 + 2 * 5,)
     env.reset(seed=0)
-    for t in range(10):
+    for t in range(10):  # noqa: B007 (t is read after the loop)
         _, _, term, trunc, _ = env.step(np.zeros(13, np.float32))
         assert not term
     assert trunc and t == 9

@@ -245,7 +245,7 @@ def test_termination_when_ugvs_leave_view():
     env = uavugv_env.parallel_env(num_ugvs=2, lost_timeout_s=0.5)
     env.reset(seed=0, options=dict(uav_position=[0, 0, 2.0], uav_yaw=0.0))
     acts = {"uav": np.array([1.0, 0.0, 0.0]), "ugv_0": np.zeros(2), "ugv_1": np.zeros(2)}
-    for t in range(200):
+    for t in range(200):  # noqa: B007 (t is read after the loop)
         _, _, term, trunc, _ = env.step(acts)
         if term["uav"]:
             break

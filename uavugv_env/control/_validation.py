@@ -46,6 +46,21 @@ def check_scalar(
     return v
 
 
+def check_shape(name: str, value: Any, shape: tuple[int | None, ...]) -> np.ndarray:
+    """``value`` as a float array of the given shape (``None`` = any length); values unchecked."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} cannot be converted to a float array: {exc}") from exc
+    if arr.ndim != len(shape) or any(
+        want is not None and got != want for got, want in zip(arr.shape, shape, strict=True)
+    ):
+        dims = ["N" if s is None else str(s) for s in shape]
+        want_txt = "(" + ", ".join(dims) + ("," if len(dims) == 1 else "") + ")"
+        raise ValueError(f"{name} has shape {arr.shape}; expected {want_txt}")
+    return arr
+
+
 def check_array(
     name: str,
     value: Any,
@@ -58,20 +73,18 @@ def check_array(
     With ``mask`` (boolean over the first axis) only the selected rows are checked for
     finiteness and bound; the other rows may hold anything (e.g. NaN for lost features).
     """
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} cannot be converted to a float array: {exc}") from exc
-    if arr.ndim != len(shape) or any(
-        want is not None and got != want for got, want in zip(arr.shape, shape, strict=True)
-    ):
-        want_txt = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
-        raise ValueError(f"{name} has shape {arr.shape}; expected {want_txt}")
+    arr = check_shape(name, value, shape)
     sel = arr if mask is None else arr[mask]
-    if not np.all(np.isfinite(sel)):
-        raise ValueError(f"{name} contains non-finite values (NaN or inf)")
-    if bound is not None and sel.size and float(np.max(np.abs(sel))) > bound:
-        raise ValueError(f"{name} has an entry of magnitude > {bound:g}, outside the allowed range")
+    if sel.size:
+        peak = float(np.abs(sel).max())  # NaN propagates, so one reduction checks both
+        limit = np.inf if bound is None else bound
+        if not peak <= limit:
+            if not np.all(np.isfinite(sel)):
+                raise ValueError(f"{name} contains non-finite values (NaN or inf)")
+            raise ValueError(
+                f"{name} has an entry of magnitude > {limit:g}, outside the allowed range "
+                f"[-{limit:g}, {limit:g}]"
+            )
     return arr
 
 
@@ -90,7 +103,18 @@ def check_visible(value: Any, n: int) -> np.ndarray:
 def check_rotation(value: Any, name: str = "rot_c") -> np.ndarray:
     """A 3×3 rotation matrix (orthonormal within 1e-6, determinant +1)."""
     r = check_array(name, value, (3, 3), bound=1.0 + 1e-6)
-    if float(np.max(np.abs(r.T @ r - np.eye(3)))) > 1e-6 or np.linalg.det(r) < 0.0:
+    (a, b, c), (d, e, f), (g, h, i) = r.tolist()
+    # columns orthonormal (R^T R = I) and det R = +1, on Python floats (fast for 3×3)
+    gram_err = max(
+        abs(a * a + d * d + g * g - 1.0),
+        abs(b * b + e * e + h * h - 1.0),
+        abs(c * c + f * f + i * i - 1.0),
+        abs(a * b + d * e + g * h),
+        abs(a * c + d * f + g * i),
+        abs(b * c + e * f + h * i),
+    )
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    if gram_err > 1e-6 or det < 0.0:
         raise ValueError(f"{name} is not a rotation matrix (R^T R != I or det R != +1)")
     return r
 

@@ -32,7 +32,8 @@ additional terms are. Obstacle strategies for a UGV that is avoiding (``avoiding
 * ``"override"``: ``v_g,k = v_rep,k`` (every other term of that UGV dropped);
 * ``"priority"``: ``v_g,k = v_rep,k + (I - n_k n_kᵀ)((G f)_k + ṽ_φ,k + v_I)``, with
   ``n_k = v_rep,k/|v_rep,k|``: avoidance is the top-priority task ``n_kᵀ v_g,k``, the
-  other terms act only in its null space.
+  other terms act only in its null space (if the repulsions cancel, ``v_rep,k = 0``, nothing
+  is projected).
 
 In all three the UAV compensates ``Δv_g``, so the primary task is kept. In Scheme 1 the UGV
 command is exactly the sum of the additional terms.
@@ -47,8 +48,10 @@ Robustness.
 * Damping: every inverse is the damped least-squares ``Jᵀ (J Jᵀ + λ² I)⁻¹`` of
   :mod:`.linalg`, with ``λ = 0`` (exact) while the smallest singular value of the inverted
   block is above ``damping_rel`` times its largest (γ → 0 and coincident features make
-  ``J^c`` singular, since ``det J^c ∝ γ``). The formation pseudoinverse is damped as in
-  :mod:`.formation` (a UGV on the centroid, collinear UGVs).
+  ``J^c`` singular, since ``det J^c ∝ γ``). While damped, ``J G ≠ I`` and the compensation
+  is approximate, so ė departs (boundedly) from -K e; :attr:`ControlOutput.damped` says
+  so. The formation pseudoinverse is damped as in :mod:`.formation` (a UGV on the
+  centroid, collinear UGVs).
 * Lost robots: the primary task is computed on the visible set only (``visible`` mask).
   A lost UGV has ``J^g_k = 0``: it gets no primary term (in Scheme 2 it receives only the
   additional-task terms), and its motion is not compensated — it moves no feature, so it
@@ -191,7 +194,7 @@ class TaskPriorityController:
         ks = val.check_gain("k_sigma", self.k_sigma, 2)
         kg = val.check_scalar("k_gamma", self.k_gamma, 0.0, val.MAX_PARAM, low_open=True)
         object.__setattr__(self, "_gains", np.array([ks[0], ks[1], kg]))
-        sd = val.check_array("sigma_d", self.sigma_d, (2,), val.MAX_FEATURE)
+        sd = val.check_array(f"sigma_d={self.sigma_d!r}", self.sigma_d, (2,), val.MAX_FEATURE)
         object.__setattr__(self, "sigma_d", (float(sd[0]), float(sd[1])))
         object.__setattr__(self, "_sigma_d", sd)
         val.check_scalar("gamma_d", self.gamma_d, 0.0, val.MAX_FEATURE**2, low_open=True)
@@ -284,7 +287,7 @@ class TaskPriorityController:
             ValueError: naming the argument, for mis-shaped, non-finite or out-of-range
                 input.
         """
-        s = val.check_array("features", features, (None, 2))
+        s = val.check_shape("features", features, (None, 2))
         n = s.shape[0]
         if n < 1:
             raise ValueError("features has shape (0, 2); expected at least one robot")
@@ -381,7 +384,7 @@ class TaskPriorityController:
         if task is not None and np.any(delta):
             b = jg2 @ delta.reshape(-1)
             x, _, lam2 = _right_inverse_apply(jc, None, b, eps)
-            comp[: x.shape[0]] = x
+            comp[: x.shape[0]] = -x
             damped = damped or lam2 > 0.0
         v_c = prim_c + comp + nav_c
 

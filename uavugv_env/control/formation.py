@@ -40,6 +40,8 @@ exact Moore–Penrose pseudoinverse. The cost is O(N).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import _validation as val
@@ -87,41 +89,47 @@ def formation_jacobian(positions) -> np.ndarray:
     return -blk @ proj
 
 
-def _capacitance(ia: np.ndarray, d1: np.ndarray, d2: np.ndarray) -> tuple[float, float, float]:
-    """Entries (c00, c01, c11) of ``C = N I - Dᵀ A⁻¹ D`` for ``ia = diag(A⁻¹)``."""
+def _capacitance(ia: np.ndarray, dt: np.ndarray) -> tuple[float, float, float, float]:
+    """Entries (c00, c01, c11) of ``C = N I - Dᵀ A⁻¹ D`` (``ia = diag(A⁻¹)``, ``dt = Dᵀ``)
+    and ``ρ = λ_min(C)/N``."""
     n = ia.shape[0]
-    ad1 = ia * d1
-    ad2 = ia * d2
-    return n - float(ad1 @ d1), -float(ad1 @ d2), n - float(ad2 @ d2)
+    (s00, s01), (_, s11) = ((dt * ia) @ dt.T).tolist()
+    c00, c01, c11 = n - s00, -s01, n - s11
+    rho = (0.5 * (c00 + c11) - math.hypot(0.5 * (c00 - c11), c01)) / n
+    return c00, c01, c11, rho
 
 
 def _pinv_apply(
-    d: np.ndarray, q: np.ndarray, b: np.ndarray, eps2: float
+    dt: np.ndarray, q: np.ndarray, b: np.ndarray, eps2: float
 ) -> tuple[np.ndarray, bool]:
-    """``J_φᵀ M_λ⁻¹ b`` (N, 2) and whether damping was active (arrays already checked)."""
-    n = d.shape[0]
-    d1 = d[:, 0]
-    d2 = d[:, 1]
+    """``J_φᵀ M_λ⁻¹ b`` as (2, N) (``dt = Dᵀ``, C-contiguous) and whether it was damped."""
+    n = q.shape[0]
     damped = q < eps2
     any_damped = bool(damped.any())
     a = q + np.where(damped, eps2 * (1.0 - q / eps2) ** 2, 0.0) if any_damped else q
     ia = 1.0 / a
-    c00, c01, c11 = _capacitance(ia, d1, d2)
-    rho = (0.5 * (c00 + c11) - float(np.hypot(0.5 * (c00 - c11), c01))) / n
+    c00, c01, c11, rho = _capacitance(ia, dt)
     if rho < COLLINEAR_THRESHOLD:
         mu2 = eps2 * (1.0 - max(rho, 0.0) / COLLINEAR_THRESHOLD) ** 2
         ia = 1.0 / (a + mu2)
-        c00, c01, c11 = _capacitance(ia, d1, d2)
+        c00, c01, c11, _ = _capacitance(ia, dt)
         any_damped = True
     t = ia * b
-    r0 = float(t @ d1)
-    r1 = float(t @ d2)
+    r0, r1 = (dt @ t).tolist()
     det = c00 * c11 - c01 * c01
     z0 = (c11 * r0 - c01 * r1) / det
     z1 = (c00 * r1 - c01 * r0) / det
-    y = t + ia * (d1 * z0 + d2 * z1)
-    yd = d * y[:, None]
-    return -(yd - yd.mean(axis=0)), any_damped
+    y = t + ia * (z0 * dt[0] + z1 * dt[1])
+    yd = dt * y
+    yd -= yd.sum(axis=1, keepdims=True) * (1.0 / n)
+    return np.negative(yd, out=yd), any_damped
+
+
+def _relative(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``Dᵀ`` (2, N) C-contiguous, and ``q_k = |d_k|²``."""
+    pt = p.T
+    dt = pt - pt.sum(axis=1, keepdims=True) * (1.0 / p.shape[0])
+    return dt, dt[0] * dt[0] + dt[1] * dt[1]
 
 
 def formation_pinv(positions, rhs, damping_m: float) -> np.ndarray:
@@ -136,8 +144,8 @@ def formation_pinv(positions, rhs, damping_m: float) -> np.ndarray:
     n = p.shape[0]
     b = val.check_array("rhs", rhs, (n,), 1e30)
     eps = val.check_scalar("damping_m", damping_m, MIN_DAMPING_M, val.MAX_POSITION_M)
-    d = p - p.mean(axis=0)
-    return _pinv_apply(d, np.einsum("ki,ki->k", d, d), b, eps * eps)[0]
+    dt, q = _relative(p)
+    return _pinv_apply(dt, q, b, eps * eps)[0].T
 
 
 def formation_velocity(
@@ -167,11 +175,10 @@ def formation_velocity_unchecked(
     p: np.ndarray, radius_m: float, gain: float, damping_m: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`formation_velocity` without input validation."""
-    d = p - p.mean(axis=0)
-    q = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]
+    dt, q = _relative(p)
     e = 0.5 * radius_m * radius_m - 0.5 * q
-    v, _ = _pinv_apply(d, q, gain * e, damping_m * damping_m)
-    return -v, e
+    v, _ = _pinv_apply(dt, q, gain * e, damping_m * damping_m)
+    return np.negative(v, out=v).T, e
 
 
 def formation_pinv_dense(positions, rhs) -> np.ndarray:

@@ -17,7 +17,11 @@ so that
 * ``ε_rel`` is relative (``ε = ε_rel · s_max``), so it is independent of units and scale.
 
 The 2×2 and 3×3 cases use closed forms (trigonometric eigenvalues, adjugate inverse) on
-Python floats: on such tiny matrices this is several times faster than ``np.linalg``.
+Python floats: on such tiny matrices this is several times faster than ``np.linalg``. The
+closed forms lose accuracy on ill-conditioned 3×3 matrices (the trigonometric λ_min has an
+absolute error up to ~1e-8 λ_max when two eigenvalues nearly coincide; the adjugate
+determinant loses ~λ_max²/(λ_2 λ_3) digits), so when ``λ_min < max(10 ε², 1e-5 λ_max)``
+the damping decision and the solve use LAPACK (``eigvalsh``, LU ``solve``) instead.
 """
 
 from __future__ import annotations
@@ -30,6 +34,8 @@ __all__ = ["damped_gram_solve", "sym_eig_extremes"]
 
 #: Absolute floor of the damping threshold ε² (in the units of A).
 _EPS_ABS2 = 1e-30
+#: λ_min/λ_max above which the 3×3 closed forms are used (cond(A) ≤ 1e5).
+_FAST_PATH_RATIO = 1e-5
 
 
 def sym_eig_extremes(a: np.ndarray) -> tuple[float, float]:
@@ -75,16 +81,20 @@ def damped_gram_solve(a: np.ndarray, b: np.ndarray, eps_rel: float) -> tuple[np.
     """
     lam_min, lam_max = sym_eig_extremes(a)
     eps2 = max(eps_rel * eps_rel * lam_max, _EPS_ABS2)
-    lam2 = eps2 - lam_min if lam_min < eps2 else 0.0
     if a.shape[0] == 2:
+        lam2 = eps2 - lam_min if lam_min < eps2 else 0.0
         a00, a01, a11 = float(a[0, 0]) + lam2, float(a[0, 1]), float(a[1, 1]) + lam2
         b0, b1 = float(b[0]), float(b[1])
         det = a00 * a11 - a01 * a01
         return np.array([(a11 * b0 - a01 * b1) / det, (a00 * b1 - a01 * b0) / det]), lam2
+    if lam_min < max(10.0 * eps2, _FAST_PATH_RATIO * lam_max):
+        # Ill-conditioned or near the threshold: the closed forms are not accurate enough
+        # (trigonometric λ_min, adjugate determinant), so decide and solve with LAPACK.
+        lam_min = float(np.linalg.eigvalsh(a)[0])
+        lam2 = eps2 - lam_min if lam_min < eps2 else 0.0
+        return np.linalg.solve(a + lam2 * np.eye(3), b), lam2
+    # Well conditioned (cond ≤ 1e5): no damping, adjugate inverse on Python floats.
     (a00, a01, a02), (_, a11, a12), (_, _, a22) = a.tolist()
-    a00 += lam2
-    a11 += lam2
-    a22 += lam2
     b0, b1, b2 = b.tolist()
     c00 = a11 * a22 - a12 * a12
     c01 = a02 * a12 - a01 * a22
@@ -101,5 +111,5 @@ def damped_gram_solve(a: np.ndarray, b: np.ndarray, eps_rel: float) -> tuple[np.
                 (c02 * b0 + c12 * b1 + c22 * b2) / det,
             ]
         ),
-        lam2,
+        0.0,
     )

@@ -53,7 +53,7 @@ class PrimaryTask:
         J_c: (3, 3) ``J^c``, UAV columns (1/m).
         J_g_stack: (3, N, 2) the UGV blocks stacked by row, ``J_g_stack[i, k] = J^g_k[i]``;
             zero for robots that are not visible.
-        J_w: (3, 3) ``J^ω`` (1/rad·rad = dimensionless per rad/s).
+        J_w: (3, 3) ``J^ω`` (image units per radian: ė = ... - J^ω ω_c).
         visible: (N,) boolean mask of the features used.
         rows: 3, or 2 when only one feature is visible (the variance row is dropped).
     """
@@ -119,7 +119,7 @@ def primary_task(
         ValueError: naming the argument, for mis-shaped, non-finite or out-of-range input,
             or when no feature is visible.
     """
-    s = val.check_array("features", features, (None, 2))
+    s = val.check_shape("features", features, (None, 2))
     n = s.shape[0]
     vis = val.check_visible(visible, n)
     mask = None if vis.all() else vis
@@ -161,54 +161,68 @@ def compute_primary_task(
         z = z[idx]
     m = s.shape[0]
     inv_m = 1.0 / m
-    iz = 1.0 / z
     s1 = s[:, 0]
     s2 = s[:, 1]
-    sigma = np.array([s1.sum() * inv_m, s2.sum() * inv_m])
-    d1 = s1 - sigma[0]
-    d2 = s2 - sigma[1]
+    sig1 = float(s1.sum()) * inv_m
+    sig2 = float(s2.sum()) * inv_m
+    sigma = np.array([sig1, sig2])
+    # Every moment needed below is one entry of M = U Vᵀ (a single BLAS call):
+    #   U rows: 1/z, 1, d1, d2       V rows: 1, s1, s2, d·s, s1 s2, s1², s2², 1/z, d1, d2
+    u = np.empty((4, m))
+    v = np.empty((10, m))
+    iz = np.divide(1.0, z, out=u[0])
+    u[1] = 1.0
     if m == 1:  # exactly zero, not rounding noise
-        d1 = np.zeros(1)
-        d2 = np.zeros(1)
-    gamma = 0.5 * inv_m * float(d1 @ d1 + d2 @ d2)
+        u[2:4] = 0.0
+    else:
+        np.subtract(s1, sig1, out=u[2])
+        np.subtract(s2, sig2, out=u[3])
+    d1 = u[2]
+    d2 = u[3]
+    v[0] = 1.0
+    v[1] = s1
+    v[2] = s2
+    np.multiply(s1, s2, out=v[4])
+    np.multiply(s1, s1, out=v[5])
+    np.multiply(s2, s2, out=v[6])
+    v[3] = d1 * s1 + d2 * s2
+    v[7] = iz
+    v[8] = d1
+    v[9] = d2
+    (
+        (a0, a11, a12, b0, _, _, _, _, _, _),
+        (_, _, _, _, t12, t11, t22, _, _, _),
+        (_, _, d1s2, _, d1s12, d1s11, _, b11, dd11, _),
+        (_, d2s1, _, _, d2s12, _, d2s22, b12, _, dd22),
+    ) = (u @ v.T).tolist()
+    gamma = 0.5 * inv_m * (dd11 + dd22)
 
     rt = rot_c.T  # R_c^T; rows: rt[0], rt[1], rt[2]
     # J^c from moments: L_k R^T = R^T[:2] - s_k ⊗ R^T[2].
-    a0 = float(iz.sum())
-    a1 = np.array([iz @ s1, iz @ s2])
-    ds = d1 * s1 + d2 * s2
-    b1 = np.array([iz @ d1, iz @ d2])
-    b0 = float(iz @ ds)
-    j_c = np.empty((3, 3))
-    j_c[:2] = (np.outer(a1, rt[2]) - a0 * rt[:2]) * inv_m
-    j_c[2] = (b0 * rt[2] - b1 @ rt[:2]) * inv_m
+    j_c = np.array(
+        [[-a0 * inv_m, 0.0, a11 * inv_m], [0.0, -a0 * inv_m, a12 * inv_m],
+         [-b11 * inv_m, -b12 * inv_m, b0 * inv_m]]
+    ) @ rt
 
     # J^ω: means of J_k^ω and of d_k^T J_k^ω (Σ d_k = 0 removes the constant terms).
-    s12 = s1 * s2
-    s11 = s1 * s1
-    s22 = s2 * s2
-    m12 = float(s12.sum()) * inv_m
+    m12 = t12 * inv_m
     j_w = np.array(
         [
-            [m12, -(1.0 + float(s11.sum()) * inv_m), sigma[1]],
-            [1.0 + float(s22.sum()) * inv_m, -m12, -sigma[0]],
-            [
-                float(d1 @ s12 + d2 @ s22) * inv_m,
-                -float(d1 @ s11 + d2 @ s12) * inv_m,
-                float(d1 @ s2 - d2 @ s1) * inv_m,
-            ],
+            [m12, -1.0 - t11 * inv_m, sig2],
+            [1.0 + t22 * inv_m, -m12, -sig1],
+            [(d1s12 + d2s22) * inv_m, -(d1s11 + d2s12) * inv_m, (d1s2 - d2s1) * inv_m],
         ]
     )
 
     # J^g blocks stacked by row, (3, M, 2): rows 0-1 are (1/(M z_k)) (R^T[:2,:2] - s_k ⊗ r3).
-    w = iz * inv_m
+    w = (iz * inv_m)[:, None]
     r3 = rt[2, :2]
     jg_vis = np.empty((3, m, 2))
-    ws1 = w * s1
-    ws2 = w * s2
-    jg_vis[0] = np.outer(w, rt[0, :2]) - np.outer(ws1, r3)
-    jg_vis[1] = np.outer(w, rt[1, :2]) - np.outer(ws2, r3)
-    jg_vis[2] = d1[:, None] * jg_vis[0] + d2[:, None] * jg_vis[1]
+    np.subtract(rt[0, :2], s1[:, None] * r3, out=jg_vis[0])
+    np.subtract(rt[1, :2], s2[:, None] * r3, out=jg_vis[1])
+    jg_vis[:2] *= w
+    np.multiply(d1[:, None], jg_vis[0], out=jg_vis[2])
+    jg_vis[2] += d2[:, None] * jg_vis[1]
     if all_visible:
         jg = jg_vis
     else:
