@@ -58,8 +58,9 @@ def time_step(ctrl: TaskPriorityController, args, kwargs, repeats: int) -> float
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sizes", type=int, nargs="+", default=[4, 16, 64, 256, 1000],
-                        help="numbers of UGVs N")
+    parser.add_argument(
+        "--sizes", type=int, nargs="+", default=[4, 16, 64, 256, 1000], help="numbers of UGVs N"
+    )
     parser.add_argument("--repeats", type=int, default=2000, help="timed calls per cell")
     args = parser.parse_args(argv)
 
@@ -78,8 +79,10 @@ def main(argv: list[str] | None = None) -> None:
         print(f"| {n} | " + " | ".join(f"{times[k][i] * 1e6:.1f}" for k in names) + " |")
     log_n = np.log(np.asarray(args.sizes, dtype=float))
     print()
-    print("| controller | growth exponent b (t ∝ N^b) | b over the two largest N "
-          "| fixed cost a (µs) | per-robot cost c (ns) |")
+    print(
+        "| controller | growth exponent b (t ∝ N^b) | b over the two largest N "
+        "| fixed cost a (µs) | per-robot cost c (ns) |"
+    )
     print("|---|---:|---:|---:|---:|")
     sizes = np.asarray(args.sizes, dtype=float)
     for k in names:

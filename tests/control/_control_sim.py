@@ -113,8 +113,9 @@ def random_state(rng: np.random.Generator, n: int, tilt: float = 0.15) -> State:
     centre = rng.uniform(-2.0, 2.0, 2)
     p = centre + np.stack([rad * np.cos(ang), rad * np.sin(ang)], axis=1)
     x_c = np.array([*(centre + rng.uniform(-0.5, 0.5, 2)), rng.uniform(3.0, 8.0)])
-    rot = camera_rotation(rng.uniform(-tilt, tilt), rng.uniform(-tilt, tilt),
-                          rng.uniform(-np.pi, np.pi))
+    rot = camera_rotation(
+        rng.uniform(-tilt, tilt), rng.uniform(-tilt, tilt), rng.uniform(-np.pi, np.pi)
+    )
     return State(x_c, rot, p)
 
 

@@ -81,9 +81,14 @@ def test_prop1_with_additional_tasks(strategy, seed, n, scheme):
     rng = np.random.default_rng(seed)
     state = random_state(rng, n)
     ctrl = _controller(
-        rng, scheme, state=state, formation_radius_m=float(rng.uniform(0.8, 2.0)),
-        k_formation=float(rng.uniform(0.3, 1.0)), obstacle_strategy=strategy,
-        obstacle_influence_m=1.0, obstacle_gain=0.2,
+        rng,
+        scheme,
+        state=state,
+        formation_radius_m=float(rng.uniform(0.8, 2.0)),
+        k_formation=float(rng.uniform(0.3, 1.0)),
+        obstacle_strategy=strategy,
+        obstacle_influence_m=1.0,
+        obstacle_gain=0.2,
     )
     centre = state.p.mean(axis=0)
     obstacles = (
@@ -94,8 +99,14 @@ def test_prop1_with_additional_tasks(strategy, seed, n, scheme):
     gains = ctrl.gains
     steps = min(MAX_STEPS, int(1.5 / gains.min() / DT))
     times, errors, _ = simulate(
-        ctrl, state, omega, DT, steps, obstacles=obstacles,
-        nav_velocity=rng.uniform(-0.3, 0.3, 2), with_positions=True,
+        ctrl,
+        state,
+        omega,
+        DT,
+        steps,
+        obstacles=obstacles,
+        nav_velocity=rng.uniform(-0.3, 0.3, 2),
+        with_positions=True,
     )
     _check_decay(times, errors, gains, 3)
 
@@ -113,8 +124,13 @@ def test_prop1_with_lost_robots(seed, n):
     gains = ctrl.gains
     # the mask is fixed, so the error is measured on the same subset
     times, errors, _ = simulate(
-        ctrl, state, omega, DT, min(MAX_STEPS, int(1.5 / gains.min() / DT)),
-        visible=visible, with_positions=True,
+        ctrl,
+        state,
+        omega,
+        DT,
+        min(MAX_STEPS, int(1.5 / gains.min() / DT)),
+        visible=visible,
+        with_positions=True,
     )
     _check_decay(times, errors, gains, 3)
 
@@ -124,8 +140,13 @@ def test_saturated_decay_rate_is_alpha_k():
     rng = np.random.default_rng(3)
     state = random_state(rng, 6)
     ctrl = TaskPriorityController(
-        scheme=2, k_sigma=2.0, k_gamma=2.0, sigma_d=(0.3, -0.2), gamma_d=0.2,
-        max_uav_speed_mps=0.2, max_ugv_speed_mps=0.1,
+        scheme=2,
+        k_sigma=2.0,
+        k_gamma=2.0,
+        sigma_d=(0.3, -0.2),
+        gamma_d=0.2,
+        max_uav_speed_mps=0.2,
+        max_ugv_speed_mps=0.1,
     )
     e_dot, e, out = fd_error_rate(ctrl, state, np.zeros(3))
     assert out.saturation < 0.5

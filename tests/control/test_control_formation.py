@@ -56,10 +56,15 @@ def test_woodbury_matches_dense_pinv(seed, n):
     p = _generic(rng, n)
     assume(_is_generic(p, 0.05))
     b = rng.normal(size=n)
-    np.testing.assert_allclose(formation_pinv(p, b, 0.05), formation_pinv_dense(p, b),
-                               rtol=1e-8, atol=1e-10)
-    np.testing.assert_allclose(formation_velocity(p, 1.3, 0.7, 0.05)[0],
-                               formation_velocity_dense(p, 1.3, 0.7), rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(
+        formation_pinv(p, b, 0.05), formation_pinv_dense(p, b), rtol=1e-8, atol=1e-10
+    )
+    np.testing.assert_allclose(
+        formation_velocity(p, 1.3, 0.7, 0.05)[0],
+        formation_velocity_dense(p, 1.3, 0.7),
+        rtol=1e-8,
+        atol=1e-10,
+    )
 
 
 @settings(max_examples=40, deadline=None)
@@ -71,16 +76,19 @@ def test_formation_rate_and_centroid(seed, n, radius):
     p = _generic(rng, n, radius)
     assume(_is_generic(p, 0.05 * radius))
     v, e = formation_velocity(p, radius, 0.9)
-    np.testing.assert_allclose(formation_jacobian(p) @ v.ravel(), -0.9 * e,
-                               rtol=1e-8, atol=1e-10 * radius**2)
+    np.testing.assert_allclose(
+        formation_jacobian(p) @ v.ravel(), -0.9 * e, rtol=1e-8, atol=1e-10 * radius**2
+    )
     np.testing.assert_allclose(v.sum(axis=0), 0.0, atol=1e-10 * max(1.0, np.abs(v).max() * n))
     shift = rng.uniform(-1e3, 1e3, 2)
-    np.testing.assert_allclose(formation_velocity(p + shift, radius, 0.9)[0], v,
-                               rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(
+        formation_velocity(p + shift, radius, 0.9)[0], v, rtol=1e-6, atol=1e-8
+    )
     th = rng.uniform(-np.pi, np.pi)
     rot = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
-    np.testing.assert_allclose(formation_velocity(p @ rot.T, radius, 0.9)[0], v @ rot.T,
-                               rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(
+        formation_velocity(p @ rot.T, radius, 0.9)[0], v @ rot.T, rtol=1e-8, atol=1e-10
+    )
 
 
 def test_inside_moves_outward():
@@ -140,15 +148,18 @@ def test_damping_is_continuous_near_centroid():
     assert jumps < 0.5 * np.max(np.abs(out))
 
 
-@pytest.mark.parametrize("bad", [
-    dict(positions=np.zeros((0, 2))),
-    dict(positions=np.array([[np.nan, 0.0]])),
-    dict(positions=np.zeros((3, 3))),
-    dict(radius_m=0.0),
-    dict(radius_m=np.inf),
-    dict(gain=-1.0),
-    dict(damping_m=0.0),
-])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        dict(positions=np.zeros((0, 2))),
+        dict(positions=np.array([[np.nan, 0.0]])),
+        dict(positions=np.zeros((3, 3))),
+        dict(radius_m=0.0),
+        dict(radius_m=np.inf),
+        dict(gain=-1.0),
+        dict(damping_m=0.0),
+    ],
+)
 def test_formation_validation(bad):
     kw = dict(positions=np.eye(2), radius_m=1.0, gain=1.0, damping_m=None) | bad
     name = next(iter(bad))

@@ -16,13 +16,15 @@ SQUARE_CW = PolygonObstacle(((0.0, 0.0), (0.0, 1.0), (1.0, 1.0), (1.0, 0.0)))
 
 @pytest.mark.parametrize("poly", [SQUARE, SQUARE_CW], ids=["ccw", "cw"])
 def test_polygon_known_answers(poly):
-    p = np.array([
-        [2.0, 0.5],  # outside, right
-        [2.0, 2.0],  # outside, corner region
-        [0.9, 0.5],  # inside, nearest edge x = 1
-        [1.0, 0.5],  # on the boundary
-        [0.5, -0.25],  # outside, below
-    ])
+    p = np.array(
+        [
+            [2.0, 0.5],  # outside, right
+            [2.0, 2.0],  # outside, corner region
+            [0.9, 0.5],  # inside, nearest edge x = 1
+            [1.0, 0.5],  # on the boundary
+            [0.5, -0.25],  # outside, below
+        ]
+    )
     rho, n = obstacle_distance(p, poly)
     np.testing.assert_allclose(rho, [1.0, np.sqrt(2.0), -0.1, 0.0, 0.25], atol=1e-12)
     s = 1 / np.sqrt(2.0)
@@ -105,14 +107,25 @@ def test_repulsion_sums_and_caps():
     np.testing.assert_allclose(v3, [[0.0, 1.0]])
 
 
-@pytest.mark.parametrize("bad, name", [
-    (dict(gain=0.0), "gain"),
-    (dict(influence_m=-1.0), "influence_m"),
-    (dict(max_speed_mps=np.nan), "max_speed_mps"),
-    (dict(obstacles=["circle"]), "obstacles"),
-])
+@pytest.mark.parametrize(
+    "bad, name",
+    [
+        (dict(gain=0.0), "gain"),
+        (dict(influence_m=-1.0), "influence_m"),
+        (dict(max_speed_mps=np.nan), "max_speed_mps"),
+        (dict(obstacles=["circle"]), "obstacles"),
+    ],
+)
 def test_repulsive_validation(bad, name):
-    kw = dict(positions=np.zeros((2, 2)), obstacles=[SQUARE], gain=0.1, influence_m=1.0,
-              max_speed_mps=1.0) | bad
+    kw = (
+        dict(
+            positions=np.zeros((2, 2)),
+            obstacles=[SQUARE],
+            gain=0.1,
+            influence_m=1.0,
+            max_speed_mps=1.0,
+        )
+        | bad
+    )
     with pytest.raises(ValueError, match=name):
         repulsive_velocity(**kw)

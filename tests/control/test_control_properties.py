@@ -60,8 +60,9 @@ def test_error_rate_matches_finite_difference(seed, n):
     h = 1e-6
     e_p = task_error(observe(state.moved(v_c, v_g, w, h))[0], (0, 0), 0.05)
     e_m = task_error(observe(state.moved(v_c, v_g, w, -h))[0], (0, 0), 0.05)
-    np.testing.assert_allclose(task.error_rate(v_c, v_g, w), (e_p - e_m) / (2 * h),
-                               rtol=1e-5, atol=1e-9)
+    np.testing.assert_allclose(
+        task.error_rate(v_c, v_g, w), (e_p - e_m) / (2 * h), rtol=1e-5, atol=1e-9
+    )
 
 
 @pytest.mark.parametrize("scheme", [1, 2])
@@ -71,8 +72,9 @@ def test_right_inverse(scheme, seed, n):
     """J G f = f; Scheme 1 is (J^c)⁻¹ f on the UAV, Scheme 2 the pseudoinverse J† f."""
     rng = np.random.default_rng(seed)
     state = random_state(rng, n, tilt=0.4)
-    ctrl = TaskPriorityController(scheme=scheme, k_sigma=(1.3, 0.7), k_gamma=2.0,
-                                  sigma_d=(0.05, 0.1), gamma_d=0.04)
+    ctrl = TaskPriorityController(
+        scheme=scheme, k_sigma=(1.3, 0.7), k_gamma=2.0, sigma_d=(0.05, 0.1), gamma_d=0.04
+    )
     w = rng.normal(size=3) * 0.2
     s, z = observe(state)
     out = ctrl.command(s, z, state.rot_c, w)
@@ -97,12 +99,14 @@ def test_scheme1_ugv_commands_are_the_additional_terms(seed, n):
     rng = np.random.default_rng(seed)
     state = random_state(rng, n)
     obstacles = (CircleObstacle(tuple(state.p[0] + [0.3, 0.0]), 0.2),)
-    ctrl = TaskPriorityController(scheme=1, gamma_d=0.05, formation_radius_m=1.2,
-                                  k_formation=0.8, obstacle_gain=0.05)
+    ctrl = TaskPriorityController(
+        scheme=1, gamma_d=0.05, formation_radius_m=1.2, k_formation=0.8, obstacle_gain=0.05
+    )
     nav = rng.uniform(-1, 1, 2)
     s, z = observe(state)
-    out = ctrl.command(s, z, state.rot_c, np.zeros(3), positions=state.p,
-                       obstacles=obstacles, nav_velocity=nav)
+    out = ctrl.command(
+        s, z, state.rot_c, np.zeros(3), positions=state.p, obstacles=obstacles, nav_velocity=nav
+    )
     form, _ = formation_velocity(state.p, 1.2, 0.8)
     rep, active = repulsive_velocity(state.p, obstacles, 0.05, 1.0, 1.0)
     assert active[0]
@@ -165,8 +169,9 @@ def _scene(rng, n):
     p = state.p
     obstacles = (
         CircleObstacle(tuple(p[0] + [0.35, 0.1]), 0.3),
-        PolygonObstacle(tuple(map(tuple, p[1] + np.array([[-0.2, -0.2], [0.3, -0.1],
-                                                           [0.1, 0.4]])))),
+        PolygonObstacle(
+            tuple(map(tuple, p[1] + np.array([[-0.2, -0.2], [0.3, -0.1], [0.1, 0.4]])))
+        ),
         CircleObstacle(tuple(p[2] + [0.0, -0.9]), 0.5),
     )
     return state, obstacles
@@ -181,13 +186,22 @@ def test_compensation_keeps_primary_rate(strategy, scheme, seed, n):
     rng = np.random.default_rng(seed)
     state, obstacles = _scene(rng, n)
     ctrl = TaskPriorityController(
-        scheme=scheme, k_sigma=(1.5, 0.8), k_gamma=1.2, sigma_d=(0.05, -0.05), gamma_d=0.04,
-        formation_radius_m=1.0, k_formation=1.5, obstacle_strategy=strategy,
-        obstacle_gain=0.2, obstacle_influence_m=1.0, obstacle_max_speed_mps=1.5,
+        scheme=scheme,
+        k_sigma=(1.5, 0.8),
+        k_gamma=1.2,
+        sigma_d=(0.05, -0.05),
+        gamma_d=0.04,
+        formation_radius_m=1.0,
+        k_formation=1.5,
+        obstacle_strategy=strategy,
+        obstacle_gain=0.2,
+        obstacle_influence_m=1.0,
+        obstacle_max_speed_mps=1.5,
     )
     w = rng.normal(size=3) * 0.2
-    e_dot, e, out = fd_error_rate(ctrl, state, w, positions=state.p, obstacles=obstacles,
-                                  nav_velocity=rng.uniform(-1, 1, 2))
+    e_dot, e, out = fd_error_rate(
+        ctrl, state, w, positions=state.p, obstacles=obstacles, nav_velocity=rng.uniform(-1, 1, 2)
+    )
     assert out.avoiding[:3].all()
     assert np.linalg.norm(out.compensation) > 0.0
     np.testing.assert_allclose(e_dot, -ctrl.gains * e, rtol=1e-5, atol=1e-8)
@@ -209,8 +223,9 @@ def test_obstacle_strategies_semantics(scheme):
     for strategy in ("add", "override", "priority"):
         ctrl = TaskPriorityController(obstacle_strategy=strategy, **kw)
         s, z = observe(state)
-        outs[strategy] = ctrl.command(s, z, state.rot_c, np.zeros(3), positions=state.p,
-                                      obstacles=obstacles, nav_velocity=nav)
+        outs[strategy] = ctrl.command(
+            s, z, state.rot_c, np.zeros(3), positions=state.p, obstacles=obstacles, nav_velocity=nav
+        )
     add, over, prio = outs["add"], outs["override"], outs["priority"]
     act = add.avoiding
     assert act[:3].all() and not act.all()
@@ -244,8 +259,7 @@ def test_lost_robots(seed, n):
     z_nan = z.copy()
     z_nan[~visible] = np.nan
     ctrl = TaskPriorityController(scheme=2, gamma_d=0.04, formation_radius_m=1.0)
-    out = ctrl.command(s_nan, z_nan, state.rot_c, np.zeros(3), positions=state.p,
-                       visible=visible)
+    out = ctrl.command(s_nan, z_nan, state.rot_c, np.zeros(3), positions=state.p, visible=visible)
     plain = TaskPriorityController(scheme=2, gamma_d=0.04)  # same primary task, no formation
     sub = plain.command(s[visible], z[visible], state.rot_c, np.zeros(3))
     np.testing.assert_allclose(out.task.error, sub.task.error, atol=1e-15)
@@ -265,9 +279,15 @@ def test_no_visible_robot():
     ctrl = TaskPriorityController(scheme=2, formation_radius_m=1.0)
     n = 4
     p = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.5]])
-    out = ctrl.command(np.full((n, 2), np.nan), np.full(n, np.nan), camera_rotation(),
-                       np.zeros(3), positions=p, nav_velocity=[0.2, 0.1],
-                       visible=np.zeros(n, dtype=bool))
+    out = ctrl.command(
+        np.full((n, 2), np.nan),
+        np.full(n, np.nan),
+        camera_rotation(),
+        np.zeros(3),
+        positions=p,
+        nav_velocity=[0.2, 0.1],
+        visible=np.zeros(n, dtype=bool),
+    )
     assert out.task is None
     np.testing.assert_array_equal(out.v_c, [0.2, 0.1, 0.0])
     form, _ = formation_velocity(p, 1.0, 1.0)
@@ -279,10 +299,12 @@ def test_single_visible_robot_drops_variance_row():
     rng = np.random.default_rng(2)
     state = random_state(rng, 3, tilt=0.3)
     visible = np.array([False, True, False])
-    ctrl = TaskPriorityController(scheme=2, sigma_d=(0.1, 0.05), gamma_d=0.05,
-                                  formation_radius_m=1.0)
-    e_dot, e, out = fd_error_rate(ctrl, state, rng.normal(size=3) * 0.1, visible=visible,
-                                  positions=state.p)
+    ctrl = TaskPriorityController(
+        scheme=2, sigma_d=(0.1, 0.05), gamma_d=0.05, formation_radius_m=1.0
+    )
+    e_dot, e, out = fd_error_rate(
+        ctrl, state, rng.normal(size=3) * 0.1, visible=visible, positions=state.p
+    )
     assert out.task.rows == 2 and out.task.gamma == 0.0
     assert out.v_c[2] == 0.0
     np.testing.assert_allclose(e_dot[:2], -ctrl.gains[:2] * e[:2], rtol=1e-5, atol=1e-9)

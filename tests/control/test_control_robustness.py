@@ -22,8 +22,16 @@ LEVEL = camera_rotation()
 
 
 def _all_outputs(out):
-    return [out.v_c, out.v_g, out.primary_c, out.primary_g, out.formation, out.obstacle,
-            out.compensation, np.array([out.saturation])]
+    return [
+        out.v_c,
+        out.v_g,
+        out.primary_c,
+        out.primary_g,
+        out.formation,
+        out.obstacle,
+        out.compensation,
+        np.array([out.saturation]),
+    ]
 
 
 def _assert_finite(out):
@@ -56,12 +64,15 @@ def test_damping_continuous_in_gamma():
     """The command changes continuously as γ crosses the damping threshold."""
     base = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
     ctrl = TaskPriorityController(scheme=1, gamma_d=0.05)
-    outs = np.array([
-        ctrl.command(0.01 + sc * base, np.full(4, 3.0), LEVEL, np.zeros(3)).v_c
-        for sc in np.geomspace(1e-4, 1e-1, 400)
-    ])
+    outs = np.array(
+        [
+            ctrl.command(0.01 + sc * base, np.full(4, 3.0), LEVEL, np.zeros(3)).v_c
+            for sc in np.geomspace(1e-4, 1e-1, 400)
+        ]
+    )
     rel_jump = np.max(np.linalg.norm(np.diff(outs, axis=0), axis=1)) / np.max(
-        np.linalg.norm(outs, axis=1))
+        np.linalg.norm(outs, axis=1)
+    )
     assert rel_jump < 0.05
 
 
@@ -71,8 +82,13 @@ def test_degenerate_positions(scheme):
     rng = np.random.default_rng(1)
     state = random_state(rng, 5)
     s, z = observe(state)
-    ctrl = TaskPriorityController(scheme=scheme, gamma_d=0.04, formation_radius_m=1.0,
-                                  max_uav_speed_mps=2.0, max_ugv_speed_mps=1.0)
+    ctrl = TaskPriorityController(
+        scheme=scheme,
+        gamma_d=0.04,
+        formation_radius_m=1.0,
+        max_uav_speed_mps=2.0,
+        max_ugv_speed_mps=1.0,
+    )
     on_centroid = np.array([[0.0, 0.0], [1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
     for p in (on_centroid, np.zeros((5, 2)), np.full((5, 2), 3.0)):
         out = ctrl.command(s, z, state.rot_c, np.zeros(3), positions=p)
@@ -87,12 +103,24 @@ def test_degenerate_positions(scheme):
 def test_huge_errors_are_finite_and_saturated(scheme):
     """Huge errors (features at the accepted bound, γ_d huge, fast drift) stay finite."""
     s = np.array([[1e3, -1e3], [-1e3, 1e3], [999.0, 1e3]])
-    ctrl = TaskPriorityController(scheme=scheme, sigma_d=(-1e3, 1e3), gamma_d=1e6,
-                                  k_sigma=1e6, k_gamma=1e6, max_uav_speed_mps=5.0,
-                                  max_ugv_speed_mps=1.0, formation_radius_m=1e7)
-    out = ctrl.command(s, np.array([1e-3, 1e5, 1.0]), camera_rotation(0.3, -0.2, 1.0),
-                       np.full(3, 1e3), positions=np.array([[1e7, -1e7], [0, 0], [1, 1]]),
-                       obstacles=[CircleObstacle((0.0, 0.0), 1.0)])
+    ctrl = TaskPriorityController(
+        scheme=scheme,
+        sigma_d=(-1e3, 1e3),
+        gamma_d=1e6,
+        k_sigma=1e6,
+        k_gamma=1e6,
+        max_uav_speed_mps=5.0,
+        max_ugv_speed_mps=1.0,
+        formation_radius_m=1e7,
+    )
+    out = ctrl.command(
+        s,
+        np.array([1e-3, 1e5, 1.0]),
+        camera_rotation(0.3, -0.2, 1.0),
+        np.full(3, 1e3),
+        positions=np.array([[1e7, -1e7], [0, 0], [1, 1]]),
+        obstacles=[CircleObstacle((0.0, 0.0), 1.0)],
+    )
     _assert_finite(out)
     assert 0.0 < out.saturation < 1e-3
     assert np.linalg.norm(out.v_c) <= 5.0 * (1 + 1e-12)
@@ -124,17 +152,31 @@ def test_finite_output_for_any_accepted_input(seed, n, scheme, strategy, log_sca
     p = np.clip(rng.normal(size=(n, 2)) * 10 ** rng.uniform(-3, 7), -1e7, 1e7)
     if rng.random() < 0.3:
         p[:] = p[0]
-    obstacles = [CircleObstacle(tuple(p[0] + 0.01), 0.5),
-                 PolygonObstacle(((0.0, 0.0), (1.0, 0.0), (0.0, 1.0)))]
+    obstacles = [
+        CircleObstacle(tuple(p[0] + 0.01), 0.5),
+        PolygonObstacle(((0.0, 0.0), (1.0, 0.0), (0.0, 1.0))),
+    ]
     ctrl = TaskPriorityController(
-        scheme=scheme, obstacle_strategy=strategy, k_sigma=10 ** rng.uniform(-3, 3),
-        k_gamma=10 ** rng.uniform(-3, 3), gamma_d=10 ** rng.uniform(-6, 3),
-        sigma_d=tuple(rng.uniform(-10, 10, 2)), formation_radius_m=10 ** rng.uniform(-3, 3),
-        max_uav_speed_mps=3.0, max_ugv_speed_mps=1.5,
+        scheme=scheme,
+        obstacle_strategy=strategy,
+        k_sigma=10 ** rng.uniform(-3, 3),
+        k_gamma=10 ** rng.uniform(-3, 3),
+        gamma_d=10 ** rng.uniform(-6, 3),
+        sigma_d=tuple(rng.uniform(-10, 10, 2)),
+        formation_radius_m=10 ** rng.uniform(-3, 3),
+        max_uav_speed_mps=3.0,
+        max_ugv_speed_mps=1.5,
     )
-    out = ctrl.command(s, z, _rotation(rng), rng.uniform(-1e3, 1e3, 3), positions=p,
-                       obstacles=obstacles, nav_velocity=rng.uniform(-10, 10, 2),
-                       visible=visible)
+    out = ctrl.command(
+        s,
+        z,
+        _rotation(rng),
+        rng.uniform(-1e3, 1e3, 3),
+        positions=p,
+        obstacles=obstacles,
+        nav_velocity=rng.uniform(-10, 10, 2),
+        visible=visible,
+    )
     _assert_finite(out)
     assert 0.0 < out.saturation <= 1.0
     assert np.linalg.norm(out.v_c) <= 3.0 * (1 + 1e-12)
@@ -143,20 +185,19 @@ def test_finite_output_for_any_accepted_input(seed, n, scheme, strategy, log_sca
 
 # --- saturation -----------------------------------------------------------------------------
 @settings(max_examples=40, deadline=None)
-@given(seed=seeds, n=st.integers(1, 30), vmax_c=st.floats(0.01, 5.0),
-       vmax_g=st.floats(0.01, 5.0))
+@given(seed=seeds, n=st.integers(1, 30), vmax_c=st.floats(0.01, 5.0), vmax_g=st.floats(0.01, 5.0))
 def test_saturation_keeps_direction_and_limits(seed, n, vmax_c, vmax_g):
     """Saturated command = α · unsaturated command, α ∈ (0, 1], limits respected, tight."""
     rng = np.random.default_rng(seed)
     state = random_state(rng, n)
     s, z = observe(state)
-    kw = dict(scheme=2, k_sigma=3.0, k_gamma=3.0, sigma_d=(0.3, -0.3), gamma_d=0.1,
-              formation_radius_m=2.0)
-    free = TaskPriorityController(**kw).command(s, z, state.rot_c, np.zeros(3),
-                                                positions=state.p)
-    sat = TaskPriorityController(max_uav_speed_mps=vmax_c, max_ugv_speed_mps=vmax_g,
-                                 **kw).command(s, z, state.rot_c, np.zeros(3),
-                                               positions=state.p)
+    kw = dict(
+        scheme=2, k_sigma=3.0, k_gamma=3.0, sigma_d=(0.3, -0.3), gamma_d=0.1, formation_radius_m=2.0
+    )
+    free = TaskPriorityController(**kw).command(s, z, state.rot_c, np.zeros(3), positions=state.p)
+    sat = TaskPriorityController(max_uav_speed_mps=vmax_c, max_ugv_speed_mps=vmax_g, **kw).command(
+        s, z, state.rot_c, np.zeros(3), positions=state.p
+    )
     a = sat.saturation
     assert 0.0 < a <= 1.0
     np.testing.assert_allclose(sat.v_c, a * free.v_c, rtol=1e-12, atol=1e-15)
@@ -164,8 +205,9 @@ def test_saturation_keeps_direction_and_limits(seed, n, vmax_c, vmax_g):
     speed_c = np.linalg.norm(sat.v_c)
     speed_g = np.max(np.linalg.norm(sat.v_g, axis=1))
     assert speed_c <= vmax_c * (1 + 1e-12) and speed_g <= vmax_g * (1 + 1e-12)
-    expected = min(1.0, vmax_c / np.linalg.norm(free.v_c),
-                   vmax_g / np.max(np.linalg.norm(free.v_g, axis=1)))
+    expected = min(
+        1.0, vmax_c / np.linalg.norm(free.v_c), vmax_g / np.max(np.linalg.norm(free.v_g, axis=1))
+    )
     assert a == pytest.approx(expected, rel=1e-12)
 
 
@@ -176,8 +218,12 @@ def test_command_is_pure():
     state = random_state(rng, 7)
     s, z = observe(state)
     args = [s, z, state.rot_c, rng.normal(size=3)]
-    kw = dict(positions=state.p, obstacles=[CircleObstacle(tuple(state.p[0]), 0.3)],
-              nav_velocity=np.array([0.1, 0.2]), visible=np.ones(7, dtype=bool))
+    kw = dict(
+        positions=state.p,
+        obstacles=[CircleObstacle(tuple(state.p[0]), 0.3)],
+        nav_velocity=np.array([0.1, 0.2]),
+        visible=np.ones(7, dtype=bool),
+    )
     copies = [a.copy() for a in args], {k: np.copy(v) for k, v in kw.items() if k != "obstacles"}
     ctrl = TaskPriorityController(scheme=2, formation_radius_m=1.0, obstacle_strategy="priority")
     before = repr(ctrl)
@@ -201,27 +247,30 @@ GOOD = dict(
 )
 
 
-@pytest.mark.parametrize("bad, name", [
-    (dict(features=np.zeros((3, 3))), "features"),
-    (dict(features=np.zeros((0, 2))), "features"),
-    (dict(features=np.array([[np.nan, 0.0], [0.0, 0.0], [1.0, 1.0]])), "features"),
-    (dict(features=np.array([[1e4, 0.0], [0.0, 0.0], [1.0, 1.0]])), "features"),
-    (dict(depths=np.array([5.0, -1.0, 5.0])), "depths"),
-    (dict(depths=np.array([5.0, np.inf, 5.0])), "depths"),
-    (dict(depths=np.full(2, 5.0)), "depths"),
-    (dict(rot_c=2.0 * np.eye(3)), "rot_c"),
-    (dict(rot_c=np.diag([1.0, 1.0, -1.0])), "rot_c"),
-    (dict(rot_c=np.eye(2)), "rot_c"),
-    (dict(omega_c=np.zeros(2)), "omega_c"),
-    (dict(omega_c=np.array([0.0, np.nan, 0.0])), "omega_c"),
-    (dict(positions=np.zeros((2, 2))), "positions"),
-    (dict(positions=np.full((3, 2), np.inf)), "positions"),
-    (dict(nav_velocity=np.zeros(3)), "nav_velocity"),
-    (dict(nav_velocity=np.array([np.nan, 0.0])), "nav_velocity"),
-    (dict(visible=np.ones(2, dtype=bool)), "visible"),
-    (dict(visible=np.ones(3)), "visible"),
-    (dict(obstacles=[(0.0, 0.0)]), "obstacles"),
-])
+@pytest.mark.parametrize(
+    "bad, name",
+    [
+        (dict(features=np.zeros((3, 3))), "features"),
+        (dict(features=np.zeros((0, 2))), "features"),
+        (dict(features=np.array([[np.nan, 0.0], [0.0, 0.0], [1.0, 1.0]])), "features"),
+        (dict(features=np.array([[1e4, 0.0], [0.0, 0.0], [1.0, 1.0]])), "features"),
+        (dict(depths=np.array([5.0, -1.0, 5.0])), "depths"),
+        (dict(depths=np.array([5.0, np.inf, 5.0])), "depths"),
+        (dict(depths=np.full(2, 5.0)), "depths"),
+        (dict(rot_c=2.0 * np.eye(3)), "rot_c"),
+        (dict(rot_c=np.diag([1.0, 1.0, -1.0])), "rot_c"),
+        (dict(rot_c=np.eye(2)), "rot_c"),
+        (dict(omega_c=np.zeros(2)), "omega_c"),
+        (dict(omega_c=np.array([0.0, np.nan, 0.0])), "omega_c"),
+        (dict(positions=np.zeros((2, 2))), "positions"),
+        (dict(positions=np.full((3, 2), np.inf)), "positions"),
+        (dict(nav_velocity=np.zeros(3)), "nav_velocity"),
+        (dict(nav_velocity=np.array([np.nan, 0.0])), "nav_velocity"),
+        (dict(visible=np.ones(2, dtype=bool)), "visible"),
+        (dict(visible=np.ones(3)), "visible"),
+        (dict(obstacles=[(0.0, 0.0)]), "obstacles"),
+    ],
+)
 def test_command_validation(bad, name):
     kw = GOOD | bad
     with pytest.raises(ValueError, match=name):
@@ -235,15 +284,32 @@ def test_positions_required_with_formation():
         TaskPriorityController().command(**GOOD, obstacles=[CircleObstacle((0, 0), 1.0)])
 
 
-@pytest.mark.parametrize("field, value", [
-    ("scheme", 3), ("scheme", True), ("k_sigma", 0.0), ("k_sigma", (1.0, -1.0)),
-    ("k_sigma", (1.0, 2.0, 3.0)), ("k_gamma", -1.0), ("k_gamma", np.nan),
-    ("sigma_d", (0.0,)), ("sigma_d", (np.inf, 0.0)), ("gamma_d", 0.0),
-    ("formation_radius_m", -1.0), ("k_formation", 0.0), ("formation_damping_m", 0.0),
-    ("obstacle_strategy", "ignore"), ("obstacle_gain", -0.1), ("obstacle_influence_m", 0.0),
-    ("obstacle_max_speed_mps", 0.0), ("max_uav_speed_mps", 0.0),
-    ("max_ugv_speed_mps", -1.0), ("damping_rel", 0.0), ("damping_rel", 0.9),
-])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("scheme", 3),
+        ("scheme", True),
+        ("k_sigma", 0.0),
+        ("k_sigma", (1.0, -1.0)),
+        ("k_sigma", (1.0, 2.0, 3.0)),
+        ("k_gamma", -1.0),
+        ("k_gamma", np.nan),
+        ("sigma_d", (0.0,)),
+        ("sigma_d", (np.inf, 0.0)),
+        ("gamma_d", 0.0),
+        ("formation_radius_m", -1.0),
+        ("k_formation", 0.0),
+        ("formation_damping_m", 0.0),
+        ("obstacle_strategy", "ignore"),
+        ("obstacle_gain", -0.1),
+        ("obstacle_influence_m", 0.0),
+        ("obstacle_max_speed_mps", 0.0),
+        ("max_uav_speed_mps", 0.0),
+        ("max_ugv_speed_mps", -1.0),
+        ("damping_rel", 0.0),
+        ("damping_rel", 0.9),
+    ],
+)
 def test_gain_validation(field, value):
     """Invalid gains raise ValueError naming the field and the value."""
     with pytest.raises(ValueError, match=field) as info:
@@ -260,8 +326,9 @@ def test_unknown_keyword_and_positional():
 
 def test_primary_task_validation():
     with pytest.raises(ValueError, match="visible"):
-        primary_task(GOOD["features"], GOOD["depths"], LEVEL, (0, 0), 0.05,
-                     visible=np.zeros(3, dtype=bool))
+        primary_task(
+            GOOD["features"], GOOD["depths"], LEVEL, (0, 0), 0.05, visible=np.zeros(3, dtype=bool)
+        )
     with pytest.raises(ValueError, match="gamma_d"):
         primary_task(GOOD["features"], GOOD["depths"], LEVEL, (0, 0), -1.0)
     with pytest.raises(ValueError, match="sigma_d"):

@@ -26,7 +26,12 @@ OBSTACLES = (
 def test_placement_is_inside_non_overlapping_and_clear(seed, n, polygon):
     r, clearance = 0.15, 0.05
     poses = sample_poses_in_polygon(
-        np.random.default_rng(seed), n, polygon, r, margin_m=r, obstacles=OBSTACLES,
+        np.random.default_rng(seed),
+        n,
+        polygon,
+        r,
+        margin_m=r,
+        obstacles=OBSTACLES,
         clearance_m=clearance,
     )
     assert poses.shape == (n, 3)
@@ -58,7 +63,9 @@ def test_placement_is_spread_over_the_polygon():
     pts = np.vstack([sample_poses_in_polygon(rng, 1, FOOTPRINT, 0.1)[:, :2] for _ in range(2000)])
     # uniform over the rectangle: mean ~ 0, std ~ width / sqrt(12)
     np.testing.assert_allclose(pts.mean(axis=0), [0.0, 0.0], atol=0.1)
-    np.testing.assert_allclose(pts.std(axis=0), [4.6 / math.sqrt(12), 3.5 / math.sqrt(12)], rtol=0.06)
+    np.testing.assert_allclose(
+        pts.std(axis=0), [4.6 / math.sqrt(12), 3.5 / math.sqrt(12)], rtol=0.06
+    )
 
 
 def test_placement_raises_when_impossible():
@@ -68,22 +75,30 @@ def test_placement_raises_when_impossible():
     # polygon entirely covered by an obstacle
     with pytest.raises(ValueError):
         sample_poses_in_polygon(
-            np.random.default_rng(0), 1, tiny, 0.05, obstacles=(CircleObstacle((0.25, 0.25), 2.0),),
+            np.random.default_rng(0),
+            1,
+            tiny,
+            0.05,
+            obstacles=(CircleObstacle((0.25, 0.25), 2.0),),
             max_tries=500,
         )
     # margin larger than the polygon's inradius
     with pytest.raises(ValueError):
-        sample_poses_in_polygon(np.random.default_rng(0), 1, tiny, 0.05, margin_m=0.3, max_tries=500)
+        sample_poses_in_polygon(
+            np.random.default_rng(0), 1, tiny, 0.05, margin_m=0.3, max_tries=500
+        )
 
 
 # --- smooth random velocities -------------------------------------------------------
 @settings(max_examples=30, deadline=None)
-@given(seed=SEEDS, max_speed=st.floats(0.05, 2.0), std=st.floats(0.0, 3.0),
-       k_home=st.floats(0.0, 2.0))
+@given(
+    seed=SEEDS, max_speed=st.floats(0.05, 2.0), std=st.floats(0.0, 3.0), k_home=st.floats(0.0, 2.0)
+)
 def test_velocities_respect_max_speed(seed, max_speed, std, k_home):
     rng = np.random.default_rng(seed)
-    m = SmoothRandomVelocities(16, speed_std_mps=std, max_speed_mps=max_speed, k_home=k_home,
-                               home=(1.0, -1.0))
+    m = SmoothRandomVelocities(
+        16, speed_std_mps=std, max_speed_mps=max_speed, k_home=k_home, home=(1.0, -1.0)
+    )
     m.reset(rng)
     pos = rng.uniform(-5, 5, (16, 2))
     for _ in range(30):
@@ -139,7 +154,10 @@ def test_stationary_std_and_autocorrelation():
     for k in (0, lag, steps):
         np.testing.assert_allclose(us[k].std(axis=0), [std, std], rtol=0.05)
     flat = us.reshape(steps + 1, -1)
-    rho = [float(np.mean(flat[k] * flat[k + lag]) / std**2) for k in range(0, steps - lag + 1, lag // 2)]
+    rho = [
+        float(np.mean(flat[k] * flat[k + lag]) / std**2)
+        for k in range(0, steps - lag + 1, lag // 2)
+    ]
     assert np.mean(rho) == pytest.approx(math.exp(-1.0), abs=0.03)
     # and it decays: at lag 2τ about e^-2
     rho2 = float(np.mean(flat[0] * flat[2 * lag]) / std**2)
@@ -147,7 +165,9 @@ def test_stationary_std_and_autocorrelation():
 
 
 def test_home_pull_brings_team_back():
-    m = SmoothRandomVelocities(50, speed_std_mps=0.1, k_home=0.5, max_speed_mps=1.0, home=(2.0, 2.0))
+    m = SmoothRandomVelocities(
+        50, speed_std_mps=0.1, k_home=0.5, max_speed_mps=1.0, home=(2.0, 2.0)
+    )
     rng = np.random.default_rng(1)
     m.reset(rng)
     pos = rng.uniform(-5, 5, (50, 2)) + 2.0

@@ -81,11 +81,15 @@ def test_limit_wheel_speeds_caps_and_keeps_curvature(v, w):
     # same curvature: (v2, w2) is a non-negative multiple of (v, w)
     assert abs(float(v2) * w - float(w2) * v) <= 1e-9 * (abs(v) + abs(w)) ** 2 + 1e-300
     assert float(v2) * v >= 0 and float(w2) * w >= 0
-    scale = 1.0 if max(abs(v), abs(w)) == 0 else (abs(float(v2)) + abs(float(w2))) / (abs(v) + abs(w))
+    scale = (
+        1.0 if max(abs(v), abs(w)) == 0 else (abs(float(v2)) + abs(float(w2))) / (abs(v) + abs(w))
+    )
     assert scale <= 1.0 + 1e-12
     np.testing.assert_allclose(
-        wheels, [(float(v2) + 0.5 * L * float(w2)) / r, (float(v2) - 0.5 * L * float(w2)) / r],
-        rtol=1e-12, atol=1e-12,
+        wheels,
+        [(float(v2) + 0.5 * L * float(w2)) / r, (float(v2) - 0.5 * L * float(w2)) / r],
+        rtol=1e-12,
+        atol=1e-12,
     )
     peak_in = max(abs(v + 0.5 * L * w), abs(v - 0.5 * L * w)) / r
     if peak_in <= wmax:
@@ -111,14 +115,16 @@ def test_max_point_speed_is_never_saturated():
     tt, pp = np.meshgrid(th, phi)
     u = 0.999 * V_MAX * heading(pp)
     v, w = feedback_linearization(u, tt, UGV.offset_b_m)
-    v2, w2, _ = limit_wheel_speeds(v, w, UGV.wheel_base_m, UGV.wheel_radius_m,
-                                   UGV.max_wheel_speed_radps)
+    v2, w2, _ = limit_wheel_speeds(
+        v, w, UGV.wheel_base_m, UGV.wheel_radius_m, UGV.max_wheel_speed_radps
+    )
     np.testing.assert_array_equal(v2, v)
     np.testing.assert_array_equal(w2, w)
     # and the bound is tight: some direction at 1.01·V_MAX saturates
     v, w = feedback_linearization(1.01 * V_MAX * heading(pp), tt, UGV.offset_b_m)
-    v2, _, _ = limit_wheel_speeds(v, w, UGV.wheel_base_m, UGV.wheel_radius_m,
-                                  UGV.max_wheel_speed_radps)
+    v2, _, _ = limit_wheel_speeds(
+        v, w, UGV.wheel_base_m, UGV.wheel_radius_m, UGV.max_wheel_speed_radps
+    )
     assert np.any(v2 != v)
 
 
@@ -247,8 +253,16 @@ def test_no_interpenetration_over_long_random_run():
     """8 robots driven hard at each other, the obstacles and the walls for 20 s."""
     a, n = 3.0, 8
     w = world(n, arena=a, obstacles=OBSTACLES)
-    xy = [(-2.5, -2.5), (0, -2.5), (2.5, -2.5), (-2.5, 0), (0, 0), (2.5, 0.2), (-2.5, 2.5),
-          (2.5, 2.5)]
+    xy = [
+        (-2.5, -2.5),
+        (0, -2.5),
+        (2.5, -2.5),
+        (-2.5, 0),
+        (0, 0),
+        (2.5, 0.2),
+        (-2.5, 2.5),
+        (2.5, 2.5),
+    ]
     w.reset(np.array([[x, y, 0.0] for x, y in xy]))
     rng = np.random.default_rng(0)
     r = UGV.radius_m
@@ -261,8 +275,11 @@ def test_no_interpenetration_over_long_random_run():
         if k % 30 == 0:
             pts = w.point_positions
             kind = rng.integers(0, 3, n)[:, None]
-            tgt = np.where(kind == 0, targets[rng.integers(0, len(targets), n)],
-                           np.where(kind == 1, pts[rng.permutation(n)], rng.uniform(-4, 4, (n, 2))))
+            tgt = np.where(
+                kind == 0,
+                targets[rng.integers(0, len(targets), n)],
+                np.where(kind == 1, pts[rng.permutation(n)], rng.uniform(-4, 4, (n, 2))),
+            )
         d = tgt - w.point_positions
         w.step(5.0 * d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9))
         p = w.poses[:, :2]
@@ -298,8 +315,10 @@ def test_collision_counters():
     t = _drive(w, np.array([[0.5, 0.0]]), 90)
     assert t["ugv_wall"] >= 1 and t["ugv_ugv"] == 0 and t["ugv_obstacle"] == 0
     # into a circle and into a polygon
-    for ob in (CircleObstacle((1.0, 0.0), 0.3), PolygonObstacle(((0.8, -0.5), (1.5, -0.5),
-                                                                  (1.5, 0.5), (0.8, 0.5)))):
+    for ob in (
+        CircleObstacle((1.0, 0.0), 0.3),
+        PolygonObstacle(((0.8, -0.5), (1.5, -0.5), (1.5, 0.5), (0.8, 0.5))),
+    ):
         w = world(1, arena=5.0, obstacles=(ob,))
         w.reset([[-0.5, 0.0, 0.0]])
         t = _drive(w, np.array([[0.5, 0.0]]), 90)
@@ -338,8 +357,16 @@ def test_blocked_robot_encoders_stand_still():
 def test_determinism_bit_identical():
     def run():
         w = world(6, arena=2.0, obstacles=OBSTACLES[:2])
-        w.reset([[-1.5, -0.3, 0.1], [-0.5, 0.5, 2.0], [0.5, -0.5, -1.0], [1.5, 0.2, 3.0],
-                 [0.0, 1.6, 0.5], [0.2, -1.5, -2.5]])
+        w.reset(
+            [
+                [-1.5, -0.3, 0.1],
+                [-0.5, 0.5, 2.0],
+                [0.5, -0.5, -1.0],
+                [1.5, 0.2, 3.0],
+                [0.0, 1.6, 0.5],
+                [0.2, -1.5, -2.5],
+            ]
+        )
         rng = np.random.default_rng(11)
         for _ in range(200):
             w.step(rng.normal(size=(6, 2)) * 2.0)
@@ -353,8 +380,13 @@ def test_determinism_bit_identical():
 # --- validation ---------------------------------------------------------------------
 @pytest.mark.parametrize(
     "poses",
-    [np.zeros((3, 3)), np.zeros((2, 2)), np.zeros(6), [[0, 0, 0], [np.nan, 0, 0]],
-     [[0, 0, np.inf], [1, 1, 0]]],
+    [
+        np.zeros((3, 3)),
+        np.zeros((2, 2)),
+        np.zeros(6),
+        [[0, 0, 0], [np.nan, 0, 0]],
+        [[0, 0, np.inf], [1, 1, 0]],
+    ],
 )
 def test_reset_rejects_bad_poses(poses):
     w = world(2)
@@ -364,16 +396,27 @@ def test_reset_rejects_bad_poses(poses):
 
 @pytest.mark.parametrize(
     "cmd",
-    [np.array([[np.nan, 0.0], [0.0, 0.0]]), np.array([[0.0, 0.0], [0.0, np.inf]]),
-     np.zeros((3, 2)), np.zeros(4), np.zeros((2, 3))],
+    [
+        np.array([[np.nan, 0.0], [0.0, 0.0]]),
+        np.array([[0.0, 0.0], [0.0, np.inf]]),
+        np.zeros((3, 2)),
+        np.zeros(4),
+        np.zeros((2, 3)),
+    ],
 )
 def test_step_rejects_bad_commands_and_leaves_state(cmd):
     w = world(2, arena=5.0)
     w.reset([[-1.0, 0.0, 0.0], [1.0, 0.0, math.pi]])
     for _ in range(5):
         w.step(np.array([[0.3, 0.1], [-0.3, 0.0]]))
-    snap = (w.poses, w.velocities, w.wheel_angles.copy(), w.last_wheel_speeds.copy(), w.time_s,
-            dict(w.step_collisions))
+    snap = (
+        w.poses,
+        w.velocities,
+        w.wheel_angles.copy(),
+        w.last_wheel_speeds.copy(),
+        w.time_s,
+        dict(w.step_collisions),
+    )
     with pytest.raises(ValueError):
         w.step(cmd)
     np.testing.assert_array_equal(w.poses, snap[0])
@@ -395,4 +438,6 @@ def test_reset_places_and_clears():
     np.testing.assert_array_equal(w.velocities, 0.0)
     assert w.time_s == 0.0
     b = UGV.offset_b_m
-    np.testing.assert_allclose(w.point_positions, poses[:, :2] + b * heading(poses[:, 2]), atol=1e-12)
+    np.testing.assert_allclose(
+        w.point_positions, poses[:, :2] + b * heading(poses[:, 2]), atol=1e-12
+    )

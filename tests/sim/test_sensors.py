@@ -22,8 +22,13 @@ tilts = st.floats(-0.5, 0.5, allow_nan=False)
 
 # --- sonar --------------------------------------------------------------------------
 @FAST
-@given(h=st.floats(0.5, 20.0), roll=tilts, pitch=tilts, yaw=st.floats(-3.1, 3.1),
-       seed=st.integers(0, 2**32 - 1))
+@given(
+    h=st.floats(0.5, 20.0),
+    roll=tilts,
+    pitch=tilts,
+    yaw=st.floats(-3.1, 3.1),
+    seed=st.integers(0, 2**32 - 1),
+)
 def test_sonar_readings_are_on_the_quantization_grid(h, roll, pitch, yaw, seed):
     sonar = Sonar()
     q = sonar.config.sonar_quantum_m
@@ -90,7 +95,9 @@ def test_sonar_out_of_range_is_clipped_and_invalid(h, rot, expected):
         rd = Sonar(cfg).read([0.0, 0.0, h], rot, np.random.default_rng(1))
         q = cfg.sonar_quantum_m
         if q > 0:
-            grid = math.floor(expected / q + 1e-9) if expected > 1 else math.ceil(expected / q - 1e-9)
+            grid = (
+                math.floor(expected / q + 1e-9) if expected > 1 else math.ceil(expected / q - 1e-9)
+            )
             expected_q = grid * q
         else:
             expected_q = expected
@@ -147,7 +154,9 @@ def test_imu_gyro_noise_std_and_yaw_wrapping():
 
 
 def test_imu_noise_free_reading_is_exact():
-    cfg = dataclasses.replace(SensorConfig(), imu_attitude_noise_var_deg2=0.0, gyro_noise_std_radps=0.0)
+    cfg = dataclasses.replace(
+        SensorConfig(), imu_attitude_noise_var_deg2=0.0, gyro_noise_std_radps=0.0
+    )
     rd = IMU(cfg).read([0.1, 0.2, 0.3], [1.0, 2.0, 3.0], np.random.default_rng(0))
     np.testing.assert_allclose(rd.attitude_rpy, [0.1, 0.2, 0.3], rtol=0, atol=1e-15)
     np.testing.assert_array_equal(rd.gyro_radps, [1.0, 2.0, 3.0])

@@ -169,8 +169,13 @@ def test_step_advances_time_and_uav():
 
 
 @settings(max_examples=30, deadline=None)
-@given(h=st.floats(0.5, 15.0), yaw=st.floats(-math.pi, math.pi), th=st.floats(-math.pi, math.pi),
-       x=st.floats(-3.0, 3.0), y=st.floats(-3.0, 3.0))
+@given(
+    h=st.floats(0.5, 15.0),
+    yaw=st.floats(-math.pi, math.pi),
+    th=st.floats(-math.pi, math.pi),
+    x=st.floats(-3.0, 3.0),
+    y=st.floats(-3.0, 3.0),
+)
 def test_true_features_of_ugv_straight_below_level_uav(h, yaw, th, x, y):
     sim = Simulator(SimConfig(num_ugvs=1))
     b = sim.config.ugv.offset_b_m
@@ -198,8 +203,12 @@ def test_noise_free_sensing_matches_truth():
     cfg = dataclasses.replace(
         cfg,
         sensors=dataclasses.replace(
-            cfg.sensors, sonar_noise_std_m=0.0, sonar_quantum_m=0.0, imu_attitude_noise_var_deg2=0.0,
-            gyro_noise_std_radps=0.0, encoder_noise_std_rad=0.0,
+            cfg.sensors,
+            sonar_noise_std_m=0.0,
+            sonar_quantum_m=0.0,
+            imu_attitude_noise_var_deg2=0.0,
+            gyro_noise_std_radps=0.0,
+            encoder_noise_std_rad=0.0,
         ),
     )
     sim = Simulator(cfg)

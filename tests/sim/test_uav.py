@@ -58,8 +58,12 @@ def test_saturation_known_answer():
 
 
 @FAST
-@given(v=vel3, yaw_rate=st.floats(-10.0, 10.0, allow_nan=False), yaw0=yaws,
-       dt=st.sampled_from([0.01, 1 / 30, 0.1]))
+@given(
+    v=vel3,
+    yaw_rate=st.floats(-10.0, 10.0, allow_nan=False),
+    yaw0=yaws,
+    dt=st.sampled_from([0.01, 1 / 30, 0.1]),
+)
 def test_step_integrates_position_exactly_and_clips_yaw_rate(v, yaw_rate, yaw0, dt):
     uav = make_uav(height=10.0, yaw=yaw0)  # far from the altitude limits
     cfg = uav.config
@@ -152,6 +156,7 @@ def test_height_never_leaves_envelope_and_flag_matches(seed):
 # --- body rate ----------------------------------------------------------------------
 def _body_rate_by_derivation(yaw: float, yaw_rate: float, h: float = 1e-6) -> np.ndarray:
     """ω_c from Ṙ_c = R_c S(ω_c), R_c(t) = Rz(ψ + r t) diag(1, -1, -1), central differences."""
+
     def r_c(t):
         return rot_z(yaw + yaw_rate * t) @ np.diag([1.0, -1.0, -1.0])
 
@@ -222,7 +227,7 @@ def test_drift_omega_is_consistent_with_attitude_change():
         uav.step(np.zeros(3), 0.5, dt, rng)
         att1 = uav.attitude
         # independent construction of the rotation change from the attitude angles
-        rel = (camera_rotation(*att0).T @ camera_rotation(*att1))
+        rel = camera_rotation(*att0).T @ camera_rotation(*att1)
         np.testing.assert_allclose(exp_so3(uav.omega_c * dt), rel, atol=1e-12)
         np.testing.assert_allclose(uav.rotation, camera_rotation(*att1), atol=1e-12)
     # with tilt drift, ω_c is no longer a pure camera-z rate

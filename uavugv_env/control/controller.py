@@ -205,20 +205,24 @@ class TaskPriorityController:
         val.check_scalar("k_formation", self.k_formation, 0.0, val.MAX_PARAM, low_open=True)
         if self.formation_damping_m is not None:
             val.check_scalar(
-                "formation_damping_m", self.formation_damping_m, MIN_DAMPING_M,
+                "formation_damping_m",
+                self.formation_damping_m,
+                MIN_DAMPING_M,
                 val.MAX_POSITION_M,
             )
         if self.obstacle_strategy not in OBSTACLE_STRATEGIES:
             raise ValueError(
-                f"obstacle_strategy={self.obstacle_strategy!r} is not one of "
-                f"{OBSTACLE_STRATEGIES}"
+                f"obstacle_strategy={self.obstacle_strategy!r} is not one of {OBSTACLE_STRATEGIES}"
             )
         val.check_scalar("obstacle_gain", self.obstacle_gain, 0.0, val.MAX_PARAM, low_open=True)
         val.check_scalar(
             "obstacle_influence_m", self.obstacle_influence_m, 1e-3, val.MAX_POSITION_M
         )
         val.check_scalar(
-            "obstacle_max_speed_mps", self.obstacle_max_speed_mps, 0.0, val.MAX_PARAM,
+            "obstacle_max_speed_mps",
+            self.obstacle_max_speed_mps,
+            0.0,
+            val.MAX_PARAM,
             low_open=True,
         )
         for name in ("max_uav_speed_mps", "max_ugv_speed_mps"):
@@ -302,8 +306,7 @@ class TaskPriorityController:
         if positions is None:
             if need_positions:
                 raise ValueError(
-                    "positions is required when formation_radius_m is set or obstacles "
-                    "are given"
+                    "positions is required when formation_radius_m is set or obstacles are given"
                 )
             p = None
         else:
@@ -343,14 +346,19 @@ class TaskPriorityController:
         # Additional UGV terms.
         if self.formation_radius_m is not None:
             form, _ = formation_velocity_unchecked(
-                p, float(self.formation_radius_m), float(self.k_formation),
+                p,
+                float(self.formation_radius_m),
+                float(self.k_formation),
                 self.formation_damping,
             )
         else:
             form = np.zeros((n, 2))
         if obs:
             rep, avoiding = repulsive_velocity_unchecked(
-                p, obs, float(self.obstacle_gain), float(self.obstacle_influence_m),
+                p,
+                obs,
+                float(self.obstacle_gain),
+                float(self.obstacle_influence_m),
                 float(self.obstacle_max_speed_mps),
             )
         else:

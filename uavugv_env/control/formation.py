@@ -165,8 +165,10 @@ def formation_velocity(
     p = _check_positions(positions)
     r = val.check_scalar("radius_m", radius_m, 0.0, val.MAX_POSITION_M, low_open=True)
     k = val.check_scalar("gain", gain, 0.0, val.MAX_PARAM, low_open=True)
-    eps = max(0.05 * r, MIN_DAMPING_M) if damping_m is None else val.check_scalar(
-        "damping_m", damping_m, MIN_DAMPING_M, val.MAX_POSITION_M
+    eps = (
+        max(0.05 * r, MIN_DAMPING_M)
+        if damping_m is None
+        else val.check_scalar("damping_m", damping_m, MIN_DAMPING_M, val.MAX_POSITION_M)
     )
     return formation_velocity_unchecked(p, r, k, eps)
 

@@ -126,12 +126,16 @@ def repulsive_velocity(
     """
     p = np.asarray(positions, dtype=float)
     obs = check_obstacles(obstacles)
-    for name, value in (("gain", gain), ("influence_m", influence_m), ("max_speed_mps",
-                                                                        max_speed_mps)):
+    for name, value in (
+        ("gain", gain),
+        ("influence_m", influence_m),
+        ("max_speed_mps", max_speed_mps),
+    ):
         if not (np.isfinite(value) and 0.0 < value <= 1e6):
             raise ValueError(f"{name}={value!r} is outside the allowed range (0, 1e6]")
-    return repulsive_velocity_unchecked(p, obs, float(gain), float(influence_m),
-                                        float(max_speed_mps))
+    return repulsive_velocity_unchecked(
+        p, obs, float(gain), float(influence_m), float(max_speed_mps)
+    )
 
 
 def repulsive_velocity_unchecked(

@@ -199,10 +199,16 @@ def compute_primary_task(
 
     rt = rot_c.T  # R_c^T; rows: rt[0], rt[1], rt[2]
     # J^c from moments: L_k R^T = R^T[:2] - s_k ⊗ R^T[2].
-    j_c = np.array(
-        [[-a0 * inv_m, 0.0, a11 * inv_m], [0.0, -a0 * inv_m, a12 * inv_m],
-         [-b11 * inv_m, -b12 * inv_m, b0 * inv_m]]
-    ) @ rt
+    j_c = (
+        np.array(
+            [
+                [-a0 * inv_m, 0.0, a11 * inv_m],
+                [0.0, -a0 * inv_m, a12 * inv_m],
+                [-b11 * inv_m, -b12 * inv_m, b0 * inv_m],
+            ]
+        )
+        @ rt
+    )
 
     # J^ω: means of J_k^ω and of d_k^T J_k^ω (Σ d_k = 0 removes the constant terms).
     m12 = t12 * inv_m
