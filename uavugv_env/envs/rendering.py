@@ -1,7 +1,8 @@
 """Top-down rendering with pygame (imported lazily; install the ``render`` extra).
 
-The frame shows the arena, the obstacles, each UGV (disc, heading tick, id, and its
-point B), the camera footprint and the UAV (a triangle pointing along its yaw, with its
+The frame, centred on the UAV and zoomed to its camera footprint, shows a 1 m grid, the
+arena walls, the obstacles, each UGV (disc, heading tick, id, and its point B), the
+formation circle of radius R about the UGVs' centroid, the camera footprint and the UAV (a triangle pointing along its yaw, with its
 height), plus an inset of what the camera sees: the anonymous detections of the current
 frame (white) over the true projections (green rings). Rendering reads the simulator
 but never feeds observations. ``SDL_VIDEODRIVER=dummy`` works headless; ``rgb_array``
@@ -42,8 +43,8 @@ class Renderer:
         self.config = config
         self.human = human
         self.size = int(size_px)
-        a = config.sim.world.arena_half_size_m
-        self.view_m = float(view_m) if view_m is not None else min(a, 6.0)
+        self.fixed_view_m = None if view_m is None else float(view_m)
+        self.view_m = 3.0
         self.window = None
         self.clock = None
         if human:
@@ -63,10 +64,27 @@ class Renderer:
         pg = self.pygame
         surf = self.surface
         sim = core.sim
-        scale = self.size / (2.0 * self.view_m)
         uav_pos = sim.uav.position
-        centre = uav_pos[:2]  # the view follows the UAV
+        centre = uav_pos[:2]  # the view follows the UAV and zooms with its footprint
+        try:
+            footprint = sim.camera.footprint(uav_pos, sim.uav.rotation)
+            reach = float(np.max(np.abs(footprint - centre)))
+        except ValueError:
+            footprint, reach = None, 3.0
+        self.view_m = self.fixed_view_m or float(np.clip(1.25 * reach, 1.5, 50.0))
+        scale = self.size / (2.0 * self.view_m)
         surf.fill((245, 245, 240))
+        step = 1.0 if self.view_m < 8 else 5.0  # grid lines, metres
+        for g in np.arange(
+            np.floor((centre[0] - self.view_m) / step) * step, centre[0] + self.view_m, step
+        ):
+            x = self._to_px(centre, (g, 0.0))[0, 0]
+            pg.draw.line(surf, (225, 225, 220), (x, 0), (x, self.size))
+        for g in np.arange(
+            np.floor((centre[1] - self.view_m) / step) * step, centre[1] + self.view_m, step
+        ):
+            y = self._to_px(centre, (0.0, g))[0, 1]
+            pg.draw.line(surf, (225, 225, 220), (0, y), (self.size, y))
         a = self.config.sim.world.arena_half_size_m
         arena = self._to_px(centre, [(-a, -a), (a, -a), (a, a), (-a, a)])
         pg.draw.polygon(surf, (40, 40, 40), arena.tolist(), 2)
@@ -76,13 +94,18 @@ class Renderer:
                 pg.draw.circle(surf, (120, 120, 120), c.tolist(), max(1, int(ob.radius * scale)))
             else:
                 pg.draw.polygon(surf, (120, 120, 120), self._to_px(centre, ob.vertices).tolist())
-        try:
-            fp = self._to_px(centre, sim.camera.footprint(uav_pos, sim.uav.rotation))
-            pg.draw.polygon(surf, (0, 90, 200), fp.tolist(), 2)
-        except ValueError:
-            pass
+        if footprint is not None:
+            pg.draw.polygon(surf, (0, 90, 200), self._to_px(centre, footprint).tolist(), 2)
         poses = sim.ground.poses
         pts_b = sim.ground.point_positions
+        ring = self._to_px(centre, pts_b.mean(axis=0))[0]  # the formation circle, radius R
+        pg.draw.circle(
+            surf,
+            (170, 170, 170),
+            ring.tolist(),
+            max(1, int(self.config.formation_radius_m * scale)),
+            1,
+        )
         r_px = max(2, int(self.config.sim.ugv.radius_m * scale))
         for k in range(poses.shape[0]):
             col = _COLORS[k % len(_COLORS)]
