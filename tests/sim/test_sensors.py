@@ -235,12 +235,9 @@ def test_odometry_reproduces_true_poses_with_noise_free_encoders():
     truth = world.poses
     assert np.all(travelled > 2.5)
     assert np.linalg.norm(odo.poses[:, :2] - truth[:, :2], axis=1).max() < 0.01
-    # The encoders integrate the velocity pymunk solved in each substep, which moves the body
-    # only in the next substep: odometry leads the truth by one physics substep, a constant
-    # offset that does not accumulate.
-    lead = world.velocities[:, 2] * cfg.physics_dt_s
-    assert np.abs(wrap_angle(odo.poses[:, 2] - truth[:, 2])).max() < 1.5 * np.abs(lead).max() + 1e-4
-    assert np.abs(wrap_angle(odo.poses[:, 2] - (truth[:, 2] + lead))).max() < 1e-4
+    # The encoders read the rotation each frame's actual motion implies, so the heading
+    # is reproduced exactly (no lag) and the position to the arc-versus-chord error.
+    assert np.abs(wrap_angle(odo.poses[:, 2] - truth[:, 2])).max() < 1e-9
 
 
 def test_odometry_heading_drift_matches_random_walk_variance():

@@ -21,9 +21,11 @@ heading:
     v = cos θ u1 + sin θ u2,      ω = (-sin θ u1 + cos θ u2) / b
 
 and the wheel speeds ``ω_R,L = (v ± ω L/2) / r`` are limited to ``max_wheel_speed_radps``
-by scaling both by one factor (the curvature of the path is kept). Wheel angles are
-integrated from the robot's actual motion, clipped to the wheel-speed limit, so encoders
-see a blocked robot stand still and never report an impossible wheel speed.
+by scaling both by one factor (the curvature of the path is kept). The wheel angles
+advance by the rotation that the robot's actual motion over each frame implies (travel
+along the mid-frame heading and turn), clipped to the wheel-speed limit, so encoders see
+a blocked robot stand still, a robot pushed sideways turns no wheel, and no impossible
+wheel speed is reported.
 
 The physics runs at ``physics_rate_hz``, a whole multiple of the camera rate; one call to
 :meth:`GroundWorld.step` advances one control period. Contacts that begin during a step are
@@ -238,8 +240,7 @@ class GroundWorld:
         cos, sin = math.cos, math.sin
         cmds = u.tolist()
         pairs = list(zip(self.bodies, self.controls, strict=True))
-        travel = [[0.0, 0.0] for _ in pairs]  # (right, left) wheel angle this step
-        speeds = [[0.0, 0.0] for _ in pairs]
+        before = self._poses
         for _ in range(self.substeps):
             # pymunk moves a body with the velocity solved in the previous step, so the
             # velocity set now acts over the next substep: linearize at the heading
@@ -258,21 +259,19 @@ class GroundWorld:
                 control.velocity = (v * c, v * sn)
                 control.angular_velocity = w
             self.space.step(dt)
-            # Encoders see the robot's actual motion (forward speed and yaw rate), clipped
-            # to what a wheel can turn: motion beyond that (the robot pushed, or coasting
-            # after an abrupt command) is slip.
-            for k, body in enumerate(self.bodies):
-                vx, vy = body.velocity
-                th = body.angle
-                v_act = vx * cos(th) + vy * sin(th)
-                half = half_base * body.angular_velocity
-                right = min(max((v_act + half) * inv_r, -w_max), w_max)
-                left = min(max((v_act - half) * inv_r, -w_max), w_max)
-                travel[k][0] += right * dt
-                travel[k][1] += left * dt
-                speeds[k][0], speeds[k][1] = right, left
-        self.wheel_angles += np.array(travel).reshape(self.n, 2)
-        self.last_wheel_speeds = np.array(speeds).reshape(self.n, 2)
         self._refresh_state()
+        # Encoders: the wheel rotation that the robot's actual motion over the frame implies
+        # (forward travel along the mid-frame heading, and the turn), clipped to what a wheel
+        # can turn in a frame; lateral motion (the robot pushed sideways) turns no wheel.
+        dth = (self._poses[:, 2] - before[:, 2] + np.pi) % (2 * np.pi) - np.pi
+        mid = before[:, 2] + 0.5 * dth
+        dxy = self._poses[:, :2] - before[:, :2]
+        ds = dxy[:, 0] * np.cos(mid) + dxy[:, 1] * np.sin(mid)
+        frame_dt = dt * self.substeps
+        limit = w_max * frame_dt
+        travel = np.stack([ds + half_base * dth, ds - half_base * dth], axis=1) * inv_r
+        np.clip(travel, -limit, limit, out=travel)
+        self.wheel_angles += travel
+        self.last_wheel_speeds = travel / frame_dt
         self.step_collisions = dict(self._collision_counts)
         self.time_s += dt * self.substeps

@@ -200,7 +200,12 @@ class KinematicUAV:
                 1.0 - a * a
             ) * cfg.drift_tilt_std_rad * rng.standard_normal(2)
         rot_next = camera_rotation(*att)
-        # Body rate (camera frame) that carries R_c to its next value in dt: Ṙ = R S(ω).
-        self._omega = log_so3(self._rot.T @ rot_next) / dt
+        if cfg.drift_tilt_std_rad > 0:
+            # Body rate (camera frame) that carries R_c to its next value in dt: Ṙ = R S(ω).
+            self._omega = log_so3(self._rot.T @ rot_next) / dt
+        else:
+            # Level: a yaw about world z is a turn about the camera's z axis, which points
+            # down, so ω_c = (0, 0, -yaw rate).
+            self._omega = np.array([0.0, 0.0, -yaw_rate])
         self._rot = rot_next
         self._att = att
