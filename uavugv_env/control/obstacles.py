@@ -19,7 +19,10 @@ Distances. Circle (centre c, radius r): ``ρ = |p - c| - r``, ``n = (p - c)/|p -
 distance to the nearest edge segment, ``n`` from the nearest boundary point to p; inside
 (all edge-line distances ``h_i = (p - a_i)ᵀ n_i ≤ 0``), ``ρ = max_i h_i`` and ``n`` is the
 outward normal of that edge (exact for a convex polygon, and well defined on the boundary).
-All of it is vectorized over robots (and edges); the loop is over obstacles only.
+All of it is vectorized over robots (and edges); the loop is over obstacles only. The
+geometry lives on the obstacle classes (``distance_and_normal`` of
+:class:`~uavugv_env.sim.config.CircleObstacle` and ``PolygonObstacle``), so the
+controller, the env's obstacle sensor and the image renderer share one implementation.
 """
 
 from __future__ import annotations
@@ -35,45 +38,6 @@ __all__ = ["obstacle_distance", "repulsive_velocity"]
 Obstacle = CircleObstacle | PolygonObstacle
 
 
-def _circle_distance(p: np.ndarray, obs: CircleObstacle) -> tuple[np.ndarray, np.ndarray]:
-    diff = p - np.asarray(obs.center, dtype=float)
-    dist = np.sqrt(diff[:, 0] * diff[:, 0] + diff[:, 1] * diff[:, 1])
-    at_centre = dist < 1e-12
-    safe = np.where(at_centre, 1.0, dist)
-    n = diff / safe[:, None]
-    if at_centre.any():
-        n[at_centre] = (1.0, 0.0)
-    return dist - float(obs.radius), n
-
-
-def _polygon_distance(p: np.ndarray, obs: PolygonObstacle) -> tuple[np.ndarray, np.ndarray]:
-    v = np.asarray(obs.vertices, dtype=float)
-    area2 = float(np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1]))
-    if area2 < 0.0:
-        v = v[::-1]  # counter-clockwise
-    a = v  # (M, 2) edge starts
-    e = np.roll(v, -1, axis=0) - v  # (M, 2) edge vectors
-    len2 = e[:, 0] * e[:, 0] + e[:, 1] * e[:, 1]
-    normal = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.sqrt(len2)[:, None]  # outward (CCW)
-    rel = p[:, None, :] - a[None, :, :]  # (N, M, 2)
-    h = rel[..., 0] * normal[:, 0] + rel[..., 1] * normal[:, 1]  # (N, M) edge-line distances
-    t = np.clip((rel[..., 0] * e[:, 0] + rel[..., 1] * e[:, 1]) / len2, 0.0, 1.0)
-    gap = rel - t[..., None] * e[None, :, :]  # p - nearest point of each edge
-    seg = np.sqrt(gap[..., 0] ** 2 + gap[..., 1] ** 2)  # (N, M)
-    rows = np.arange(p.shape[0])
-    i_in = np.argmax(h, axis=1)
-    h_max = h[rows, i_in]
-    inside = h_max <= 0.0
-    i_out = np.argmin(seg, axis=1)
-    d_out = seg[rows, i_out]
-    g = gap[rows, i_out]
-    use_normal = inside | (d_out < 1e-12)
-    safe = np.where(use_normal, 1.0, d_out)
-    n = np.where(use_normal[:, None], normal[i_in], g / safe[:, None])
-    rho = np.where(inside, h_max, d_out)
-    return rho, n
-
-
 def obstacle_distance(positions, obstacle: Obstacle) -> tuple[np.ndarray, np.ndarray]:
     """Signed distance ρ (N,) (m, negative inside) and outward unit direction n (N, 2)."""
     p = np.asarray(positions, dtype=float)
@@ -81,10 +45,8 @@ def obstacle_distance(positions, obstacle: Obstacle) -> tuple[np.ndarray, np.nda
         raise ValueError(f"positions has shape {p.shape}; expected (N, 2)")
     if not np.all(np.isfinite(p)):
         raise ValueError("positions contains non-finite values (NaN or inf)")
-    if isinstance(obstacle, CircleObstacle):
-        return _circle_distance(p, obstacle)
-    if isinstance(obstacle, PolygonObstacle):
-        return _polygon_distance(p, obstacle)
+    if isinstance(obstacle, (CircleObstacle, PolygonObstacle)):
+        return obstacle.distance_and_normal(p)
     raise ValueError(
         f"obstacle={obstacle!r} must be a CircleObstacle or a PolygonObstacle "
         "(uavugv_env.sim.config)"

@@ -267,18 +267,28 @@ class CircleObstacle:
         object.__setattr__(self, "center", c)
         _check_range("radius", self.radius, 0.0, 1e4, low_open=True)
 
-    def closest_points(self, points) -> tuple[np.ndarray, np.ndarray]:
-        """Closest boundary points (N, 2) to ``points`` (N, 2) and signed distances (N,),
-        negative inside. At the exact centre the closest point is taken along +x."""
+    def distance_and_normal(self, points) -> tuple[np.ndarray, np.ndarray]:
+        """Signed distance ρ (N,) from points (N, 2) to the boundary (m, negative inside)
+        and the outward unit direction n (N, 2), from the centre through the point
+        (``+x`` at the exact centre)."""
         p = np.asarray(points, dtype=float).reshape(-1, 2)
-        d = p - np.asarray(self.center)
-        r = np.linalg.norm(d, axis=1)
-        unit = np.where(r[:, None] > 1e-12, d / np.maximum(r, 1e-12)[:, None], [1.0, 0.0])
-        return np.asarray(self.center) + self.radius * unit, r - self.radius
+        diff = p - np.asarray(self.center)
+        dist = np.sqrt(diff[:, 0] * diff[:, 0] + diff[:, 1] * diff[:, 1])
+        at_centre = dist < 1e-12
+        n = diff / np.where(at_centre, 1.0, dist)[:, None]
+        if at_centre.any():
+            n[at_centre] = (1.0, 0.0)
+        return dist - self.radius, n
+
+    def closest_points(self, points) -> tuple[np.ndarray, np.ndarray]:
+        """Closest boundary points (N, 2) to ``points`` (N, 2) and signed distances (N,)."""
+        p = np.asarray(points, dtype=float).reshape(-1, 2)
+        rho, n = self.distance_and_normal(p)
+        return p - rho[:, None] * n, rho
 
     def signed_distance(self, points) -> np.ndarray:
         """Signed distance (m) from points (N, 2) to the boundary; negative inside."""
-        return self.closest_points(points)[1]
+        return self.distance_and_normal(points)[0]
 
 
 @dataclass(frozen=True)
@@ -318,25 +328,49 @@ class PolygonObstacle:
             verts = verts[::-1]
         object.__setattr__(self, "vertices", verts)
 
-    def closest_points(self, points) -> tuple[np.ndarray, np.ndarray]:
-        """Closest boundary points (N, 2) to ``points`` (N, 2) and signed distances (N,),
-        negative inside."""
+    def distance_and_normal(self, points) -> tuple[np.ndarray, np.ndarray]:
+        """Signed distance ρ (N,) from points (N, 2) to the boundary (m, negative inside)
+        and the outward unit direction n (N, 2).
+
+        Outside: the distance to the nearest edge segment, n from the nearest boundary
+        point to the point. Inside (every edge-line distance ``h_i = (p - a_i)ᵀ n_i <= 0``,
+        with n_i the outward edge normals): ``ρ = max_i h_i`` and n that edge's normal,
+        exact for a convex polygon and well defined on the boundary. Vectorized over points
+        and edges.
+        """
         p = np.asarray(points, dtype=float).reshape(-1, 2)
-        a = np.asarray(self.vertices)
-        ab = np.roll(a, -1, axis=0) - a
-        ap = p[:, None, :] - a[None, :, :]  # (N, V, 2)
-        t = np.clip(np.sum(ap * ab, axis=2) / np.sum(ab * ab, axis=1), 0.0, 1.0)
-        cand = a[None] + t[..., None] * ab[None]  # closest point on each edge
-        dist = np.linalg.norm(p[:, None, :] - cand, axis=2)
-        j = np.argmin(dist, axis=1)
-        idx = np.arange(p.shape[0])
-        inside = np.all(ab[None, :, 0] * ap[..., 1] - ab[None, :, 1] * ap[..., 0] >= 0, axis=1)
-        d = dist[idx, j]
-        return cand[idx, j], np.where(inside, -d, d)
+        a = np.asarray(self.vertices)  # counter-clockwise edge starts (M, 2)
+        e = np.roll(a, -1, axis=0) - a
+        len2 = e[:, 0] * e[:, 0] + e[:, 1] * e[:, 1]
+        normal = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.sqrt(len2)[:, None]
+        rel = p[:, None, :] - a[None, :, :]  # (N, M, 2)
+        h = rel[..., 0] * normal[:, 0] + rel[..., 1] * normal[:, 1]
+        t = np.clip((rel[..., 0] * e[:, 0] + rel[..., 1] * e[:, 1]) / len2, 0.0, 1.0)
+        gap = rel - t[..., None] * e[None, :, :]  # p minus the nearest point of each edge
+        seg = np.sqrt(gap[..., 0] ** 2 + gap[..., 1] ** 2)
+        rows = np.arange(p.shape[0])
+        i_in = np.argmax(h, axis=1)
+        h_max = h[rows, i_in]
+        inside = h_max <= 0.0
+        i_out = np.argmin(seg, axis=1)
+        d_out = seg[rows, i_out]
+        use_normal = inside | (d_out < 1e-12)
+        n = np.where(
+            use_normal[:, None],
+            normal[i_in],
+            gap[rows, i_out] / np.where(use_normal, 1.0, d_out)[:, None],
+        )
+        return np.where(inside, h_max, d_out), n
+
+    def closest_points(self, points) -> tuple[np.ndarray, np.ndarray]:
+        """Closest boundary points (N, 2) to ``points`` (N, 2) and signed distances (N,)."""
+        p = np.asarray(points, dtype=float).reshape(-1, 2)
+        rho, n = self.distance_and_normal(p)
+        return p - rho[:, None] * n, rho
 
     def signed_distance(self, points) -> np.ndarray:
         """Signed distance (m) from points (N, 2) to the boundary; negative inside."""
-        return self.closest_points(points)[1]
+        return self.distance_and_normal(points)[0]
 
 
 Obstacle = CircleObstacle | PolygonObstacle
