@@ -3,6 +3,7 @@
 Subcommands:
     demo     run the sensing demo and write its figures and CSV (``--out DIR``)
     rollout  run a policy (analytic or random) in the env and print a metrics summary
+    paper    reproduce the paper's Sect. VII (Fig. 4, Fig. 5, summary.json) into ``--out DIR``
 """
 
 from __future__ import annotations
@@ -91,6 +92,56 @@ def _cmd_rollout(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_paper(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from .paper import write_paper
+    from .scenarios.paper import PaperScenario
+
+    scenario = PaperScenario(seed=args.seed)
+    if args.duration is not None:
+        scenario = dataclasses.replace(scenario, duration_s=args.duration)
+    if args.uav_model is not None:
+        scenario = dataclasses.replace(scenario, uav_model=args.uav_model)
+    mode = _reconstructed_mode() if not args.known_only else None
+    runs = 1 + (mode is not None)
+    bar = _progress(runs * scenario.steps, "paper")
+    summary = write_paper(
+        args.out, scenario, reconstructed_mode=mode, gif=not args.no_gif, on_step=bar.update
+    )
+    bar.close()
+    print(f"uavugv paper wrote to {args.out}/:")
+    for name in (
+        "fig4.png",
+        "fig5.png",
+        "height.png",
+        "paper_run.gif",
+        "known_ids.csv",
+        "reconstructed_ids.csv",
+        "summary.json",
+    ):
+        p = __import__("pathlib").Path(args.out) / name
+        if p.exists():
+            print(f"  {p}")
+    for case in ("known_ids", "reconstructed_ids"):
+        if case in summary:
+            crit = summary[case]
+            passed = sum(1 for v in crit.values() if isinstance(v, dict) and v["pass"])
+            total = sum(1 for v in crit.values() if isinstance(v, dict))
+            print(f"  {case}: {passed}/{total} criteria pass")
+            for key, v in crit.items():
+                if isinstance(v, dict) and not v["pass"]:
+                    print(f"    FAIL {key}: {v}")
+    return 0
+
+
+def _reconstructed_mode() -> str | None:
+    """``"estimated"`` when the localization system is available, else ``None``."""
+    from .envs.config import OBSERVATION_MODES
+
+    return "estimated" if "estimated" in OBSERVATION_MODES else None
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="uavugv", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -123,6 +174,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="first episode's seed")
     p.add_argument("--video", default=None, help="write a video (.mp4 or .gif) of the episodes")
     p.set_defaults(func=_cmd_rollout)
+
+    p = sub.add_parser("paper", help="reproduce the paper's Fig. 4 and Fig. 5")
+    p.add_argument("--out", default="runs/paper", help="output folder (default: runs/paper)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the scenario")
+    p.add_argument("--duration", type=float, default=None, help="shorten the run (s)")
+    p.add_argument(
+        "--uav-model",
+        choices=["kinematic", "quadrotor"],
+        default=None,
+        help="UAV model (default: the scenario's)",
+    )
+    p.add_argument("--known-only", action="store_true", help="skip the reconstructed-ids run")
+    p.add_argument("--no-gif", action="store_true", help="do not render the GIF")
+    p.set_defaults(func=_cmd_paper)
     return parser
 
 

@@ -56,6 +56,8 @@ class AnalyticPolicy:
         obstacle_strategy: ``"add"``, ``"override"`` or ``"priority"``.
         obstacle_gain: η (m³/s) of the repulsive field; obstacle_influence_m: ρ₀ (m).
         nav_velocity: common planar velocity v_I (m/s) for the whole team.
+        variance_target_px2, centroid_target_px: override the env's targets γ_d (px²) and
+            σ_d (px from the principal point); ``None`` uses the env's.
     """
 
     def __init__(
@@ -70,6 +72,8 @@ class AnalyticPolicy:
         obstacle_gain: float = 0.05,
         obstacle_influence_m: float = 0.6,
         nav_velocity=(0.0, 0.0),
+        variance_target_px2: float | None = None,
+        centroid_target_px=None,
     ) -> None:
         self.par, self.gym_env = _unwrap(env)
         cfg = self.par.config
@@ -97,8 +101,12 @@ class AnalyticPolicy:
             scheme=self.scheme,
             k_sigma=k_sigma,
             k_gamma=k_gamma,
-            sigma_d=cfg.sigma_d,
-            gamma_d=cfg.gamma_d,
+            sigma_d=cfg.sigma_d
+            if centroid_target_px is None
+            else tuple(np.asarray(centroid_target_px, dtype=float) / cam.focal_px),
+            gamma_d=cfg.gamma_d
+            if variance_target_px2 is None
+            else float(variance_target_px2) / cam.focal_px**2,
             formation_radius_m=cfg.formation_radius_m if formation else None,
             k_formation=k_formation,
             obstacle_strategy=obstacle_strategy,
@@ -113,6 +121,9 @@ class AnalyticPolicy:
         self.uav_layout = self.par.uav_layout
         self.ugv_layout = self.par.ugv_layout
         self._last_rel = np.zeros((self.n, 2))
+        #: the controller's :class:`~uavugv_env.control.ControlOutput` of the last ``act``
+        #: (``None`` when nothing was detected): its terms, saturation and ``avoiding``.
+        self.last_output = None
 
     def reset(self) -> None:
         """Forget the remembered positions (call at episode start)."""
@@ -149,6 +160,7 @@ class AnalyticPolicy:
             positions = None
         v_c = np.zeros(3)
         v_g = np.zeros((self.n, 2))
+        self.last_output = None
         if vis.any():
             depths = self.camera.ground_depths(np.where(vis[:, None], s, 0.0), height, rot)
             depths = np.where(vis & np.isfinite(depths), depths, height)
@@ -168,6 +180,7 @@ class AnalyticPolicy:
             else:
                 out = self.controller.command(s, depths, rot, gyro, nav_velocity=self.nav)
                 v_c = out.v_c
+            self.last_output = out
         if self.mode != "known_ids":
             v_g = self._identity_free_ugv_terms(ugv)
         actions = {"uav": np.clip(v_c / cfg.uav_speed_mps, -1, 1).astype(np.float32)}

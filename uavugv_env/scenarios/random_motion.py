@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["SmoothRandomVelocities"]
+__all__ = ["SmoothRandomVelocities", "SumOfSinesVelocities"]
 
 
 class SmoothRandomVelocities:
@@ -69,3 +69,54 @@ class SmoothRandomVelocities:
         u = self.state - self.k_home * (np.asarray(positions, dtype=float) - self.home)
         speed = np.linalg.norm(u, axis=1, keepdims=True)
         return np.where(speed > self.max_speed, u * (self.max_speed / np.maximum(speed, 1e-300)), u)
+
+
+class SumOfSinesVelocities:
+    """Open-loop smooth random velocities with bounded displacement.
+
+    Each UGV's velocity is ``u_k(t) = Σ_i A_ki (cos(ω_ki t + φ_ki), sin(ω_ki t + ψ_ki))``
+    with random frequencies ω in ``[omega_min, omega_max]`` (rad/s), phases and amplitudes
+    (speed split over ``n_terms`` sines). The displacement stays within
+    ``Σ_i A_ki / ω_ki`` of the start, so the team neither disperses nor drifts, and the
+    whole sequence is fixed by the seed alone: two runs that differ in everything else
+    (the paper's known and reconstructed identities) get the same velocities.
+
+    Args:
+        num_ugvs: N.
+        rng: generator the parameters are drawn from (once, here).
+        speed_mps: peak speed per robot (the amplitudes sum to it).
+        omega_min, omega_max: frequency band (rad/s), 0 < omega_min <= omega_max.
+        n_terms: number of sines per axis.
+    """
+
+    def __init__(
+        self,
+        num_ugvs: int,
+        rng: np.random.Generator,
+        speed_mps: float = 0.15,
+        omega_min: float = 0.3,
+        omega_max: float = 1.2,
+        n_terms: int = 3,
+    ) -> None:
+        if not (np.isfinite(speed_mps) and speed_mps > 0):
+            raise ValueError(f"speed_mps={speed_mps!r} must be finite and > 0")
+        if not (0 < omega_min <= omega_max < np.inf):
+            raise ValueError(
+                f"omega_min={omega_min!r}, omega_max={omega_max!r} must satisfy 0 < min <= max"
+            )
+        if n_terms < 1:
+            raise ValueError(f"n_terms={n_terms!r} must be >= 1")
+        shape = (int(num_ugvs), int(n_terms), 2)
+        self.omega = rng.uniform(omega_min, omega_max, shape)
+        self.phase = rng.uniform(-np.pi, np.pi, shape)
+        w = rng.dirichlet(np.ones(n_terms), size=int(num_ugvs))  # (N, n_terms)
+        self.amplitude = speed_mps * w[:, :, None] / np.sqrt(2.0)
+
+    def __call__(self, t_s: float) -> np.ndarray:
+        """Velocities (N, 2) in m/s at time ``t_s``."""
+        return np.sum(self.amplitude * np.cos(self.omega * t_s + self.phase), axis=1)
+
+    @property
+    def max_excursion_m(self) -> np.ndarray:
+        """(N,) bound on each robot's displacement from its mean position (m)."""
+        return np.sqrt(2.0) * np.sum(self.amplitude[..., 0] / self.omega[..., 0], axis=1)
