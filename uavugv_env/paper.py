@@ -10,7 +10,7 @@ Criteria (``summary.json``), with t₀ the start of the control phase:
 
 1. the centroid error is under 3 px and the variance error under 10 % of its value at t₀
    within 20 s of t₀ (medians over one second, to look through the pixel noise);
-2. the formation error is under 10 % of its value at t₀ by t = 50 s;
+2. the formation error is under 10 % of its value at t₀ by t₀ + 20 s (t = 50 s);
 3. while the obstacle is active the UAV climbs, and every UGV stays in view;
 4. the formation error ends under 10 % of its peak during the obstacle;
 5. with reconstructed identities, all identities are right by t₀ and stay right during
@@ -173,7 +173,7 @@ def evaluate(run: PaperRun) -> dict:
         "pass": bool(v20 < 0.1 * v0),
     }
     f0 = _median_at(t, f, t0)
-    f50 = _median_at(t, f, 50.0)
+    f50 = _median_at(t, f, t0 + 20.0)
     out["formation_under_10pct_by_50s"] = {
         "value": f50,
         "reference": f0,

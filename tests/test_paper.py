@@ -1,0 +1,84 @@
+"""The paper reproduction on a shortened timeline: every criterion holds."""
+
+import csv
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from uavugv_env.paper import COLUMNS, evaluate, run_paper, write_paper
+from uavugv_env.scenarios import SumOfSinesVelocities
+from uavugv_env.scenarios.paper import PaperScenario
+from uavugv_env.sim import CircleObstacle
+
+# 10 s of random motion, then control; a faster team meets the obstacle at ~32 s.
+SHORT = PaperScenario(
+    duration_s=62.0,
+    random_phase_s=10.0,
+    nav_velocity_mps=(0.2, 0.0),
+    obstacle=CircleObstacle(center=(6.5, 0.0), radius=0.45),
+)
+
+
+@pytest.fixture(scope="module")
+def short_run():
+    return run_paper(SHORT, "known_ids")
+
+
+def test_shortened_run_meets_every_criterion(short_run):
+    crit = evaluate(short_run)
+    failed = {k: v for k, v in crit.items() if isinstance(v, dict) and not v["pass"]}
+    assert not failed, failed
+    assert crit["all_pass"]
+    assert 30.0 < crit["obstacle_met_at_s"]["value"] < 40.0
+
+
+def test_run_columns_and_phases(short_run):
+    assert tuple(short_run.columns) == COLUMNS
+    n = SHORT.steps
+    assert all(len(v) == n for v in short_run.columns.values())
+    phase = short_run["phase"]
+    assert set(phase[: SHORT.random_steps]) == {"random"}
+    assert set(phase[SHORT.random_steps :]) == {"control"}
+    assert not short_run["obstacle_active"][: SHORT.random_steps].any()
+    assert np.all(np.diff(short_run["t_s"]) > 0)
+
+
+def test_criteria_can_fail():
+    """Without formation gain the formation never converges: the criterion says so."""
+    weak = dataclasses.replace(SHORT, k_formation=0.01)
+    crit = evaluate(run_paper(weak, "known_ids"))
+    assert not crit["formation_under_10pct_by_50s"]["pass"] and not crit["all_pass"]
+
+
+def test_write_paper_outputs(tmp_path):
+    short = dataclasses.replace(SHORT, duration_s=20.0)
+    summary = write_paper(tmp_path, short, gif=False)
+    for name in ("fig4.png", "height.png", "known_ids.csv", "summary.json"):
+        assert (tmp_path / name).stat().st_size > 0
+    assert (tmp_path / "fig4.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with open(tmp_path / "known_ids.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == short.steps and tuple(rows[0]) == COLUMNS
+    assert json.loads((tmp_path / "summary.json").read_text())["known_ids"] == json.loads(
+        json.dumps(summary["known_ids"])
+    )
+
+
+def test_random_velocities_are_fixed_by_the_seed():
+    a = SumOfSinesVelocities(4, np.random.default_rng([0, 2]))
+    b = SumOfSinesVelocities(4, np.random.default_rng([0, 2]))
+    t = np.linspace(0, 30, 50)
+    np.testing.assert_array_equal([a(x) for x in t], [b(x) for x in t])
+    speeds = np.linalg.norm([a(x) for x in np.linspace(0, 100, 3000)], axis=2)
+    assert speeds.max() <= 0.15 + 1e-12
+    assert np.all(a.max_excursion_m < 1.0)
+
+
+@pytest.mark.parametrize(
+    ("field", "value"), [("num_ugvs", 1), ("uav_model", "blimp"), ("random_phase_s", 1e4)]
+)
+def test_scenario_validation(field, value):
+    with pytest.raises(ValueError, match=field):
+        dataclasses.replace(PaperScenario(), **{field: value})
