@@ -21,7 +21,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/uavugv demo --out runs/demo
+	$(BIN)/uavugv paper --out runs/demo
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
