@@ -55,24 +55,39 @@ def render_camera_image(
         obstacles: Circle/PolygonObstacle sequence.
         shape: (H, W) of the output.
     """
-    s = _grid_features(camera, tuple(shape))
+    h, w = shape
+    s = _grid_features(camera, (h, w))
     r = np.asarray(rot_c, dtype=float)
     down = s @ r[2, :2] + r[2, 2]
     hits = down < 0
-    ground = camera.back_project(s[hits], cam_pos, r)
-    values = np.full(ground.shape[0], FLOOR_VALUE, dtype=np.uint8)
+    ground = np.full((s.shape[0], 2), np.nan)
+    ground[hits] = camera.back_project(s[hits], cam_pos, r)
+    img = np.where(hits, FLOOR_VALUE, 0).astype(np.uint8)
     for ob in obstacles:
-        values[ob.signed_distance(ground) <= 0.0] = OBSTACLE_VALUE
-    pts = np.asarray(ugv_points, dtype=float)
+        inside = np.zeros(s.shape[0], dtype=bool)
+        inside[hits] = ob.signed_distance(ground[hits]) <= 0.0
+        img[inside] = OBSTACLE_VALUE
+    img = img.reshape(h, w)
+    ground = ground.reshape(h, w, 2)
+    pts = np.asarray(ugv_points, dtype=float).reshape(-1, 2)
     if pts.shape[0]:
-        # Squared distance to the nearest marker, without an (pixels × N) temporary for
-        # large N: loop over robots in chunks.
-        best = np.full(ground.shape[0], np.inf)
-        for start in range(0, pts.shape[0], 64):
-            chunk = pts[start : start + 64]
-            d2 = np.sum((ground[:, None, :] - chunk[None, :, :]) ** 2, axis=2).min(axis=1)
-            np.minimum(best, d2, out=best)
-        values[best <= ugv_radius_m**2] = UGV_VALUE
-    img = np.zeros(s.shape[0], dtype=np.uint8)
-    img[hits] = values
-    return img.reshape(shape[0], shape[1], 1)
+        # Each disc only touches the grid cells around its projection: test those cells'
+        # ground points (exact), not the whole picture.
+        sc, z = camera.project(pts, cam_pos, r)
+        pix = camera.features_to_pixels(sc)
+        gx = pix[:, 0] * w / camera.width - 0.5
+        gy = pix[:, 1] * h / camera.height - 0.5
+        with np.errstate(divide="ignore", invalid="ignore"):
+            reach = (
+                2.0 * camera.f * ugv_radius_m / z * max(w / camera.width, h / camera.height) + 2.0
+            )
+        r2 = ugv_radius_m**2
+        for k in np.flatnonzero((z > 0) & np.isfinite(gx) & np.isfinite(gy)):
+            x0, x1 = max(int(gx[k] - reach[k]), 0), min(int(gx[k] + reach[k]) + 2, w)
+            y0, y1 = max(int(gy[k] - reach[k]), 0), min(int(gy[k] + reach[k]) + 2, h)
+            if x0 >= x1 or y0 >= y1:
+                continue
+            patch = ground[y0:y1, x0:x1]
+            d2 = (patch[..., 0] - pts[k, 0]) ** 2 + (patch[..., 1] - pts[k, 1]) ** 2
+            img[y0:y1, x0:x1][d2 <= r2] = UGV_VALUE
+    return img.reshape(h, w, 1)
