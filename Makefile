@@ -26,6 +26,13 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest
 
+# Benchmarks print tables; mpe2 (the comparison in throughput.py) is installed without
+# its pygame-ce dependency, which would replace pygame.
+bench: $(STAMP)
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps mpe2
+	$(BIN)/python benchmarks/controller.py
+	$(BIN)/python benchmarks/throughput.py
+
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
