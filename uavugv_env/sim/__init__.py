@@ -10,6 +10,7 @@ Modules:
     geometry   rotations, skew matrices, frame helpers
     camera     calibrated pinhole, projection, footprint, image Jacobians, detector
     uav        kinematic UAV model (eq. 1) behind the :class:`UAVModel` interface
+    quadrotor  quadrotor UAV (rotor lag, drag, gusts, thrust/attitude inner loops), same interface
     ground     pymunk world: diff-drive UGVs, feedback linearization, obstacles, walls
     sensors    sonar altimeter, IMU, wheel encoders and odometry
     simulator  everything stepped together at the camera rate
@@ -23,6 +24,7 @@ from .config import (
     CameraConfig,
     CircleObstacle,
     PolygonObstacle,
+    QuadrotorConfig,
     SensorConfig,
     SimConfig,
     UAVConfig,
@@ -30,6 +32,7 @@ from .config import (
     WorldConfig,
 )
 from .ground import GroundWorld, feedback_linearization, limit_wheel_speeds
+from .quadrotor import QuadrotorUAV
 from .sensors import IMU, Odometry, Sonar, WheelEncoders
 from .simulator import SensorFrame, Simulator
 from .uav import KinematicUAV, UAVModel, saturate_uav_velocity
@@ -44,6 +47,8 @@ __all__ = [
     "Odometry",
     "PinholeCamera",
     "PolygonObstacle",
+    "QuadrotorConfig",
+    "QuadrotorUAV",
     "SensorConfig",
     "SensorFrame",
     "SimConfig",

@@ -23,8 +23,12 @@ from typing import Any
 
 import numpy as np
 
+#: Standard gravity (m/s²), used by the quadrotor model and its config checks.
+GRAVITY_MPS2 = 9.81
+
 __all__ = [
     "CameraConfig",
+    "QuadrotorConfig",
     "UAVConfig",
     "UGVConfig",
     "CircleObstacle",
@@ -148,6 +152,174 @@ class CameraConfig:
         )
 
 
+def _check_vector(
+    name: str,
+    value: Any,
+    n: int,
+    low: float | None = None,
+    high: float | None = None,
+    *,
+    low_open: bool = False,
+) -> tuple[float, ...]:
+    """Return ``value`` as a tuple of ``n`` floats, each checked by :func:`_check_range`."""
+    if isinstance(value, (str, bytes)):
+        raise ValueError(f"{name}={value!r} must be a sequence of {n} numbers")
+    try:
+        raw = tuple(value)
+    except TypeError as exc:
+        raise ValueError(f"{name}={value!r} must be a sequence of {n} numbers") from exc
+    if len(raw) != n:
+        raise ValueError(f"{name}={value!r} must have {n} entries")
+    for i, v in enumerate(raw):
+        _check_range(f"{name}[{i}]", v, low, high, low_open=low_open)
+    return tuple(float(v) for v in raw)
+
+
+@dataclass(frozen=True)
+class QuadrotorConfig:
+    """Quadrotor UAV (``UAVConfig.model == "quadrotor"``): airframe, rotors, air, loops.
+
+    Defaults: a ~1 kg quadrotor of the AscTec-Hummingbird / F450 class, '+' layout, thrust
+    to weight ratio ≈ 2. See :mod:`uavugv_env.sim.quadrotor` for the equations, the loop
+    structure and the measured responses.
+
+    Attributes:
+        mass_kg: total mass m.
+        inertia_kgm2: principal moments of inertia (J_xx, J_yy, J_zz) in the body FLU frame.
+        arm_length_m: distance l from the centre to each rotor axis.
+        rotor_time_constant_s: first-order lag τ_m of each rotor's thrust.
+        rotor_drag_ratio_m: rotor reaction torque per newton of thrust, c (N·m / N).
+        max_rotor_thrust_n, min_rotor_thrust_n: per-rotor thrust limits.
+        max_thrust_n, min_thrust_n: limits on the commanded collective thrust T (the
+            high-level input); ``min < m g < max <= 4 max_rotor_thrust``.
+        max_tilt_rad: limit on the angle between the thrust axis reference and vertical.
+        drag_linear_nspm: linear (rotor/induced) drag coefficients along the body axes
+            (x, y, z), N·s/m, on the air-relative velocity.
+        drag_quadratic_ns2pm2: isotropic quadratic (parasitic) drag coefficient, N·s²/m².
+        mean_wind_mps: constant wind in W (m/s).
+        gust_std_xy_mps, gust_std_z_mps: stationary standard deviations of the gust
+            velocity (an Ornstein–Uhlenbeck process per world axis); 0 disables gusts.
+        gust_time_constant_s: correlation time of the gusts.
+        inner_rate_multiple: inner loops and integration run this many times per step
+            (per camera frame: 10 → 300 Hz at 30 Hz).
+        reference_time_constant_s: time constant of the first-order reference model that
+            the velocity command is passed through (its acceleration is rate limited and fed
+            forward); it sets the rise time of a velocity step (≈ 2.2 × it).
+        velocity_kp_ps, velocity_ki_ps2: horizontal velocity PI gains (1/s, 1/s²).
+        altitude_kp_ps2, altitude_kd_ps, altitude_ki_ps3: altitude PID gains on the
+            sonar-filtered height (1/s², 1/s, 1/s³).
+        max_altitude_error_m: the altitude reference is kept within this distance of the
+            estimated height (no wind-up of the reference when the thrust saturates).
+        attitude_kp_ps2, attitude_kd_ps: roll/pitch PD gains on the SO(3) error
+            (angular acceleration per rad, per rad/s).
+        yaw_kp_ps2, yaw_kd_ps: the same for yaw.
+        attitude_filter_gain_ps: gain of the complementary attitude filter that fuses the
+            gyro with the noisy IMU attitude (1/s; time constant 1/gain).
+        altitude_filter_omega_radps: bandwidth of the complementary filter that fuses the
+            accelerometer with the quantized sonar.
+        velocity_noise_std_mps: white noise of the onboard horizontal velocity estimate
+            per inner sample.
+        accel_noise_std_mps2: white accelerometer noise per inner sample.
+    """
+
+    mass_kg: float = 1.0
+    inertia_kgm2: tuple[float, float, float] = (0.0075, 0.0075, 0.013)
+    arm_length_m: float = 0.17
+    rotor_time_constant_s: float = 0.03
+    rotor_drag_ratio_m: float = 0.016
+    max_rotor_thrust_n: float = 5.0
+    min_rotor_thrust_n: float = 0.0
+    max_thrust_n: float = 17.0
+    min_thrust_n: float = 2.0
+    max_tilt_rad: float = 0.35
+    drag_linear_nspm: tuple[float, float, float] = (0.35, 0.35, 0.25)
+    drag_quadratic_ns2pm2: float = 0.03
+    mean_wind_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gust_std_xy_mps: float = 1.0
+    gust_std_z_mps: float = 0.3
+    gust_time_constant_s: float = 2.0
+    inner_rate_multiple: int = 10
+    reference_time_constant_s: float = 0.3
+    velocity_kp_ps: float = 3.0
+    velocity_ki_ps2: float = 1.0
+    altitude_kp_ps2: float = 6.0
+    altitude_kd_ps: float = 4.5
+    altitude_ki_ps3: float = 2.0
+    max_altitude_error_m: float = 1.0
+    attitude_kp_ps2: float = 144.0
+    attitude_kd_ps: float = 21.6
+    yaw_kp_ps2: float = 16.0
+    yaw_kd_ps: float = 8.0
+    attitude_filter_gain_ps: float = 2.0
+    altitude_filter_omega_radps: float = 4.0
+    velocity_noise_std_mps: float = 0.02
+    accel_noise_std_mps2: float = 0.05
+
+    def __post_init__(self) -> None:
+        _check_range("mass_kg", self.mass_kg, 0.0, 1000.0, low_open=True)
+        object.__setattr__(
+            self,
+            "inertia_kgm2",
+            _check_vector("inertia_kgm2", self.inertia_kgm2, 3, 0.0, 1e4, low_open=True),
+        )
+        _check_range("arm_length_m", self.arm_length_m, 0.0, 10.0, low_open=True)
+        _check_range("rotor_time_constant_s", self.rotor_time_constant_s, 0.0, 10.0, low_open=True)
+        _check_range("rotor_drag_ratio_m", self.rotor_drag_ratio_m, 0.0, 1.0, low_open=True)
+        _check_range("max_rotor_thrust_n", self.max_rotor_thrust_n, 0.0, 1e5, low_open=True)
+        _check_range("min_rotor_thrust_n", self.min_rotor_thrust_n, 0.0, 1e5)
+        if self.min_rotor_thrust_n >= self.max_rotor_thrust_n:
+            raise ValueError(
+                f"min_rotor_thrust_n={self.min_rotor_thrust_n!r} must be less than "
+                f"max_rotor_thrust_n={self.max_rotor_thrust_n!r}"
+            )
+        weight = self.mass_kg * GRAVITY_MPS2
+        _check_range(
+            "max_thrust_n", self.max_thrust_n, weight, 4.0 * self.max_rotor_thrust_n, low_open=True
+        )
+        _check_range(
+            "min_thrust_n", self.min_thrust_n, 4.0 * self.min_rotor_thrust_n, weight, high_open=True
+        )
+        _check_range("max_tilt_rad", self.max_tilt_rad, 0.0, 1.2, low_open=True)
+        object.__setattr__(
+            self,
+            "drag_linear_nspm",
+            _check_vector("drag_linear_nspm", self.drag_linear_nspm, 3, 0.0, 1e3),
+        )
+        _check_range("drag_quadratic_ns2pm2", self.drag_quadratic_ns2pm2, 0.0, 1e3)
+        object.__setattr__(
+            self,
+            "mean_wind_mps",
+            _check_vector("mean_wind_mps", self.mean_wind_mps, 3, -50.0, 50.0),
+        )
+        _check_range("gust_std_xy_mps", self.gust_std_xy_mps, 0.0, 50.0)
+        _check_range("gust_std_z_mps", self.gust_std_z_mps, 0.0, 50.0)
+        _check_range("gust_time_constant_s", self.gust_time_constant_s, 0.0, 1e4, low_open=True)
+        _check_int("inner_rate_multiple", self.inner_rate_multiple, 1, 1000)
+        for name, high in (
+            ("reference_time_constant_s", 100.0),
+            ("velocity_kp_ps", 1e3),
+            ("altitude_kp_ps2", 1e4),
+            ("altitude_kd_ps", 1e3),
+            ("attitude_kp_ps2", 1e6),
+            ("attitude_kd_ps", 1e4),
+            ("yaw_kp_ps2", 1e6),
+            ("yaw_kd_ps", 1e4),
+            ("attitude_filter_gain_ps", 1e3),
+            ("altitude_filter_omega_radps", 1e3),
+            ("max_altitude_error_m", 1e3),
+        ):
+            _check_range(name, getattr(self, name), 0.0, high, low_open=True)
+        _check_range("velocity_ki_ps2", self.velocity_ki_ps2, 0.0, 1e3)
+        _check_range("altitude_ki_ps3", self.altitude_ki_ps3, 0.0, 1e4)
+        _check_range("velocity_noise_std_mps", self.velocity_noise_std_mps, 0.0, 10.0)
+        _check_range("accel_noise_std_mps2", self.accel_noise_std_mps2, 0.0, 100.0)
+
+    @property
+    def hover_thrust_n(self) -> float:
+        """Collective thrust m g that balances gravity (g = :data:`GRAVITY_MPS2`)."""
+        return self.mass_kg * GRAVITY_MPS2
+
+
 @dataclass(frozen=True)
 class UAVConfig:
     """Kinematic UAV (design.md §2, eq. 1) limits and drift.
@@ -163,7 +335,10 @@ class UAVConfig:
             drift (an Ornstein–Uhlenbeck process); 0 disables rotational drift, so
             ω_c = (0, 0, -yaw rate) in the camera frame (its z axis points down).
         drift_time_constant_s: correlation time of that drift.
-        model: ``"kinematic"``; the quadrotor model slots in beside it.
+        model: ``"kinematic"`` (:class:`~uavugv_env.sim.uav.KinematicUAV`) or
+            ``"quadrotor"`` (:class:`~uavugv_env.sim.quadrotor.QuadrotorUAV`, which uses the
+            limits above on its velocity command, yaw rate and altitude envelope).
+        quadrotor: the quadrotor's parameters (used only when ``model == "quadrotor"``).
     """
 
     max_speed_xy_mps: float = 2.0
@@ -174,6 +349,7 @@ class UAVConfig:
     drift_tilt_std_rad: float = 0.0
     drift_time_constant_s: float = 0.5
     model: str = "kinematic"
+    quadrotor: QuadrotorConfig = field(default_factory=QuadrotorConfig)
 
     def __post_init__(self) -> None:
         _check_range("max_speed_xy_mps", self.max_speed_xy_mps, 0.0, 100.0, low_open=True)
@@ -188,8 +364,10 @@ class UAVConfig:
             )
         _check_range("drift_tilt_std_rad", self.drift_tilt_std_rad, 0.0, 0.5)
         _check_range("drift_time_constant_s", self.drift_time_constant_s, 0.0, 1e4, low_open=True)
-        if self.model not in ("kinematic",):
-            raise ValueError(f"model={self.model!r} is not one of ('kinematic',)")
+        if self.model not in ("kinematic", "quadrotor"):
+            raise ValueError(f"model={self.model!r} is not one of ('kinematic', 'quadrotor')")
+        if not isinstance(self.quadrotor, QuadrotorConfig):
+            raise ValueError(f"quadrotor={self.quadrotor!r} must be a QuadrotorConfig")
 
 
 @dataclass(frozen=True)

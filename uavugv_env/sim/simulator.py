@@ -19,6 +19,7 @@ import numpy as np
 from .camera import Detections, PinholeCamera
 from .config import SimConfig
 from .ground import GroundWorld
+from .quadrotor import QuadrotorUAV
 from .sensors import IMU, IMUReading, Odometry, Sonar, SonarReading, WheelEncoders
 from .uav import KinematicUAV, UAVModel
 
@@ -49,7 +50,10 @@ class SensorFrame:
 def _make_uav(config: SimConfig) -> UAVModel:
     if config.uav.model == "kinematic":
         return KinematicUAV(config.uav)
-    raise ValueError(f"uav.model={config.uav.model!r} is not one of ('kinematic',)")
+    if config.uav.model == "quadrotor":
+        # Its altitude and attitude loops read their own sonar and IMU (same noise model).
+        return QuadrotorUAV(config.uav, config.sensors)
+    raise ValueError(f"uav.model={config.uav.model!r} is not one of ('kinematic', 'quadrotor')")
 
 
 class Simulator:
