@@ -91,3 +91,23 @@ def test_random_policy_is_seeded_and_in_space():
     for agent in a:
         assert env.action_space(agent).contains(a[agent])
         np.testing.assert_array_equal(a[agent], b[agent])
+
+
+def test_level_features_stabilize_the_quadrotor():
+    """With the quadrotor, servoing in the virtual level camera converges (the tilted
+    features alone make the loop oscillate)."""
+    from uavugv_env.sim import QuadrotorConfig, SimConfig, UAVConfig
+
+    calm = QuadrotorConfig(gust_std_xy_mps=0.0, gust_std_z_mps=0.0)
+    sim = SimConfig(num_ugvs=4, uav=UAVConfig(model="quadrotor", quadrotor=calm))
+    env = uavugv_env.parallel_env(sim=sim, max_cycles=450)
+    policy = AnalyticPolicy(env, scheme=1)
+    assert policy.level_features  # the default for the quadrotor
+    obs, _ = env.reset(seed=0)
+    trace = []
+    while env.agents:
+        obs, _, _, _, infos = env.step(policy.act(obs))
+        trace.append(infos["uav"]["metrics"])
+    assert len(trace) == 450
+    assert np.mean([m["centroid_error_px"] for m in trace[-150:]]) < 5.0
+    assert all(m["ugvs_in_fov"] == 4 for m in trace[-300:])

@@ -58,6 +58,15 @@ class AnalyticPolicy:
         nav_velocity: common planar velocity v_I (m/s) for the whole team.
         variance_target_px2, centroid_target_px: override the env's targets γ_d (px²) and
             σ_d (px from the principal point); ``None`` uses the env's.
+        level_features: servo in a *virtual level camera*: rotate each detection's ray by
+            the estimated roll and pitch so the features are those a level camera with
+            the same yaw would see, and compensate only the yaw rate. A quadrotor tilts
+            by about its acceleration over g, which moves every feature; servoing on the
+            tilted features couples the image error to the vehicle's acceleration and
+            makes the loop oscillate. ``None``: on for the quadrotor model, off for the
+            kinematic one (whose tilt is zero or a small drift that J^ω ω_c compensates).
+        attitude_filter: weight α of the complementary filter on roll and pitch,
+            ``est = α (est + rate · dt) + (1 − α) imu`` (used with ``level_features``).
     """
 
     def __init__(
@@ -74,6 +83,8 @@ class AnalyticPolicy:
         nav_velocity=(0.0, 0.0),
         variance_target_px2: float | None = None,
         centroid_target_px=None,
+        level_features: bool | None = None,
+        attitude_filter: float = 0.98,
     ) -> None:
         self.par, self.gym_env = _unwrap(env)
         cfg = self.par.config
@@ -116,6 +127,14 @@ class AnalyticPolicy:
             max_uav_speed_mps=cfg.uav_speed_mps,
             max_ugv_speed_mps=cfg.ugv_speed,
         )
+        if level_features is None:
+            level_features = cfg.sim.uav.model == "quadrotor"
+        self.level_features = bool(level_features)
+        if not 0.0 <= attitude_filter < 1.0:
+            raise ValueError(f"attitude_filter={attitude_filter!r} is outside [0, 1)")
+        self.attitude_filter = float(attitude_filter)
+        self._tilt = None  # filtered (roll, pitch)
+        self.dt = cfg.sim.control_dt_s
         self.n = cfg.num_ugvs
         self.agents = list(self.par.possible_agents)
         self.uav_layout = self.par.uav_layout
@@ -126,15 +145,37 @@ class AnalyticPolicy:
         self.last_output = None
 
     def reset(self) -> None:
-        """Forget the remembered positions (call at episode start)."""
+        """Forget the remembered positions and the attitude filter (call at episode start)."""
         self._last_rel = np.zeros((self.n, 2))
+        self._tilt = None
 
     # --- decoding -------------------------------------------------------------------
     def _uav_geometry(self, uav_state: np.ndarray):
         height = max(float(uav_state[0]), 1e-2)
         roll, pitch = float(uav_state[1]), float(uav_state[2])
         yaw = float(np.arctan2(uav_state[4], uav_state[3]))
-        return height, camera_rotation(roll, pitch, yaw), np.asarray(uav_state[5:8], dtype=float)
+        gyro = np.asarray(uav_state[5:8], dtype=float)
+        if self.level_features:
+            # Complementary filter: the gyro (camera frame; body = diag(1, -1, -1) camera)
+            # carries the tilt between the noisy IMU readings.
+            rates = np.array([gyro[0], -gyro[1]])
+            meas = np.array([roll, pitch])
+            a = self.attitude_filter
+            self._tilt = (
+                meas if self._tilt is None else a * (self._tilt + rates * self.dt) + (1 - a) * meas
+            )
+            roll, pitch = float(self._tilt[0]), float(self._tilt[1])
+        return height, camera_rotation(roll, pitch, yaw), gyro
+
+    def _to_level(self, s: np.ndarray, rot: np.ndarray, height: float):
+        """Features, depths, rotation and rates of the virtual level camera."""
+        yaw = float(np.arctan2(rot[1, 0], rot[0, 0]))
+        level = camera_rotation(0.0, 0.0, yaw)
+        rays = np.concatenate([s, np.ones((s.shape[0], 1))], axis=1) @ (level.T @ rot).T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s_level = rays[:, :2] / rays[:, 2:3]
+        ok = rays[:, 2] > 1e-6
+        return np.where(ok[:, None], s_level, 0.0), np.full(s.shape[0], height), level, ok
 
     def _features(self, image_normalized: np.ndarray) -> np.ndarray:
         return np.asarray(image_normalized, dtype=float) * self.half_size / self.f
@@ -161,9 +202,14 @@ class AnalyticPolicy:
         v_c = np.zeros(3)
         v_g = np.zeros((self.n, 2))
         self.last_output = None
+        if self.level_features:
+            s, depths, rot, ok = self._to_level(np.where(vis[:, None], s, 0.0), rot, height)
+            vis = vis & ok
+            gyro = np.array([0.0, 0.0, gyro[2]])  # the level camera only turns in yaw
         if vis.any():
-            depths = self.camera.ground_depths(np.where(vis[:, None], s, 0.0), height, rot)
-            depths = np.where(vis & np.isfinite(depths), depths, height)
+            if not self.level_features:
+                depths = self.camera.ground_depths(np.where(vis[:, None], s, 0.0), height, rot)
+                depths = np.where(vis & np.isfinite(depths), depths, height)
             if self.mode == "known_ids":
                 obstacles = self._sensed_obstacles(positions, ugv)
                 out = self.controller.command(
