@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 
 from ..sim.config import (
     CircleObstacle,
+    QuadrotorConfig,
     SimConfig,
     UAVConfig,
     UGVConfig,
@@ -62,6 +63,9 @@ class PaperScenario:
             step that Fig. 4 and Fig. 5 show converging.
         nav_velocity_mps: v_I, from the start of the control phase.
         obstacle: the obstacle on the team's path.
+        gust_std_mps: horizontal wind-gust standard deviation of the quadrotor model (a
+            third of it vertically); the paper names aerodynamic disturbances, not their
+            size.
         obstacle_strategy, obstacle_gain, obstacle_influence_m: the UGVs' avoidance.
         seed: seed of the run (the simulator's noise and the random velocities).
     """
@@ -85,6 +89,7 @@ class PaperScenario:
     obstacle: CircleObstacle = field(
         default_factory=lambda: CircleObstacle(center=(5.0, 0.0), radius=0.45)
     )
+    gust_std_mps: float = 0.3
     obstacle_strategy: str = "add"
     obstacle_gain: float = 0.05
     obstacle_influence_m: float = 0.6
@@ -107,6 +112,7 @@ class PaperScenario:
         _check_range("offset_b_m", self.offset_b_m, 0.01, 1.0)
         _check_range("variance_target_px2", self.variance_target_px2, 1.0, 1e5)
         _check_range("random_phase_variance_px2", self.random_phase_variance_px2, 1.0, 1e5)
+        _check_range("gust_std_mps", self.gust_std_mps, 0.0, 10.0)
         _check_range("obstacle_gain", self.obstacle_gain, 0.0, 10.0, low_open=True)
         _check_range("obstacle_influence_m", self.obstacle_influence_m, 0.0, 5.0, low_open=True)
         _check_int("seed", self.seed, 0, 2**63 - 1)
@@ -121,7 +127,12 @@ class PaperScenario:
 
     def sim_config(self) -> SimConfig:
         """The simulator: paper sensors (the defaults), the UAV model, b, the obstacle."""
-        uav = dataclasses.replace(UAVConfig(), model=self.uav_model)
+        quad = dataclasses.replace(
+            QuadrotorConfig(),
+            gust_std_xy_mps=self.gust_std_mps,
+            gust_std_z_mps=self.gust_std_mps / 3,
+        )
+        uav = dataclasses.replace(UAVConfig(), model=self.uav_model, quadrotor=quad)
         return SimConfig(
             num_ugvs=self.num_ugvs,
             uav=uav,
