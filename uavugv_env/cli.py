@@ -162,7 +162,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--mode",
         default="known_ids",
-        choices=["known_ids", "anonymous", "image"],
+        choices=["known_ids", "anonymous", "image", "estimated"],
         help="observation mode",
     )
     p.add_argument("--episodes", type=int, default=3, help="number of episodes")

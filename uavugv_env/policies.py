@@ -12,6 +12,9 @@ Per observation mode:
   plus the formation term on the relative ground positions back-projected from the
   detections (a missed robot keeps the position its own observation reported last),
   plus obstacle avoidance from the UGVs' sensors, compensated on the UAV (eq. 18).
+- ``"estimated"``: identities and relative poses reconstructed by the localization
+  filter (:mod:`uavugv_env.localization`); the same laws as with known identities, on
+  each identity's assigned detection and the filter's relative positions.
 - ``"anonymous"``: no identities, so the UGVs cannot take part in the primary task and
   no UGV motion can be compensated (its feature is unknown). The UAV runs Scheme 1 on
   the detection set (clutter included); each UGV gets only the terms that need no
@@ -27,6 +30,7 @@ from __future__ import annotations
 import numpy as np
 
 from .control import TaskPriorityController, repulsive_velocity
+from .envs.config import IDENTITY_MODES
 from .sim import CircleObstacle, PinholeCamera
 from .sim.geometry import camera_rotation
 
@@ -97,11 +101,14 @@ class AnalyticPolicy:
             )
         if scheme not in (1, 2):
             raise ValueError(f"scheme={scheme!r} is not one of (1, 2)")
-        self.scheme = scheme if self.mode == "known_ids" else 1
+        self.identities = self.mode in IDENTITY_MODES
+        self.scheme = scheme if self.identities else 1
         if formation is None:
-            formation = self.mode == "known_ids"
-        if formation and self.mode != "known_ids":
-            raise ValueError("formation=True needs identities (observation_mode='known_ids')")
+            formation = self.identities
+        if formation and not self.identities:
+            raise ValueError(
+                "formation=True needs identities (observation_mode 'known_ids' or 'estimated')"
+            )
         self.camera = PinholeCamera(cfg.sim.camera)
         cam = cfg.sim.camera
         self.half_size = np.array([cam.width_px / 2.0, cam.height_px / 2.0])
@@ -187,7 +194,7 @@ class AnalyticPolicy:
         ugv = [self.ugv_layout.unpack(observations[f"ugv_{k}"]) for k in range(self.n)]
         height, rot, gyro = self._uav_geometry(uav["uav_state"])
         cfg = self.config
-        if self.mode == "known_ids":
+        if self.identities:
             vis = uav["visible"] > 0.5
             s = self._features(uav["features"])
             rel = np.array([u["rel_position"] for u in ugv], dtype=float)
@@ -210,7 +217,7 @@ class AnalyticPolicy:
             if not self.level_features:
                 depths = self.camera.ground_depths(np.where(vis[:, None], s, 0.0), height, rot)
                 depths = np.where(vis & np.isfinite(depths), depths, height)
-            if self.mode == "known_ids":
+            if self.identities:
                 obstacles = self._sensed_obstacles(positions, ugv)
                 out = self.controller.command(
                     s,
@@ -227,7 +234,7 @@ class AnalyticPolicy:
                 out = self.controller.command(s, depths, rot, gyro, nav_velocity=self.nav)
                 v_c = out.v_c
             self.last_output = out
-        if self.mode != "known_ids":
+        if not self.identities:
             v_g = self._identity_free_ugv_terms(ugv)
         actions = {"uav": np.clip(v_c / cfg.uav_speed_mps, -1, 1).astype(np.float32)}
         for k in range(self.n):

@@ -44,7 +44,7 @@ def make_policy(name: str, env: UavUgvParallelEnv, seed: int | None = None, **ga
     if name in ("analytic", "analytic1", "analytic2"):
         scheme = {"analytic1": 1, "analytic2": 2}.get(name)
         if scheme is None:
-            scheme = 2 if env.config.observation_mode == "known_ids" else 1
+            scheme = 2 if env.config.observation_mode in ("known_ids", "estimated") else 1
         return AnalyticPolicy(env, scheme=scheme, **gains)
     raise ValueError(f"policy={name!r} is not one of {POLICIES}")
 

@@ -14,16 +14,20 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from ..localization import LocalizerParams
 from ..sim.config import (
     SimConfig,
     _check_int,
     _check_range,
 )
 
-__all__ = ["OBSERVATION_MODES", "RewardWeights", "EnvConfig", "make_env_config"]
+__all__ = ["IDENTITY_MODES", "OBSERVATION_MODES", "RewardWeights", "EnvConfig", "make_env_config"]
 
 #: Observation modes (see the environment docstring for the layouts).
-OBSERVATION_MODES = ("known_ids", "anonymous", "image")
+OBSERVATION_MODES = ("known_ids", "anonymous", "image", "estimated")
+
+#: Modes whose observations carry (true or reconstructed) identities.
+IDENTITY_MODES = ("known_ids", "estimated")
 
 
 @dataclass(frozen=True)
@@ -79,6 +83,9 @@ class EnvConfig:
         lost_timeout_s: the episode terminates when a UGV has been out of the image
             this long.
         reward_weights: the reward's weights.
+        localizer_params: parameters of the relative localization filter in
+            ``"estimated"`` mode (``None``: derived from ``sim``, see
+            :meth:`LocalizerParams.from_sim_config`).
     """
 
     sim: SimConfig = field(default_factory=SimConfig)
@@ -99,6 +106,7 @@ class EnvConfig:
     obstacle_sensing_m: float = 1.0
     lost_timeout_s: float = 2.0
     reward_weights: RewardWeights = field(default_factory=RewardWeights)
+    localizer_params: LocalizerParams | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.sim, SimConfig):
@@ -145,6 +153,12 @@ class EnvConfig:
         _check_range("lost_timeout_s", self.lost_timeout_s, 0.0, 1e6)
         if not isinstance(self.reward_weights, RewardWeights):
             raise ValueError(f"reward_weights={self.reward_weights!r} must be a RewardWeights")
+        if self.localizer_params is not None and not isinstance(
+            self.localizer_params, LocalizerParams
+        ):
+            raise ValueError(
+                f"localizer_params={self.localizer_params!r} must be a LocalizerParams"
+            )
 
     # --- derived ------------------------------------------------------------------
     @property

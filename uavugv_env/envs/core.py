@@ -17,10 +17,11 @@ import math
 
 import numpy as np
 
+from ..localization import RelativeLocalizer
 from ..scenarios import sample_poses_in_polygon
 from ..sim import CircleObstacle, PinholeCamera, Simulator
-from ..sim.geometry import camera_rotation
-from .config import EnvConfig
+from ..sim.geometry import camera_rotation, rot2d
+from .config import IDENTITY_MODES, EnvConfig
 from .image import render_camera_image
 from .layout import Layout, Part
 
@@ -59,6 +60,16 @@ def _odometry_part() -> Part:
     )
 
 
+def _confidence_part(n: int) -> Part:
+    return Part(
+        "confidence",
+        (n,),
+        0.0,
+        1.0,
+        "the localization filter's confidence in each identity's estimate",
+    )
+
+
 def _obstacle_part() -> Part:
     return Part(
         "obstacle",
@@ -73,7 +84,7 @@ def uav_layout(cfg: EnvConfig) -> Layout:
     """Layout of the UAV's vector observation for ``cfg.observation_mode``."""
     n, m = cfg.num_ugvs, cfg.num_slots
     mode = cfg.observation_mode
-    if mode == "known_ids":
+    if mode in IDENTITY_MODES:
         parts = [
             Part(
                 "features",
@@ -84,6 +95,8 @@ def uav_layout(cfg: EnvConfig) -> Layout:
             ),
             Part("visible", (n,), 0.0, 1.0, "1 where that UGV was detected this frame"),
         ]
+        if mode == "estimated":
+            parts.append(_confidence_part(n))
     elif mode == "anonymous":
         parts = [
             Part(
@@ -105,8 +118,8 @@ def ugv_layout(cfg: EnvConfig) -> Layout:
     m = cfg.num_slots
     mode = cfg.observation_mode
     parts = [_odometry_part(), _obstacle_part()]
-    if mode == "known_ids":
-        parts = [
+    if mode in IDENTITY_MODES:
+        ident = [
             Part("own_feature", (2,), -1.5, 1.5, "own detection, image-normalized; 0 if missed"),
             Part("own_visible", (1,), 0.0, 1.0, "1 if detected this frame"),
             Part(
@@ -114,10 +127,15 @@ def ugv_layout(cfg: EnvConfig) -> Layout:
                 (2,),
                 -20.0,
                 20.0,
-                "own ground position minus the detected team's ground centroid (m, world axes)",
+                "own ground position minus the team's ground centroid (m, world axes)",
             ),
-            *parts,
         ]
+        if mode == "estimated":
+            ident += [
+                Part("est_heading", (2,), -1.0, 1.0, "cos, sin of the estimated heading (world)"),
+                Part("confidence", (1,), 0.0, 1.0, "the filter's confidence in this identity"),
+            ]
+        parts = [*ident, *parts]
     elif mode == "anonymous":
         parts = [
             *parts,
@@ -156,6 +174,8 @@ class UavUgvCore:
         self.total_collisions = 0
         self.frame = None
         self.last_action_sq = 0.0
+        self.localizer: RelativeLocalizer | None = None
+        self.estimate = None
 
     # --- starting state -----------------------------------------------------------
     def initial(self, rng: np.random.Generator, options: dict | None = None) -> None:
@@ -172,6 +192,9 @@ class UavUgvCore:
             # wrong, but rejecting them breaks that checker, so only keys we know act.
             pass
         self.rng = rng
+        # The localization filter's own stream, drawn in every mode so that the world's
+        # streams are the same whatever the observation mode.
+        filter_seed = int(rng.integers(2**63))
         lo, hi = cfg.init_height_m
         height = float(rng.uniform(lo, hi))
         yaw = float(rng.uniform(-_PI, _PI)) if cfg.random_yaw else 0.0
@@ -195,6 +218,11 @@ class UavUgvCore:
                 rng, self.n, region, cfg.sim.ugv.radius_m, obstacles=obstacles
             )
         self.sim.reset(rng, uav_pos, yaw, poses, obstacles)
+        self.estimate = None
+        if cfg.observation_mode == "estimated":
+            self.localizer = RelativeLocalizer.from_sim_config(
+                cfg.sim, np.random.default_rng(filter_seed), params=cfg.localizer_params
+            )
         self.steps = 0
         self.out_of_view_steps[:] = 0
         self.total_collisions = 0
@@ -242,13 +270,21 @@ class UavUgvCore:
         )
         det = frame.detections
         self.det_features = det.features  # normalized s (M, 2)
-        # Identity-ordered detections (tagged robots): clutter cannot carry a tag.
-        real = det.source >= 0
         self.id_features = np.zeros((self.n, 2))
         self.id_visible = np.zeros(self.n, dtype=bool)
-        self.id_features[det.source[real]] = det.features[real]
-        self.id_visible[det.source[real]] = True
-        if self.config.observation_mode == "known_ids":
+        if self.config.observation_mode == "estimated":
+            # Identities reconstructed by the filter: each identity's assigned detection.
+            est = self.localizer.step(frame, self.sim.uav.velocity)
+            self.estimate = est
+            idx = est.detection_index
+            self.id_visible = idx >= 0
+            self.id_features[self.id_visible] = det.features[idx[self.id_visible]]
+        else:
+            # Identity-ordered detections (tagged robots): clutter cannot carry a tag.
+            real = det.source >= 0
+            self.id_features[det.source[real]] = det.features[real]
+            self.id_visible[det.source[real]] = True
+        if self.config.observation_mode in IDENTITY_MODES:
             self.task = self._task_errors(self.id_features[self.id_visible])
         else:
             self.task = self._task_errors(det.features)
@@ -301,9 +337,11 @@ class UavUgvCore:
     def uav_observation(self) -> np.ndarray:
         vals = {"uav_state": self.uav_state, "task": self.task}
         mode = self.config.observation_mode
-        if mode == "known_ids":
+        if mode in IDENTITY_MODES:
             vals["features"] = self._image_normalized(self.id_features) * self.id_visible[:, None]
             vals["visible"] = self.id_visible
+            if mode == "estimated":
+                vals["confidence"] = self.estimate.confidence
         elif mode == "anonymous":
             vals["detections"], vals["mask"] = self._slots()
         return self.uav_layout.pack(vals)
@@ -317,13 +355,22 @@ class UavUgvCore:
             "odometry": self._odometry(),
             "obstacle": self._obstacle_sensing(),
         }
-        if mode == "known_ids":
+        if mode in IDENTITY_MODES:
             vis = self.id_visible
-            ground = self.camera.back_project(
-                self.id_features, np.array([0.0, 0.0, self.est_height]), self.est_rot
-            )
-            centroid = ground[vis].mean(axis=0) if vis.any() else np.zeros(2)
-            vals["rel_position"] = np.where(vis[:, None], ground - centroid, 0.0)
+            if mode == "estimated":
+                # The filter's poses (frame Y) in world axes, relative to their centroid.
+                est = self.estimate
+                ground = est.position_m @ rot2d(est.uav_yaw_rad).T
+                vals["rel_position"] = ground - ground.mean(axis=0)
+                heading = est.heading_rad + est.uav_yaw_rad
+                vals["est_heading"] = np.stack([np.cos(heading), np.sin(heading)], axis=1)
+                vals["confidence"] = est.confidence[:, None]
+            else:
+                ground = self.camera.back_project(
+                    self.id_features, np.array([0.0, 0.0, self.est_height]), self.est_rot
+                )
+                centroid = ground[vis].mean(axis=0) if vis.any() else np.zeros(2)
+                vals["rel_position"] = np.where(vis[:, None], ground - centroid, 0.0)
             vals["own_feature"] = self._image_normalized(self.id_features) * vis[:, None]
             vals["own_visible"] = vis.astype(np.float64)[:, None]
         elif mode == "anonymous":
@@ -352,7 +399,7 @@ class UavUgvCore:
         p = self.sim.ground.point_positions
         d2 = np.sum((p - p.mean(axis=0)) ** 2, axis=1)
         e_phi = 0.5 * cfg.formation_radius_m**2 - 0.5 * d2
-        return {
+        out = {
             "centroid_error_px": float(np.linalg.norm(sigma_d - sigma) * self.f),
             "variance_error_px2": float(abs(cfg.gamma_d - gamma) * self.f**2),
             "formation_error_m2": float(np.sqrt(np.mean(e_phi**2))),
@@ -361,6 +408,17 @@ class UavUgvCore:
             "collisions": int(sum(self.sim.ground.step_collisions.values())) if self.steps else 0,
             "uav_height_m": float(self.sim.uav.position[2]),
         }
+        if self.estimate is not None:
+            # The filter's estimates against the truth in the UAV's yaw-aligned frame Y:
+            # identity k is right when its estimate is nearest to UGV k.
+            uav = self.sim.uav.position
+            truth = (p - uav[:2]) @ rot2d(float(self.sim.uav.attitude[2]))
+            est = self.estimate.position_m
+            d = np.linalg.norm(est[:, None, :] - truth[None, :, :], axis=2)
+            out["id_accuracy"] = float(np.mean(np.argmin(d, axis=1) == np.arange(self.n)))
+            err2 = np.sum((est - truth) ** 2, axis=1)
+            out["localization_rmse_m"] = float(np.sqrt(np.mean(err2)))
+        return out
 
     def reward(self) -> tuple[float, dict]:
         """The team reward and its named terms (formula in the env docstring)."""
