@@ -27,10 +27,13 @@ to [-1, 1].
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from .control import TaskPriorityController, repulsive_velocity
 from .envs.config import IDENTITY_MODES
+from .scenarios import SumOfSinesVelocities
 from .sim import CircleObstacle, PinholeCamera
 from .sim.geometry import camera_rotation
 
@@ -71,6 +74,15 @@ class AnalyticPolicy:
             kinematic one (whose tilt is zero or a small drift that J^ω ω_c compensates).
         attitude_filter: weight α of the complementary filter on roll and pitch,
             ``est = α (est + rate · dt) + (1 − α) imu`` (used with ``level_features``).
+        min_confidence: ``"estimated"`` mode: the reconstructed identities are used once
+            every identity's confidence has reached this value (then for the rest of the
+            episode, as in the paper; the filter itself recovers from a wrong lock);
+            before, the UAV holds the primary task alone (Scheme 1, identity-free) and
+            the UGVs drive smooth random velocities of peak speed ``explore_speed_mps`` —
+            the paper's random motion, which is what lets the filter tell them apart.
+        min_explore_s: that random motion lasts at least this long (s): a confidence
+            reached in the first seconds rests on little evidence.
+        seed: seed of those random velocities.
     """
 
     def __init__(
@@ -89,6 +101,10 @@ class AnalyticPolicy:
         centroid_target_px=None,
         level_features: bool | None = None,
         attitude_filter: float = 0.98,
+        min_confidence: float = 0.9,
+        explore_speed_mps: float = 0.15,
+        min_explore_s: float = 15.0,
+        seed: int = 0,
     ) -> None:
         self.par, self.gym_env = _unwrap(env)
         cfg = self.par.config
@@ -141,7 +157,22 @@ class AnalyticPolicy:
             raise ValueError(f"attitude_filter={attitude_filter!r} is outside [0, 1)")
         self.attitude_filter = float(attitude_filter)
         self._tilt = None  # filtered (roll, pitch)
+        if not 0.0 <= min_confidence <= 1.0:
+            raise ValueError(f"min_confidence={min_confidence!r} is outside [0, 1]")
+        self.min_confidence = float(min_confidence)
+        self.min_explore_steps = int(round(max(min_explore_s, 0.0) / cfg.sim.control_dt_s))
+        self._trusted = self.mode == "known_ids"
+        self._explore = SumOfSinesVelocities(
+            cfg.num_ugvs, np.random.default_rng(seed), speed_mps=max(explore_speed_mps, 1e-6)
+        )
+        self._steps = 0
         self.dt = cfg.sim.control_dt_s
+        #: identity-free Scheme 1 (the UAV alone), used without (trusted) identities
+        self.free_controller = (
+            self.controller
+            if not self.identities
+            else dataclasses.replace(self.controller, scheme=1, formation_radius_m=None)
+        )
         self.n = cfg.num_ugvs
         self.agents = list(self.par.possible_agents)
         self.uav_layout = self.par.uav_layout
@@ -152,9 +183,12 @@ class AnalyticPolicy:
         self.last_output = None
 
     def reset(self) -> None:
-        """Forget the remembered positions and the attitude filter (call at episode start)."""
+        """Forget the remembered positions, the attitude filter and the identity lock
+        (call at episode start)."""
         self._last_rel = np.zeros((self.n, 2))
         self._tilt = None
+        self._trusted = self.mode == "known_ids"
+        self._steps = 0
 
     # --- decoding -------------------------------------------------------------------
     def _uav_geometry(self, uav_state: np.ndarray):
@@ -194,6 +228,8 @@ class AnalyticPolicy:
         ugv = [self.ugv_layout.unpack(observations[f"ugv_{k}"]) for k in range(self.n)]
         height, rot, gyro = self._uav_geometry(uav["uav_state"])
         cfg = self.config
+        use_ids = self.identities and self._identities_trusted(uav)
+        self._steps += 1
         if self.identities:
             vis = uav["visible"] > 0.5
             s = self._features(uav["features"])
@@ -217,7 +253,7 @@ class AnalyticPolicy:
             if not self.level_features:
                 depths = self.camera.ground_depths(np.where(vis[:, None], s, 0.0), height, rot)
                 depths = np.where(vis & np.isfinite(depths), depths, height)
-            if self.identities:
+            if use_ids:
                 obstacles = self._sensed_obstacles(positions, ugv)
                 out = self.controller.command(
                     s,
@@ -231,15 +267,26 @@ class AnalyticPolicy:
                 )
                 v_c, v_g = out.v_c, out.v_g
             else:
-                out = self.controller.command(s, depths, rot, gyro, nav_velocity=self.nav)
+                sv, zv = s[vis], depths[vis]
+                out = self.free_controller.command(sv, zv, rot, gyro, nav_velocity=self.nav)
                 v_c = out.v_c
             self.last_output = out
-        if not self.identities:
+        if not use_ids:
             v_g = self._identity_free_ugv_terms(ugv)
+            if self.identities:  # estimated, not yet trusted: the random motion
+                v_g = v_g + self._explore(self._steps * self.dt)
         actions = {"uav": np.clip(v_c / cfg.uav_speed_mps, -1, 1).astype(np.float32)}
         for k in range(self.n):
             actions[f"ugv_{k}"] = np.clip(v_g[k] / cfg.ugv_speed, -1, 1).astype(np.float32)
         return actions
+
+    def _identities_trusted(self, uav: dict) -> bool:
+        """Whether to act on the reconstructed identities (see ``min_confidence``)."""
+        if self.mode != "estimated":
+            return self.mode == "known_ids"
+        if not self._trusted and self._steps >= self.min_explore_steps:
+            self._trusted = bool(np.min(uav["confidence"]) >= self.min_confidence)
+        return self._trusted
 
     def _sensed_obstacles(self, positions: np.ndarray, ugv: list) -> tuple:
         """Obstacle points sensed by the UGVs, as small discs in the positions' frame.

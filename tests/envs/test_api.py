@@ -11,7 +11,7 @@ from pettingzoo.utils.conversions import parallel_to_aec
 
 import uavugv_env
 
-MODES = ["known_ids", "anonymous", "image"]
+MODES = ["known_ids", "anonymous", "image", "estimated"]
 
 # PettingZoo's api_test warns about facts of a heterogeneous team (UAV and UGV spaces
 # differ by design, and the agent "uav" is named by the public contract without a

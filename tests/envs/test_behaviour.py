@@ -37,7 +37,7 @@ def _rollout_parallel(seed, steps, **kw):
     return np.concatenate(out), np.array(sum(rewards, []))
 
 
-@pytest.mark.parametrize("mode", ["known_ids", "anonymous", "image"])
+@pytest.mark.parametrize("mode", ["known_ids", "anonymous", "image", "estimated"])
 def test_parallel_rollout_bit_identical(mode):
     kw = dict(observation_mode=mode, num_ugvs=4, clutter_rate=1.0, detection_prob=0.9)
     a_obs, a_rew = _rollout_parallel(7, 300, **kw)
@@ -66,9 +66,12 @@ def test_gym_rollout_bit_identical():
     assert not np.array_equal(run(3), run(4))
 
 
+@pytest.mark.parametrize("mode", ["known_ids", "estimated"])
 @pytest.mark.parametrize("how", ["pickle", "deepcopy"])
-def test_copy_mid_episode_continues_identically(how):
-    env = uavugv_env.parallel_env(num_ugvs=4, clutter_rate=1.0, num_random_obstacles=2)
+def test_copy_mid_episode_continues_identically(how, mode):
+    env = uavugv_env.parallel_env(
+        num_ugvs=4, clutter_rate=1.0, num_random_obstacles=2, observation_mode=mode
+    )
     env.reset(seed=11)
     rng = np.random.default_rng(5)
     for _ in range(40):
@@ -285,3 +288,30 @@ def test_rgb_array_and_record_video(tmp_path):
     env.close()
     videos = list(tmp_path.glob("*.mp4"))
     assert videos and videos[0].stat().st_size > 1000
+
+
+def test_estimated_mode_locks_identities_and_world_streams_match_known_ids():
+    """The filter reconstructs the identities from random motion, and the world (truth,
+    sensors) evolves exactly as in known_ids mode under the same actions."""
+    from uavugv_env.scenarios import SumOfSinesVelocities
+
+    kw = dict(num_ugvs=4, max_cycles=400)
+    est = uavugv_env.parallel_env(observation_mode="estimated", **kw)
+    known = uavugv_env.parallel_env(observation_mode="known_ids", **kw)
+    est.reset(seed=5)
+    known.reset(seed=5)
+    motion = SumOfSinesVelocities(4, np.random.default_rng(0), speed_mps=0.2)
+    acc = []
+    for t in range(360):
+        u = motion(t / 30.0) / est.config.ugv_speed
+        acts = {"uav": np.zeros(3)} | {f"ugv_{k}": u[k] for k in range(4)}
+        _, _, _, _, info = est.step(acts)
+        known.step(acts)
+        acc.append(info["uav"]["metrics"]["id_accuracy"])
+        assert np.array_equal(est.state(), known.state())
+    m = info["uav"]["metrics"]
+    assert acc[-1] == 1.0 and np.mean(acc[-150:]) >= 0.99
+    assert m["localization_rmse_m"] < 0.06
+    lay = est.ugv_layout
+    parts = lay.unpack(est.core.ugv_observations()[0])
+    assert {"est_heading", "confidence", "rel_position"} <= set(parts)
