@@ -182,15 +182,12 @@ class UavUgvCore:
         """Draw the starting state (see the env docstring) and sense the first frame.
 
         ``options`` may set ``"uav_position"`` (3,), ``"uav_yaw"``, ``"ugv_poses"`` (N, 3)
-        and ``"obstacles"`` to fix parts of the start.
+        and ``"obstacles"`` to fix parts of the start (their values are validated by the
+        simulator). Other keys are ignored: wrappers and checkers pass options of their
+        own (PettingZoo's API test passes ``{"options": 1}``).
         """
         cfg = self.config
         opts = dict(options or {})
-        unknown = set(opts) - {"uav_position", "uav_yaw", "ugv_poses", "obstacles"}
-        if unknown:
-            # PettingZoo's API test passes {"options": 1}; ignore foreign keys quietly is
-            # wrong, but rejecting them breaks that checker, so only keys we know act.
-            pass
         self.rng = rng
         # The localization filter's own stream, drawn in every mode so that the world's
         # streams are the same whatever the observation mode.
