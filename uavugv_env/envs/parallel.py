@@ -92,12 +92,16 @@ class UavUgvParallelEnv(ParallelEnv):
     | ``known_ids`` | ``features`` (N, 2) in identity order, ``visible`` (N), ``uav_state``, ``task`` | ``own_feature`` (2), ``own_visible`` (1), ``rel_position`` (2, m, to the detected team's ground centroid), ``odometry``, ``obstacle``, ``uav_state``, ``task`` |
     | ``anonymous`` | ``detections`` (M, 2) in random order with clutter, ``mask`` (M), ``uav_state``, ``task`` | ``odometry``, ``obstacle``, ``detections``, ``mask``, ``uav_state``, ``task`` |
     | ``image`` | ``Dict(image=Box(0, 255, (H, W, 1), uint8), state=uav_state)`` | ``Dict(state=[odometry, obstacle, uav_state])`` |
+    | ``estimated`` | as ``known_ids`` in the *reconstructed* identity order, plus ``confidence`` (N) | as ``known_ids`` (``rel_position`` from the filter's poses) plus ``est_heading`` (2) and ``confidence`` (1) |
 
     Features are image-normalized: ((u − cu)/(W/2), (v − cv)/(H/2)), in [-1, 1] inside
     the image. M = ``max_detections`` (default N + 4); in anonymous mode the slot order
     is random each frame and relabelling the UGVs at reset leaves the UAV's observation
     unchanged. In ``known_ids`` mode the robots are tagged: clutter is discarded and a
-    missed robot's slot is zero with ``visible`` 0. In ``image`` mode every agent's
+    missed robot's slot is zero with ``visible`` 0. In ``estimated`` mode the robots are
+    untagged and the relative localization filter (:mod:`uavugv_env.localization`)
+    reconstructs the identities from odometry and anonymous detections: ``features`` holds
+    each identity's assigned detection. In ``image`` mode every agent's
     observation is a ``Dict`` (the UGVs' has the single key ``"state"``), so all agents
     share one observation class.
 
@@ -137,13 +141,14 @@ class UavUgvParallelEnv(ParallelEnv):
     ``info[agent]`` = ``{"reward_terms": {...}, "metrics": {...}}`` with the metrics
     ``centroid_error_px``, ``variance_error_px2``, ``formation_error_m2``, ``ugvs_in_fov``,
     ``num_ugvs``, ``collisions`` (contacts begun this step) and ``uav_height_m``, all
-    from ground truth. The same dict object is shared by all agents: treat it as
+    from ground truth; in ``estimated`` mode also ``id_accuracy`` (fraction of identities
+    whose estimate is nearest to the right UGV) and ``localization_rmse_m``. The same dict object is shared by all agents: treat it as
     read-only.
 
     ## Arguments
 
     ``uavugv_env.parallel_env(**kwargs)``: ``num_ugvs``, ``observation_mode``
-    (``"known_ids"``, ``"anonymous"``, ``"image"``), ``detection_prob``,
+    (``"known_ids"``, ``"anonymous"``, ``"image"``, ``"estimated"``), ``detection_prob``,
     ``clutter_rate``, ``pixel_noise_var_px2``, ``max_cycles``, ``render_mode``
     (``"human"``, ``"rgb_array"``), the component configs ``camera``, ``uav``, ``ugv``,
     ``world``, ``sensors``, a whole ``sim`` (``SimConfig``) or ``config``
@@ -166,7 +171,7 @@ class UavUgvParallelEnv(ParallelEnv):
 
     ## Version History
 
-    - v0: initial release.
+    - v0: initial release (observation modes known_ids, anonymous, image, estimated).
     """
 
     metadata = {
