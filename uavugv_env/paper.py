@@ -101,7 +101,11 @@ def run_paper(
         variance_target_px2=scenario.random_phase_variance_px2,
         **gains,
     )
-    control = AnalyticPolicy(env, scheme=2, nav_velocity=nav, **gains)
+    # The scenario's random phase has already let the filter reconstruct the identities:
+    # from t₀ the controller uses them, as in the paper (no confidence gate of its own).
+    control = AnalyticPolicy(
+        env, scheme=2, nav_velocity=nav, min_confidence=0.0, min_explore_s=0.0, **gains
+    )
     rows: dict[str, list] = {c: [] for c in COLUMNS}
     run = PaperRun(mode=observation_mode, scenario=scenario)
     dt = cfg.sim.control_dt_s

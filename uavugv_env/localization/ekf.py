@@ -87,7 +87,10 @@ def predict(
 def point_b(mean: np.ndarray, offset_b: float) -> np.ndarray:
     """Points B (K, 2) of axle poses (K, 3)."""
     th = mean[:, 2]
-    return mean[:, :2] + offset_b * np.stack([np.cos(th), np.sin(th)], axis=1)
+    out = mean[:, :2].copy()
+    out[:, 0] += offset_b * np.cos(th)
+    out[:, 1] += offset_b * np.sin(th)
+    return out
 
 
 def point_b_covariance(mean: np.ndarray, cov: np.ndarray, offset_b: float) -> np.ndarray:
@@ -164,7 +167,10 @@ def update(
 
 
 def seed(
-    points: np.ndarray, noise_var: np.ndarray, headings: np.ndarray, heading_var: float,
+    points: np.ndarray,
+    noise_var: np.ndarray,
+    headings: np.ndarray,
+    heading_var: float,
     offset_b: float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Hypotheses whose point B is at ``points`` (K, 2) with the given ``headings`` (K,).

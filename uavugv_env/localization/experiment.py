@@ -13,10 +13,10 @@ Random streams: one ``np.random.SeedSequence(seed)`` is split into independent g
 for the simulator, the placement and motion, the filter, and the UAV-velocity noise, so a
 seed fixes the run bit for bit and changing the filter does not change the world.
 
-UAV paths (``uav_path``): ``"hover"``; ``"circle"`` (radius ``uav_path_radius_m``, period
-``uav_path_period_s``, yaw rate ``uav_yaw_rate_radps``); ``"excursion"`` (out along +x by
-``2 · uav_path_radius_m`` and back, one cosine period, so robots leave the view and
-re-enter it).
+UAV paths (``uav_path``, from ``uav_path_start_s`` on; hover before): ``"hover"``;
+``"circle"`` (radius ``uav_path_radius_m``, period ``uav_path_period_s``, yaw rate
+``uav_yaw_rate_radps``); ``"excursion"`` (out along +x by ``2 · uav_path_radius_m`` and
+back in one period, then hover, so robots leave the view and re-enter it).
 """
 
 from __future__ import annotations
@@ -30,8 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..scenarios import SmoothRandomVelocities, sample_poses_in_polygon
-from ..sim import CameraConfig, SimConfig, Simulator
-from ..sim.geometry import wrap_angle
+from ..sim import PinholeCamera, SimConfig, Simulator
+from ..sim.geometry import camera_rotation, wrap_angle
 from .filter import LocalizationEstimate, RelativeLocalizer
 from .geometry import heading_to_yaw_frame, to_yaw_frame
 from .metrics import (
@@ -62,7 +62,8 @@ class RandomMotionScenario:
         imu_attitude_noise_var_deg2: IMU attitude noise (deg²).
         speed_std_mps, time_constant_s, max_speed_mps, k_home: the UGVs' random motion.
         placement_margin_m: the UGVs start this far inside the footprint.
-        uav_path, uav_path_radius_m, uav_path_period_s, uav_yaw_rate_radps: the UAV path.
+        uav_path, uav_path_radius_m, uav_path_period_s, uav_yaw_rate_radps: the UAV path,
+            which starts at ``uav_path_start_s`` (hover before).
         uav_velocity_noise_std_mps: noise added to the UAV velocity the filter is given.
     """
 
@@ -81,6 +82,7 @@ class RandomMotionScenario:
     uav_path: str = "hover"
     uav_path_radius_m: float = 0.0
     uav_path_period_s: float = 20.0
+    uav_path_start_s: float = 0.0
     uav_yaw_rate_radps: float = 0.0
     uav_velocity_noise_std_mps: float = 0.0
 
@@ -109,6 +111,9 @@ class RandomMotionScenario:
         """UAV velocity (3,) in W and yaw rate at time t."""
         r, period = self.uav_path_radius_m, self.uav_path_period_s
         w = 2.0 * math.pi / period
+        t = t - self.uav_path_start_s
+        if t < 0.0 or (self.uav_path == "excursion" and t >= period):
+            return np.zeros(3), (self.uav_yaw_rate_radps if t >= 0.0 else 0.0)
         if self.uav_path == "circle":
             v = np.array([-r * w * math.sin(w * t), r * w * math.cos(w * t), 0.0])
         elif self.uav_path == "excursion":
@@ -182,9 +187,6 @@ def run_random_motion(
     rng_sim, rng_world, rng_filter, rng_vel = (np.random.default_rng(s) for s in ss.spawn(4))
     sim = Simulator(cfg)
     cam_pos = np.array([0.0, 0.0, scenario.height_m])
-    from ..sim.camera import PinholeCamera
-    from ..sim.geometry import camera_rotation
-
     footprint = PinholeCamera(cfg.camera).footprint(cam_pos, camera_rotation(0.0, 0.0, 0.0))
     poses = sample_poses_in_polygon(
         rng_world, cfg.num_ugvs, footprint, cfg.ugv.radius_m, margin_m=scenario.placement_margin_m
@@ -272,31 +274,42 @@ def summarize(
     ospa_order: float = 2.0,
     method: str = "assignment",
     gate_m: float | None = 0.3,
+    dwell_s: float = 2.0,
 ) -> dict:
     """Metrics of a run; identities are judged by ``method`` and ``gate_m`` (see
     :func:`.metrics.matched_identity`).
 
-    Keys: ``time_to_lock_s`` (lasting all-correct lock, ``inf`` if none), ``accuracy``
-    (whole run), ``accuracy_after_lock``, ``rmse_m`` and ``heading_rmse_rad`` after the
-    lock (over UGVs in view), ``ospa_m`` (mean over frames after the lock, estimates of
-    UGVs in view against their true points), ``switches`` (after the lock: 0 by
-    definition; over the whole run in ``switches_total``), ``realtime_factor`` (simulated
-    time / filter time), ``filter_ms_per_frame``.
+    Keys: ``time_to_lock_s`` (first time all identities are right for ``dwell_s``
+    seconds, ``inf`` if never), ``time_to_lasting_lock_s`` (first time after which they
+    stay right to the end), ``accuracy`` (whole run), ``accuracy_after_lock`` (from
+    ``time_to_lock_s`` on), ``rmse_m`` and ``heading_rmse_rad`` after the lock (UGVs in
+    view), ``ospa_m`` (mean over the frames after the lock, estimates of the UGVs in view
+    against their true points B, cutoff ``ospa_cutoff_m``, order ``ospa_order``),
+    ``switches_total`` (changes of matched identity over the run),
+    ``detection_accuracy_after_lock`` (fraction of the detections the filter gave an
+    identity that really came from that UGV), ``realtime_factor`` (simulated time /
+    filter time) and ``filter_ms_per_frame``; with the tagged estimator also
+    ``tagged_rmse_m`` and ``tagged_heading_rmse_rad`` over the same frames.
     """
     matched = matched_identity(run.est_xy, run.truth_xy, method, gate_m)
     correct = matched == np.arange(matched.shape[1])[None, :]
-    t_lock = time_to_lock(run.times_s, correct)
+    t_lock = time_to_lock(run.times_s, correct, dwell_s)
     after = run.times_s >= t_lock
     vis = run.truth_in_view & after[:, None]
     herr = wrap_angle(run.est_heading - run.truth_heading)
     o = [
-        ospa(run.est_xy[i][run.truth_in_view[i]], run.truth_xy[i][run.truth_in_view[i]],
-             ospa_cutoff_m, ospa_order)
+        ospa(
+            run.est_xy[i][run.truth_in_view[i]],
+            run.truth_xy[i][run.truth_in_view[i]],
+            ospa_cutoff_m,
+            ospa_order,
+        )
         for i in np.nonzero(after)[0]
     ]
     frames = run.times_s.size
     res = {
         "time_to_lock_s": t_lock,
+        "time_to_lasting_lock_s": time_to_lock(run.times_s, correct),
         "accuracy": identity_accuracy(correct),
         "accuracy_after_lock": identity_accuracy(correct[after]) if after.any() else float("nan"),
         "rmse_m": position_rmse(run.est_xy, run.truth_xy, vis),
@@ -310,14 +323,10 @@ def summarize(
         "realtime_factor": run.sim_time_s / max(run.filter_time_s, 1e-12),
         "filter_ms_per_frame": 1e3 * run.filter_time_s / max(frames, 1),
     }
-    if run.tagged_xy is not None:
-        tv = run.truth_in_view
-        res["tagged_rmse_m"] = position_rmse(run.tagged_xy, run.truth_xy, tv)
+    if run.tagged_xy is not None:  # over the same frames as the filter's errors
+        res["tagged_rmse_m"] = position_rmse(run.tagged_xy, run.truth_xy, vis)
         th = wrap_angle(run.tagged_heading - run.truth_heading)
-        res["tagged_heading_rmse_rad"] = float(np.sqrt(np.mean(th[tv] ** 2)))
+        res["tagged_heading_rmse_rad"] = (
+            float(np.sqrt(np.mean(th[vis] ** 2))) if vis.any() else float("nan")
+        )
     return res
-
-
-def camera_for(scenario: RandomMotionScenario) -> CameraConfig:
-    """The scenario's camera config."""
-    return scenario.sim_config().camera

@@ -38,34 +38,46 @@ Measurement model:
     track as soon as the two robots' motions differ (its odometry is the wrong one, and
     heading and position noise are small), and loses evidence.
 
-    Each hypothesis is EKF-updated with its most likely detection if that one is inside
-    the Mahalanobis gate (``gate_chi2``); otherwise it coasts on odometry.
+Association:
+    The identities' reported hypotheses of the previous frame ("leads") share the
+    detections one-to-one (global nearest neighbour: ``linear_sum_assignment`` on
+    Mahalanobis², a miss costing the gate ``gate_chi2``), so two locked identities do not
+    both follow one robot when robots meet; every other hypothesis takes its most likely
+    detection inside the gate. A hypothesis with a detection is EKF-updated with it,
+    otherwise it coasts on odometry. A doubtful association (Mahalanobis² above
+    ``branch_chi2``: it may be a neighbour's detection while its own robot was missed)
+    splits the hypothesis (multi-hypothesis style): the updated branch gets the evidence
+    ``log(p_D g_m / λ)``, a coasting copy the evidence ``log(1 - p_D v)``.
 
 Hypothesis management (recovery):
-    - Seeding: every detection that no hypothesis of identity k gates is seeded for k with
-      ``seed_headings`` headings (evenly spaced, a random offset from the generator),
-      evidence 0, position at the detection; seeds take free slots or replace hypotheses
-      with negative evidence. So a robot entering the view, or a wrong lock, always has a
-      fresh alternative that can win.
+    - Seeding: every detection that no hypothesis of identity k is associated with is
+      seeded for k with ``seed_headings`` headings (evenly spaced, a random offset from
+      the generator), evidence 0, point B at the detection; seeds take free slots or
+      replace hypotheses with negative evidence. So a robot entering the view, or the
+      right robot after a wrong lock, always has a fresh hypothesis that can win.
     - Pruning: a tentative hypothesis (age ≤ ``confirm_frames``) dies after
-      ``tentative_misses`` consecutive misses in view, a confirmed one after ``max_misses`` consecutive misses in view, any one whose
-      evidence falls below ``min_score``. Out of view, hypotheses coast on odometry and keep
-      their evidence (only forgetting acts), so a robot that leaves and comes back is found
-      where its odometry says.
-    - Duplicates (same detection or closer than ``merge_distance_m``, and headings closer
-      than ``merge_heading_rad``): the one with the lower evidence is dropped.
+      ``tentative_misses`` consecutive misses in view, a confirmed one after
+      ``max_misses``, any one whose evidence falls below ``min_score``; the hypothesis an
+      identity reports is exempt, so every identity always has an estimate. Out of view
+      nothing is missed (v = 0): hypotheses coast on odometry and keep their evidence (only
+      the forgetting acts), so a robot that leaves and comes back is found where its
+      odometry says.
+    - Duplicates (two hypotheses of one identity on the same detection whose headings
+      differ by less than ``merge_heading_rad``): the one with less evidence is dropped.
 
 Assignment:
-    Before that, the identities' reported hypotheses of the previous frame ("leads") share
-    the detections one-to-one (global nearest neighbour by Mahalanobis², a miss costing
-    the gate), so that two locked identities do not both follow one robot when robots
-    meet. Targets are this frame's detections plus clusters (radius
-    ``same_target_radius_m``) of each identity's three best coasting hypotheses. The score of identity k for target t is the best evidence
-    among k's hypotheses on t; ``scipy.optimize.linear_sum_assignment`` maximizes the total
-    evidence, one target per identity (i.e. minimizes the negative log-likelihood). The
-    reported pose of k is its best hypothesis on its target ("best-hypothesis selection":
-    the max-evidence mode, not a mean over modes). Its confidence is
-    ``exp(ℓ_{k,t*}) / Σ_t exp(ℓ_{k,t})`` over the targets k has hypotheses on.
+    Targets are this frame's detections plus clusters (radius ``same_target_radius_m``) of
+    each identity's three best coasting hypotheses. The score of identity k for target t is
+    the best evidence among k's hypotheses on t; ``scipy.optimize.linear_sum_assignment``
+    maximizes the total evidence with one target per identity (i.e. it minimizes the
+    summed negative log-likelihoods). The reported pose of k is its best hypothesis on its
+    target ("best-hypothesis selection": the max-evidence mode, never a mean over modes).
+    Its confidence is ``exp(ℓ_{k,t*}) / Σ_t exp(ℓ_{k,t})`` over the targets k has
+    hypotheses on.
+
+Known limitation: two robots in contact push each other, which their odometry cannot see;
+during such a contact two identities can swap, and the evidence swaps them back once the
+robots move apart (within a few ``evidence_time_s``).
 
 Output (:class:`LocalizationEstimate`): per identity the point **B**'s position and the
 heading θ in frame Y, the covariance of (B_x, B_y, θ), the confidence, whether the identity
@@ -290,13 +302,15 @@ class RelativeLocalizer:
         feats = np.asarray(features, dtype=float).reshape(-1, 2)
         odo = np.asarray(odometry_increments, dtype=float)
         if odo.shape != (self.n, 3):
-            raise ValueError(
-                f"odometry_increments has shape {odo.shape}; expected ({self.n}, 3)"
-            )
+            raise ValueError(f"odometry_increments has shape {odo.shape}; expected ({self.n}, 3)")
         vel = np.asarray(uav_velocity_mps, dtype=float).reshape(-1)
         if vel.shape != (3,):
             raise ValueError(f"uav_velocity_mps has shape {vel.shape}; expected (3,)")
-        for name, arr in (("features", feats), ("odometry_increments", odo), ("uav_velocity_mps", vel)):
+        for name, arr in (
+            ("features", feats),
+            ("odometry_increments", odo),
+            ("uav_velocity_mps", vel),
+        ):
             if not np.all(np.isfinite(arr)):
                 raise ValueError(f"{name} must be finite")
         p = self.params
@@ -314,8 +328,14 @@ class RelativeLocalizer:
             shift = np.array([cy * vel[0] + sy * vel[1], -sy * vel[0] + cy * vel[1]]) * dt
             odo_k = np.repeat(odo, self.m, axis=0)
             self.mean, self.cov = ekf.predict(
-                self.mean, self.cov, odo_k, shift, dpsi,
-                self._q_pos, self._q_heading, self._q_travel,
+                self.mean,
+                self.cov,
+                odo_k,
+                shift,
+                dpsi,
+                self._q_pos,
+                self._q_heading,
+                self._q_travel,
             )
 
         # 2. Detections in Y.
@@ -366,9 +386,27 @@ class RelativeLocalizer:
             best = np.zeros(k_all, dtype=np.int64)
             hit = np.zeros(k_all, dtype=bool)
             log_lr = np.log(1.0 - p_d)
-        self.score = np.where(alive, self._beta * self.score + log_lr, self.score)
+        prior_score = self._beta * self.score
+        self.score = np.where(alive, prior_score + log_lr, self.score)
 
-        # 4. EKF update of the hypotheses that gate a detection.
+        # 4. Doubtful associations branch: a coasting copy keeps the "it was missed" case,
+        # and each branch gets its own evidence.
+        src = np.empty(0, dtype=np.int64)
+        if hit.any() and p.branch_chi2 < p.gate_chi2:
+            d2_best = d2[np.arange(k_all), best]
+            src = np.nonzero(hit & (d2_best > p.branch_chi2))[0]
+            if src.size:
+                log_hit = math.log(p.detection_prob) + log_g[src, best[src]] - math.log(lam)
+                self.score[src] = prior_score[src] + log_hit
+                branch = (
+                    self.mean[src].copy(),
+                    self.cov[src].copy(),
+                    prior_score[src] + np.log(1.0 - p_d[src]),
+                    self.age[src] + 1,
+                    self.misses[src] + in_view[src],
+                )
+
+        # 5. EKF update of the hypotheses that gate a detection.
         upd = np.nonzero(hit)[0]
         if upd.size:
             j = best[upd]
@@ -379,25 +417,28 @@ class RelativeLocalizer:
         self.age = np.where(alive, self.age + 1, self.age)
         seen_miss = alive & in_view & ~hit
         self.misses = np.where(hit, 0, np.where(seen_miss, self.misses + 1, self.misses))
+        if src.size:
+            self._branch(src, *branch)
 
-        # 5. Prune, then drop duplicates.
+        # 6. Prune, then drop duplicates.
         tentative = self.age <= p.confirm_frames
         kill = (
             (tentative & (self.misses >= p.tentative_misses))
             | (self.misses > p.max_misses)
             | (self.score < p.min_score)
         )
+        kill[self._leads[self._leads >= 0]] = False  # an identity never loses its estimate
         self.alive = alive & ~kill
         self._drop_duplicates()
 
-        # 6. Seed unexplained detections.
+        # 7. Seed unexplained detections.
         if n_det:
             explained = np.zeros((self.n, n_det), dtype=bool)
             on = np.nonzero(self.alive & (self.assoc >= 0))[0]
             explained[on // self.m, self.assoc[on]] = True
             self._seed(~explained, pts, rvar)
 
-        # 7. Assign identities and report.
+        # 8. Assign identities and report.
         self.frames += 1
         est = self._assign(pts, det_index, height, roll, pitch)
         self._estimate = est
@@ -427,50 +468,84 @@ class RelativeLocalizer:
         hit[li] = ok
 
     def _drop_duplicates(self) -> None:
-        n, m, p = self.n, self.m, self.params
-        alive = self.alive.reshape(n, m)
-        if alive.sum() < 2:
+        """Of two hypotheses of one identity on the same detection whose headings are
+        neighbours closer than ``merge_heading_rad``, drop the one with less evidence."""
+        idx = np.nonzero(self.alive & (self.assoc >= 0))[0]
+        if idx.size < 2:
             return
-        mean = self.mean.reshape(n, m, 3)
-        score = np.where(alive, self.score.reshape(n, m), -np.inf)
-        assoc = self.assoc.reshape(n, m)
-        dth = mean[:, :, None, 2] - mean[:, None, :, 2]
-        dth = np.abs((dth + np.pi) % (2.0 * np.pi) - np.pi)
-        dxy = mean[:, :, None, :2] - mean[:, None, :, :2]
-        close = (dxy[..., 0] ** 2 + dxy[..., 1] ** 2) < p.merge_distance_m**2
-        same = (assoc[:, :, None] == assoc[:, None, :]) & (assoc[:, :, None] >= 0)
-        dup = (same | close) & (dth < p.merge_heading_rad)
-        dup &= alive[:, :, None] & alive[:, None, :]
-        idx = np.arange(m)
-        si, sj = score[:, :, None], score[:, None, :]
-        better = (sj > si) | ((sj == si) & (idx[None, None, :] < idx[None, :, None]))
-        kill = (dup & better).any(axis=2)
-        self.alive = (alive & ~kill).reshape(-1)
+        th = self.mean[idx, 2]
+        key = (idx // self.m) * (int(self.assoc.max()) + 1) + self.assoc[idx]
+        order = np.lexsort((th, key))  # by group, then by heading
+        idx, key, th = idx[order], key[order], th[order]
+        score = self.score[idx]
+        # Neighbours in heading order within a group, and the wrap-around pair
+        # (last, first) of each group.
+        start = np.r_[True, key[1:] != key[:-1]]
+        first = np.maximum.accumulate(np.where(start, np.arange(idx.size), 0))
+        nxt = np.arange(1, idx.size + 1)
+        end = np.r_[key[1:] != key[:-1], True]
+        nxt[end] = first[end]
+        i = np.nonzero(nxt != np.arange(idx.size))[0]
+        j = nxt[i]
+        d = np.abs((th[j] - th[i] + np.pi) % (2.0 * np.pi) - np.pi)
+        dup = d < self.params.merge_heading_rad
+        i, j = i[dup], j[dup]
+        loser = np.where(score[i] >= score[j], j, i)
+        self.alive[idx[loser]] = False
+
+    def _allocate(self, want: np.ndarray, protect: np.ndarray | None = None):
+        """Slots for new hypotheses: ``want`` (N, X) marks the requests of each identity.
+
+        Requests are served in column order, into dead slots first and then into live ones
+        with negative evidence (weakest first); slots in ``protect`` (flat) are not used.
+        Returns (identity, column, flat slot) of the served requests.
+        """
+        n, m = self.n, self.m
+        rank = np.cumsum(want, axis=1) - 1
+        prio = np.where(self.alive, self.score, -np.inf)
+        prio[self._leads[self._leads >= 0]] = np.inf
+        if protect is not None:
+            prio[protect] = np.inf
+        prio = prio.reshape(n, m)
+        order = np.argsort(prio, axis=1, kind="stable")  # weakest slots first
+        kk, cols = np.nonzero(want & (rank < m))
+        slot = order[kk, rank[kk, cols]]
+        free = prio[kk, slot] < 0.0
+        kk, cols, slot = kk[free], cols[free], slot[free]
+        flat = kk * m + slot
+        return kk, cols, flat
+
+    def _branch(self, src, mean, cov, score, age, misses) -> None:
+        """Add coasting copies of hypotheses ``src`` (flat) with the given state."""
+        n, m = self.n, self.m
+        want = np.zeros(n * m, dtype=bool)
+        want[src] = True
+        kk, cols, flat = self._allocate(want.reshape(n, m), protect=src)
+        if flat.size == 0:
+            return
+        pos = np.searchsorted(src, kk * m + cols)
+        self.mean[flat] = mean[pos]
+        self.cov[flat] = cov[pos]
+        self.score[flat] = score[pos]
+        self.alive[flat] = True
+        self.age[flat] = age[pos]
+        self.misses[flat] = misses[pos]
+        self.assoc[flat] = -1
 
     def _seed(self, want: np.ndarray, pts: np.ndarray, rvar: np.ndarray) -> None:
         """Seed detection j for identity k where ``want[k, j]`` (N, D)."""
         if not want.any():
             return
-        n, m, h = self.n, self.m, self.params.seed_headings
+        n, h = self.n, self.params.seed_headings
         n_det = pts.shape[0]
         offsets = self.rng.random((n, n_det)) * (2.0 * math.pi / h)
         # Seeds in a row-major (identity, detection, heading) order.
-        want_s = np.repeat(want, h, axis=1)  # (N, D·H)
-        rank = np.cumsum(want_s, axis=1) - 1
-        prio = np.where(self.alive.reshape(n, m), self.score.reshape(n, m), -np.inf)
-        order = np.argsort(prio, axis=1, kind="stable")  # weakest slots first
-        ok = want_s & (rank < m)
-        kk, cols = np.nonzero(ok)
-        slot = order[kk, rank[kk, cols]]
-        free = prio[kk, slot] < 0.0
-        kk, cols, slot = kk[free], cols[free], slot[free]
-        if kk.size == 0:
+        kk, cols, flat = self._allocate(np.repeat(want, h, axis=1))
+        if flat.size == 0:
             return
         det = cols // h
         head = offsets[kk, det] + (cols % h) * (2.0 * math.pi / h)
         mean, cov = ekf.seed(pts[det], rvar[det], head, self._heading_seed_var, self.b)
-        flat = kk * m + slot
-        self._leads[np.isin(self._leads, flat)] = -1
         self.mean[flat] = mean
         self.cov[flat] = cov
         self.score[flat] = 0.0
@@ -484,37 +559,40 @@ class RelativeLocalizer:
         n, m, p = self.n, self.m, self.params
         n_det = pts.shape[0]
         alive_idx = np.nonzero(self.alive)[0]
-        hb_all = ekf.point_b(self.mean[alive_idx], self.b) if alive_idx.size else np.empty((0, 2))
         ident = alive_idx // m
         score = self.score[alive_idx]
         tgt = self.assoc[alive_idx].copy()
-        # Coasting hypotheses: each identity's best three, clustered by position.
-        coast = np.nonzero(tgt < 0)[0]
         keep = tgt >= 0
         n_tgt = n_det
+        coast = np.nonzero(~keep)[0]
         if coast.size:
+            # Each identity's three best coasting hypotheses, best first overall.
             order = coast[np.lexsort((-score[coast], ident[coast]))]
             grp = ident[order]
-            first = np.searchsorted(grp, grp, side="left")
-            rank = np.arange(order.size) - first
+            rank = np.arange(order.size) - np.searchsorted(grp, grp, side="left")
             order = order[rank < 3]
             order = order[np.argsort(-score[order], kind="stable")]
-            # Only coasting hypotheses are clustered together: one that coasts next to a
-            # detection lost that detection to another identity's lead (or is outside
-            # its gate), so it is a different target.
-            centers = np.empty((n_det + order.size, 2))
-            r2 = p.same_target_radius_m**2
-            for i in order:
-                c = centers[n_det:n_tgt]
-                d2 = (c[:, 0] - hb_all[i, 0]) ** 2 + (c[:, 1] - hb_all[i, 1]) ** 2
-                j = int(np.argmin(d2)) + n_det if n_tgt > n_det else -1
-                if j >= 0 and d2[j - n_det] < r2:
-                    tgt[i] = j
+            # Coasting hypotheses are clustered only among themselves: one that coasts next
+            # to a detection lost it to another identity's lead (or is outside its gate),
+            # so it is a different target.
+            hb = ekf.point_b(self.mean[alive_idx[order]], self.b)
+            near = (
+                ((hb[:, None, :] - hb[None, :, :]) ** 2).sum(axis=2) < p.same_target_radius_m**2
+            ).tolist()
+            label = [-1] * order.size
+            heads: list[int] = []
+            for i in range(order.size):
+                row = near[i]
+                for h in heads:
+                    if row[h]:
+                        label[i] = label[h]
+                        break
                 else:
-                    centers[n_tgt] = hb_all[i]
-                    tgt[i] = n_tgt
+                    label[i] = n_tgt
+                    heads.append(i)
                     n_tgt += 1
-                keep[i] = True
+            tgt[order] = label
+            keep[order] = True
         cand = np.nonzero(keep)[0]
         best_score = np.full((n, max(n_tgt, 1)), -np.inf)
         best_hyp = np.full((n, max(n_tgt, 1)), -1, dtype=np.int64)
@@ -529,19 +607,24 @@ class RelativeLocalizer:
         cost = np.where(finite, -best_score, _BIG)
         cost = np.concatenate([cost, np.full((n, n), _DUMMY)], axis=1)
         rows, cols = linear_sum_assignment(cost)
-        chosen = np.full(n, -1, dtype=np.int64)
-        assigned = np.zeros(n, dtype=bool)
-        conf = np.zeros(n)
-        det_out = np.full(n, -1, dtype=np.int64)
-        for k, t in zip(rows.tolist(), cols.tolist(), strict=True):
-            if t < n_tgt and finite[k, t]:
-                chosen[k] = best_hyp[k, t]
-                assigned[k] = True
-                row = best_score[k, finite[k]]
-                top = row.max()
-                conf[k] = math.exp(best_score[k, t] - top) / float(np.exp(row - top).sum())
-                if t < n_det:
-                    det_out[k] = det_index[t]
+        t_of = np.empty(n, dtype=np.int64)
+        t_of[rows] = cols
+        real = t_of < n_tgt
+        tk = np.minimum(t_of, n_tgt - 1) if n_tgt else np.zeros(n, dtype=np.int64)
+        ar = np.arange(n)
+        assigned = real & finite[ar, tk] if n_tgt else np.zeros(n, dtype=bool)
+        chosen = np.where(assigned, best_hyp[ar, tk], -1)
+        if assigned.any():
+            top = best_score.max(axis=1, keepdims=True)
+            w = np.exp(best_score - np.where(np.isfinite(top), top, 0.0))  # exp(-inf) = 0
+            conf = np.where(assigned, w[ar, tk] / np.maximum(w.sum(axis=1), 1e-300), 0.0)
+        else:
+            conf = np.zeros(n)
+        det_out = np.where(
+            assigned & (tk < n_det),
+            det_index[np.minimum(tk, max(n_det - 1, 0))] if n_det else -1,
+            -1,
+        )
         # Unassigned identities fall back to their best hypothesis anywhere.
         for k in np.nonzero(chosen < 0)[0].tolist():
             mine = alive_idx[ident == k]
@@ -561,7 +644,9 @@ class RelativeLocalizer:
             s_pred, z_pred = project_yaw_frame(pos, height, roll, pitch)
             u_pix = self._f * s_pred[:, 0] + self._cu
             v_pix = self._f * s_pred[:, 1] + self._cv
-            in_view = (z_pred > 0) & (u_pix >= 0) & (u_pix <= self._w) & (v_pix >= 0) & (v_pix <= self._h)
+            in_view = (
+                (z_pred > 0) & (u_pix >= 0) & (u_pix <= self._w) & (v_pix >= 0) & (v_pix <= self._h)
+            )
             s_pred = np.where((z_pred > 0)[:, None], s_pred, np.nan)
         else:
             s_pred = np.full((n, 2), np.nan)

@@ -8,7 +8,7 @@ filter's model matches the simulated sensors.
 
     >>> p = LocalizerParams()
     >>> p.detection_prob, p.evidence_time_s
-    (0.95, 5.0)
+    (0.95, 3.0)
     >>> LocalizerParams(detection_prob=1.5)
     Traceback (most recent call last):
     ...
@@ -28,9 +28,7 @@ from ..sim.config import SimConfig
 __all__ = ["LocalizerParams"]
 
 
-def _check(
-    name: str, value: Any, low: float, high: float, *, low_open: bool = False
-) -> None:
+def _check(name: str, value: Any, low: float, high: float, *, low_open: bool = False) -> None:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ValueError(f"{name}={value!r} is not a number")
     v = float(value)
@@ -83,14 +81,15 @@ class LocalizerParams:
         evidence_time_s: time constant τ of the exponential forgetting of the evidence
             (log-likelihood ratio) of each hypothesis; the sliding window of evidence.
         gate_chi2: Mahalanobis² gate (2 degrees of freedom) for associating a detection.
+        branch_chi2: an association beyond this Mahalanobis² is doubtful: the hypothesis
+            is split into an updated and a coasting (missed) branch (≥ ``gate_chi2``
+            disables branching).
         confirm_frames: frames a new hypothesis stays tentative.
         tentative_misses: consecutive in-view misses that prune a tentative hypothesis.
         max_misses: consecutive in-view misses after which a confirmed hypothesis is pruned.
         min_score: hypotheses whose evidence falls below this (nats) are pruned.
-        merge_heading_rad: two hypotheses of one identity on the same detection (or within
-            ``merge_distance_m`` when coasting) and with headings closer than this are
-            duplicates; the weaker is dropped.
-        merge_distance_m: see ``merge_heading_rad``.
+        merge_heading_rad: two hypotheses of one identity on the same detection with
+            headings closer than this are duplicates; the weaker is dropped.
         same_target_radius_m: hypotheses not associated with a detection this frame are
             taken to be the same target when their points B are closer than this (m).
     """
@@ -106,18 +105,18 @@ class LocalizerParams:
     uav_velocity_noise_std_mps: float = 0.0
     gyro_noise_std_radps: float = 0.005
     encoder_noise_std_rad: float = 0.005
-    slip_std_mps: float = 0.03
-    heading_slip_std_radps: float = 0.05
+    slip_std_mps: float = 0.02
+    heading_slip_std_radps: float = 0.03
     hypotheses_per_ugv: int | None = None
     seed_headings: int = 8
-    evidence_time_s: float = 5.0
+    evidence_time_s: float = 3.0
     gate_chi2: float = 16.0
+    branch_chi2: float = 4.0
     confirm_frames: int = 5
     tentative_misses: int = 2
     max_misses: int = 10
     min_score: float = -30.0
     merge_heading_rad: float = 0.3
-    merge_distance_m: float = 0.04
     same_target_radius_m: float = 0.08
 
     def __post_init__(self) -> None:
@@ -139,12 +138,12 @@ class LocalizerParams:
         _check_int("seed_headings", self.seed_headings, 1, 360)
         _check("evidence_time_s", self.evidence_time_s, 0.0, 1e6, low_open=True)
         _check("gate_chi2", self.gate_chi2, 0.0, 1e4, low_open=True)
+        _check("branch_chi2", self.branch_chi2, 0.0, 1e4)
         _check_int("confirm_frames", self.confirm_frames, 0, 100_000)
         _check_int("tentative_misses", self.tentative_misses, 1, 100_000)
         _check_int("max_misses", self.max_misses, 1, 100_000)
         _check("min_score", self.min_score, -1e9, 0.0)
         _check("merge_heading_rad", self.merge_heading_rad, 0.0, math.pi)
-        _check("merge_distance_m", self.merge_distance_m, 0.0, 10.0)
         _check("same_target_radius_m", self.same_target_radius_m, 0.0, 10.0)
 
     @property

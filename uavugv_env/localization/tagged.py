@@ -64,7 +64,11 @@ class KnownIdentityEstimator:
         headings: int = 8,
         reinit_chi2: float = 100.0,
     ) -> None:
-        if isinstance(headings, bool) or not isinstance(headings, (int, np.integer)) or headings < 1:
+        if (
+            isinstance(headings, bool)
+            or not isinstance(headings, (int, np.integer))
+            or headings < 1
+        ):
             raise ValueError(f"headings={headings!r} must be an integer >= 1")
         if not (math.isfinite(reinit_chi2) and reinit_chi2 > 0):
             raise ValueError(f"reinit_chi2={reinit_chi2!r} must be finite and > 0")
@@ -150,8 +154,14 @@ class KnownIdentityEstimator:
             cy, sy = math.cos(yaw_prev), math.sin(yaw_prev)
             shift = np.array([cy * vel[0] + sy * vel[1], -sy * vel[0] + cy * vel[1]]) * self.dt
             self.mean, self.cov = ekf.predict(
-                self.mean, self.cov, np.repeat(odo, h, axis=0), shift, dpsi,
-                self._q_pos, self._q_heading, self._q_travel,
+                self.mean,
+                self.cov,
+                np.repeat(odo, h, axis=0),
+                shift,
+                dpsi,
+                self._q_pos,
+                self._q_heading,
+                self._q_travel,
             )
         have_height = math.isfinite(height) and height > 0
         if have_height and vis.any():
@@ -202,7 +212,9 @@ class KnownIdentityEstimator:
             s_pred, z_pred = project_yaw_frame(pos, height, roll, pitch)
             u_pix = self._f * s_pred[:, 0] + self._cu
             v_pix = self._f * s_pred[:, 1] + self._cv
-            in_view = (z_pred > 0) & (u_pix >= 0) & (u_pix <= self._w) & (v_pix >= 0) & (v_pix <= self._h)
+            in_view = (
+                (z_pred > 0) & (u_pix >= 0) & (u_pix <= self._w) & (v_pix >= 0) & (v_pix <= self._h)
+            )
             s_pred = np.where((z_pred > 0)[:, None], s_pred, np.nan)
         else:
             s_pred = np.full((n, 2), np.nan)
