@@ -1,0 +1,118 @@
+"""Evaluate a trained checkpoint or a reference policy on fixed seeds: mean and 95 % interval.
+
+Loads any checkpoint the baselines write (``train_ppo.py``'s SB3 ``model.zip`` or its
+directory, ``train_shared.py``'s directory, ``train_rllib.py``'s RLlib checkpoint
+directory; see :mod:`uavugv_env.rl.checkpoints`) with the env settings it was trained
+with, or the package's policies (``--policy analytic1|analytic2|random``). Seeds are
+``--seed``, ``--seed`` + 1, … (held out from the training evaluations by default), so the
+numbers are reproducible per seed.
+
+    python baselines/evaluate.py --checkpoint runs/ppo_anonymous_set/best --episodes 20
+    python baselines/evaluate.py --policy analytic1 --observation-mode anonymous --episodes 20
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import inspect
+import json
+from dataclasses import dataclass
+
+
+@dataclass
+class Args:
+    checkpoint: str | None = None
+    """checkpoint directory (or model.zip) written by a baselines training script"""
+    policy: str | None = None
+    """instead of a checkpoint: analytic1, analytic2 or random"""
+    observation_mode: str = "known_ids"
+    """with --policy: the env's observation mode"""
+    num_ugvs: int = 4
+    """with --policy: number of UGVs"""
+    max_cycles: int | None = None
+    """episode length (default: the checkpoint's, or 900 with --policy)"""
+    episodes: int = 20
+    """evaluation episodes, one per seed"""
+    seed: int = 2_000_000
+    """first seed"""
+    json: str | None = None
+    """also write the summary (and per-episode values) to this JSON file"""
+    torch_threads: int = 1
+    """torch intra-op threads"""
+
+
+def parse_args(argv=None) -> Args:
+    """Command-line flags from the dataclass fields; help texts from their docstrings."""
+    docs, tree = {}, ast.parse(inspect.getsource(Args))
+    body = tree.body[0].body
+    for node, nxt in zip(body, body[1:], strict=False):
+        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr):
+            docs[node.target.id] = nxt.value.value
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    for f in dataclasses.fields(Args):
+        flag = "--" + f.name.replace("_", "-")
+        if f.type == "bool":
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default)
+            continue
+        kind = {"int": int, "float": float}.get(f.type.replace(" | None", ""), str)
+        parser.add_argument(flag, type=kind, default=f.default, help=docs.get(f.name, ""))
+    return Args(**vars(parser.parse_args(argv)))
+
+
+def main(argv=None) -> dict:
+    args = parse_args(argv)
+    if (args.checkpoint is None) == (args.policy is None):
+        raise SystemExit("give exactly one of --checkpoint PATH or --policy NAME")
+
+    import torch
+
+    from uavugv_env.envs import UavUgvParallelEnv
+    from uavugv_env.rl.checkpoints import load_checkpoint
+    from uavugv_env.rl.evaluation import METRICS, library_policy, run_episodes, summarize
+
+    torch.set_num_threads(args.torch_threads)
+    overrides = {} if args.max_cycles is None else {"max_cycles": args.max_cycles}
+
+    # 1. The policy and the env it runs in.
+    if args.checkpoint is not None:
+        make_policy, env_kwargs, _ = load_checkpoint(args.checkpoint, overrides)
+        name = args.checkpoint
+    else:
+        env_kwargs = {
+            "num_ugvs": args.num_ugvs,
+            "observation_mode": args.observation_mode,
+            **overrides,
+        }
+        name = args.policy
+        make_policy = lambda env: library_policy(args.policy, env)  # noqa: E731
+    env = UavUgvParallelEnv(**env_kwargs)
+    policy = make_policy(env)
+
+    # 2. One episode per fixed seed.
+    seeds = list(range(args.seed, args.seed + args.episodes))
+    episodes = run_episodes(env, policy, seeds)
+    summary = summarize(episodes)
+
+    # 3. Report.
+    print(f"{name}  env={env_kwargs}  seeds {seeds[0]}..{seeds[-1]}")
+    print("| metric | mean | 95% interval |\n|---|---|---|")
+    for key in [*METRICS, "length"]:
+        m, lo, hi = summary[key]
+        print(f"| {key} | {m:.4g} | [{lo:.4g}, {hi:.4g}] |")
+    result = {
+        "name": name,
+        "env_kwargs": env_kwargs,
+        "seeds": seeds,
+        "summary": {k: list(v) for k, v in summary.items()},
+        "episodes": [{"seed": e.seed, "length": e.length, **e.values} for e in episodes],
+    }
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(result, f, indent=2)
+    return result
+
+
+if __name__ == "__main__":
+    main()

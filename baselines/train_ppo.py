@@ -1,0 +1,289 @@
+"""Train a centralized PPO (or SAC) policy on ``gym.make("UavUgv-v0")`` with stable-baselines3.
+
+One policy acts for the whole team (action (3 + 2N,)). Every observation mode works:
+flat ``Box`` modes use ``MlpPolicy`` — with ``--extractor set`` a permutation-invariant
+DeepSets extractor over the UAV's anonymous detection set
+(:class:`uavugv_env.rl.SetExtractor`) — and ``image`` uses ``MultiInputPolicy`` (a CNN on
+the camera image plus an MLP on the vector).
+
+Every ``--eval-every`` environment steps the policy is evaluated deterministically on
+``--eval-episodes`` fixed seeds (``--eval-seed``, ``--eval-seed`` + 1, …) and the env's
+metrics are appended to ``OUT/eval.csv`` and logged to TensorBoard (``OUT/tb``);
+``OUT/best`` keeps the best evaluation (mean return), ``OUT/last`` the latest; each
+holds ``model.zip`` and ``run.json`` (load with ``baselines/evaluate.py``).
+
+    python baselines/train_ppo.py --observation-mode anonymous --extractor set \\
+        --total-timesteps 200000 --n-envs 2 --out runs/ppo_anonymous_set
+    python baselines/train_ppo.py --resume runs/ppo_anonymous_set/last --total-timesteps 400000
+    tensorboard --logdir runs/ppo_anonymous_set/tb
+
+``--total-timesteps`` counts environment steps in total, including those of a resumed
+checkpoint. SAC resumes its weights but not its replay buffer.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import inspect
+import shlex
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+
+@dataclass
+class Args:
+    algo: str = "ppo"
+    """learning algorithm: ppo or sac"""
+    observation_mode: str = "known_ids"
+    """env observation mode: known_ids, anonymous, image (or any other mode of the env)"""
+    extractor: str = "mlp"
+    """features extractor for Box modes: mlp or set (DeepSets over the detections)"""
+    num_ugvs: int = 4
+    """number N of UGVs"""
+    max_cycles: int = 900
+    """episode length in steps (900 = 30 s)"""
+    n_envs: int = 2
+    """parallel training envs (in-process DummyVecEnv)"""
+    total_timesteps: int = 200_000
+    """environment steps to train for, in total (a resumed run counts its earlier steps)"""
+    seed: int = 0
+    """seed of the training envs and of torch"""
+    learning_rate: float = 3e-4
+    """Adam learning rate"""
+    n_steps: int = 1024
+    """PPO: rollout steps per env between updates"""
+    batch_size: int = 256
+    """minibatch size"""
+    n_epochs: int = 10
+    """PPO: epochs per update"""
+    gamma: float = 0.99
+    """discount factor"""
+    gae_lambda: float = 0.95
+    """PPO: GAE lambda"""
+    ent_coef: float = 0.0
+    """PPO: entropy bonus coefficient"""
+    termination_penalty: float = 1.0
+    """training reward only: cost per remaining step charged when an episode terminates
+    early (a UGV lost, altitude limits), so losing the team never pays (0: off;
+    uavugv_env.rl.wrappers); evaluations report the env's own return"""
+    normalize_reward: bool = True
+    """scale training rewards by a running estimate of the return's std (SB3 VecNormalize,
+    observations untouched, so checkpoints need no statistics at inference)"""
+    log_std_init: float = -1.0
+    """initial log standard deviation of the Gaussian policy"""
+    hidden: int = 128
+    """width of the two hidden layers of the policy and value networks"""
+    cnn_features: int = 128
+    """image mode: output size of the CNN on the camera image"""
+    buffer_size: int = 200_000
+    """SAC: replay buffer size"""
+    learning_starts: int = 1000
+    """SAC: random steps before learning"""
+    eval_every: int = 20_000
+    """evaluate every this many environment steps"""
+    eval_episodes: int = 5
+    """evaluation episodes (fixed seeds)"""
+    eval_seed: int = 1_000_000
+    """first evaluation seed"""
+    out: str = "runs/ppo"
+    """output directory (checkpoints, eval.csv, TensorBoard logs, COMMAND.txt)"""
+    resume: str | None = None
+    """checkpoint (directory or model.zip) to resume from; the env settings are its own"""
+    max_minutes: float = 0.0
+    """stop after this much wall-clock time (0: no limit); checkpoints are kept"""
+    progress: bool = True
+    """show a progress bar"""
+    torch_threads: int = 1
+    """torch intra-op threads"""
+
+
+def parse_args(argv=None) -> Args:
+    """Command-line flags from the dataclass fields; help texts from their docstrings."""
+    docs, tree = {}, ast.parse(inspect.getsource(Args))
+    body = tree.body[0].body
+    for node, nxt in zip(body, body[1:], strict=False):
+        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr):
+            docs[node.target.id] = nxt.value.value
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    for f in dataclasses.fields(Args):
+        flag = "--" + f.name.replace("_", "-")
+        if f.type == "bool":
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default)
+            continue
+        kind = {"int": int, "float": float}.get(f.type.replace(" | None", ""), str)
+        parser.add_argument(flag, type=kind, default=f.default, help=docs.get(f.name, ""))
+    return Args(**vars(parser.parse_args(argv)))
+
+
+def main(argv=None) -> None:
+    args = parse_args(argv)
+    if args.algo not in ("ppo", "sac"):
+        raise SystemExit(f"--algo {args.algo!r}: use ppo or sac")
+    if args.extractor not in ("mlp", "set"):
+        raise SystemExit(f"--extractor {args.extractor!r}: use mlp or set")
+
+    # Heavy imports after parsing, so --help is instant.
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import PPO, SAC
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    import uavugv_env  # noqa: F401  (registers UavUgv-v0)
+    from uavugv_env.envs import UavUgvParallelEnv
+    from uavugv_env.rl.checkpoints import read_run, write_run
+    from uavugv_env.rl.evaluation import PeriodicEvaluator, SB3TeamPolicy
+    from uavugv_env.rl.extractors import SetExtractor, set_extractor_kwargs
+    from uavugv_env.rl.wrappers import TerminationPenalty
+
+    torch.set_num_threads(args.torch_threads)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    command = "python " + shlex.join([sys.argv[0], *(sys.argv[1:] if argv is None else argv)])
+    with (out / "COMMAND.txt").open("a") as f:
+        f.write(command + "\n")
+
+    # 1. The run's description (the env settings of a resumed checkpoint win).
+    env_kwargs = {
+        "num_ugvs": args.num_ugvs,
+        "observation_mode": args.observation_mode,
+        "max_cycles": args.max_cycles,
+    }
+    if args.resume:
+        previous = read_run(args.resume)
+        if previous["env_kwargs"] != env_kwargs:
+            print(f"resuming: using the checkpoint's env settings {previous['env_kwargs']}")
+        env_kwargs = previous["env_kwargs"]
+        args.algo, args.extractor = previous["algo"], previous["extractor"]
+    image = env_kwargs["observation_mode"] == "image"
+    if image and args.extractor == "set":
+        raise SystemExit("--extractor set needs a Box observation (not image)")
+    run = {
+        "kind": "sb3",
+        "algo": args.algo,
+        "extractor": args.extractor,
+        "termination_penalty": args.termination_penalty,
+        "env_kwargs": env_kwargs,
+        "command": command,
+    }
+    write_run(out, run)
+
+    # 2. Vectorized training envs (Monitor-wrapped by make_vec_env), seeded.
+    # The Monitor (episode stats in the logs) sees the env's reward, before the penalty.
+    venv = make_vec_env(
+        "UavUgv-v0",
+        n_envs=args.n_envs,
+        seed=args.seed,
+        env_kwargs=env_kwargs,
+        wrapper_class=TerminationPenalty if args.termination_penalty else None,
+        wrapper_kwargs={"per_step": args.termination_penalty} if args.termination_penalty else None,
+    )
+    if args.normalize_reward:
+        venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=args.gamma)
+
+    # 3. The model: new, or resumed from a checkpoint.
+    algo_cls = {"ppo": PPO, "sac": SAC}[args.algo]
+    tb_dir = str(out / "tb")
+    if args.resume:
+        zip_path = Path(args.resume)
+        zip_path = zip_path if zip_path.suffix == ".zip" else zip_path / "model.zip"
+        model = algo_cls.load(zip_path, env=venv, device="cpu", tensorboard_log=tb_dir)
+        print(f"resumed {zip_path} at {model.num_timesteps} steps")
+    else:
+        policy_kwargs = {"net_arch": [args.hidden, args.hidden], "log_std_init": args.log_std_init}
+        if args.extractor == "set":
+            probe = gym.make("UavUgv-v0", **env_kwargs)
+            policy_kwargs["features_extractor_class"] = SetExtractor
+            policy_kwargs["features_extractor_kwargs"] = set_extractor_kwargs(probe)
+            probe.close()
+        if image:
+            policy_kwargs["features_extractor_kwargs"] = {"cnn_output_dim": args.cnn_features}
+        common = {
+            "policy": "MultiInputPolicy" if image else "MlpPolicy",
+            "env": venv,
+            "learning_rate": args.learning_rate,
+            "batch_size": args.batch_size,
+            "gamma": args.gamma,
+            "seed": args.seed,
+            "device": "cpu",
+            "tensorboard_log": tb_dir,
+            "policy_kwargs": policy_kwargs,
+            "verbose": 0,
+        }
+        if args.algo == "ppo":
+            model = PPO(
+                n_steps=args.n_steps,
+                n_epochs=args.n_epochs,
+                gae_lambda=args.gae_lambda,
+                ent_coef=args.ent_coef,
+                **common,
+            )
+        else:
+            model = SAC(
+                buffer_size=args.buffer_size, learning_starts=args.learning_starts, **common
+            )
+
+    # 4. Periodic evaluation on fixed seeds; best and last checkpoints.
+    evaluator = PeriodicEvaluator(
+        env_kwargs,
+        range(args.eval_seed, args.eval_seed + args.eval_episodes),
+        out,
+        termination_penalty=args.termination_penalty,
+    )
+    eval_env = UavUgvParallelEnv(**env_kwargs)
+
+    def save(tag: str) -> None:
+        write_run(out / tag, run)  # creates the directory
+        model.save(out / tag / "model.zip")
+
+    class EvalCallback(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.last_eval = model.num_timesteps
+
+        def evaluate(self) -> None:
+            self.last_eval = self.num_timesteps
+            team = SB3TeamPolicy(self.model, eval_env)
+            means, best = evaluator(team, self.num_timesteps, log=self.logger.record)
+            self.logger.dump(self.num_timesteps)
+            save("last")
+            if best:
+                save("best")
+            print(
+                f"[eval @ {self.num_timesteps}] return {means['episode_return']:.1f}  "
+                f"all-in-view {means['all_in_view_frac']:.3f}  "
+                f"centroid {means['centroid_error_px']:.2f} px" + ("  (best)" if best else "")
+            )
+
+        def _on_rollout_start(self) -> None:  # after an update: evaluate fresh weights
+            if self.num_timesteps - self.last_eval >= args.eval_every:
+                self.evaluate()
+
+        def _on_step(self) -> bool:
+            return not (args.max_minutes and time.time() - started > 60 * args.max_minutes)
+
+        def _on_training_end(self) -> None:  # the final weights become "last"
+            if self.num_timesteps > self.last_eval or not (out / "last").exists():
+                self.evaluate()
+
+    # 5. Train.
+    started = time.time()
+    remaining = max(args.total_timesteps - model.num_timesteps, 0)
+    model.learn(
+        total_timesteps=remaining,
+        callback=EvalCallback(),
+        reset_num_timesteps=args.resume is None,
+        progress_bar=args.progress,
+        tb_log_name=args.algo.upper(),
+    )
+    venv.close()
+    print(f"done: {model.num_timesteps} steps; checkpoints in {out / 'best'} and {out / 'last'}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,149 @@
+"""The DeepSets extractor is invariant to the detection slots' order and ignores empty slots."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import uavugv_env  # noqa: F401
+from uavugv_env.envs import UavUgvParallelEnv
+from uavugv_env.rl.extractors import SetExtractor, set_extractor_kwargs
+from uavugv_env.rl.shared import ugv_space
+
+
+@pytest.fixture(scope="module")
+def setup():
+    torch.manual_seed(0)
+    env = gym.make("UavUgv-v0", observation_mode="anonymous", num_ugvs=3, clutter_rate=1.0)
+    obs = []
+    o, _ = env.reset(seed=0)
+    for _ in range(20):
+        obs.append(o)
+        o, *_ = env.step(env.action_space.sample() * 0)
+    ext = SetExtractor(env.observation_space, **set_extractor_kwargs(env)).double()
+    return env, np.stack(obs), ext
+
+
+def parts(env):
+    base = env.unwrapped
+    lay, off = base.par.uav_layout, base.obs_slices["uav"].start
+    det = lay.slices["detections"]
+    mask = lay.slices["mask"]
+    return slice(off + det.start, off + det.stop), slice(off + mask.start, off + mask.stop)
+
+
+def features(ext, obs):
+    with torch.no_grad():
+        return ext(torch.as_tensor(obs, dtype=torch.float64)).numpy()
+
+
+def test_output_shape_and_sets_have_valid_and_empty_slots(setup):
+    env, obs, ext = setup
+    assert features(ext, obs).shape == (len(obs), 128)
+    _, m = parts(env)
+    counts = obs[:, m].sum(axis=1)
+    assert (counts > 0).all() and (counts < obs[:, m].shape[1]).any()
+
+
+def test_invariant_to_slot_permutation(setup):
+    env, obs, ext = setup
+    d, m = parts(env)
+    rng = np.random.default_rng(1)
+    ref = features(ext, obs)
+    n_slots = m.stop - m.start
+    for _ in range(5):
+        perm = rng.permutation(n_slots)
+        p = obs.copy()
+        p[:, d] = obs[:, d].reshape(len(obs), n_slots, 2)[:, perm].reshape(len(obs), -1)
+        p[:, m] = obs[:, m][:, perm]
+        np.testing.assert_allclose(features(ext, p), ref, atol=1e-6, rtol=0)
+
+
+def test_invariant_to_permuting_only_the_valid_slots(setup):
+    env, obs, ext = setup
+    d, m = parts(env)
+    rng = np.random.default_rng(2)
+    ref = features(ext, obs)
+    p = obs.copy()
+    for i in range(len(obs)):
+        valid = np.flatnonzero(obs[i, m] > 0.5)
+        slots = p[i, d].reshape(-1, 2)
+        slots[valid] = slots[rng.permutation(valid)]
+        p[i, d] = slots.ravel()
+    np.testing.assert_allclose(features(ext, p), ref, atol=1e-6, rtol=0)
+
+
+def test_empty_slots_do_not_matter(setup):
+    env, obs, ext = setup
+    d, m = parts(env)
+    rng = np.random.default_rng(3)
+    ref = features(ext, obs)
+    p = obs.copy()
+    slots = p[:, d].reshape(len(obs), -1, 2)
+    empty = p[:, m] < 0.5
+    slots[empty] = rng.uniform(-1.5, 1.5, (int(empty.sum()), 2))
+    p[:, d] = slots.reshape(len(obs), -1)
+    np.testing.assert_allclose(features(ext, p), ref, atol=1e-6, rtol=0)
+
+
+def test_no_detection_at_all_is_finite(setup):
+    env, obs, ext = setup
+    d, m = parts(env)
+    p = obs.copy()
+    p[:, m] = 0.0
+    assert np.isfinite(features(ext, p)).all()
+
+
+def test_ugv_copies_of_the_detections_are_dropped(setup):
+    env, obs, ext = setup
+    base = env.unwrapped
+    lay = base.par.ugv_layout
+    p = obs.copy()
+    for agent in base.par.possible_agents[1:]:
+        off = base.obs_slices[agent].start
+        s = lay.slices["detections"]
+        p[:, off + s.start : off + s.stop] = 0.7
+    np.testing.assert_allclose(features(ext, p), features(ext, obs), atol=1e-12)
+    # … while the UAV's own detections do matter.
+    d, _ = parts(env)
+    q = obs.copy()
+    q[:, d] += 0.1
+    assert not np.allclose(features(ext, q), features(ext, obs))
+
+
+def test_shared_ugv_layout_with_agent_id():
+    par = UavUgvParallelEnv(observation_mode="anonymous", num_ugvs=2)
+    space = ugv_space(par, agent_id=True)
+    ext = SetExtractor(space, **set_extractor_kwargs(None, layout=par.ugv_layout))
+    x = torch.as_tensor(np.stack([space.sample() for _ in range(4)]))
+    assert ext(x).shape == (4, 128)
+
+
+def test_known_ids_has_no_set():
+    env = gym.make("UavUgv-v0", observation_mode="known_ids", num_ugvs=2)
+    with pytest.raises(ValueError, match="detections"):
+        set_extractor_kwargs(env)
+
+
+def test_sb3_ppo_accepts_the_extractor():
+    from stable_baselines3 import PPO
+
+    env = gym.make("UavUgv-v0", observation_mode="anonymous", num_ugvs=2, max_cycles=20)
+    model = PPO(
+        "MlpPolicy",
+        env,
+        n_steps=32,
+        batch_size=32,
+        n_epochs=1,
+        device="cpu",
+        policy_kwargs={
+            "features_extractor_class": SetExtractor,
+            "features_extractor_kwargs": set_extractor_kwargs(env),
+        },
+    )
+    model.learn(32)
+    obs, _ = env.reset(seed=0)
+    action, _ = model.predict(obs, deterministic=True)
+    assert action.shape == (7,)

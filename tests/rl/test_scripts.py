@@ -1,0 +1,328 @@
+"""Every baselines script runs end to end on a tiny budget, resumes, and evaluates."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+
+import pytest
+from _rl_helpers import ROOT, TINY_PPO, run_script
+
+from uavugv_env.envs import UavUgvParallelEnv
+from uavugv_env.rl.checkpoints import load_checkpoint
+from uavugv_env.rl.evaluation import run_episodes
+
+
+def rows(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.fixture(scope="module")
+def ppo_run(tmp_path_factory):
+    """A tiny anonymous-mode PPO run with the set extractor (shared by several tests)."""
+    out = tmp_path_factory.mktemp("ppo_anonymous_set")
+    run_script(
+        "train_ppo.py",
+        "--observation-mode",
+        "anonymous",
+        "--extractor",
+        "set",
+        "--total-timesteps",
+        128,
+        "--eval-every",
+        64,
+        "--out",
+        out,
+        *TINY_PPO,
+    )
+    return out
+
+
+def test_train_ppo_writes_checkpoints_logs_and_curves(ppo_run):
+    for tag in ("best", "last"):
+        assert (ppo_run / tag / "model.zip").exists()
+        assert json.loads((ppo_run / tag / "run.json").read_text())["extractor"] == "set"
+    assert [int(r["timesteps"]) for r in rows(ppo_run / "eval.csv")] == [64, 128]
+    assert any((ppo_run / "tb").rglob("events.out.tfevents.*"))
+    assert "train_ppo.py" in (ppo_run / "COMMAND.txt").read_text()
+
+
+@pytest.mark.slow
+def test_train_ppo_resumes_and_evaluation_is_reproducible(ppo_run, tmp_path):
+    run_script(
+        "train_ppo.py",
+        "--resume",
+        ppo_run / "last",
+        "--total-timesteps",
+        192,
+        "--eval-every",
+        64,
+        "--out",
+        ppo_run,
+        *TINY_PPO,
+    )
+    steps = [int(r["timesteps"]) for r in rows(ppo_run / "eval.csv")]
+    assert steps == [64, 128, 192]
+    # evaluate.py in a subprocess and the same evaluation in-process agree seed by seed.
+    out = tmp_path / "eval.json"
+    run_script(
+        "evaluate.py",
+        "--checkpoint",
+        ppo_run / "last" / "model.zip",
+        "--episodes",
+        2,
+        "--max-cycles",
+        30,
+        "--seed",
+        7,
+        "--json",
+        out,
+    )
+    script = json.loads(out.read_text())["episodes"]
+    make_policy, env_kwargs, _ = load_checkpoint(ppo_run / "last", {"max_cycles": 30})
+    env = UavUgvParallelEnv(**env_kwargs)
+    here = run_episodes(env, make_policy(env), [7, 8])
+    for a, b in zip(script, here, strict=True):
+        a.pop("decision_time_ms"), b.values.pop("decision_time_ms")
+        assert a["seed"] == b.seed
+        assert {k: a[k] for k in b.values} == pytest.approx(b.values, rel=1e-9)
+
+
+def test_train_ppo_image_mode(tmp_path):
+    run_script(
+        "train_ppo.py",
+        "--observation-mode",
+        "image",
+        "--num-ugvs",
+        2,
+        "--total-timesteps",
+        64,
+        "--eval-every",
+        64,
+        "--eval-episodes",
+        1,
+        "--out",
+        tmp_path,
+        *TINY_PPO,
+    )
+    assert (tmp_path / "last" / "model.zip").exists()
+
+
+def test_train_sac(tmp_path):
+    run_script(
+        "train_ppo.py",
+        "--algo",
+        "sac",
+        "--num-ugvs",
+        2,
+        "--total-timesteps",
+        96,
+        "--learning-starts",
+        32,
+        "--batch-size",
+        32,
+        "--eval-every",
+        1000,
+        "--n-envs",
+        1,
+        "--eval-episodes",
+        1,
+        "--max-cycles",
+        40,
+        "--no-progress",
+        "--out",
+        tmp_path,
+    )
+    assert json.loads((tmp_path / "last" / "run.json").read_text())["algo"] == "sac"
+    run_script(
+        "evaluate.py", "--checkpoint", tmp_path / "last", "--episodes", 1, "--max-cycles", 20
+    )
+
+
+@pytest.mark.slow
+def test_train_shared_with_analytic_uav(tmp_path):
+    run_script(
+        "train_shared.py",
+        "--num-ugvs",
+        2,
+        "--total-timesteps",
+        128,
+        "--n-envs",
+        1,
+        "--n-steps",
+        32,
+        "--batch-size",
+        64,
+        "--n-epochs",
+        1,
+        "--eval-every",
+        64,
+        "--eval-episodes",
+        2,
+        "--max-cycles",
+        40,
+        "--no-progress",
+        "--out",
+        tmp_path,
+    )
+    assert (tmp_path / "best" / "ugv.zip").exists()
+    assert not (tmp_path / "best" / "uav.zip").exists()
+    proc = run_script(
+        "evaluate.py", "--checkpoint", tmp_path / "best", "--episodes", 1, "--max-cycles", 20
+    )
+    assert "all_in_view_frac" in proc.stdout
+
+
+@pytest.mark.slow
+def test_train_shared_alternating_ppo_uav_and_resume(tmp_path):
+    common = [
+        "--n-envs",
+        "1",
+        "--n-steps",
+        "16",
+        "--batch-size",
+        "32",
+        "--n-epochs",
+        "1",
+        "--eval-episodes",
+        "1",
+        "--no-progress",
+        "--out",
+        tmp_path,
+    ]
+    run_script(
+        "train_shared.py",
+        "--uav",
+        "ppo",
+        "--observation-mode",
+        "anonymous",
+        "--extractor",
+        "set",
+        "--agent-id",
+        "--num-ugvs",
+        2,
+        "--max-cycles",
+        30,
+        "--phase-steps",
+        32,
+        "--total-timesteps",
+        96,
+        "--eval-every",
+        64,
+        *common,
+    )
+    run = json.loads((tmp_path / "last" / "run.json").read_text())
+    assert (run["uav"], run["agent_id"], run["extractor"]) == ("ppo", True, "set")
+    assert (tmp_path / "last" / "uav.zip").exists()
+    run_script(
+        "train_shared.py",
+        "--resume",
+        tmp_path / "last",
+        "--total-timesteps",
+        160,
+        "--eval-every",
+        64,
+        *common,
+    )
+    assert int(rows(tmp_path / "eval.csv")[-1]["timesteps"]) >= 160
+    run_script(
+        "evaluate.py", "--checkpoint", tmp_path / "last", "--episodes", 1, "--max-cycles", 20
+    )
+
+
+@pytest.mark.slow
+def test_train_rllib_one_iteration_resume_and_evaluate(tmp_path):
+    common = [
+        "--train-batch-size",
+        100,
+        "--minibatch-size",
+        50,
+        "--num-epochs",
+        1,
+        "--eval-episodes",
+        1,
+        "--num-cpus",
+        2,
+        "--no-progress",
+        "--out",
+        tmp_path,
+    ]
+    run_script(
+        "train_rllib.py",
+        "--observation-mode",
+        "anonymous",
+        "--num-ugvs",
+        2,
+        "--max-cycles",
+        30,
+        "--total-timesteps",
+        100,
+        *common,
+        timeout=300,
+    )
+    assert (tmp_path / "last" / "rllib_checkpoint.json").exists()
+    assert json.loads((tmp_path / "last" / "run.json").read_text())["env_steps"] == 100
+    run_script(
+        "train_rllib.py",
+        "--resume",
+        tmp_path / "last",
+        "--total-timesteps",
+        200,
+        *common,
+        timeout=300,
+    )
+    assert [int(r["timesteps"]) for r in rows(tmp_path / "eval.csv")] == [100, 200]
+    proc = run_script("evaluate.py", "--checkpoint", tmp_path / "best", "--episodes", 1)
+    assert "episode_return" in proc.stdout
+
+
+def test_evaluate_reference_policy(tmp_path):
+    out = tmp_path / "r.json"
+    run_script(
+        "evaluate.py",
+        "--policy",
+        "analytic1",
+        "--observation-mode",
+        "anonymous",
+        "--episodes",
+        2,
+        "--max-cycles",
+        20,
+        "--json",
+        out,
+    )
+    summary = json.loads(out.read_text())["summary"]
+    m, lo, hi = summary["all_in_view_frac"]
+    assert lo <= m <= hi
+
+
+def test_benchmark_on_tiny_checkpoints(ppo_run, tmp_path):
+    ckpts = tmp_path / "checkpoints"
+    ckpts.mkdir()
+    (ckpts / "ppo_anonymous_set").symlink_to(ppo_run, target_is_directory=True)
+    spec = importlib.util.spec_from_file_location(
+        "learned_vs_analytic", ROOT / "benchmarks" / "learned_vs_analytic.py"
+    )
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    out = tmp_path / "bench"
+    result = bench.main(
+        ["--seeds", "2", "--max-cycles", "20", "--checkpoints", str(ckpts), "--out", str(out)]
+    )
+    names = [r["policy"] for r in result]
+    assert "ppo_anonymous_set" in names and "analytic1 (known_ids)" in names
+    table = (out / "table.md").read_text()
+    assert "ppo_known_ids: no checkpoint" in table
+    for f in ("table.csv", "error_curves.png", "training_curves.png"):
+        assert (out / f).stat().st_size > 0
+
+
+@pytest.mark.parametrize(
+    "script", ["train_ppo.py", "train_shared.py", "train_rllib.py", "evaluate.py"]
+)
+def test_help_lists_every_field_with_its_docstring(script):
+    proc = run_script(script, "--help", timeout=60)
+    assert "--total-timesteps" in proc.stdout or "--episodes" in proc.stdout
+    assert "--torch-threads" in proc.stdout and "intra-op" in proc.stdout
