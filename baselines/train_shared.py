@@ -33,14 +33,12 @@ those of a resumed checkpoint; the UGV model's own counter is N times larger (ag
 
 from __future__ import annotations
 
-import argparse
-import ast
-import dataclasses
-import inspect
 import shlex
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+
+from uavugv_env.dataclass_cli import parse_dataclass
 
 
 @dataclass
@@ -101,20 +99,7 @@ class Args:
 
 def parse_args(argv=None) -> Args:
     """Command-line flags from the dataclass fields; help texts from their docstrings."""
-    docs, tree = {}, ast.parse(inspect.getsource(Args))
-    body = tree.body[0].body
-    for node, nxt in zip(body, body[1:], strict=False):
-        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr):
-            docs[node.target.id] = nxt.value.value
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    for f in dataclasses.fields(Args):
-        flag = "--" + f.name.replace("_", "-")
-        if f.type == "bool":
-            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=f.default)
-            continue
-        kind = {"int": int, "float": float}.get(f.type.replace(" | None", ""), str)
-        parser.add_argument(flag, type=kind, default=f.default, help=docs.get(f.name, ""))
-    return Args(**vars(parser.parse_args(argv)))
+    return parse_dataclass(Args, argv, __doc__.split("\n")[0])
 
 
 def main(argv=None) -> None:
