@@ -134,7 +134,7 @@ import numpy as np
 from .config import GRAVITY_MPS2, SensorConfig, UAVConfig
 from .geometry import CAMERA_FROM_LEVEL, log_so3, rot_z
 from .sensors import Sonar
-from .uav import saturate_uav_velocity
+from .uav import check_uav_reset, saturate_uav_velocity
 
 __all__ = ["QuadrotorUAV", "quadrotor_allocation", "quadrotor_mixer"]
 
@@ -442,18 +442,7 @@ class QuadrotorUAV:
     # --- reset ----------------------------------------------------------------------
     def check_reset(self, position, yaw: float) -> np.ndarray:
         """Validate :meth:`reset`'s arguments without changing anything; returns the position."""
-        pos = np.asarray(position, dtype=float)
-        if pos.shape != (3,) or not np.all(np.isfinite(pos)):
-            raise ValueError(f"position={position!r} must be 3 finite numbers (m)")
-        if not np.isfinite(yaw):
-            raise ValueError(f"yaw={yaw!r} must be finite (rad)")
-        cfg = self.config
-        if not cfg.min_height_m <= pos[2] <= cfg.max_height_m:
-            raise ValueError(
-                f"position[2]={pos[2]!r} is outside the altitude envelope "
-                f"[{cfg.min_height_m}, {cfg.max_height_m}] m"
-            )
-        return pos
+        return check_uav_reset(self.config, position, yaw)
 
     def reset(self, position, yaw: float, rng: np.random.Generator) -> None:
         """Hover at ``position`` (m, W) with ``yaw`` (rad), level and at rest.

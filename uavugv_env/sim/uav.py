@@ -32,7 +32,7 @@ import numpy as np
 from .config import UAVConfig
 from .geometry import camera_rotation, log_so3
 
-__all__ = ["UAVModel", "KinematicUAV", "saturate_uav_velocity"]
+__all__ = ["UAVModel", "KinematicUAV", "check_uav_reset", "saturate_uav_velocity"]
 
 
 @runtime_checkable
@@ -68,6 +68,22 @@ class UAVModel(Protocol):
     def step(
         self, velocity_cmd, yaw_rate_cmd: float, dt: float, rng: np.random.Generator
     ) -> None: ...
+
+
+def check_uav_reset(config: UAVConfig, position, yaw: float) -> np.ndarray:
+    """Validate a UAV start (3 finite coordinates inside the altitude envelope, a finite
+    yaw); returns the position as an array. Shared by every :class:`UAVModel`."""
+    pos = np.asarray(position, dtype=float)
+    if pos.shape != (3,) or not np.all(np.isfinite(pos)):
+        raise ValueError(f"position={position!r} must be 3 finite numbers (m)")
+    if not np.isfinite(yaw):
+        raise ValueError(f"yaw={yaw!r} must be finite (rad)")
+    if not config.min_height_m <= pos[2] <= config.max_height_m:
+        raise ValueError(
+            f"position[2]={pos[2]!r} is outside the altitude envelope "
+            f"[{config.min_height_m}, {config.max_height_m}] m"
+        )
+    return pos
 
 
 def saturate_uav_velocity(velocity, config: UAVConfig) -> np.ndarray:
@@ -134,18 +150,7 @@ class KinematicUAV:
     # --- dynamics -----------------------------------------------------------------
     def check_reset(self, position, yaw: float) -> np.ndarray:
         """Validate :meth:`reset`'s arguments without changing anything; returns the position."""
-        pos = np.asarray(position, dtype=float)
-        if pos.shape != (3,) or not np.all(np.isfinite(pos)):
-            raise ValueError(f"position={position!r} must be 3 finite numbers (m)")
-        if not np.isfinite(yaw):
-            raise ValueError(f"yaw={yaw!r} must be finite (rad)")
-        cfg = self.config
-        if not cfg.min_height_m <= pos[2] <= cfg.max_height_m:
-            raise ValueError(
-                f"position[2]={pos[2]!r} is outside the altitude envelope "
-                f"[{cfg.min_height_m}, {cfg.max_height_m}] m"
-            )
-        return pos
+        return check_uav_reset(self.config, position, yaw)
 
     def reset(self, position, yaw: float, rng: np.random.Generator) -> None:
         """Place the UAV at ``position`` (m, W) with ``yaw`` (rad), at rest.
