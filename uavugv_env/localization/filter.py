@@ -103,6 +103,7 @@ from .geometry import (
     UAVStateFilter,
     back_project_yaw_frame,
     ground_noise_var,
+    predicted_view,
     project_yaw_frame,
 )
 from .params import LocalizerParams
@@ -640,17 +641,7 @@ class RelativeLocalizer:
             pose_cov[have] = ekf.point_b_covariance(self.mean[idx], self.cov[idx], self.b)
         pos = ekf.point_b(pose_mean, self.b)
         pos[~have] = 0.0
-        if math.isfinite(height) and height > 0:
-            s_pred, z_pred = project_yaw_frame(pos, height, roll, pitch)
-            u_pix = self._f * s_pred[:, 0] + self._cu
-            v_pix = self._f * s_pred[:, 1] + self._cv
-            in_view = (
-                (z_pred > 0) & (u_pix >= 0) & (u_pix <= self._w) & (v_pix >= 0) & (v_pix <= self._h)
-            )
-            s_pred = np.where((z_pred > 0)[:, None], s_pred, np.nan)
-        else:
-            s_pred = np.full((n, 2), np.nan)
-            in_view = np.zeros(n, dtype=bool)
+        s_pred, in_view = predicted_view(pos, height, roll, pitch, self.camera)
         return LocalizationEstimate(
             position_m=pos,
             heading_rad=pose_mean[:, 2].copy(),

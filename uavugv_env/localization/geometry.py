@@ -83,6 +83,24 @@ def project_yaw_frame(points_y, height_m: float, roll: float, pitch: float):
     return xc[:, :2] / safe[:, None], z
 
 
+def predicted_view(points_y, height_m: float, roll: float, pitch: float, camera) -> tuple:
+    """Predicted normalized features (M, 2) of ground points in Y (NaN behind the camera, or
+    all NaN without a valid height) and whether each projects inside the image (M,).
+
+    ``camera`` is a :class:`~uavugv_env.sim.CameraConfig` (image size, f, principal point).
+    """
+    pts = np.asarray(points_y, dtype=float)
+    if not (math.isfinite(height_m) and height_m > 0):
+        return np.full((pts.shape[0], 2), np.nan), np.zeros(pts.shape[0], dtype=bool)
+    s_pred, z_pred = project_yaw_frame(pts, height_m, roll, pitch)
+    f = float(camera.focal_px)
+    cu, cv = camera.principal_point_px
+    u = f * s_pred[:, 0] + cu
+    v = f * s_pred[:, 1] + cv
+    in_view = (z_pred > 0) & (u >= 0) & (u <= camera.width_px) & (v >= 0) & (v <= camera.height_px)
+    return np.where((z_pred > 0)[:, None], s_pred, np.nan), in_view
+
+
 def ground_noise_var(
     features,
     points_y,

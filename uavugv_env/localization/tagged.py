@@ -26,7 +26,7 @@ import numpy as np
 from ..sim.config import CameraConfig, SimConfig, UGVConfig
 from . import ekf
 from .filter import LocalizationEstimate
-from .geometry import UAVStateFilter, back_project_yaw_frame, ground_noise_var, project_yaw_frame
+from .geometry import UAVStateFilter, back_project_yaw_frame, ground_noise_var, predicted_view
 from .params import LocalizerParams
 
 __all__ = ["KnownIdentityEstimator", "tagged_detections"]
@@ -208,17 +208,7 @@ class KnownIdentityEstimator:
         conf = np.where(self.initialized, w.max(axis=1) / w.sum(axis=1), 0.0)
         pos[~self.initialized] = 0.0
         cov[~self.initialized] = np.diag([1e4, 1e4, np.pi**2])
-        if have_height:
-            s_pred, z_pred = project_yaw_frame(pos, height, roll, pitch)
-            u_pix = self._f * s_pred[:, 0] + self._cu
-            v_pix = self._f * s_pred[:, 1] + self._cv
-            in_view = (
-                (z_pred > 0) & (u_pix >= 0) & (u_pix <= self._w) & (v_pix >= 0) & (v_pix <= self._h)
-            )
-            s_pred = np.where((z_pred > 0)[:, None], s_pred, np.nan)
-        else:
-            s_pred = np.full((n, 2), np.nan)
-            in_view = np.zeros(n, dtype=bool)
+        s_pred, in_view = predicted_view(pos, height, roll, pitch, self.camera)
         return LocalizationEstimate(
             position_m=pos,
             heading_rad=np.where(self.initialized, mean[:, 2], 0.0),
