@@ -11,8 +11,6 @@ frames are (H, W, 3) uint8.
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
 from .._optional import import_optional
@@ -47,8 +45,6 @@ class Renderer:
         self.view_m = 3.0
         self.window = None
         self.clock = None
-        if human:
-            os.environ.setdefault("SDL_VIDEODRIVER", os.environ.get("SDL_VIDEODRIVER", ""))
         self.pygame.init()
         self.font = self.pygame.font.Font(None, 16)
         self.surface = self.pygame.Surface((self.size, self.size))
