@@ -82,3 +82,19 @@ def test_random_velocities_are_fixed_by_the_seed():
 def test_scenario_validation(field, value):
     with pytest.raises(ValueError, match=field):
         dataclasses.replace(PaperScenario(), **{field: value})
+
+
+def test_shortened_run_with_reconstructed_identities_meets_every_criterion():
+    """Fig. 5's case: the filter reconstructs the identities during the random motion and
+    the controller runs on them; identities right at t₀ and ≥ 95 % of the control phase."""
+    crit = evaluate(run_paper(SHORT, "estimated"))
+    failed = {k: v for k, v in crit.items() if isinstance(v, dict) and not v["pass"]}
+    assert not failed, failed
+    assert {"ids_right_by_t0", "ids_right_95pct_of_control"} <= set(crit)
+
+
+def test_scenario_localizer_settings():
+    params = PaperScenario().localizer_params()
+    assert params.evidence_time_s == 5.0 and params.branch_chi2 >= params.gate_chi2
+    assert "localizer_params" in PaperScenario().env_kwargs("estimated")
+    assert "localizer_params" not in PaperScenario().env_kwargs("known_ids")

@@ -24,6 +24,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
+from ..localization import LocalizerParams
 from ..sim.config import (
     CircleObstacle,
     QuadrotorConfig,
@@ -66,6 +67,13 @@ class PaperScenario:
         gust_std_mps: horizontal wind-gust standard deviation of the quadrotor model (a
             third of it vertically); the paper names aerodynamic disturbances, not their
             size.
+        localizer_evidence_time_s, localizer_branching: the localization filter's
+            evidence memory (s) and whether doubtful associations branch (see
+            :class:`~uavugv_env.localization.LocalizerParams`). In formation the robots move
+            alike for long stretches, so evidence that tells them apart must be kept longer
+            than in random motion, and branching on every doubtful association lets a
+            coasting hypothesis take over an identity; the filter's defaults are tuned for
+            random motion.
         obstacle_strategy, obstacle_gain, obstacle_influence_m: the UGVs' avoidance.
         seed: seed of the run (the simulator's noise and the random velocities).
     """
@@ -90,6 +98,8 @@ class PaperScenario:
         default_factory=lambda: CircleObstacle(center=(5.0, 0.0), radius=0.45)
     )
     gust_std_mps: float = 0.3
+    localizer_evidence_time_s: float = 5.0
+    localizer_branching: bool = False
     obstacle_strategy: str = "add"
     obstacle_gain: float = 0.05
     obstacle_influence_m: float = 0.6
@@ -113,6 +123,9 @@ class PaperScenario:
         _check_range("variance_target_px2", self.variance_target_px2, 1.0, 1e5)
         _check_range("random_phase_variance_px2", self.random_phase_variance_px2, 1.0, 1e5)
         _check_range("gust_std_mps", self.gust_std_mps, 0.0, 10.0)
+        _check_range("localizer_evidence_time_s", self.localizer_evidence_time_s, 0.1, 60.0)
+        if not isinstance(self.localizer_branching, bool):
+            raise ValueError(f"localizer_branching={self.localizer_branching!r} must be a bool")
         _check_range("obstacle_gain", self.obstacle_gain, 0.0, 10.0, low_open=True)
         _check_range("obstacle_influence_m", self.obstacle_influence_m, 0.0, 5.0, low_open=True)
         _check_int("seed", self.seed, 0, 2**63 - 1)
@@ -140,9 +153,20 @@ class PaperScenario:
             world=WorldConfig(arena_half_size_m=12.0, obstacles=(self.obstacle,)),
         )
 
+    def localizer_params(self) -> LocalizerParams:
+        """The localization filter's parameters for this scenario."""
+        overrides = {"evidence_time_s": self.localizer_evidence_time_s}
+        if not self.localizer_branching:
+            overrides["branch_chi2"] = 1e4  # beyond the gate: never branch
+        return LocalizerParams.from_sim_config(self.sim_config(), **overrides)
+
     def env_kwargs(self, observation_mode: str) -> dict:
         """Keyword arguments of :func:`uavugv_env.parallel_env` for this scenario."""
+        extra = (
+            {"localizer_params": self.localizer_params()} if observation_mode == "estimated" else {}
+        )
         return dict(
+            **extra,
             sim=self.sim_config(),
             observation_mode=observation_mode,
             max_cycles=self.steps,
