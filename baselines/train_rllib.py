@@ -25,12 +25,10 @@ and ``OUT/last`` are RLlib checkpoints (plus ``run.json``) that
 
 from __future__ import annotations
 
-import shlex
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from uavugv_env.dataclass_cli import parse_dataclass
+from uavugv_env.dataclass_cli import parse_dataclass, record_command
 
 
 @dataclass
@@ -139,9 +137,7 @@ def main(argv=None) -> None:
     torch.set_num_threads(args.torch_threads)
     out = Path(args.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
-    command = "python " + shlex.join([sys.argv[0], *(sys.argv[1:] if argv is None else argv)])
-    with (out / "COMMAND.txt").open("a") as f:
-        f.write(command + "\n")
+    command = record_command(out, argv)
 
     # 1. The run's description (a resumed checkpoint's env settings win).
     env_kwargs = {

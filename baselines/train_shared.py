@@ -33,12 +33,10 @@ those of a resumed checkpoint; the UGV model's own counter is N times larger (ag
 
 from __future__ import annotations
 
-import shlex
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from uavugv_env.dataclass_cli import parse_dataclass
+from uavugv_env.dataclass_cli import parse_dataclass, record_command
 
 
 @dataclass
@@ -127,9 +125,7 @@ def main(argv=None) -> None:
     torch.set_num_threads(args.torch_threads)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    command = "python " + shlex.join([sys.argv[0], *(sys.argv[1:] if argv is None else argv)])
-    with (out / "COMMAND.txt").open("a") as f:
-        f.write(command + "\n")
+    command = record_command(out, argv)
 
     # 1. The run's description (a resumed checkpoint's settings win).
     env_kwargs = {

@@ -20,9 +20,12 @@ import argparse
 import ast
 import dataclasses
 import inspect
+import shlex
+import sys
 import textwrap
+from pathlib import Path
 
-__all__ = ["field_docs", "parse_dataclass"]
+__all__ = ["field_docs", "parse_dataclass", "record_command"]
 
 
 def field_docs(cls) -> dict[str, str]:
@@ -60,3 +63,13 @@ def parse_dataclass(cls, argv=None, description: str = ""):
         kind = {"int": int, "float": float}.get(ftype.replace(" | None", ""), str)
         parser.add_argument(flag, type=kind, default=f.default, help=docs.get(f.name, ""))
     return cls(**vars(parser.parse_args(argv)))
+
+
+def record_command(out_dir, argv=None) -> str:
+    """Append the command line that started this run to ``out_dir/COMMAND.txt`` (``argv``
+    is what the script parsed; ``None`` means ``sys.argv[1:]``) and return it."""
+    args = sys.argv[1:] if argv is None else list(argv)
+    command = "python " + shlex.join([sys.argv[0], *args])
+    with (Path(out_dir) / "COMMAND.txt").open("a") as f:
+        f.write(command + "\n")
+    return command
