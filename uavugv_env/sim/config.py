@@ -425,8 +425,22 @@ class UGVConfig:
         )
 
 
+class _ObstacleGeometry:
+    """What every obstacle derives from its ``distance_and_normal(points)``."""
+
+    def closest_points(self, points) -> tuple[np.ndarray, np.ndarray]:
+        """Closest boundary points (N, 2) to ``points`` (N, 2) and signed distances (N,)."""
+        p = np.asarray(points, dtype=float).reshape(-1, 2)
+        rho, n = self.distance_and_normal(p)
+        return p - rho[:, None] * n, rho
+
+    def signed_distance(self, points) -> np.ndarray:
+        """Signed distance (m) from points (N, 2) to the boundary; negative inside."""
+        return self.distance_and_normal(points)[0]
+
+
 @dataclass(frozen=True)
-class CircleObstacle:
+class CircleObstacle(_ObstacleGeometry):
     """Static circular obstacle: centre (x, y) in metres and radius in metres."""
 
     center: tuple[float, float]
@@ -458,19 +472,9 @@ class CircleObstacle:
             n[at_centre] = (1.0, 0.0)
         return dist - self.radius, n
 
-    def closest_points(self, points) -> tuple[np.ndarray, np.ndarray]:
-        """Closest boundary points (N, 2) to ``points`` (N, 2) and signed distances (N,)."""
-        p = np.asarray(points, dtype=float).reshape(-1, 2)
-        rho, n = self.distance_and_normal(p)
-        return p - rho[:, None] * n, rho
-
-    def signed_distance(self, points) -> np.ndarray:
-        """Signed distance (m) from points (N, 2) to the boundary; negative inside."""
-        return self.distance_and_normal(points)[0]
-
 
 @dataclass(frozen=True)
-class PolygonObstacle:
+class PolygonObstacle(_ObstacleGeometry):
     """Static convex polygon obstacle: vertices ((x, y), ...) in metres, any winding."""
 
     vertices: tuple[tuple[float, float], ...]
@@ -539,16 +543,6 @@ class PolygonObstacle:
             gap[rows, i_out] / np.where(use_normal, 1.0, d_out)[:, None],
         )
         return np.where(inside, h_max, d_out), n
-
-    def closest_points(self, points) -> tuple[np.ndarray, np.ndarray]:
-        """Closest boundary points (N, 2) to ``points`` (N, 2) and signed distances (N,)."""
-        p = np.asarray(points, dtype=float).reshape(-1, 2)
-        rho, n = self.distance_and_normal(p)
-        return p - rho[:, None] * n, rho
-
-    def signed_distance(self, points) -> np.ndarray:
-        """Signed distance (m) from points (N, 2) to the boundary; negative inside."""
-        return self.distance_and_normal(points)[0]
 
 
 Obstacle = CircleObstacle | PolygonObstacle
