@@ -39,5 +39,6 @@ if "UavUgv-v0" not in _gym.registry:
     _gym.register(
         id="UavUgv-v0",
         entry_point="uavugv_env.envs.gym_env:UavUgvEnv",
+        vector_entry_point="uavugv_env.envs.vector:UavUgvVectorEnv",
         max_episode_steps=None,
     )
