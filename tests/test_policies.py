@@ -6,6 +6,7 @@ import pytest
 
 import uavugv_env
 from uavugv_env.policies import AnalyticPolicy, RandomPolicy
+from uavugv_env.sim import SimConfig, UAVConfig
 
 
 def _run(mode, scheme, n, seed, steps=300, **kw):
@@ -111,3 +112,24 @@ def test_level_features_stabilize_the_quadrotor():
     assert len(trace) == 450
     assert np.mean([m["centroid_error_px"] for m in trace[-150:]]) < 5.0
     assert all(m["ugvs_in_fov"] == 4 for m in trace[-300:])
+
+
+def test_attitude_filter_estimates_the_quadrotor_tilt_and_can_be_handed_over():
+    """The complementary filter (default α = 0.995, started as a running mean) estimates
+    roll and pitch to ≈ 0.1–0.2° rms from the 2.24°-noise IMU and the gyro; a second policy
+    on the same vehicle continues from it instead of restarting."""
+    sim = SimConfig(num_ugvs=4, uav=UAVConfig(model="quadrotor"))  # default gusts
+    env = uavugv_env.parallel_env(sim=sim, max_cycles=600)
+    policy = AnalyticPolicy(env, scheme=1)
+    obs, _ = env.reset(seed=1)
+    errs = []
+    while env.agents:
+        actions = policy.act(obs)
+        errs.append(policy.tilt_estimate_rad - env.core.sim.uav.attitude[:2])
+        obs, _, _, _, _ = env.step(actions)
+    rms = np.degrees(np.sqrt(np.mean(np.square(errs[150:]), axis=0)))
+    assert np.all(rms < 0.3), rms  # measured 0.10–0.22° (seeds 0–2)
+    other = AnalyticPolicy(env, scheme=2)
+    assert other.tilt_estimate_rad is None
+    other.continue_from(policy)
+    np.testing.assert_array_equal(other.tilt_estimate_rad, policy.tilt_estimate_rad)

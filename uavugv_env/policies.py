@@ -74,6 +74,13 @@ class AnalyticPolicy:
             kinematic one (whose tilt is zero or a small drift that J^ω ω_c compensates).
         attitude_filter: weight α of the complementary filter on roll and pitch,
             ``est = α (est + rate · dt) + (1 − α) imu`` (used with ``level_features``).
+            The default 0.995 is the steady-state Kalman gain ``1 − α ≈ σ_g dt / σ_imu``
+            for the gyro noise (0.005 rad/s per frame) against the IMU attitude noise
+            (2.24°): ≈ 0.13° (0.6 px) rms per axis in theory, 0.1–0.2° measured on the
+            quadrotor (``tests/test_policies.py``). From the first reading the weight of
+            the new reading is ``max(1 − α, 1/k)`` at the k-th reading (the running mean,
+            a Kalman filter started without prior), so the estimate converges in a few
+            seconds instead of carrying the first reading's noise for 1/(1 − α) frames.
         min_confidence: ``"estimated"`` mode: the reconstructed identities are used once
             every identity's confidence has reached this value (then for the rest of the
             episode, as in the paper; the filter itself recovers from a wrong lock);
@@ -100,7 +107,7 @@ class AnalyticPolicy:
         variance_target_px2: float | None = None,
         centroid_target_px=None,
         level_features: bool | None = None,
-        attitude_filter: float = 0.98,
+        attitude_filter: float = 0.995,
         min_confidence: float = 0.9,
         explore_speed_mps: float = 0.15,
         min_explore_s: float = 15.0,
@@ -157,6 +164,7 @@ class AnalyticPolicy:
             raise ValueError(f"attitude_filter={attitude_filter!r} is outside [0, 1)")
         self.attitude_filter = float(attitude_filter)
         self._tilt = None  # filtered (roll, pitch)
+        self._tilt_count = 0  # IMU readings in the filter
         if not 0.0 <= min_confidence <= 1.0:
             raise ValueError(f"min_confidence={min_confidence!r} is outside [0, 1]")
         self.min_confidence = float(min_confidence)
@@ -187,8 +195,26 @@ class AnalyticPolicy:
         (call at episode start)."""
         self._last_rel = np.zeros((self.n, 2))
         self._tilt = None
+        self._tilt_count = 0
         self._trusted = self.mode == "known_ids"
         self._steps = 0
+
+    @property
+    def tilt_estimate_rad(self) -> np.ndarray | None:
+        """The attitude filter's (roll, pitch) in rad (``None`` before the first reading
+        or without ``level_features``)."""
+        return None if self._tilt is None else self._tilt.copy()
+
+    def continue_from(self, other: AnalyticPolicy) -> None:
+        """Take over another policy's onboard estimates on the same vehicle: the attitude
+        filter and the remembered relative positions (e.g. when a mission switches from
+        one controller to another mid-episode, so the new one does not restart its
+        attitude filter from a single noisy IMU reading)."""
+        if other.n != self.n:
+            raise ValueError(f"other policy has {other.n} UGVs, this one {self.n}")
+        self._tilt = None if other._tilt is None else other._tilt.copy()
+        self._tilt_count = other._tilt_count
+        self._last_rel = other._last_rel.copy()
 
     # --- decoding -------------------------------------------------------------------
     def _uav_geometry(self, uav_state: np.ndarray):
@@ -201,9 +227,10 @@ class AnalyticPolicy:
             # carries the tilt between the noisy IMU readings.
             rates = np.array([gyro[0], -gyro[1]])
             meas = np.array([roll, pitch])
-            a = self.attitude_filter
+            self._tilt_count += 1
+            w = max(1.0 - self.attitude_filter, 1.0 / self._tilt_count)
             self._tilt = (
-                meas if self._tilt is None else a * (self._tilt + rates * self.dt) + (1 - a) * meas
+                meas if self._tilt is None else (1 - w) * (self._tilt + rates * self.dt) + w * meas
             )
             roll, pitch = float(self._tilt[0]), float(self._tilt[1])
         return height, camera_rotation(roll, pitch, yaw), gyro

@@ -223,21 +223,42 @@ def test_small_tilt_limit_is_respected():
     assert 0.09 < max(tilts) < 0.1 + math.radians(1.0)
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_gusts_are_rejected(seed):
-    sigma = 1.5
-    q, rng = make(seed, gust_std_xy_mps=sigma, gust_std_z_mps=0.3 * sigma)
+def gust_errors(seed: int, sigma: float, seconds: float = 60.0, **quad):
+    """Winds and velocity errors (after 5 s) flying 0.5 m/s in x through gusts of std σ."""
+    q, rng = make(seed, gust_std_xy_mps=sigma, gust_std_z_mps=0.3 * sigma, **quad)
     cmd = np.array([0.5, 0.0, 0.0])
     winds, errs = [], []
-    for _ in range(int(60.0 / DT)):
+    for _ in range(int(seconds / DT)):
         q.step(cmd, 0.0, DT, rng)
         winds.append(q.wind_mps)
         errs.append(q.velocity - cmd)
-    winds, errs = np.array(winds)[150:], np.array(errs)[150:]
+    return np.array(winds)[150:], np.array(errs)[150:]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_gusts_are_rejected(seed):
+    sigma = 1.5
+    winds, errs = gust_errors(seed, sigma)
     assert winds[:, :2].std() > 0.6 * sigma  # the gusts are there
-    assert np.all(errs[:, :2].std(axis=0) < 0.25 * sigma)  # measured ≈ 0.1 σ
-    assert np.all(np.abs(errs.mean(axis=0)) < 0.05)  # zero mean (measured < 0.03)
-    assert np.abs(errs).max() < 1.0
+    assert np.all(errs[:, :2].std(axis=0) < 0.08 * sigma)  # measured 0.035–0.039 σ
+    assert np.all(np.abs(errs.mean(axis=0)) < 0.01)  # zero mean (measured ≤ 0.001)
+    assert np.abs(errs).max() < 0.5
+
+
+def test_accelerometer_drag_feedforward_beats_the_zero_wind_model():
+    """The accelerometer's body x/y readings are the drag, gusts included: feeding them
+    forward cancels a gust before the velocity integrator has to (module docstring)."""
+    _, accel = gust_errors(0, 1.0, seconds=30.0)
+    _, model = gust_errors(0, 1.0, seconds=30.0, drag_feedforward="model")
+    ratio = accel[:, :2].std(axis=0) / model[:, :2].std(axis=0)
+    assert np.all(ratio < 0.6), ratio  # measured ≈ 0.3
+
+
+def test_drag_feedforward_options_are_validated():
+    with pytest.raises(ValueError, match="drag_feedforward"):
+        QuadrotorConfig(drag_feedforward="wind")
+    with pytest.raises(ValueError, match="drag_filter_time_constant_s"):
+        QuadrotorConfig(drag_filter_time_constant_s=0.0)
 
 
 def test_constant_wind_leaves_no_steady_state_error():

@@ -220,6 +220,14 @@ class QuadrotorConfig:
         velocity_noise_std_mps: white noise of the onboard horizontal velocity estimate
             per inner sample.
         accel_noise_std_mps2: white accelerometer noise per inner sample.
+        drag_feedforward: the drag the inversion of the translational dynamics cancels:
+            ``"accelerometer"`` measures it — the thrust is along body z, so the
+            accelerometer's body x and y readings are the drag force (rotor drag, gusts
+            included) over m — low-pass filtered, with the body-z part from the model;
+            ``"model"`` uses the drag model at zero wind (the gusts are then left to the
+            velocity PI alone).
+        drag_filter_time_constant_s: time constant of the low-pass filter on the
+            accelerometer's drag measurement (``drag_feedforward="accelerometer"``).
     """
 
     mass_kg: float = 1.0
@@ -254,9 +262,23 @@ class QuadrotorConfig:
     altitude_filter_omega_radps: float = 4.0
     velocity_noise_std_mps: float = 0.02
     accel_noise_std_mps2: float = 0.05
+    drag_feedforward: str = "accelerometer"
+    drag_filter_time_constant_s: float = 0.05
 
     def __post_init__(self) -> None:
         _check_range("mass_kg", self.mass_kg, 0.0, 1000.0, low_open=True)
+        if self.drag_feedforward not in ("accelerometer", "model"):
+            raise ValueError(
+                f"drag_feedforward={self.drag_feedforward!r} is not one of "
+                "('accelerometer', 'model')"
+            )
+        _check_range(
+            "drag_filter_time_constant_s",
+            self.drag_filter_time_constant_s,
+            0.0,
+            10.0,
+            low_open=True,
+        )
         object.__setattr__(
             self,
             "inertia_kgm2",

@@ -83,7 +83,18 @@ Control hierarchy (every inner step)
    ``a_z = v̇_r,z + K_z (z_r - ĥ) + K_zd (v_r,z - v̂_z) + K_zi ∫(z_r - ĥ)``.
    Integrators are frozen while the corresponding axis is saturated (anti-windup).
 3. Inversion of the translational dynamics (the high-level inputs):
-   ``F = m (a_d + g e3) - F̂_d(v̂)`` (drag feed-forward at zero wind). Limits, vertical
+   ``F = m (a_d + g e3) - F̂_d`` with the drag feed-forward ``F̂_d``
+   (``drag_feedforward``): ``"accelerometer"`` (default) measures it. The thrust is along
+   body z, so the accelerometer's body x and y readings are the drag's body components
+   over m, gusts included; ``F̂_d = R̂ (d_x, d_y, F̂_b,z(v̂))`` with ``d`` the reading
+   ``m f_acc,xy`` through a first-order low-pass filter (time constant
+   ``drag_filter_time_constant_s``, 50 ms; started at the true drag at reset) and the
+   body-z part from the drag model at zero wind. This is a disturbance observer: a gust
+   is cancelled within the filter, rotor and attitude lags (≈ 0.1–0.2 s) instead of by
+   the velocity integrator (the rotor-drag accelerometer effect, Martin & Salaün, "The
+   true role of accelerometer feedback in quadrotor control", ICRA 2010). ``"model"``
+   uses the drag model at zero wind, ``F̂_d = F_d(v̂)``, and leaves the gusts to the
+   velocity PI. Limits, vertical
    first: ``F_z ∈ [T_min, T_max]``, then ``|F_xy| ≤ min(F_z tan θ_max, √(T_max² - F_z²))``,
    so the tilt of the thrust axis reference is at most ``max_tilt_rad`` and ``|F| ≤ T_max``.
    Attitude reference ``R_d = [b1 b2 b3]``, ``b3 = F/|F|``,
@@ -113,16 +124,18 @@ c_q = 0.03 N s²/m², gusts 1.0 m/s (horizontal) / 0.3 m/s (vertical) std with a
 correlation time, inner loops at 10 × the camera rate (300 Hz). Gains: K_v = 3 /s,
 K_vi = 1 /s²; K_z = 6 /s², K_zd = 4.5 /s, K_zi = 2 /s³ (closed-loop poles -2, -2, -0.5);
 roll/pitch ω_n = 12 rad/s, ζ = 0.9 (K_R = 144, K_ω = 21.6); yaw K = 16, 8 (ω_n = 4,
-ζ = 1); k_a = 2 /s; ω_f = 4 rad/s.
+ζ = 1); k_a = 2 /s; ω_f = 4 rad/s; drag feed-forward from the accelerometer, 50 ms.
 
 Measured responses (defaults, gusts off, the paper's sensor noise, seeds 0–5;
 ``tests/sim/test_quadrotor.py``): a 0.5 m/s velocity step has a 10–90 % rise time of
 0.40–0.43 s in x and y (overshoot ≤ 7 %) and 0.53–0.63 s in z (overshoot ≤ 5 %), at the
 frame resolution of 33 ms; the mean error 4–7 s after the step is below 0.006 m/s
 (x, y) and 0.002 m/s (z). Hovering 30 s: within 3 cm horizontally and 1 cm vertically,
-tilt under 0.4°. With gusts of std σ (1–1.5 m/s) the horizontal velocity error has a
-std of ≈ 0.13 σ and zero mean; a constant wind leaves no steady-state error (integral
-action). Cost: ≈ 0.36 ms per 30 Hz frame (pure-Python inner loop, 10 inner steps).
+tilt under 0.45°. With gusts of std σ (0.3–1.5 m/s) the horizontal velocity error has a
+std of 0.033–0.043 σ and zero mean (0.09–0.13 σ with ``drag_feedforward="model"``; the
+rise times and hover figures are the same in both modes); a constant wind leaves no
+steady-state error (integral action). Cost: ≈ 0.4 ms per 30 Hz frame (pure-Python inner
+loop, 10 inner steps).
 """
 
 from __future__ import annotations
@@ -338,6 +351,7 @@ class QuadrotorUAV:
         ki_v, ki_z = q.velocity_ki_ps2, q.altitude_ki_ps3
         self._vint_max = GRAVITY_MPS2 * math.tan(q.max_tilt_rad) / ki_v if ki_v > 0 else 0.0
         self._zint_max = 0.5 * GRAVITY_MPS2 / ki_z if ki_z > 0 else 0.0
+        self._drag_from_accel = q.drag_feedforward == "accelerometer"
         self.reset(np.array([0.0, 0.0, self.config.min_height_m]), 0.0, np.random.default_rng(0))
 
     # --- UAVModel state -------------------------------------------------------------
@@ -465,6 +479,16 @@ class QuadrotorUAV:
             float(xi[2]) * q.gust_std_z_mps,
         )
         self._R_hat = self._R
+        # The drag measurement's filter starts at the true drag (at rest, in the gust).
+        _, _, _, dbx, dby, _ = _drag(
+            self._R,
+            -q.mean_wind_mps[0] - self._gust[0],
+            -q.mean_wind_mps[1] - self._gust[1],
+            -q.mean_wind_mps[2] - self._gust[2],
+            *q.drag_linear_nspm,
+            q.drag_quadratic_ns2pm2,
+        )
+        self._drag_b = (dbx, dby)
         self._h_hat = float(pos[2])
         self._vz_hat = 0.0
         self._v_ref = (0.0, 0.0, 0.0)
@@ -631,8 +655,18 @@ class QuadrotorUAV:
             + q.altitude_ki_ps3 * self._z_int
         )
 
-        # --- inversion of the translational dynamics (drag feed-forward at zero wind)
-        dhx, dhy, dhz, _, _, _ = _drag(rh, vex, vey, vz_hat, cl0, cl1, cl2, cq)
+        # --- inversion of the translational dynamics (drag feed-forward)
+        dhx, dhy, dhz, mbx, mby, mbz = _drag(rh, vex, vey, vz_hat, cl0, cl1, cl2, cq)
+        if self._drag_from_accel:
+            # Thrust is along body z: the accelerometer's body x, y readings are F_d,b / m.
+            dbx, dby = self._drag_b
+            a_d = 1.0 - math.exp(-h / q.drag_filter_time_constant_s)
+            dbx += a_d * (m * acx - dbx)
+            dby += a_d * (m * acy - dby)
+            self._drag_b = (dbx, dby)
+            dhx = rh[0] * dbx + rh[1] * dby + rh[2] * mbz
+            dhy = rh[3] * dbx + rh[4] * dby + rh[5] * mbz
+            dhz = rh[6] * dbx + rh[7] * dby + rh[8] * mbz
         fx, fy, fz = m * adx - dhx, m * ady - dhy, m * (adz + g) - dhz
         fz_lim = min(max(fz, q.min_thrust_n), q.max_thrust_n)
         self._sat_z = fz_lim != fz
