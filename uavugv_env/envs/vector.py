@@ -67,8 +67,9 @@ from ..sim.batch import (
     detect,
     draw_noise_batched,
     draw_noise_per_world,
+    gather_rows,
+    level_features,
     odometry_step,
-    project,
     sonar_ranges,
     uav_step,
 )
@@ -417,43 +418,42 @@ class UavUgvVectorEnv(VectorEnv):
 
     # --- sensing --------------------------------------------------------------------
     def _sense(self, idx, per_world: bool) -> None:
-        """Read every sensor of the worlds ``idx`` and derive the observations."""
+        """Read every sensor of the worlds ``idx`` and derive their observations."""
         cfg = self.config
         cam = cfg.sim.camera
         sens = cfg.sim.sensors
         n = self.n
+        mode = cfg.observation_mode
         pos = self.uav_pos[idx]
         yaw = self.uav_yaw[idx]
         k = pos.shape[0]
-        zeros = np.zeros(k)
-        rot = camera_rotations(zeros, zeros, yaw)
         points = self.ground.point_positions[idx]
-        s, z = project(points, pos, rot)
-        pix = s * self._f + self._c
-        with np.errstate(invalid="ignore"):
-            vis = (
-                (z > 0)
-                & (pix[..., 0] >= 0.0)
-                & (pix[..., 0] <= cam.width_px)
-                & (pix[..., 1] >= 0.0)
-                & (pix[..., 1] <= cam.height_px)
-            )
+        s = level_features(points, pos, np.cos(yaw), np.sin(yaw))
+        pix = s * self._f
+        pix += self._c
+        vis = (pix[..., 0] >= 0.0) & (pix[..., 0] <= cam.width_px)
+        vis &= pix[..., 1] >= 0.0
+        vis &= pix[..., 1] <= cam.height_px
         canon = canonical_order(pix)
-        vis_c = np.take_along_axis(vis, canon, axis=1)
+        vis_c = gather_rows(vis, canon)
         if per_world:
             gens = [self.gens[i] for i in np.arange(self.num_envs)[idx]]
             noise = draw_noise_per_world(gens, n, vis_c, cam)
         else:
-            noise = draw_noise_batched(self.batch_rng, k, n, vis_c, cam)
-        det = detect(pix, vis, canon, noise, cam)
-        rng_m, _ = sonar_ranges(pos[:, 2], -rot[:, 2, 2], noise.sonar, sens)
+            noise = draw_noise_batched(
+                self.batch_rng, k, n, vis_c, cam, permute=mode == "anonymous"
+            )
+        det = detect(pix, canon, noise, cam)
+        # Sonar and IMU: the camera is level, so the slant range is the height.
+        rng_m, _ = sonar_ranges(pos[:, 2], np.ones(k), noise.sonar, sens)
         att = noise.imu * sens.imu_attitude_noise_std_rad
         att[:, 2] += yaw
-        att[:, 2] = (att[:, 2] + np.pi) % (2.0 * np.pi) - np.pi
-        att[:, 2] = np.where(att[:, 2] >= np.pi, att[:, 2] - 2.0 * np.pi, att[:, 2])
-        gyro = noise.gyro * sens.gyro_noise_std_radps
+        wrapped = (att[:, 2] + np.pi) % (2.0 * np.pi) - np.pi
+        att[:, 2] = np.where(wrapped >= np.pi, wrapped - 2.0 * np.pi, wrapped)
+        # Encoders and odometry.
         angles = self.ground.wheel_angles[idx]
-        wheel = angles - self.enc_last[idx] + noise.encoders * sens.encoder_noise_std_rad
+        wheel = angles - self.enc_last[idx]
+        wheel += noise.encoders * sens.encoder_noise_std_rad
         self.enc_last[idx] = angles
         odo = self.odo[idx]
         inc = odometry_step(odo, wheel, cfg.sim.ugv)
@@ -462,11 +462,15 @@ class UavUgvVectorEnv(VectorEnv):
         self.out_of_view[idx] = np.where(vis, 0, self.out_of_view[idx] + 1)
         est_rot = camera_rotations(att[:, 0], att[:, 1], att[:, 2])
         height = rng_m * np.maximum(-est_rot[:, 2, 2], 0.0)
-        uav_state = np.concatenate(
-            [height[:, None], att[:, :2], np.cos(att[:, 2:]), np.sin(att[:, 2:]), gyro], axis=1
-        )
-        real = det.source >= 0
-        if cfg.observation_mode == "known_ids":
+        uav_state = np.empty((k, 8))
+        uav_state[:, 0] = height
+        uav_state[:, 1:3] = att[:, :2]
+        uav_state[:, 3] = np.cos(att[:, 2])
+        uav_state[:, 4] = np.sin(att[:, 2])
+        np.multiply(noise.gyro, sens.gyro_noise_std_radps, out=uav_state[:, 5:])
+        _clip_part(uav_state, self.uav_layout.part("uav_state"))
+        if mode == "known_ids":
+            real = det.source >= 0
             bi, li = np.nonzero(real)
             id_f = np.zeros((k, n, 2))
             id_v = np.zeros((k, n), dtype=bool)
@@ -475,58 +479,68 @@ class UavUgvVectorEnv(VectorEnv):
             task = self._task_errors(id_f, id_v)
         else:
             task = self._task_errors(det.features, det.valid)
-        # Observation vectors.
+        _clip_part(task, self.uav_layout.part("task"))
+        # Observation vectors: each part clipped once, then written where it goes.
         obs = (
             self.obs[idx]
             if isinstance(idx, slice)
             else np.empty((k, self.obs.shape[1]), np.float32)
         )
         ul, gl = self.uav_layout.slices, self.ugv_layout.slices
-        du, dg = self._du, self._dg
-        ugv = obs[:, du:].reshape(k, n, dg)
+        ugv = obs[:, self._du :].reshape(k, n, self._dg)
         obs[:, ul["uav_state"]] = uav_state
         obs[:, ul["task"]] = task
         ugv[:, :, gl["uav_state"]] = uav_state[:, None, :]
         ugv[:, :, gl["task"]] = task[:, None, :]
         th = odo[..., 2]
-        ugv[:, :, gl["odometry"]] = np.stack(
-            [inc[..., 0] / self.dt, inc[..., 2] / self.dt, np.cos(th), np.sin(th)], axis=-1
+        od = np.empty((k, n, 4))
+        np.divide(inc[..., 0], self.dt, out=od[..., 0])
+        np.divide(inc[..., 2], self.dt, out=od[..., 1])
+        np.cos(th, out=od[..., 2])
+        np.sin(th, out=od[..., 3])
+        ugv[:, :, gl["odometry"]] = _clip_part(od, self.ugv_layout.part("odometry"))
+        ugv[:, :, gl["obstacle"]] = _clip_part(
+            self._obstacle_sensing(idx, points), self.ugv_layout.part("obstacle")
         )
-        ugv[:, :, gl["obstacle"]] = self._obstacle_sensing(idx, points)
-        if cfg.observation_mode == "known_ids":
+        if mode == "known_ids":
             norm = id_f * self._f / self._half * id_v[..., None]
+            _clip_part(norm, self.uav_layout.part("features"))
             obs[:, ul["features"]] = norm.reshape(k, 2 * n)
             obs[:, ul["visible"]] = id_v
             ugv[:, :, gl["own_feature"]] = norm
             ugv[:, :, gl["own_visible"]] = id_v[..., None]
-            ugv[:, :, gl["rel_position"]] = _relative_positions(id_f, id_v, height, est_rot)
+            rel = _relative_positions(id_f, id_v, height, est_rot)
+            ugv[:, :, gl["rel_position"]] = _clip_part(rel, self.ugv_layout.part("rel_position"))
         else:
             m = cfg.num_slots
             slots = np.zeros((k, m, 2))
-            mask = np.zeros((k, m))
+            mask = np.zeros((k, m), np.float32)
             width = min(m, det.features.shape[1])
             slots[:, :width] = det.features[:, :width] * self._f / self._half
+            _clip_part(slots, self.uav_layout.part("detections"))
             mask[:, :width] = det.valid[:, :width]
             obs[:, ul["detections"]] = slots.reshape(k, 2 * m)
             obs[:, ul["mask"]] = mask
             ugv[:, :, gl["detections"]] = slots.reshape(k, 1, 2 * m)
             ugv[:, :, gl["mask"]] = mask[:, None, :]
-        np.clip(obs, self._low, self._high, out=obs)
         if not isinstance(idx, slice):
             self.obs[idx] = obs
         self._true = (s, vis, points)
 
     def _task_errors(self, feats, valid) -> np.ndarray:
-        """(K, 3) task errors (UavUgvCore._task_errors) from padded features and a mask."""
+        """(K, 3) task errors (UavUgvCore._task_errors) from features that are zero
+        where ``valid`` is False."""
         cfg = self.config
         count = valid.sum(axis=1)
-        w = valid[..., None]
-        safe = np.maximum(count, 1)[:, None]
-        sigma = np.where(w, feats, 0.0).sum(axis=1) / safe
-        dev = np.where(w, feats - sigma[:, None, :], 0.0)
-        gamma = 0.5 * np.sum(dev[..., 0] ** 2 + dev[..., 1] ** 2, axis=1) / safe[:, 0]
-        e_sigma = (np.asarray(cfg.sigma_d) - sigma) * self._f / self._half
-        out = np.concatenate([e_sigma, ((cfg.gamma_d - gamma) / cfg.gamma_d)[:, None]], axis=1)
+        safe = np.maximum(count, 1)
+        sigma = feats.sum(axis=1) / safe[:, None]
+        dev = feats - sigma[:, None, :]
+        sq = dev[..., 0] ** 2 + dev[..., 1] ** 2
+        sq *= valid
+        gamma = 0.5 * sq.sum(axis=1) / safe
+        out = np.empty((feats.shape[0], 3))
+        out[:, :2] = (np.asarray(cfg.sigma_d) - sigma) * self._f / self._half
+        out[:, 2] = (cfg.gamma_d - gamma) / cfg.gamma_d
         out[count == 0] = 0.0
         return out
 
@@ -638,6 +652,11 @@ class UavUgvVectorEnv(VectorEnv):
 
     def close_extras(self, **kwargs: Any) -> None:
         self.ground = None
+
+
+def _clip_part(values: np.ndarray, part) -> np.ndarray:
+    """Clip a part's values into its bounds, in place (as Layout.pack does)."""
+    return np.clip(values, part.low, part.high, out=values)
 
 
 def _relative_positions(feats, visible, height, rot) -> np.ndarray:

@@ -33,11 +33,13 @@ __all__ = [
     "BatchDetections",
     "FrameNoise",
     "camera_rotations",
+    "canonical_order",
     "detect",
     "draw_noise_batched",
     "draw_noise_per_world",
+    "gather_rows",
+    "level_features",
     "odometry_step",
-    "project",
     "sonar_ranges",
     "uav_step",
 ]
@@ -92,30 +94,24 @@ def uav_step(position, velocity_cmd, dt: float, config: UAVConfig):
     return new, v
 
 
-def project(points, cam_pos, rot):
-    """Camera-frame depths and normalized features of ground points, for B worlds.
+def level_features(points, cam_pos, yaw_cos, yaw_sin) -> np.ndarray:
+    """Normalized features (B, N, 2) of ground points seen by level cameras.
+
+    With ``R_c = Rz(ψ) diag(1, -1, -1)`` (no roll or pitch), ``x^c = R_cᵀ (x - x_c)`` is
+    ``(c dx + s dy, s dx - c dy, h)``: every ground point has the depth h, the height.
 
     Args:
-        points: (B, N, 2) ground points (z = 0).
-        cam_pos: (B, 3) camera positions.
-        rot: (B, 3, 3) camera-to-world rotations R_c.
-    Returns:
-        ``(features (B, N, 2), depths (B, N))``: ``x^c = R_cᵀ (x - x_c)``, ``s = x^c_xy / z``
-        (NaN where the depth is not positive).
+        points: (B, N, 2) ground points; cam_pos: (B, 3) camera positions;
+        yaw_cos, yaw_sin: (B,) cos ψ and sin ψ.
     """
     dx = points[..., 0] - cam_pos[:, None, 0]
     dy = points[..., 1] - cam_pos[:, None, 1]
-    dz = -cam_pos[:, None, 2]
-    # x^c_j = Σ_i d_i R_ij
-    xc = [
-        dx * rot[:, None, 0, j] + dy * rot[:, None, 1, j] + dz * rot[:, None, 2, j]
-        for j in range(3)
-    ]
-    z = xc[2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ok = z > 0
-        s = np.stack([np.where(ok, xc[0] / z, np.nan), np.where(ok, xc[1] / z, np.nan)], axis=-1)
-    return s, z
+    c, s = yaw_cos[:, None], yaw_sin[:, None]
+    h = cam_pos[:, None, 2]
+    out = np.empty(points.shape)
+    np.divide(dx * c + dy * s, h, out=out[..., 0])
+    np.divide(dx * s - dy * c, h, out=out[..., 1])
+    return out
 
 
 @dataclass
@@ -127,8 +123,10 @@ class FrameNoise:
         pixel: (B, N, 2) standard normals for the pixel noise, canonical order.
         clutter: (B, C, 2) uniforms for the clutter positions (C the batch's maximum).
         clutter_count: (B,) clutter detections per world.
-        order: (B, N + C) each world's permutation of its detections (the first
-            ``count`` entries; the rest is the identity).
+        keys: (B, N + C) sort keys of the candidate detections (the N points in
+            canonical order, then the C clutter slots): sorted by key, the detections
+            come out in the frame's random order; entries that are not detections get
+            a key above every real one.
         sonar: (B,) standard normals; imu: (B, 3); gyro: (B, 3); encoders: (B, N, 2).
     """
 
@@ -136,16 +134,11 @@ class FrameNoise:
     pixel: np.ndarray
     clutter: np.ndarray
     clutter_count: np.ndarray
-    order: np.ndarray
+    keys: np.ndarray
     sonar: np.ndarray
     imu: np.ndarray
     gyro: np.ndarray
     encoders: np.ndarray
-
-
-def _detection_candidates(visible_canonical, hit_u, detection_prob):
-    """Per world, the points that are detected, in canonical order: (B, N) bool."""
-    return visible_canonical & (hit_u < detection_prob)
 
 
 def draw_noise_per_world(
@@ -184,39 +177,64 @@ def draw_noise_per_world(
         enc[b] = g.standard_normal((n, 2))
     c_max = int(counts.max()) if b_count else 0
     clutter = np.zeros((b_count, c_max, 2))
-    order = np.broadcast_to(np.arange(n + c_max), (b_count, n + c_max)).copy()
+    valid = _candidates(visible_canonical, hit, p_d, counts, c_max)
+    # The single detector permutes the list of detections (points, then clutter):
+    # entry j of that list lands at position inv[j], inv the inverse permutation.
+    keys = np.full((b_count, n + c_max), np.inf)
     for b in range(b_count):
         if counts[b]:
             clutter[b, : counts[b]] = clutter_lists[b]
-        order[b, : perms[b].shape[0]] = perms[b]
-    return FrameNoise(hit, pixel, clutter, counts, order, sonar, imu, gyro, enc)
+        inv = np.empty_like(perms[b])
+        inv[perms[b]] = np.arange(perms[b].shape[0])
+        keys[b, valid[b]] = inv
+    return FrameNoise(hit, pixel, clutter, counts, keys, sonar, imu, gyro, enc)
+
+
+def _candidates(visible_canonical, hit, detection_prob, clutter_count, c_max: int):
+    """(B, N + C): which candidate entries are detections (points, then clutter slots)."""
+    b_count, n = hit.shape
+    valid = np.empty((b_count, n + c_max), dtype=bool)
+    np.less(hit, detection_prob, out=valid[:, :n])
+    valid[:, :n] &= visible_canonical
+    if c_max:
+        valid[:, n:] = np.arange(c_max)[None, :] < clutter_count[:, None]
+    return valid
 
 
 def draw_noise_batched(
-    rng: np.random.Generator, batch: int, num_ugvs: int, visible_canonical, camera: CameraConfig
+    rng: np.random.Generator,
+    batch: int,
+    num_ugvs: int,
+    visible_canonical,
+    camera: CameraConfig,
+    permute: bool = True,
 ) -> FrameNoise:
-    """One frame's noise for the whole batch from one generator, in a few large draws."""
+    """One frame's noise for the whole batch from one generator, in a few large draws.
+
+    ``permute=False`` skips the clutter and the random order (observations that keep
+    only tagged detections, in identity order, do not depend on them).
+    """
     n = num_ugvs
     hit = rng.random((batch, n))
     pixel = rng.standard_normal((batch, n, 2))
     lam = camera.clutter_rate
-    counts = rng.poisson(lam, batch) if lam > 0 else np.zeros(batch, dtype=np.int64)
+    if lam > 0 and permute:
+        counts = rng.poisson(lam, batch)
+    else:
+        counts = np.zeros(batch, dtype=np.int64)
     c_max = int(counts.max()) if batch else 0
     clutter = rng.random((batch, c_max, 2))
-    total = (
-        np.count_nonzero(
-            _detection_candidates(visible_canonical, hit, camera.detection_prob), axis=1
-        )
-        + counts
-    )
-    keys = rng.random((batch, n + c_max))
-    keys[np.arange(n + c_max)[None, :] >= total[:, None]] = 2.0  # padding keeps its place
-    order = np.argsort(keys, axis=1, kind="stable")
+    valid = _candidates(visible_canonical, hit, camera.detection_prob, counts, c_max)
+    if permute:
+        keys = rng.random((batch, n + c_max))
+    else:
+        keys = np.broadcast_to(np.arange(n + c_max, dtype=float), (batch, n + c_max)).copy()
+    keys[~valid] = np.inf
     sonar = rng.standard_normal(batch)
     imu = rng.standard_normal((batch, 3))
     gyro = rng.standard_normal((batch, 3))
     enc = rng.standard_normal((batch, n, 2))
-    return FrameNoise(hit, pixel, clutter, counts, order, sonar, imu, gyro, enc)
+    return FrameNoise(hit, pixel, clutter, counts, keys, sonar, imu, gyro, enc)
 
 
 @dataclass
@@ -244,39 +262,46 @@ def canonical_order(pixels) -> np.ndarray:
     return np.lexsort((pixels[..., 1], pixels[..., 0]), axis=-1)
 
 
-def detect(pixels, visible, canonical, noise: FrameNoise, camera: CameraConfig) -> BatchDetections:
+def gather_rows(values, index) -> np.ndarray:
+    """``values[b, index[b, j]]`` for (B, N, ...) values and a (B, J) index (one gather)."""
+    b_count, n = values.shape[:2]
+    flat = index + (np.arange(b_count) * n)[:, None]
+    return values.reshape((b_count * n,) + values.shape[2:])[flat]
+
+
+def detect(pixels, canonical, noise: FrameNoise, camera: CameraConfig) -> BatchDetections:
     """The detector of :meth:`PinholeCamera.detect_projected` for B worlds.
 
     Args:
-        pixels: (B, N, 2) true pixels; visible: (B, N) in-image mask; canonical: (B, N)
-            from :func:`canonical_order`; noise: the frame's noise; camera: its config.
+        pixels: (B, N, 2) true pixels; canonical: (B, N) from :func:`canonical_order`;
+        noise: the frame's noise (its keys say which candidates are detections);
+        camera: its config.
     """
-    b_count, n = visible.shape
-    vis_c = np.take_along_axis(visible, canonical, axis=1)
-    det_c = _detection_candidates(vis_c, noise.hit, camera.detection_prob)
-    pix_c = np.take_along_axis(pixels, canonical[..., None], axis=1)
+    b_count, n = canonical.shape
     c_max = noise.clutter.shape[1]
-    cand = np.empty((b_count, n + c_max, 2))
-    cand[:, :n] = pix_c + noise.pixel * camera.pixel_noise_std_px
-    cand[:, n:] = noise.clutter * np.array([camera.width_px, camera.height_px], dtype=float)
-    valid = np.empty((b_count, n + c_max), dtype=bool)
-    valid[:, :n] = det_c
-    valid[:, n:] = np.arange(c_max)[None, :] < noise.clutter_count[:, None]
-    src = np.empty((b_count, n + c_max), dtype=np.int64)
+    width = n + c_max
+    cand = np.empty((b_count, width, 2))
+    cand[:, :n] = gather_rows(pixels, canonical)
+    cand[:, :n] += noise.pixel * camera.pixel_noise_std_px
+    src = np.empty((b_count, width), dtype=np.int64)
     src[:, :n] = canonical
-    src[:, n:] = -1
-    # Valid entries to the front, keeping their order; then each world's permutation.
-    front = np.argsort(~valid, axis=1, kind="stable")
-    idx = np.take_along_axis(front, noise.order, axis=1)
-    count = valid.sum(axis=1)
-    pix = np.take_along_axis(cand, idx[..., None], axis=1)
-    src = np.take_along_axis(src, idx, axis=1)
-    ok = np.arange(n + c_max)[None, :] < count[:, None]
+    if c_max:
+        cand[:, n:] = noise.clutter * np.array([camera.width_px, camera.height_px], dtype=float)
+        src[:, n:] = -1
+    idx = np.argsort(noise.keys, axis=1, kind="stable")
+    keys = np.take_along_axis(noise.keys, idx, axis=1)
+    ok = keys < np.inf
+    count = ok.sum(axis=1)
+    pix = gather_rows(cand, idx)
+    src = gather_rows(src, idx)
     pix[~ok] = 0.0
     src[~ok] = -1
     cu, cv = camera.principal_point_px
     f = camera.focal_px
-    feats = np.stack([(pix[..., 0] - cu) / f, (pix[..., 1] - cv) / f], axis=-1)
+    feats = np.empty_like(pix)
+    np.subtract(pix[..., 0], cu, out=feats[..., 0])
+    np.subtract(pix[..., 1], cv, out=feats[..., 1])
+    feats /= f
     feats[~ok] = 0.0
     return BatchDetections(pix, feats, src, count, ok)
 
@@ -296,7 +321,7 @@ def sonar_ranges(height, cos_tilt, noise, sensors: SensorConfig):
     return np.minimum(np.maximum(r, lo), hi), valid
 
 
-def odometry_step(poses, wheel_increments, ugv: UGVConfig):
+def odometry_step(poses, wheel_increments, ugv: UGVConfig) -> np.ndarray:
     """Dead-reckon one frame for B worlds (:class:`~uavugv_env.sim.sensors.Odometry`).
 
     Args:
@@ -305,14 +330,19 @@ def odometry_step(poses, wheel_increments, ugv: UGVConfig):
     Returns:
         (B, N, 3) robot-frame increments (Δx, Δy, Δθ).
     """
-    d = wheel_increments * ugv.wheel_radius_m
-    ds = 0.5 * (d[..., 0] + d[..., 1])
-    dth = (d[..., 0] - d[..., 1]) / ugv.wheel_base_m
-    inc = np.stack([ds * np.cos(0.5 * dth), ds * np.sin(0.5 * dth), dth], axis=-1)
+    r = ugv.wheel_radius_m
+    d_right = wheel_increments[..., 0] * r
+    d_left = wheel_increments[..., 1] * r
+    inc = np.empty(poses.shape)
+    ds = 0.5 * (d_right + d_left)
+    dth = np.divide(d_right - d_left, ugv.wheel_base_m, out=inc[..., 2])
+    half = 0.5 * dth
+    np.multiply(ds, np.cos(half), out=inc[..., 0])
+    np.multiply(ds, np.sin(half), out=inc[..., 1])
     th = poses[..., 2]
     c, s = np.cos(th), np.sin(th)
     poses[..., 0] += c * inc[..., 0] - s * inc[..., 1]
     poses[..., 1] += s * inc[..., 0] + c * inc[..., 1]
-    out = (th + inc[..., 2] + np.pi) % (2.0 * np.pi) - np.pi
+    out = (th + dth + np.pi) % (2.0 * np.pi) - np.pi
     poses[..., 2] = np.where(out >= np.pi, out - 2.0 * np.pi, out)
     return inc
