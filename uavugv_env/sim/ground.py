@@ -41,6 +41,23 @@ import pymunk
 
 from .config import CircleObstacle, PolygonObstacle, SimConfig
 
+try:  # Chipmunk's C accessors, which pymunk's Body properties wrap (GroundWorld._accessors).
+    from pymunk._chipmunk import lib as _cp
+
+    _FAST = hasattr(pymunk.Body(1.0, 1.0), "_body") and all(
+        hasattr(_cp, name)
+        for name in (
+            "cpBodyGetAngle",
+            "cpBodyGetAngularVelocity",
+            "cpBodyGetPosition",
+            "cpBodyGetVelocity",
+            "cpBodySetVelocity",
+            "cpBodySetAngularVelocity",
+        )
+    )
+except ImportError:  # another pymunk layout: use the public properties
+    _FAST = False
+
 __all__ = ["GroundWorld", "feedback_linearization", "limit_wheel_speeds"]
 
 # pymunk collision types
@@ -189,9 +206,17 @@ class GroundWorld:
     # --- state --------------------------------------------------------------------
     def _refresh_state(self) -> None:
         """Read every body once and cache poses and velocities (after build and step)."""
-        st = np.array(
-            [(*b.position, b.angle, *b.velocity, b.angular_velocity) for b in self.bodies]
-        ).reshape(self.n, 6)
+        if _FAST:
+            rows = []
+            for body in self.bodies:
+                h = body._body
+                p, v = _cp.cpBodyGetPosition(h), _cp.cpBodyGetVelocity(h)
+                rows.append(
+                    (p.x, p.y, _cp.cpBodyGetAngle(h), v.x, v.y, _cp.cpBodyGetAngularVelocity(h))
+                )
+        else:
+            rows = [(*b.position, b.angle, *b.velocity, b.angular_velocity) for b in self.bodies]
+        st = np.array(rows).reshape(self.n, 6)
         st[:, 2] = (st[:, 2] + np.pi) % (2 * np.pi) - np.pi
         c, s = np.cos(st[:, 2]), np.sin(st[:, 2])
         b = self.config.ugv.offset_b_m
@@ -221,6 +246,32 @@ class GroundWorld:
         return self._point_vel.copy()
 
     # --- dynamics -----------------------------------------------------------------
+    def _accessors(self):
+        """(get angle, get angular velocity, set velocity, set angular velocity, handles).
+
+        The C accessors that pymunk's ``Body`` properties wrap, called on the bodies'
+        Chipmunk handles (the same values, without pymunk's Python attribute layer,
+        which costs more than the physics at small N); the properties if this pymunk
+        does not expose them.
+        """
+        pairs = zip(self.bodies, self.controls, strict=True)
+        if _FAST:
+            handles = [(body._body, control._body) for body, control in pairs]
+            return (
+                _cp.cpBodyGetAngle,
+                _cp.cpBodyGetAngularVelocity,
+                _cp.cpBodySetVelocity,
+                _cp.cpBodySetAngularVelocity,
+                handles,
+            )
+        return (
+            lambda body: body.angle,
+            lambda body: body.angular_velocity,
+            lambda control, vel: setattr(control, "velocity", vel),
+            lambda control, w: setattr(control, "angular_velocity", w),
+            list(pairs),
+        )
+
     def step(self, point_velocity_cmd) -> None:
         """Advance one control period holding the point-velocity commands (N, 2), m/s."""
         u = np.asarray(point_velocity_cmd, dtype=float)
@@ -239,15 +290,15 @@ class GroundWorld:
         lead = 1.5 * dt
         cos, sin = math.cos, math.sin
         cmds = u.tolist()
-        pairs = list(zip(self.bodies, self.controls, strict=True))
+        get_a, get_w, set_v, set_w, handles = self._accessors()
         before = self._poses
         for _ in range(self.substeps):
             # pymunk moves a body with the velocity solved in the previous step, so the
             # velocity set now acts over the next substep: linearize at the heading
             # predicted for the middle of it (θ + 1.5 ω dt), not at the current one.
             # (Scalar form of feedback_linearization + limit_wheel_speeds, per robot.)
-            for (body, control), (u1, u2) in zip(pairs, cmds, strict=True):
-                th = body.angle + lead * body.angular_velocity
+            for (body, control), (u1, u2) in zip(handles, cmds, strict=True):
+                th = get_a(body) + lead * get_w(body)
                 c, sn = cos(th), sin(th)
                 v = c * u1 + sn * u2
                 w = (c * u2 - sn * u1) / b
@@ -256,8 +307,8 @@ class GroundWorld:
                     scale = w_max / peak
                     v *= scale
                     w *= scale
-                control.velocity = (v * c, v * sn)
-                control.angular_velocity = w
+                set_v(control, (v * c, v * sn))
+                set_w(control, w)
             self.space.step(dt)
         self._refresh_state()
         # Encoders: the wheel rotation that the robot's actual motion over the frame implies
