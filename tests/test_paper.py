@@ -1,4 +1,8 @@
-"""The paper reproduction on a shortened timeline: every criterion holds."""
+"""The paper reproduction on a shortened timeline: every criterion holds.
+
+The scenario flies the quadrotor (its default); the criteria's image errors are those of
+the virtual level camera, and the real camera's are extra columns (uavugv_env.paper).
+"""
 
 import csv
 import dataclasses
@@ -7,7 +11,15 @@ import json
 import numpy as np
 import pytest
 
-from uavugv_env.paper import COLUMNS, evaluate, run_paper, write_paper
+from uavugv_env.paper import (
+    COLUMN_DOC,
+    COLUMNS,
+    CRITERIA_CAMERA,
+    evaluate,
+    real_camera_report,
+    run_paper,
+    write_paper,
+)
 from uavugv_env.scenarios import SumOfSinesVelocities
 from uavugv_env.scenarios.paper import PaperScenario
 from uavugv_env.sim import CircleObstacle
@@ -24,6 +36,11 @@ SHORT = PaperScenario(
 @pytest.fixture(scope="module")
 def short_run():
     return run_paper(SHORT, "known_ids")
+
+
+def test_the_paper_scenario_flies_the_quadrotor():
+    assert PaperScenario().uav_model == "quadrotor" == SHORT.uav_model
+    assert SHORT.sim_config().uav.model == "quadrotor"
 
 
 def test_shortened_run_meets_every_criterion(short_run):
@@ -45,6 +62,30 @@ def test_run_columns_and_phases(short_run):
     assert np.all(np.diff(short_run["t_s"]) > 0)
 
 
+def test_level_and_real_camera_errors(short_run):
+    """The criteria's level-camera errors and the real camera's are both recorded; the
+    real camera tilts with the quadrotor, so its centroid error is the larger."""
+    after = short_run["t_s"] > SHORT.random_phase_s + 20.0
+    level, real = short_run["centroid_error_px"][after], short_run["centroid_error_real_px"][after]
+    assert np.median(level) < 3.0
+    assert np.median(real) > np.median(level)
+    report = real_camera_report(short_run)
+    assert report["camera"].startswith("real")
+    assert report["centroid_error_px_median_after_t0_plus_20s"] == pytest.approx(np.median(real))
+    assert report["level_centroid_error_px_median_after_t0_plus_20s"] == pytest.approx(
+        np.median(level)
+    )
+
+
+def test_kinematic_uav_is_still_available_and_its_cameras_coincide():
+    kin = dataclasses.replace(SHORT, uav_model="kinematic")
+    run = run_paper(kin, "known_ids")
+    crit = evaluate(run)
+    assert crit["all_pass"], {k: v for k, v in crit.items() if isinstance(v, dict)}
+    np.testing.assert_allclose(run["centroid_error_px"], run["centroid_error_real_px"], atol=1e-9)
+    np.testing.assert_allclose(run["variance_error_px2"], run["variance_error_real_px2"], atol=1e-6)
+
+
 def test_criteria_can_fail():
     """Without formation gain the formation never converges: the criterion says so."""
     weak = dataclasses.replace(SHORT, k_formation=0.01)
@@ -61,9 +102,12 @@ def test_write_paper_outputs(tmp_path):
     with open(tmp_path / "known_ids.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == short.steps and tuple(rows[0]) == COLUMNS
-    assert json.loads((tmp_path / "summary.json").read_text())["known_ids"] == json.loads(
-        json.dumps(summary["known_ids"])
-    )
+    written = json.loads((tmp_path / "summary.json").read_text())
+    assert written["known_ids"] == json.loads(json.dumps(summary["known_ids"]))
+    assert written["criteria_camera"] == CRITERIA_CAMERA
+    assert set(written["csv_columns"]) == set(COLUMNS) == set(COLUMN_DOC)
+    assert "level camera" in written["csv_columns"]["centroid_error_px"]
+    assert set(written["real_camera"]) == {"known_ids"}
 
 
 def test_random_velocities_are_fixed_by_the_seed():

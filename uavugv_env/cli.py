@@ -183,7 +183,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--uav-model",
         choices=["kinematic", "quadrotor"],
         default=None,
-        help="UAV model (default: the scenario's)",
+        help="UAV model (default: the scenario's, quadrotor)",
     )
     p.add_argument("--known-only", action="store_true", help="skip the reconstructed-ids run")
     p.add_argument("--no-gif", action="store_true", help="do not render the GIF")

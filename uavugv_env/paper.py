@@ -15,6 +15,26 @@ Criteria (``summary.json``), with t₀ the start of the control phase:
 4. the formation error ends under 10 % of its peak during the obstacle;
 5. with reconstructed identities, all identities are right by t₀ and stay right during
    at least 95 % of the control phase.
+
+Which camera
+------------
+``centroid_error_px`` and ``variance_error_px2`` (the CSV columns, the figures' solid
+lines and criteria 1) are the image errors of the **virtual level camera**: the UAV's
+camera de-rotated by its roll and pitch (same position and yaw, ``R_c = Rz(ψ) diag(1, -1,
+-1)``), computed without noise from the true state (:func:`level_camera_errors`). The
+paper's controller assumes a level camera and treats ω_c as a drift; a quadrotor tilts by
+about its acceleration over g, and on the tilted features the image error is coupled to
+the acceleration (the loop oscillates). So the controller servos, as is standard for
+image-based visual servoing on quadrotors, on features de-rotated by the IMU attitude
+(:class:`~uavugv_env.policies.AnalyticPolicy`, ``level_features``), and these are the
+errors it regulates; the criteria are judged on their ground truth. The real (tilted)
+camera's errors are kept as ``centroid_error_real_px`` and ``variance_error_real_px2``
+and reported in ``summary.json`` under ``real_camera`` (not criteria): a tilt of δ moves
+the centroid by about f·δ, 4.8 px per degree, and holding position in the default gusts
+takes tilts of a few tenths of a degree, so the real-camera centroid error stays at a few
+pixels however well the UAV holds its place. ``ugvs_in_fov`` (criterion 3) is the real
+camera's: a UGV must be in the image actually taken. With the kinematic UAV (level, no
+drift by default) the two cameras coincide.
 """
 
 from __future__ import annotations
@@ -32,8 +52,19 @@ from .envs import UavUgvParallelEnv
 from .policies import AnalyticPolicy
 from .scenarios import SumOfSinesVelocities, sample_poses_in_polygon
 from .scenarios.paper import PaperScenario
+from .sim.geometry import camera_rotation
 
-__all__ = ["PaperRun", "run_paper", "evaluate", "write_paper", "COLUMNS"]
+__all__ = [
+    "COLUMNS",
+    "COLUMN_DOC",
+    "CRITERIA_CAMERA",
+    "PaperRun",
+    "evaluate",
+    "level_camera_errors",
+    "real_camera_report",
+    "run_paper",
+    "write_paper",
+]
 
 COLUMNS = (
     "t_s",
@@ -47,7 +78,30 @@ COLUMNS = (
     "id_accuracy",
     "obstacle_active",
     "collisions",
+    "centroid_error_real_px",
+    "variance_error_real_px2",
 )
+
+#: What each CSV column holds (also written to ``summary.json`` as ``csv_columns``).
+COLUMN_DOC = {
+    "t_s": "time at the end of the camera frame (s)",
+    "phase": "'random' (random UGV motion, Scheme 1) or 'control' (Scheme 2 + formation)",
+    "centroid_error_px": "|σ_d − σ| · f in the virtual level camera, true state (criteria)",
+    "variance_error_px2": "|γ_d − γ| · f² in the virtual level camera, true state (criteria)",
+    "formation_error_m2": "rms over the UGVs of R²/2 − |p_k − p̄|²/2 (m²)",
+    "uav_height_m": "true UAV height (m)",
+    "ugvs_in_fov": "UGVs in the real camera's image",
+    "num_ugvs": "N",
+    "id_accuracy": "fraction of identities whose estimate is nearest their UGV (1 if known)",
+    "obstacle_active": "1 while any UGV's avoidance term acts",
+    "collisions": "contacts in the frame",
+    "centroid_error_real_px": "|σ_d − σ| · f in the real (tilted) camera, true state",
+    "variance_error_real_px2": "|γ_d − γ| · f² in the real (tilted) camera, true state",
+}
+
+#: The camera whose image errors ``centroid_error_px`` / ``variance_error_px2`` (and the
+#: criteria) use: the virtual level camera (module docstring, *Which camera*).
+CRITERIA_CAMERA = "virtual level camera (real camera de-rotated by the true roll and pitch)"
 
 
 @dataclass
@@ -61,6 +115,29 @@ class PaperRun:
 
     def __getitem__(self, key: str) -> np.ndarray:
         return self.columns[key]
+
+
+def level_camera_errors(core) -> tuple[float, float]:
+    """Centroid error (px) and variance error (px²) in the virtual level camera.
+
+    The level camera sits at the UAV's true position with its true yaw and zero roll and
+    pitch (``R_c = Rz(ψ) diag(1, -1, -1)``); the points B are projected into it without
+    noise, and the errors are taken against the env's σ_d, γ_d exactly as the env's own
+    (real-camera) metrics are. ``core`` is the env's
+    :class:`~uavugv_env.envs.core.UavUgvCore`.
+    """
+    sim, cfg = core.sim, core.config
+    yaw = float(sim.uav.attitude[2])
+    level = camera_rotation(0.0, 0.0, yaw)
+    p = sim.ground.point_positions
+    x = np.concatenate([p, np.zeros((p.shape[0], 1))], axis=1) - sim.uav.position
+    xc = x @ level  # rows: R_cᵀ (x_k - x_c)
+    s = xc[:, :2] / xc[:, 2:3]
+    sigma = s.mean(axis=0)
+    gamma = 0.5 * float(np.mean(np.sum((s - sigma) ** 2, axis=1)))
+    f = core.f
+    centroid = float(np.linalg.norm(np.asarray(cfg.sigma_d) - sigma) * f)
+    return centroid, float(abs(cfg.gamma_d - gamma) * f**2)
 
 
 def _start_poses(scenario: PaperScenario) -> np.ndarray:
@@ -121,6 +198,8 @@ def run_paper(
             active = False
         else:
             phase = "control"
+            if step == scenario.random_steps:
+                control.continue_from(random_phase)  # one vehicle, one attitude filter
             actions = control.act(obs)
             out = control.last_output
             active = bool(out is not None and np.any(out.avoiding))
@@ -129,9 +208,12 @@ def run_paper(
         m = infos["uav"]["metrics"]
         rows["t_s"].append(step * dt)
         rows["phase"].append(phase)
+        c_level, v_level = level_camera_errors(env.core)
+        rows["centroid_error_px"].append(c_level)
+        rows["variance_error_px2"].append(v_level)
+        rows["centroid_error_real_px"].append(m["centroid_error_px"])
+        rows["variance_error_real_px2"].append(m["variance_error_px2"])
         for key in (
-            "centroid_error_px",
-            "variance_error_px2",
             "formation_error_m2",
             "uav_height_m",
             "ugvs_in_fov",
@@ -223,6 +305,33 @@ def evaluate(run: PaperRun) -> dict:
     return out
 
 
+def real_camera_report(run: PaperRun) -> dict:
+    """The real (tilted) camera's image errors (module docstring, *Which camera*): not
+    criteria, reported beside them so nothing is hidden.
+
+    ``centroid_error_px_at_t0_plus_20s`` / ``variance_error_px2_at_t0_plus_20s`` are the
+    same 1-s medians as criterion 1's; ``*_median_after_t0_plus_20s`` and
+    ``centroid_error_px_p95_after_t0_plus_20s`` summarize the rest of the run; the same
+    for the level camera (``level_*``) for comparison.
+    """
+    t = run["t_s"]
+    t20 = run.scenario.random_phase_s + 20.0
+    after = t > t20
+    out: dict = {"camera": "real (tilted) camera"}
+    for prefix, c, v in (
+        ("", run["centroid_error_real_px"], run["variance_error_real_px2"]),
+        ("level_", run["centroid_error_px"], run["variance_error_px2"]),
+    ):
+        out[f"{prefix}centroid_error_px_at_t0_plus_20s"] = _median_at(t, c, t20)
+        out[f"{prefix}variance_error_px2_at_t0_plus_20s"] = _median_at(t, v, t20)
+        if after.any():
+            out[f"{prefix}centroid_error_px_median_after_t0_plus_20s"] = float(np.median(c[after]))
+            out[f"{prefix}centroid_error_px_p95_after_t0_plus_20s"] = float(
+                np.percentile(c[after], 95)
+            )
+    return out
+
+
 def write_csv(run: PaperRun, path) -> Path:
     p = Path(path)
     with open(p, "w", newline="") as fh:
@@ -242,6 +351,8 @@ def write_csv(run: PaperRun, path) -> Path:
                     f"{run['id_accuracy'][i]:.3f}",
                     int(run["obstacle_active"][i]),
                     int(run["collisions"][i]),
+                    f"{run['centroid_error_real_px'][i]:.4f}",
+                    f"{run['variance_error_real_px2'][i]:.3f}",
                 ]
             )
     return p
@@ -253,10 +364,23 @@ def plot_errors(run: PaperRun, path, title: str) -> Path:
     plt = import_optional("matplotlib.pyplot", "render")
     t = run["t_s"]
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
-    top.plot(t, run["centroid_error_px"], color="tab:blue", label="centroid error [px]")
+    top.plot(
+        t,
+        run["centroid_error_real_px"],
+        color="tab:blue",
+        lw=0.6,
+        alpha=0.35,
+        label="centroid error, real camera [px]",
+    )
+    top.plot(
+        t, run["centroid_error_px"], color="tab:blue", label="centroid error, level camera [px]"
+    )
     top.set_ylabel("centroid error [px]", color="tab:blue")
+    top.legend(loc="upper right", fontsize=8)
     twin = top.twinx()
-    twin.plot(t, run["variance_error_px2"], color="tab:red", label="variance error [px²]")
+    twin.plot(
+        t, run["variance_error_px2"], color="tab:red", label="variance error, level camera [px²]"
+    )
     twin.set_ylabel("variance error [px²]", color="tab:red")
     bottom.plot(t, run["formation_error_m2"], color="tab:green")
     bottom.set_ylabel("formation error [m²]")
@@ -266,7 +390,7 @@ def plot_errors(run: PaperRun, path, title: str) -> Path:
         ax.axvline(run.scenario.random_phase_s, color="k", ls="--", lw=1)
         if act.any():
             ax.axvspan(t[act][0], t[act][-1], color="0.85", zorder=0)
-    top.set_title(title)
+    top.set_title(f"{title} ({run.scenario.uav_model} UAV)")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -308,21 +432,29 @@ def write_paper(
     runs = [known]
     write_csv(known, out / "known_ids.csv")
     plot_errors(known, out / "fig4.png", "Fig. 4 — known UGV identities")
-    summary = {"scenario": _scenario_dict(sc), "known_ids": evaluate(known)}
+    summary = {
+        "scenario": _scenario_dict(sc),
+        "criteria_camera": CRITERIA_CAMERA,
+        "csv_columns": COLUMN_DOC,
+        "known_ids": evaluate(known),
+    }
+    real = {"known_ids": real_camera_report(known)}
+    cases = ["known_ids"]
     if reconstructed_mode is not None:
         rec = run_paper(sc, reconstructed_mode, on_step=on_step)
         runs.append(rec)
         write_csv(rec, out / "reconstructed_ids.csv")
         plot_errors(rec, out / "fig5.png", "Fig. 5 — reconstructed UGV identities")
         summary["reconstructed_ids"] = evaluate(rec)
+        real["reconstructed_ids"] = real_camera_report(rec)
+        cases.append("reconstructed_ids")
+    summary["real_camera"] = real
     plot_height(runs, out / "height.png")
     if gif and known.frames:
         from .rollout import write_video
 
         write_video(out / "paper_run.gif", known.frames, fps=12)
-    summary["all_pass"] = bool(
-        all(v["all_pass"] for k, v in summary.items() if k not in ("scenario",))
-    )
+    summary["all_pass"] = bool(all(summary[c]["all_pass"] for c in cases))
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
 

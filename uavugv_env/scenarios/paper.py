@@ -12,6 +12,11 @@ Timeline (t in seconds):
   formation breaks, the UAV compensates (it climbs to hold the variance), and the
   formation recovers once the obstacle is behind.
 
+The UAV is the quadrotor model of the paper's simulation (rotational and rotor dynamics,
+drag and wind gusts; thrust + attitude inputs from the inversion of the translational
+dynamics, altitude loop on the sonar, attitude loop on the IMU;
+:mod:`uavugv_env.sim.quadrotor`); ``uav_model="kinematic"`` flies the kinematic one.
+
 The paper gives the camera (320×240 px, f = 272.94 px, 30 Hz), the pixel noise (variance
 10 px²), the sonar quantization (2.56 cm), the IMU attitude noise (variance 5 deg²) and
 encoder noise; these are the simulator's defaults. It gives no gains, N, R, b, obstacle
@@ -45,7 +50,12 @@ class PaperScenario:
 
     Attributes:
         num_ugvs: N (the paper's figures show four UGVs).
-        uav_model: ``"kinematic"`` or ``"quadrotor"`` (the paper simulates a quadrotor).
+        uav_model: ``"quadrotor"`` (default; the paper simulates a quadrotor with rotor
+            dynamics and aerodynamic disturbances, :mod:`uavugv_env.sim.quadrotor`) or
+            ``"kinematic"`` (velocities realized exactly, level camera). With the
+            quadrotor the controller servos in the virtual level camera (IMU
+            de-rotation, :class:`~uavugv_env.policies.AnalyticPolicy` ``level_features``)
+            and the criteria are judged in that camera (:mod:`uavugv_env.paper`).
         duration_s: length of a run.
         random_phase_s: length of the random-motion phase (30 s in the paper).
         uav_height_m: the UAV's starting height; it starts level, yaw 0, above the origin.
@@ -65,8 +75,14 @@ class PaperScenario:
         nav_velocity_mps: v_I, from the start of the control phase.
         obstacle: the obstacle on the team's path.
         gust_std_mps: horizontal wind-gust standard deviation of the quadrotor model (a
-            third of it vertically); the paper names aerodynamic disturbances, not their
-            size.
+            third of it vertically; 2 s correlation time). The paper names aerodynamic
+            disturbances, not their size; 0.3 m/s is the turbulence of a light breeze
+            close to the ground (or of an indoor arena with air handling), the conditions
+            in which a 1-kg quadrotor servos ground robots from 3–5 m. The quadrotor
+            rejects it through its accelerometer drag feed-forward and velocity PI
+            (:mod:`uavugv_env.sim.quadrotor`); the residual is ≈ 1 px of level-camera
+            centroid error, but the tilts it takes to hold position (a few tenths of a
+            degree, 4.8 px per degree) keep the real camera's centroid error at 4–5 px.
         localizer_evidence_time_s, localizer_branching: the localization filter's
             evidence memory (s) and whether doubtful associations branch (see
             :class:`~uavugv_env.localization.LocalizerParams`). In formation the robots move
@@ -79,7 +95,7 @@ class PaperScenario:
     """
 
     num_ugvs: int = 4
-    uav_model: str = "kinematic"
+    uav_model: str = "quadrotor"
     duration_s: float = 100.0
     random_phase_s: float = 30.0
     uav_height_m: float = 4.0
