@@ -226,3 +226,29 @@ def test_seed_list_must_match_the_batch():
     vec = UavUgvVectorEnv(2)
     with pytest.raises(ValueError, match="one per world"):
         vec.reset(seed=[1, 2, 3])
+
+
+def test_chunked_sensing_gives_the_same_run(monkeypatch):
+    """Large batches are sensed a chunk at a time; with per-env noise that changes nothing."""
+    import uavugv_env.envs.vector as vector
+
+    def run(chunk):
+        monkeypatch.setattr(vector, "_CHUNK", chunk)
+        vec = UavUgvVectorEnv(
+            5, observation_mode="anonymous", clutter_rate=1.0, max_cycles=30, num_random_obstacles=2
+        )
+        out = [vec.reset(seed=1)[0]]
+        rng = np.random.default_rng(0)
+        for _ in range(60):
+            obs, rew, *_ = vec.step(_actions(rng, 5, vec.single_action_space.shape[0]))
+            out += [obs, rew]
+        return out
+
+    assert all(np.array_equal(x, y) for x, y in zip(run(1024), run(2), strict=True))
+
+
+def test_the_quadrotor_is_not_batched():
+    from uavugv_env.sim import UAVConfig
+
+    with pytest.raises(ValueError, match="uav.model='quadrotor'"):
+        UavUgvVectorEnv(2, uav=UAVConfig(model="quadrotor"))

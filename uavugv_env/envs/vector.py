@@ -70,7 +70,10 @@ from ..sim.batch import (
     gather_rows,
     level_features,
     odometry_step,
+    row_count,
+    row_sum,
     sonar_ranges,
+    tagged_features,
     uav_step,
 )
 from ..sim.config import CircleObstacle, PolygonObstacle
@@ -86,6 +89,8 @@ __all__ = ["UavUgvVectorEnv", "VECTOR_OBSERVATION_MODES"]
 #: Observation modes the batched env computes.
 VECTOR_OBSERVATION_MODES = ("known_ids", "anonymous")
 NOISE_MODES = ("per_env", "batched")
+#: Worlds sensed per numpy pass: the temporaries of a chunk stay in the CPU's cache.
+_CHUNK = 1024
 _INT_METRICS = ("ugvs_in_fov", "num_ugvs", "collisions")
 _METRICS = (
     "centroid_error_px",
@@ -361,9 +366,11 @@ class UavUgvVectorEnv(VectorEnv):
         if self.noise == "per_env" and not all_step:
             self._sense(step_index, per_world=True)
             self._evaluate(step_index)
-        else:  # sense all; worlds that reset below are overwritten
-            self._sense(slice(None), per_world=self.noise == "per_env")
-            self._evaluate(slice(None))
+        else:  # sense all (worlds that reset below are overwritten), a chunk at a time
+            for lo in range(0, b, _CHUNK):
+                part = slice(lo, min(lo + _CHUNK, b))
+                self._sense(part, per_world=self.noise == "per_env")
+                self._evaluate(part)
         term, trunc = self._terminal()
         self.terminations[step_index] = term[step_index]
         self.truncations[step_index] = trunc[step_index]
@@ -443,7 +450,10 @@ class UavUgvVectorEnv(VectorEnv):
             noise = draw_noise_batched(
                 self.batch_rng, k, n, vis_c, cam, permute=mode == "anonymous"
             )
-        det = detect(pix, canon, noise, cam)
+        if mode == "known_ids":
+            id_f, id_v = tagged_features(pix, vis, canon, noise, cam)
+        else:
+            det = detect(pix, canon, noise, cam)
         # Sonar and IMU: the camera is level, so the slant range is the height.
         rng_m, _ = sonar_ranges(pos[:, 2], np.ones(k), noise.sonar, sens)
         att = noise.imu * sens.imu_attitude_noise_std_rad
@@ -470,12 +480,6 @@ class UavUgvVectorEnv(VectorEnv):
         np.multiply(noise.gyro, sens.gyro_noise_std_radps, out=uav_state[:, 5:])
         _clip_part(uav_state, self.uav_layout.part("uav_state"))
         if mode == "known_ids":
-            real = det.source >= 0
-            bi, li = np.nonzero(real)
-            id_f = np.zeros((k, n, 2))
-            id_v = np.zeros((k, n), dtype=bool)
-            id_f[bi, det.source[bi, li]] = det.features[bi, li]
-            id_v[bi, det.source[bi, li]] = True
             task = self._task_errors(id_f, id_v)
         else:
             task = self._task_errors(det.features, det.valid)
@@ -531,13 +535,13 @@ class UavUgvVectorEnv(VectorEnv):
         """(K, 3) task errors (UavUgvCore._task_errors) from features that are zero
         where ``valid`` is False."""
         cfg = self.config
-        count = valid.sum(axis=1)
+        count = row_count(valid)
         safe = np.maximum(count, 1)
-        sigma = feats.sum(axis=1) / safe[:, None]
+        sigma = row_sum(feats) / safe[:, None]
         dev = feats - sigma[:, None, :]
         sq = dev[..., 0] ** 2 + dev[..., 1] ** 2
         sq *= valid
-        gamma = 0.5 * sq.sum(axis=1) / safe
+        gamma = 0.5 * row_sum(sq) / safe
         out = np.empty((feats.shape[0], 3))
         out[:, :2] = (np.asarray(cfg.sigma_d) - sigma) * self._f / self._half
         out[:, 2] = (cfg.gamma_d - gamma) / cfg.gamma_d
@@ -578,15 +582,17 @@ class UavUgvVectorEnv(VectorEnv):
         cfg = self.config
         s, vis, p = self._true
         m = self.metrics
-        sigma = s.mean(axis=1)
+        n = self.n
+        sigma = row_sum(s) / n
         dev = s - sigma[:, None, :]
-        gamma = 0.5 * np.mean(dev[..., 0] ** 2 + dev[..., 1] ** 2, axis=1)
-        centroid = np.linalg.norm(np.asarray(cfg.sigma_d) - sigma, axis=1) * self._f
+        gamma = 0.5 * (row_sum(dev[..., 0] ** 2 + dev[..., 1] ** 2) / n)
+        e = np.asarray(cfg.sigma_d) - sigma
+        centroid = np.sqrt(e[:, 0] ** 2 + e[:, 1] ** 2) * self._f
         variance = np.abs(cfg.gamma_d - gamma) * self._f**2
-        q = p - p.mean(axis=1, keepdims=True)
+        q = p - (row_sum(p) / n)[:, None, :]
         e_phi = 0.5 * cfg.formation_radius_m**2 - 0.5 * (q[..., 0] ** 2 + q[..., 1] ** 2)
-        formation = np.sqrt(np.mean(e_phi**2, axis=1))
-        in_fov = vis.sum(axis=1)
+        formation = np.sqrt(row_sum(e_phi**2) / n)
+        in_fov = row_count(vis)
         collisions = np.where(self.steps[idx] > 0, self.ground.step_collisions[idx].sum(axis=1), 0)
         m["centroid_error_px"][idx] = centroid
         m["variance_error_px2"][idx] = variance
@@ -676,8 +682,8 @@ def _relative_positions(feats, visible, height, rot) -> np.ndarray:
         ],
         axis=-1,
     )
-    cnt = visible.sum(axis=1)
-    centroid = np.where(visible[..., None], ground, 0.0).sum(axis=1) / np.maximum(cnt, 1)[:, None]
+    cnt = row_count(visible)
+    centroid = row_sum(np.where(visible[..., None], ground, 0.0)) / np.maximum(cnt, 1)[:, None]
     return np.where(visible[..., None], ground - centroid[:, None, :], 0.0)
 
 

@@ -40,9 +40,24 @@ __all__ = [
     "gather_rows",
     "level_features",
     "odometry_step",
+    "row_count",
+    "row_sum",
+    "scatter_rows",
     "sonar_ranges",
+    "tagged_features",
     "uav_step",
 ]
+
+
+def row_sum(x) -> np.ndarray:
+    """Σ over axis 1 of (B, N, ...) floats: (B, ...). (einsum: several times faster than
+    ``sum(axis=1)`` over a short middle axis.)"""
+    return np.einsum("bn...->b...", x)
+
+
+def row_count(mask) -> np.ndarray:
+    """Number of True entries per row of a (B, N) mask, int64."""
+    return np.einsum("bn->b", mask, dtype=np.int64, casting="unsafe")
 
 
 def camera_rotations(roll, pitch, yaw) -> np.ndarray:
@@ -216,7 +231,12 @@ def draw_noise_batched(
     """
     n = num_ugvs
     hit = rng.random((batch, n))
-    pixel = rng.standard_normal((batch, n, 2))
+    # Every normal of the frame in one float32 draw (twice as fast as float64; the noise
+    # is scaled by standard deviations far above float32's resolution).
+    normals = rng.standard_normal((batch, 4 * n + 7), dtype=np.float32)
+    pixel = normals[:, : 2 * n].reshape(batch, n, 2)
+    enc = normals[:, 2 * n : 4 * n].reshape(batch, n, 2)
+    sonar, imu, gyro = normals[:, 4 * n], normals[:, 4 * n + 1 : 4 * n + 4], normals[:, 4 * n + 4 :]
     lam = camera.clutter_rate
     if lam > 0 and permute:
         counts = rng.poisson(lam, batch)
@@ -224,16 +244,12 @@ def draw_noise_batched(
         counts = np.zeros(batch, dtype=np.int64)
     c_max = int(counts.max()) if batch else 0
     clutter = rng.random((batch, c_max, 2))
-    valid = _candidates(visible_canonical, hit, camera.detection_prob, counts, c_max)
     if permute:
+        valid = _candidates(visible_canonical, hit, camera.detection_prob, counts, c_max)
         keys = rng.random((batch, n + c_max))
-    else:
-        keys = np.broadcast_to(np.arange(n + c_max, dtype=float), (batch, n + c_max)).copy()
-    keys[~valid] = np.inf
-    sonar = rng.standard_normal(batch)
-    imu = rng.standard_normal((batch, 3))
-    gyro = rng.standard_normal((batch, 3))
-    enc = rng.standard_normal((batch, n, 2))
+        keys[~valid] = np.inf
+    else:  # the order is not used (see the docstring)
+        keys = np.zeros((batch, 0))
     return FrameNoise(hit, pixel, clutter, counts, keys, sonar, imu, gyro, enc)
 
 
@@ -269,6 +285,35 @@ def gather_rows(values, index) -> np.ndarray:
     return values.reshape((b_count * n,) + values.shape[2:])[flat]
 
 
+def scatter_rows(values, index) -> np.ndarray:
+    """The inverse of :func:`gather_rows`: ``out[b, index[b, j]] = values[b, j]``."""
+    b_count, n = values.shape[:2]
+    flat = (index + (np.arange(b_count) * n)[:, None]).ravel()
+    out = np.empty((b_count * n,) + values.shape[2:], dtype=values.dtype)
+    out[flat] = values.reshape((b_count * n,) + values.shape[2:])
+    return out.reshape(values.shape)
+
+
+def tagged_features(pixels, visible, canonical, noise: FrameNoise, camera: CameraConfig):
+    """Each point's detection in identity order, for tagged robots: (features, detected).
+
+    The detector's points with their noise, without the random order and the clutter
+    (which a tagged observation discards): ``features`` (B, N, 2) is zero where a point
+    was not detected.
+    """
+    hit = scatter_rows(noise.hit, canonical)
+    detected = visible & (hit < camera.detection_prob)
+    noisy = pixels + scatter_rows(noise.pixel, canonical) * camera.pixel_noise_std_px
+    cu, cv = camera.principal_point_px
+    f = camera.focal_px
+    feats = np.empty(noisy.shape)
+    np.subtract(noisy[..., 0], cu, out=feats[..., 0])
+    np.subtract(noisy[..., 1], cv, out=feats[..., 1])
+    feats /= f
+    feats[~detected] = 0.0
+    return feats, detected
+
+
 def detect(pixels, canonical, noise: FrameNoise, camera: CameraConfig) -> BatchDetections:
     """The detector of :meth:`PinholeCamera.detect_projected` for B worlds.
 
@@ -291,7 +336,7 @@ def detect(pixels, canonical, noise: FrameNoise, camera: CameraConfig) -> BatchD
     idx = np.argsort(noise.keys, axis=1, kind="stable")
     keys = np.take_along_axis(noise.keys, idx, axis=1)
     ok = keys < np.inf
-    count = ok.sum(axis=1)
+    count = row_count(ok)
     pix = gather_rows(cand, idx)
     src = gather_rows(src, idx)
     pix[~ok] = 0.0
@@ -343,6 +388,9 @@ def odometry_step(poses, wheel_increments, ugv: UGVConfig) -> np.ndarray:
     c, s = np.cos(th), np.sin(th)
     poses[..., 0] += c * inc[..., 0] - s * inc[..., 1]
     poses[..., 1] += s * inc[..., 0] + c * inc[..., 1]
-    out = (th + dth + np.pi) % (2.0 * np.pi) - np.pi
+    out = th + dth
+    out += np.pi
+    np.mod(out, 2.0 * np.pi, out=out)
+    out -= np.pi
     poses[..., 2] = np.where(out >= np.pi, out - 2.0 * np.pi, out)
     return inc
