@@ -200,7 +200,7 @@ _SIM_SHORTCUTS = {
     "pixel_noise_var_px2": ("camera", "pixel_noise_var_px2"),
 }
 _COMPONENTS = ("camera", "uav", "ugv", "world", "sensors")
-_WORLD_SHORTCUTS = ("obstacles", "arena_half_size_m")
+_WORLD_SHORTCUTS = ("obstacles", "arena_half_size_m", "ground_backend")
 
 
 def make_env_config(config: EnvConfig | None = None, **kwargs: Any) -> EnvConfig:
@@ -208,13 +208,15 @@ def make_env_config(config: EnvConfig | None = None, **kwargs: Any) -> EnvConfig
 
     Accepted keywords: every :class:`EnvConfig` field; the shortcuts ``num_ugvs``,
     ``detection_prob``, ``clutter_rate``, ``pixel_noise_var_px2`` (camera),
-    ``obstacles`` and ``arena_half_size_m`` (world); and the component
+    ``obstacles``, ``arena_half_size_m`` and ``ground_backend`` (world); and the component
     configs ``camera``, ``uav``, ``ugv``, ``world``, ``sensors`` (objects that replace
     those of ``sim``). ``render_mode`` is not part of the config (the env takes it).
     Unknown keywords raise ``TypeError``.
 
     >>> make_env_config(num_ugvs=6, clutter_rate=1.0).sim.camera.clutter_rate
     1.0
+    >>> make_env_config(ground_backend="kinematic").sim.world.ground_backend
+    'kinematic'
     >>> make_env_config(num_ugv=6)
     Traceback (most recent call last):
     ...

@@ -12,6 +12,7 @@ Modules:
     uav        kinematic UAV model (eq. 1) behind the :class:`UAVModel` interface
     quadrotor  quadrotor UAV (rotor lag, drag, gusts, thrust/attitude inner loops), same interface
     ground     pymunk world: diff-drive UGVs, feedback linearization, obstacles, walls
+    kinematic_ground  numpy-vectorized kinematic ground backend (B worlds as arrays)
     sensors    sonar altimeter, IMU, wheel encoders and odometry
     simulator  everything stepped together at the camera rate
     config     frozen, validated configuration dataclasses
@@ -32,17 +33,20 @@ from .config import (
     WorldConfig,
 )
 from .ground import GroundWorld, feedback_linearization, limit_wheel_speeds
+from .kinematic_ground import BatchKinematicGround, KinematicGroundWorld
 from .quadrotor import QuadrotorUAV
 from .sensors import IMU, Odometry, Sonar, WheelEncoders
 from .simulator import SensorFrame, Simulator
 from .uav import KinematicUAV, UAVModel, saturate_uav_velocity
 
 __all__ = [
+    "BatchKinematicGround",
     "CameraConfig",
     "CircleObstacle",
     "Detections",
     "GroundWorld",
     "IMU",
+    "KinematicGroundWorld",
     "KinematicUAV",
     "Odometry",
     "PinholeCamera",

@@ -26,7 +26,11 @@ import numpy as np
 #: Standard gravity (m/s²), used by the quadrotor model and its config checks.
 GRAVITY_MPS2 = 9.81
 
+#: Ground-world implementations (``WorldConfig.ground_backend``).
+GROUND_BACKENDS = ("pymunk", "kinematic")
+
 __all__ = [
+    "GROUND_BACKENDS",
     "CameraConfig",
     "QuadrotorConfig",
     "UAVConfig",
@@ -580,7 +584,12 @@ class WorldConfig:
         physics_rate_hz: pymunk substep rate; it must be a whole multiple of the camera
             (control) rate. Checked in :class:`SimConfig`.
         solver_iterations: pymunk solver iterations per substep.
-        collision_slop_m: allowed contact overlap (pymunk ``collision_slop``).
+        collision_slop_m: allowed contact overlap (pymunk ``collision_slop``); the
+            kinematic backend's contact hysteresis.
+        ground_backend: one of :data:`GROUND_BACKENDS`: ``"pymunk"``
+            (:class:`~uavugv_env.sim.ground.GroundWorld`, contacts by forces) or
+            ``"kinematic"`` (:mod:`uavugv_env.sim.kinematic_ground`: vectorized
+            diff-drive kinematics, contacts by position projection; for large batches).
     """
 
     arena_half_size_m: float = 10.0
@@ -588,6 +597,7 @@ class WorldConfig:
     physics_rate_hz: float = 240.0
     solver_iterations: int = 20
     collision_slop_m: float = 0.002
+    ground_backend: str = "pymunk"
 
     def __post_init__(self) -> None:
         _check_range("arena_half_size_m", self.arena_half_size_m, 0.0, 1e4, low_open=True)
@@ -600,6 +610,10 @@ class WorldConfig:
         _check_range("physics_rate_hz", self.physics_rate_hz, 0.0, 100_000.0, low_open=True)
         _check_int("solver_iterations", self.solver_iterations, 1, 1000)
         _check_range("collision_slop_m", self.collision_slop_m, 0.0, 0.1)
+        if self.ground_backend not in GROUND_BACKENDS:
+            raise ValueError(
+                f"ground_backend={self.ground_backend!r} is not one of {GROUND_BACKENDS}"
+            )
 
 
 @dataclass(frozen=True)

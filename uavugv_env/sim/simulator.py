@@ -19,6 +19,7 @@ import numpy as np
 from .camera import Detections, PinholeCamera
 from .config import SimConfig
 from .ground import GroundWorld
+from .kinematic_ground import KinematicGroundWorld
 from .quadrotor import QuadrotorUAV
 from .sensors import IMU, IMUReading, Odometry, Sonar, SonarReading, WheelEncoders
 from .uav import KinematicUAV, UAVModel
@@ -70,7 +71,11 @@ class Simulator:
         self.dt = cfg.control_dt_s
         self.camera = PinholeCamera(cfg.camera)
         self.uav = _make_uav(cfg)
-        self.ground = GroundWorld(cfg)
+        self.ground = (
+            KinematicGroundWorld(cfg)
+            if cfg.world.ground_backend == "kinematic"
+            else GroundWorld(cfg)
+        )
         self.sonar = Sonar(cfg.sensors)
         self.imu = IMU(cfg.sensors)
         self.encoders = WheelEncoders(self.n, cfg.sensors)

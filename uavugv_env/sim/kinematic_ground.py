@@ -1,0 +1,793 @@
+"""A numpy-vectorized kinematic ground backend: B worlds × N diff-drive UGVs as arrays.
+
+``WorldConfig(ground_backend="kinematic")`` selects it; :class:`BatchKinematicGround`
+steps B worlds at once (the batched vector env), :class:`KinematicGroundWorld` is one world
+behind the interface of :class:`~uavugv_env.sim.ground.GroundWorld` (the Simulator and the
+envs use it unchanged). Units are metres, seconds and radians; headings θ are CCW from +x.
+
+Model
+-----
+Each UGV is a disc of radius ``r = radius_m`` centred on its wheel axle ``p``, heading θ,
+with the representative point ``p_B = p + b h(θ)``, ``h(θ) = (cos θ, sin θ)``. A point
+velocity command ``u`` is held over the control period ``T = substeps · physics_dt_s``
+and realised by feedback linearization (design.md §2) at every instant:
+
+    v = cos θ u1 + sin θ u2,      ω = (-sin θ u1 + cos θ u2) / b,
+
+then the wheel speeds ``(v ± ω L/2) / r_w`` are limited to ``max_wheel_speed_radps`` by one
+common factor (the curvature is kept; the same law as ``feedback_linearization`` and
+``limit_wheel_speeds``). The unicycle ``ṗ = v h(θ), θ̇ = ω`` is integrated as follows:
+
+- ``|u| <= max_point_speed_mps`` (no heading can saturate, see
+  :attr:`UGVConfig.max_point_speed_mps`): the exact solution of the closed loop. B moves
+  at exactly ``u``; with ψ the angle from the heading to ``u``, ``tan(ψ/2)`` decays as
+  ``exp(-|u| t / b)`` (the tractrix), so ``p_B(T) = p_B + u T`` and the heading is closed
+  form, whatever T. No substeps, no trigonometric function.
+- ``|u| > max_point_speed_mps``: ``substeps`` explicit-midpoint steps of ``physics_dt_s``:
+  the law at the heading predicted for the middle of the substep (from the limited law at
+  its start), limited, then an exact arc with that constant ``(v, ω)``. Every substep
+  respects the wheel-speed limit. (Commands beyond the speed at which every heading
+  saturates are first scaled down to it, which leaves this law unchanged.)
+
+Contacts
+--------
+Contacts are resolved by *position projection*, not forces: after the motion of a
+contact interval (the whole control period by default; see below), overlaps are removed
+by Jacobi iterations that push two overlapping UGVs apart by half the overlap each along
+the line of centres, push a UGV out of a circle or convex polygon obstacle (nearest
+boundary point, point-to-convex-polygon distance) by the whole overlap, and clip the
+centre to the arena ``[-(a - r), a - r]²`` (pymunk's walls are segments of radius
+``ground.WALL_RADIUS_M`` just outside ``[-a, a]²``, so centres stay within ``a - r``
+there too). Iterations stop when the largest overlap is below 1e-9 m (at most
+:data:`MAX_PROJECTION_ITERATIONS`); obstacles and walls are projected last in each
+iteration. Contacts are frictionless and through the centre, so they never change a
+heading (as with pymunk's zero-friction circles). Nothing is moved further than its
+overlap: there is no teleporting.
+
+A *broad phase* first marks each world contact-free when every UGV is farther from every
+other UGV, obstacle (polygons by their bounding circle) and wall than the largest distance
+two bodies can close in one control period (``max_speed_mps · T`` per UGV) plus the
+contact slop; those worlds skip the contact code entirely, which is what makes large
+batches cheap. The others are resolved as above. The contact interval is the whole
+control period when the largest travel in it, ``max_speed_mps · T``, is at most ``r/4``
+(3.3 cm against r = 15 cm with the defaults, so an overlap is always far shallower than a
+body and its normal is unambiguous); otherwise the period is split into the fewest equal
+runs of substeps that satisfy it (every substep, at worst).
+
+Collision counts
+----------------
+:attr:`BatchKinematicGround.step_collisions` counts the contacts that *began* in the
+step, per world and type (``ugv_ugv``, ``ugv_obstacle``, ``ugv_wall``; one per pair of
+bodies, a UGV in a corner touches two walls). A pair is *in contact* at the end of a
+contact interval when it overlapped after the interval's motion (before projection), or
+when it was in contact before and its gap after projection is at most
+``collision_slop_m`` (hysteresis, so a robot pressed against a wall is one contact, not
+one per step). A contact begins when a pair is in contact and was not at the end of the
+previous interval; after a reset nothing is in contact, so bodies that start
+overlapping count in the first step (as with pymunk's ``begin``).
+
+What differs from pymunk
+------------------------
+No masses, forces or traction limits: the commanded ``(v, ω)`` is reached instantly
+(pymunk's robot accelerates at ``max_traction_n / mass_kg`` and its velocity acts one
+substep late), pushes are projections (a robot driven into another pushes it at full
+speed, with no slipping against its wheels), and contacts are detected at interval ends,
+so a contact that begins and ends inside one control period is not counted. On
+contact-free motion the two backends agree closely (the test bounds the difference):
+both integrate the same continuous-time law, pymunk to second order in the substep.
+
+Outputs
+-------
+Every state array is float64 and read-only; each step and reset publishes new arrays and
+never writes to those already returned, so a caller can keep them (no copy needed) but
+cannot modify them. ``poses`` wraps θ to [-π, π). ``velocities`` are the wheel-driven body
+velocities at the end of the step (the limited law at the final heading), with, for a
+robot that a contact pushed in the last interval, the component into the contact removed
+(a robot pressed against a wall reports no velocity into it). The wheel encoders follow
+:class:`GroundWorld`: the rotation implied by the actual motion over the frame (travel
+along the mid-frame heading, and the turn), clipped to the wheel-speed limit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .config import CircleObstacle, PolygonObstacle, SimConfig
+
+__all__ = [
+    "BLOCK_ROBOTS",
+    "COLLISION_KEYS",
+    "MAX_PROJECTION_ITERATIONS",
+    "BatchKinematicGround",
+    "KinematicGroundWorld",
+]
+
+#: Columns of :attr:`BatchKinematicGround.step_collisions`.
+COLLISION_KEYS = ("ugv_ugv", "ugv_obstacle", "ugv_wall")
+#: Cap on the Jacobi projection iterations per contact interval.
+MAX_PROJECTION_ITERATIONS = 40
+_PROJECTION_TOL_M = 1e-9
+#: Worlds are stepped in blocks of about this many robots (arrays of 64 KiB).
+BLOCK_ROBOTS = 4096
+_FAR = 1e100  # centre of the empty obstacle slots (no arena is larger than 1e4 m)
+_TINY = 1e-300
+
+
+def _expi_taylor(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(exp(i a), sin(a)/a)`` by Taylor series; exact to rounding for ``|a| <= 0.05``."""
+    a2 = a * a
+    cos = 1.0 - a2 * 0.5 * (1.0 - a2 * (1.0 / 12.0) * (1.0 - a2 * (1.0 / 30.0)))
+    sinc = 1.0 - a2 * (1.0 / 6.0) * (1.0 - a2 * (1.0 / 20.0) * (1.0 - a2 * (1.0 / 42.0)))
+    return cos + 1j * (a * sinc), sinc
+
+
+def _expi_exact(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return np.cos(a) + 1j * np.sin(a), np.sinc(a / np.pi)
+
+
+def _row_count(mask: np.ndarray) -> np.ndarray:
+    """Number of true entries per leading index (S,) as float64; through a matmul, which
+    is far faster than numpy's reductions over short trailing axes."""
+    m = mask.reshape(mask.shape[0], -1)
+    return m.astype(np.float64) @ np.ones(m.shape[1])
+
+
+def _sum_last(x: np.ndarray) -> np.ndarray:
+    """Sum over the last axis (through a matmul, see :func:`_row_count`)."""
+    return x @ np.ones(x.shape[-1], dtype=x.dtype)
+
+
+def _as_index(index, batch: int) -> np.ndarray:
+    """World indices (k,) from an int array or a bool mask of length B; validated."""
+    idx = np.asarray(index)
+    if idx.dtype == np.bool_:
+        if idx.shape != (batch,):
+            raise ValueError(f"index is a bool mask of shape {idx.shape}; expected ({batch},)")
+        return np.flatnonzero(idx)
+    idx = idx.reshape(-1) if idx.ndim == 0 else idx
+    if idx.ndim != 1 or (idx.size and not np.issubdtype(idx.dtype, np.integer)):
+        raise ValueError(
+            f"index={index!r} must be a 1-D int array or a bool mask of length {batch}"
+        )
+    idx = idx.astype(np.int64)
+    if idx.size and (idx.min() < 0 or idx.max() >= batch):
+        raise ValueError(f"index has entries outside [0, {batch}): {idx.tolist()}")
+    if np.unique(idx).size != idx.size:
+        raise ValueError(f"index has repeated worlds: {idx.tolist()}")
+    return idx
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
+
+
+class BatchKinematicGround:
+    """B kinematic ground worlds of N UGVs each, stepped as arrays (module docstring).
+
+    Args:
+        config: the simulator config (N, UGV, world and the substep rate are used; the
+            config's obstacles are the default of :class:`KinematicGroundWorld` only, the
+            batch takes every world's obstacles at :meth:`reset`).
+        batch_size: B >= 1.
+
+    All worlds start with their UGVs at the origin, heading 0, and no obstacles; call
+    :meth:`reset` first.
+    """
+
+    def __init__(self, config: SimConfig, batch_size: int) -> None:
+        if not isinstance(config, SimConfig):
+            raise ValueError(f"config={config!r} must be a SimConfig")
+        if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)):
+            raise ValueError(f"batch_size={batch_size!r} must be an int >= 1")
+        if batch_size < 1:
+            raise ValueError(f"batch_size={batch_size!r} must be >= 1")
+        self.config = config
+        self.batch_size = int(batch_size)
+        self.n = config.num_ugvs
+        self.substeps = config.substeps
+        self.dt_physics = config.physics_dt_s
+        ugv = config.ugv
+        self._r = ugv.radius_m
+        self._b = ugv.offset_b_m
+        self._half_base = 0.5 * ugv.wheel_base_m
+        self._inv_rw = 1.0 / ugv.wheel_radius_m
+        self._w_max = ugv.max_wheel_speed_radps
+        self._v_top = ugv.max_speed_mps  # axle speed with both wheels at the limit
+        self._c = ugv.wheel_base_m / (2.0 * ugv.offset_b_m)  # |v| + c |b ω| <= v_top
+        self._u_free = ugv.max_point_speed_mps  # never saturated below this
+        # above this every heading saturates: the law's direction no longer depends on |u|
+        self._u_cap = 4.0 * self._v_top / min(1.0, self._c)
+        self._frame_dt = self.substeps * self.dt_physics
+        self._half = config.world.arena_half_size_m - self._r  # centre limit
+        self._slop = config.world.collision_slop_m
+        alpha_max = self._v_top * self.dt_physics / ugv.wheel_base_m  # |ω| dt / 2
+        self._expi = _expi_taylor if alpha_max <= 0.05 else _expi_exact
+        travel = self._v_top * self._frame_dt
+        self._intervals = next(
+            (
+                k
+                for k in range(1, self.substeps + 1)
+                if self.substeps % k == 0 and travel / k <= 0.25 * self._r
+            ),
+            self.substeps,
+        )
+        self._reach = travel + self._slop + 1e-9  # broad phase margin per body
+        b, n = self.batch_size, self.n
+        iu, ju = np.triu_indices(n, 1)
+        self._npairs = iu.size
+        # D = P @ pair_matrix gives P_j - P_i for every pair i < j; pushes go back through .T
+        self._pair_matrix = np.zeros((n, iu.size), dtype=complex)
+        self._pair_matrix[ju, np.arange(iu.size)] = 1.0
+        self._pair_matrix[iu, np.arange(iu.size)] = -1.0
+        self._pair_matrix_t = np.ascontiguousarray(self._pair_matrix.T)
+        # state (complex: x + i y)
+        self._P = np.zeros((b, n), dtype=complex)
+        self._z = np.ones((b, n), dtype=complex)
+        self._Vp = np.zeros((b, n), dtype=complex)
+        self._V = np.zeros((b, n), dtype=complex)
+        self._omega = np.zeros((b, n))
+        self._wheel = np.zeros((b, n, 2))
+        self._wheel_speeds = np.zeros((b, n, 2))
+        self._collisions = np.zeros((b, 3), dtype=np.int64)
+        self._in_pair = np.zeros((b, iu.size), dtype=bool)
+        self._in_wall = np.zeros((b, n, 4), dtype=bool)
+        self.obstacles: list[tuple] = [() for _ in range(b)]
+        self._set_slots(0, 0, 3)
+        self._cache: dict[str, np.ndarray] = {}
+        self._publish()
+
+    # --- obstacles ------------------------------------------------------------------
+    def _set_slots(self, kc: int, kp: int, nv: int) -> None:
+        """(Re)allocate the padded obstacle arrays (kc circle slots, kp polygon slots of nv
+        edges) and pack every world into them; contact states of kept slots survive."""
+        b, n = self.batch_size, self.n
+        old = (self._in_circ, self._in_poly) if hasattr(self, "_in_circ") else None
+        self._circ_c = np.full((b, kc), _FAR + 0j)
+        self._circ_r = np.zeros((b, kc))
+        self._poly_a = np.zeros((b, kp, nv), dtype=complex)
+        self._poly_e = np.zeros((b, kp, nv), dtype=complex)
+        self._poly_n = np.zeros((b, kp, nv), dtype=complex)
+        self._poly_len2 = np.ones((b, kp, nv))
+        self._poly_c = np.full((b, kp), _FAR + 0j)
+        self._poly_rad = np.ones((b, kp))
+        self._in_circ = np.zeros((b, n, kc), dtype=bool)
+        self._in_poly = np.zeros((b, n, kp), dtype=bool)
+        if old is not None:
+            self._in_circ[:, :, : old[0].shape[2]] = old[0]
+            self._in_poly[:, :, : old[1].shape[2]] = old[1]
+        for w in range(b):
+            self._pack(w, self.obstacles[w])
+
+    def _pack(self, w: int, obstacles: tuple) -> None:
+        """Write world w's obstacles into its slots; empty slots hold far-away shapes."""
+        circles = [ob for ob in obstacles if isinstance(ob, CircleObstacle)]
+        polys = [ob for ob in obstacles if isinstance(ob, PolygonObstacle)]
+        self._circ_c[w] = _FAR
+        self._circ_r[w] = 0.0
+        for k, ob in enumerate(circles):
+            self._circ_c[w, k] = complex(*ob.center)
+            self._circ_r[w, k] = ob.radius
+        nv = self._poly_a.shape[2]
+        for k in range(self._poly_a.shape[1]):
+            if k < len(polys):
+                v = np.array([complex(x, y) for x, y in polys[k].vertices])  # CCW
+            else:
+                v = _FAR + np.array([0.0, 1.0, 1j])
+            e = np.roll(v, -1) - v
+            pad = nv - v.size  # shorter polygons repeat their last edge (same distances)
+            a = np.concatenate([v, np.full(pad, v[-1])])
+            e = np.concatenate([e, np.full(pad, e[-1])])
+            length = np.abs(e)
+            self._poly_a[w, k] = a
+            self._poly_e[w, k] = e
+            self._poly_n[w, k] = -1j * e / length  # outward for a CCW polygon
+            self._poly_len2[w, k] = length * length
+            centre = v.mean()
+            self._poly_c[w, k] = centre
+            self._poly_rad[w, k] = float(np.abs(v - centre).max())
+
+    # --- reset ----------------------------------------------------------------------
+    def reset(self, index, poses, obstacles) -> None:
+        """Reset the worlds ``index`` (int array or bool mask of length B).
+
+        Args:
+            index: the worlds to reset (k of them).
+            poses: (k, N, 3) axle poses (x, y, θ), finite.
+            obstacles: k tuples of :class:`CircleObstacle` / :class:`PolygonObstacle`
+                (each world's complete set).
+
+        Wheel angles, wheel speeds, velocities, contact states and collision counters of
+        the reset worlds go to zero. Raises ``ValueError`` naming the bad argument.
+        """
+        idx = _as_index(index, self.batch_size)
+        k, n = idx.size, self.n
+        p = np.asarray(poses, dtype=float)
+        if p.shape != (k, n, 3):
+            raise ValueError(f"poses has shape {p.shape}; expected ({k}, {n}, 3)")
+        if not np.all(np.isfinite(p)):
+            raise ValueError("poses must be finite")
+        if isinstance(obstacles, (str, bytes)):
+            raise ValueError("obstacles must be a sequence of tuples of obstacles")
+        obs = [tuple(o) for o in obstacles]
+        if len(obs) != k:
+            raise ValueError(f"obstacles has {len(obs)} entries; expected one per world ({k})")
+        for j, world_obs in enumerate(obs):
+            for i, ob in enumerate(world_obs):
+                if not isinstance(ob, (CircleObstacle, PolygonObstacle)):
+                    raise ValueError(
+                        f"obstacles[{j}][{i}]={ob!r} must be a CircleObstacle or PolygonObstacle"
+                    )
+        for name in ("_P", "_z", "_Vp", "_V", "_omega", "_wheel", "_wheel_speeds", "_collisions"):
+            setattr(self, name, getattr(self, name).copy())  # published arrays stay unchanged
+        for j, w in enumerate(idx):
+            self.obstacles[w] = obs[j]
+        kc = max(
+            [self._circ_c.shape[1]] + [sum(isinstance(o, CircleObstacle) for o in t) for t in obs]
+        )
+        kp = max(
+            [self._poly_a.shape[1]] + [sum(isinstance(o, PolygonObstacle) for o in t) for t in obs]
+        )
+        nv = max(
+            [self._poly_a.shape[2]]
+            + [len(o.vertices) for t in obs for o in t if isinstance(o, PolygonObstacle)]
+        )
+        if (kc, kp, nv) != (self._circ_c.shape[1], *self._poly_a.shape[1:]):
+            self._set_slots(kc, kp, nv)
+        else:
+            for j, w in enumerate(idx):
+                self._pack(int(w), obs[j])
+        self._P[idx] = p[..., 0] + 1j * p[..., 1]
+        self._z[idx] = np.cos(p[..., 2]) + 1j * np.sin(p[..., 2])
+        for name in ("_Vp", "_V", "_omega", "_wheel", "_wheel_speeds", "_collisions"):
+            getattr(self, name)[idx] = 0
+        self._in_pair[idx] = False
+        self._in_wall[idx] = False
+        self._in_circ[idx] = False
+        self._in_poly[idx] = False
+        self._publish()
+
+    # --- kinematics -----------------------------------------------------------------
+    def _advance(self, P, z, U, s, sat, omega, substeps: int):
+        """Motion over ``substeps`` physics steps without contacts; new (P, z) arrays."""
+        b = self._b
+        duration = substeps * self.dt_physics
+        # exact closed loop (tractrix): tan(ψ/2) ← tan(ψ/2)·exp(-|u| t / b), p_B ← p_B + u t
+        zeta = z.conjugate() * U  # |u| e^{iψ} = v + i b ω at the current heading
+        a = s + zeta.real  # (a, Im ζ) ∝ e^{iψ/2}
+        bb = zeta.imag
+        q = np.exp(s * (-duration / b))
+        g = (a * a + q * (bb * bb)) + 1j * ((a * bb) * (1.0 - q))  # ∝ e^{i(ψ - ψ')/2}
+        rot = (g * g + _TINY) / (g.real * g.real + g.imag * g.imag + _TINY)
+        z1 = z * rot
+        P1 = P + b * (z - z1) + U * duration
+        if sat.any():
+            i = np.flatnonzero(sat)
+            Ps, zs = self._midpoint_substeps(
+                P.ravel()[i], z.ravel()[i], U.ravel()[i], omega.ravel()[i], substeps
+            )
+            P1.ravel()[i] = Ps
+            z1.ravel()[i] = zs
+        return P1, z1
+
+    def _limit(self, w: np.ndarray) -> np.ndarray:
+        """Common factor that brings ``w = v + i b ω`` inside the wheel-speed limit."""
+        peak = np.abs(w.real) + self._c * np.abs(w.imag)
+        return self._v_top / np.maximum(peak, self._v_top)
+
+    def _midpoint_substeps(self, P, z, U, omega, substeps: int):
+        """Commands beyond ``max_point_speed_mps`` (1-D arrays): per substep, the limited
+        law at the heading predicted for the middle of the substep from the previous
+        substep's turn rate (``omega`` before the first), then an exact arc."""
+        half = 0.5 * self.dt_physics
+        dt = self.dt_physics
+        expi = self._expi
+        rot, _ = expi(omega * half)
+        for _ in range(substeps):
+            w = (z * rot).conjugate() * U  # v + i b ω at the predicted mid-substep heading
+            w *= self._limit(w)
+            rot, sinc = expi(w.imag * (half / self._b))
+            zm = z * rot
+            P = P + (w.real * (dt * sinc)) * zm
+            z = zm * rot
+        return P, z
+
+    # --- contacts ---------------------------------------------------------------------
+    def _busy(self, P: np.ndarray, sl: slice) -> np.ndarray:
+        """(S,) worlds ``sl`` (positions P) where a contact may happen in this step."""
+        reach = self._reach
+        r = self._r
+        lim = self._half - reach
+        count = _row_count(np.abs(P.view(np.float64)) > lim)
+        if self._npairs:
+            count += _row_count(np.abs(P @ self._pair_matrix) < 2 * r + 2 * reach)
+        for c, rad in ((self._circ_c, self._circ_r), (self._poly_c, self._poly_rad)):
+            if c.shape[1]:
+                near = np.abs(P[:, :, None] - c[sl][:, None, :]) < (r + reach + rad[sl])[:, None, :]
+                count += _row_count(near)
+        return count > 0
+
+    def _detect(self, P: np.ndarray, w: np.ndarray):
+        """Gaps (m, negative = overlap) and push directions of every contact pair.
+
+        Returns a list of (gap, direction, kind) for the UGV pairs i < j (S, M) (direction
+        from i to j; coincident centres: +x), circles (S, N, Kc) and polygons (S, N, Kp)
+        (direction outward), and the wall gaps (S, N, 4).
+        """
+        r = self._r
+        out = []
+        if self._npairs:
+            D = P @ self._pair_matrix  # (S, M): P_j - P_i
+            dist = np.abs(D)
+            gap = dist - 2 * r
+            direc = np.where(dist > 1e-12, D / np.maximum(dist, 1e-12), 1.0 + 0j)
+            out.append((gap, direc, None))
+        if self._circ_c.shape[1]:
+            D = P[:, :, None] - self._circ_c[w][:, None, :]
+            dist = np.abs(D)
+            gap = dist - (r + self._circ_r[w][:, None, :])
+            direc = np.where(dist > 1e-12, D / np.maximum(dist, 1e-12), 1.0 + 0j)
+            out.append((gap, direc, 1))
+        kp = self._poly_a.shape[1]
+        if kp:
+            gaps = np.empty(P.shape + (kp,))
+            dirs = np.empty(P.shape + (kp,), dtype=complex)
+            for k in range(kp):
+                gaps[..., k], dirs[..., k] = self._polygon_distance(P, w, k)
+            out.append((gaps - r, dirs, 1))
+        x, y = P.real, P.imag
+        h = self._half
+        walls = np.stack([h - x, h + x, h - y, h + y], axis=-1)
+        return out, walls
+
+    def _polygon_distance(self, P: np.ndarray, w: np.ndarray, k: int):
+        """Signed distance (S, N) to polygon slot k and the outward unit normal."""
+        A = self._poly_a[w, k][:, None, :]  # (S, 1, V)
+        E = self._poly_e[w, k][:, None, :]
+        Nrm = self._poly_n[w, k][:, None, :]
+        rel = P[:, :, None] - A  # (S, N, V)
+        h = rel.real * Nrm.real + rel.imag * Nrm.imag
+        t = np.clip(
+            (rel.real * E.real + rel.imag * E.imag) / self._poly_len2[w, k][:, None, :], 0, 1
+        )
+        gapv = rel - t * E
+        seg = np.abs(gapv)
+        i_in = np.argmax(h, axis=2)[..., None]
+        h_max = np.take_along_axis(h, i_in, axis=2)[..., 0]
+        i_out = np.argmin(seg, axis=2)[..., None]
+        d_out = np.take_along_axis(seg, i_out, axis=2)[..., 0]
+        n_in = np.take_along_axis(np.broadcast_to(Nrm, h.shape), i_in, axis=2)[..., 0]
+        n_out = np.take_along_axis(gapv, i_out, axis=2)[..., 0] / np.maximum(d_out, 1e-12)
+        inside = h_max <= 0.0
+        use_in = inside | (d_out < 1e-12)
+        return np.where(inside, h_max, d_out), np.where(use_in, n_in, n_out)
+
+    def _pushes(self, found, walls, P):
+        """Worlds (S,) that still overlap by more than the tolerance, and the summed
+        (Jacobi) push (S, N)."""
+        tol = _PROJECTION_TOL_M
+        count = _row_count(walls < -tol)
+        delta = np.zeros_like(P)
+        for gap, direc, kind in found:
+            if not gap.size:
+                continue
+            pen = np.maximum(-gap, 0.0)
+            count += _row_count(pen > tol)
+            if kind is None:  # UGV pairs: half the overlap each, i away from j
+                delta += (0.5 * pen * direc) @ self._pair_matrix_t
+            else:
+                delta += _sum_last(pen * direc)
+        return count > 0, delta
+
+    def _clip(self, P: np.ndarray) -> np.ndarray:
+        h = self._half
+        return np.clip(P.real, -h, h) + 1j * np.clip(P.imag, -h, h)
+
+    def _project(self, P: np.ndarray, w: np.ndarray):
+        """Remove overlaps in worlds ``w``; returns (P, new contact states, total push).
+
+        Jacobi iterations over the worlds that still overlap (active set), then the
+        contact rule of the module docstring on the gaps before and after.
+        """
+        P0 = P
+        first = self._detect(P, w)
+        over, delta = self._pushes(*first, P)
+        act = np.flatnonzero(over)
+        if act.size:
+            P = P.copy()
+            Pa = self._clip(P[act] + delta[act])
+            for _ in range(MAX_PROJECTION_ITERATIONS - 1):
+                keep, delta = self._pushes(*self._detect(Pa, w[act]), Pa)
+                if not keep.any():
+                    break
+                P[act] = Pa
+                act, Pa = act[keep], self._clip(Pa[keep] + delta[keep])
+            P[act] = Pa
+            last = self._detect(P, w)
+        else:
+            last = first
+        states = self._contact_states(w)
+        new_states = []
+        for (g_pre, _, _), (g_post, _, _), prev in zip(first[0], last[0], states[:-1], strict=True):
+            new_states.append((g_pre < 0.0) | (prev & (g_post <= self._slop)))
+        new_states.append((first[1] < 0.0) | (states[-1] & (last[1] <= self._slop)))
+        return P, new_states, P - P0
+
+    def _contact_states(self, w: np.ndarray) -> list[np.ndarray]:
+        names = self._contact_names()
+        return [getattr(self, name)[w] for name, _ in names]
+
+    def _contact_names(self) -> list[tuple[str, int]]:
+        """Contact-state arrays in the order of :meth:`_detect`, with their column."""
+        names = []
+        if self._npairs:
+            names.append(("_in_pair", 0))
+        if self._circ_c.shape[1]:
+            names.append(("_in_circ", 1))
+        if self._poly_a.shape[1]:
+            names.append(("_in_poly", 1))
+        names.append(("_in_wall", 2))
+        return names
+
+    def _store_contacts(self, w: np.ndarray, states: list[np.ndarray]) -> np.ndarray:
+        """Save the new contact states of worlds ``w``; return their begins (S, 3)."""
+        counts = np.zeros((w.size, 3), dtype=np.int64)
+        for (name, col), new in zip(self._contact_names(), states, strict=True):
+            arr = getattr(self, name)
+            began = new & ~arr[w]
+            counts[:, col] += np.rint(_row_count(began)).astype(np.int64)
+            arr[w] = new
+        return counts
+
+    # --- step -----------------------------------------------------------------------
+    def step(self, u) -> None:
+        """Advance every world one control period holding the commands ``u`` (B, N, 2).
+
+        ``u`` are the point-B velocities in W (m/s); raises ``ValueError`` for a wrong
+        shape or non-finite values. The worlds are processed in blocks of about
+        :data:`BLOCK_ROBOTS` robots (temporaries stay small and in cache).
+        """
+        u = np.asarray(u, dtype=np.float64)
+        shape = (self.batch_size, self.n, 2)
+        if u.shape != shape:
+            raise ValueError(f"u has shape {u.shape}; expected {shape}")
+        if not np.isfinite(u).all():
+            bad = np.argwhere(~np.isfinite(u))[0]
+            raise ValueError(f"u must be finite; u[{bad[0]}, {bad[1]}, {bad[2]}]={u[tuple(bad)]!r}")
+        U = np.ascontiguousarray(u).view(np.complex128)[..., 0]
+        b, n = self.batch_size, self.n
+        out = {
+            "P": np.empty((b, n), dtype=complex),
+            "z": np.empty((b, n), dtype=complex),
+            "V": np.empty((b, n), dtype=complex),
+            "Vp": np.empty((b, n), dtype=complex),
+            "omega": np.empty((b, n)),
+            "travel": np.empty((b, n, 2)),
+            "collisions": np.zeros((b, 3), dtype=np.int64),
+        }
+        blk = max(1, BLOCK_ROBOTS // n)
+        for lo in range(0, b, blk):
+            self._step_block(slice(lo, min(lo + blk, b)), U, out)
+        self._P, self._z = out["P"], out["z"]
+        self._V, self._Vp, self._omega = out["V"], out["Vp"], out["omega"]
+        travel = out["travel"]
+        self._wheel = self._wheel + travel
+        self._wheel_speeds = travel * (1.0 / self._frame_dt)
+        self._collisions = out["collisions"]
+        self._publish()
+
+    def _step_block(self, sl: slice, U_all: np.ndarray, out: dict) -> None:
+        """One control period for the worlds ``sl``, written into ``out``'s arrays."""
+        U = U_all[sl]
+        s = np.abs(U)
+        sat = s > self._u_free
+        any_sat = bool(sat.any())
+        if any_sat:
+            big = s > self._u_cap
+            if big.any():
+                scale = np.where(big, self._u_cap / np.where(big, s, 1.0), 1.0)
+                U = U * scale
+                s = s * scale
+        P0, z0 = self._P[sl], self._z[sl]
+        busy = self._busy(P0, sl)
+        om0 = self._omega[sl]
+        P1, z1 = self._advance(P0, z0, U, s, sat, om0, self.substeps)
+        push = None
+        if busy.any():
+            w = np.flatnonzero(busy)
+            wg = w + sl.start  # global world indices
+            if self._intervals == 1:
+                Pw, zw = P1[w], z1[w]
+                Pw, states, pw = self._project(Pw, wg)
+                out["collisions"][wg] = self._store_contacts(wg, states)
+            else:
+                Pw, zw = P0[w], z0[w]
+                pw = np.zeros_like(Pw)
+                per = self.substeps // self._intervals
+                for _ in range(self._intervals):
+                    Pw, zw = self._advance(Pw, zw, U[w], s[w], sat[w], om0[w], per)
+                    Pw, states, pw = self._project(Pw, wg)
+                    out["collisions"][wg] += self._store_contacts(wg, states)
+            P1[w] = Pw
+            z1[w] = zw
+            push = (w, pw)
+        z1 /= np.abs(z1)
+        # velocities at the end: the limited law at the final heading
+        wv = z1.conjugate() * U
+        if any_sat:
+            wv *= self._limit(wv)
+        V = wv.real * z1
+        if push is not None:
+            w, pw = push
+            mag = np.abs(pw)
+            nrm = pw / np.maximum(mag, _TINY)
+            Vw = V[w]
+            into = np.minimum(Vw.real * nrm.real + Vw.imag * nrm.imag, 0.0)
+            V[w] = np.where(mag > 0.0, Vw - into * nrm, Vw)
+        omega = wv.imag * (1.0 / self._b)
+        out["Vp"][sl] = V + (1j * self._b) * (omega * z1)
+        out["V"][sl] = V
+        out["omega"][sl] = omega
+        out["P"][sl] = P1
+        out["z"][sl] = z1
+        # encoders: travel along the mid-frame heading and the turn, clipped to the limit
+        dz = z1 * z0.conjugate()
+        turn = np.arctan2(dz.imag, dz.real)
+        turn *= self._half_base
+        zmid = z0 + z1
+        dP = P1 - P0
+        ds = (dP.real * zmid.real + dP.imag * zmid.imag) / np.abs(zmid)
+        travel = out["travel"][sl]
+        np.add(ds, turn, out=travel[..., 0])
+        np.subtract(ds, turn, out=travel[..., 1])
+        travel *= self._inv_rw
+        limit = self._w_max * self._frame_dt
+        np.clip(travel, -limit, limit, out=travel)
+
+    # --- outputs ----------------------------------------------------------------------
+    def _publish(self) -> None:
+        self._cache = {}
+        for name in ("_wheel", "_wheel_speeds", "_collisions"):
+            _readonly(getattr(self, name))
+
+    def _cached(self, key: str, make) -> np.ndarray:
+        a = self._cache.get(key)
+        if a is None:
+            a = self._cache[key] = _readonly(make())
+        return a
+
+    def _make_poses(self) -> np.ndarray:
+        out = np.empty((self.batch_size, self.n, 3))
+        out[..., 0] = self._P.real
+        out[..., 1] = self._P.imag
+        th = np.arctan2(self._z.imag, self._z.real)
+        th[th >= np.pi] -= 2 * np.pi
+        out[..., 2] = th
+        return out
+
+    def _make_points(self) -> np.ndarray:
+        pb = self._P + self._b * self._z
+        return np.stack([pb.real, pb.imag], axis=-1)
+
+    def _make_velocities(self) -> np.ndarray:
+        return np.stack([self._V.real, self._V.imag, self._omega], axis=-1)
+
+    @property
+    def poses(self) -> np.ndarray:
+        """(B, N, 3) axle poses (x, y, θ), θ in [-π, π); read-only."""
+        return self._cached("poses", self._make_poses)
+
+    @property
+    def point_positions(self) -> np.ndarray:
+        """(B, N, 2) positions of the points B = axle + b (cos θ, sin θ); read-only."""
+        return self._cached("points", self._make_points)
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """(B, N, 3) body velocities (vx, vy, θ̇) at the end of the step; read-only."""
+        return self._cached("velocities", self._make_velocities)
+
+    @property
+    def point_velocities(self) -> np.ndarray:
+        """(B, N, 2) velocities of the points B; read-only."""
+        return self._cached(
+            "point_velocities", lambda: np.stack([self._Vp.real, self._Vp.imag], -1)
+        )
+
+    @property
+    def wheel_angles(self) -> np.ndarray:
+        """(B, N, 2) accumulated (right, left) wheel angles (rad); read-only."""
+        return self._wheel
+
+    @property
+    def last_wheel_speeds(self) -> np.ndarray:
+        """(B, N, 2) (right, left) wheel rates of the last step (rad/s); read-only."""
+        return self._wheel_speeds
+
+    @property
+    def step_collisions(self) -> np.ndarray:
+        """(B, 3) int64 contacts that began in the last step, columns :data:`COLLISION_KEYS`."""
+        return self._collisions
+
+
+class KinematicGroundWorld:
+    """One kinematic ground world with the public interface of ``GroundWorld``.
+
+    Args:
+        config: the full simulator config.
+    """
+
+    def __init__(self, config: SimConfig) -> None:
+        self.config = config
+        self.n = config.num_ugvs
+        self.substeps = config.substeps
+        self.dt_physics = config.physics_dt_s
+        self.time_s = 0.0
+        self._batch = BatchKinematicGround(config, 1)
+        self.obstacles = tuple(config.world.obstacles)
+        self.reset(np.zeros((self.n, 3)))
+
+    def reset(self, poses, obstacles=None) -> None:
+        """Place the UGVs at ``poses`` (N, 3) = (x, y, θ); ``obstacles`` as GroundWorld."""
+        p = np.asarray(poses, dtype=float)
+        if p.shape != (self.n, 3):
+            raise ValueError(f"poses has shape {p.shape}; expected ({self.n}, 3)")
+        if not np.all(np.isfinite(p)):
+            raise ValueError("poses must be finite")
+        if obstacles is None:
+            obstacles = self.config.world.obstacles
+        obstacles = tuple(obstacles)
+        for i, ob in enumerate(obstacles):
+            if not isinstance(ob, (CircleObstacle, PolygonObstacle)):
+                raise ValueError(
+                    f"obstacles[{i}]={ob!r} must be a CircleObstacle or PolygonObstacle"
+                )
+        self._batch.reset(np.array([0]), p[None], [obstacles])
+        self.obstacles = obstacles
+        self.time_s = 0.0
+
+    def step(self, point_velocity_cmd) -> None:
+        """Advance one control period holding the point-velocity commands (N, 2), m/s."""
+        u = np.asarray(point_velocity_cmd, dtype=float)
+        if u.shape != (self.n, 2):
+            raise ValueError(f"point_velocity_cmd has shape {u.shape}; expected ({self.n}, 2)")
+        if not np.all(np.isfinite(u)):
+            raise ValueError("point_velocity_cmd must be finite")
+        self._batch.step(u[None])
+        self.time_s += self.dt_physics * self.substeps
+
+    @property
+    def poses(self) -> np.ndarray:
+        """(N, 3) axle-midpoint poses (x, y, θ) with θ wrapped to [-π, π)."""
+        return self._batch.poses[0].copy()
+
+    @property
+    def point_positions(self) -> np.ndarray:
+        """(N, 2) positions of the representative points B."""
+        return self._batch.point_positions[0].copy()
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """(N, 3) body velocities (vx, vy, θ̇) in W."""
+        return self._batch.velocities[0].copy()
+
+    @property
+    def point_velocities(self) -> np.ndarray:
+        """(N, 2) velocities of the points B in W."""
+        return self._batch.point_velocities[0].copy()
+
+    @property
+    def wheel_angles(self) -> np.ndarray:
+        """(N, 2) accumulated (right, left) wheel angles (rad)."""
+        return self._batch.wheel_angles[0].copy()
+
+    @property
+    def last_wheel_speeds(self) -> np.ndarray:
+        """(N, 2) (right, left) wheel rates over the last step (rad/s)."""
+        return self._batch.last_wheel_speeds[0].copy()
+
+    @property
+    def step_collisions(self) -> dict[str, int]:
+        """Contacts that began during the last step, per pair type."""
+        c = self._batch.step_collisions[0]
+        return {k: int(v) for k, v in zip(COLLISION_KEYS, c, strict=True)}
