@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import uavugv_env
+from uavugv_env.envs import RewardWeights
 from uavugv_env.envs.image import OBSTACLE_VALUE, UGV_VALUE
 from uavugv_env.sim import CircleObstacle
 
@@ -242,6 +243,44 @@ def test_metrics_known_answer():
     assert m["variance_error_px2"] == pytest.approx(
         abs(env.config.variance_target_px2 - gamma_px2), rel=1e-9
     )
+
+
+def test_alive_bonus_default_covers_the_capped_terms():
+    """The default alive bonus is the most the four capped terms can cost, so only
+    collisions and effort can make a step negative and ending early never pays."""
+    w = RewardWeights()
+    assert w.alive > 0
+    assert w.alive >= w.centroid + w.variance + w.formation + w.in_view - 1e-12
+
+
+def test_reward_positive_when_on_target_and_alive_term_reported():
+    """UGVs at rest on a circle under the UAV, no action: every error term is small, the
+    alive bonus is in the terms and the step's reward is positive; with ``alive=0`` the
+    reward is the sum of the cost terms alone (<= 0)."""
+    h, r = 4.0, 0.8
+    ang = np.arange(4) * np.pi / 2
+    th = ang + np.pi / 2
+    rewards = {}
+    for alive in (None, 0.0):
+        kw = {} if alive is None else {"reward_weights": RewardWeights(alive=alive)}
+        env = uavugv_env.parallel_env(num_ugvs=4, pixel_noise_var_px2=0.0, **kw)
+        b = env.config.sim.ugv.offset_b_m
+        pb = r * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+        axle = pb - b * np.stack([np.cos(th), np.sin(th)], axis=1)
+        env.reset(
+            seed=0,
+            options=dict(
+                uav_position=[0, 0, h], uav_yaw=0.0, ugv_poses=np.column_stack([axle, th])
+            ),
+        )
+        _, rew, _, _, infos = env.step({a: np.zeros(env.action_space(a).shape) for a in env.agents})
+        terms = infos["uav"]["reward_terms"]
+        assert terms["alive"] == env.config.reward_weights.alive
+        assert rew["uav"] == pytest.approx(sum(terms.values()), abs=1e-12)
+        rewards[alive] = rew["uav"]
+    assert rewards[None] > 0.0
+    assert rewards[0.0] <= 0.0
+    assert rewards[None] == pytest.approx(rewards[0.0] + RewardWeights().alive, abs=1e-9)
 
 
 def test_termination_when_ugvs_leave_view():

@@ -41,6 +41,11 @@ class RewardWeights:
         in_view: weight of the fraction of UGVs outside the image.
         collision: weight per contact that began during the step.
         effort: weight of the mean squared action.
+        alive: constant bonus paid every step the episode runs. Its default, 2.75, is the
+            most the four capped terms (centroid + variance + formation + in_view) can
+            cost together, so a step's reward is >= 0 apart from collisions and effort and
+            ending the episode early (losing a UGV) never pays; keep it >= that sum if
+            you change those weights.
     """
 
     centroid: float = 1.0
@@ -49,6 +54,7 @@ class RewardWeights:
     in_view: float = 1.0
     collision: float = 0.5
     effort: float = 0.01
+    alive: float = 2.75
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

@@ -419,19 +419,10 @@ class UavUgvCore:
 
     def reward(self) -> tuple[float, dict]:
         """The team reward and its named terms (formula in the env docstring)."""
-        cfg = self.config
-        w = cfg.reward_weights
-        m = self.metrics
-        diag = float(np.hypot(*self.half_size))
-        terms = {
-            "centroid": -w.centroid * min(m["centroid_error_px"] / diag, 1.0),
-            "variance": -w.variance * min(m["variance_error_px2"] / cfg.variance_target_px2, 1.0),
-            "formation": -w.formation
-            * min(m["formation_error_m2"] / (0.5 * cfg.formation_radius_m**2), 1.0),
-            "in_view": -w.in_view * (1.0 - m["ugvs_in_fov"] / self.n),
-            "collision": -w.collision * m["collisions"],
-            "effort": -w.effort * self.last_action_sq,
-        }
+        from .reward import REWARD_TERMS, reward_terms  # the vector env's formula too
+
+        terms = reward_terms(self.config, self.metrics, self.last_action_sq)
+        terms = {k: float(terms[k]) for k in REWARD_TERMS}
         return float(sum(terms.values())), terms
 
     def terminal(self) -> tuple[bool, bool]:
