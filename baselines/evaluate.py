@@ -3,7 +3,7 @@
 Loads any checkpoint the baselines write (``train_ppo.py``'s SB3 ``model.zip`` or its
 directory, ``train_shared.py``'s directory, ``train_rllib.py``'s RLlib checkpoint
 directory; see :mod:`uavugv_env.rl.checkpoints`) with the env settings it was trained
-with, or the package's policies (``--policy analytic1|analytic2|random``). Seeds are
+with, or the package's policies (``--policy analytic1|analytic2|random|zero``). Seeds are
 ``--seed``, ``--seed`` + 1, … (held out from the training evaluations by default), so the
 numbers are reproducible per seed.
 
@@ -24,7 +24,7 @@ class Args:
     checkpoint: str | None = None
     """checkpoint directory (or model.zip) written by a baselines training script"""
     policy: str | None = None
-    """instead of a checkpoint: analytic1, analytic2 or random"""
+    """instead of a checkpoint: analytic1, analytic2, random or zero (every action 0)"""
     observation_mode: str = "known_ids"
     """with --policy: the env's observation mode"""
     num_ugvs: int = 4

@@ -3,8 +3,8 @@
 One policy acts for the whole team (action (3 + 2N,)). Every observation mode works:
 flat ``Box`` modes use ``MlpPolicy`` — with ``--extractor set`` a permutation-invariant
 DeepSets extractor over the UAV's anonymous detection set
-(:class:`uavugv_env.rl.SetExtractor`) — and ``image`` uses ``MultiInputPolicy`` (a CNN on
-the camera image plus an MLP on the vector).
+(:class:`uavugv_env.rl.SetExtractor`) — and ``image`` uses ``MultiInputPolicy`` (a small CNN on
+the camera image, :class:`uavugv_env.rl.SmallImageExtractor`, plus an MLP on the vector).
 
 Every ``--eval-every`` environment steps the policy is evaluated deterministically on
 ``--eval-episodes`` fixed seeds (``--eval-seed``, ``--eval-seed`` + 1, …) and the env's
@@ -38,6 +38,10 @@ class Args:
     """env observation mode: known_ids, anonymous, image (or any other mode of the env)"""
     extractor: str = "mlp"
     """features extractor for Box modes: mlp or set (DeepSets over the detections)"""
+    world_task: bool = True
+    """append the centroid error e_σ rotated into world axes by the IMU yaw (2 features,
+    uavugv_env.rl.extractors.WorldTask) to the policy's input: the UAV's action is a
+    world-frame velocity but the image turns with the (random) yaw; not with --cnn nature"""
     num_ugvs: int = 4
     """number N of UGVs"""
     max_cycles: int = 900
@@ -62,10 +66,11 @@ class Args:
     """PPO: GAE lambda"""
     ent_coef: float = 0.0
     """PPO: entropy bonus coefficient"""
-    termination_penalty: float = 1.0
-    """training reward only: cost per remaining step charged when an episode terminates
-    early (a UGV lost, altitude limits), so losing the team never pays (0: off;
-    uavugv_env.rl.wrappers); evaluations report the env's own return"""
+    termination_penalty: float = 0.0
+    """training reward only: extra cost per remaining step charged when an episode
+    terminates early (uavugv_env.rl.wrappers). Off by default: the env's alive bonus
+    (RewardWeights.alive) already makes ending early cost reward; evaluations report
+    the env's own return"""
     normalize_reward: bool = True
     """scale training rewards by a running estimate of the return's std (SB3 VecNormalize,
     observations untouched, so checkpoints need no statistics at inference)"""
@@ -73,7 +78,10 @@ class Args:
     """initial log standard deviation of the Gaussian policy"""
     hidden: int = 128
     """width of the two hidden layers of the policy and value networks"""
-    cnn_features: int = 128
+    cnn: str = "small"
+    """image mode: CNN on the camera image, small (uavugv_env.rl.SmallImageExtractor, a
+    checkpoint of about 2 MB) or nature (SB3's NatureCNN via CombinedExtractor, ~6 MB)"""
+    cnn_features: int = 64
     """image mode: output size of the CNN on the camera image"""
     buffer_size: int = 200_000
     """SAC: replay buffer size"""
@@ -108,6 +116,8 @@ def main(argv=None) -> None:
         raise SystemExit(f"--algo {args.algo!r}: use ppo or sac")
     if args.extractor not in ("mlp", "set"):
         raise SystemExit(f"--extractor {args.extractor!r}: use mlp or set")
+    if args.cnn not in ("small", "nature"):
+        raise SystemExit(f"--cnn {args.cnn!r}: use small or nature")
 
     # Heavy imports after parsing, so --help is instant.
     import gymnasium as gym
@@ -121,7 +131,13 @@ def main(argv=None) -> None:
     from uavugv_env.envs import UavUgvParallelEnv
     from uavugv_env.rl.checkpoints import read_run, write_run
     from uavugv_env.rl.evaluation import PeriodicEvaluator, SB3TeamPolicy
-    from uavugv_env.rl.extractors import SetExtractor, set_extractor_kwargs
+    from uavugv_env.rl.extractors import (
+        FlatWorldExtractor,
+        SetExtractor,
+        SmallImageExtractor,
+        set_extractor_kwargs,
+        world_task_kwargs,
+    )
     from uavugv_env.rl.wrappers import TerminationPenalty
 
     torch.set_num_threads(args.torch_threads)
@@ -141,6 +157,7 @@ def main(argv=None) -> None:
             print(f"resuming: using the checkpoint's env settings {previous['env_kwargs']}")
         env_kwargs = previous["env_kwargs"]
         args.algo, args.extractor = previous["algo"], previous["extractor"]
+        args.world_task = previous.get("world_task", False)
     image = env_kwargs["observation_mode"] == "image"
     if image and args.extractor == "set":
         raise SystemExit("--extractor set needs a Box observation (not image)")
@@ -148,6 +165,7 @@ def main(argv=None) -> None:
         "kind": "sb3",
         "algo": args.algo,
         "extractor": args.extractor,
+        "world_task": args.world_task,
         "termination_penalty": args.termination_penalty,
         "env_kwargs": env_kwargs,
         "command": command,
@@ -177,13 +195,23 @@ def main(argv=None) -> None:
         print(f"resumed {zip_path} at {model.num_timesteps} steps")
     else:
         policy_kwargs = {"net_arch": [args.hidden, args.hidden], "log_std_init": args.log_std_init}
+        probe = gym.make("UavUgv-v0", **env_kwargs)
+        world = {"world_task": world_task_kwargs(probe)} if args.world_task else {}
         if args.extractor == "set":
-            probe = gym.make("UavUgv-v0", **env_kwargs)
             policy_kwargs["features_extractor_class"] = SetExtractor
-            policy_kwargs["features_extractor_kwargs"] = set_extractor_kwargs(probe)
-            probe.close()
-        if image:
+            policy_kwargs["features_extractor_kwargs"] = {**set_extractor_kwargs(probe), **world}
+        elif image and args.cnn == "small":
+            policy_kwargs["features_extractor_class"] = SmallImageExtractor
+            policy_kwargs["features_extractor_kwargs"] = {
+                "cnn_features": args.cnn_features,
+                **world,
+            }
+        elif image:
             policy_kwargs["features_extractor_kwargs"] = {"cnn_output_dim": args.cnn_features}
+        elif world:
+            policy_kwargs["features_extractor_class"] = FlatWorldExtractor
+            policy_kwargs["features_extractor_kwargs"] = world
+        probe.close()
         common = {
             "policy": "MultiInputPolicy" if image else "MlpPolicy",
             "env": venv,

@@ -51,10 +51,11 @@ class Args:
     """Adam learning rate"""
     gamma: float = 0.99
     """discount factor"""
-    termination_penalty: float = 1.0
-    """training reward only: cost per remaining step charged to every agent when an
-    episode terminates early (0: off; uavugv_env.rl.wrappers); evaluations report the
-    env's own return"""
+    termination_penalty: float = 0.0
+    """training reward only: extra cost per remaining step charged when an episode
+    terminates early (uavugv_env.rl.wrappers). Off by default: the env's alive bonus
+    (RewardWeights.alive) already makes ending early cost reward; evaluations report
+    the env's own return"""
     hidden: int = 128
     """width of the two hidden layers of every module"""
     seed: int = 0

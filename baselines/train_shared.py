@@ -71,10 +71,11 @@ class Args:
     """PPO epochs per update"""
     gamma: float = 0.99
     """discount factor"""
-    termination_penalty: float = 1.0
-    """training reward only: cost per remaining step charged when an episode terminates
-    early (a UGV lost, altitude limits), so losing the team never pays (0: off;
-    uavugv_env.rl.wrappers); evaluations report the env's own return"""
+    termination_penalty: float = 0.0
+    """training reward only: extra cost per remaining step charged when an episode
+    terminates early (uavugv_env.rl.wrappers). Off by default: the env's alive bonus
+    (RewardWeights.alive) already makes ending early cost reward; evaluations report
+    the env's own return"""
     log_std_init: float = -1.0
     """initial log standard deviation of the Gaussian policies"""
     hidden: int = 128

@@ -1,7 +1,8 @@
 """Learned vs analytic: every policy on the same fixed seeds, with 95 % intervals.
 
 Policies: the paper's controller (Scheme 1 and 2 on ``known_ids``, Scheme 1 on
-``anonymous``, and on ``estimated`` when the env has that mode), a random policy, and
+``anonymous``, and on ``estimated`` when the env has that mode), a random policy, the
+do-nothing policy (every action zero: the UAV hovers, the UGVs stand still), and
 the trained checkpoints under ``--checkpoints`` (default ``baselines/checkpoints/``):
 ``ppo_known_ids``, ``ppo_anonymous_mlp``, ``ppo_anonymous_set``, ``ppo_image`` and any
 other folder there holding a ``run.json`` (e.g. shared-policy or RLlib runs). A missing
@@ -99,6 +100,7 @@ def main(argv=None) -> list[dict]:
         ("estimated", "analytic1"),
         ("estimated", "analytic2"),
         ("known_ids", "random"),
+        ("known_ids", "zero"),
     ]:
         if mode not in OBSERVATION_MODES:
             continue

@@ -147,3 +147,64 @@ def test_sb3_ppo_accepts_the_extractor():
     obs, _ = env.reset(seed=0)
     action, _ = model.predict(obs, deterministic=True)
     assert action.shape == (7,)
+
+
+def test_small_image_extractor_in_ppo_is_small():
+    """image mode with SmallImageExtractor: PPO builds, predicts, and stays far smaller
+    than SB3's NatureCNN default (parameters, not just features_dim)."""
+    from stable_baselines3 import PPO
+
+    from uavugv_env.rl.extractors import SmallImageExtractor
+
+    env = gym.make("UavUgv-v0", observation_mode="image", num_ugvs=2, max_cycles=20)
+    kw = {"features_extractor_class": SmallImageExtractor, "features_extractor_kwargs": {}}
+    small = PPO("MultiInputPolicy", env, n_steps=16, batch_size=16, policy_kwargs=kw, seed=0)
+    nature = PPO("MultiInputPolicy", env, n_steps=16, batch_size=16, seed=0)
+    vector_dim = env.observation_space["vector"].shape[0]
+    assert small.policy.features_extractor.features_dim == 64 + vector_dim
+    obs, _ = env.reset(seed=0)
+    action, _ = small.predict(obs, deterministic=True)
+    assert action.shape == env.action_space.shape and np.all(np.isfinite(action))
+
+    def count(m):
+        return sum(p.numel() for p in m.policy.parameters())
+
+    assert count(small) < 0.25 * count(nature)
+
+
+@pytest.mark.parametrize("mode", ["known_ids", "anonymous"])
+def test_world_task_points_from_the_team_to_the_uav(mode):
+    """−e_W (WorldTask) is the ground direction from the UAV to the UGVs' centroid."""
+    from uavugv_env.rl.extractors import WorldTask, world_task_kwargs
+
+    env = gym.make("UavUgv-v0", observation_mode=mode, pixel_noise_var_px2=0.0, clutter_rate=0.0)
+    world = WorldTask(**world_task_kwargs(env))
+    for seed in range(5):
+        obs, _ = env.reset(seed=seed)
+        sim = env.unwrapped.par.core.sim
+        d = sim.ground.point_positions.mean(axis=0)[:2] - sim.uav.position[:2]
+        w = world(torch.as_tensor(obs[None]))[0].numpy()
+        cos = float(-w @ d / (np.linalg.norm(w) * np.linalg.norm(d)))
+        assert cos > 0.99
+
+
+def test_set_extractor_with_world_task_stays_invariant(setup):
+    from uavugv_env.rl.extractors import world_task_kwargs
+
+    env, obs, _ = setup
+    torch.manual_seed(0)
+    kw = {**set_extractor_kwargs(env), "world_task": world_task_kwargs(env)}
+    ext = SetExtractor(env.observation_space, **kw).double()
+    base = env.unwrapped
+    lay, off = base.par.uav_layout, base.obs_slices["uav"].start
+    d, m = lay.slices["detections"], lay.slices["mask"]
+    perm = np.random.default_rng(1).permutation(m.stop - m.start)
+    p = obs.copy()
+    p[:, off + d.start : off + d.stop] = (
+        obs[:, off + d.start : off + d.stop].reshape(len(obs), -1, 2)[:, perm].reshape(len(obs), -1)
+    )
+    p[:, off + m.start : off + m.stop] = obs[:, off + m.start : off + m.stop][:, perm]
+    with torch.no_grad():
+        a = ext(torch.as_tensor(obs, dtype=torch.float64))
+        b = ext(torch.as_tensor(p, dtype=torch.float64))
+    assert torch.allclose(a, b, atol=1e-10)

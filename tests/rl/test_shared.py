@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from uavugv_env.envs import UavUgvParallelEnv
+from uavugv_env.envs import RewardWeights, UavUgvParallelEnv
 from uavugv_env.rl.shared import SharedUGVVecEnv, UAVControlEnv, make_uav_controller
 
 KW = {"num_ugvs": 3, "observation_mode": "known_ids", "max_cycles": 6}
@@ -101,6 +101,7 @@ def test_termination_penalty_in_the_shared_vecenv():
     assert dones.all() and not infos[0]["TimeLimit.truncated"]
     steps = infos[0]["episode"]["l"]
     assert steps < 200
-    # the slots' training reward carries the penalty; the logged return is the env's
-    assert rewards[0] <= -(200 - steps)
+    # the slots' training reward carries the penalty (the env's own step reward is at
+    # most the alive bonus); the logged return is the env's
+    assert rewards[0] <= RewardWeights().alive - (200 - steps)
     assert infos[0]["episode"]["r"] > -3.0 * steps

@@ -48,3 +48,26 @@ def test_truncation_is_not_charged():
         _, r0, *_ = raw.step(np.zeros(7, np.float32))
         assert r1 == r0 and "termination_penalty" not in info
     assert trunc
+
+
+def test_with_the_alive_bonus_losing_the_team_early_does_not_pay():
+    """The env's default reward (alive bonus): driving every UGV out of the image ends the
+    episode early with a lower return than standing still for the whole episode."""
+    kw = {"num_ugvs": 2, "max_cycles": 300}
+    returns = {}
+    for name, ugv in (("away", 1.0), ("still", 0.0)):
+        env = gym.make("UavUgv-v0", **kw)
+        env.reset(seed=0)
+        action = np.zeros(7, np.float32)
+        action[3::2] = ugv
+        total, steps, terminated = 0.0, 0, False
+        while True:
+            _, r, terminated, truncated, _ = env.step(action)
+            total += r
+            steps += 1
+            if terminated or truncated:
+                break
+        returns[name] = (total, steps, terminated)
+    assert returns["away"][2] and returns["away"][1] < 300
+    assert not returns["still"][2] and returns["still"][1] == 300
+    assert returns["still"][0] > returns["away"][0]

@@ -5,7 +5,8 @@ A *team policy* has ``reset(seed)`` (called at every episode start) and
 
 - :func:`library_policy` — ``"analytic1"``, ``"analytic2"``, ``"random"`` (the package's
   :class:`~uavugv_env.policies.AnalyticPolicy` / ``RandomPolicy``; random is reseeded
-  from the episode seed, so every policy is reproducible per seed);
+  from the episode seed, so every policy is reproducible per seed) and ``"zero"``
+  (:class:`ZeroPolicy`, every action zero: the do-nothing reference);
 - :class:`SB3TeamPolicy` — an SB3 model trained on ``UavUgv-v0`` (it flattens the
   parallel observations exactly as the gym env does);
 - :class:`SharedTeamPolicy` — a shared UGV model plus a UAV controller.
@@ -37,6 +38,7 @@ __all__ = [
     "PeriodicEvaluator",
     "SB3TeamPolicy",
     "SharedTeamPolicy",
+    "ZeroPolicy",
     "library_policy",
     "mean_ci",
     "run_episodes",
@@ -152,14 +154,34 @@ class _Library:
         return self.policy.act(obs)
 
 
+class ZeroPolicy:
+    """Every action zero: the UAV hovers where it starts and the UGVs stand still.
+
+    The do-nothing reference: every UGV starts in view, so it keeps them all in view and
+    its errors are those of the starting configuration.
+    """
+
+    def __init__(self, env: UavUgvParallelEnv) -> None:
+        self.env = env
+
+    def act(self, obs: dict) -> dict:
+        return {a: np.zeros(self.env.action_space(a).shape, np.float32) for a in self.env.agents}
+
+
+LIBRARY_POLICIES = ("analytic1", "analytic2", "random", "zero")
+
+
 def library_policy(name: str, env: UavUgvParallelEnv):
-    """``"analytic1"``, ``"analytic2"`` (Scheme 1/2, :class:`AnalyticPolicy`) or ``"random"``."""
+    """``"analytic1"``, ``"analytic2"`` (Scheme 1/2, :class:`AnalyticPolicy`), ``"random"``
+    or ``"zero"`` (:class:`ZeroPolicy`)."""
     if name == "random":
         return _Library(lambda seed: RandomPolicy(env, seed=seed), reseed=True)
     if name in ("analytic1", "analytic2"):
         scheme = int(name[-1])
         return _Library(lambda seed: AnalyticPolicy(env, scheme=scheme), reseed=False)
-    raise ValueError(f"policy {name!r} is not one of ('analytic1', 'analytic2', 'random')")
+    if name == "zero":
+        return _Library(lambda seed: ZeroPolicy(env), reseed=False)
+    raise ValueError(f"policy {name!r} is not one of {LIBRARY_POLICIES}")
 
 
 class SB3TeamPolicy:

@@ -17,6 +17,11 @@ count are symmetric) and independent of what an empty slot (m_j = 0) contains. S
 sets can be given (e.g. one per agent); entries listed in ``drop`` are ignored (the
 centralized ``UavUgv-v0`` vector repeats the UAV's detections in every UGV's part).
 
+The UAV's action is a world-frame velocity while the image turns with the UAV's yaw, so
+:class:`WorldTask` (``world_task=`` here, :class:`FlatWorldExtractor` for plain MLPs,
+``SmallImageExtractor(world_task=...)`` in image mode) adds the centroid error rotated
+into world axes by the IMU yaw, two features computed from the observation.
+
 Build the keyword arguments from an env with :func:`set_extractor_kwargs`::
 
     policy_kwargs = {"features_extractor_class": SetExtractor,
@@ -31,7 +36,15 @@ import torch
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
-__all__ = ["SetExtractor", "set_extractor_kwargs", "set_group"]
+__all__ = [
+    "FlatWorldExtractor",
+    "SetExtractor",
+    "SmallImageExtractor",
+    "WorldTask",
+    "set_extractor_kwargs",
+    "set_group",
+    "world_task_kwargs",
+]
 
 
 def set_group(layout, offset: int = 0) -> dict:
@@ -78,6 +91,67 @@ def set_extractor_kwargs(env, layout=None, hidden: int = 64, features_dim: int =
     return {"set_groups": groups, "drop": drop, "hidden": hidden, "features_dim": features_dim}
 
 
+def world_task_kwargs(env) -> dict:
+    """The ``world_task`` spec of ``UavUgv-v0``'s flat vector (or image mode's ``vector``).
+
+    ``{"task": i, "cos": j, "sin": k, "scale": [W/2 / m, H/2 / m]}``: the index of e_σ's
+    first entry in the UAV's ``task`` part, of cos ψ and sin ψ in its ``uav_state``, and
+    the factors that bring the two image-normalized entries to a common unit (pixels /
+    max(W/2, H/2)).
+    """
+    base = getattr(env, "unwrapped", env)
+    layout = base.par.uav_layout
+    offset = base.obs_slices["uav"].start
+    cam = base.par.config.sim.camera
+    half = np.array([cam.width_px / 2.0, cam.height_px / 2.0])
+    state = layout.slices["uav_state"].start
+    return {
+        "task": offset + layout.slices["task"].start,
+        "cos": offset + state + 3,
+        "sin": offset + state + 4,
+        "scale": (half / half.max()).tolist(),
+    }
+
+
+class WorldTask(nn.Module):
+    """The centroid error e_σ rotated from image axes into world axes by the IMU yaw.
+
+    The UAV's action is a world-frame velocity while the image turns with the yaw ψ
+    (random at reset), so the map from e_σ to the action is bilinear in (e_σ, cos ψ,
+    sin ψ), which an MLP learns slowly. With (a, b) = e_σ in common units, the image's
+    x axis pointing along (cos ψ, sin ψ) and its (downward) y axis along (sin ψ, −cos ψ)
+    on the ground (``R_c = Rz(ψ) diag(1, −1, −1)``):
+
+        e_W = (a cos ψ + b sin ψ,  a sin ψ − b cos ψ)
+
+    Everything comes from the observation (``task`` and ``uav_state``); see
+    :func:`world_task_kwargs`.
+    """
+
+    def __init__(self, task: int, cos: int, sin: int, scale) -> None:
+        super().__init__()
+        self.task, self.cos, self.sin = int(task), int(cos), int(sin)
+        self.register_buffer("scale", torch.as_tensor(scale, dtype=torch.float32))
+
+    def forward(self, vec: torch.Tensor) -> torch.Tensor:
+        e = vec[:, self.task : self.task + 2] * self.scale.to(vec.dtype)
+        c, s = vec[:, self.cos], vec[:, self.sin]
+        a, b = e[:, 0], e[:, 1]
+        return torch.stack([a * c + b * s, a * s - b * c], dim=1)
+
+
+class FlatWorldExtractor(BaseFeaturesExtractor):
+    """The flat observation with :class:`WorldTask`'s two features appended (for MLPs)."""
+
+    def __init__(self, observation_space: gym.spaces.Box, world_task: dict) -> None:
+        super().__init__(observation_space, int(np.prod(observation_space.shape)) + 2)
+        self.world = WorldTask(**world_task)
+
+    def forward(self, observations: torch.Tensor) -> torch.Tensor:
+        flat = observations.flatten(start_dim=1)
+        return torch.cat([flat, self.world(flat)], dim=1)
+
+
 class SetExtractor(BaseFeaturesExtractor):
     """DeepSets over masked detection slots plus an MLP over the rest (module docstring).
 
@@ -88,6 +162,8 @@ class SetExtractor(BaseFeaturesExtractor):
         drop: ``[start, stop]`` ranges of the vector to ignore.
         hidden: width H of φ, ρ and the rest-MLP.
         features_dim: output size.
+        world_task: if given (:func:`world_task_kwargs`), :class:`WorldTask`'s two
+            features join the rest-MLP's input (they use no slot, so the invariance holds).
     """
 
     def __init__(
@@ -97,6 +173,7 @@ class SetExtractor(BaseFeaturesExtractor):
         drop: list | tuple = (),
         hidden: int = 64,
         features_dim: int = 128,
+        world_task: dict | None = None,
     ) -> None:
         super().__init__(observation_space, features_dim)
         if len(observation_space.shape) != 1:
@@ -128,10 +205,10 @@ class SetExtractor(BaseFeaturesExtractor):
         self.rho = nn.ModuleList(
             nn.Sequential(nn.Linear(2 * hidden + 1, hidden), nn.ReLU()) for _ in self._groups
         )
-        self.rest_mlp = (
-            nn.Sequential(nn.Linear(len(rest), hidden), nn.ReLU()) if len(rest) else None
-        )
-        n_cat = hidden * (len(self._groups) + (1 if len(rest) else 0))
+        self.world = WorldTask(**world_task) if world_task else None
+        n_rest = len(rest) + (2 if self.world is not None else 0)
+        self.rest_mlp = nn.Sequential(nn.Linear(n_rest, hidden), nn.ReLU()) if n_rest else None
+        n_cat = hidden * (len(self._groups) + (1 if n_rest else 0))
         self.head = nn.Sequential(nn.Linear(n_cat, features_dim), nn.ReLU())
         self.slot_dim = slot_dim
 
@@ -151,5 +228,64 @@ class SetExtractor(BaseFeaturesExtractor):
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
         parts = [self._pool(k, observations) for k in range(len(self._groups))]
         if self.rest_mlp is not None:
-            parts.append(self.rest_mlp(observations.index_select(1, self.rest_index)))
+            rest = observations.index_select(1, self.rest_index)
+            if self.world is not None:
+                rest = torch.cat([rest, self.world(observations)], dim=1)
+            parts.append(self.rest_mlp(rest))
         return self.head(torch.cat(parts, dim=1))
+
+
+class SmallImageExtractor(BaseFeaturesExtractor):
+    """A small CNN on the camera image next to the flat vector, for ``image`` mode.
+
+    SB3's ``CombinedExtractor`` runs NatureCNN, whose 3136 → ``cnn_output_dim`` linear
+    layer dominates the checkpoint (several MB with its Adam state). This one keeps the
+    three strided convolutions but with fewer channels and pools the last map to 4 × 4
+    before the linear layer:
+
+        z_img = ReLU(W · flatten(pool₄ₓ₄(conv₃(conv₂(conv₁(image / 255))))))   (→ cnn_features)
+        out   = [z_img, vector]
+
+    with conv₁ = 16 × 8×8 stride 4, conv₂ = 32 × 4×4 stride 2, conv₃ = 32 × 3×3 stride 1
+    (ReLU after each) and pool₄ₓ₄ an adaptive average pool. SB3 transposes the image to
+    channels-first and scales it to [0, 1] before the extractor (``normalize_images``).
+
+    Args:
+        observation_space: ``Dict`` with ``"image"`` (channels-first after SB3's transpose)
+            and ``"vector"`` (flat ``Box``).
+        cnn_features: output size of the image branch.
+        world_task: if given (:func:`world_task_kwargs` of the image env: indices into
+            ``"vector"``), :class:`WorldTask`'s two features are appended.
+    """
+
+    def __init__(
+        self,
+        observation_space: gym.spaces.Dict,
+        cnn_features: int = 64,
+        world_task: dict | None = None,
+    ) -> None:
+        image_space = observation_space["image"]
+        vector_dim = int(np.prod(observation_space["vector"].shape))
+        extra = 2 if world_task else 0
+        super().__init__(observation_space, cnn_features + vector_dim + extra)
+        self.world = WorldTask(**world_task) if world_task else None
+        channels = image_space.shape[0]
+        self.cnn = nn.Sequential(
+            nn.Conv2d(channels, 16, kernel_size=8, stride=4),
+            nn.ReLU(),
+            nn.Conv2d(16, 32, kernel_size=4, stride=2),
+            nn.ReLU(),
+            nn.Conv2d(32, 32, kernel_size=3, stride=1),
+            nn.ReLU(),
+            nn.AdaptiveAvgPool2d(4),
+            nn.Flatten(),
+            nn.Linear(32 * 16, cnn_features),
+            nn.ReLU(),
+        )
+
+    def forward(self, observations: dict) -> torch.Tensor:
+        image = self.cnn(observations["image"].float())
+        vector = observations["vector"].flatten(start_dim=1)
+        if self.world is not None:
+            return torch.cat([image, vector, self.world(vector)], dim=1)
+        return torch.cat([image, vector], dim=1)

@@ -1,18 +1,20 @@
-"""Training-time reward shaping for ``UavUgv-v0``.
+"""Optional training-time reward shaping for ``UavUgv-v0``.
 
-The env's reward is a sum of non-positive terms, and an episode *terminates* when a UGV
-has been out of view for ``lost_timeout_s`` (or the UAV leaves its altitude range).
-Ending early therefore stops the stream of negative rewards: a policy that loses a UGV
-quickly can score a better return than one that keeps every UGV in view at a moderate
-error (we measured −173 over 242 steps against −425 over 900 steps for early PPO
-policies). :class:`TerminationPenalty` removes that incentive by charging, at
-termination, a fixed cost per step the episode would still have run:
+An episode *terminates* when a UGV has been out of view for ``lost_timeout_s`` (or the
+UAV leaves its altitude range). With a reward made only of costs, ending early would
+stop the stream of negative rewards and pay (we measured −173 over 242 steps against
+−425 over 900 steps for early PPO policies). The env's own reward now carries an alive
+bonus (``RewardWeights.alive``, 2.75 by default: the most the four capped cost terms can
+cost together), so every step the episode runs is worth >= 0 apart from collisions and
+effort, and ending early costs reward by itself. :class:`TerminationPenalty` is the
+alternative for an env built with ``alive=0`` (or to make termination costlier still):
+at termination it charges a fixed cost per step the episode would still have run,
 
     r_T ← r_T − c · (max_cycles − t_T)
 
-with t_T the steps taken and c (≥ the worst per-step in-view cost, 1 by default) the
-cost per remaining step. Truncation (the time limit) is not penalized. Evaluation always
-reports the env's own return.
+with t_T the steps taken and c the cost per remaining step. Truncation (the time limit)
+is not penalized. The training scripts leave it off by default
+(``--termination-penalty 0``); evaluation always reports the env's own return.
 """
 
 from __future__ import annotations
