@@ -252,3 +252,49 @@ def test_the_quadrotor_is_not_batched():
 
     with pytest.raises(ValueError, match="uav.model='quadrotor'"):
         UavUgvVectorEnv(2, uav=UAVConfig(model="quadrotor"))
+
+
+def test_kinematic_backend_runs_batched_and_is_deterministic():
+    def run():
+        vec = gym.make_vec(
+            "UavUgv-v0",
+            num_envs=16,
+            vectorization_mode="vector_entry_point",
+            ground_backend="kinematic",
+            observation_mode="anonymous",
+            max_cycles=50,
+        )
+        assert vec.noise == "batched"
+        out = [vec.reset(seed=0)[0]]
+        rng = np.random.default_rng(2)
+        ends = 0
+        for _ in range(120):
+            obs, rew, term, trunc, infos = vec.step(
+                _actions(rng, 16, vec.single_action_space.shape[0])
+            )
+            assert vec.observation_space.contains(obs) and np.isfinite(rew).all()
+            ends += int(term.sum() + trunc.sum())
+            out += [obs, rew]
+        assert ends >= 16
+        return out
+
+    assert all(np.array_equal(x, y) for x, y in zip(run(), run(), strict=True))
+
+
+def test_backends_agree_on_contact_free_motion():
+    """Same worlds and noise, small commands away from contacts: the ground backends'
+    observations differ only by their contact-free disagreement (millimetres)."""
+    kw = dict(num_ugvs=2, noise="per_env", random_yaw=False)
+    start = {"ugv_poses": np.array([[-0.8, 0.0, 0.0], [0.8, 0.0, np.pi / 2]])}
+    envs = [UavUgvVectorEnv(2, ground_backend=g, **kw) for g in ("pymunk", "kinematic")]
+    for e in envs:
+        e.reset(seed=5, options=start)
+    a = np.zeros((2, 7), np.float32)
+    a[:, 3:] = [0.3, 0.1, -0.2, 0.3]
+    for _ in range(60):
+        o1, *_ = envs[0].step(a)
+        o2, *_ = envs[1].step(a)
+    p1, p2 = (e.ground.point_positions for e in envs)
+    assert np.abs(p1 - p2).max() < 5e-3
+    assert np.abs(p1 - p2).max() > 0.0  # two models, not one
+    np.testing.assert_allclose(o1, o2, atol=5e-3)  # every observation part

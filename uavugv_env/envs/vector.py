@@ -172,7 +172,7 @@ class UavUgvVectorEnv(VectorEnv):
         cfg = make_env_config(config, **kwargs)
         self.config = cfg
         _check_supported(cfg)
-        backend = getattr(cfg.sim.world, "ground_backend", "pymunk")
+        backend = cfg.sim.world.ground_backend
         if noise is None:
             noise = "per_env" if backend == "pymunk" else "batched"
         if noise not in NOISE_MODES:
