@@ -491,9 +491,12 @@ class BatchKinematicGround:
         """
         P0 = P
         first = self._detect(P, w)
-        over, delta = self._pushes(*first, P)
-        act = np.flatnonzero(over)
-        if act.size:
+        deepest = min([float(first[1].min())] + [float(g.min()) for g, _, _ in first[0] if g.size])
+        act = ()
+        if deepest < -_PROJECTION_TOL_M:  # (whole-array minima are cheap; per-world ones not)
+            over, delta = self._pushes(*first, P)
+            act = np.flatnonzero(over)
+        if len(act):
             P = P.copy()
             Pa = self._clip(P[act] + delta[act])
             for _ in range(MAX_PROJECTION_ITERATIONS - 1):
