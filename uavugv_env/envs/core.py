@@ -18,16 +18,15 @@ import math
 import numpy as np
 
 from ..localization import RelativeLocalizer
-from ..scenarios import sample_poses_in_polygon
-from ..sim import CircleObstacle, PinholeCamera, Simulator
+from ..sim import PinholeCamera, Simulator
 from ..sim.geometry import camera_rotation, rot2d
 from .config import IDENTITY_MODES, EnvConfig
 from .image import render_camera_image
 from .layout import Layout, Part
+from .start import draw_start
 
 __all__ = ["UavUgvCore", "uav_layout", "ugv_layout"]
 
-_PI = float(np.pi)
 
 
 def _uav_state_part() -> Part:
@@ -179,46 +178,16 @@ class UavUgvCore:
 
     # --- starting state -----------------------------------------------------------
     def initial(self, rng: np.random.Generator, options: dict | None = None) -> None:
-        """Draw the starting state (see the env docstring) and sense the first frame.
-
-        ``options`` may set ``"uav_position"`` (3,), ``"uav_yaw"``, ``"ugv_poses"`` (N, 3)
-        and ``"obstacles"`` to fix parts of the start (their values are validated by the
-        simulator). Other keys are ignored: wrappers and checkers pass options of their
-        own (PettingZoo's API test passes ``{"options": 1}``).
-        """
+        """Draw the starting state (:func:`~uavugv_env.envs.start.draw_start`, whose
+        ``options`` fix parts of it) and sense the first frame."""
         cfg = self.config
-        opts = dict(options or {})
         self.rng = rng
-        # The localization filter's own stream, drawn in every mode so that the world's
-        # streams are the same whatever the observation mode.
-        filter_seed = int(rng.integers(2**63))
-        lo, hi = cfg.init_height_m
-        height = float(rng.uniform(lo, hi))
-        yaw = float(rng.uniform(-_PI, _PI)) if cfg.random_yaw else 0.0
-        uav_pos = np.array([0.0, 0.0, height])
-        if "uav_position" in opts:
-            uav_pos = np.asarray(opts["uav_position"], dtype=float)
-        if "uav_yaw" in opts:
-            yaw = float(opts["uav_yaw"])
-        footprint = self.camera.footprint(uav_pos, camera_rotation(0.0, 0.0, yaw))
-        centre = footprint.mean(axis=0)
-        region = centre + cfg.init_spread * (footprint - centre)
-        obstacles = tuple(cfg.sim.world.obstacles)
-        if "obstacles" in opts:
-            obstacles = tuple(opts["obstacles"])
-        elif cfg.num_random_obstacles:
-            obstacles = obstacles + self._random_obstacles(rng, footprint)
-        if "ugv_poses" in opts:
-            poses = np.asarray(opts["ugv_poses"], dtype=float)
-        else:
-            poses = sample_poses_in_polygon(
-                rng, self.n, region, cfg.sim.ugv.radius_m, obstacles=obstacles
-            )
-        self.sim.reset(rng, uav_pos, yaw, poses, obstacles)
+        start = draw_start(cfg, self.camera, rng, options)
+        self.sim.reset(rng, start.uav_position, start.uav_yaw, start.ugv_poses, start.obstacles)
         self.estimate = None
         if cfg.observation_mode == "estimated":
             self.localizer = RelativeLocalizer.from_sim_config(
-                cfg.sim, np.random.default_rng(filter_seed), params=cfg.localizer_params
+                cfg.sim, np.random.default_rng(start.filter_seed), params=cfg.localizer_params
             )
         self.steps = 0
         self.out_of_view_steps[:] = 0
@@ -226,20 +195,6 @@ class UavUgvCore:
         self.last_action_sq = 0.0
         self.frame = self.sim.sense()
         self._after_sensing()
-
-    def _random_obstacles(self, rng, footprint) -> tuple:
-        cfg = self.config
-        a = cfg.sim.world.arena_half_size_m
-        reach = float(np.max(np.linalg.norm(footprint, axis=1)))
-        out = []
-        for _ in range(cfg.num_random_obstacles):
-            r = float(rng.uniform(*cfg.obstacle_radius_m))
-            for _try in range(100):
-                c = rng.uniform(-a + r, a - r, size=2)
-                if np.linalg.norm(c) > reach + r + 0.3:
-                    break
-            out.append(CircleObstacle(center=(float(c[0]), float(c[1])), radius=r))
-        return tuple(out)
 
     # --- transition ---------------------------------------------------------------
     def transition(self, uav_velocity, ugv_velocities, action_sq: float = 0.0) -> None:
