@@ -47,7 +47,13 @@ class Args:
     max_cycles: int = 900
     """episode length in steps (900 = 30 s)"""
     n_envs: int = 2
-    """parallel training envs (in-process DummyVecEnv)"""
+    """parallel training envs (worlds)"""
+    vec_env: str = "dummy"
+    """how the n_envs worlds run: dummy (SB3's DummyVecEnv of gym.make envs) or batched
+    (one batched vector env, uavugv_env.rl.vec_env.BatchedVecEnv: known_ids and anonymous
+    modes, the kinematic UAV; the fast choice for many envs)"""
+    ground_backend: str = "pymunk"
+    """ground physics: pymunk (faithful contacts) or kinematic (numpy, for large batches)"""
     total_timesteps: int = 200_000
     """environment steps to train for, in total (a resumed run counts its earlier steps)"""
     seed: int = 0
@@ -118,6 +124,10 @@ def main(argv=None) -> None:
         raise SystemExit(f"--extractor {args.extractor!r}: use mlp or set")
     if args.cnn not in ("small", "nature"):
         raise SystemExit(f"--cnn {args.cnn!r}: use small or nature")
+    if args.vec_env not in ("dummy", "batched"):
+        raise SystemExit(f"--vec-env {args.vec_env!r}: use dummy or batched")
+    if args.vec_env == "batched" and args.termination_penalty:
+        raise SystemExit("--termination-penalty needs --vec-env dummy (it wraps each env)")
 
     # Heavy imports after parsing, so --help is instant.
     import gymnasium as gym
@@ -125,7 +135,7 @@ def main(argv=None) -> None:
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import VecNormalize
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     import uavugv_env  # noqa: F401  (registers UavUgv-v0)
     from uavugv_env.envs import UavUgvParallelEnv
@@ -138,6 +148,7 @@ def main(argv=None) -> None:
         set_extractor_kwargs,
         world_task_kwargs,
     )
+    from uavugv_env.rl.vec_env import BatchedVecEnv
     from uavugv_env.rl.wrappers import TerminationPenalty
 
     torch.set_num_threads(args.torch_threads)
@@ -150,6 +161,7 @@ def main(argv=None) -> None:
         "num_ugvs": args.num_ugvs,
         "observation_mode": args.observation_mode,
         "max_cycles": args.max_cycles,
+        "ground_backend": args.ground_backend,
     }
     if args.resume:
         previous = read_run(args.resume)
@@ -174,14 +186,20 @@ def main(argv=None) -> None:
 
     # 2. Vectorized training envs (Monitor-wrapped by make_vec_env), seeded.
     # The Monitor (episode stats in the logs) sees the env's reward, before the penalty.
-    venv = make_vec_env(
-        "UavUgv-v0",
-        n_envs=args.n_envs,
-        seed=args.seed,
-        env_kwargs=env_kwargs,
-        wrapper_class=TerminationPenalty if args.termination_penalty else None,
-        wrapper_kwargs={"per_step": args.termination_penalty} if args.termination_penalty else None,
-    )
+    if args.vec_env == "batched":
+        venv = VecMonitor(BatchedVecEnv(args.n_envs, **env_kwargs))
+        venv.seed(args.seed)
+    else:
+        venv = make_vec_env(
+            "UavUgv-v0",
+            n_envs=args.n_envs,
+            seed=args.seed,
+            env_kwargs=env_kwargs,
+            wrapper_class=TerminationPenalty if args.termination_penalty else None,
+            wrapper_kwargs={"per_step": args.termination_penalty}
+            if args.termination_penalty
+            else None,
+        )
     if args.normalize_reward:
         venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=args.gamma)
 

@@ -110,6 +110,41 @@ def test_train_ppo_image_mode(tmp_path):
     assert (tmp_path / "last" / "model.zip").exists()
 
 
+def test_train_ppo_on_the_batched_vector_env(tmp_path):
+    """--vec-env batched trains on one batched env (kinematic ground) and evaluates."""
+    run_script(
+        "train_ppo.py",
+        "--vec-env",
+        "batched",
+        "--ground-backend",
+        "kinematic",
+        "--n-envs",
+        8,
+        "--num-ugvs",
+        2,
+        "--total-timesteps",
+        256,
+        "--eval-every",
+        128,
+        "--eval-episodes",
+        1,
+        "--max-cycles",
+        40,
+        "--n-steps",
+        16,
+        "--batch-size",
+        64,
+        "--n-epochs",
+        1,
+        "--no-progress",
+        "--out",
+        tmp_path,
+    )
+    run = json.loads((tmp_path / "last" / "run.json").read_text())
+    assert run["env_kwargs"]["ground_backend"] == "kinematic"
+    assert [int(r["timesteps"]) for r in rows(tmp_path / "eval.csv")] == [128, 256]
+
+
 def test_train_sac(tmp_path):
     run_script(
         "train_ppo.py",
