@@ -305,7 +305,7 @@ class UavUgvVectorEnv(VectorEnv):
             self.uav_yaw[i] = starts[j].uav_yaw
             self.obstacles[i] = obstacles[j]
         self.uav_vel[index] = 0.0
-        self._pack_obstacles()
+        self._pack_obstacles(index)
         self.enc_last[index] = self.ground.wheel_angles[index]
         self.odo[index] = self.ground.poses[index]
         self.steps[index] = 0
@@ -314,26 +314,26 @@ class UavUgvVectorEnv(VectorEnv):
         self._sense(index, per_world=self.noise == "per_env" or index.shape[0] < self.num_envs)
         self._evaluate(index)
 
-    def _pack_obstacles(self) -> None:
-        """Circles of every world into (B, K, 3) slots; polygons flagged per slot."""
-        k = max((len(o) for o in self.obstacles), default=0)
-        b = self.num_envs
-        if k == 0:
-            self._circles = np.zeros((b, 0, 3))
-            self._slot_kind = np.zeros((b, 0), dtype=np.int8)
-            return
-        circles = np.zeros((b, k, 3))
-        circles[..., 2] = 1.0
-        kind = np.zeros((b, k), dtype=np.int8)
-        for i, obs in enumerate(self.obstacles):
-            for j, ob in enumerate(obs):
+    def _pack_obstacles(self, index) -> None:
+        """Circles of the worlds ``index`` into the (B, K, 3) slots; polygons flagged."""
+        k = max((len(self.obstacles[i]) for i in index), default=0)
+        if k > self._circles.shape[1]:  # grow the slots (rare: at most once per size)
+            b, old = self.num_envs, self._circles.shape[1]
+            circles = np.zeros((b, k, 3))
+            circles[..., 2] = 1.0
+            circles[:, :old] = self._circles
+            kind = np.zeros((b, k), dtype=np.int8)
+            kind[:, :old] = self._slot_kind
+            self._circles, self._slot_kind = circles, kind
+        self._slot_kind[index] = 0
+        for i in index:
+            for j, ob in enumerate(self.obstacles[i]):
                 if isinstance(ob, CircleObstacle):
-                    circles[i, j] = (*ob.center, ob.radius)
-                    kind[i, j] = 1
+                    self._circles[i, j] = (*ob.center, ob.radius)
+                    self._slot_kind[i, j] = 1
                 else:
                     assert isinstance(ob, PolygonObstacle)
-                    kind[i, j] = 2
-        self._circles, self._slot_kind = circles, kind
+                    self._slot_kind[i, j] = 2
 
     # --- step ---------------------------------------------------------------------
     def step(self, actions):
@@ -553,7 +553,7 @@ class UavUgvVectorEnv(VectorEnv):
         rng_m = self.config.obstacle_sensing_m
         k, n = points.shape[:2]
         out = np.zeros((k, n, 3))
-        if self._circles.shape[1] == 0:
+        if self._circles.shape[1] == 0 or not self._slot_kind[idx].any():
             return out
         circles = self._circles[idx]
         kind = self._slot_kind[idx]
@@ -655,6 +655,16 @@ class UavUgvVectorEnv(VectorEnv):
         if index is None:
             index = np.arange(self.num_envs)
         return self._spread(self._info_arrays(index), index)
+
+    def render(self):
+        """The vector env does not render (``render_mode`` is None): warns, returns None."""
+        import gymnasium
+
+        gymnasium.logger.warn(
+            "UavUgvVectorEnv does not render; render a single env (gym.make('UavUgv-v0', "
+            "render_mode='rgb_array'))"
+        )
+        return None
 
     def close_extras(self, **kwargs: Any) -> None:
         self.ground = None
