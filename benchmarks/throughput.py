@@ -54,16 +54,17 @@ def _run_parallel(env, seconds: float) -> float:
     for i, a in enumerate(env.possible_agents):
         env.action_space(a).seed(i)
     acts = [{a: env.action_space(a).sample() for a in env.possible_agents} for _ in range(64)]
-    steps, t0 = 0, None
-    while True:
+    for i in range(20):  # warm-up
+        if not env.agents:
+            env.reset()
+        env.step({a: acts[i % 64][a] for a in env.agents})
+    steps, t0 = 0, time.perf_counter()
+    while steps % 50 or time.perf_counter() - t0 < seconds:
         if not env.agents:
             env.reset()
         env.step({a: acts[steps % 64][a] for a in env.agents})
         steps += 1
-        if steps == 20:  # warm-up done
-            t0, steps = time.perf_counter(), 0
-        if t0 is not None and steps % 50 == 0 and time.perf_counter() - t0 > seconds:
-            return steps / (time.perf_counter() - t0)
+    return steps / (time.perf_counter() - t0)
 
 
 def _single(kind: str, n: int, backend: str, seconds: float) -> tuple[float, float]:
@@ -78,16 +79,17 @@ def _single(kind: str, n: int, backend: str, seconds: float) -> tuple[float, flo
     env.reset(seed=0)
     env.action_space.seed(0)
     acts = [env.action_space.sample() for _ in range(64)]
-    steps, t0 = 0, None
-    while True:
+    for i in range(20):  # warm-up
+        _, _, term, trunc, _ = env.step(acts[i % 64])
+        if term or trunc:
+            env.reset()
+    steps, t0 = 0, time.perf_counter()
+    while steps % 50 or time.perf_counter() - t0 < seconds:
         _, _, term, trunc, _ = env.step(acts[steps % 64])
         if term or trunc:
             env.reset()
         steps += 1
-        if steps == 20:
-            t0, steps = time.perf_counter(), 0
-        if t0 is not None and steps % 50 == 0 and time.perf_counter() - t0 > seconds:
-            return steps / (time.perf_counter() - t0), _peak_mb()
+    return steps / (time.perf_counter() - t0), _peak_mb()
 
 
 def _vector(b: int, backend: str, seconds: float) -> tuple[float, float]:
