@@ -6,7 +6,8 @@ Rows (each measured in a fresh subprocess, which also gives its peak memory):
   since its pygame-ce dependency would replace pygame), the reference: measured at the
   start and at the end of the run, and the ratios use the mean of the two;
 - the single envs (PettingZoo parallel, Gymnasium) at N ∈ {4, 16, 64}, pymunk backend,
-  and at N = 4 with the kinematic backend;
+  and at N = 4 with the kinematic backend (N = 64 starts at 7.5–8.5 m, where the team
+  fits in the camera's footprint);
 - the vector env (``gym.make_vec(..., vectorization_mode="vector_entry_point")``) at
   B ∈ {1, 64, 1024, 4096} for both ground backends (env-steps per second = B × batched
   steps per second);
@@ -73,6 +74,8 @@ def _single(kind: str, n: int, backend: str, seconds: float) -> tuple[float, flo
     import uavugv_env
 
     kw = dict(num_ugvs=n, observation_mode=MODE, ground_backend=backend)
+    if n > 16:  # a large team starts from higher up, to fit in the camera's footprint
+        kw.update(init_height_m=(7.5, 8.5), init_spread=0.8)
     if kind == "parallel":
         return _run_parallel(uavugv_env.parallel_env(**kw), seconds), _peak_mb()
     env = gym.make("UavUgv-v0", **kw)
