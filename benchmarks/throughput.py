@@ -34,6 +34,7 @@ from __future__ import annotations
 import argparse
 import multiprocessing as mp
 import resource
+import sys
 import time
 
 MODE = "known_ids"
@@ -176,10 +177,27 @@ def _ppo(venv_kind: str, n_envs: int, backend: str, total: int) -> tuple[float, 
     return rate, _peak_mb()
 
 
+def _worker(queue, fn, args) -> None:
+    try:
+        queue.put((True, fn(*args)))
+    except BaseException as exc:  # reported in the parent
+        queue.put((False, repr(exc)))
+
+
 def _measure(fn, *args):
-    """Run one measurement in a fresh process (clean peak memory, no shared caches)."""
-    with mp.get_context("spawn").Pool(1, maxtasksperchild=1) as pool:
-        return pool.apply(fn, args)
+    """Run one measurement in a fresh process (clean peak memory, no shared caches).
+
+    A plain (non-daemonic) process, so that the SubprocVecEnv row can start its own."""
+    ctx = mp.get_context("spawn")
+    queue = ctx.Queue()
+    proc = ctx.Process(target=_worker, args=(queue, fn, args))
+    proc.start()
+    ok, value = queue.get()
+    proc.join()
+    if not ok:
+        raise RuntimeError(f"{fn.__name__}{args} failed: {value}")
+    print(f"  {fn.__name__}{args}: {value[0]:,.2f}", file=sys.stderr, flush=True)
+    return value
 
 
 def main(argv=None) -> None:
