@@ -156,12 +156,14 @@ def _pymunk_cost(b: int, seconds: float) -> tuple[float, float]:
 
 def _ppo(venv_kind: str, n_envs: int, backend: str, total: int) -> tuple[float, float]:
     import gymnasium as gym
+    import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     import uavugv_env  # noqa: F401
     from uavugv_env.rl.vec_env import BatchedVecEnv
 
+    torch.set_num_threads(1)  # as the training scripts: more threads only contend here
     kw = dict(observation_mode=MODE, ground_backend=backend)
     if venv_kind == "batched":
         venv = BatchedVecEnv(n_envs, **kw)
