@@ -17,6 +17,10 @@ holds ``model.zip`` and ``run.json`` (load with ``baselines/evaluate.py``).
     python baselines/train_ppo.py --resume runs/ppo_anonymous_set/last --total-timesteps 400000
     tensorboard --logdir runs/ppo_anonymous_set/tb
 
+The defaults (learning rate 1e-4, 5 epochs, γ = 0.95, initial std 0.2, world-frame task
+features) are those of the shipped checkpoints in ``baselines/checkpoints/``, chosen from
+3-minute runs; each checkpoint's ``COMMAND.txt`` holds its full command.
+
 ``--total-timesteps`` counts environment steps in total, including those of a resumed
 checkpoint. SAC resumes its weights but not its replay buffer.
 """
@@ -58,16 +62,17 @@ class Args:
     """environment steps to train for, in total (a resumed run counts its earlier steps)"""
     seed: int = 0
     """seed of the training envs and of torch"""
-    learning_rate: float = 3e-4
+    learning_rate: float = 1e-4
     """Adam learning rate"""
     n_steps: int = 1024
     """PPO: rollout steps per env between updates"""
     batch_size: int = 256
     """minibatch size"""
-    n_epochs: int = 10
+    n_epochs: int = 5
     """PPO: epochs per update"""
-    gamma: float = 0.99
-    """discount factor"""
+    gamma: float = 0.95
+    """discount factor (0.95: a 20-step, 0.7 s horizon; with the alive bonus an early end
+    still costs about 55 steps' worth of reward)"""
     gae_lambda: float = 0.95
     """PPO: GAE lambda"""
     ent_coef: float = 0.0
@@ -80,8 +85,8 @@ class Args:
     normalize_reward: bool = True
     """scale training rewards by a running estimate of the return's std (SB3 VecNormalize,
     observations untouched, so checkpoints need no statistics at inference)"""
-    log_std_init: float = -1.0
-    """initial log standard deviation of the Gaussian policy"""
+    log_std_init: float = -1.6
+    """initial log standard deviation of the Gaussian policy (std 0.2)"""
     hidden: int = 128
     """width of the two hidden layers of the policy and value networks"""
     cnn: str = "small"
