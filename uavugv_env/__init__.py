@@ -2,7 +2,8 @@
 supervising N identical, untagged ground robots.
 
 - :func:`parallel_env` — the PettingZoo ``ParallelEnv``; :func:`env` — its AEC version;
-- ``gymnasium.make("UavUgv-v0")`` — the centralized single-agent env (registered on import);
+- ``gymnasium.make("UavUgv-v0")`` — the centralized single-agent env (registered on import),
+  and ``gymnasium.make_vec("UavUgv-v0", num_envs=B)`` — B worlds in one batched vector env;
 - subpackages :mod:`uavugv_env.sim` (physics and sensors), :mod:`uavugv_env.control`
   (the paper's controller), :mod:`uavugv_env.envs`, :mod:`uavugv_env.scenarios`.
 """

@@ -145,6 +145,8 @@ class UavUgvVectorEnv(VectorEnv):
         config: an :class:`EnvConfig`; keywords as for ``gym.make("UavUgv-v0", ...)``.
     """
 
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+
     def __init__(
         self,
         num_envs: int = 1,
