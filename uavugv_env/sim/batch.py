@@ -2,9 +2,9 @@
 
 The batched vector env (:mod:`uavugv_env.envs.vector`) runs B worlds with one numpy call
 per quantity instead of B Python objects. This module holds the maths: the kinematic UAV
-of eq. (1) (no attitude drift), camera rotations, projection, the anonymous detector,
-sonar, IMU, wheel encoders and odometry, each the same model as the single-world class
-it mirrors (:class:`~uavugv_env.sim.uav.KinematicUAV`,
+of eq. (1) (no attitude drift, so its camera is level), camera rotations, the level
+camera's projection, the anonymous detector and its tagged variant, sonar, wheel
+encoders and odometry, each the same model as the single-world class it mirrors (:class:`~uavugv_env.sim.uav.KinematicUAV`,
 :class:`~uavugv_env.sim.camera.PinholeCamera`, :mod:`uavugv_env.sim.sensors`).
 
 Randomness is separated from the maths. :class:`FrameNoise` holds every random number one
@@ -141,7 +141,8 @@ class FrameNoise:
         keys: (B, N + C) sort keys of the candidate detections (the N points in
             canonical order, then the C clutter slots): sorted by key, the detections
             come out in the frame's random order; entries that are not detections get
-            a key above every real one.
+            a key above every real one. Width 0 when drawn without the order
+            (``draw_noise_batched(permute=False)``, for :func:`tagged_features`).
         sonar: (B,) standard normals; imu: (B, 3); gyro: (B, 3); encoders: (B, N, 2).
     """
 

@@ -1,0 +1,106 @@
+"""The batched maths (uavugv_env.sim.batch) against the single-world classes it mirrors."""
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from uavugv_env.sim import PinholeCamera, SensorConfig, UAVConfig, UGVConfig
+from uavugv_env.sim.batch import (
+    camera_rotations,
+    gather_rows,
+    level_features,
+    odometry_step,
+    row_count,
+    row_sum,
+    scatter_rows,
+    sonar_ranges,
+    uav_step,
+)
+from uavugv_env.sim.geometry import camera_rotation
+from uavugv_env.sim.sensors import Odometry, Sonar
+from uavugv_env.sim.uav import KinematicUAV
+
+angle = st.floats(-3.0, 3.0)
+seed = st.integers(0, 2**32 - 1)
+
+
+@given(angle, st.floats(-0.5, 0.5), st.floats(-0.5, 0.5))
+def test_camera_rotations_match_camera_rotation(yaw, roll, pitch):
+    r = camera_rotations(np.array([roll]), np.array([pitch]), np.array([yaw]))[0]
+    np.testing.assert_allclose(r, camera_rotation(roll, pitch, yaw), atol=1e-15)
+
+
+@given(seed)
+def test_level_features_match_the_pinhole_projection(s):
+    rng = np.random.default_rng(s)
+    b, n = 5, 7
+    pts = rng.uniform(-5, 5, (b, n, 2))
+    cam = np.concatenate([rng.uniform(-2, 2, (b, 2)), rng.uniform(0.5, 10, (b, 1))], axis=1)
+    yaw = rng.uniform(-np.pi, np.pi, b)
+    got = level_features(pts, cam, np.cos(yaw), np.sin(yaw))
+    camera = PinholeCamera()
+    for i in range(b):
+        want, z = camera.project(pts[i], cam[i], camera_rotation(0.0, 0.0, yaw[i]))
+        np.testing.assert_allclose(got[i], want, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(z, cam[i, 2])  # a level camera sees the ground at depth h
+
+
+@given(seed)
+def test_uav_step_matches_the_kinematic_uav(s):
+    rng = np.random.default_rng(s)
+    cfg = UAVConfig()
+    b = 6
+    pos = np.concatenate([rng.uniform(-1, 1, (b, 2)), rng.uniform(0.55, 19.9, (b, 1))], axis=1)
+    cmd = rng.uniform(-3, 3, (b, 3))
+    new, vel = uav_step(pos, cmd, 1 / 30, cfg)
+    for i in range(b):
+        uav = KinematicUAV(cfg)
+        uav.reset(pos[i], 0.0, rng)
+        uav.step(cmd[i], 0.0, 1 / 30, rng)
+        np.testing.assert_allclose(new[i], uav.position, atol=1e-15)
+        np.testing.assert_allclose(vel[i], uav.velocity, atol=1e-15)
+
+
+@given(seed)
+def test_odometry_step_matches_odometry(s):
+    rng = np.random.default_rng(s)
+    ugv = UGVConfig()
+    b, n = 3, 4
+    poses = rng.uniform(-1, 1, (b, n, 3))
+    inc = rng.normal(0, 0.3, (b, n, 2))
+    batched = poses.copy()
+    got = odometry_step(batched, inc, ugv)
+    for i in range(b):
+        odo = Odometry(n, ugv)
+        odo.reset(poses[i])
+        want = odo.update(inc[i])
+        np.testing.assert_allclose(got[i], want, atol=1e-15)
+        np.testing.assert_allclose(batched[i], odo.poses, atol=1e-14)
+
+
+@settings(max_examples=50)
+@given(st.floats(0.3, 25.0), st.floats(-3.0, 3.0))
+def test_sonar_ranges_match_the_sonar(h, z):
+    cfg = SensorConfig()
+    got, valid = sonar_ranges(np.array([h]), np.array([1.0]), np.array([z]), cfg)
+
+    class Fixed:  # a generator whose next normal is z
+        def standard_normal(self):
+            return z
+
+    want = Sonar(cfg).read(np.array([0.0, 0.0, h]), camera_rotation(0.0, 0.0, 0.0), Fixed())
+    assert got[0] == want.range_m and bool(valid[0]) == want.valid
+
+
+@given(seed)
+def test_gather_scatter_and_row_reductions(s):
+    rng = np.random.default_rng(s)
+    b, n = 4, 6
+    x = rng.normal(size=(b, n, 2))
+    idx = np.argsort(rng.random((b, n)), axis=1)
+    g = gather_rows(x, idx)
+    np.testing.assert_array_equal(g, np.take_along_axis(x, idx[..., None], axis=1))
+    np.testing.assert_array_equal(scatter_rows(g, idx), x)
+    np.testing.assert_allclose(row_sum(x), x.sum(axis=1), rtol=1e-12)
+    m = rng.random((b, n)) < 0.5
+    np.testing.assert_array_equal(row_count(m), m.sum(axis=1))
