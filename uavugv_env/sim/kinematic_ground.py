@@ -121,6 +121,13 @@ def _expi_taylor(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return cos + 1j * (a * sinc), sinc
 
 
+#: a² coefficients of the nested Taylor series in :func:`_expi_taylor`, innermost last:
+#: rows (cos, sinc) × (outer, middle, inner), shape (6, 1).
+_TAYLOR_COEFFICIENTS = np.array(
+    [[0.5], [1.0 / 6.0], [1.0 / 12.0], [1.0 / 20.0], [1.0 / 30.0], [1.0 / 42.0]]
+)
+
+
 def _expi_exact(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.cos(a) + 1j * np.sin(a), np.sinc(a / np.pi)
 
@@ -350,9 +357,20 @@ class BatchKinematicGround:
     # --- kinematics -----------------------------------------------------------------
     def _advance(self, P, z, U, s, sat, omega, substeps: int):
         """Motion over ``substeps`` physics steps without contacts; new (P, z) arrays."""
+        P1, z1 = self._advance_free(P, z, U, s, substeps * self.dt_physics)
+        if sat.any():
+            i = np.flatnonzero(sat)
+            Ps, zs = self._midpoint_substeps(
+                P.ravel()[i], z.ravel()[i], U.ravel()[i], omega.ravel()[i], substeps
+            )
+            P1.ravel()[i] = Ps
+            z1.ravel()[i] = zs
+        return P1, z1
+
+    def _advance_free(self, P, z, U, s, duration: float):
+        """The exact closed loop over ``duration`` (valid for unsaturated commands)."""
         b = self._b
-        duration = substeps * self.dt_physics
-        # exact closed loop (tractrix): tan(ψ/2) ← tan(ψ/2)·exp(-|u| t / b), p_B ← p_B + u t
+        # tan(ψ/2) ← tan(ψ/2)·exp(-|u| t / b), p_B ← p_B + u t
         zeta = z.conjugate() * U  # |u| e^{iψ} = v + i b ω at the current heading
         a = s + zeta.real  # (a, Im ζ) ∝ e^{iψ/2}
         bb = zeta.imag
@@ -361,13 +379,6 @@ class BatchKinematicGround:
         rot = (g * g + _TINY) / (g.real * g.real + g.imag * g.imag + _TINY)
         z1 = z * rot
         P1 = P + b * (z - z1) + U * duration
-        if sat.any():
-            i = np.flatnonzero(sat)
-            Ps, zs = self._midpoint_substeps(
-                P.ravel()[i], z.ravel()[i], U.ravel()[i], omega.ravel()[i], substeps
-            )
-            P1.ravel()[i] = Ps
-            z1.ravel()[i] = zs
         return P1, z1
 
     def _limit(self, w: np.ndarray) -> np.ndarray:
@@ -378,7 +389,72 @@ class BatchKinematicGround:
     def _midpoint_substeps(self, P, z, U, omega, substeps: int):
         """Commands beyond ``max_point_speed_mps`` (1-D arrays): per substep, the limited
         law at the heading predicted for the middle of the substep from the previous
-        substep's turn rate (``omega`` before the first), then an exact arc."""
+        substep's turn rate (``omega`` before the first), then an exact arc.
+
+        The same floating-point operations as the plain form (``w = conj(z rot) U``,
+        ``w *= limit(w)``, ``rot, sinc = expi(Im w dt / 2b)``, ``P += Re w dt sinc z rot``,
+        ``z = z rot²``), fused into preallocated buffers: ``w`` is kept as its conjugate
+        ``z rot conj(U)`` and the two Taylor series are evaluated side by side.
+        """
+        half = 0.5 * self.dt_physics
+        dt = self.dt_physics
+        if self._expi is not _expi_taylor:
+            return self._midpoint_substeps_plain(P, z, U, omega, substeps)
+        m = P.size
+        P = np.array(P, dtype=complex)  # private copies, updated in place
+        z = np.array(z, dtype=complex)
+        Uc = U.conjugate()
+        Pv = P.view(np.float64).reshape(m, 2)
+        rot = np.empty(m, dtype=complex)
+        rotv = rot.view(np.float64).reshape(m, 2)
+        q = np.empty(m, dtype=complex)  # conj(w), w = v + i b ω
+        qv = q.view(np.float64).reshape(m, 2)
+        zm = np.empty(m, dtype=complex)
+        zmv = zm.view(np.float64).reshape(m, 2)
+        absq = np.empty((m, 2))
+        peak = np.empty(m)
+        a = np.empty(m)
+        a2 = np.empty(m)
+        series = np.empty((6, m))  # a² times the coefficients of cos (even rows), sinc (odd)
+        acc = np.empty((2, m))  # (cos, sinc)
+        step = np.empty((m, 2))
+        coef = _TAYLOR_COEFFICIENTS
+        c, v_top, k_rot = self._c, self._v_top, -half / self._b
+
+        def expi() -> None:  # rot, acc[1] = exp(i a), sin(a)/a as _expi_taylor (same order)
+            np.multiply(a, a, out=a2)
+            np.multiply(coef, a2, out=series)
+            np.subtract(1.0, series[4:6], out=acc)
+            np.multiply(series[2:4], acc, out=acc)
+            np.subtract(1.0, acc, out=acc)
+            np.multiply(series[0:2], acc, out=acc)
+            np.subtract(1.0, acc, out=acc)
+            rotv[:, 0] = acc[0]
+            np.multiply(a, acc[1], out=rotv[:, 1])
+
+        np.multiply(omega, half, out=a)
+        expi()
+        for _ in range(substeps):
+            np.multiply(z, rot, out=zm)  # predicted mid-substep heading
+            np.multiply(zm, Uc, out=q)  # conj(v + i b ω)
+            np.abs(qv, out=absq)
+            np.multiply(absq[:, 1], c, out=peak)
+            np.add(absq[:, 0], peak, out=peak)
+            np.maximum(peak, v_top, out=peak)
+            np.divide(v_top, peak, out=peak)  # the limit factor
+            np.multiply(qv, peak[:, None], out=qv)
+            np.multiply(qv[:, 1], k_rot, out=a)  # ω dt / 2 (Im w = -Im q)
+            expi()
+            np.multiply(z, rot, out=zm)
+            np.multiply(acc[1], dt, out=peak)
+            np.multiply(qv[:, 0], peak, out=peak)  # travel v dt sinc
+            np.multiply(zmv, peak[:, None], out=step)
+            np.add(Pv, step, out=Pv)
+            np.multiply(zm, rot, out=z)
+        return P, z
+
+    def _midpoint_substeps_plain(self, P, z, U, omega, substeps: int):
+        """:meth:`_midpoint_substeps` for any ``expi`` (large physics steps)."""
         half = 0.5 * self.dt_physics
         dt = self.dt_physics
         expi = self._expi
@@ -547,8 +623,10 @@ class BatchKinematicGround:
         """Advance every world one control period holding the commands ``u`` (B, N, 2).
 
         ``u`` are the point-B velocities in W (m/s); raises ``ValueError`` for a wrong
-        shape or non-finite values. The worlds are processed in blocks of about
-        :data:`BLOCK_ROBOTS` robots (temporaries stay small and in cache).
+        shape or non-finite values. Element-wise work over every robot runs in blocks of
+        about :data:`BLOCK_ROBOTS` robots (temporaries stay small and in cache); the
+        saturated robots and the worlds the broad phase flags are gathered once over the
+        whole batch into compact arrays, processed, and scattered back.
         """
         u = np.asarray(u, dtype=np.float64)
         shape = (self.batch_size, self.n, 2)
@@ -559,93 +637,108 @@ class BatchKinematicGround:
             raise ValueError(f"u must be finite; u[{bad[0]}, {bad[1]}, {bad[2]}]={u[tuple(bad)]!r}")
         U = np.ascontiguousarray(u).view(np.complex128)[..., 0]
         b, n = self.batch_size, self.n
-        out = {
-            "P": np.empty((b, n), dtype=complex),
-            "z": np.empty((b, n), dtype=complex),
-            "V": np.empty((b, n), dtype=complex),
-            "Vp": np.empty((b, n), dtype=complex),
-            "omega": np.empty((b, n)),
-            "travel": np.empty((b, n, 2)),
-            "collisions": np.zeros((b, 3), dtype=np.int64),
-        }
         blk = max(1, BLOCK_ROBOTS // n)
-        for lo in range(0, b, blk):
-            self._step_block(slice(lo, min(lo + blk, b)), U, out)
-        self._P, self._z = out["P"], out["z"]
-        self._V, self._Vp, self._omega = out["V"], out["Vp"], out["omega"]
-        travel = out["travel"]
-        self._wheel = self._wheel + travel
-        self._wheel_speeds = travel * (1.0 / self._frame_dt)
-        self._collisions = out["collisions"]
-        self._publish()
-
-    def _step_block(self, sl: slice, U_all: np.ndarray, out: dict) -> None:
-        """One control period for the worlds ``sl``, written into ``out``'s arrays."""
-        U = U_all[sl]
-        s = np.abs(U)
-        sat = s > self._u_free
-        any_sat = bool(sat.any())
-        if any_sat:
-            big = s > self._u_cap
-            if big.any():
-                scale = np.where(big, self._u_cap / np.where(big, s, 1.0), 1.0)
-                U = U * scale
-                s = s * scale
-        P0, z0 = self._P[sl], self._z[sl]
-        busy = self._busy(P0, sl)
-        om0 = self._omega[sl]
-        P1, z1 = self._advance(P0, z0, U, s, sat, om0, self.substeps)
-        push = None
-        if busy.any():
-            w = np.flatnonzero(busy)
-            wg = w + sl.start  # global world indices
+        blocks = [slice(lo, min(lo + blk, b)) for lo in range(0, b, blk)]
+        P0, z0, om0 = self._P, self._z, self._omega
+        P1 = np.empty((b, n), dtype=complex)
+        z1 = np.empty((b, n), dtype=complex)
+        s = np.empty((b, n))
+        sat = np.empty((b, n), dtype=bool)
+        busy = np.empty(b, dtype=bool)
+        any_sat = []
+        owned = False  # U is a view of the caller's array until a command is capped
+        for sl in blocks:  # commands, contact-free motion, broad phase
+            Ub, sb = U[sl], s[sl]
+            np.abs(Ub, out=sb)
+            satb = np.greater(sb, self._u_free, out=sat[sl])
+            any_sat.append(bool(satb.any()))
+            if any_sat[-1]:
+                big = sb > self._u_cap
+                if big.any():
+                    scale = np.where(big, self._u_cap / np.where(big, sb, 1.0), 1.0)
+                    if not owned:
+                        U, owned = U.copy(), True
+                    U[sl] = Ub * scale
+                    sb *= scale
+            busy[sl] = self._busy(P0[sl], sl)
+            P1[sl], z1[sl] = self._advance_free(P0[sl], z0[sl], U[sl], sb, self._frame_dt)
+        i = np.flatnonzero(sat)
+        if i.size:
+            Pf, zf = P1.reshape(-1), z1.reshape(-1)
+            Pf[i], zf[i] = self._midpoint_substeps(
+                P0.reshape(-1)[i],
+                z0.reshape(-1)[i],
+                U.reshape(-1)[i],
+                om0.reshape(-1)[i],
+                self.substeps,
+            )
+        collisions = np.zeros((b, 3), dtype=np.int64)
+        w = np.flatnonzero(busy)
+        pw = None  # total push of the worlds w
+        if w.size:
             if self._intervals == 1:
                 Pw, zw = P1[w], z1[w]
-                Pw, states, pw = self._project(Pw, wg)
-                out["collisions"][wg] = self._store_contacts(wg, states)
+                Pw, states, pw = self._project(Pw, w)
+                collisions[w] = self._store_contacts(w, states)
             else:
                 Pw, zw = P0[w], z0[w]
                 pw = np.zeros_like(Pw)
                 per = self.substeps // self._intervals
+                Uw, sw, satw, omw = U[w], s[w], sat[w], om0[w]
                 for _ in range(self._intervals):
-                    Pw, zw = self._advance(Pw, zw, U[w], s[w], sat[w], om0[w], per)
-                    Pw, states, pw = self._project(Pw, wg)
-                    out["collisions"][wg] += self._store_contacts(wg, states)
+                    Pw, zw = self._advance(Pw, zw, Uw, sw, satw, omw, per)
+                    Pw, states, pw = self._project(Pw, w)
+                    collisions[w] += self._store_contacts(w, states)
             P1[w] = Pw
             z1[w] = zw
-            push = (w, pw)
+        V = np.empty((b, n), dtype=complex)
+        Vp = np.empty((b, n), dtype=complex)
+        omega = np.empty((b, n))
+        travel = np.empty((b, n, 2))
+        for sl, sat_b in zip(blocks, any_sat, strict=True):
+            lo, hi = np.searchsorted(w, (sl.start, sl.stop))
+            push = (w[lo:hi] - sl.start, pw[lo:hi]) if hi > lo else None
+            self._finish_block(sl, U, P0, z0, P1, z1, sat_b, push, V, Vp, omega, travel)
+        self._P, self._z = P1, z1
+        self._V, self._Vp, self._omega = V, Vp, omega
+        self._wheel = self._wheel + travel
+        self._wheel_speeds = travel * (1.0 / self._frame_dt)
+        self._collisions = collisions
+        self._publish()
+
+    def _finish_block(self, sl, U, P0, z0, P1, z1, any_sat, push, V, Vp, omega, travel):
+        """Normalise the headings of the worlds ``sl`` and write their velocities and
+        encoder travel (into the given arrays); ``push`` = (local worlds, total push)."""
+        z1 = z1[sl]
         z1 /= np.abs(z1)
         # velocities at the end: the limited law at the final heading
-        wv = z1.conjugate() * U
+        wv = z1.conjugate() * U[sl]
         if any_sat:
             wv *= self._limit(wv)
-        V = wv.real * z1
+        Vb = np.multiply(wv.real, z1, out=V[sl])
         if push is not None:
             w, pw = push
             mag = np.abs(pw)
             nrm = pw / np.maximum(mag, _TINY)
-            Vw = V[w]
+            Vw = Vb[w]
             into = np.minimum(Vw.real * nrm.real + Vw.imag * nrm.imag, 0.0)
-            V[w] = np.where(mag > 0.0, Vw - into * nrm, Vw)
-        omega = wv.imag * (1.0 / self._b)
-        out["Vp"][sl] = V + (1j * self._b) * (omega * z1)
-        out["V"][sl] = V
-        out["omega"][sl] = omega
-        out["P"][sl] = P1
-        out["z"][sl] = z1
+            Vb[w] = np.where(mag > 0.0, Vw - into * nrm, Vw)
+        om = np.multiply(wv.imag, 1.0 / self._b, out=omega[sl])
+        np.add(Vb, (1j * self._b) * (om * z1), out=Vp[sl])
         # encoders: travel along the mid-frame heading and the turn, clipped to the limit
+        z0 = z0[sl]
         dz = z1 * z0.conjugate()
         turn = np.arctan2(dz.imag, dz.real)
         turn *= self._half_base
         zmid = z0 + z1
-        dP = P1 - P0
+        dP = P1[sl] - P0[sl]
         ds = (dP.real * zmid.real + dP.imag * zmid.imag) / np.abs(zmid)
-        travel = out["travel"][sl]
-        np.add(ds, turn, out=travel[..., 0])
-        np.subtract(ds, turn, out=travel[..., 1])
-        travel *= self._inv_rw
+        tr = travel[sl]
+        np.add(ds, turn, out=tr[..., 0])
+        np.subtract(ds, turn, out=tr[..., 1])
+        tr *= self._inv_rw
         limit = self._w_max * self._frame_dt
-        np.clip(travel, -limit, limit, out=travel)
+        np.clip(tr, -limit, limit, out=tr)
 
     # --- outputs ----------------------------------------------------------------------
     def _publish(self) -> None:
