@@ -329,6 +329,53 @@ def test_batched_crowd_stays_apart():
         assert np.abs(p).max() <= 1.5 - r + 1e-12
 
 
+def test_worlds_with_fewer_polygons_than_slots_stay_finite():
+    """Empty polygon slots (a world with fewer polygons than another) are far away and
+    harmless: overlapping robots next to them are separated, nothing becomes NaN."""
+    b, n = 3, 3
+    g = BatchKinematicGround(config(n, arena=2.0), b)
+    poses = np.zeros((b, n, 3))
+    poses[:, :, 0] = [-0.1, 0.0, 0.1]  # all overlapping
+    g.reset(np.arange(b), poses, [(), OBSTACLES[1:2], OBSTACLES[1:2] + OBSTACLES[3:4]])
+    for _ in range(5):
+        g.step(np.zeros((b, n, 2)))
+        assert np.isfinite(g.poses).all() and np.isfinite(g.velocities).all()
+    p = g.poses[..., :2]
+    d = np.linalg.norm(p[:, :, None] - p[:, None], axis=3) + np.eye(n) * 9
+    assert d.min() >= 2 * UGV.radius_m - 1e-9
+    assert g.step_collisions[0].tolist() == [0, 0, 0]  # the pushes began in the first step
+
+
+def test_capped_commands_leave_the_callers_array_alone():
+    g = BatchKinematicGround(config(2, arena=5.0), 3)
+    g.reset(np.arange(3), np.zeros((3, 2, 3)) + [[[-1, 0, 0], [1, 0, 0]]], [()] * 3)
+    u = np.full((3, 2, 2), 1e3)
+    u[1] = 0.1
+    before = u.copy()
+    g.step(u)
+    np.testing.assert_array_equal(u, before)
+    assert np.all(g.last_wheel_speeds <= UGV.max_wheel_speed_radps + 1e-9)
+
+
+@pytest.mark.parametrize("n", [2, 3, 4, 6])
+def test_pair_pushes_sum_in_pair_order(n):
+    """The Jacobi push of each robot is the sum of its pair terms in pair order, exactly
+    the product with the signed pair-incidence matrix."""
+    g = BatchKinematicGround(config(n), 1)
+    rng = np.random.default_rng(n)
+    m = n * (n - 1) // 2
+    gap = -rng.uniform(0, 0.05, (50, m))
+    direc = np.exp(1j * rng.uniform(-np.pi, np.pi, (50, m)))
+    walls = np.ones((50, n, 4))
+    over, delta = g._pushes([(gap, direc, None)], walls, np.zeros((50, n), dtype=complex))
+    iu, ju = np.triu_indices(n, 1)
+    incidence = np.zeros((m, n), dtype=complex)
+    incidence[np.arange(m), ju] = 1.0
+    incidence[np.arange(m), iu] = -1.0
+    np.testing.assert_array_equal(delta, (0.5 * -gap * direc) @ incidence)
+    assert over.all()
+
+
 def test_collision_counters():
     # head-on: exactly one ugv_ugv contact begins, and it persists
     w = world(2, arena=5.0)

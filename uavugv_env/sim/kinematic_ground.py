@@ -132,11 +132,43 @@ def _expi_exact(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.cos(a) + 1j * np.sin(a), np.sinc(a / np.pi)
 
 
+#: Largest matrix (entries) given to one BLAS matrix-vector product: OpenBLAS runs these
+#: single-threaded below 9216 entries, and waking its threads costs far more than the
+#: product (on a loaded machine, more than a whole step).
+_BLAS_CHUNK = 8192
+
+
 def _row_count(mask: np.ndarray) -> np.ndarray:
     """Number of true entries per leading index (S,) as float64; through a matmul, which
-    is far faster than numpy's reductions over short trailing axes."""
-    m = mask.reshape(mask.shape[0], -1)
-    return m.astype(np.float64) @ np.ones(m.shape[1])
+    is far faster than numpy's reductions over short trailing axes (in row chunks that
+    keep BLAS single-threaded, see :data:`_BLAS_CHUNK`)."""
+    m = mask.reshape(mask.shape[0], -1).astype(np.float64)
+    ones = np.ones(m.shape[1])
+    rows = max(1, _BLAS_CHUNK // max(1, m.shape[1]))
+    if m.shape[0] <= rows:
+        return m @ ones
+    return np.concatenate([m[i : i + rows] @ ones for i in range(0, m.shape[0], rows)])
+
+
+def _parts(c: np.ndarray) -> np.ndarray:
+    """A C-contiguous complex array (...) as its float64 (re, im) parts (..., 2), a view."""
+    return c.view(np.float64).reshape(c.shape + (2,))
+
+
+def _unit(D: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """``D / |D|`` (``dist = |D|``, D C-contiguous), +1 where ``|D| <= 1e-12``.
+
+    The same rounding as ``D / np.maximum(dist, 1e-12)``: numpy divides a complex by a
+    real as a product with the reciprocal, done here on the real parts (no casts)."""
+    D = np.ascontiguousarray(D)
+    recip = np.maximum(dist, 1e-12)
+    np.divide(1.0, recip, out=recip)
+    out = np.empty(D.shape, dtype=complex)
+    np.multiply(_parts(D), recip[..., None], out=_parts(out))
+    small = dist <= 1e-12
+    if small.any():
+        out[small] = 1.0
+    return out
 
 
 def _sum_last(x: np.ndarray) -> np.ndarray:
@@ -228,6 +260,14 @@ class BatchKinematicGround:
         self._pair_matrix[ju, np.arange(iu.size)] = 1.0
         self._pair_matrix[iu, np.arange(iu.size)] = -1.0
         self._pair_matrix_t = np.ascontiguousarray(self._pair_matrix.T)
+        self._pair_i, self._pair_j = iu, ju
+        # pushes: robot k's (N-1) pair terms in pair order (the order of the matmul with
+        # pair_matrix_t), as indices into [+h, -h] (M + M columns): + as j, - as i
+        terms = np.empty((max(n - 1, 0), n), dtype=np.intp)
+        for k in range(n):
+            col = [p if ju[p] == k else iu.size + p for p in range(iu.size) if k in (iu[p], ju[p])]
+            terms[:, k] = col
+        self._push_terms = terms
         # state (complex: x + i y)
         self._P = np.zeros((b, n), dtype=complex)
         self._z = np.ones((b, n), dtype=complex)
@@ -280,7 +320,8 @@ class BatchKinematicGround:
             if k < len(polys):
                 v = np.array([complex(x, y) for x, y in polys[k].vertices])  # CCW
             else:
-                v = _FAR + np.array([0.0, 1.0, 1j])
+                # far away and not degenerate (_FAR + 1 == _FAR: relative offsets)
+                v = _FAR * np.array([1.0, 1.0 + 1e-6, 1.0 + 1e-6j])
             e = np.roll(v, -1) - v
             pad = nv - v.size  # shorter polygons repeat their last edge (same distances)
             a = np.concatenate([v, np.full(pad, v[-1])])
@@ -476,7 +517,8 @@ class BatchKinematicGround:
         lim = self._half - reach
         count = _row_count(np.abs(P.view(np.float64)) > lim)
         if self._npairs:
-            count += _row_count(np.abs(P @ self._pair_matrix) < 2 * r + 2 * reach)
+            D = P[:, self._pair_j] - P[:, self._pair_i]
+            count += _row_count(np.abs(D) < 2 * r + 2 * reach)
         for c, rad in ((self._circ_c, self._circ_r), (self._poly_c, self._poly_rad)):
             if c.shape[1]:
                 near = np.abs(P[:, :, None] - c[sl][:, None, :]) < (r + reach + rad[sl])[:, None, :]
@@ -493,17 +535,15 @@ class BatchKinematicGround:
         r = self._r
         out = []
         if self._npairs:
-            D = P @ self._pair_matrix  # (S, M): P_j - P_i
+            D = np.empty((P.shape[0], self._npairs), dtype=complex)
+            np.subtract(P[:, self._pair_j], P[:, self._pair_i], out=D)  # (S, M): P_j - P_i
             dist = np.abs(D)
-            gap = dist - 2 * r
-            direc = np.where(dist > 1e-12, D / np.maximum(dist, 1e-12), 1.0 + 0j)
-            out.append((gap, direc, None))
+            out.append((dist - 2 * r, _unit(D, dist), None))
         if self._circ_c.shape[1]:
             D = P[:, :, None] - self._circ_c[w][:, None, :]
             dist = np.abs(D)
             gap = dist - (r + self._circ_r[w][:, None, :])
-            direc = np.where(dist > 1e-12, D / np.maximum(dist, 1e-12), 1.0 + 0j)
-            out.append((gap, direc, 1))
+            out.append((gap, _unit(D, dist), 1))
         kp = self._poly_a.shape[1]
         if kp:
             gaps = np.empty(P.shape + (kp,))
@@ -513,7 +553,11 @@ class BatchKinematicGround:
             out.append((gaps - r, dirs, 1))
         x, y = P.real, P.imag
         h = self._half
-        walls = np.stack([h - x, h + x, h - y, h + y], axis=-1)
+        walls = np.empty(P.shape + (4,))
+        np.subtract(h, x, out=walls[..., 0])
+        np.add(x, h, out=walls[..., 1])
+        np.subtract(h, y, out=walls[..., 2])
+        np.add(y, h, out=walls[..., 3])
         return out, walls
 
     def _polygon_distance(self, P: np.ndarray, w: np.ndarray, k: int):
@@ -550,14 +594,25 @@ class BatchKinematicGround:
             pen = np.maximum(-gap, 0.0)
             count += _row_count(pen > tol)
             if kind is None:  # UGV pairs: half the overlap each, i away from j
-                delta += (0.5 * pen * direc) @ self._pair_matrix_t
+                m = gap.shape[1]
+                half = np.empty((gap.shape[0], 2 * m), dtype=complex)  # [+h, -h]
+                parts = _parts(half)
+                pen *= 0.5
+                np.multiply(_parts(direc), pen[..., None], out=parts[:, :m])
+                np.negative(parts[:, :m], out=parts[:, m:])
+                # summed in pair order per robot (as the product with pair_matrix_t)
+                delta += half[:, self._push_terms].sum(axis=1)
             else:
                 delta += _sum_last(pen * direc)
         return count > 0, delta
 
     def _clip(self, P: np.ndarray) -> np.ndarray:
+        """P with both coordinates clipped to the centre limit (new array)."""
         h = self._half
-        return np.clip(P.real, -h, h) + 1j * np.clip(P.imag, -h, h)
+        out = np.empty_like(P)
+        np.maximum(_parts(P), -h, out=_parts(out))
+        np.minimum(_parts(out), h, out=_parts(out))
+        return out
 
     def _project(self, P: np.ndarray, w: np.ndarray):
         """Remove overlaps in worlds ``w``; returns (P, new contact states, total push).
