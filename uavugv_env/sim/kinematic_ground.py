@@ -160,11 +160,9 @@ def _unit(D: np.ndarray, dist: np.ndarray) -> np.ndarray:
 
     The same rounding as ``D / np.maximum(dist, 1e-12)``: numpy divides a complex by a
     real as a product with the reciprocal, done here on the real parts (no casts)."""
-    D = np.ascontiguousarray(D)
     recip = np.maximum(dist, 1e-12)
     np.divide(1.0, recip, out=recip)
-    out = np.empty(D.shape, dtype=complex)
-    np.multiply(_parts(D), recip[..., None], out=_parts(out))
+    out = np.multiply(D, recip)
     small = dist <= 1e-12
     if small.any():
         out[small] = 1.0
@@ -411,21 +409,48 @@ class BatchKinematicGround:
     def _advance_free(self, P, z, U, s, duration: float):
         """The exact closed loop over ``duration`` (valid for unsaturated commands)."""
         b = self._b
-        # tan(ψ/2) ← tan(ψ/2)·exp(-|u| t / b), p_B ← p_B + u t
-        zeta = z.conjugate() * U  # |u| e^{iψ} = v + i b ω at the current heading
-        a = s + zeta.real  # (a, Im ζ) ∝ e^{iψ/2}
+        # tan(ψ/2) ← tan(ψ/2)·exp(-|u| t / b), p_B ← p_B + u t. Plain form:
+        #   ζ = conj(z) U (= |u| e^{iψ} = v + i b ω),  a = |u| + Re ζ,  β = Im ζ,
+        #   q = exp(-|u| t / b),  g = (a² + q β²) + i (a β)(1 - q)  (∝ e^{i(ψ - ψ')/2}),
+        #   rot = (g² + tiny) / (|g|² + tiny),  z' = z rot,  P' = P + b (z - z') + U t;
+        # evaluated with the same roundings on the real parts (no complex-real casts).
+        zeta = z.conjugate() * U
+        a = s + zeta.real
         bb = zeta.imag
-        q = np.exp(s * (-duration / b))
-        g = (a * a + q * (bb * bb)) + 1j * ((a * bb) * (1.0 - q))  # ∝ e^{i(ψ - ψ')/2}
-        rot = (g * g + _TINY) / (g.real * g.real + g.imag * g.imag + _TINY)
+        q = s * (-duration / b)
+        np.exp(q, out=q)
+        g = np.empty(z.shape, dtype=complex)
+        gp = _parts(g)
+        t = a * a
+        u2 = bb * bb
+        u2 *= q
+        np.add(t, u2, out=gp[..., 0])
+        np.multiply(a, bb, out=t)
+        np.subtract(1.0, q, out=q)
+        np.multiply(t, q, out=gp[..., 1])
+        rot = g * g
+        rp = _parts(rot)
+        rp[..., 0] += _TINY
+        den = np.multiply(gp[..., 0], gp[..., 0], out=t)
+        np.multiply(gp[..., 1], gp[..., 1], out=u2)
+        den += u2
+        den += _TINY
+        np.divide(1.0, den, out=den)  # complex / real is a product with the reciprocal
+        rot *= den
         z1 = z * rot
-        P1 = P + b * (z - z1) + U * duration
+        P1 = z - z1
+        P1 *= b
+        P1 += P
+        P1 += U * duration
         return P1, z1
 
     def _limit(self, w: np.ndarray) -> np.ndarray:
         """Common factor that brings ``w = v + i b ω`` inside the wheel-speed limit."""
-        peak = np.abs(w.real) + self._c * np.abs(w.imag)
-        return self._v_top / np.maximum(peak, self._v_top)
+        mag = np.abs(_parts(np.ascontiguousarray(w)))  # |v|, |b ω|
+        peak = mag[..., 1] * self._c
+        peak += mag[..., 0]
+        np.maximum(peak, self._v_top, out=peak)
+        return np.divide(self._v_top, peak, out=peak)
 
     def _midpoint_substeps(self, P, z, U, omega, substeps: int):
         """Commands beyond ``max_point_speed_mps`` (1-D arrays): per substep, the limited
@@ -445,20 +470,18 @@ class BatchKinematicGround:
         P = np.array(P, dtype=complex)  # private copies, updated in place
         z = np.array(z, dtype=complex)
         Uc = U.conjugate()
-        Pv = P.view(np.float64).reshape(m, 2)
         rot = np.empty(m, dtype=complex)
         rotv = rot.view(np.float64).reshape(m, 2)
         q = np.empty(m, dtype=complex)  # conj(w), w = v + i b ω
         qv = q.view(np.float64).reshape(m, 2)
         zm = np.empty(m, dtype=complex)
-        zmv = zm.view(np.float64).reshape(m, 2)
         absq = np.empty((m, 2))
         peak = np.empty(m)
         a = np.empty(m)
         a2 = np.empty(m)
         series = np.empty((6, m))  # a² times the coefficients of cos (even rows), sinc (odd)
         acc = np.empty((2, m))  # (cos, sinc)
-        step = np.empty((m, 2))
+        step = np.empty(m, dtype=complex)
         coef = _TAYLOR_COEFFICIENTS
         c, v_top, k_rot = self._c, self._v_top, -half / self._b
 
@@ -483,14 +506,14 @@ class BatchKinematicGround:
             np.add(absq[:, 0], peak, out=peak)
             np.maximum(peak, v_top, out=peak)
             np.divide(v_top, peak, out=peak)  # the limit factor
-            np.multiply(qv, peak[:, None], out=qv)
+            q *= peak  # a real factor: the same products as w *= limit(w)
             np.multiply(qv[:, 1], k_rot, out=a)  # ω dt / 2 (Im w = -Im q)
             expi()
             np.multiply(z, rot, out=zm)
             np.multiply(acc[1], dt, out=peak)
             np.multiply(qv[:, 0], peak, out=peak)  # travel v dt sinc
-            np.multiply(zmv, peak[:, None], out=step)
-            np.add(Pv, step, out=Pv)
+            np.multiply(zm, peak, out=step)
+            P += step
             np.multiply(zm, rot, out=z)
         return P, z
 
@@ -596,10 +619,9 @@ class BatchKinematicGround:
             if kind is None:  # UGV pairs: half the overlap each, i away from j
                 m = gap.shape[1]
                 half = np.empty((gap.shape[0], 2 * m), dtype=complex)  # [+h, -h]
-                parts = _parts(half)
                 pen *= 0.5
-                np.multiply(_parts(direc), pen[..., None], out=parts[:, :m])
-                np.negative(parts[:, :m], out=parts[:, m:])
+                np.multiply(pen, direc, out=half[:, :m])
+                np.negative(half[:, :m], out=half[:, m:])
                 # summed in pair order per robot (as the product with pair_matrix_t)
                 delta += half[:, self._push_terms].sum(axis=1)
             else:
@@ -765,7 +787,9 @@ class BatchKinematicGround:
         """Normalise the headings of the worlds ``sl`` and write their velocities and
         encoder travel (into the given arrays); ``push`` = (local worlds, total push)."""
         z1 = z1[sl]
-        z1 /= np.abs(z1)
+        mag = np.abs(z1)
+        np.divide(1.0, mag, out=mag)
+        z1 *= mag  # z1 /= |z1|: numpy divides by a real as a product with its reciprocal
         # velocities at the end: the limited law at the final heading
         wv = z1.conjugate() * U[sl]
         if any_sat:
@@ -783,7 +807,10 @@ class BatchKinematicGround:
         # encoders: travel along the mid-frame heading and the turn, clipped to the limit
         z0 = z0[sl]
         dz = z1 * z0.conjugate()
-        turn = np.arctan2(dz.imag, dz.real)
+        parts = np.empty((2,) + dz.shape)  # contiguous: arctan2 is 2× faster on them
+        parts[0] = dz.imag
+        parts[1] = dz.real
+        turn = np.arctan2(parts[0], parts[1], out=parts[0])
         turn *= self._half_base
         zmid = z0 + z1
         dP = P1[sl] - P0[sl]
