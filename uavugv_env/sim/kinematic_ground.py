@@ -537,16 +537,25 @@ class BatchKinematicGround:
         """(S,) worlds ``sl`` (positions P) where a contact may happen in this step."""
         reach = self._reach
         r = self._r
-        lim = self._half - reach
-        count = _row_count(np.abs(P.view(np.float64)) > lim)
-        if self._npairs:
-            D = P[:, self._pair_j] - P[:, self._pair_i]
-            count += _row_count(np.abs(D) < 2 * r + 2 * reach)
+        n, m = self.n, P.shape[0]
+        # robot-major (N, S) layout: every test below runs over long contiguous rows and
+        # is reduced over the leading axis (a row-wise OR), never over a short last axis
+        PT = np.ascontiguousarray(P.T)
+        near = np.abs(PT.view(np.float64)) > self._half - reach  # (N, 2S): x, y per world
+        busy = np.logical_or.reduce(near, axis=0).view(np.uint16) != 0  # (S,)
+        if self._npairs:  # every pair (i, i + k), grouped by k (the order is irrelevant here)
+            D = np.empty((self._npairs, m), dtype=complex)
+            row = 0
+            for k in range(1, n):
+                np.subtract(PT[k:], PT[: n - k], out=D[row : row + n - k])
+                row += n - k
+            close = np.abs(D) < 2 * r + 2 * reach
+            busy |= np.logical_or.reduce(close, axis=0)
         for c, rad in ((self._circ_c, self._circ_r), (self._poly_c, self._poly_rad)):
             if c.shape[1]:
                 near = np.abs(P[:, :, None] - c[sl][:, None, :]) < (r + reach + rad[sl])[:, None, :]
-                count += _row_count(near)
-        return count > 0
+                busy |= _row_count(near) > 0
+        return busy
 
     def _detect(self, P: np.ndarray, w: np.ndarray):
         """Gaps (m, negative = overlap) and push directions of every contact pair.
@@ -820,7 +829,8 @@ class BatchKinematicGround:
         np.subtract(ds, turn, out=tr[..., 1])
         tr *= self._inv_rw
         limit = self._w_max * self._frame_dt
-        np.clip(tr, -limit, limit, out=tr)
+        np.maximum(tr, -limit, out=tr)
+        np.minimum(tr, limit, out=tr)
 
     # --- outputs ----------------------------------------------------------------------
     def _publish(self) -> None:
