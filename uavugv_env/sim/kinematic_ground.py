@@ -253,14 +253,9 @@ class BatchKinematicGround:
         b, n = self.batch_size, self.n
         iu, ju = np.triu_indices(n, 1)
         self._npairs = iu.size
-        # D = P @ pair_matrix gives P_j - P_i for every pair i < j; pushes go back through .T
-        self._pair_matrix = np.zeros((n, iu.size), dtype=complex)
-        self._pair_matrix[ju, np.arange(iu.size)] = 1.0
-        self._pair_matrix[iu, np.arange(iu.size)] = -1.0
-        self._pair_matrix_t = np.ascontiguousarray(self._pair_matrix.T)
-        self._pair_i, self._pair_j = iu, ju
-        # pushes: robot k's (N-1) pair terms in pair order (the order of the matmul with
-        # pair_matrix_t), as indices into [+h, -h] (M + M columns): + as j, - as i
+        self._pair_i, self._pair_j = iu, ju  # D = P[:, j] - P[:, i] for every pair i < j
+        # pushes: robot k's N - 1 pair terms in pair order (the order of the product with
+        # the signed pair-incidence matrix), as columns of [+h, -h] (+ as j, - as i)
         terms = np.empty((max(n - 1, 0), n), dtype=np.intp)
         for k in range(n):
             col = [p if ju[p] == k else iu.size + p for p in range(iu.size) if k in (iu[p], ju[p])]
@@ -631,7 +626,7 @@ class BatchKinematicGround:
                 pen *= 0.5
                 np.multiply(pen, direc, out=half[:, :m])
                 np.negative(half[:, :m], out=half[:, m:])
-                # summed in pair order per robot (as the product with pair_matrix_t)
+                # summed in pair order per robot (as a product with the incidence matrix)
                 delta += half[:, self._push_terms].sum(axis=1)
             else:
                 delta += _sum_last(pen * direc)
@@ -718,7 +713,7 @@ class BatchKinematicGround:
         shape = (self.batch_size, self.n, 2)
         if u.shape != shape:
             raise ValueError(f"u has shape {u.shape}; expected {shape}")
-        if not np.isfinite(u).all():
+        if u.size and not (np.isfinite(u.min()) and np.isfinite(u.max())):  # NaN propagates
             bad = np.argwhere(~np.isfinite(u))[0]
             raise ValueError(f"u must be finite; u[{bad[0]}, {bad[1]}, {bad[2]}]={u[tuple(bad)]!r}")
         U = np.ascontiguousarray(u).view(np.complex128)[..., 0]
@@ -748,8 +743,8 @@ class BatchKinematicGround:
                     sb *= scale
             busy[sl] = self._busy(P0[sl], sl)
             P1[sl], z1[sl] = self._advance_free(P0[sl], z0[sl], U[sl], sb, self._frame_dt)
-        i = np.flatnonzero(sat)
-        if i.size:
+        i = np.flatnonzero(sat) if any(any_sat) else ()
+        if len(i):
             Pf, zf = P1.reshape(-1), z1.reshape(-1)
             Pf[i], zf[i] = self._midpoint_substeps(
                 P0.reshape(-1)[i],
@@ -781,10 +776,14 @@ class BatchKinematicGround:
         Vp = np.empty((b, n), dtype=complex)
         omega = np.empty((b, n))
         travel = np.empty((b, n, 2))
-        for sl, sat_b in zip(blocks, any_sat, strict=True):
-            lo, hi = np.searchsorted(w, (sl.start, sl.stop))
-            push = (w[lo:hi] - sl.start, pw[lo:hi]) if hi > lo else None
-            self._finish_block(sl, U, P0, z0, P1, z1, sat_b, push, V, Vp, omega, travel)
+        cuts = np.searchsorted(w, [sl.start for sl in blocks] + [b]).tolist() if w.size else None
+        for k, (sl, sat_b) in enumerate(zip(blocks, any_sat, strict=True)):
+            push = None
+            if cuts is not None and cuts[k + 1] > cuts[k]:
+                lo, hi = cuts[k], cuts[k + 1]
+                push = (w[lo:hi] - sl.start, pw[lo:hi])
+            lim = s[sl] if sat_b else None
+            self._finish_block(sl, U, P0, z0, P1, z1, lim, push, V, Vp, omega, travel)
         self._P, self._z = P1, z1
         self._V, self._Vp, self._omega = V, Vp, omega
         self._wheel = self._wheel + travel
@@ -792,17 +791,27 @@ class BatchKinematicGround:
         self._collisions = collisions
         self._publish()
 
-    def _finish_block(self, sl, U, P0, z0, P1, z1, any_sat, push, V, Vp, omega, travel):
+    def _finish_block(self, sl, U, P0, z0, P1, z1, speeds, push, V, Vp, omega, travel):
         """Normalise the headings of the worlds ``sl`` and write their velocities and
-        encoder travel (into the given arrays); ``push`` = (local worlds, total push)."""
+        encoder travel (into the given arrays); ``push`` = (local worlds, total push).
+
+        ``speeds`` (the block's |u|) when a command of the block saturates, else None:
+        the wheel-speed limit is then applied to the robots with ``|u| > (1 - 1e-6) ·
+        max_point_speed_mps``. For the others ``|v| + c |b ω| <= sqrt(1 + c²) |u|`` is
+        below ``v_top`` by far more than the rounding, so their factor is exactly 1 and
+        skipping them changes no bit (the plain form limits the whole block)."""
         z1 = z1[sl]
         mag = np.abs(z1)
         np.divide(1.0, mag, out=mag)
         z1 *= mag  # z1 /= |z1|: numpy divides by a real as a product with its reciprocal
         # velocities at the end: the limited law at the final heading
         wv = z1.conjugate() * U[sl]
-        if any_sat:
-            wv *= self._limit(wv)
+        if speeds is not None:
+            j = np.flatnonzero(speeds > (1.0 - 1e-6) * self._u_free)
+            wf = wv.reshape(-1)
+            wj = wf[j]
+            wj *= self._limit(wj)
+            wf[j] = wj
         Vb = np.multiply(wv.real, z1, out=V[sl])
         if push is not None:
             w, pw = push
@@ -816,10 +825,13 @@ class BatchKinematicGround:
         # encoders: travel along the mid-frame heading and the turn, clipped to the limit
         z0 = z0[sl]
         dz = z1 * z0.conjugate()
-        parts = np.empty((2,) + dz.shape)  # contiguous: arctan2 is 2× faster on them
-        parts[0] = dz.imag
-        parts[1] = dz.real
-        turn = np.arctan2(parts[0], parts[1], out=parts[0])
+        if dz.size >= 1024:  # contiguous copies: arctan2 is 2× faster on them
+            parts = np.empty((2,) + dz.shape)
+            parts[0] = dz.imag
+            parts[1] = dz.real
+            turn = np.arctan2(parts[0], parts[1], out=parts[0])
+        else:
+            turn = np.arctan2(dz.imag, dz.real)
         turn *= self._half_base
         zmid = z0 + z1
         dP = P1[sl] - P0[sl]
