@@ -144,9 +144,9 @@ def _row_count(mask: np.ndarray) -> np.ndarray:
     keep BLAS single-threaded, see :data:`_BLAS_CHUNK`)."""
     m = mask.reshape(mask.shape[0], -1).astype(np.float64)
     ones = np.ones(m.shape[1])
-    rows = max(1, _BLAS_CHUNK // max(1, m.shape[1]))
-    if m.shape[0] <= rows:
+    if m.size <= _BLAS_CHUNK:
         return m @ ones
+    rows = max(1, _BLAS_CHUNK // m.shape[1])
     return np.concatenate([m[i : i + rows] @ ones for i in range(0, m.shape[0], rows)])
 
 
@@ -408,7 +408,17 @@ class BatchKinematicGround:
         #   ζ = conj(z) U (= |u| e^{iψ} = v + i b ω),  a = |u| + Re ζ,  β = Im ζ,
         #   q = exp(-|u| t / b),  g = (a² + q β²) + i (a β)(1 - q)  (∝ e^{i(ψ - ψ')/2}),
         #   rot = (g² + tiny) / (|g|² + tiny),  z' = z rot,  P' = P + b (z - z') + U t;
-        # evaluated with the same roundings on the real parts (no complex-real casts).
+        # evaluated with the same roundings on the real parts (no complex-real casts) for
+        # large arrays, as written for small ones (fewer calls).
+        if z.size < 1024:
+            zeta = z.conjugate() * U
+            a = s + zeta.real
+            bb = zeta.imag
+            q = np.exp(s * (-duration / b))
+            g = (a * a + q * (bb * bb)) + 1j * ((a * bb) * (1.0 - q))
+            rot = (g * g + _TINY) / (g.real * g.real + g.imag * g.imag + _TINY)
+            z1 = z * rot
+            return P + b * (z - z1) + U * duration, z1
         zeta = z.conjugate() * U
         a = s + zeta.real
         bb = zeta.imag
@@ -713,7 +723,11 @@ class BatchKinematicGround:
         shape = (self.batch_size, self.n, 2)
         if u.shape != shape:
             raise ValueError(f"u has shape {u.shape}; expected {shape}")
-        if u.size and not (np.isfinite(u.min()) and np.isfinite(u.max())):  # NaN propagates
+        if u.size > 4096:  # two reductions (NaN propagates) beat a boolean temporary
+            finite = bool(np.isfinite(u.min()) and np.isfinite(u.max()))
+        else:
+            finite = bool(np.isfinite(u).all())
+        if not finite:
             bad = np.argwhere(~np.isfinite(u))[0]
             raise ValueError(f"u must be finite; u[{bad[0]}, {bad[1]}, {bad[2]}]={u[tuple(bad)]!r}")
         U = np.ascontiguousarray(u).view(np.complex128)[..., 0]
@@ -776,12 +790,16 @@ class BatchKinematicGround:
         Vp = np.empty((b, n), dtype=complex)
         omega = np.empty((b, n))
         travel = np.empty((b, n, 2))
-        cuts = np.searchsorted(w, [sl.start for sl in blocks] + [b]).tolist() if w.size else None
+        cuts = None
+        if w.size:
+            cuts = [0, w.size]
+            if len(blocks) > 1:
+                cuts = np.searchsorted(w, [sl.start for sl in blocks] + [b]).tolist()
         for k, (sl, sat_b) in enumerate(zip(blocks, any_sat, strict=True)):
             push = None
             if cuts is not None and cuts[k + 1] > cuts[k]:
                 lo, hi = cuts[k], cuts[k + 1]
-                push = (w[lo:hi] - sl.start, pw[lo:hi])
+                push = (w[lo:hi] - sl.start, pw[lo:hi]) if sl.start else (w[lo:hi], pw[lo:hi])
             lim = s[sl] if sat_b else None
             self._finish_block(sl, U, P0, z0, P1, z1, lim, push, V, Vp, omega, travel)
         self._P, self._z = P1, z1
