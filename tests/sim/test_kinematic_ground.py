@@ -199,9 +199,12 @@ def test_point_tracks_constant_command_exactly(th0, phi, frac, steps):
 
 
 @settings(max_examples=60, deadline=None)
-@given(psi0=st.floats(-3.0, 3.0), speed=st.floats(0.05, 1.0), steps=st.integers(1, 30))
+@given(psi0=st.floats(-3.0, 3.0), speed=st.floats(0.05, 0.999), steps=st.integers(1, 30))
 def test_heading_follows_the_tractrix(psi0, speed, steps):
-    """Known answer: tan(ψ/2) = tan(ψ0/2) exp(-|u| t / b), ψ the angle from θ to u."""
+    """Known answer: tan(ψ/2) = tan(ψ0/2) exp(-|u| t / b), ψ the angle from θ to u.
+
+    Speeds stay below V_MAX: at exactly V_MAX, rounding in ``V_MAX · (cos, sin)`` can put
+    |u| an ulp above ``max_point_speed_mps``, where the midpoint integrator applies."""
     w = world(1)
     w.reset([[0.0, 0.0, 0.0]])
     u = speed * V_MAX * heading(np.array([psi0]))
