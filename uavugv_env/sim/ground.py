@@ -58,7 +58,7 @@ try:  # Chipmunk's C accessors, which pymunk's Body properties wrap (GroundWorld
 except ImportError:  # another pymunk layout: use the public properties
     _FAST = False
 
-__all__ = ["GroundWorld", "feedback_linearization", "limit_wheel_speeds"]
+__all__ = ["GroundWorld", "check_ground_reset", "feedback_linearization", "limit_wheel_speeds"]
 
 # pymunk collision types
 UGV_TYPE = 1
@@ -97,6 +97,28 @@ def limit_wheel_speeds(v, w, wheel_base: float, wheel_radius: float, max_wheel_s
     peak = np.maximum(np.abs(right), np.abs(left))
     scale = np.where(peak > max_wheel_speed, max_wheel_speed / np.maximum(peak, 1e-300), 1.0)
     return v * scale, w * scale, np.stack([right * scale, left * scale], axis=-1)
+
+
+def check_ground_reset(config: SimConfig, poses, obstacles=None):
+    """Validate a ground reset: ``(poses (N, 3) float array, obstacles tuple)``.
+
+    ``obstacles`` ``None`` means ``config.world.obstacles``. Raises ``ValueError`` for a
+    wrong shape, non-finite poses or an object that is not an obstacle. Shared by every
+    ground backend.
+    """
+    n = config.num_ugvs
+    p = np.asarray(poses, dtype=float)
+    if p.shape != (n, 3):
+        raise ValueError(f"poses has shape {p.shape}; expected ({n}, 3)")
+    if not np.all(np.isfinite(p)):
+        raise ValueError("poses must be finite")
+    if obstacles is None:
+        obstacles = config.world.obstacles
+    obstacles = tuple(obstacles)
+    for i, ob in enumerate(obstacles):
+        if not isinstance(ob, (CircleObstacle, PolygonObstacle)):
+            raise ValueError(f"obstacles[{i}]={ob!r} must be a CircleObstacle or PolygonObstacle")
+    return p, obstacles
 
 
 class GroundWorld:
@@ -187,19 +209,7 @@ class GroundWorld:
         obstacles for this run; ``None`` keeps ``config.world.obstacles``. Raises
         ``ValueError`` for a wrong shape or non-finite values.
         """
-        p = np.asarray(poses, dtype=float)
-        if p.shape != (self.n, 3):
-            raise ValueError(f"poses has shape {p.shape}; expected ({self.n}, 3)")
-        if not np.all(np.isfinite(p)):
-            raise ValueError("poses must be finite")
-        if obstacles is None:
-            obstacles = self.config.world.obstacles
-        obstacles = tuple(obstacles)
-        for i, ob in enumerate(obstacles):
-            if not isinstance(ob, (CircleObstacle, PolygonObstacle)):
-                raise ValueError(
-                    f"obstacles[{i}]={ob!r} must be a CircleObstacle or PolygonObstacle"
-                )
+        p, obstacles = check_ground_reset(self.config, poses, obstacles)
         self.obstacles = obstacles
         self._build(p)
 

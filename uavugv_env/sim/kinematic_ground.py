@@ -93,6 +93,7 @@ from __future__ import annotations
 import numpy as np
 
 from .config import CircleObstacle, PolygonObstacle, SimConfig
+from .ground import check_ground_reset
 
 __all__ = [
     "BLOCK_ROBOTS",
@@ -947,19 +948,7 @@ class KinematicGroundWorld:
 
     def reset(self, poses, obstacles=None) -> None:
         """Place the UGVs at ``poses`` (N, 3) = (x, y, θ); ``obstacles`` as GroundWorld."""
-        p = np.asarray(poses, dtype=float)
-        if p.shape != (self.n, 3):
-            raise ValueError(f"poses has shape {p.shape}; expected ({self.n}, 3)")
-        if not np.all(np.isfinite(p)):
-            raise ValueError("poses must be finite")
-        if obstacles is None:
-            obstacles = self.config.world.obstacles
-        obstacles = tuple(obstacles)
-        for i, ob in enumerate(obstacles):
-            if not isinstance(ob, (CircleObstacle, PolygonObstacle)):
-                raise ValueError(
-                    f"obstacles[{i}]={ob!r} must be a CircleObstacle or PolygonObstacle"
-                )
+        p, obstacles = check_ground_reset(self.config, poses, obstacles)
         self._batch.reset(np.array([0]), p[None], [obstacles])
         self.obstacles = obstacles
         self.time_s = 0.0
