@@ -32,6 +32,7 @@ Prints a markdown table, then the issue's targets with the measured ratios.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import multiprocessing as mp
 import resource
 import sys
@@ -194,7 +195,15 @@ def _measure(fn, *args):
     queue = ctx.Queue()
     proc = ctx.Process(target=_worker, args=(queue, fn, args))
     proc.start()
-    ok, value = queue.get()
+    while True:
+        try:
+            ok, value = queue.get(timeout=5.0)
+            break
+        except Exception:  # queue.Empty: still measuring, unless the process died
+            if not proc.is_alive():
+                raise RuntimeError(
+                    f"{fn.__name__}{args}: the measuring process died (exit code {proc.exitcode})"
+                ) from None
     proc.join()
     if not ok:
         raise RuntimeError(f"{fn.__name__}{args} failed: {value}")
@@ -212,10 +221,8 @@ def main(argv=None) -> None:
     sec = 1.5 if args.quick else args.seconds
 
     rows: list[tuple[str, str, str, float, float]] = []  # name, size, backend, rate, MB
-    try:
-        mpe_start = _measure(_mpe, sec)
-    except ImportError:
-        mpe_start = None
+    has_mpe = importlib.util.find_spec("mpe2") is not None
+    mpe_start = _measure(_mpe, sec) if has_mpe else None
 
     for kind in ("parallel", "gym"):
         for n in (4, 16, 64):

@@ -298,3 +298,24 @@ def test_backends_agree_on_contact_free_motion():
     assert np.abs(p1 - p2).max() < 5e-3
     assert np.abs(p1 - p2).max() > 0.0  # two models, not one
     np.testing.assert_allclose(o1, o2, atol=5e-3)  # every observation part
+
+
+def test_an_unseeded_reset_continues_the_batched_noise_stream():
+    """After reset(seed=s), reset() goes on deterministically in both noise modes."""
+
+    def run(noise):
+        vec = UavUgvVectorEnv(
+            3, noise=noise, num_ugvs=2, observation_mode="anonymous", clutter_rate=1.0
+        )
+        vec.reset(seed=0)
+        obs, _ = vec.reset()
+        return np.concatenate([obs, vec.step(np.zeros((3, 7), np.float32))[0]])
+
+    for noise in ("batched", "per_env"):
+        np.testing.assert_array_equal(run(noise), run(noise))
+
+
+def test_a_bad_seed_is_a_clear_error():
+    vec = UavUgvVectorEnv(2)
+    with pytest.raises(ValueError, match="seed=True"):
+        vec.reset(seed=True)

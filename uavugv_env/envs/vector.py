@@ -20,8 +20,9 @@ Noise and seeding:
   (to floating-point rounding: batched sums add in another order);
 - ``noise="batched"`` (the default with the kinematic backend): starts are still drawn
   from each world's generator, but the per-frame sensor noise comes from one generator
-  for the batch (seeded from all the worlds' seeds at a full reset): a few large draws
-  instead of ten small ones per world, the fast choice at large B.
+  for the batch (reseeded from all the worlds' seeds by a fully seeded reset, continued
+  otherwise): a few large draws instead of ten small ones per world, the fast choice at
+  large B.
 
 Autoreset: ``autoreset_mode`` is ``"NextStep"`` (Gymnasium's default; the step after an
 episode ends resets that world and returns its first observation with reward 0),
@@ -261,13 +262,9 @@ class UavUgvVectorEnv(VectorEnv):
         for j, i in enumerate(index):
             if seeds[j] is not None or self.gens[i] is None:
                 self.gens[i] = seeding.np_random(seeds[j])[0]
-        if mask is None and self.noise == "batched":
-            entropy = [s for s in seeds if s is not None]
-            self.batch_rng = (
-                np.random.default_rng(np.random.SeedSequence(entropy))
-                if len(entropy) == len(seeds)
-                else np.random.default_rng()
-            )
+        if mask is None and self.noise == "batched" and all(s is not None for s in seeds):
+            # A fully seeded reset reseeds the batch's noise stream; otherwise it goes on.
+            self.batch_rng = np.random.default_rng(np.random.SeedSequence(seeds))
         self._reset_worlds(index, opts)
         self._started = True
         self._autoreset[index] = False
@@ -284,7 +281,12 @@ class UavUgvVectorEnv(VectorEnv):
             if seed < 0:
                 raise ValueError(f"seed={seed!r} must be >= 0")
             return [int(seed) + int(i) for i in index]
-        seeds = list(seed)
+        try:
+            seeds = list(seed)
+        except TypeError:
+            raise ValueError(
+                f"seed={seed!r} must be None, an int >= 0 or one seed per world"
+            ) from None
         if len(seeds) != self.num_envs:
             raise ValueError(
                 f"seed has {len(seeds)} entries; expected one per world ({self.num_envs})"

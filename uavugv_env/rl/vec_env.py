@@ -82,10 +82,12 @@ class BatchedVecEnv(VecEnv):
         if ended.shape[0]:
             final_obs = infos["final_obs"]
             finals = self._per_world(infos["final_info"], dones)
+            starts = self._per_world(infos, dones)  # the autoreset's first-frame infos
             for i in ended:
                 out[i].update(finals[i])
                 out[i]["terminal_observation"] = final_obs[i]
                 out[i]["TimeLimit.truncated"] = bool(truncs[i] and not terms[i])
+                self.reset_infos[i] = starts[i]
         return obs, rewards.astype(np.float32), dones, out
 
     def _per_world(self, infos: dict, mask) -> list[dict]:
