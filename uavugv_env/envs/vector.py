@@ -78,6 +78,7 @@ from ..sim.batch import (
     uav_step,
 )
 from ..sim.config import CircleObstacle, PolygonObstacle
+from ..sim.geometry import wrap_angle
 from ..sim.ground import GroundWorld
 from ..sim.uav import check_uav_reset
 from .config import EnvConfig, make_env_config
@@ -378,7 +379,6 @@ class UavUgvVectorEnv(VectorEnv):
         term, trunc = self._terminal()
         self.terminations[step_index] = term[step_index]
         self.truncations[step_index] = trunc[step_index]
-        infos = None
         final = None
         if self.autoreset_mode == AutoresetMode.SAME_STEP:
             ended = np.flatnonzero(self.terminations | self.truncations)
@@ -462,8 +462,7 @@ class UavUgvVectorEnv(VectorEnv):
         rng_m, _ = sonar_ranges(pos[:, 2], np.ones(k), noise.sonar, sens)
         att = noise.imu * sens.imu_attitude_noise_std_rad
         att[:, 2] += yaw
-        wrapped = (att[:, 2] + np.pi) % (2.0 * np.pi) - np.pi
-        att[:, 2] = np.where(wrapped >= np.pi, wrapped - 2.0 * np.pi, wrapped)
+        att[:, 2] = wrap_angle(att[:, 2])
         # Encoders and odometry.
         angles = self.ground.wheel_angles[idx]
         wheel = angles - self.enc_last[idx]
@@ -632,11 +631,11 @@ class UavUgvVectorEnv(VectorEnv):
         return term, trunc
 
     # --- infos --------------------------------------------------------------------
-    def _info_arrays(self, index=None) -> dict:
-        sel = slice(None) if index is None else index
+    def _info_arrays(self, index) -> dict:
+        """The metrics and reward terms of the worlds ``index`` (copies)."""
         return {
-            "reward_terms": {k: v[sel].copy() for k, v in self.reward_terms.items()},
-            "metrics": {k: v[sel].copy() for k, v in self.metrics.items()},
+            "reward_terms": {k: v[index] for k, v in self.reward_terms.items()},
+            "metrics": {k: v[index] for k, v in self.metrics.items()},
         }
 
     def _spread(self, values: dict, index) -> dict:
@@ -656,8 +655,17 @@ class UavUgvVectorEnv(VectorEnv):
         return out
 
     def _infos(self, index) -> dict:
-        if index is None:
-            index = np.arange(self.num_envs)
+        """Vector-form infos of the worlds ``index`` (``None``: every world)."""
+        if index is None:  # every world: copy the arrays once, all masks True
+            out: dict = {}
+            for group, arrays in (("reward_terms", self.reward_terms), ("metrics", self.metrics)):
+                sub = {}
+                for key, v in arrays.items():
+                    sub[key] = v.copy()
+                    sub["_" + key] = np.ones(self.num_envs, dtype=bool)
+                out[group] = sub
+                out["_" + group] = np.ones(self.num_envs, dtype=bool)
+            return out
         return self._spread(self._info_arrays(index), index)
 
     def render(self):

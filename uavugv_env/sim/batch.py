@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import CameraConfig, SensorConfig, UAVConfig, UGVConfig
+from .geometry import wrap_angle
 
 __all__ = [
     "BatchDetections",
@@ -389,9 +390,5 @@ def odometry_step(poses, wheel_increments, ugv: UGVConfig) -> np.ndarray:
     c, s = np.cos(th), np.sin(th)
     poses[..., 0] += c * inc[..., 0] - s * inc[..., 1]
     poses[..., 1] += s * inc[..., 0] + c * inc[..., 1]
-    out = th + dth
-    out += np.pi
-    np.mod(out, 2.0 * np.pi, out=out)
-    out -= np.pi
-    poses[..., 2] = np.where(out >= np.pi, out - 2.0 * np.pi, out)
+    poses[..., 2] = wrap_angle(th + dth)
     return inc

@@ -58,7 +58,13 @@ try:  # Chipmunk's C accessors, which pymunk's Body properties wrap (GroundWorld
 except ImportError:  # another pymunk layout: use the public properties
     _FAST = False
 
-__all__ = ["GroundWorld", "check_ground_reset", "feedback_linearization", "limit_wheel_speeds"]
+__all__ = [
+    "GroundWorld",
+    "check_ground_command",
+    "check_ground_reset",
+    "feedback_linearization",
+    "limit_wheel_speeds",
+]
 
 # pymunk collision types
 UGV_TYPE = 1
@@ -119,6 +125,16 @@ def check_ground_reset(config: SimConfig, poses, obstacles=None):
         if not isinstance(ob, (CircleObstacle, PolygonObstacle)):
             raise ValueError(f"obstacles[{i}]={ob!r} must be a CircleObstacle or PolygonObstacle")
     return p, obstacles
+
+
+def check_ground_command(n: int, point_velocity_cmd) -> np.ndarray:
+    """Validate one world's point-velocity commands: a finite (N, 2) float array."""
+    u = np.asarray(point_velocity_cmd, dtype=float)
+    if u.shape != (n, 2):
+        raise ValueError(f"point_velocity_cmd has shape {u.shape}; expected ({n}, 2)")
+    if not np.all(np.isfinite(u)):
+        raise ValueError("point_velocity_cmd must be finite")
+    return u
 
 
 class GroundWorld:
@@ -284,11 +300,7 @@ class GroundWorld:
 
     def step(self, point_velocity_cmd) -> None:
         """Advance one control period holding the point-velocity commands (N, 2), m/s."""
-        u = np.asarray(point_velocity_cmd, dtype=float)
-        if u.shape != (self.n, 2):
-            raise ValueError(f"point_velocity_cmd has shape {u.shape}; expected ({self.n}, 2)")
-        if not np.all(np.isfinite(u)):
-            raise ValueError("point_velocity_cmd must be finite")
+        u = check_ground_command(self.n, point_velocity_cmd)
         cfg_u = self.config.ugv
         for key in self._collision_counts:
             self._collision_counts[key] = 0

@@ -93,7 +93,7 @@ from __future__ import annotations
 import numpy as np
 
 from .config import CircleObstacle, PolygonObstacle, SimConfig
-from .ground import check_ground_reset
+from .ground import check_ground_command, check_ground_reset
 
 __all__ = [
     "BLOCK_ROBOTS",
@@ -955,11 +955,7 @@ class KinematicGroundWorld:
 
     def step(self, point_velocity_cmd) -> None:
         """Advance one control period holding the point-velocity commands (N, 2), m/s."""
-        u = np.asarray(point_velocity_cmd, dtype=float)
-        if u.shape != (self.n, 2):
-            raise ValueError(f"point_velocity_cmd has shape {u.shape}; expected ({self.n}, 2)")
-        if not np.all(np.isfinite(u)):
-            raise ValueError("point_velocity_cmd must be finite")
+        u = check_ground_command(self.n, point_velocity_cmd)
         self._batch.step(u[None])
         self.time_s += self.dt_physics * self.substeps
 
