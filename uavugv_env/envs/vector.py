@@ -219,7 +219,6 @@ class UavUgvVectorEnv(VectorEnv):
         self.uav_pos = np.zeros((b, 3))
         self.uav_pos[:, 2] = cfg.sim.uav.min_height_m
         self.uav_yaw = np.zeros(b)
-        self.uav_vel = np.zeros((b, 3))
         self.enc_last = np.zeros((b, n, 2))
         self.odo = np.zeros((b, n, 3))
         self.steps = np.zeros(b, dtype=np.int64)
@@ -309,7 +308,6 @@ class UavUgvVectorEnv(VectorEnv):
             self.uav_pos[i] = starts[j].uav_position
             self.uav_yaw[i] = starts[j].uav_yaw
             self.obstacles[i] = obstacles[j]
-        self.uav_vel[index] = 0.0
         self._pack_obstacles(index)
         self.enc_last[index] = self.ground.wheel_angles[index]
         self.odo[index] = self.ground.poses[index]
@@ -363,9 +361,8 @@ class UavUgvVectorEnv(VectorEnv):
             self.ground.step(ugv_cmd, step_index)
         else:
             self.ground.step(ugv_cmd)
-        new_pos, vel = uav_step(self.uav_pos, uav_cmd, self.dt, cfg.sim.uav)
+        new_pos, _ = uav_step(self.uav_pos, uav_cmd, self.dt, cfg.sim.uav)
         self.uav_pos[step_index] = new_pos[step_index]
-        self.uav_vel[step_index] = vel[step_index]
         self.steps[step_index] += 1
         self.action_sq[step_index] = np.mean(a[step_index] ** 2, axis=1)
         if self.noise == "per_env" and not all_step:
