@@ -25,15 +25,19 @@ def parallel_env(**kwargs) -> UavUgvParallelEnv:
 
 
 def raw_env(**kwargs):
-    """The AEC env without PettingZoo's order-enforcing wrapper."""
-    from pettingzoo.utils.conversions import parallel_to_aec
+    """The AEC env without PettingZoo's order-enforcing wrapper
+    (:class:`~uavugv_env.envs.parallel.UavUgvAECEnv`)."""
+    from .envs.parallel import UavUgvAECEnv
 
-    return parallel_to_aec(parallel_env(**kwargs))
+    return UavUgvAECEnv(parallel_env(**kwargs))
 
 
 def env(**kwargs):
-    """The AEC version of the parallel env (``pettingzoo.utils.parallel_to_aec``)."""
-    return raw_env(**kwargs)
+    """The AEC version of the parallel env (``pettingzoo.utils.parallel_to_aec``, with
+    each action checked at its own agent's turn), order-enforced."""
+    from pettingzoo.utils.wrappers import OrderEnforcingWrapper
+
+    return OrderEnforcingWrapper(raw_env(**kwargs))
 
 
 if "UavUgv-v0" not in _gym.registry:

@@ -14,6 +14,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from ..localization import LocalizerParams
 from ..sim.config import (
     SimConfig,
@@ -28,6 +30,47 @@ OBSERVATION_MODES = ("known_ids", "anonymous", "image", "estimated")
 
 #: Modes whose observations carry (true or reconstructed) identities.
 IDENTITY_MODES = ("known_ids", "estimated")
+
+
+def _pair(name: str, value: Any, form: str, scalar_ok: bool = False) -> tuple:
+    """``value`` as a 2-tuple (a number ``x`` gives ``(x, x)`` when ``scalar_ok``).
+
+    Raises ``TypeError`` naming ``name`` for something that is not a pair, ``ValueError``
+    for a sequence of another length; the entries are checked by the caller.
+    """
+    if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+        value, (bool, np.bool_)
+    ):
+        if scalar_ok:
+            return (value, value)
+        raise TypeError(f"{name}={value!r} must be a pair {form}, not a single number")
+    if isinstance(value, (str, bytes, dict)) or not hasattr(value, "__iter__"):
+        raise TypeError(f"{name}={value!r} must be a pair {form}")
+    out = tuple(value)
+    if len(out) != 2:
+        raise ValueError(f"{name}={value!r} must be a pair {form}; it has {len(out)} entries")
+    return out
+
+
+#: Clearance (m) a random start keeps from the walls, the obstacles and the other UGVs.
+START_CLEARANCE_M = 0.05
+
+
+def _check_room(sim: SimConfig) -> None:
+    """Raise ``ValueError`` when the arena cannot hold N UGVs side by side.
+
+    The room counted is a square grid of discs of radius r with the start clearance,
+    centres within ``arena_half_size_m - r`` of the centre (a sufficient placement,
+    close to the densest one).
+    """
+    a, r, n = sim.world.arena_half_size_m, sim.ugv.radius_m, sim.num_ugvs
+    per_side = int(math.floor(2.0 * (a - r) / (2.0 * r + START_CLEARANCE_M))) + 1
+    if per_side * per_side < n:
+        raise ValueError(
+            f"num_ugvs={n} UGVs of radius {r!r} m do not fit in the arena "
+            f"(arena_half_size_m={a!r}): at most {per_side * per_side} fit; enlarge the "
+            "arena or use fewer robots"
+        )
 
 
 @dataclass(frozen=True)
@@ -79,7 +122,8 @@ class EnvConfig:
             point.
         variance_target_px2: desired variance γ_d in px².
         formation_radius_m: radius R of the formation circle.
-        init_height_m: (low, high) range of the UAV's starting height.
+        init_height_m: (low, high) range of the UAV's starting height, or one number
+            for a fixed height; strictly above ``sim.uav.min_height_m``.
         init_spread: UGVs start inside the camera footprint shrunk by this factor.
         random_yaw: start the UAV at a random yaw (otherwise 0).
         num_random_obstacles: circular obstacles drawn at each reset, outside the
@@ -124,9 +168,7 @@ class EnvConfig:
         _check_int("max_cycles", self.max_cycles, 1, 10**9)
         if self.max_detections is not None:
             _check_int("max_detections", self.max_detections, 1, 100_000)
-        shape = tuple(self.image_shape)
-        if len(shape) != 2:
-            raise ValueError(f"image_shape={self.image_shape!r} must be (height, width)")
+        shape = _pair("image_shape", self.image_shape, "(height, width)")
         _check_int("image_shape[0]", shape[0], 36, 4096)
         _check_int("image_shape[1]", shape[1], 36, 4096)
         object.__setattr__(self, "image_shape", shape)
@@ -134,29 +176,29 @@ class EnvConfig:
         if self.ugv_speed_mps is not None:
             _check_range("ugv_speed_mps", self.ugv_speed_mps, 0.0, 100.0, low_open=True)
         cam = self.sim.camera
-        ct = tuple(float(v) for v in self.centroid_target_px)
-        if len(ct) != 2:
-            raise ValueError(f"centroid_target_px={self.centroid_target_px!r} must be (du, dv)")
+        ct = _pair("centroid_target_px", self.centroid_target_px, "(du, dv)")
         _check_range("centroid_target_px[0]", ct[0], -cam.width_px / 2, cam.width_px / 2)
         _check_range("centroid_target_px[1]", ct[1], -cam.height_px / 2, cam.height_px / 2)
-        object.__setattr__(self, "centroid_target_px", ct)
+        object.__setattr__(self, "centroid_target_px", tuple(float(v) for v in ct))
         _check_range("variance_target_px2", self.variance_target_px2, 0.0, 1e8, low_open=True)
         _check_range("formation_radius_m", self.formation_radius_m, 0.0, 1e3, low_open=True)
-        lo, hi = (float(v) for v in self.init_height_m)
+        lo, hi = _pair("init_height_m", self.init_height_m, "(low, high)", scalar_ok=True)
         uav = self.sim.uav
         _check_range("init_height_m[0]", lo, uav.min_height_m, uav.max_height_m, low_open=True)
         _check_range("init_height_m[1]", hi, lo, uav.max_height_m, high_open=True)
-        object.__setattr__(self, "init_height_m", (lo, hi))
+        object.__setattr__(self, "init_height_m", (float(lo), float(hi)))
         _check_range("init_spread", self.init_spread, 0.0, 1.0, low_open=True)
-        if not isinstance(self.random_yaw, bool):
-            raise ValueError(f"random_yaw={self.random_yaw!r} must be a bool")
+        if not isinstance(self.random_yaw, (bool, np.bool_)):
+            raise TypeError(f"random_yaw={self.random_yaw!r} must be a bool")
+        object.__setattr__(self, "random_yaw", bool(self.random_yaw))
         _check_int("num_random_obstacles", self.num_random_obstacles, 0, 1000)
-        rlo, rhi = (float(v) for v in self.obstacle_radius_m)
+        rlo, rhi = _pair("obstacle_radius_m", self.obstacle_radius_m, "(low, high)")
         _check_range("obstacle_radius_m[0]", rlo, 0.0, 100.0, low_open=True)
         _check_range("obstacle_radius_m[1]", rhi, rlo, 100.0)
-        object.__setattr__(self, "obstacle_radius_m", (rlo, rhi))
+        object.__setattr__(self, "obstacle_radius_m", (float(rlo), float(rhi)))
         _check_range("obstacle_sensing_m", self.obstacle_sensing_m, 0.0, 100.0, low_open=True)
         _check_range("lost_timeout_s", self.lost_timeout_s, 0.0, 1e6)
+        _check_room(self.sim)
         if not isinstance(self.reward_weights, RewardWeights):
             raise ValueError(f"reward_weights={self.reward_weights!r} must be a RewardWeights")
         if self.localizer_params is not None and not isinstance(

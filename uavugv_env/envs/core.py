@@ -19,13 +19,14 @@ import numpy as np
 
 from ..localization import RelativeLocalizer
 from ..sim import PinholeCamera, Simulator
+from ..sim.batch import row_count, row_sum
 from ..sim.geometry import camera_rotation, rot2d
 from .config import IDENTITY_MODES, EnvConfig
 from .image import render_camera_image
 from .layout import Layout, Part
 from .start import draw_start
 
-__all__ = ["UavUgvCore", "uav_layout", "ugv_layout"]
+__all__ = ["UavUgvCore", "relative_ground_positions", "uav_layout", "ugv_layout"]
 
 
 
@@ -149,6 +150,32 @@ def ugv_layout(cfg: EnvConfig) -> Layout:
     return Layout(parts)
 
 
+def relative_ground_positions(feats, visible, height, rot) -> np.ndarray:
+    """``rel_position``: (K, N, 2) back-projected ground positions minus their centroid.
+
+    The batched :meth:`PinholeCamera.back_project` of the features ``feats`` (K, N, 2)
+    from the camera at (0, 0, ``height`` (K,)) with the rotations ``rot`` (K, 3, 3), for
+    the ``visible`` (K, N) ones; the centroid is theirs. A feature whose ray does not
+    point down (a large pixel noise on a tilted camera) has no ground point: it is left
+    out of the centroid and gets 0, like a missed one, so every entry is finite. Used by
+    the single and the vector env.
+    """
+    s0, s1 = feats[..., 0], feats[..., 1]
+    down = rot[:, None, 2, 0] * s0 + rot[:, None, 2, 1] * s1 + rot[:, None, 2, 2]
+    hits = visible & (down < -1e-9)
+    z = np.where(hits, -height[:, None] / np.where(hits, down, -1.0), 0.0)
+    ground = np.stack(
+        [
+            z * (rot[:, None, 0, 0] * s0 + rot[:, None, 0, 1] * s1 + rot[:, None, 0, 2]),
+            z * (rot[:, None, 1, 0] * s0 + rot[:, None, 1, 1] * s1 + rot[:, None, 1, 2]),
+        ],
+        axis=-1,
+    )
+    cnt = row_count(hits)
+    centroid = row_sum(np.where(hits[..., None], ground, 0.0)) / np.maximum(cnt, 1)[:, None]
+    return np.where(hits[..., None], ground - centroid[:, None, :], 0.0)
+
+
 class UavUgvCore:
     """Simulator + observations + reward + metrics (module docstring).
 
@@ -179,10 +206,13 @@ class UavUgvCore:
     # --- starting state -----------------------------------------------------------
     def initial(self, rng: np.random.Generator, options: dict | None = None) -> None:
         """Draw the starting state (:func:`~uavugv_env.envs.start.draw_start`, whose
-        ``options`` fix parts of it) and sense the first frame."""
+        ``options`` fix parts of it) and sense the first frame.
+
+        Everything is validated before any state changes: a refused start raises
+        ``ValueError``/``TypeError`` and leaves this core and ``rng`` untouched."""
         cfg = self.config
+        start = draw_start(cfg, self.camera, rng, options)  # validates first: may raise
         self.rng = rng
-        start = draw_start(cfg, self.camera, rng, options)
         self.sim.reset(rng, start.uav_position, start.uav_yaw, start.ugv_poses, start.obstacles)
         self.estimate = None
         if cfg.observation_mode == "estimated":
@@ -318,11 +348,9 @@ class UavUgvCore:
                 vals["est_heading"] = np.stack([np.cos(heading), np.sin(heading)], axis=1)
                 vals["confidence"] = est.confidence[:, None]
             else:
-                ground = self.camera.back_project(
-                    self.id_features, np.array([0.0, 0.0, self.est_height]), self.est_rot
-                )
-                centroid = ground[vis].mean(axis=0) if vis.any() else np.zeros(2)
-                vals["rel_position"] = np.where(vis[:, None], ground - centroid, 0.0)
+                vals["rel_position"] = relative_ground_positions(
+                    self.id_features[None], vis[None], np.array([self.est_height]), self.est_rot[None]
+                )[0]
             vals["own_feature"] = self._image_normalized(self.id_features) * vis[:, None]
             vals["own_visible"] = vis.astype(np.float64)[:, None]
         elif mode == "anonymous":

@@ -27,7 +27,9 @@ class UavUgvEnv(gym.Env):
 
     ``Box(-1, 1, (3 + 2N,), float32)``: the parallel actions concatenated in
     ``possible_agents`` order, i.e. the UAV's (vx, vy, vz) then (ux, uy) for ``ugv_0`` …
-    ``ugv_{N-1}``. Same scaling, clipping and NaN/inf errors as the parallel env.
+    ``ugv_{N-1}``. Same scaling, clipping and NaN/inf errors as the parallel env (a refused
+    action, e.g. a dict or complex numbers, raises ``TypeError``/``ValueError`` and changes
+    nothing).
 
     ## Observation Space
 
@@ -114,8 +116,8 @@ class UavUgvEnv(gym.Env):
         return out
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
-        obs, infos = self.par.reset(seed=seed, options=options)
+        obs, infos = self.par.reset(seed=seed, options=options)  # validates first
+        super().reset(seed=seed)  # only once the reset is accepted
         return self._flatten(obs), infos["uav"]
 
     def step(self, action):

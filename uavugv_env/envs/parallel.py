@@ -9,11 +9,12 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
 from .config import EnvConfig, make_env_config
 from .core import UavUgvCore
 
-__all__ = ["UavUgvParallelEnv", "validate_action"]
+__all__ = ["UavUgvAECEnv", "UavUgvParallelEnv", "check_seed", "validate_action"]
 
 RENDER_MODES = ("human", "rgb_array")
 
@@ -21,10 +22,25 @@ RENDER_MODES = ("human", "rgb_array")
 def validate_action(agent: str, action, shape: tuple[int, ...]) -> np.ndarray:
     """Check one agent's action; return it clipped to [-1, 1] as float64.
 
-    Raises ``ValueError`` naming the agent and the entry for NaN/inf, and for a wrong
-    shape.
+    Raises ``TypeError`` naming the agent when the action is not an array of real
+    numbers (a dict, strings, complex numbers), ``ValueError`` naming the agent and the
+    entry for NaN/inf, and for a wrong shape.
     """
-    a = np.asarray(action, dtype=np.float64)
+    if isinstance(action, (dict, str, bytes)):
+        raise TypeError(
+            f"action for {agent!r} must be an array of real numbers of shape {shape}, "
+            f"not a {type(action).__name__}"
+        )
+    try:
+        raw = np.asarray(action)
+    except (TypeError, ValueError) as exc:  # ragged sequences
+        raise ValueError(f"action for {agent!r} must be an array of shape {shape}") from exc
+    if raw.dtype.kind not in "biuf":
+        raise TypeError(
+            f"action for {agent!r} must be an array of real numbers of shape {shape} "
+            f"(got dtype {raw.dtype})"
+        )
+    a = raw.astype(np.float64)
     if a.shape != shape:
         raise ValueError(f"action for {agent!r} has shape {a.shape}; expected {shape}")
     bad = ~np.isfinite(a)
@@ -35,6 +51,17 @@ def validate_action(agent: str, action, shape: tuple[int, ...]) -> np.ndarray:
             "actions must be finite numbers in [-1, 1]"
         )
     return np.clip(a, -1.0, 1.0)
+
+
+def check_seed(seed) -> int | None:
+    """``seed`` as an int (or ``None``); ``ValueError`` for anything else."""
+    if seed is None:
+        return None
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
+        raise ValueError(f"seed={seed!r} must be None or an int >= 0")
+    if seed < 0:
+        raise ValueError(f"seed={seed!r} must be None or an int >= 0")
+    return int(seed)
 
 
 class UavUgvParallelEnv(ParallelEnv):
@@ -129,9 +156,14 @@ class UavUgvParallelEnv(ParallelEnv):
     UAV at (0, 0) at a height uniform in ``init_height_m`` (3.5–5 m), level, yaw uniform
     in [-π, π) (0 if ``random_yaw=False``). UGVs at uniform, non-overlapping positions
     inside the camera footprint shrunk by ``init_spread`` (0.6) about its centre, clear of
-    obstacles, with uniform headings. ``num_random_obstacles`` circles are drawn outside
-    the footprint. ``reset(options=...)`` may fix ``uav_position``, ``uav_yaw``,
-    ``ugv_poses`` (N, 3) and ``obstacles``.
+    obstacles, with uniform headings; the footprint is clipped to the arena, so every
+    UGV starts inside the walls (a config whose arena cannot hold N UGVs is refused).
+    ``num_random_obstacles`` circles are drawn outside the footprint.
+    ``reset(options=...)`` may fix ``uav_position`` (above the arena, its height strictly
+    inside the altitude envelope), ``uav_yaw``, ``ugv_poses`` (N, 3; each UGV's disc
+    inside the walls and out of the obstacles) and ``obstacles``. Everything is checked
+    before anything changes: a refused ``reset`` (``ValueError``/``TypeError`` naming
+    the option) leaves the episode and the generator (its seed included) as they were.
 
     ## Episode End
 
@@ -232,9 +264,15 @@ class UavUgvParallelEnv(ParallelEnv):
 
     # --- API ------------------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
+        # Validate before changing anything: a refused reset (bad seed or options) leaves
+        # the episode, the generator and its seed as they were.
+        seed = check_seed(seed)
         if seed is not None or self._np_random is None:
-            self._np_random, self._np_random_seed = seeding.np_random(seed)
-        self.core.initial(self._np_random, options)
+            rng, rng_seed = seeding.np_random(seed)
+        else:
+            rng, rng_seed = self._np_random, self._np_random_seed
+        self.core.initial(rng, options)  # draws on a copy of rng; advances it on success
+        self._np_random, self._np_random_seed = rng, rng_seed
         self.agents = list(self.possible_agents)
         obs = self._observations()
         infos = self._make_infos(*self.core.reward())
@@ -330,6 +368,8 @@ class UavUgvParallelEnv(ParallelEnv):
 
             gymnasium.logger.warn("render() called without a render_mode; pass render_mode=...")
             return None
+        if not hasattr(self.core, "metrics"):
+            raise RuntimeError("render() called before reset(); call reset() first")
         if self._renderer is None:
             from .rendering import Renderer
 
@@ -357,3 +397,21 @@ class UavUgvParallelEnv(ParallelEnv):
         for k, v in self.__dict__.items():
             setattr(new, k, None if k == "_renderer" else copy.deepcopy(v, memo))
         return new
+
+
+class UavUgvAECEnv(parallel_to_aec_wrapper):
+    """The AEC view of :class:`UavUgvParallelEnv` (PettingZoo's ``parallel_to_aec``),
+    checking each action at its own agent's turn.
+
+    PettingZoo's wrapper stores the actions and steps the parallel env when the last
+    agent has acted, so a bad action would be refused only then, under another agent's
+    turn, and again on every retry. Here ``step(action)`` validates ``action`` for
+    ``agent_selection`` first (:func:`validate_action`: ``ValueError``/``TypeError``
+    naming the agent); a refused step changes nothing and the same agent acts again.
+    """
+
+    def step(self, action):
+        agent = self.agent_selection
+        if not (self.terminations[agent] or self.truncations[agent]):
+            action = validate_action(agent, action, self.action_space(agent).shape)
+        super().step(action)

@@ -6,20 +6,38 @@ vector env and a single env given the same seed start from the same state. The d
 are made in a fixed order: the localization filter's seed (drawn in every observation
 mode so that the world's stream does not depend on the mode), the UAV's height, its yaw,
 the random obstacles, the UGVs' poses.
+
+Validation comes first and a refused start changes nothing: :func:`check_start_options`
+checks the reset options without drawing, and :func:`draw_start` draws on a copy of the
+generator and advances the caller's generator only when the whole start is valid.
+
+Every start is inside the arena: the UAV above it, strictly inside its altitude
+envelope; each UGV's disc (centre at the axle, ``ugv.radius_m``) inside the walls,
+``|x|, |y| <= arena_half_size_m - radius_m``, and clear of every obstacle (random starts
+keep an extra 5 cm from walls, obstacles and each other). Random UGV starts are drawn in
+the camera footprint shrunk by ``init_spread`` and clipped to the arena.
 """
 
 from __future__ import annotations
 
+import copy
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..scenarios import sample_poses_in_polygon
-from ..sim import CircleObstacle, PinholeCamera
+from ..sim import CircleObstacle, PinholeCamera, PolygonObstacle
 from ..sim.geometry import camera_rotation
-from .config import EnvConfig
+from .config import START_CLEARANCE_M, EnvConfig
 
-__all__ = ["Start", "draw_start"]
+__all__ = ["START_OPTIONS", "Start", "check_start_options", "draw_start", "real_array"]
+
+#: Reset options that fix parts of the start (other keys are ignored).
+START_OPTIONS = ("uav_position", "uav_yaw", "ugv_poses", "obstacles")
+
+#: A given UGV pose may touch an obstacle but not enter it by more than this (m).
+OBSTACLE_TOLERANCE_M = 1e-9
 
 
 @dataclass(frozen=True)
@@ -41,42 +59,205 @@ class Start:
     obstacles: tuple
 
 
+def real_array(name: str, value, shape: tuple[int, ...]) -> np.ndarray:
+    """``value`` as a float64 array of ``shape`` with finite real entries.
+
+    Raises ``TypeError`` naming ``name`` when the value is not an array of real numbers
+    (a dict, strings, complex numbers, objects) and ``ValueError`` for a wrong shape or a
+    non-finite entry.
+    """
+    if isinstance(value, (Mapping, str, bytes)):
+        raise TypeError(
+            f"{name}={value!r} must be an array of real numbers of shape {shape}, "
+            f"not a {type(value).__name__}"
+        )
+    try:
+        raw = np.asarray(value)
+    except (TypeError, ValueError) as exc:  # ragged sequences
+        raise ValueError(f"{name}={value!r} must be an array of shape {shape}") from exc
+    if raw.dtype.kind not in "biuf":
+        raise TypeError(
+            f"{name}={value!r} must be an array of real numbers of shape {shape} "
+            f"(got dtype {raw.dtype})"
+        )
+    if raw.shape != shape:
+        raise ValueError(f"{name} has shape {raw.shape}; expected {shape}")
+    a = raw.astype(np.float64)
+    bad = ~np.isfinite(a)
+    if bad.any():
+        i = np.unravel_index(int(np.flatnonzero(bad.ravel())[0]), shape)
+        idx = "".join(f"[{int(j)}]" for j in i)
+        raise ValueError(f"{name}{idx}={a[i]!r} must be finite")
+    return a
+
+
+def _ugv_limit(cfg: EnvConfig) -> float:
+    """Largest |x|, |y| of a UGV centre whose disc is inside the walls."""
+    return cfg.sim.world.arena_half_size_m - cfg.sim.ugv.radius_m
+
+
+def check_ugv_poses(cfg: EnvConfig, poses, obstacles: tuple, name: str = "ugv_poses") -> np.ndarray:
+    """Validate UGV poses: (N, 3) finite, discs inside the walls and out of the obstacles."""
+    n = cfg.num_ugvs
+    p = real_array(name, poses, (n, 3))
+    lim = _ugv_limit(cfg)
+    outside = np.abs(p[:, :2]) > lim
+    if outside.any():
+        k, j = (int(v) for v in np.argwhere(outside)[0])
+        raise ValueError(
+            f"{name}[{k}][{j}]={p[k, j]!r} puts UGV {k} outside the walls: its centre must "
+            f"be in [{-lim!r}, {lim!r}] (arena_half_size_m={cfg.sim.world.arena_half_size_m!r} "
+            f"minus ugv.radius_m={cfg.sim.ugv.radius_m!r})"
+        )
+    r = cfg.sim.ugv.radius_m
+    for i, ob in enumerate(obstacles):
+        d = ob.signed_distance(p[:, :2])
+        inside = d < r - OBSTACLE_TOLERANCE_M
+        if inside.any():
+            k = int(np.flatnonzero(inside)[0])
+            raise ValueError(
+                f"{name}[{k}]={p[k].tolist()!r} puts UGV {k} inside obstacles[{i}]={ob!r}: "
+                f"its centre is {float(d[k]):.4g} m from the obstacle, at least "
+                f"ugv.radius_m={r!r} is needed"
+            )
+    return p
+
+
+def _check_obstacles(value) -> tuple:
+    if isinstance(value, (str, bytes, Mapping)) or not hasattr(value, "__iter__"):
+        raise TypeError(
+            f"options['obstacles']={value!r} must be a sequence of CircleObstacle or "
+            "PolygonObstacle"
+        )
+    obstacles = tuple(value)
+    for i, ob in enumerate(obstacles):
+        if not isinstance(ob, (CircleObstacle, PolygonObstacle)):
+            raise TypeError(
+                f"options['obstacles'][{i}]={ob!r} must be a CircleObstacle or PolygonObstacle"
+            )
+    return obstacles
+
+
+def check_start_options(config: EnvConfig, options) -> dict:
+    """Validate the reset options that fix parts of the start; draws nothing.
+
+    Returns a dict of the given :data:`START_OPTIONS`, converted: ``uav_position`` a (3,)
+    float array above the arena (``|x|, |y| <= arena_half_size_m``) with its height
+    strictly inside the altitude envelope (at its floor or ceiling the episode would end
+    at once), ``uav_yaw`` a finite float, ``obstacles`` a tuple of obstacles,
+    ``ugv_poses`` an (N, 3) float array (see :func:`check_ugv_poses`; checked against
+    the given or configured obstacles here, and against random ones in
+    :func:`draw_start`). ``options`` must be ``None`` or a dict; other keys are ignored
+    (wrappers and checkers pass options of their own: PettingZoo's API test passes
+    ``{"options": 1}``). Raises ``TypeError``/``ValueError`` naming the option.
+    """
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise TypeError(f"options={options!r} must be a dict or None")
+    cfg = config
+    out: dict = {}
+    if "uav_position" in options:
+        pos = real_array("options['uav_position']", options["uav_position"], (3,))
+        a = cfg.sim.world.arena_half_size_m
+        for j in (0, 1):
+            if abs(pos[j]) > a:
+                raise ValueError(
+                    f"options['uav_position'][{j}]={pos[j]!r} is outside the arena: it must "
+                    f"be in [{-a!r}, {a!r}] (arena_half_size_m)"
+                )
+        uav = cfg.sim.uav
+        if not uav.min_height_m < pos[2] < uav.max_height_m:
+            raise ValueError(
+                f"options['uav_position'][2]={pos[2]!r} is outside the allowed range "
+                f"({uav.min_height_m!r}, {uav.max_height_m!r}) m (strictly inside the "
+                "altitude envelope, where the episode runs)"
+            )
+        out["uav_position"] = pos
+    if "uav_yaw" in options:
+        out["uav_yaw"] = float(real_array("options['uav_yaw']", options["uav_yaw"], ()))
+    if "obstacles" in options:
+        out["obstacles"] = _check_obstacles(options["obstacles"])
+    if "ugv_poses" in options:
+        known = out.get("obstacles", tuple(cfg.sim.world.obstacles))
+        out["ugv_poses"] = check_ugv_poses(
+            cfg, options["ugv_poses"], known, name="options['ugv_poses']"
+        )
+    return out
+
+
 def draw_start(
     config: EnvConfig, camera: PinholeCamera, rng: np.random.Generator, options: dict | None = None
 ) -> Start:
     """Draw a start (see the env docstring's *Starting State*).
 
     ``options`` may set ``"uav_position"`` (3,), ``"uav_yaw"``, ``"ugv_poses"`` (N, 3)
-    and ``"obstacles"`` to fix parts of the start (their values are validated by the
-    simulator). Other keys are ignored: wrappers and checkers pass options of their own
-    (PettingZoo's API test passes ``{"options": 1}``).
+    and ``"obstacles"`` to fix parts of the start (:func:`check_start_options`). The
+    draws are made on a copy of ``rng``; ``rng`` advances only if the start is valid, so
+    a refused start (``ValueError``/``TypeError``) leaves it untouched.
     """
     cfg = config
-    opts = dict(options or {})
-    filter_seed = int(rng.integers(2**63))
+    opts = check_start_options(cfg, options)
+    gen = copy.deepcopy(rng)
+    filter_seed = int(gen.integers(2**63))
     lo, hi = cfg.init_height_m
-    height = float(rng.uniform(lo, hi))
-    yaw = float(rng.uniform(-np.pi, np.pi)) if cfg.random_yaw else 0.0
-    uav_pos = np.array([0.0, 0.0, height])
-    if "uav_position" in opts:
-        uav_pos = np.asarray(opts["uav_position"], dtype=float)
-    if "uav_yaw" in opts:
-        yaw = float(opts["uav_yaw"])
+    height = float(gen.uniform(lo, hi))
+    yaw = float(gen.uniform(-np.pi, np.pi)) if cfg.random_yaw else 0.0
+    uav_pos = opts.get("uav_position", np.array([0.0, 0.0, height]))
+    yaw = opts.get("uav_yaw", yaw)
     footprint = camera.footprint(uav_pos, camera_rotation(0.0, 0.0, yaw))
-    centre = footprint.mean(axis=0)
-    region = centre + cfg.init_spread * (footprint - centre)
     obstacles = tuple(cfg.sim.world.obstacles)
     if "obstacles" in opts:
-        obstacles = tuple(opts["obstacles"])
+        obstacles = opts["obstacles"]
     elif cfg.num_random_obstacles:
-        obstacles = obstacles + _random_obstacles(cfg, rng, footprint)
+        obstacles = obstacles + _random_obstacles(cfg, gen, footprint)
     if "ugv_poses" in opts:
-        poses = np.asarray(opts["ugv_poses"], dtype=float)
+        poses = check_ugv_poses(cfg, opts["ugv_poses"], obstacles, name="options['ugv_poses']")
     else:
+        centre = footprint.mean(axis=0)
+        region = _clip_to_square(centre + cfg.init_spread * (footprint - centre), _start_limit(cfg))
+        if region is None:
+            raise ValueError(
+                f"the starting region (camera footprint at {uav_pos.tolist()!r} shrunk by "
+                f"init_spread={cfg.init_spread!r}) does not meet the arena "
+                f"(arena_half_size_m={cfg.sim.world.arena_half_size_m!r})"
+            )
         poses = sample_poses_in_polygon(
-            rng, cfg.num_ugvs, region, cfg.sim.ugv.radius_m, obstacles=obstacles
+            gen, cfg.num_ugvs, region, cfg.sim.ugv.radius_m, obstacles=obstacles
         )
+    rng.bit_generator.state = gen.bit_generator.state
     return Start(filter_seed, uav_pos, yaw, poses, obstacles)
+
+
+def _start_limit(cfg: EnvConfig) -> float:
+    """|x|, |y| bound of random UGV centres: inside the walls with the start clearance."""
+    lim = _ugv_limit(cfg)
+    return lim - min(START_CLEARANCE_M, 0.5 * lim)
+
+
+def _clip_to_square(poly: np.ndarray, lim: float) -> np.ndarray | None:
+    """The convex polygon ``poly`` (K, 2) clipped to ``[-lim, lim]²`` (Sutherland–Hodgman);
+    the polygon itself when it is inside, ``None`` when nothing of area is left."""
+    if np.all(np.abs(poly) <= lim):
+        return poly
+    pts = [tuple(p) for p in poly]
+    for axis in (0, 1):
+        for sign in (1.0, -1.0):
+            out = []
+            for i, cur in enumerate(pts):
+                prev = pts[i - 1]
+                cin, pin = sign * cur[axis] <= lim, sign * prev[axis] <= lim
+                if cin != pin:
+                    t = (sign * lim - prev[axis]) / (cur[axis] - prev[axis])
+                    out.append(tuple(prev[j] + t * (cur[j] - prev[j]) for j in (0, 1)))
+                if cin:
+                    out.append(cur)
+            pts = [p for i, p in enumerate(out) if np.hypot(*np.subtract(p, out[i - 1])) > 1e-9]
+            if len(pts) < 3:
+                return None
+    res = np.asarray(pts)
+    area2 = np.sum(res[:, 0] * np.roll(res[:, 1], -1) - np.roll(res[:, 0], -1) * res[:, 1])
+    return res if abs(area2) > 1e-9 else None
 
 
 def _random_obstacles(cfg: EnvConfig, rng: np.random.Generator, footprint) -> tuple:

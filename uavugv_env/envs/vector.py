@@ -53,6 +53,7 @@ them with ``gym.make_vec(..., vectorization_mode="sync")``.
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import numpy as np
@@ -82,7 +83,8 @@ from ..sim.geometry import wrap_angle
 from ..sim.ground import GroundWorld
 from ..sim.uav import check_uav_reset
 from .config import EnvConfig, make_env_config
-from .core import uav_layout, ugv_layout
+from .core import relative_ground_positions, uav_layout, ugv_layout
+from .parallel import check_seed
 from .reward import REWARD_TERMS, reward_terms
 from .start import draw_start
 
@@ -258,14 +260,23 @@ class UavUgvVectorEnv(VectorEnv):
             if not self._started and not mask.all():
                 raise ValueError("the first reset() must reset every world (no reset_mask)")
             index = np.flatnonzero(mask)
+        # Validate everything (seeds, options, every world's start) before changing any
+        # state: the starts are drawn on copies of the generators, which replace them
+        # only when every world's start is valid.
         seeds = self._seeds(seed, index)
+        gens = []
         for j, i in enumerate(index):
             if seeds[j] is not None or self.gens[i] is None:
-                self.gens[i] = seeding.np_random(seeds[j])[0]
+                gens.append(seeding.np_random(seeds[j])[0])
+            else:
+                gens.append(copy.deepcopy(self.gens[i]))
+        starts = [draw_start(self.config, self.camera, g, opts) for g in gens]
+        for j, i in enumerate(index):
+            self.gens[i] = gens[j]
         if mask is None and self.noise == "batched" and all(s is not None for s in seeds):
             # A fully seeded reset reseeds the batch's noise stream; otherwise it goes on.
             self.batch_rng = np.random.default_rng(np.random.SeedSequence(seeds))
-        self._reset_worlds(index, opts)
+        self._reset_worlds(index, starts=starts)
         self._started = True
         self._autoreset[index] = False
         self.rewards[index] = 0.0
@@ -277,28 +288,32 @@ class UavUgvVectorEnv(VectorEnv):
         k = index.shape[0]
         if seed is None:
             return [None] * k
-        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+        if isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
             if seed < 0:
                 raise ValueError(f"seed={seed!r} must be >= 0")
             return [int(seed) + int(i) for i in index]
-        try:
-            seeds = list(seed)
-        except TypeError:
-            raise ValueError(
-                f"seed={seed!r} must be None, an int >= 0 or one seed per world"
-            ) from None
+        if isinstance(seed, (str, bytes, dict)) or not hasattr(seed, "__iter__"):
+            raise ValueError(f"seed={seed!r} must be None, an int >= 0 or one seed per world")
+        seeds = list(seed)
         if len(seeds) != self.num_envs:
             raise ValueError(
                 f"seed has {len(seeds)} entries; expected one per world ({self.num_envs})"
             )
+        for i, s in enumerate(seeds):
+            try:
+                seeds[i] = check_seed(s)
+            except ValueError as exc:
+                raise ValueError(f"seed[{i}]: {exc}") from None
         return [seeds[int(i)] for i in index]
 
-    def _reset_worlds(self, index, options: dict | None = None) -> None:
-        """Draw starts for the worlds ``index``, reset them and sense their first frame."""
+    def _reset_worlds(self, index, starts: list | None = None) -> None:
+        """Reset the worlds ``index`` to ``starts`` (drawn from their generators when
+        ``None``) and sense their first frame."""
         if index.shape[0] == 0:
             return
         cfg = self.config
-        starts = [draw_start(cfg, self.camera, self.gens[i], options) for i in index]
+        if starts is None:
+            starts = [draw_start(cfg, self.camera, self.gens[i]) for i in index]
         for s in starts:
             check_uav_reset(cfg.sim.uav, s.uav_position, s.uav_yaw)
         poses = np.stack([np.asarray(s.ugv_poses, dtype=float) for s in starts])
@@ -412,7 +427,21 @@ class UavUgvVectorEnv(VectorEnv):
 
     def _check_actions(self, actions) -> np.ndarray:
         shape = (self.num_envs, 3 + 2 * self.n)
-        a = np.asarray(actions, dtype=np.float64)
+        if isinstance(actions, (dict, str, bytes)):
+            raise TypeError(
+                f"actions must be an array of real numbers of shape {shape}, "
+                f"not a {type(actions).__name__}"
+            )
+        try:
+            raw = np.asarray(actions)
+        except (TypeError, ValueError) as exc:  # ragged sequences
+            raise ValueError(f"actions must be an array of shape {shape}") from exc
+        if raw.dtype.kind not in "biuf":
+            raise TypeError(
+                f"actions must be an array of real numbers of shape {shape} "
+                f"(got dtype {raw.dtype})"
+            )
+        a = raw.astype(np.float64)
         if a.shape != shape:
             raise ValueError(f"actions has shape {a.shape}; expected {shape}")
         bad = ~np.isfinite(a)
@@ -513,7 +542,7 @@ class UavUgvVectorEnv(VectorEnv):
             obs[:, ul["visible"]] = id_v
             ugv[:, :, gl["own_feature"]] = norm
             ugv[:, :, gl["own_visible"]] = id_v[..., None]
-            rel = _relative_positions(id_f, id_v, height, est_rot)
+            rel = relative_ground_positions(id_f, id_v, height, est_rot)
             ugv[:, :, gl["rel_position"]] = _clip_part(rel, self.ugv_layout.part("rel_position"))
         else:
             m = cfg.num_slots
@@ -682,28 +711,6 @@ class UavUgvVectorEnv(VectorEnv):
 def _clip_part(values: np.ndarray, part) -> np.ndarray:
     """Clip a part's values into its bounds, in place (as Layout.pack does)."""
     return np.clip(values, part.low, part.high, out=values)
-
-
-def _relative_positions(feats, visible, height, rot) -> np.ndarray:
-    """(K, N, 2) back-projected ground positions minus the visible ones' centroid.
-
-    The batched :meth:`PinholeCamera.back_project` from the camera at (0, 0, height)
-    with the IMU's rotation, as the single env's ``rel_position``.
-    """
-    s0, s1 = feats[..., 0], feats[..., 1]
-    down = rot[:, None, 2, 0] * s0 + rot[:, None, 2, 1] * s1 + rot[:, None, 2, 2]
-    safe = np.where(down < 0, down, -1.0)
-    z = np.where(down < 0, -height[:, None] / safe, 0.0)
-    ground = np.stack(
-        [
-            z * (rot[:, None, 0, 0] * s0 + rot[:, None, 0, 1] * s1 + rot[:, None, 0, 2]),
-            z * (rot[:, None, 1, 0] * s0 + rot[:, None, 1, 1] * s1 + rot[:, None, 1, 2]),
-        ],
-        axis=-1,
-    )
-    cnt = row_count(visible)
-    centroid = row_sum(np.where(visible[..., None], ground, 0.0)) / np.maximum(cnt, 1)[:, None]
-    return np.where(visible[..., None], ground - centroid[:, None, :], 0.0)
 
 
 def _check_supported(cfg: EnvConfig) -> None:

@@ -101,7 +101,7 @@ class CameraConfig:
         cu_px, cv_px: principal point in pixels; ``None`` means the image centre.
         rate_hz: frame rate; it is the control rate of the environments.
         pixel_noise_var_px2: variance of the zero-mean Gaussian noise added to each pixel
-            coordinate of a detection (px²).
+            coordinate of a detection (px², at most 1e4).
         detection_prob: probability that a UGV inside the image is detected in a frame.
         clutter_rate: mean number of false positives per frame (Poisson), uniform over
             the image.
@@ -126,7 +126,9 @@ class CameraConfig:
         if self.cv_px is not None:
             _check_range("cv_px", self.cv_px, 0.0, float(self.height_px))
         _check_range("rate_hz", self.rate_hz, 0.0, 10_000.0, low_open=True)
-        _check_range("pixel_noise_var_px2", self.pixel_noise_var_px2, 0.0)
+        # 1e4 px² (σ = 100 px, a third of the paper's image width) is the bound of every
+        # observation mode (the localization filter's too).
+        _check_range("pixel_noise_var_px2", self.pixel_noise_var_px2, 0.0, 1e4)
         _check_range("detection_prob", self.detection_prob, 0.0, 1.0)
         _check_range("clutter_rate", self.clutter_rate, 0.0, 1000.0)
 
@@ -601,6 +603,13 @@ class WorldConfig:
 
     def __post_init__(self) -> None:
         _check_range("arena_half_size_m", self.arena_half_size_m, 0.0, 1e4, low_open=True)
+        if isinstance(self.obstacles, (str, bytes, dict)) or not hasattr(
+            self.obstacles, "__iter__"
+        ):
+            raise TypeError(
+                f"obstacles={self.obstacles!r} must be a sequence of CircleObstacle or "
+                "PolygonObstacle (() for none)"
+            )
         object.__setattr__(self, "obstacles", tuple(self.obstacles))
         for i, ob in enumerate(self.obstacles):
             if not isinstance(ob, (CircleObstacle, PolygonObstacle)):
@@ -685,6 +694,11 @@ class SimConfig:
         ):
             if not isinstance(getattr(self, name), cls):
                 raise ValueError(f"{name}={getattr(self, name)!r} must be a {cls.__name__}")
+        if self.world.arena_half_size_m <= self.ugv.radius_m:
+            raise ValueError(
+                f"world.arena_half_size_m={self.world.arena_half_size_m!r} must exceed "
+                f"ugv.radius_m={self.ugv.radius_m!r}: a UGV must fit inside the walls"
+            )
         _check_divides(
             "world.physics_rate_hz",
             self.world.physics_rate_hz,

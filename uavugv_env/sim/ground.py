@@ -62,6 +62,7 @@ __all__ = [
     "GroundWorld",
     "check_ground_command",
     "check_ground_reset",
+    "check_inside_walls",
     "feedback_linearization",
     "limit_wheel_speeds",
 ]
@@ -109,8 +110,9 @@ def check_ground_reset(config: SimConfig, poses, obstacles=None):
     """Validate a ground reset: ``(poses (N, 3) float array, obstacles tuple)``.
 
     ``obstacles`` ``None`` means ``config.world.obstacles``. Raises ``ValueError`` for a
-    wrong shape, non-finite poses or an object that is not an obstacle. Shared by every
-    ground backend.
+    wrong shape, non-finite poses, a UGV whose disc is not inside the walls (its centre
+    beyond ``arena_half_size_m - radius_m`` in x or y: no backend moves it back) or an
+    object that is not an obstacle. Shared by every ground backend.
     """
     n = config.num_ugvs
     p = np.asarray(poses, dtype=float)
@@ -118,6 +120,7 @@ def check_ground_reset(config: SimConfig, poses, obstacles=None):
         raise ValueError(f"poses has shape {p.shape}; expected ({n}, 3)")
     if not np.all(np.isfinite(p)):
         raise ValueError("poses must be finite")
+    check_inside_walls(config, p)
     if obstacles is None:
         obstacles = config.world.obstacles
     obstacles = tuple(obstacles)
@@ -125,6 +128,22 @@ def check_ground_reset(config: SimConfig, poses, obstacles=None):
         if not isinstance(ob, (CircleObstacle, PolygonObstacle)):
             raise ValueError(f"obstacles[{i}]={ob!r} must be a CircleObstacle or PolygonObstacle")
     return p, obstacles
+
+
+def check_inside_walls(config: SimConfig, poses) -> None:
+    """Raise ``ValueError`` unless every UGV centre of ``poses`` (..., N, 3) keeps its
+    disc inside the walls: ``|x|, |y| <= arena_half_size_m - ugv.radius_m``."""
+    lim = config.world.arena_half_size_m - config.ugv.radius_m
+    p = np.asarray(poses, dtype=float)
+    outside = np.abs(p[..., :2]) > lim + 1e-9 * max(1.0, lim)
+    if outside.any():
+        where = tuple(int(v) for v in np.argwhere(outside)[0])
+        raise ValueError(
+            f"poses{''.join(f'[{i}]' for i in where)}={float(p[..., :2][where])!r} puts a UGV "
+            f"outside the walls: centres must be in [{-lim!r}, {lim!r}] "
+            f"(arena_half_size_m={config.world.arena_half_size_m!r} minus "
+            f"ugv.radius_m={config.ugv.radius_m!r})"
+        )
 
 
 def check_ground_command(n: int, point_velocity_cmd) -> np.ndarray:

@@ -93,7 +93,7 @@ from __future__ import annotations
 import numpy as np
 
 from .config import CircleObstacle, PolygonObstacle, SimConfig
-from .ground import check_ground_command, check_ground_reset
+from .ground import check_ground_command, check_ground_reset, check_inside_walls
 
 __all__ = [
     "BLOCK_ROBOTS",
@@ -349,6 +349,7 @@ class BatchKinematicGround:
             raise ValueError(f"poses has shape {p.shape}; expected ({k}, {n}, 3)")
         if not np.all(np.isfinite(p)):
             raise ValueError("poses must be finite")
+        check_inside_walls(self.config, p)
         if isinstance(obstacles, (str, bytes)):
             raise ValueError("obstacles must be a sequence of tuples of obstacles")
         obs = [tuple(o) for o in obstacles]
