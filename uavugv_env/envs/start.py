@@ -87,7 +87,7 @@ def real_array(name: str, value, shape: tuple[int, ...]) -> np.ndarray:
     if bad.any():
         i = np.unravel_index(int(np.flatnonzero(bad.ravel())[0]), shape)
         idx = "".join(f"[{int(j)}]" for j in i)
-        raise ValueError(f"{name}{idx}={a[i]!r} must be finite")
+        raise ValueError(f"{name}{idx}={float(a[i])!r} must be finite")
     return a
 
 
@@ -105,7 +105,7 @@ def check_ugv_poses(cfg: EnvConfig, poses, obstacles: tuple, name: str = "ugv_po
     if outside.any():
         k, j = (int(v) for v in np.argwhere(outside)[0])
         raise ValueError(
-            f"{name}[{k}][{j}]={p[k, j]!r} puts UGV {k} outside the walls: its centre must "
+            f"{name}[{k}][{j}]={float(p[k, j])!r} puts UGV {k} outside the walls: its centre must "
             f"be in [{-lim!r}, {lim!r}] (arena_half_size_m={cfg.sim.world.arena_half_size_m!r} "
             f"minus ugv.radius_m={cfg.sim.ugv.radius_m!r})"
         )
@@ -163,13 +163,13 @@ def check_start_options(config: EnvConfig, options) -> dict:
         for j in (0, 1):
             if abs(pos[j]) > a:
                 raise ValueError(
-                    f"options['uav_position'][{j}]={pos[j]!r} is outside the arena: it must "
+                    f"options['uav_position'][{j}]={float(pos[j])!r} is outside the arena: it must "
                     f"be in [{-a!r}, {a!r}] (arena_half_size_m)"
                 )
         uav = cfg.sim.uav
         if not uav.min_height_m < pos[2] < uav.max_height_m:
             raise ValueError(
-                f"options['uav_position'][2]={pos[2]!r} is outside the allowed range "
+                f"options['uav_position'][2]={float(pos[2])!r} is outside the allowed range "
                 f"({uav.min_height_m!r}, {uav.max_height_m!r}) m (strictly inside the "
                 "altitude envelope, where the episode runs)"
             )
