@@ -147,7 +147,9 @@ def test_a_pose_inside_an_obstacle_is_refused():
     with pytest.raises(ValueError, match=r"options\['ugv_poses'\]\[0\].*inside obstacles\[0\]"):
         env.reset(seed=0, options={"ugv_poses": poses})
     with pytest.raises(ValueError, match=r"inside obstacles\[0\]"):
-        env.reset(seed=0, options={"ugv_poses": poses * 0, "obstacles": [CircleObstacle((0, 0), 1)]})
+        env.reset(
+            seed=0, options={"ugv_poses": poses * 0, "obstacles": [CircleObstacle((0, 0), 1)]}
+        )
 
 
 def test_a_config_that_cannot_hold_the_ugvs_is_refused():
@@ -216,8 +218,10 @@ def test_vector_refused_reset_keeps_every_world(backend):
         e.step(act)
     gens = [copy.deepcopy(g.bit_generator.state) for g in env.gens]
     batch = copy.deepcopy(env.batch_rng.bit_generator.state)
-    bad_world = {"ugv_poses": np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0]]),
-                 "obstacles": [CircleObstacle((0.5, 0.0), 0.1)]}
+    bad_world = {
+        "ugv_poses": np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0]]),
+        "obstacles": [CircleObstacle((0.5, 0.0), 0.1)],
+    }
     for bad in (
         {"seed": 99, "options": NAN_POSES},
         {"seed": [1, 2, "x"]},

@@ -349,7 +349,10 @@ class UavUgvCore:
                 vals["confidence"] = est.confidence[:, None]
             else:
                 vals["rel_position"] = relative_ground_positions(
-                    self.id_features[None], vis[None], np.array([self.est_height]), self.est_rot[None]
+                    self.id_features[None],
+                    vis[None],
+                    np.array([self.est_height]),
+                    self.est_rot[None],
                 )[0]
             vals["own_feature"] = self._image_normalized(self.id_features) * vis[:, None]
             vals["own_visible"] = vis.astype(np.float64)[:, None]

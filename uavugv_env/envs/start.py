@@ -222,9 +222,17 @@ def draw_start(
                 f"init_spread={cfg.init_spread!r}) does not meet the arena "
                 f"(arena_half_size_m={cfg.sim.world.arena_half_size_m!r})"
             )
-        poses = sample_poses_in_polygon(
-            gen, cfg.num_ugvs, region, cfg.sim.ugv.radius_m, obstacles=obstacles
-        )
+        try:
+            poses = sample_poses_in_polygon(
+                gen, cfg.num_ugvs, region, cfg.sim.ugv.radius_m, obstacles=obstacles
+            )
+        except ValueError as exc:
+            raise ValueError(
+                f"no start found for num_ugvs={cfg.num_ugvs} at the UAV height "
+                f"{float(uav_pos[2]):.3g} m (init_height_m={cfg.init_height_m!r}, "
+                f"init_spread={cfg.init_spread!r}, {len(obstacles)} obstacles): {exc}; "
+                "start higher, spread wider or use fewer robots"
+            ) from None
     rng.bit_generator.state = gen.bit_generator.state
     return Start(filter_seed, uav_pos, yaw, poses, obstacles)
 

@@ -54,6 +54,7 @@ them with ``gym.make_vec(..., vectorization_mode="sync")``.
 from __future__ import annotations
 
 import copy
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -246,6 +247,8 @@ class UavUgvVectorEnv(VectorEnv):
     def reset(self, *, seed: int | list | None = None, options: dict | None = None):
         """Reset every world (or those of ``options["reset_mask"]``); see the module doc."""
         b = self.num_envs
+        if options is not None and not isinstance(options, Mapping):
+            raise TypeError(f"options={options!r} must be a dict or None")
         opts = dict(options or {})
         mask = opts.pop("reset_mask", None)
         if mask is None:
@@ -438,8 +441,7 @@ class UavUgvVectorEnv(VectorEnv):
             raise ValueError(f"actions must be an array of shape {shape}") from exc
         if raw.dtype.kind not in "biuf":
             raise TypeError(
-                f"actions must be an array of real numbers of shape {shape} "
-                f"(got dtype {raw.dtype})"
+                f"actions must be an array of real numbers of shape {shape} (got dtype {raw.dtype})"
             )
         a = raw.astype(np.float64)
         if a.shape != shape:
