@@ -242,7 +242,8 @@ class GroundWorld:
 
         ``obstacles`` (a sequence of Circle/PolygonObstacle) replaces the config's
         obstacles for this run; ``None`` keeps ``config.world.obstacles``. Raises
-        ``ValueError`` for a wrong shape or non-finite values.
+        ``ValueError`` for a wrong shape, non-finite values or a UGV outside the walls
+        (:func:`check_ground_reset`).
         """
         p, obstacles = check_ground_reset(self.config, poses, obstacles)
         self.obstacles = obstacles
