@@ -277,6 +277,11 @@ def test_bad_vector_actions_are_type_errors():
         ({"centroid_target_px": [0.0]}, ValueError, "centroid_target_px=.* 1 entries"),
         ({"random_yaw": 1}, TypeError, "random_yaw=1 must be a bool"),
         ({"init_height_m": 0.5}, ValueError, "init_height_m\\[0\\]=0.5 is outside"),
+        (
+            {"arena_half_size_m": 0.4, "num_ugvs": 1, "num_random_obstacles": 1},
+            ValueError,
+            "obstacle_radius_m\\[1\\]=0.5 must be below arena_half_size_m=0.4",
+        ),
     ],
 )
 def test_bad_config_values_name_the_field(kwargs, err, match):

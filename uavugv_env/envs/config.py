@@ -196,6 +196,12 @@ class EnvConfig:
         _check_range("obstacle_radius_m[0]", rlo, 0.0, 100.0, low_open=True)
         _check_range("obstacle_radius_m[1]", rhi, rlo, 100.0)
         object.__setattr__(self, "obstacle_radius_m", (float(rlo), float(rhi)))
+        a = self.sim.world.arena_half_size_m
+        if self.num_random_obstacles and rhi >= a:
+            raise ValueError(
+                f"obstacle_radius_m[1]={float(rhi)!r} must be below arena_half_size_m={a!r} "
+                "when num_random_obstacles > 0 (a random obstacle must fit in the arena)"
+            )
         _check_range("obstacle_sensing_m", self.obstacle_sensing_m, 0.0, 100.0, low_open=True)
         _check_range("lost_timeout_s", self.lost_timeout_s, 0.0, 1e6)
         _check_room(self.sim)

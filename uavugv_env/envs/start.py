@@ -223,6 +223,7 @@ def draw_start(
                 f"(arena_half_size_m={cfg.sim.world.arena_half_size_m!r})"
             )
         try:
+            _check_capacity(cfg, region)
             poses = sample_poses_in_polygon(
                 gen, cfg.num_ugvs, region, cfg.sim.ugv.radius_m, obstacles=obstacles
             )
@@ -235,6 +236,25 @@ def draw_start(
             ) from None
     rng.bit_generator.state = gen.bit_generator.state
     return Start(filter_seed, uav_pos, yaw, poses, obstacles)
+
+
+def _check_capacity(cfg: EnvConfig, region: np.ndarray) -> None:
+    """Refuse at once a region that cannot hold the N UGV centres (without sampling).
+
+    Random starts keep their centres ``d = 2 r + START_CLEARANCE_M`` apart; in a convex
+    region of area A and perimeter P at most ``2 A / (√3 d²) + P / (2 d) + 1`` points
+    are pairwise ``d`` apart (Oler's inequality), so more UGVs than that cannot fit.
+    """
+    d = 2.0 * cfg.sim.ugv.radius_m + START_CLEARANCE_M
+    x, y = region[:, 0], region[:, 1]
+    area = 0.5 * abs(float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)))
+    perimeter = float(np.sum(np.linalg.norm(np.roll(region, -1, axis=0) - region, axis=1)))
+    most = 2.0 * area / (np.sqrt(3.0) * d * d) + perimeter / (2.0 * d) + 1.0
+    if cfg.num_ugvs > most:
+        raise ValueError(
+            f"the starting region (area {area:.3g} m²) holds at most {int(most)} UGVs "
+            f"{d:.3g} m apart"
+        )
 
 
 def _start_limit(cfg: EnvConfig) -> float:

@@ -10,10 +10,6 @@ from ..sim.config import PolygonObstacle
 __all__ = ["sample_poses_in_polygon"]
 
 
-def _inside_convex(points: np.ndarray, poly: np.ndarray, margin: float) -> np.ndarray:
-    return PolygonObstacle(tuple(map(tuple, poly))).signed_distance(points) <= -margin
-
-
 def sample_poses_in_polygon(
     rng: np.random.Generator,
     n: int,
@@ -31,6 +27,7 @@ def sample_poses_in_polygon(
     no placement is found in ``max_tries`` draws (the region is too small for N robots).
     """
     poly = np.asarray(polygon, dtype=float)
+    region = PolygonObstacle(tuple(map(tuple, poly)))  # built (and validated) once
     lo, hi = poly.min(axis=0), poly.max(axis=0)
     out = np.empty((n, 3))
     placed = 0
@@ -44,7 +41,7 @@ def sample_poses_in_polygon(
         tries += 1
         p = lo + rng.random(2) * (hi - lo)
         theta = rng.uniform(-np.pi, np.pi)
-        if not _inside_convex(p[None], poly, margin_m)[0]:
+        if not region.signed_distance(p[None])[0] <= -margin_m:
             continue
         if (
             placed
