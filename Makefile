@@ -10,7 +10,7 @@ TORCH  := torch==2.13.0
 export MPLBACKEND ?= Agg
 export SDL_VIDEODRIVER ?= dummy
 
-.PHONY: demo test lint bench clean install
+.PHONY: demo test lint bench clean install docs
 
 install: $(STAMP)
 
@@ -33,8 +33,19 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/controller.py
 	$(BIN)/python benchmarks/throughput.py
 
+# The documentation site (docs/, Sphinx + furo + myst-nb) into docs/_build/html, warnings as
+# errors. It shows the paper run of `make demo` (runs/demo), made first when missing, and
+# executes the notebooks. UAVUGV_DOCS_QUICK=1 builds with small budgets.
+DOCS_PAPER := $(if $(UAVUGV_DOCS_QUICK),,runs/demo/summary.json)
+
+docs: $(STAMP) $(DOCS_PAPER)
+	$(BIN)/python -m sphinx -W --keep-going -b html docs docs/_build/html
+
+runs/demo/summary.json: $(STAMP)
+	$(BIN)/uavugv paper --out runs/demo
+
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
 clean:
-	rm -rf $(VENV) runs .pytest_cache .hypothesis .ruff_cache
+	rm -rf $(VENV) runs .pytest_cache .hypothesis .ruff_cache docs/_build docs/_generated docs/jupyter_execute
