@@ -41,11 +41,11 @@ DOCS_PAPER := $(if $(UAVUGV_DOCS_QUICK),,runs/demo/summary.json)
 docs: $(STAMP) $(DOCS_PAPER)
 	$(BIN)/python -m sphinx -W --keep-going -b html docs docs/_build/html
 
-runs/demo/summary.json: $(STAMP)
+runs/demo/summary.json: | $(STAMP)
 	$(BIN)/uavugv paper --out runs/demo
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
 clean:
-	rm -rf $(VENV) runs .pytest_cache .hypothesis .ruff_cache docs/_build docs/_generated docs/jupyter_execute
+	rm -rf $(VENV) runs .pytest_cache .hypothesis .ruff_cache

@@ -86,3 +86,5 @@ napoleon_numpy_docstring = True
 autosummary_generate = False
 
 suppress_warnings = ["mystnb.unknown_mime_type"]
+# our own docstrings only (the inherited Gymnasium/PettingZoo ones are not written for us)
+autodoc_inherit_docstrings = False

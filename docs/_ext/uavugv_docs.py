@@ -103,6 +103,57 @@ class DocstringDirective(SphinxDirective):
         return container.children
 
 
+FIELD = re.compile(r"^([A-Za-z_]\w*): (.*)$")
+# the Google-style sections napoleon renders itself
+NAPOLEON_SECTIONS = {
+    "args", "arguments", "attention", "attributes", "caution", "danger", "error", "example",
+    "examples", "hint", "important", "keyword args", "keyword arguments", "methods", "note",
+    "notes", "other parameters", "parameters", "receive", "receives", "return", "returns",
+    "raise", "raises", "references", "see also", "tip", "todo", "warning", "warnings",
+    "warn", "warns", "yield", "yields",
+}
+
+
+def titled_field_groups(app, what, name, obj, options, lines):
+    """autodoc (before napoleon): ``Some heading:`` over indented ``name: text`` entries.
+
+    Dataclass docstrings group their fields under free-form headings (``Measurement
+    model:``, ``UAV state (the UAV's own estimator):``) that napoleon does not know; each
+    group becomes a rubric and a field list.
+    """
+    out: list[str] = []
+    i = 0
+    while i < len(lines):
+        line = lines[i]
+        head = line.rstrip()
+        indent = len(line) - len(line.lstrip())
+        block: list[str] = []
+        j = i + 1
+        if head.endswith(":") and head.strip()[:-1].lower() not in NAPOLEON_SECTIONS:
+            while j < len(lines) and (not lines[j].strip() or len(lines[j]) - len(lines[j].lstrip()) > indent):
+                block.append(lines[j])
+                j += 1
+        while block and not block[-1].strip():
+            block.pop()
+            j -= 1
+        entry = min((len(b) - len(b.lstrip()) for b in block if b.strip()), default=0)
+        firsts = [b[entry:] for b in block if b.strip() and len(b) - len(b.lstrip()) == entry]
+        if not block or not all(FIELD.match(f) for f in firsts):
+            out.append(line)
+            i += 1
+            continue
+        pad = " " * indent
+        out += [f"{pad}.. rubric:: {head.strip()[:-1]}", ""]
+        for b in block:
+            if b.strip() and len(b) - len(b.lstrip()) == entry:
+                out.append(f"{pad}:{b[entry:]}")
+            else:
+                out.append(pad + "   " + b.strip() if b.strip() else "")
+        out.append("")
+        i = j
+    lines[:] = out
+
+
 def point_to_env_page(app, what, name, obj, options, lines):
     """autodoc: a Markdown docstring is replaced by a link to the page that renders it."""
     if what == "class" and MARKDOWN_SECTION.search("\n".join(lines)):
@@ -119,6 +170,7 @@ def make_figures(app) -> None:
 
 def setup(app):
     app.add_directive("uavugv-docstring", DocstringDirective)
+    app.connect("autodoc-process-docstring", titled_field_groups, priority=400)
     app.connect("autodoc-process-docstring", point_to_env_page)
     app.connect("builder-inited", make_figures)
     return {"version": "1", "parallel_read_safe": True, "parallel_write_safe": True}

@@ -157,8 +157,8 @@ class TaskPriorityController:
         obstacle_gain: η (m³/s) > 0 of the repulsive field.
         obstacle_influence_m: influence distance ρ₀ (m) > 0.
         obstacle_max_speed_mps: cap on each UGV's repulsive speed (m/s) > 0.
-        max_uav_speed_mps: limit on |v_c| (m/s) > 0, or ``None`` (no limit).
-        max_ugv_speed_mps: limit on each |v_g,k| (m/s) > 0, or ``None`` (no limit).
+        max_uav_speed_mps: limit on ``|v_c|`` (m/s) > 0, or ``None`` (no limit).
+        max_ugv_speed_mps: limit on each ``|v_g,k|`` (m/s) > 0, or ``None`` (no limit).
         damping_rel: relative singular-value threshold ε_rel ∈ [1e-6, 0.5] of the damped
             inverses (:mod:`.linalg`).
 
@@ -276,7 +276,7 @@ class TaskPriorityController:
                 robots with ``visible[k] = False`` are ignored; they may be NaN).
             depths: (N,) depths ``z_k`` (m), in [1e-3, 1e5] for visible robots.
             rot_c: (3, 3) camera-to-world rotation ``R_c``.
-            omega_c: (3,) body rate ω_c in the camera frame (rad/s), |ω| ≤ 1e3.
+            omega_c: (3,) body rate ω_c in the camera frame (rad/s), ``|ω| ≤ 1e3``.
             positions: (N, 2) planar UGV positions (m), any frame consistent with the
                 velocities (only relative positions matter for the formation; the
                 obstacles must be in the same frame). Required with formation/obstacles.

@@ -36,7 +36,7 @@ class RewardWeights:
 
     Attributes:
         centroid: weight of the centroid error, normalized by the image half-diagonal.
-        variance: weight of the relative variance error |γ - γ_d| / γ_d (capped at 1).
+        variance: weight of the relative variance error ``|γ - γ_d| / γ_d`` (capped at 1).
         formation: weight of the RMS formation error normalized by R²/2 (capped at 1).
         in_view: weight of the fraction of UGVs outside the image.
         collision: weight per contact that began during the step.

@@ -80,7 +80,7 @@ class Layout:
         return vec
 
     def pack_rows(self, values: dict, rows: int) -> np.ndarray:
-        """(rows, size) float32 matrix: each value is (rows, *shape) or one row for all."""
+        """(rows, size) float32 matrix: each value is ``(rows, *shape)`` or one row for all."""
         mat = np.empty((rows, self.size), np.float32)
         for p in self.parts:
             v = np.asarray(values[p.name], dtype=np.float64)

@@ -20,11 +20,11 @@ of the estimate meant to be UGV k of the truth; ``times`` is (T,) in seconds.
   consecutive frames, summed over identities (a swap of two identities counts 2).
 - :func:`position_rmse`: root mean square of the position error (m) over the entries.
 - :func:`ospa`: the optimal sub-pattern assignment distance of Schuhmacher, Vo & Vo (2008)
-  between two finite point sets with cutoff c and order p,
+  between two finite point sets with cutoff c and order p::
 
       d_p^c(X, Y) = ( (1/n) ( min_π Σ_{i≤m} min(c, |x_i - y_π(i)|)^p + c^p (n - m) ) )^(1/p)
 
-  for |X| = m ≤ n = |Y| (symmetric), 0 when both are empty; it lies in [0, c].
+  for ``|X| = m ≤ n = |Y|`` (symmetric), 0 when both are empty; it lies in [0, c].
 """
 
 from __future__ import annotations
