@@ -9,7 +9,7 @@ pages that must show figures (the env page, the paper page, the tutorials' plots
 
 from __future__ import annotations
 
-import importlib
+import ast
 import os
 import struct
 import subprocess
@@ -127,6 +127,16 @@ def check_site(html: Path) -> tuple[dict[str, _Page], list[str]]:
     return pages, broken
 
 
+def exported(source: Path) -> list[str]:
+    """The ``__all__`` of a module's source, read without importing it (torch is slow)."""
+    for node in ast.parse(source.read_text(encoding="utf-8")).body:
+        if isinstance(node, ast.Assign) and any(
+            isinstance(t, ast.Name) and t.id == "__all__" for t in node.targets
+        ):
+            return list(ast.literal_eval(node.value))
+    raise AssertionError(f"{source} has no __all__")
+
+
 @pytest.fixture(scope="module")
 def site(tmp_path_factory):
     pytest.importorskip("sphinx")
@@ -135,23 +145,31 @@ def site(tmp_path_factory):
     out = tmp_path_factory.mktemp("docs") / "html"
     env = dict(os.environ, UAVUGV_DOCS_QUICK="1", SDL_VIDEODRIVER="dummy")
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), env.get("PYTHONPATH")) if p)
-    cmd = [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html"]
+    # -j 2: the notebooks execute two at a time (pytest itself uses one core)
+    cmd = [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-j", "2", "-b", "html"]
     cmd += ["-d", str(out.parent / "doctrees"), str(DOCS), str(out)]
     proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
-    assert proc.returncode == 0, f"sphinx-build failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-6000:]}"
+    assert proc.returncode == 0, (
+        f"sphinx-build failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-6000:]}"
+    )
     return out
 
 
+@pytest.fixture(scope="module")
+def checked(site):
+    return check_site(site)
+
+
 @pytest.mark.slow
-def test_every_link_and_image_resolves(site):
-    pages, broken = check_site(site)
+def test_every_link_and_image_resolves(checked):
+    pages, broken = checked
     assert "index.html" in pages and len(pages) >= 20
     assert not broken, "\n".join(broken)
 
 
 @pytest.mark.slow
-def test_pages_show_their_figures(site):
-    pages, _ = check_site(site)
+def test_pages_show_their_figures(checked):
+    pages, _ = checked
     for name, least in FIGURES.items():
         images = [src for src in pages[name].images if not src.startswith("data:")]
         assert len(images) >= least, f"{name} shows {len(images)} images, expected >= {least}"
@@ -162,8 +180,8 @@ def test_pages_show_their_figures(site):
 
 
 @pytest.mark.slow
-def test_env_page_is_the_docstring_specification(site):
-    pages, _ = check_site(site)
+def test_env_page_is_the_docstring_specification(site, checked):
+    pages, _ = checked
     env = pages["envs/uavugv.html"]
     missing = [s for s in ENV_SECTIONS if s not in env.ids]
     assert not missing, f"env page lacks the sections {missing}"
@@ -178,9 +196,11 @@ def test_api_reference_documents_every_exported_name(site):
     missing = []
     for pkg in ("sim", "control", "localization", "envs", "policies", "rl"):
         ids = parse(site / "api" / f"{pkg}.html").ids
-        module = importlib.import_module(f"uavugv_env.{pkg}")
+        source = ROOT / "uavugv_env" / pkg / "__init__.py"
+        if not source.exists():
+            source = source.parent.with_suffix(".py")
         missing += [
-            f"uavugv_env.{pkg}.{n}" for n in module.__all__ if f"uavugv_env.{pkg}.{n}" not in ids
+            f"uavugv_env.{pkg}.{n}" for n in exported(source) if f"uavugv_env.{pkg}.{n}" not in ids
         ]
     assert not missing, f"not in the API reference: {missing}"
 

@@ -47,7 +47,9 @@ for (const p of pages) {
 """
 
 
-def check(site: Path, pages: list[str], chromium: str = "chromium") -> list[tuple[str, str, bool, int, int]]:
+def check(
+    site: Path, pages: list[str], chromium: str = "chromium"
+) -> list[tuple[str, str, bool, int, int]]:
     """(page, src, complete, width, height) for every image of ``pages``; (page, "-", ...) rows count."""
     exe = shutil.which(chromium)
     if exe is None:
@@ -57,10 +59,18 @@ def check(site: Path, pages: list[str], chromium: str = "chromium") -> list[tupl
     try:
         with tempfile.TemporaryDirectory() as profile:
             cmd = [
-                exe, "--headless", "--no-sandbox", "--disable-gpu",
-                "--disable-background-networking", "--disable-component-update",
-                "--disable-sync", "--no-first-run", f"--user-data-dir={profile}",
-                "--allow-file-access-from-files", "--virtual-time-budget=30000", "--dump-dom",
+                exe,
+                "--headless",
+                "--no-sandbox",
+                "--disable-gpu",
+                "--disable-background-networking",
+                "--disable-component-update",
+                "--disable-sync",
+                "--no-first-run",
+                f"--user-data-dir={profile}",
+                "--allow-file-access-from-files",
+                "--virtual-time-budget=30000",
+                "--dump-dom",
                 f"{checker.resolve().as_uri()}?pages={','.join(pages)}",
             ]
             dom = subprocess.run(cmd, capture_output=True, text=True, timeout=300).stdout

@@ -74,10 +74,10 @@ def find_paper_run(explicit: str | None = None) -> Path | None:
 
 
 def run_paper(out: Path, quick: bool) -> tuple[Path, list[str]]:
-    """Run ``uavugv paper`` into ``out`` (shortened to 40 s without the GIF if ``quick``)."""
+    """Run ``uavugv paper`` into ``out`` (no GIF; if ``quick``, 40 s with the kinematic UAV)."""
     cmd = [sys.executable, "-m", "uavugv_env.cli", "paper", "--out", str(out), "--no-gif"]
     if quick:
-        cmd += ["--duration", "40"]
+        cmd += ["--duration", "40", "--uav-model", "kinematic"]
     env = dict(os.environ, MPLBACKEND="Agg", SDL_VIDEODRIVER="dummy")
     subprocess.run(cmd, check=True, cwd=ROOT, env=env, stdout=subprocess.DEVNULL)
     shown = ["uavugv", *cmd[3:]]
@@ -124,7 +124,10 @@ def real_camera_table(summary: dict) -> str:
     real = summary.get("real_camera") or {}
     keys = (
         ("centroid_error_px_at_t0_plus_20s", "centroid error at t₀ + 20 s (px)"),
-        ("centroid_error_px_median_after_t0_plus_20s", "median centroid error after t₀ + 20 s (px)"),
+        (
+            "centroid_error_px_median_after_t0_plus_20s",
+            "median centroid error after t₀ + 20 s (px)",
+        ),
         ("centroid_error_px_p95_after_t0_plus_20s", "95th percentile after t₀ + 20 s (px)"),
         ("variance_error_px2_at_t0_plus_20s", "variance error at t₀ + 20 s (px²)"),
     )
@@ -132,7 +135,9 @@ def real_camera_table(summary: dict) -> str:
     for case, rep in real.items():
         for key, label in keys:
             if key in rep and f"level_{key}" in rep:
-                rows.append(f"| {case} | {label} | {_fmt(rep[f'level_{key}'])} | {_fmt(rep[key])} |")
+                rows.append(
+                    f"| {case} | {label} | {_fmt(rep[f'level_{key}'])} | {_fmt(rep[key])} |"
+                )
     return "\n".join(rows) + "\n" if len(rows) > 2 else ""
 
 
@@ -148,7 +153,10 @@ def paper_results(out: Path, paper_dir: str | None = None, quick: bool = False) 
         run, cmd = run_paper(out / "run", quick)
         source = f"from `{' '.join(cmd[:3])} …{' '.join(cmd[5:])}`, run by this build"
         if quick:
-            source += " (**shortened to 40 s for a quick build: the criteria after 40 s cannot pass**)"
+            source += (
+                " (**a quick build: shortened to 40 s with the kinematic UAV, so the criteria"
+                " after 40 s cannot pass**)"
+            )
     for name in PAPER_FIGURES:
         src = run / name
         if not src.is_file():

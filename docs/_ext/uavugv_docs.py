@@ -97,7 +97,9 @@ class DocstringDirective(SphinxDirective):
         lines = markdown_docstring(doc, self.options.get("heading-offset", 0))
         container = nodes.container(classes=["uavugv-docstring"])
         self.state.nested_parse(
-            StringList(lines, source=self.arguments[0]), self.content_offset, container,
+            StringList(lines, source=self.arguments[0]),
+            self.content_offset,
+            container,
             match_titles=True,
         )
         return container.children
@@ -106,11 +108,40 @@ class DocstringDirective(SphinxDirective):
 FIELD = re.compile(r"^([A-Za-z_]\w*): (.*)$")
 # the Google-style sections napoleon renders itself
 NAPOLEON_SECTIONS = {
-    "args", "arguments", "attention", "attributes", "caution", "danger", "error", "example",
-    "examples", "hint", "important", "keyword args", "keyword arguments", "methods", "note",
-    "notes", "other parameters", "parameters", "receive", "receives", "return", "returns",
-    "raise", "raises", "references", "see also", "tip", "todo", "warning", "warnings",
-    "warn", "warns", "yield", "yields",
+    "args",
+    "arguments",
+    "attention",
+    "attributes",
+    "caution",
+    "danger",
+    "error",
+    "example",
+    "examples",
+    "hint",
+    "important",
+    "keyword args",
+    "keyword arguments",
+    "methods",
+    "note",
+    "notes",
+    "other parameters",
+    "parameters",
+    "receive",
+    "receives",
+    "return",
+    "returns",
+    "raise",
+    "raises",
+    "references",
+    "see also",
+    "tip",
+    "todo",
+    "warning",
+    "warnings",
+    "warn",
+    "warns",
+    "yield",
+    "yields",
 }
 
 
@@ -130,7 +161,9 @@ def titled_field_groups(app, what, name, obj, options, lines):
         block: list[str] = []
         j = i + 1
         if head.endswith(":") and head.strip()[:-1].lower() not in NAPOLEON_SECTIONS:
-            while j < len(lines) and (not lines[j].strip() or len(lines[j]) - len(lines[j].lstrip()) > indent):
+            while j < len(lines) and (
+                not lines[j].strip() or len(lines[j]) - len(lines[j].lstrip()) > indent
+            ):
                 block.append(lines[j])
                 j += 1
         while block and not block[-1].strip():
