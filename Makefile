@@ -39,7 +39,7 @@ bench: $(STAMP)
 DOCS_PAPER := $(if $(UAVUGV_DOCS_QUICK),,runs/demo/summary.json)
 
 docs: $(STAMP) $(DOCS_PAPER)
-	$(BIN)/python -m sphinx -W --keep-going -b html docs docs/_build/html
+	$(BIN)/python -m sphinx -W --keep-going -j auto -b html docs docs/_build/html
 
 runs/demo/summary.json: | $(STAMP)
 	$(BIN)/uavugv paper --out runs/demo
