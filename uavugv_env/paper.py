@@ -62,6 +62,7 @@ __all__ = [
     "evaluate",
     "level_camera_errors",
     "real_camera_report",
+    "ring_min_gap_deg",
     "run_paper",
     "write_paper",
 ]
@@ -80,6 +81,9 @@ COLUMNS = (
     "collisions",
     "centroid_error_real_px",
     "variance_error_real_px2",
+    "ugv_contacts",
+    "min_ugv_distance_m",
+    "ring_min_gap_deg",
 )
 
 #: What each CSV column holds (also written to ``summary.json`` as ``csv_columns``).
@@ -97,6 +101,10 @@ COLUMN_DOC = {
     "collisions": "contacts in the frame",
     "centroid_error_real_px": "|σ_d − σ| · f in the real (tilted) camera, true state",
     "variance_error_real_px2": "|γ_d − γ| · f² in the real (tilted) camera, true state",
+    "ugv_contacts": "UGV–UGV contacts begun in the frame (env metric)",
+    "min_ugv_distance_m": "smallest centre distance between two UGVs (m, env metric)",
+    "ring_min_gap_deg": "smallest angle between angular neighbours about the centroid (deg; "
+    "360/N when evenly spread)",
 }
 
 #: The camera whose image errors ``centroid_error_px`` / ``variance_error_px2`` (and the
@@ -140,6 +148,16 @@ def level_camera_errors(core) -> tuple[float, float]:
     return centroid, float(abs(cfg.gamma_d - gamma) * f**2)
 
 
+def ring_min_gap_deg(points) -> float:
+    """Smallest angle (deg) between angular neighbours of the points about their centroid
+    (360/N for N points evenly spread on a circle; 0 for two at the same angle)."""
+    d = np.asarray(points, dtype=float)
+    d = d - d.mean(axis=0)
+    theta = np.sort(np.arctan2(d[:, 1], d[:, 0]))
+    gaps = np.diff(np.concatenate([theta, theta[:1] + 2.0 * np.pi]))
+    return float(np.degrees(gaps.min()))
+
+
 def _start_poses(scenario: PaperScenario) -> np.ndarray:
     rng = np.random.default_rng([scenario.seed, 1])
     a = scenario.start_spread_m
@@ -171,12 +189,14 @@ def run_paper(
     )
     gains = scenario.policy_gains()
     nav = gains.pop("nav_velocity")
+    # The random phase's UGV commands are the scenario's (replaced below): the policy
+    # gives them no separation term, so the UAV compensates nothing that is not applied.
     random_phase = AnalyticPolicy(
         env,
         scheme=1,
         formation=False,
         variance_target_px2=scenario.random_phase_variance_px2,
-        **gains,
+        **{**gains, "separation_margin_m": None},
     )
     # The scenario's random phase has already let the filter reconstruct the identities:
     # from t₀ the controller uses them, as in the paper (no confidence gate of its own).
@@ -219,8 +239,11 @@ def run_paper(
             "ugvs_in_fov",
             "num_ugvs",
             "collisions",
+            "ugv_contacts",
+            "min_ugv_distance_m",
         ):
             rows[key].append(m[key])
+        rows["ring_min_gap_deg"].append(ring_min_gap_deg(env.core.sim.ground.point_positions))
         rows["id_accuracy"].append(m.get("id_accuracy", 1.0))
         rows["obstacle_active"].append(int(active))
         if render_every and step % render_every == 0:
@@ -290,6 +313,33 @@ def evaluate(run: PaperRun) -> dict:
         }
     else:
         out["obstacle_met_at_s"] = {"value": None, "pass": False}
+    # Robots kept apart (ours: the paper assumes collision-free motion). From t₀ + 5 s:
+    # the random phase's motion is the scenario's, without avoidance, and the first
+    # seconds of the control phase take the robots out of wherever it left them.
+    after = t > t0 + 5.0
+    contacts = int(run["ugv_contacts"][after].sum())
+    out["no_ugv_contact_after_t0_plus_5s"] = {
+        "value": contacts,
+        "threshold": 0,
+        "pass": bool(contacts == 0),
+    }
+    clearance = 2.0 * sc.sim_config().ugv.radius_m + 0.05
+    dmin = float(np.min(run["min_ugv_distance_m"][after])) if after.any() else float("nan")
+    out["ugv_distance_over_2r_plus_5cm_after_t0_plus_5s"] = {
+        "value": dmin,
+        "threshold": clearance,
+        "pass": bool(dmin >= clearance),
+    }
+    # The formation ends as a ring, the robots spread around it (ours): at the end the
+    # smallest angular gap is at least 3/4 of the even spacing 360°/N.
+    gap_end = _median_at(t, run["ring_min_gap_deg"], float(t[-1]))
+    even = 360.0 / sc.num_ugvs
+    out["ring_spread_at_end"] = {
+        "value": gap_end,
+        "reference": even,
+        "threshold": 0.75 * even,
+        "pass": bool(gap_end >= 0.75 * even),
+    }
     if run.mode != "known_ids":
         acc = run["id_accuracy"]
         ctrl = t > t0
@@ -353,6 +403,9 @@ def write_csv(run: PaperRun, path) -> Path:
                     int(run["collisions"][i]),
                     f"{run['centroid_error_real_px'][i]:.4f}",
                     f"{run['variance_error_real_px2'][i]:.3f}",
+                    int(run["ugv_contacts"][i]),
+                    f"{run['min_ugv_distance_m'][i]:.4f}",
+                    f"{run['ring_min_gap_deg'][i]:.2f}",
                 ]
             )
     return p

@@ -63,6 +63,14 @@ class AnalyticPolicy:
         obstacle_strategy: ``"add"``, ``"override"`` or ``"priority"``.
         obstacle_gain: η (m³/s) of the repulsive field; obstacle_influence_m: ρ₀ (m).
         nav_velocity: common planar velocity v_I (m/s) for the whole team.
+        separation_margin_m: UGV–UGV collision avoidance (:mod:`uavugv_env.control.separation`)
+            with the safety distance ``d_s = 2 r + 2 b + margin`` between the points B (r the
+            body radius, b the offset of B: two points B at d_s keep the bodies at least
+            ``margin`` apart whatever the headings); ``None`` disables it. Needs the
+            UGVs' relative positions, so it acts where identities are used.
+        k_separation: its gain K_s (1/s).
+        k_spread: gain K_ρ (1/s) of the ring spread (even spacing on the formation circle;
+            with the formation only); ``None`` disables it.
         variance_target_px2, centroid_target_px: override the env's targets γ_d (px²) and
             σ_d (px from the principal point); ``None`` uses the env's.
         level_features: servo in a *virtual level camera*: rotate each detection's ray by
@@ -104,6 +112,9 @@ class AnalyticPolicy:
         obstacle_gain: float = 0.05,
         obstacle_influence_m: float = 0.6,
         nav_velocity=(0.0, 0.0),
+        separation_margin_m: float | None = 0.1,
+        k_separation: float = 2.0,
+        k_spread: float | None = 0.5,
         variance_target_px2: float | None = None,
         centroid_target_px=None,
         level_features: bool | None = None,
@@ -154,6 +165,12 @@ class AnalyticPolicy:
             obstacle_gain=obstacle_gain,
             obstacle_influence_m=obstacle_influence_m,
             obstacle_max_speed_mps=cfg.ugv_speed,
+            separation_distance_m=None
+            if separation_margin_m is None or not self.identities
+            else 2.0 * (cfg.sim.ugv.radius_m + cfg.sim.ugv.offset_b_m) + separation_margin_m,
+            k_separation=k_separation,
+            separation_max_speed_mps=cfg.ugv_speed,
+            ring_spread_gain=k_spread if formation else None,
             max_uav_speed_mps=cfg.uav_speed_mps,
             max_ugv_speed_mps=cfg.ugv_speed,
         )
@@ -179,7 +196,13 @@ class AnalyticPolicy:
         self.free_controller = (
             self.controller
             if not self.identities
-            else dataclasses.replace(self.controller, scheme=1, formation_radius_m=None)
+            else dataclasses.replace(
+                self.controller,
+                scheme=1,
+                formation_radius_m=None,
+                separation_distance_m=None,
+                ring_spread_gain=None,
+            )
         )
         self.n = cfg.num_ugvs
         self.agents = list(self.par.possible_agents)

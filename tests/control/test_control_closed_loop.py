@@ -12,7 +12,7 @@ from _control_sim import (
     simulate,
     task_error,
 )
-from hypothesis import Phase, given, settings
+from hypothesis import Phase, example, given, settings
 from hypothesis import strategies as st
 
 from uavugv_env.control import TaskPriorityController, formation_error, formation_velocity
@@ -155,6 +155,10 @@ def test_saturated_decay_rate_is_alpha_k():
 
 @settings(max_examples=15, deadline=None, phases=NO_SHRINK)
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(3, 20))
+# UGV 1 starts at 0.14 R from the centroid, the other two nearly collinear with it
+# (ρ = 1.7e-3): the undamped term asked for 55 m/s and the Euler steps left the decay
+# (fixed by the collinearity threshold ρ₀ = 1e-2 of control/formation.py)
+@example(seed=411, n=3)
 def test_formation_converges(seed, n):
     """Formation: from generic starts e_φ decays as exp(-K_φ t) and all |p_k - p̄| → R."""
     rng = np.random.default_rng(seed)

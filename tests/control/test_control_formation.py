@@ -15,6 +15,7 @@ from uavugv_env.control import (
     formation_velocity,
     formation_velocity_dense,
 )
+from uavugv_env.control.formation import DEFAULT_DAMPING_REL
 
 seeds = st.integers(0, 2**32 - 1)
 
@@ -74,7 +75,7 @@ def test_formation_rate_and_centroid(seed, n, radius):
     rotation equivariance."""
     rng = np.random.default_rng(seed)
     p = _generic(rng, n, radius)
-    assume(_is_generic(p, 0.05 * radius))
+    assume(_is_generic(p, DEFAULT_DAMPING_REL * radius))  # the default ε: undamped
     v, e = formation_velocity(p, radius, 0.9)
     np.testing.assert_allclose(
         formation_jacobian(p) @ v.ravel(), -0.9 * e, rtol=1e-8, atol=1e-10 * radius**2

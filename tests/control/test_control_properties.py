@@ -202,6 +202,9 @@ def test_compensation_keeps_primary_rate(strategy, scheme, seed, n):
     e_dot, e, out = fd_error_rate(
         ctrl, state, w, positions=state.p, obstacles=obstacles, nav_velocity=rng.uniform(-1, 1, 2)
     )
+    # near-coincident features (γ → 0) damp (J^c)⁻¹: then J G ≠ I by design (module
+    # docstring, *Robustness*), e.g. seed=4761, n=4 (γ = 3e-4)
+    assume(not out.damped)
     assert out.avoiding[:3].all()
     assert np.linalg.norm(out.compensation) > 0.0
     np.testing.assert_allclose(e_dot, -ctrl.gains * e, rtol=1e-5, atol=1e-8)

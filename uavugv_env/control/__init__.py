@@ -11,6 +11,8 @@ effect on the primary task the UAV compensates. Modules:
 * :mod:`.formation`  — the formation term ``-J_φ† K_φ e_φ`` (eq. 19) with an O(N)
   Woodbury pseudoinverse and damping;
 * :mod:`.obstacles`  — repulsive potential fields for circle and convex polygon obstacles;
+* :mod:`.separation` — UGV–UGV collision avoidance (pairs closer than a safety distance,
+  found on a uniform grid in O(N) on average);
 * :mod:`.linalg`     — closed-form damped least-squares solves of the 2×2/3×3 Gram matrices.
 
 Everything is vectorized over robots and costs O(N) per step. All velocities are in the
@@ -26,12 +28,26 @@ from .formation import (
     formation_pinv_dense,
     formation_velocity,
     formation_velocity_dense,
+    ring_spread_velocity,
 )
 from .linalg import damped_gram_solve
 from .obstacles import obstacle_distance, repulsive_velocity
 from .primary import PrimaryTask, primary_task
+from .separation import (
+    close_pairs,
+    min_pair_distances,
+    separation_error,
+    separation_jacobian_dense,
+    separation_velocity,
+)
 
 __all__ = [
+    "close_pairs",
+    "min_pair_distances",
+    "ring_spread_velocity",
+    "separation_error",
+    "separation_jacobian_dense",
+    "separation_velocity",
     "OBSTACLE_STRATEGIES",
     "ControlOutput",
     "PrimaryTask",

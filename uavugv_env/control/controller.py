@@ -19,7 +19,12 @@ so that ``ė = -J v - J^ω ω_c = -K e`` (Prop. 1, eq. 14).
 Additional UGV terms (eq. 16–19), each compensated on the UAV:
 
     ṽ_φ   = -J_φ† K_φ e_φ                           formation (eq. 19, :mod:`.formation`)
+    ṽ_ρ                                             ring spread: even angular spacing, in
+                                                    the formation's null space
+                                                    (:func:`.formation.ring_spread_velocity`)
     v_rep                                           obstacle avoidance (:mod:`.obstacles`)
+    ṽ_s   = -½ J_sᵀ K_s e_s                         UGV–UGV collision avoidance
+                                                    (:mod:`.separation`)
     v_I                                             navigation, on every UGV and (v_I, 0) on
                                                     the UAV; ``J (v_I,0, v_I, …, v_I) = 0``
     Δv_g  = v_g - (G f)_g - v_I                     every UGV deviation from the nominal
@@ -28,12 +33,16 @@ Additional UGV terms (eq. 16–19), each compensated on the UAV:
 With ``ṽ_c`` the full command still satisfies ``J v = f``, hence ``ė = -K e`` whatever the
 additional terms are. Obstacle strategies for a UGV that is avoiding (``avoiding[k]``):
 
-* ``"add"``:      ``v_g,k = (G f)_k + ṽ_φ,k + v_rep,k + v_I``;
+* ``"add"``:      ``v_g,k = (G f)_k + ṽ_φ,k + ṽ_ρ,k + v_rep,k + v_I``;
 * ``"override"``: ``v_g,k = v_rep,k`` (every other term of that UGV dropped);
-* ``"priority"``: ``v_g,k = v_rep,k + (I - n_k n_kᵀ)((G f)_k + ṽ_φ,k + v_I)``, with
+* ``"priority"``: ``v_g,k = v_rep,k + (I - n_k n_kᵀ)((G f)_k + ṽ_φ,k + ṽ_ρ,k + v_I)``, with
   ``n_k = v_rep,k/|v_rep,k|``: avoidance is the top-priority task ``n_kᵀ v_g,k``, the
   other terms act only in its null space (if the repulsions cancel, ``v_rep,k = 0``, nothing
   is projected).
+
+The collision-avoidance term ``ṽ_s`` is a safety term: it is added under every strategy
+(never dropped or projected), ``v_g,k ← v_g,k + ṽ_s,k``. Both it and ``ṽ_ρ`` are off unless
+``separation_distance_m`` / ``ring_spread_gain`` are set, and need ``positions``.
 
 In all three the UAV compensates ``Δv_g``, so the primary task is kept. In Scheme 1 the UGV
 command is exactly the sum of the additional terms.
@@ -76,10 +85,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import _validation as val
-from .formation import MIN_DAMPING_M, formation_velocity_unchecked
+from .formation import (
+    DEFAULT_DAMPING_REL,
+    MIN_DAMPING_M,
+    formation_velocity_unchecked,
+    ring_spread_velocity_unchecked,
+)
 from .linalg import damped_gram_solve
 from .obstacles import Obstacle, check_obstacles, repulsive_velocity_unchecked
 from .primary import PrimaryTask, _check_depths, compute_primary_task
+from .separation import separation_velocity_unchecked
 
 __all__ = ["ControlOutput", "TaskPriorityController", "OBSTACLE_STRATEGIES"]
 
@@ -92,7 +107,8 @@ class ControlOutput:
 
     The terms are before saturation, and they add up:
     ``v_c = saturation · (primary_c + compensation + navigation_c)`` and
-    ``v_g = saturation · (primary_g + formation + obstacle + navigation_g)``. For an
+    ``v_g = saturation · (primary_g + formation + spread + obstacle + separation +
+    navigation_g)``. For an
     avoiding UGV under ``"override"``/``"priority"`` the terms are as applied (zeroed or
     projected).
 
@@ -103,11 +119,14 @@ class ControlOutput:
         primary_g: (N, 2) ``(G f)_g`` (zero in Scheme 1).
         formation: (N, 2) formation term ``ṽ_φ`` (zero when disabled).
         obstacle: (N, 2) repulsive term ``v_rep``.
+        separation: (N, 2) UGV–UGV collision-avoidance term ``ṽ_s`` (zero when disabled).
+        spread: (N, 2) ring-spread term ``ṽ_ρ`` (zero when disabled).
         navigation_c: (3,) ``(v_I, 0)``.
         navigation_g: (N, 2) ``v_I`` per UGV.
         compensation: (3,) UAV compensation ``ṽ_c``.
         saturation: the common scale α ∈ (0, 1].
         avoiding: (N,) bool, obstacle avoidance active per UGV.
+        separating: (N,) bool, the UGV is closer than the safety distance to another.
         damped: True if any inverse was damped (near a singular configuration).
         task: the :class:`PrimaryTask` used (``None`` when no feature is visible).
     """
@@ -125,6 +144,9 @@ class ControlOutput:
     avoiding: np.ndarray
     damped: bool
     task: PrimaryTask | None = field(repr=False)
+    separation: np.ndarray | None = None
+    spread: np.ndarray | None = None
+    separating: np.ndarray | None = None
 
 
 def _right_inverse_apply(jc: np.ndarray, jg2: np.ndarray | None, b: np.ndarray, eps: float):
@@ -152,11 +174,18 @@ class TaskPriorityController:
         formation_radius_m: R (m) of the formation circle; ``None`` disables formation.
         k_formation: K_φ (1/s) > 0.
         formation_damping_m: damping length ε (m) of the formation pseudoinverse;
-            ``None`` means ``0.05 R``.
+            ``None`` means ``0.15 R`` (:data:`.formation.DEFAULT_DAMPING_REL`).
         obstacle_strategy: ``"add"``, ``"override"`` or ``"priority"``.
         obstacle_gain: η (m³/s) > 0 of the repulsive field.
         obstacle_influence_m: influence distance ρ₀ (m) > 0.
         obstacle_max_speed_mps: cap on each UGV's repulsive speed (m/s) > 0.
+        separation_distance_m: safety distance d_s (m) of the UGV–UGV collision
+            avoidance (:mod:`.separation`) between the points B; ``None`` disables it.
+        k_separation: K_s (1/s) > 0.
+        separation_max_speed_mps: cap on each UGV's separation speed (m/s) > 0.
+        ring_spread_gain: K_ρ (1/s) > 0 of the ring-spread term (even spacing on the
+            formation circle, :func:`.formation.ring_spread_velocity`; only with the
+            formation); ``None`` disables it.
         max_uav_speed_mps: limit on |v_c| (m/s) > 0, or ``None`` (no limit).
         max_ugv_speed_mps: limit on each |v_g,k| (m/s) > 0, or ``None`` (no limit).
         damping_rel: relative singular-value threshold ε_rel ∈ [1e-6, 0.5] of the damped
@@ -184,6 +213,10 @@ class TaskPriorityController:
     obstacle_gain: float = 0.1
     obstacle_influence_m: float = 1.0
     obstacle_max_speed_mps: float = 1.0
+    separation_distance_m: float | None = None
+    k_separation: float = 2.0
+    separation_max_speed_mps: float = 1.0
+    ring_spread_gain: float | None = None
     max_uav_speed_mps: float | None = None
     max_ugv_speed_mps: float | None = None
     damping_rel: float = 1e-3
@@ -225,6 +258,22 @@ class TaskPriorityController:
             val.MAX_PARAM,
             low_open=True,
         )
+        if self.separation_distance_m is not None:
+            val.check_scalar(
+                "separation_distance_m", self.separation_distance_m, 1e-6, val.MAX_POSITION_M
+            )
+        val.check_scalar("k_separation", self.k_separation, 0.0, val.MAX_PARAM, low_open=True)
+        val.check_scalar(
+            "separation_max_speed_mps",
+            self.separation_max_speed_mps,
+            0.0,
+            val.MAX_PARAM,
+            low_open=True,
+        )
+        if self.ring_spread_gain is not None:
+            val.check_scalar(
+                "ring_spread_gain", self.ring_spread_gain, 0.0, val.MAX_PARAM, low_open=True
+            )
         for name in ("max_uav_speed_mps", "max_ugv_speed_mps"):
             value = getattr(self, name)
             if value is not None:
@@ -241,7 +290,7 @@ class TaskPriorityController:
         """The damping length ε (m) actually used by the formation term."""
         if self.formation_damping_m is not None:
             return float(self.formation_damping_m)
-        return max(0.05 * float(self.formation_radius_m or 0.0), MIN_DAMPING_M)
+        return max(DEFAULT_DAMPING_REL * float(self.formation_radius_m or 0.0), MIN_DAMPING_M)
 
     def command(
         self,
@@ -261,13 +310,14 @@ class TaskPriorityController:
 
             f     = K e - J^ω ω_c                              (eq. 13)
             v_c   = α [ (G f)_c + ṽ_c + (v_I, 0) ]
-            v_g,k = α [ (G f)_k + ṽ_φ,k + v_rep,k + v_I ]       ("add"; see strategies)
+            v_g,k = α [ (G f)_k + ṽ_φ,k + ṽ_ρ,k + v_rep,k + ṽ_s,k + v_I ]   ("add")
             ṽ_c   = -(J^c)⁻¹ J^g Δv_g                          (eq. 18, sign fixed)
 
         where ``e = (σ_d - σ, γ_d - γ)`` (eq. 9, 11) from the visible ``features``,
         ``K = diag(k_sigma, k_gamma)``, ``J = [J^c | J^g]``, ``J^ω`` (eq. 8, 10, 12),
         ``G = [(J^c)⁻¹; 0]`` (Scheme 1, eq. 15) or ``J†`` (Scheme 2), ``ṽ_φ = -J_φ† K_φ e_φ``
-        (eq. 19) the formation term, ``v_rep`` the repulsive velocity, ``v_I`` the
+        (eq. 19) the formation term, ``ṽ_ρ`` the ring spread, ``ṽ_s`` the UGV–UGV
+        collision avoidance, ``v_rep`` the repulsive velocity, ``v_I`` the
         navigation velocity, ``Δv_g`` the UGV deviation from ``(G f)_g + v_I`` and α the
         saturation factor. Then ``ė = -α K e - (1 - α) J^ω ω_c`` (``-K e`` unsaturated).
 
@@ -302,11 +352,16 @@ class TaskPriorityController:
         r = val.check_rotation(rot_c)
         w = val.check_array("omega_c", omega_c, (3,), val.MAX_OMEGA_RADPS)
         obs = check_obstacles(obstacles)
-        need_positions = self.formation_radius_m is not None or len(obs) > 0
+        need_positions = (
+            self.formation_radius_m is not None
+            or self.separation_distance_m is not None
+            or len(obs) > 0
+        )
         if positions is None:
             if need_positions:
                 raise ValueError(
-                    "positions is required when formation_radius_m is set or obstacles are given"
+                    "positions is required when formation_radius_m or separation_distance_m "
+                    "is set or obstacles are given"
                 )
             p = None
         else:
@@ -351,8 +406,25 @@ class TaskPriorityController:
                 float(self.k_formation),
                 self.formation_damping,
             )
+            if self.ring_spread_gain is not None:
+                spread = ring_spread_velocity_unchecked(
+                    p, float(self.ring_spread_gain), self.formation_damping
+                )
+            else:
+                spread = np.zeros((n, 2))
         else:
             form = np.zeros((n, 2))
+            spread = np.zeros((n, 2))
+        if self.separation_distance_m is not None:
+            sep, separating = separation_velocity_unchecked(
+                p,
+                float(self.separation_distance_m),
+                float(self.k_separation),
+                float(self.separation_max_speed_mps),
+            )
+        else:
+            sep = np.zeros((n, 2))
+            separating = np.zeros(n, dtype=bool)
         if obs:
             rep, avoiding = repulsive_velocity_unchecked(
                 p,
@@ -376,16 +448,16 @@ class TaskPriorityController:
         if avoiding.any() and self.obstacle_strategy != "add":
             idx = np.flatnonzero(avoiding)
             if self.obstacle_strategy == "override":
-                for term in (prim_g, form, nav_g):
+                for term in (prim_g, form, spread, nav_g):
                     term[idx] = 0.0
             else:  # "priority": project the other terms on the null space of n_k^T
                 rv = rep[idx]
                 norm = np.sqrt(rv[:, 0] * rv[:, 0] + rv[:, 1] * rv[:, 1])
                 unit = rv / np.where(norm > 0.0, norm, 1.0)[:, None]
-                for term in (prim_g, form, nav_g):
+                for term in (prim_g, form, spread, nav_g):
                     t = term[idx]
                     term[idx] = t - unit * (t[:, 0] * unit[:, 0] + t[:, 1] * unit[:, 1])[:, None]
-        v_g = prim_g + form + rep + nav_g
+        v_g = prim_g + form + spread + rep + sep + nav_g
         delta = v_g - nominal
 
         comp = np.zeros(3)
@@ -425,4 +497,7 @@ class TaskPriorityController:
             avoiding=avoiding,
             damped=bool(damped),
             task=task,
+            separation=sep,
+            spread=spread,
+            separating=separating,
         )

@@ -36,6 +36,19 @@ two errors are identical, and trivially for N = 1, where ``J_φ = 0``). With a d
 Because ``λ_min(M) ≥ min_k q_k · ρ``, both factors together bound ``‖J_φ†‖``; away from the
 singular set (every ``q_k ≥ ε²`` and ``ρ ≥ ρ₀``) there is no damping and the result is the
 exact Moore–Penrose pseudoinverse. The cost is O(N).
+
+Why ε = 0.15 R by default (it was 0.05 R). The exact term's speed grows like
+``K_φ |e_k| / |d_k|`` for a UGV near the centroid, more when the others are nearly
+collinear with it, and a sampled controller (or a real robot) cannot follow it: with
+N = 3, one UGV at 0.14 R from the centroid and the other two nearly collinear with it
+(ρ = 1.7e-3), the exact term asks for 55 m/s from R = 0.8 m and one Euler step of 5 ms
+moves that UGV past the centroid, throwing the team off the exponential decay (the
+hypothesis example kept in
+``tests/control/test_control_closed_loop.py::test_formation_converges``). Damping from
+0.15 R removes it, and leaves every UGV farther than 0.15 R from the centroid exact.
+Raising ρ₀ instead is wrong: for N = 4 the formation's solution set contains the
+degenerate rectangle (two pairs at the ends of a diameter, ρ → 0), which the flow
+approaches from many starts; a larger ρ₀ damps, and slows, those convergences.
 """
 
 from __future__ import annotations
@@ -48,6 +61,7 @@ from . import _validation as val
 
 __all__ = [
     "COLLINEAR_THRESHOLD",
+    "DEFAULT_DAMPING_REL",
     "MIN_DAMPING_M",
     "formation_error",
     "formation_jacobian",
@@ -55,10 +69,13 @@ __all__ = [
     "formation_pinv_dense",
     "formation_velocity",
     "formation_velocity_dense",
+    "ring_spread_velocity",
 ]
 
 #: ρ₀: collinearity measure below which the uniform damping μ² switches on.
 COLLINEAR_THRESHOLD = 1e-3
+#: Default damping length ε as a fraction of the radius R (module docstring).
+DEFAULT_DAMPING_REL = 0.15
 #: Smallest accepted damping length ε (m).
 MIN_DAMPING_M = 1e-9
 
@@ -157,7 +174,8 @@ def formation_velocity(
         positions: (N, 2) UGV positions (m).
         radius_m: circle radius R (m) > 0.
         gain: K_φ (1/s) > 0.
-        damping_m: damping length ε (m) > 0; ``None`` means ``0.05 R``.
+        damping_m: damping length ε (m) > 0; ``None`` means ``DEFAULT_DAMPING_REL · R``
+            (0.15 R).
 
     Returns:
         ``(velocity (N, 2) m/s, error e_φ (N,) m²)``.
@@ -166,7 +184,7 @@ def formation_velocity(
     r = val.check_scalar("radius_m", radius_m, 0.0, val.MAX_POSITION_M, low_open=True)
     k = val.check_scalar("gain", gain, 0.0, val.MAX_PARAM, low_open=True)
     eps = (
-        max(0.05 * r, MIN_DAMPING_M)
+        max(DEFAULT_DAMPING_REL * r, MIN_DAMPING_M)
         if damping_m is None
         else val.check_scalar("damping_m", damping_m, MIN_DAMPING_M, val.MAX_POSITION_M)
     )
@@ -192,3 +210,59 @@ def formation_pinv_dense(positions, rhs) -> np.ndarray:
 def formation_velocity_dense(positions, radius_m: float, gain: float) -> np.ndarray:
     """Reference ``-J_φ† K_φ e_φ`` with ``np.linalg.pinv`` (tests only)."""
     return -formation_pinv_dense(positions, gain * formation_error(positions, radius_m))
+
+
+def ring_spread_velocity(positions, gain: float, damping_m: float) -> np.ndarray:
+    """The ring-spread term ``ṽ_ρ`` (N, 2) m/s: even angular spacing on the formation
+    circle, in the null space of the formation task (O(N log N): one sort of the angles).
+
+    The formation error fixes only each robot's distance from the centroid, so robots at
+    the same angle satisfy it (a "ring" of touching pairs). With the robots off the
+    centroid (``|d_k| ≥ ε``) ordered by their angle ``θ_k`` of ``d_k`` about ``p̄``, the
+    angular gaps ahead and behind, ``g_k⁺ = θ_next - θ_k`` and ``g_k⁻ = θ_k - θ_prev``
+    (mod 2π), and the counter-clockwise tangent ``τ_k = S d_k/|d_k|``:
+
+        t_k   = K_ρ |d_k| (g_k⁺ - g_k⁻)/2 · τ_k               (gap consensus)
+        ṽ_ρ   = P t - mean(P t),    P = I - J_φ† J_φ           (formation null space)
+
+    Alone on the circle, ``θ̇_k = K_ρ (g_k⁺ - g_k⁻)/2``, so the gaps diffuse
+    (``ġ_k = K_ρ (g_{k+1} - 2 g_k + g_{k-1})/2``) to ``2π/N``: the robots spread evenly.
+    ``P`` removes what would change ``e_φ`` (``J_φ ṽ_ρ = 0`` wherever ``J_φ†`` is exact), and
+    subtracting the mean (a common translation, also in the null space) keeps the centroid
+    still. Robots within ε of the centroid get no tangential term (their angle is
+    undefined). ``ε`` is the formation's damping length.
+    """
+    p = _check_positions(positions)
+    k = val.check_scalar("gain", gain, 0.0, val.MAX_PARAM, low_open=True)
+    eps = val.check_scalar("damping_m", damping_m, MIN_DAMPING_M, val.MAX_POSITION_M)
+    return ring_spread_velocity_unchecked(p, k, eps)
+
+
+def ring_spread_velocity_unchecked(p: np.ndarray, gain: float, damping_m: float) -> np.ndarray:
+    """:func:`ring_spread_velocity` without input validation."""
+    n = p.shape[0]
+    out = np.zeros((n, 2))
+    dt, q = _relative(p)
+    off = np.flatnonzero(q >= damping_m * damping_m)
+    if off.shape[0] < 2:
+        return out
+    theta = np.arctan2(dt[1, off], dt[0, off])
+    order = np.argsort(theta, kind="stable")
+    ts = theta[order]
+    ahead = np.empty_like(ts)
+    ahead[:-1] = ts[1:] - ts[:-1]
+    ahead[-1] = ts[0] + 2.0 * np.pi - ts[-1]
+    behind = np.roll(ahead, 1)
+    idx = off[order]
+    radius = np.sqrt(q[idx])
+    speed = 0.5 * gain * radius * (ahead - behind)  # m/s along the tangent
+    t = np.zeros((2, n))
+    t[0, idx] = -speed * dt[1, idx] / radius
+    t[1, idx] = speed * dt[0, idx] / radius
+    # P t = t - J_φ† (J_φ t),  (J_φ t)_k = -d_kᵀ (t_k - t̄)
+    tc = t - t.mean(axis=1, keepdims=True)
+    jt = -(dt[0] * tc[0] + dt[1] * tc[1])
+    corr, _ = _pinv_apply(dt, q, jt, damping_m * damping_m)
+    v = t - corr
+    v -= v.mean(axis=1, keepdims=True)
+    return v.T

@@ -17,6 +17,7 @@ import math
 
 import numpy as np
 
+from ..control.separation import min_pair_distances
 from ..localization import RelativeLocalizer
 from ..sim import PinholeCamera, Simulator
 from ..sim.geometry import camera_rotation, rot2d
@@ -343,6 +344,10 @@ class UavUgvCore:
 
     # --- reward, metrics, termination ----------------------------------------------
     def _metrics(self) -> dict:
+        """Ground-truth metrics of the frame (the env docstring's *Info*), plus
+        ``ugv_contacts`` (UGV–UGV contacts begun during the step, 0 at reset) and
+        ``min_ugv_distance_m`` (the smallest centre distance between two UGVs, m; ``inf``
+        with one UGV)."""
         cfg = self.config
         s = self.true_features
         sigma = s.mean(axis=0)
@@ -359,6 +364,10 @@ class UavUgvCore:
             "num_ugvs": int(self.n),
             "collisions": int(sum(self.sim.ground.step_collisions.values())) if self.steps else 0,
             "uav_height_m": float(self.sim.uav.position[2]),
+            # UGV–UGV contacts begun during the step, and the smallest centre distance
+            # between two UGVs (m; inf for one UGV)
+            "ugv_contacts": int(self.sim.ground.step_collisions["ugv_ugv"]) if self.steps else 0,
+            "min_ugv_distance_m": min_pair_distances(self.sim.ground.poses[:, :2]),
         }
         if self.estimate is not None:
             # The filter's estimates against the truth in the UAV's yaw-aligned frame Y:

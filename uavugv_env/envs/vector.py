@@ -61,6 +61,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from ..control.separation import min_pair_distances
 from ..sim import PinholeCamera
 from ..sim.batch import (
     camera_rotations,
@@ -93,7 +94,7 @@ VECTOR_OBSERVATION_MODES = ("known_ids", "anonymous")
 NOISE_MODES = ("per_env", "batched")
 #: Worlds sensed per numpy pass: the temporaries of a chunk stay in the CPU's cache.
 _CHUNK = 1024
-_INT_METRICS = ("ugvs_in_fov", "num_ugvs", "collisions")
+_INT_METRICS = ("ugvs_in_fov", "num_ugvs", "collisions", "ugv_contacts")
 _METRICS = (
     "centroid_error_px",
     "variance_error_px2",
@@ -102,6 +103,8 @@ _METRICS = (
     "num_ugvs",
     "collisions",
     "uav_height_m",
+    "ugv_contacts",
+    "min_ugv_distance_m",
 )
 
 
@@ -600,6 +603,10 @@ class UavUgvVectorEnv(VectorEnv):
         m["ugvs_in_fov"][idx] = in_fov
         m["collisions"][idx] = collisions
         m["uav_height_m"][idx] = self.uav_pos[idx, 2]
+        m["ugv_contacts"][idx] = np.where(
+            self.steps[idx] > 0, self.ground.step_collisions[idx, 0], 0
+        )
+        m["min_ugv_distance_m"][idx] = min_pair_distances(self.ground.poses[idx, :, :2])
         terms = reward_terms(
             cfg,
             {

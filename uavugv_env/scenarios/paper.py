@@ -91,6 +91,14 @@ class PaperScenario:
             coasting hypothesis take over an identity; the filter's defaults are tuned for
             random motion.
         obstacle_strategy, obstacle_gain, obstacle_influence_m: the UGVs' avoidance.
+        separation_margin_m, k_separation: UGV–UGV collision avoidance in the control
+            phase (:mod:`uavugv_env.control.separation`): the safety distance between the
+            points B is ``2 r + 2 b + separation_margin_m`` (0.6 m with r = 0.15 m,
+            b = 0.1 m), gain K_s (1/s); ``None`` disables it. In the random phase the
+            UGVs' motion comes from the scenario (as in the paper), without avoidance.
+        k_spread: gain K_ρ (1/s) of the ring spread, which spreads the robots evenly
+            around the formation circle (the formation error alone fixes only each
+            robot's distance from the centroid); ``None`` disables it.
         seed: seed of the run (the simulator's noise and the random velocities).
     """
 
@@ -119,6 +127,9 @@ class PaperScenario:
     obstacle_strategy: str = "add"
     obstacle_gain: float = 0.05
     obstacle_influence_m: float = 0.6
+    separation_margin_m: float | None = 0.1
+    k_separation: float = 2.0
+    k_spread: float | None = 0.5
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -144,6 +155,11 @@ class PaperScenario:
             raise ValueError(f"localizer_branching={self.localizer_branching!r} must be a bool")
         _check_range("obstacle_gain", self.obstacle_gain, 0.0, 10.0, low_open=True)
         _check_range("obstacle_influence_m", self.obstacle_influence_m, 0.0, 5.0, low_open=True)
+        if self.separation_margin_m is not None:
+            _check_range("separation_margin_m", self.separation_margin_m, 0.0, 2.0)
+        _check_range("k_separation", self.k_separation, 0.0, 20.0, low_open=True)
+        if self.k_spread is not None:
+            _check_range("k_spread", self.k_spread, 0.0, 20.0, low_open=True)
         _check_int("seed", self.seed, 0, 2**63 - 1)
 
     @property
@@ -203,5 +219,8 @@ class PaperScenario:
             obstacle_strategy=self.obstacle_strategy,
             obstacle_gain=self.obstacle_gain,
             obstacle_influence_m=self.obstacle_influence_m,
+            separation_margin_m=self.separation_margin_m,
+            k_separation=self.k_separation,
+            k_spread=self.k_spread,
             nav_velocity=self.nav_velocity_mps,
         )
