@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from _control_sim import observe, random_state
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from uavugv_env.control import (
@@ -139,6 +139,8 @@ def _rotation(rng):
     strategy=st.sampled_from(["add", "override", "priority"]),
     log_scale=st.floats(-6, 3),
 )
+# N = 2 (always collinear) 1e6 m apart: μ² = ε² was lost in q + μ², C stayed singular
+@example(seed=223, n=2, scheme=1, strategy="add", log_scale=0.0)
 def test_finite_output_for_any_accepted_input(seed, n, scheme, strategy, log_scale):
     """Fuzz: any finite in-range input (arbitrary rotation, scales, coincident rows, lost
     robots) gives a finite command within the speed limits."""

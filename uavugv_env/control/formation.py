@@ -17,7 +17,7 @@ without building J_φ: ``J_φ† b = J_φᵀ M⁻¹ b`` with
 a diagonal minus a rank-2 matrix, inverted by Woodbury with the 2×2 capacitance matrix
 ``C = N I_2 - Dᵀ A⁻¹ D``:
 
-    M_λ⁻¹ = A⁻¹ + A⁻¹ D C⁻¹ Dᵀ A⁻¹,      A = diag(q_k + w_k + μ²)
+    M_λ⁻¹ = A⁻¹ + A⁻¹ D C⁻¹ Dᵀ A⁻¹,      A = diag(q̃_k + μ²)
 
 and finally ``(J_φᵀ y)_k = -(y_k d_k - (1/N) Σ_j y_j d_j)``. Hence
 ``ṽ_g,k = y_k d_k - mean_j(y_j d_j)`` with ``y = M_λ⁻¹ K_φ e_φ``: a UGV inside the circle
@@ -29,26 +29,30 @@ Singularities and damping. ``M`` is singular when (a) a UGV sits on the centroid
 two errors are identical, and trivially for N = 1, where ``J_φ = 0``). With a damping length
 ε (m):
 
-    w_k = ε² (1 - q_k/ε²)²  if q_k < ε²  else 0                (per-robot damping)
+    d̃_k = ε d_k/|d_k|  (or 2 d_k and damped)  if q_k < ε²     (per-robot lift, below)
     ρ   = λ_min(C)/N ∈ [0, 1]   (computed with μ = 0; 1/2 for a regular polygon)
-    μ²  = ε² (1 - ρ/ρ₀)²    if ρ < ρ₀ = 1e-3  else 0          (collinearity damping)
+    μ²  = max(ε², 1e-6 max A) (1 - ρ/ρ₀)²  if ρ < ρ₀ = 1e-3  else 0  (collinearity damping)
 
 Because ``λ_min(M) ≥ min_k q_k · ρ``, both factors together bound ``‖J_φ†‖``; away from the
 singular set (every ``q_k ≥ ε²`` and ``ρ ≥ ρ₀``) there is no damping and the result is the
 exact Moore–Penrose pseudoinverse. The cost is O(N).
 
-Why ε = 0.15 R by default (it was 0.05 R). The exact term's speed grows like
-``K_φ |e_k| / |d_k|`` for a UGV near the centroid, more when the others are nearly
-collinear with it, and a sampled controller (or a real robot) cannot follow it: with
-N = 3, one UGV at 0.14 R from the centroid and the other two nearly collinear with it
-(ρ = 1.7e-3), the exact term asks for 55 m/s from R = 0.8 m and one Euler step of 5 ms
-moves that UGV past the centroid, throwing the team off the exponential decay (the
-hypothesis example kept in
-``tests/control/test_control_closed_loop.py::test_formation_converges``). Damping from
-0.15 R removes it, and leaves every UGV farther than 0.15 R from the centroid exact.
-Raising ρ₀ instead is wrong: for N = 4 the formation's solution set contains the
-degenerate rectangle (two pairs at the ends of a diameter, ρ → 0), which the flow
-approaches from many starts; a larger ρ₀ damps, and slows, those convergences.
+A UGV near the centroid. Damping it (``q_k + w_k`` in ``A``, as this module did until
+issue 15) makes its speed ∝ |d_k| → 0: a UGV on the centroid never leaves, and one at
+0.04 R leaves so slowly that e_φ,k falls behind exp(-K_φ t) (the hypothesis example
+seed=72292, n=3 kept in
+``tests/control/test_control_closed_loop.py::test_formation_converges``). Instead the row
+of such a UGV (ε/2 ≤ |d_k| < ε) is *lifted* to the circle of radius ε:
+``d̃_k = ε d_k/|d_k|``, ``q̃_k = ε²``, and the term is ``-J̃_φ† K_φ e_φ``. Since the true
+row is ``(|d_k|/ε)`` times the lifted one,
+
+    ė_φ,k = -K_φ e_φ,k                 for every UGV with |d_k| ≥ ε (exact)
+    ė_φ,k = -K_φ (|d_k|/ε) e_φ,k       for a lifted UGV, which leaves the centroid
+                                        radially at the finite speed of a UGV at |d| = ε
+
+Closer still (|d_k| < ε/2) the row is scaled by 2 (``d̃_k = 2 d_k``, so |d̃_k| < ε) and
+damped, ``A_kk = q̃_k + ε² (1 - q̃_k/ε²)²``: the term stays continuous through the centroid
+(a direction chosen at ``d_k = 0`` would jump), and is zero only on it.
 """
 
 from __future__ import annotations
@@ -75,7 +79,7 @@ __all__ = [
 #: ρ₀: collinearity measure below which the uniform damping μ² switches on.
 COLLINEAR_THRESHOLD = 1e-3
 #: Default damping length ε as a fraction of the radius R (module docstring).
-DEFAULT_DAMPING_REL = 0.15
+DEFAULT_DAMPING_REL = 0.05
 #: Smallest accepted damping length ε (m).
 MIN_DAMPING_M = 1e-9
 
@@ -116,18 +120,40 @@ def _capacitance(ia: np.ndarray, dt: np.ndarray) -> tuple[float, float, float, f
     return c00, c01, c11, rho
 
 
+#: Lift zone: rows with ε/LIFT_RATIO ≤ |d_k| < ε are lifted to radius ε; closer ones are
+#: scaled by LIFT_RATIO and damped (module docstring).
+LIFT_RATIO = 2.0
+
+
+def _lift(dt: np.ndarray, q: np.ndarray, eps2: float) -> tuple[np.ndarray, np.ndarray, bool]:
+    """``(D̃ᵀ, diag(A) = q̃ + w, any row lifted or damped)`` (module docstring)."""
+    near = q < eps2
+    if not near.any():
+        return dt, q, False
+    dt = dt.copy()
+    r = np.sqrt(q[near])
+    eps = math.sqrt(eps2)
+    scale = np.where(r * LIFT_RATIO >= eps, eps / np.maximum(r, 1e-300), LIFT_RATIO)
+    dt[:, near] *= scale
+    a = q.copy()
+    qt = (r * scale) ** 2
+    a[near] = qt + np.where(qt < eps2, eps2 * (1.0 - qt / eps2) ** 2, 0.0)
+    return np.ascontiguousarray(dt), a, True
+
+
 def _pinv_apply(
     dt: np.ndarray, q: np.ndarray, b: np.ndarray, eps2: float
 ) -> tuple[np.ndarray, bool]:
-    """``J_φᵀ M_λ⁻¹ b`` as (2, N) (``dt = Dᵀ``, C-contiguous) and whether it was damped."""
+    """``J̃_φᵀ M̃_λ⁻¹ b`` as (2, N) (``dt = Dᵀ``, C-contiguous; rows within ε lifted) and
+    whether a row was lifted or the collinearity damping acted."""
     n = q.shape[0]
-    damped = q < eps2
-    any_damped = bool(damped.any())
-    a = q + np.where(damped, eps2 * (1.0 - q / eps2) ** 2, 0.0) if any_damped else q
+    dt, a, any_damped = _lift(dt, q, eps2)
     ia = 1.0 / a
     c00, c01, c11, rho = _capacitance(ia, dt)
     if rho < COLLINEAR_THRESHOLD:
-        mu2 = eps2 * (1.0 - max(rho, 0.0) / COLLINEAR_THRESHOLD) ** 2
+        # at least 1e-6 of the largest A_kk: far from the centroid (q ≫ ε²) an ε² alone is
+        # lost in the rounding of q + μ² and C stays singular (N = 2 at 1e6 m)
+        mu2 = max(eps2, 1e-6 * float(a.max())) * (1.0 - max(rho, 0.0) / COLLINEAR_THRESHOLD) ** 2
         ia = 1.0 / (a + mu2)
         c00, c01, c11, _ = _capacitance(ia, dt)
         any_damped = True
@@ -175,7 +201,7 @@ def formation_velocity(
         radius_m: circle radius R (m) > 0.
         gain: K_φ (1/s) > 0.
         damping_m: damping length ε (m) > 0; ``None`` means ``DEFAULT_DAMPING_REL · R``
-            (0.15 R).
+            (0.05 R).
 
     Returns:
         ``(velocity (N, 2) m/s, error e_φ (N,) m²)``.

@@ -15,7 +15,9 @@ at most one of them; then ``ė_ij = -K_s e_ij``), and its Jacobi approximation w
 close to several others (the rows then overlap; the term is still the gradient descent
 ``-∂U/∂p`` of ``U = (K_s/4) Σ e_ij²``, so ``U`` never grows under it alone). The task is
 unilateral: a pair outside the safety disc has no row, and the velocity is continuous at
-``d_ij = d_s``. Each robot's speed is capped at ``v_max``; coincident points
+``d_ij = d_s``. The pushes are pairwise opposite, so ``Σ_k ṽ_s,k = 0`` (the centroid
+does not move: at hover with equal depths ``J_σ^g ṽ_s = 0``, Prop. 2's argument) while no
+robot hits the cap: each robot's speed is capped at ``v_max``; coincident points
 (``d_ij < 1e-9`` m) are pushed apart along ``±x`` (j's side fixed by the index order).
 
 The term is composed with the others like the obstacle field, and compensated on the UAV
