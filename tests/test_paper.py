@@ -43,12 +43,61 @@ def test_the_paper_scenario_flies_the_quadrotor():
     assert SHORT.sim_config().uav.model == "quadrotor"
 
 
+ROBOTS_APART = (
+    "no_ugv_contact_after_t0_plus_5s",
+    "ugv_distance_over_2r_plus_5cm_after_t0_plus_5s",
+    "ring_spread_at_end",
+)
+
+
 def test_shortened_run_meets_every_criterion(short_run):
     crit = evaluate(short_run)
     failed = {k: v for k, v in crit.items() if isinstance(v, dict) and not v["pass"]}
     assert not failed, failed
     assert crit["all_pass"]
     assert 30.0 < crit["obstacle_met_at_s"]["value"] < 40.0
+    assert set(ROBOTS_APART) <= set(crit)
+    assert crit["ugv_distance_over_2r_plus_5cm_after_t0_plus_5s"]["threshold"] == pytest.approx(
+        2 * SHORT.sim_config().ugv.radius_m + 0.05
+    )
+
+
+def test_robots_kept_apart_and_spread_on_the_ring(short_run):
+    """From t₀ + 5 s no UGV–UGV contact and every centre distance ≥ 2 r + 5 cm; the ring
+    ends evenly spread (N = 4: every angular gap 90°, not two pairs)."""
+    t = short_run["t_s"]
+    after = t > SHORT.random_phase_s + 5.0
+    assert short_run["ugv_contacts"][after].sum() == 0
+    assert short_run["min_ugv_distance_m"][after].min() >= 2 * 0.15 + 0.05
+    assert short_run["ring_min_gap_deg"][-30:].min() > 80.0
+    # the formation's neighbours sit about R√2 apart at the end (the square of the ring)
+    r = SHORT.formation_radius_m
+    assert short_run["min_ugv_distance_m"][-1] == pytest.approx(r * np.sqrt(2), rel=0.1)
+
+
+def test_robots_apart_criteria_can_fail(short_run):
+    """A contact at t₀ + 6 s, a 0.32 m pass and a bunched end fail their criteria."""
+    bad = dataclasses.replace(short_run, columns=dict(short_run.columns))
+    t = bad["t_s"]
+    i = int(np.argmin(np.abs(t - (SHORT.random_phase_s + 6.0))))
+    contacts = bad["ugv_contacts"].copy()
+    contacts[i] = 1
+    dist = bad["min_ugv_distance_m"].copy()
+    dist[i] = 0.32
+    gaps = bad["ring_min_gap_deg"].copy()
+    gaps[-60:] = 10.0
+    bad.columns.update(ugv_contacts=contacts, min_ugv_distance_m=dist, ring_min_gap_deg=gaps)
+    crit = evaluate(bad)
+    assert crit["no_ugv_contact_after_t0_plus_5s"] == {"value": 1, "threshold": 0, "pass": False}
+    assert crit["ugv_distance_over_2r_plus_5cm_after_t0_plus_5s"]["value"] == 0.32
+    assert not crit["ugv_distance_over_2r_plus_5cm_after_t0_plus_5s"]["pass"]
+    assert not crit["ring_spread_at_end"]["pass"] and not crit["all_pass"]
+    # a contact during the random phase (the scenario's motion, no avoidance) is not judged
+    early = dataclasses.replace(short_run, columns=dict(short_run.columns))
+    c2 = early["ugv_contacts"].copy()
+    c2[10] = 3
+    early.columns["ugv_contacts"] = c2
+    assert evaluate(early)["no_ugv_contact_after_t0_plus_5s"]["pass"]
 
 
 def test_run_columns_and_phases(short_run):
@@ -107,6 +156,8 @@ def test_write_paper_outputs(tmp_path):
     assert written["criteria_camera"] == CRITERIA_CAMERA
     assert set(written["csv_columns"]) == set(COLUMNS) == set(COLUMN_DOC)
     assert "level camera" in written["csv_columns"]["centroid_error_px"]
+    assert {"ugv_contacts", "min_ugv_distance_m"} <= set(rows[0])
+    assert set(ROBOTS_APART) <= set(written["known_ids"])
     assert set(written["real_camera"]) == {"known_ids"}
 
 
@@ -134,7 +185,7 @@ def test_shortened_run_with_reconstructed_identities_meets_every_criterion():
     crit = evaluate(run_paper(SHORT, "estimated"))
     failed = {k: v for k, v in crit.items() if isinstance(v, dict) and not v["pass"]}
     assert not failed, failed
-    assert {"ids_right_by_t0", "ids_right_95pct_of_control"} <= set(crit)
+    assert {"ids_right_by_t0", "ids_right_95pct_of_control", *ROBOTS_APART} <= set(crit)
 
 
 def test_scenario_localizer_settings():
