@@ -8,6 +8,7 @@ import pytest
 
 import uavugv_env
 from uavugv_env.envs.vector import UavUgvVectorEnv
+from uavugv_env.policies import AnalyticPolicy
 
 # Two UGVs 0.5 m apart (centres), heading at each other; a third far away.
 START = {"ugv_poses": np.array([[-0.25, 0.0, 0.0], [0.25, 0.0, np.pi], [0.0, 1.2, 0.0]])}
@@ -66,3 +67,29 @@ def test_vector_env_metrics_match_known_answers(backend):
         np.testing.assert_allclose(d, ref, rtol=1e-12)
     assert total.tolist() == [1, 0]
     assert d[1] == pytest.approx(0.5, abs=1e-6)
+
+
+def _tight_ring(margin):
+    """Six UGVs asked for a ring of R = 0.3 m (neighbours R apart: the bodies would touch)."""
+    env = uavugv_env.parallel_env(
+        num_ugvs=6, formation_radius_m=0.3, random_yaw=False, max_cycles=450
+    )
+    obs, _ = env.reset(seed=1)
+    policy = AnalyticPolicy(env, scheme=2, separation_margin_m=margin)
+    contacts, dist = 0, []
+    while env.agents:
+        obs, _, _, _, infos = env.step(policy.act(obs))
+        contacts += infos["uav"]["metrics"]["ugv_contacts"]
+        dist.append(infos["uav"]["metrics"]["min_ugv_distance_m"])
+    assert len(dist) == 450  # no early end
+    return contacts, np.array(dist)
+
+
+def test_analytic_policy_keeps_the_robots_apart():
+    """On by default: a ring too tight for six bodies makes contacts without the collision
+    avoidance, none with it, and every centre distance stays ≥ 2 r + 5 cm after 5 s."""
+    off_contacts, off_dist = _tight_ring(None)
+    on_contacts, on_dist = _tight_ring(0.1)
+    assert off_contacts > 0 and off_dist[150:].min() < 2 * RADIUS + 0.01
+    assert on_contacts == 0
+    assert on_dist[150:].min() >= 2 * RADIUS + 0.05
