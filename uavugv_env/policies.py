@@ -11,7 +11,8 @@ Per observation mode:
 - ``"known_ids"``: features in identity order. Scheme 1 or 2 on the detected robots,
   plus the formation term on the relative ground positions back-projected from the
   detections (a missed robot keeps the position its own observation reported last),
-  plus obstacle avoidance from the UGVs' sensors, compensated on the UAV (eq. 18).
+  plus obstacle avoidance from the UGVs' sensors, UGV–UGV collision avoidance and the
+  ring spread on the same relative positions, all compensated on the UAV (eq. 18).
 - ``"estimated"``: identities and relative poses reconstructed by the localization
   filter (:mod:`uavugv_env.localization`); the same laws as with known identities, on
   each identity's assigned detection and the filter's relative positions.
