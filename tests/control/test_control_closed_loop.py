@@ -158,6 +158,7 @@ def test_saturated_decay_rate_is_alpha_k():
 # UGV 2 starts at 0.04 R from the centroid: damped, it left too slowly and e_φ fell
 # behind exp(-K t) (fixed by the lift of control/formation.py: exact decay beyond ε)
 @example(seed=72292, n=3)
+@example(seed=831, n=10)  # starts at 2.1 R, K T = 3.5: the final-distance bound
 def test_formation_converges(seed, n):
     """Formation: from generic starts e_φ decays as exp(-K_φ t) and all |p_k - p̄| → R."""
     rng = np.random.default_rng(seed)
@@ -185,6 +186,8 @@ def test_formation_converges(seed, n):
     # Euler's second-order term couples the components: allow 1 % of the largest envelope
     assert np.max(np.abs(e_hist[-1])) <= 1.05 * envelope.max() + 1e-9 * radius**2
     assert np.all(np.abs(e_hist[-1]) <= 1.05 * envelope + 0.01 * envelope.max())
+    # |p_k - p̄| → R at the rate the decay implies: |d² - R²| = 2 |e_φ| and d + R ≥ R, so
+    # |d - R| ≤ 2 |e_φ| / R (a fixed 0.05 R was tighter than the decay allows for a UGV
+    # that starts at 2.1 R with K T = 3.5: seed=831, n=10)
     d = np.linalg.norm(p - p.mean(axis=0), axis=1)
-    final_tol = 0.05 * radius if k_phi * dt * steps > 3.5 else 0.3 * radius
-    assert np.max(np.abs(d - radius)) < final_tol
+    assert np.all(np.abs(d - radius) <= 2.0 * np.abs(e_hist[-1]) / radius + 1e-9 * radius)
