@@ -176,10 +176,12 @@ class UavUgvParallelEnv(ParallelEnv):
 
     ``info[agent]`` = ``{"reward_terms": {...}, "metrics": {...}}`` with the metrics
     ``centroid_error_px``, ``variance_error_px2``, ``formation_error_m2``, ``ugvs_in_fov``,
-    ``num_ugvs``, ``collisions`` (contacts begun this step) and ``uav_height_m``, all
-    from ground truth; in ``estimated`` mode also ``id_accuracy`` (fraction of identities
-    whose estimate is nearest to the right UGV) and ``localization_rmse_m``. The same dict object is shared by all agents: treat it as
-    read-only.
+    ``num_ugvs``, ``collisions`` (contacts begun this step), ``ugv_contacts`` (UGV–UGV
+    contacts begun this step), ``min_ugv_distance_m`` (the smallest centre distance
+    between two UGVs; ``inf`` with one UGV) and ``uav_height_m``, all from ground truth;
+    in ``estimated`` mode also ``id_accuracy`` (fraction of identities whose estimate is
+    nearest to the right UGV) and ``localization_rmse_m``. The same dict object is shared
+    by all agents: treat it as read-only.
 
     ## Arguments
 
