@@ -28,6 +28,9 @@ GRAVITY_MPS2 = 9.81
 
 #: Ground-world implementations (``WorldConfig.ground_backend``).
 GROUND_BACKENDS = ("pymunk", "kinematic")
+#: Largest travel of a robot in one physics substep, in body radii (SimConfig refuses more):
+#: a robot can then neither jump over a wall nor cross a thin obstacle between substeps.
+MAX_SUBSTEP_TRAVEL_RADII = 0.5
 
 __all__ = [
     "GROUND_BACKENDS",
@@ -662,6 +665,10 @@ class SensorConfig:
 class SimConfig:
     """Everything the simulator needs: camera, UAV, UGVs, world and sensors.
 
+    A robot's top speed over one physics substep, ``ugv.max_speed_mps /
+    world.physics_rate_hz``, must be at most ``MAX_SUBSTEP_TRAVEL_RADII · ugv.radius_m``
+    (``ValueError`` otherwise).
+
     Attributes:
         num_ugvs: number N of identical UGVs.
         camera, uav, ugv, world, sensors: the component configs.
@@ -691,6 +698,17 @@ class SimConfig:
             "camera.rate_hz",
             self.camera.rate_hz,
         )
+        step_m = self.ugv.max_speed_mps / self.world.physics_rate_hz
+        if step_m > MAX_SUBSTEP_TRAVEL_RADII * self.ugv.radius_m:
+            raise ValueError(
+                f"ugv.max_wheel_speed_radps={self.ugv.max_wheel_speed_radps!r} × "
+                f"ugv.wheel_radius_m={self.ugv.wheel_radius_m!r} / "
+                f"world.physics_rate_hz={self.world.physics_rate_hz!r} = {step_m:.4g} m per "
+                f"physics substep; at most {MAX_SUBSTEP_TRAVEL_RADII} × "
+                f"ugv.radius_m={self.ugv.radius_m!r} is allowed (a robot could cross a wall or "
+                "a thin obstacle between substeps): lower the wheel speed or raise the "
+                "physics rate"
+            )
 
     @property
     def control_dt_s(self) -> float:

@@ -10,8 +10,33 @@ heading, yaw rate ``ω``) and a pivot joint and a gear joint, both without posit
 transmit it to the robot with at most ``max_traction_n`` of force and
 ``max_traction_torque_nm`` of torque. Unobstructed, the robot moves as the unicycle
 ``ẋ = v cos θ, ẏ = v sin θ, θ̇ = ω`` (to second order in the physics step); in contact,
-pymunk's solver resolves the collision and the robot is stopped or slides. Nothing is
-ever teleported after reset.
+pymunk's solver resolves the collision and the robot is stopped or slides.
+
+Containment: pymunk's contacts are soft (an overlap is removed over several substeps)
+and its solver applies the traction joints after the contacts, so a robot with a large
+``max_traction_n`` can be driven deep into a wall or an obstacle, and through it. After
+every physics substep, a robot whose body overlaps a wall or an obstacle by more than
+:data:`PENETRATION_TOLERANCE_RADII` · ``radius_m`` is moved back to that depth along the
+contact normal and loses its velocity into the contact (a position clamp, as the
+kinematic backend's projection; obstacles first, walls last). With the default traction
+a pressed robot overlaps by millimetres and the clamp never acts. The robot centres
+therefore stay within ``a - (1 - PENETRATION_TOLERANCE_RADII) r`` of the arena centre on
+each axis, and no robot overlaps an obstacle by more than the tolerance. (UGV-UGV
+overlaps are left to pymunk.) :class:`~uavugv_env.sim.config.SimConfig` also bounds the
+travel per substep (``MAX_SUBSTEP_TRAVEL_RADII``), so no robot jumps a thin obstacle
+between two checks.
+
+Copies: a pymunk space carries solver state that neither its pickle nor any copy of it
+reproduces exactly (the joints' accumulated impulses used for warm starting, the
+collision tree's layout and pair order), so a naive copy drifts from the original
+(round-off at first, then growing). :class:`GroundWorld` therefore pickles and copies as
+an *anchor* plus the commands applied since: the anchor is the reset (poses and
+obstacles, rebuilt by the same code) or a pymunk snapshot that the world itself took and
+restored from after every :data:`ANCHOR_EVERY_STEPS` steps; a copy rebuilds the anchor
+and replays the commands, and so continues bit-identically. Copying never changes the
+original, and the periodic snapshot happens whether or not anything is copied, so a run
+is a function of its reset and commands only. A copy costs at most
+``ANCHOR_EVERY_STEPS`` steps of replay.
 
 The representative point B sits ``b = offset_b_m`` ahead of the axle,
 ``p_B = p + b (cos θ, sin θ)``. A commanded point velocity ``u ∈ R²`` is realised by static
@@ -35,6 +60,7 @@ counted per pair type in :attr:`GroundWorld.step_collisions`.
 from __future__ import annotations
 
 import math
+import pickle
 
 import numpy as np
 import pymunk
@@ -59,6 +85,8 @@ except ImportError:  # another pymunk layout: use the public properties
     _FAST = False
 
 __all__ = [
+    "ANCHOR_EVERY_STEPS",
+    "PENETRATION_TOLERANCE_RADII",
     "GroundWorld",
     "check_ground_command",
     "check_ground_reset",
@@ -71,6 +99,29 @@ UGV_TYPE = 1
 OBSTACLE_TYPE = 2
 WALL_TYPE = 3
 WALL_RADIUS_M = 0.05
+#: Deepest overlap of a robot with a wall or obstacle, in body radii (module docstring).
+PENETRATION_TOLERANCE_RADII = 0.25
+#: Control steps between the pymunk snapshots that copies replay from (module docstring).
+ANCHOR_EVERY_STEPS = 512
+
+
+class _BeginCounter:
+    """pymunk ``begin`` callback counting new contacts per pair type (picklable)."""
+
+    def __init__(self) -> None:
+        self.counts = {"ugv_ugv": 0, "ugv_obstacle": 0, "ugv_wall": 0}
+
+    def __call__(self, arbiter, space, key) -> None:
+        self.counts[key] += 1
+
+
+def _bounding_circle(ob) -> tuple[float, float, float]:
+    """``(x, y, radius)`` of a circle that contains the obstacle."""
+    if isinstance(ob, CircleObstacle):
+        return float(ob.center[0]), float(ob.center[1]), float(ob.radius)
+    v = np.asarray(ob.vertices, dtype=float)
+    c = v.mean(axis=0)
+    return float(c[0]), float(c[1]), float(np.max(np.hypot(*(v - c).T)))
 
 
 def feedback_linearization(u, heading, offset_b: float):
@@ -151,6 +202,8 @@ class GroundWorld:
         self.dt_physics = config.physics_dt_s
         self.obstacles = tuple(config.world.obstacles)
         self._build(np.zeros((self.n, 3)))
+        self._anchor = ("build", np.zeros((self.n, 3)), self.obstacles)
+        self._log: list[np.ndarray] = []
 
     # --- construction ------------------------------------------------------------
     def _build(self, poses: np.ndarray) -> None:
@@ -201,22 +254,21 @@ class GroundWorld:
             space.add(body, shape, control, pivot, gear)
             self.bodies.append(body)
             self.controls.append(control)
-        self._collision_counts = {"ugv_ugv": 0, "ugv_obstacle": 0, "ugv_wall": 0}
+        self._counter = _BeginCounter()
+        self._collision_counts = self._counter.counts
         for other, key in (
             (UGV_TYPE, "ugv_ugv"),
             (OBSTACLE_TYPE, "ugv_obstacle"),
             (WALL_TYPE, "ugv_wall"),
         ):
-            space.on_collision(UGV_TYPE, other, begin=self._on_begin, data=key)
+            space.on_collision(UGV_TYPE, other, begin=self._counter, data=key)
+        self._circles = [_bounding_circle(ob) for ob in self.obstacles]
         self.space = space
         self.wheel_angles = np.zeros((self.n, 2))  # (right, left), rad
         self.last_wheel_speeds = np.zeros((self.n, 2))
         self.step_collisions = dict(self._collision_counts)
         self.time_s = 0.0
         self._refresh_state()
-
-    def _on_begin(self, arbiter, space, key) -> None:
-        self._collision_counts[key] += 1
 
     def reset(self, poses, obstacles=None) -> None:
         """Rebuild the world with the UGVs at ``poses`` (N, 3) = (x, y, θ) of the axles.
@@ -228,6 +280,36 @@ class GroundWorld:
         p, obstacles = check_ground_reset(self.config, poses, obstacles)
         self.obstacles = obstacles
         self._build(p)
+        self._anchor = ("build", p.copy(), obstacles)
+        self._log = []
+
+    # --- copying (module docstring) ------------------------------------------------
+    def __getstate__(self):
+        return {"config": self.config, "anchor": self._anchor, "log": list(self._log)}
+
+    def __setstate__(self, state) -> None:
+        config, anchor = state["config"], state["anchor"]
+        if anchor[0] == "build":
+            self.config = config
+            self.n = config.num_ugvs
+            self.substeps = config.substeps
+            self.dt_physics = config.physics_dt_s
+            self.obstacles = anchor[2]
+            self._build(anchor[1])
+        else:
+            self.__dict__.update(pickle.loads(anchor[1]))
+        self._anchor = anchor
+        self._log = []
+        for u in state["log"]:
+            self.step(u)
+
+    def _reanchor(self) -> None:
+        """Snapshot the world with pymunk's pickle and continue from the snapshot."""
+        core = {k: v for k, v in self.__dict__.items() if k not in ("_anchor", "_log")}
+        blob = pickle.dumps(core, protocol=pickle.HIGHEST_PROTOCOL)
+        self.__dict__.update(pickle.loads(blob))
+        self._anchor = ("snapshot", blob)
+        self._log = []
 
     # --- state --------------------------------------------------------------------
     def _refresh_state(self) -> None:
@@ -301,6 +383,7 @@ class GroundWorld:
     def step(self, point_velocity_cmd) -> None:
         """Advance one control period holding the point-velocity commands (N, 2), m/s."""
         u = check_ground_command(self.n, point_velocity_cmd)
+        self._log.append(u.copy())
         cfg_u = self.config.ugv
         for key in self._collision_counts:
             self._collision_counts[key] = 0
@@ -314,6 +397,7 @@ class GroundWorld:
         cmds = u.tolist()
         get_a, get_w, set_v, set_w, handles = self._accessors()
         before = self._poses
+        near = self._near_contacts()
         for _ in range(self.substeps):
             # pymunk moves a body with the velocity solved in the previous step, so the
             # velocity set now acts over the next substep: linearize at the heading
@@ -332,6 +416,8 @@ class GroundWorld:
                 set_v(control, (v * c, v * sn))
                 set_w(control, w)
             self.space.step(dt)
+            if near:
+                self._contain(near)
         self._refresh_state()
         # Encoders: the wheel rotation that the robot's actual motion over the frame implies
         # (forward travel along the mid-frame heading, and the turn), clipped to what a wheel
@@ -348,3 +434,61 @@ class GroundWorld:
         self.last_wheel_speeds = travel / frame_dt
         self.step_collisions = dict(self._collision_counts)
         self.time_s += dt * self.substeps
+        if len(self._log) >= ANCHOR_EVERY_STEPS:
+            self._reanchor()
+
+    def _near_contacts(self) -> list[tuple[int, bool, list]]:
+        """Robots that may reach a wall or an obstacle within this step: ``(k, wall,
+        obstacles)`` for each (a broad phase for :meth:`_contain`)."""
+        cfg_u = self.config.ugv
+        r = cfg_u.radius_m
+        inner = self.config.world.arena_half_size_m - r - 1e-3
+        travel = 2.0 * self.dt_physics * self.substeps  # twice the step, for safety
+        v_max = cfg_u.max_speed_mps
+        hypot = math.hypot
+        out = []
+        rows = zip(self._poses.tolist(), self._velocities.tolist(), strict=True)
+        for k, ((x, y, _), (vx, vy, _)) in enumerate(rows):
+            reach = travel * max(hypot(vx, vy), v_max)
+            wall = max(abs(x), abs(y)) > inner - reach
+            obstacles = [
+                ob
+                for ob, (cx, cy, cr) in zip(self.obstacles, self._circles, strict=True)
+                if hypot(x - cx, y - cy) < cr + r + 1e-3 + reach
+            ]
+            if wall or obstacles:
+                out.append((k, wall, obstacles))
+        return out
+
+    def _contain(self, near) -> None:
+        """Clamp the robots in ``near`` to the penetration tolerance (module docstring)."""
+        r = self.config.ugv.radius_m
+        keep = r * (1.0 - PENETRATION_TOLERANCE_RADII)  # least centre-to-surface distance
+        lim = self.config.world.arena_half_size_m - keep
+        for k, wall, obstacles in near:
+            body = self.bodies[k]
+            x, y = body.position
+            vx, vy = body.velocity
+            moved = False
+            for ob in obstacles:
+                rho, nrm = ob.distance_and_normal(((x, y),))
+                if rho[0] < keep:
+                    nx, ny = float(nrm[0, 0]), float(nrm[0, 1])
+                    depth = keep - float(rho[0])
+                    x, y = x + depth * nx, y + depth * ny
+                    vn = vx * nx + vy * ny
+                    if vn < 0.0:
+                        vx, vy = vx - vn * nx, vy - vn * ny
+                    moved = True
+            if wall:
+                if abs(x) > lim:
+                    x = math.copysign(lim, x)
+                    vx = 0.0 if vx * x > 0.0 else vx
+                    moved = True
+                if abs(y) > lim:
+                    y = math.copysign(lim, y)
+                    vy = 0.0 if vy * y > 0.0 else vy
+                    moved = True
+            if moved:
+                body.position = (x, y)
+                body.velocity = (vx, vy)
