@@ -103,6 +103,7 @@ WALL_RADIUS_M = 0.05
 PENETRATION_TOLERANCE_RADII = 0.25
 #: Control steps between the pymunk snapshots that copies replay from (module docstring).
 ANCHOR_EVERY_STEPS = 512
+_CLAMP_PASSES = 16
 
 
 class _BeginCounter:
@@ -415,9 +416,11 @@ class GroundWorld:
                     w *= scale
                 set_v(control, (v * c, v * sn))
                 set_w(control, w)
+            if near:
+                prev = {k: self.bodies[k].position for k, _, _ in near}
             self.space.step(dt)
             if near:
-                self._contain(near)
+                self._contain(near, prev)
         self._refresh_state()
         # Encoders: the wheel rotation that the robot's actual motion over the frame implies
         # (forward travel along the mid-frame heading, and the turn), clipped to what a wheel
@@ -460,8 +463,9 @@ class GroundWorld:
                 out.append((k, wall, obstacles))
         return out
 
-    def _contain(self, near) -> None:
-        """Clamp the robots in ``near`` to the penetration tolerance (module docstring)."""
+    def _contain(self, near, prev) -> None:
+        """Clamp the robots in ``near`` to the penetration tolerance (module docstring);
+        ``prev`` holds their positions before the substep."""
         r = self.config.ugv.radius_m
         keep = r * (1.0 - PENETRATION_TOLERANCE_RADII)  # least centre-to-surface distance
         lim = self.config.world.arena_half_size_m - keep
@@ -470,25 +474,32 @@ class GroundWorld:
             x, y = body.position
             vx, vy = body.velocity
             moved = False
-            for ob in obstacles:
-                rho, nrm = ob.distance_and_normal(((x, y),))
-                if rho[0] < keep:
-                    nx, ny = float(nrm[0, 0]), float(nrm[0, 1])
-                    depth = keep - float(rho[0])
-                    x, y = x + depth * nx, y + depth * ny
-                    vn = vx * nx + vy * ny
-                    if vn < 0.0:
-                        vx, vy = vx - vn * nx, vy - vn * ny
-                    moved = True
-            if wall:
-                if abs(x) > lim:
-                    x = math.copysign(lim, x)
-                    vx = 0.0 if vx * x > 0.0 else vx
-                    moved = True
-                if abs(y) > lim:
-                    y = math.copysign(lim, y)
-                    vy = 0.0 if vy * y > 0.0 else vy
-                    moved = True
+            for _ in range(_CLAMP_PASSES):  # alternating projections (a robot in a notch)
+                again = False
+                for ob in obstacles:
+                    rho, nrm = ob.distance_and_normal(((x, y),))
+                    if rho[0] < keep - 1e-12:
+                        nx, ny = float(nrm[0, 0]), float(nrm[0, 1])
+                        depth = keep - float(rho[0])
+                        x, y = x + depth * nx, y + depth * ny
+                        vn = vx * nx + vy * ny
+                        if vn < 0.0:
+                            vx, vy = vx - vn * nx, vy - vn * ny
+                        moved = again = True
+                if wall:
+                    if abs(x) > lim:
+                        x = math.copysign(lim, x)
+                        vx = 0.0 if vx * x > 0.0 else vx
+                        moved = again = True
+                    if abs(y) > lim:
+                        y = math.copysign(lim, y)
+                        vy = 0.0 if vy * y > 0.0 else vy
+                        moved = again = True
+                if not again or len(obstacles) + wall <= 1:
+                    break
+            else:  # no convergence (a notch narrower than the body): back to the last
+                x, y = prev[k]  # position that satisfied every constraint, stopped
+                vx = vy = 0.0
             if moved:
                 body.position = (x, y)
                 body.velocity = (vx, vy)
