@@ -9,11 +9,16 @@ numbers are reproducible per seed.
 
     python baselines/evaluate.py --checkpoint runs/ppo_anonymous_set/best --episodes 20
     python baselines/evaluate.py --policy analytic1 --observation-mode anonymous --episodes 20
+
+A bad argument (no or two policy sources, fewer than one episode or thread, a negative
+seed, an unwritable ``--json`` path, settings the env refuses) stops the script before any
+episode with one line ``evaluate.py: error: ...`` and exit status 2.
 """
 
 from __future__ import annotations
 
 import json
+import sys
 from dataclasses import dataclass
 
 from uavugv_env.dataclass_cli import parse_dataclass
@@ -46,10 +51,40 @@ def parse_args(argv=None) -> Args:
     return parse_dataclass(Args, argv, __doc__.split("\n")[0])
 
 
+def _fail(message: str):
+    """One line on stderr and exit status 2 (a usage error)."""
+    print(f"evaluate.py: error: {' '.join(str(message).split())}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def check_args(args: Args) -> None:
+    """Refuse unusable arguments before any work (see the module docstring)."""
+    from uavugv_env.cli import UsageError, writable_file
+    from uavugv_env.rl.evaluation import LIBRARY_POLICIES
+
+    if (args.checkpoint is None) == (args.policy is None):
+        _fail("give exactly one of --checkpoint PATH or --policy NAME")
+    if args.policy is not None and args.policy not in LIBRARY_POLICIES:
+        _fail(f"--policy {args.policy!r} is not one of {', '.join(LIBRARY_POLICIES)}")
+    for flag, value, low in (
+        ("--episodes", args.episodes, 1),
+        ("--torch-threads", args.torch_threads, 1),
+        ("--num-ugvs", args.num_ugvs, 1),
+        ("--seed", args.seed, 0),
+        ("--max-cycles", 1 if args.max_cycles is None else args.max_cycles, 1),
+    ):
+        if value < low:
+            _fail(f"{flag} {value} is not allowed: must be an integer >= {low}")
+    if args.json:
+        try:
+            writable_file(args.json, "--json")
+        except UsageError as exc:
+            _fail(exc)
+
+
 def main(argv=None) -> dict:
     args = parse_args(argv)
-    if (args.checkpoint is None) == (args.policy is None):
-        raise SystemExit("give exactly one of --checkpoint PATH or --policy NAME")
+    check_args(args)
 
     import torch
 
@@ -72,7 +107,10 @@ def main(argv=None) -> dict:
         }
         name = args.policy
         make_policy = lambda env: library_policy(args.policy, env)  # noqa: E731
-    env = UavUgvParallelEnv(**env_kwargs)
+    try:
+        env = UavUgvParallelEnv(**env_kwargs)
+    except (ValueError, TypeError) as exc:
+        _fail(exc)
     policy = make_policy(env)
 
     # 2. One episode per fixed seed.

@@ -16,11 +16,11 @@ Usage::
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import numpy as np
 
+from uavugv_env.cli import OneLineParser, positive_int
 from uavugv_env.control import TaskPriorityController
 from uavugv_env.sim.camera import PinholeCamera
 from uavugv_env.sim.geometry import camera_rotation
@@ -57,11 +57,15 @@ def time_step(ctrl: TaskPriorityController, args, kwargs, repeats: int) -> float
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = OneLineParser(prog=__file__.rsplit("/", 1)[-1], description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--sizes", type=int, nargs="+", default=[4, 16, 64, 256, 1000], help="numbers of UGVs N"
+        "--sizes",
+        type=positive_int,
+        nargs="+",
+        default=[4, 16, 64, 256, 1000],
+        help="numbers of UGVs N",
     )
-    parser.add_argument("--repeats", type=int, default=2000, help="timed calls per cell")
+    parser.add_argument("--repeats", type=positive_int, default=2000, help="timed calls per cell")
     args = parser.parse_args(argv)
 
     times: dict[str, list[float]] = {name: [] for name in CONTROLLERS}

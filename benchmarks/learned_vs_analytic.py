@@ -32,6 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
+from uavugv_env.cli import OneLineParser, nonnegative_int, positive_int
+
 ROOT = Path(__file__).resolve().parents[1]
 LEARNED = ("ppo_known_ids", "ppo_anonymous_mlp", "ppo_anonymous_set", "ppo_image")
 COLUMNS = {
@@ -47,11 +49,13 @@ COLUMNS = {
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--seeds", type=int, default=50, help="number of evaluation seeds")
-    p.add_argument("--seed", type=int, default=2_000_000, help="first evaluation seed")
-    p.add_argument("--num-ugvs", type=int, default=4, help="N for the analytic/random rows")
-    p.add_argument("--max-cycles", type=int, default=None, help="episode length override")
+    p = OneLineParser(prog=__file__.rsplit("/", 1)[-1], description=__doc__.split("\n")[0])
+    p.add_argument("--seeds", type=positive_int, default=50, help="number of evaluation seeds")
+    p.add_argument("--seed", type=nonnegative_int, default=2_000_000, help="first evaluation seed")
+    p.add_argument(
+        "--num-ugvs", type=positive_int, default=4, help="N for the analytic/random rows"
+    )
+    p.add_argument("--max-cycles", type=positive_int, default=None, help="episode length override")
     p.add_argument(
         "--checkpoints",
         default=str(ROOT / "baselines" / "checkpoints"),

@@ -30,7 +30,6 @@ Usage::
 
 from __future__ import annotations
 
-import argparse
 import itertools
 import math
 import time
@@ -38,6 +37,13 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
+from uavugv_env.cli import (
+    OneLineParser,
+    nonnegative_float,
+    positive_float,
+    positive_int,
+    probability,
+)
 from uavugv_env.localization.experiment import RandomMotionScenario, run_random_motion, summarize
 
 TARGET = dict(num_ugvs=4, detection_prob=1.0, clutter_rate=0.0)
@@ -87,14 +93,16 @@ def fmt_s(v: float) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=20, help="seeds per configuration")
-    parser.add_argument("--sizes", type=int, nargs="+", default=[2, 4, 8], help="N values")
-    parser.add_argument("--clutter", type=float, nargs="+", default=[0.0, 1.0, 3.0])
-    parser.add_argument("--pd", type=float, nargs="+", default=[1.0, 0.9, 0.7])
-    parser.add_argument("--duration", type=float, default=30.0, help="seconds per run")
-    parser.add_argument("--height", type=float, default=4.0, help="UAV height (m)")
-    parser.add_argument("--jobs", type=int, default=1, help="worker processes (1 per core)")
+    parser = OneLineParser(prog=__file__.rsplit("/", 1)[-1], description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=positive_int, default=20, help="seeds per configuration")
+    parser.add_argument("--sizes", type=positive_int, nargs="+", default=[2, 4, 8], help="N values")
+    parser.add_argument("--clutter", type=nonnegative_float, nargs="+", default=[0.0, 1.0, 3.0])
+    parser.add_argument("--pd", type=probability, nargs="+", default=[1.0, 0.9, 0.7])
+    parser.add_argument("--duration", type=positive_float, default=30.0, help="seconds per run")
+    parser.add_argument("--height", type=positive_float, default=4.0, help="UAV height (m)")
+    parser.add_argument(
+        "--jobs", type=positive_int, default=1, help="worker processes (1 per core)"
+    )
     parser.add_argument(
         "--quick",
         action="store_true",

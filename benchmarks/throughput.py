@@ -31,7 +31,6 @@ Prints a markdown table, then the issue's targets with the measured ratios.
 
 from __future__ import annotations
 
-import argparse
 import importlib.util
 import multiprocessing as mp
 import resource
@@ -212,11 +211,13 @@ def _measure(fn, *args):
 
 
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=4.0, help="time per row")
+    from uavugv_env.cli import OneLineParser, positive_float, positive_int
+
+    parser = OneLineParser(prog=__file__.rsplit("/", 1)[-1], description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=positive_float, default=4.0, help="time per row")
     parser.add_argument("--quick", action="store_true", help="1.5 s rows, skip slow rows")
     parser.add_argument("--no-ppo", action="store_true", help="skip the PPO rows")
-    parser.add_argument("--ppo-envs", type=int, default=16, help="envs of the PPO rows")
+    parser.add_argument("--ppo-envs", type=positive_int, default=16, help="envs of the PPO rows")
     args = parser.parse_args(argv)
     sec = 1.5 if args.quick else args.seconds
 

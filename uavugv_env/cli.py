@@ -4,19 +4,166 @@ Subcommands:
     demo     run the sensing demo and write its figures and CSV (``--out DIR``)
     rollout  run a policy (analytic or random) in the env and print a metrics summary
     paper    reproduce the paper's Sect. VII (Fig. 4, Fig. 5, summary.json) into ``--out DIR``
+
+User errors (a bad number, an unknown choice, a setting the configs refuse, an output
+path that cannot be written, a missing optional dependency) are found before any
+simulation runs and reported as one line ``uavugv <command>: error: ...`` on stderr with
+exit status 2. Each subcommand is a *prepare* step (parse, validate, build the env or
+scenario, probe the outputs) that returns the *run* step; only the prepare step's
+errors are turned into that line.
+
+The argument types and path probes here (:class:`OneLineParser`, :func:`positive_int`,
+:func:`writable_file`, ...) are shared by the scripts in ``baselines/`` and
+``benchmarks/``.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import sys
+from pathlib import Path
 
-__all__ = ["main"]
+__all__ = [
+    "OneLineParser",
+    "UsageError",
+    "main",
+    "nonnegative_float",
+    "nonnegative_int",
+    "positive_float",
+    "positive_int",
+    "probability",
+    "writable_dir",
+    "writable_file",
+]
+
+#: Errors of the prepare step that are the user's (reported in one line, exit status 2).
+USER_ERRORS = (ValueError, TypeError, ImportError, OSError)
 
 
-def _cmd_demo(args: argparse.Namespace) -> int:
+class UsageError(ValueError):
+    """A command-line value that cannot be used."""
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """``argparse`` parser whose errors are one line ``prog: error: message`` (exit 2),
+    without the usage block."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _number(kind, text: str, low: float, strict: bool):
+    try:
+        value = kind(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a{'n integer' if kind is int else ' number'}"
+        ) from None
+    if not math.isfinite(value) or value < low or (strict and value == low):
+        bound = f"> {low:g}" if strict else f">= {low:g}"
+        what = "an integer" if kind is int else "a finite number"
+        raise argparse.ArgumentTypeError(f"{text} is not allowed: must be {what} {bound}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    return _number(int, text, 1, False)
+
+
+def nonnegative_int(text: str) -> int:
+    """argparse type: an integer >= 0."""
+    return _number(int, text, 0, False)
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    return _number(float, text, 0.0, True)
+
+
+def nonnegative_float(text: str) -> float:
+    """argparse type: a finite number >= 0."""
+    return _number(float, text, 0.0, False)
+
+
+def _reason(exc: OSError) -> str:
+    return f"{exc.strerror}: {exc.filename!r}" if exc.strerror and exc.filename else str(exc)
+
+
+def probability(text: str) -> float:
+    """argparse type: a number in [0, 1]."""
+    value = _number(float, text, 0.0, False)
+    if value > 1.0:
+        raise argparse.ArgumentTypeError(f"{text} is not allowed: must be in [0, 1]")
+    return value
+
+
+def writable_dir(path, flag: str = "--out") -> Path:
+    """Create ``path`` (and parents) if needed and check that a file can be written in it;
+    raises :class:`UsageError` naming ``flag`` otherwise."""
+    p = Path(path)
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+        probe = p / f".uavugv-write-test-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise UsageError(
+            f"{flag} {str(path)!r} is not a writable folder ({_reason(exc)})"
+        ) from None
+    return p
+
+
+def writable_file(path, flag: str, suffixes: tuple[str, ...] | None = None) -> Path:
+    """Check that ``path`` can be written (its folder is created if needed, the file is
+    not), and that it ends in one of ``suffixes``; raises :class:`UsageError` naming
+    ``flag`` otherwise."""
+    p = Path(path)
+    if suffixes is not None and p.suffix.lower() not in suffixes:
+        raise UsageError(f"{flag} {str(path)!r} must end in one of {', '.join(suffixes)}")
+    if p.is_dir():
+        raise UsageError(f"{flag} {str(path)!r} is a folder, not a file")
+    existed = p.exists()
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        with p.open("ab"):
+            pass
+    except OSError as exc:
+        raise UsageError(f"{flag} {str(path)!r} cannot be written ({_reason(exc)})") from None
+    if not existed:
+        p.unlink()
+    return p
+
+
+def _check_video(path) -> Path:
+    """``--video``: a writable .mp4/.gif path and the packages that render and encode it."""
+    from ._optional import import_optional
+
+    p = writable_file(path, "--video", (".mp4", ".gif"))
+    import_optional("pygame", "render")
+    import_optional("imageio.v2", "render")
+    if p.suffix.lower() == ".mp4":
+        import_optional("imageio_ffmpeg", "render")
+    return p
+
+
+def _cmd_demo(args: argparse.Namespace):
+    from ._optional import import_optional
     from .demo import write_sensing_demo
+    from .envs import UavUgvParallelEnv
 
+    writable_dir(args.out)
+    import_optional("matplotlib", "render")
+    import_optional("pygame", "render")
+    import_optional("imageio.v2", "render")
+    # every setting the run will use, built once here so a refused one stops it now
+    UavUgvParallelEnv(num_ugvs=args.num_ugvs, max_cycles=max(1, int(round(args.duration * 30))))
+    return lambda: _run_demo(args, write_sensing_demo)
+
+
+def _run_demo(args: argparse.Namespace, write_sensing_demo) -> int:
     paths = write_sensing_demo(
         args.out, duration_s=args.duration, num_ugvs=args.num_ugvs, seed=args.seed
     )
@@ -61,10 +208,12 @@ def _progress(total: int, desc: str):
     return tqdm(total=total, desc=desc, unit="step", file=sys.stderr)
 
 
-def _cmd_rollout(args: argparse.Namespace) -> int:
+def _cmd_rollout(args: argparse.Namespace):
     from .envs import UavUgvParallelEnv
-    from .rollout import make_policy, rollout, summarize, write_video
+    from .rollout import make_policy
 
+    if args.video:
+        _check_video(args.video)
     render_mode = "rgb_array" if args.video else None
     env = UavUgvParallelEnv(
         render_mode=render_mode,
@@ -76,6 +225,12 @@ def _cmd_rollout(args: argparse.Namespace) -> int:
         num_random_obstacles=args.obstacles,
     )
     policy = make_policy(args.policy, env, seed=args.seed)
+    return lambda: _run_rollout(args, env, policy)
+
+
+def _run_rollout(args: argparse.Namespace, env, policy) -> int:
+    from .rollout import rollout, summarize, write_video
+
     bar = _progress(args.episodes * args.max_cycles, f"{args.policy}/{args.mode}")
     frames = [] if args.video else None
     seeds = range(args.seed, args.seed + args.episodes)
@@ -92,17 +247,47 @@ def _cmd_rollout(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_paper(args: argparse.Namespace) -> int:
+def _paper_scenario(args: argparse.Namespace):
+    """The paper scenario with the command line's changes. A ``--duration`` shorter than
+    the scenario's random-motion phase keeps the phases' proportions: the random phase
+    becomes the same fraction of the run as in the full scenario (30 s of 100 s)."""
     import dataclasses
 
-    from .paper import write_paper
     from .scenarios.paper import PaperScenario
 
     scenario = PaperScenario(seed=args.seed)
+    changes = {}
     if args.duration is not None:
-        scenario = dataclasses.replace(scenario, duration_s=args.duration)
+        changes["duration_s"] = args.duration
+        if args.duration <= scenario.random_phase_s:
+            share = scenario.random_phase_s / scenario.duration_s
+            changes["random_phase_s"] = share * args.duration
     if args.uav_model is not None:
-        scenario = dataclasses.replace(scenario, uav_model=args.uav_model)
+        changes["uav_model"] = args.uav_model
+    return dataclasses.replace(scenario, **changes)
+
+
+def _cmd_paper(args: argparse.Namespace):
+    from ._optional import import_optional
+
+    scenario = _paper_scenario(args)
+    writable_dir(args.out)
+    import_optional("matplotlib", "render")
+    if not args.no_gif:
+        import_optional("pygame", "render")
+        import_optional("imageio.v2", "render")
+    return lambda: _run_paper(args, scenario)
+
+
+def _run_paper(args: argparse.Namespace, scenario) -> int:
+    from .paper import write_paper
+    from .scenarios.paper import PaperScenario
+
+    if scenario.random_phase_s != PaperScenario.random_phase_s:
+        print(
+            f"note: random-motion phase scaled to {scenario.random_phase_s:g} s "
+            f"of the {scenario.duration_s:g} s run"
+        )
     mode = _reconstructed_mode() if not args.known_only else None
     runs = 1 + (mode is not None)
     bar = _progress(runs * scenario.steps, "paper")
@@ -143,13 +328,13 @@ def _reconstructed_mode() -> str | None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="uavugv", description=__doc__.splitlines()[0])
+    parser = OneLineParser(prog="uavugv", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("demo", help="run the sensing demo")
     p.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
-    p.add_argument("--duration", type=float, default=20.0, help="simulated seconds")
-    p.add_argument("--num-ugvs", type=int, default=4, help="number of UGVs")
-    p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument("--duration", type=positive_float, default=20.0, help="simulated seconds")
+    p.add_argument("--num-ugvs", type=positive_int, default=4, help="number of UGVs")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="random seed")
     p.set_defaults(func=_cmd_demo)
 
     p = sub.add_parser("rollout", help="run a policy and print a metrics summary")
@@ -165,20 +350,27 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["known_ids", "anonymous", "image", "estimated"],
         help="observation mode",
     )
-    p.add_argument("--episodes", type=int, default=3, help="number of episodes")
-    p.add_argument("--num-ugvs", type=int, default=4, help="number of UGVs")
-    p.add_argument("--max-cycles", type=int, default=900, help="steps per episode")
+    p.add_argument("--episodes", type=positive_int, default=3, help="number of episodes")
+    p.add_argument("--num-ugvs", type=positive_int, default=4, help="number of UGVs")
+    p.add_argument("--max-cycles", type=positive_int, default=900, help="steps per episode")
     p.add_argument("--detection-prob", type=float, default=1.0, help="detection probability")
     p.add_argument("--clutter-rate", type=float, default=0.0, help="false positives per frame")
-    p.add_argument("--obstacles", type=int, default=0, help="random obstacles per episode")
-    p.add_argument("--seed", type=int, default=0, help="first episode's seed")
+    p.add_argument(
+        "--obstacles", type=nonnegative_int, default=0, help="random obstacles per episode"
+    )
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="first episode's seed")
     p.add_argument("--video", default=None, help="write a video (.mp4 or .gif) of the episodes")
     p.set_defaults(func=_cmd_rollout)
 
     p = sub.add_parser("paper", help="reproduce the paper's Fig. 4 and Fig. 5")
     p.add_argument("--out", default="runs/paper", help="output folder (default: runs/paper)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the scenario")
-    p.add_argument("--duration", type=float, default=None, help="shorten the run (s)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the scenario")
+    p.add_argument(
+        "--duration",
+        type=positive_float,
+        default=None,
+        help="run length (s, 1 to 3600); under 30 s the random phase is scaled with it",
+    )
     p.add_argument(
         "--uav-model",
         choices=["kinematic", "quadrotor"],
@@ -192,8 +384,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit status (2 for a user error, see above)."""
     args = build_parser().parse_args(argv)
-    return int(args.func(args))
+    try:
+        run = args.func(args)
+    except USER_ERRORS as exc:
+        message = " ".join(str(exc).split()) or type(exc).__name__
+        print(f"uavugv {args.command}: error: {message}", file=sys.stderr)
+        return 2
+    return int(run())
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -83,7 +83,15 @@ def rollout(
 
 
 def summarize(results: list[EpisodeResult]) -> dict[str, float]:
-    """Means over episodes of the per-episode means, and the fractions that matter."""
+    """Means over episodes of the per-episode means, and the fractions that matter.
+
+    Raises ``ValueError`` for no episodes, or an episode of no steps (nothing to average).
+    """
+    if not results:
+        raise ValueError("summarize() needs at least one episode; got none")
+    for r in results:
+        if r.length == 0:
+            raise ValueError(f"episode with seed {r.seed} has no steps")
     out = {
         "episodes": len(results),
         "return": float(np.mean([r.episode_return for r in results])),

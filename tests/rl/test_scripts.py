@@ -361,3 +361,69 @@ def test_help_lists_every_field_with_its_docstring(script):
     proc = run_script(script, "--help", timeout=60)
     assert "--total-timesteps" in proc.stdout or "--episodes" in proc.stdout
     assert "--torch-threads" in proc.stdout and "intra-op" in proc.stdout
+
+
+def _load_script(path):
+    """Import a script file as a module (registered, as dataclasses need)."""
+    import sys
+
+    name = f"_script_{path.parent.name}_{path.stem}"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["--policy", "zero", "--episodes", "0"], "--episodes 0 is not allowed"),
+        (["--policy", "zero", "--torch-threads", "0"], "--torch-threads 0"),
+        (["--policy", "zero", "--max-cycles", "0"], "--max-cycles 0"),
+        (["--policy", "zero", "--seed", "-4"], "--seed -4"),
+        (["--policy", "dance"], "--policy 'dance' is not one of"),
+        ([], "exactly one of --checkpoint PATH or --policy NAME"),
+        (["--policy", "zero", "--json", "{file}/r.json"], "--json"),
+        (["--policy", "zero", "--observation-mode", "pixels"], "observation_mode='pixels'"),
+    ],
+)
+def test_evaluate_user_errors_are_one_line_before_any_episode(
+    argv, needle, tmp_path, capsys, monkeypatch
+):
+    """Before: ``--episodes 0`` raised IndexError after the setup, an unwritable ``--json``
+    failed after every episode had run."""
+    import uavugv_env.rl.evaluation
+
+    def ran(*args, **kwargs):
+        raise AssertionError("episodes started")
+
+    monkeypatch.setattr(uavugv_env.rl.evaluation, "run_episodes", ran)
+    file = tmp_path / "a_file"
+    file.write_text("")
+    evaluate = _load_script(ROOT / "baselines" / "evaluate.py")
+    with pytest.raises(SystemExit) as exc:
+        evaluate.main([a.replace("{file}", str(file)) for a in argv])
+    assert exc.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("evaluate.py: error: ") and needle in lines[0]
+
+
+@pytest.mark.parametrize(
+    ("script", "argv", "needle"),
+    [
+        ("controller.py", ["--repeats", "0"], "--repeats: 0"),
+        ("localization.py", ["--pd", "1.5"], "--pd: 1.5"),
+        ("localization.py", ["--jobs", "0"], "--jobs: 0"),
+        ("throughput.py", ["--seconds", "-1"], "--seconds: -1"),
+        ("learned_vs_analytic.py", ["--seeds", "0"], "--seeds: 0"),
+        ("soak.py", ["--steps", "0"], "--steps: 0"),
+    ],
+)
+def test_benchmark_argument_errors_are_one_line(script, argv, needle, capsys):
+    module = _load_script(ROOT / "benchmarks" / script)
+    with pytest.raises(SystemExit) as exc:
+        module.main(argv)
+    assert exc.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"{script}: error: ") and needle in lines[0]
