@@ -47,8 +47,10 @@ def field_docs(cls) -> dict[str, str]:
 def parse_dataclass(cls, argv=None, description: str = ""):
     """Parse ``argv`` into an instance of the dataclass ``cls`` (``--field-name`` flags;
     booleans get ``--flag/--no-flag``; ``int``, ``float`` and ``str`` fields are typed)."""
+    from .cli import OneLineParser  # errors as one line "prog: error: ..." (exit 2)
+
     docs = field_docs(cls)
-    parser = argparse.ArgumentParser(description=description)
+    parser = OneLineParser(description=description)
     for f in dataclasses.fields(cls):
         flag = "--" + f.name.replace("_", "-")
         ftype = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))

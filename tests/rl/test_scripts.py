@@ -379,6 +379,7 @@ def _load_script(path):
     ("argv", "needle"),
     [
         (["--policy", "zero", "--episodes", "0"], "--episodes 0 is not allowed"),
+        (["--policy", "zero", "--episodes", "x"], "argument --episodes: invalid int value"),
         (["--policy", "zero", "--torch-threads", "0"], "--torch-threads 0"),
         (["--policy", "zero", "--max-cycles", "0"], "--max-cycles 0"),
         (["--policy", "zero", "--seed", "-4"], "--seed -4"),
