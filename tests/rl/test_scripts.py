@@ -400,6 +400,7 @@ def test_evaluate_user_errors_are_one_line_before_any_episode(
         raise AssertionError("episodes started")
 
     monkeypatch.setattr(uavugv_env.rl.evaluation, "run_episodes", ran)
+    monkeypatch.setattr("sys.argv", ["evaluate.py"])  # argparse's prog, as when run
     file = tmp_path / "a_file"
     file.write_text("")
     evaluate = _load_script(ROOT / "baselines" / "evaluate.py")
