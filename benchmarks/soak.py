@@ -17,12 +17,15 @@ Each row counts:
 - non-finite values (NaN or ±inf) in observations, rewards and ``state()``: every step;
 - exceptions raised by ``reset`` or ``step``: caught, counted (the first message is
   printed), and the env is reset;
-- resident memory (RSS, from ``/proc/self/statm``) at ``--samples`` evenly spaced points
-  of the row, in one process (rows run one after another, so a leak shows as growth
-  within a row and across rows).
+- resident memory (RSS, from ``/proc/self/statm``) after each round, in one process.
+
+The rows are interleaved: the run is ``--samples`` - 1 rounds, and in each round every row
+advances by its share of the round (all envs stay alive), so the RSS columns are the
+memory of the whole process over time, and a run stopped early still covers every mode
+(each round prints a progress line).
 
 Two tables are printed: one line per row (steps, episodes, NaN counts, exceptions, RSS at
-the start and end of the row, time), and RSS over time (MB at each sample point).
+the start and end of the run, time), and RSS over time (MB after each round).
 
     python benchmarks/soak.py                      # the full 1e6 steps (long: see README)
     python benchmarks/soak.py --steps 2000         # a smoke run
@@ -94,81 +97,84 @@ def _finite(x) -> bool:
     return bool(np.all(np.isfinite(np.asarray(x, dtype=float))))
 
 
-def _sample_points(steps: int, samples: int) -> set[int]:
-    return {int(round(i * steps / max(samples - 1, 1))) for i in range(samples)}
+class ParallelRow:
+    """One parallel-env row, advanced in chunks (:meth:`advance`)."""
+
+    def __init__(self, name: str, kwargs: dict, seed: int) -> None:
+        import uavugv_env
+
+        self.res = RowResult(name)
+        self.rng = np.random.default_rng(seed)
+        self.env = uavugv_env.parallel_env(**COMMON, **kwargs)
+        self.obs = None
+
+    def advance(self, steps: int) -> None:
+        res, rng, env = self.res, self.rng, self.env
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            try:
+                if self.obs is None or not env.agents:
+                    self.obs, _ = env.reset(seed=int(rng.integers(2**31)))
+                    res.episodes += 1
+                actions = {
+                    a: rng.uniform(-1.0, 1.0, env.action_space(a).shape).astype(np.float32)
+                    for a in env.agents
+                }
+                self.obs, rewards, _, _, _ = env.step(actions)
+                res.nan_obs += not _finite(self.obs)
+                res.nan_reward += not _finite(rewards)
+                res.nan_state += not _finite(env.state())
+            except Exception as exc:  # noqa: BLE001 - counted and reported, then reset
+                res.exceptions += 1
+                res.first_exception = res.first_exception or f"{type(exc).__name__}: {exc}"
+                self.obs = None
+            res.steps += 1
+        res.seconds += time.perf_counter() - t0
+
+    def close(self) -> None:
+        self.env.close()
 
 
-def soak_parallel(name: str, kwargs: dict, steps: int, samples: int, seed: int) -> RowResult:
-    import uavugv_env
+class VectorRow:
+    """One batched-vector-env row of :data:`VECTOR_WORLDS` worlds (NextStep autoreset);
+    :meth:`advance` counts world-steps (rounded up to whole calls)."""
 
-    res = RowResult(name)
-    rng = np.random.default_rng(seed)
-    env = uavugv_env.parallel_env(**COMMON, **kwargs)
-    points = _sample_points(steps, samples)
-    t0 = time.perf_counter()
-    obs = None
-    for t in range(steps + 1):
-        if t in points:
-            res.rss.append(rss_mb())
-        if t == steps:
-            break
-        try:
-            if obs is None or not env.agents:
-                obs, _ = env.reset(seed=int(rng.integers(2**31)))
-                res.episodes += 1
-            actions = {
-                a: rng.uniform(-1.0, 1.0, env.action_space(a).shape).astype(np.float32)
-                for a in env.agents
-            }
-            obs, rewards, _, _, _ = env.step(actions)
-            res.nan_obs += not _finite(obs)
-            res.nan_reward += not _finite(rewards)
-            res.nan_state += not _finite(env.state())
-        except Exception as exc:  # noqa: BLE001 - counted and reported, then reset
-            res.exceptions += 1
-            res.first_exception = res.first_exception or f"{type(exc).__name__}: {exc}"
-            obs = None
-        res.steps += 1
-    res.seconds = time.perf_counter() - t0
-    env.close()
-    return res
+    def __init__(self, name: str, kwargs: dict, seed: int) -> None:
+        import gymnasium as gym
 
+        import uavugv_env  # noqa: F401 - registers UavUgv-v0
 
-def soak_vector(name: str, kwargs: dict, steps: int, samples: int, seed: int) -> RowResult:
-    import gymnasium as gym
+        self.res = RowResult(name)
+        self.rng = np.random.default_rng(seed)
+        self.envs = gym.make_vec(
+            "UavUgv-v0",
+            num_envs=VECTOR_WORLDS,
+            vectorization_mode="vector_entry_point",
+            **COMMON,
+            **kwargs,
+        )
+        self.envs.reset(seed=int(self.rng.integers(2**31)))
+        self.res.episodes = VECTOR_WORLDS
 
-    import uavugv_env  # noqa: F401 - registers UavUgv-v0
+    def advance(self, steps: int) -> None:
+        res, rng, envs, b = self.res, self.rng, self.envs, VECTOR_WORLDS
+        t0 = time.perf_counter()
+        for _ in range(-(-steps // b)):
+            try:
+                action = rng.uniform(-1.0, 1.0, envs.action_space.shape).astype(np.float32)
+                obs, rewards, term, trunc, _ = envs.step(action)
+                res.episodes += int(np.sum(term | trunc))
+                res.nan_obs += int(np.sum(~np.all(np.isfinite(obs), axis=1)))
+                res.nan_reward += int(np.sum(~np.isfinite(rewards)))
+            except Exception as exc:  # noqa: BLE001 - counted and reported, then reset
+                res.exceptions += 1
+                res.first_exception = res.first_exception or f"{type(exc).__name__}: {exc}"
+                envs.reset(seed=int(rng.integers(2**31)))
+            res.steps += b
+        res.seconds += time.perf_counter() - t0
 
-    res = RowResult(name)
-    rng = np.random.default_rng(seed)
-    b = VECTOR_WORLDS
-    envs = gym.make_vec(
-        "UavUgv-v0", num_envs=b, vectorization_mode="vector_entry_point", **COMMON, **kwargs
-    )
-    calls = max(1, -(-steps // b))
-    points = _sample_points(calls, samples)
-    t0 = time.perf_counter()
-    envs.reset(seed=int(rng.integers(2**31)))
-    res.episodes = b
-    for t in range(calls + 1):
-        if t in points:
-            res.rss.append(rss_mb())
-        if t == calls:
-            break
-        try:
-            action = rng.uniform(-1.0, 1.0, envs.action_space.shape).astype(np.float32)
-            obs, rewards, term, trunc, _ = envs.step(action)
-            res.episodes += int(np.sum(term | trunc))
-            res.nan_obs += int(np.sum(~np.all(np.isfinite(obs), axis=1)))
-            res.nan_reward += int(np.sum(~np.isfinite(rewards)))
-        except Exception as exc:  # noqa: BLE001 - counted and reported, then reset
-            res.exceptions += 1
-            res.first_exception = res.first_exception or f"{type(exc).__name__}: {exc}"
-            envs.reset(seed=int(rng.integers(2**31)))
-        res.steps += b
-    res.seconds = time.perf_counter() - t0
-    envs.close()
-    return res
+    def close(self) -> None:
+        self.envs.close()
 
 
 def split_budget(total: int, names: list[str]) -> dict[str, int]:
@@ -201,7 +207,7 @@ def format_tables(results: list[RowResult]) -> str:
         f"{results[0].rss[0]:.1f} | {results[-1].rss[-1]:.1f} | |"
     )
     samples = max(len(r.rss) for r in results)
-    lines += ["", "RSS over time (MB, evenly spaced through each row):", ""]
+    lines += ["", "RSS over time (MB, process, after each row's share of each round):", ""]
     head = " | ".join(f"{round(100 * i / max(samples - 1, 1))} %" for i in range(samples))
     lines += [f"| row | {head} |", "|---|" + "---|" * samples]
     for r in results:
@@ -220,25 +226,39 @@ def main(argv: list[str] | None = None) -> list[RowResult]:
     parser.add_argument(
         "--rows", nargs="+", default=list(ROWS), help=f"rows to run (default: all of {list(ROWS)})"
     )
-    parser.add_argument("--samples", type=positive_int, default=6, help="RSS sample points")
+    parser.add_argument(
+        "--samples", type=positive_int, default=11, help="RSS sample points (rounds + 1)"
+    )
     parser.add_argument("--seed", type=positive_int, default=1, help="seed of the actions")
     args = parser.parse_args(argv)
     unknown = [n for n in args.rows if n not in ROWS]
     if unknown:
         parser.error(str(UsageError(f"--rows {unknown} not among {list(ROWS)}")))
     budget = split_budget(args.steps, args.rows)
-    print(f"soak: {args.steps} steps over {len(args.rows)} rows: {budget}", flush=True)
-    results = []
+    rounds = max(args.samples - 1, 1)
+    print(f"soak: {args.steps} steps over {len(args.rows)} rows in {rounds} rounds: {budget}")
+    rows = []
     for i, name in enumerate(args.rows):
-        share, kwargs = ROWS[name]
-        run = soak_vector if name.startswith("vector/") else soak_parallel
-        res = run(name, kwargs, budget[name], max(args.samples, 2), args.seed + i)
+        kind = VectorRow if name.startswith("vector/") else ParallelRow
+        rows.append(kind(name, ROWS[name][1], args.seed + i))
+        rows[-1].res.rss.append(rss_mb())
+    t0 = time.perf_counter()
+    for k in range(rounds):  # every row advances a share in each round
+        for row in rows:
+            target = -(-budget[row.res.name] * (k + 1) // rounds)
+            row.advance(max(0, target - row.res.steps))
+            row.res.rss.append(rss_mb())
+        done = sum(r.res.steps for r in rows)
+        bad = sum(r.res.nan_obs + r.res.nan_reward + r.res.nan_state for r in rows)
+        errors = sum(r.res.exceptions for r in rows)
         print(
-            f"  {name}: {res.steps} steps in {res.seconds:.0f} s, exceptions {res.exceptions}, "
-            f"RSS {res.rss[0]:.1f} -> {res.rss[-1]:.1f} MB",
+            f"  round {k + 1}/{rounds}: {done} steps, {time.perf_counter() - t0:.0f} s, "
+            f"RSS {rss_mb():.1f} MB, non-finite {bad}, exceptions {errors}",
             flush=True,
         )
-        results.append(res)
+    for row in rows:
+        row.close()
+    results = [row.res for row in rows]
     print(format_tables(results))
     return results
 
