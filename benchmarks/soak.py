@@ -27,7 +27,7 @@ memory of the whole process over time, and a run stopped early still covers ever
 Two tables are printed: one line per row (steps, episodes, NaN counts, exceptions, RSS at
 the start and end of the run, time), and RSS over time (MB after each round).
 
-    python benchmarks/soak.py                      # the full 1e6 steps (long: see README)
+    python benchmarks/soak.py                      # the full 1e6 steps (about 40 CPU-minutes)
     python benchmarks/soak.py --steps 2000         # a smoke run
     python benchmarks/soak.py --rows known_ids/pymunk vector/kinematic --steps 50000
 """

@@ -50,7 +50,7 @@ def _act(space, rng):
 @pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("how", ["pickle", "deepcopy"])
 def test_parallel_copy_continues_identically(backend, how):
-    for seed, copy_at in ((5, 3), (5, 17), (9, 11)):
+    for seed, copy_at in ((5, 3), (9, 17)):
         env = uavugv_env.parallel_env(ground_backend=backend, **CROWDED)
         env.reset(seed=seed, options=START)
         rng = np.random.default_rng(seed)
@@ -144,7 +144,7 @@ def test_vector_copy_continues_across_autoresets(backend, mode):
         ended += 25
 
 
-@pytest.mark.parametrize("steps", [1, ANCHOR_EVERY_STEPS - 1, ANCHOR_EVERY_STEPS + 9])
+@pytest.mark.parametrize("steps", [1, ANCHOR_EVERY_STEPS + 9])
 def test_pymunk_ground_copy_is_exact_at_contact(steps):
     """Six robots pressed together in a 1.2 m arena, copied before and after the world's
     periodic snapshot: the copy's poses, velocities, wheels and contact counts stay

@@ -27,9 +27,9 @@ travel per substep (``MAX_SUBSTEP_TRAVEL_RADII``), so no robot jumps a thin obst
 between two checks.
 
 Copies: a pymunk space carries solver state that neither its pickle nor any copy of it
-reproduces exactly (the joints' accumulated impulses used for warm starting, the
-collision tree's layout and pair order), so a naive copy drifts from the original
-(round-off at first, then growing). :class:`GroundWorld` therefore pickles and copies as
+reproduces exactly (the joints' accumulated impulses used for warm starting, and
+contact-solver state that pymunk does not expose), so a naive copy drifts from the
+original (round-off at first, up to 3e-4 m in one step among deep contacts). :class:`GroundWorld` therefore pickles and copies as
 an *anchor* plus the commands applied since: the anchor is the reset (poses and
 obstacles, rebuilt by the same code) or a pymunk snapshot that the world itself took and
 restored from after every :data:`ANCHOR_EVERY_STEPS` steps; a copy rebuilds the anchor
