@@ -1,14 +1,20 @@
 """Evaluate a trained checkpoint or a reference policy on fixed seeds: mean and 95 % interval.
 
-Loads any checkpoint the baselines write (``train_ppo.py``'s SB3 ``model.zip`` or its
-directory, ``train_shared.py``'s directory, ``train_rllib.py``'s RLlib checkpoint
-directory; see :mod:`uavugv_env.rl.checkpoints`) with the env settings it was trained
-with, or the package's policies (``--policy analytic1|analytic2|random|zero``). Seeds are
-``--seed``, ``--seed`` + 1, … (held out from the training evaluations by default), so the
-numbers are reproducible per seed.
+Loads any checkpoint the baselines write (a directory of ``run.json`` and
+``*.safetensors`` from ``train_ppo.py`` or ``train_shared.py``; see
+:mod:`uavugv_env.rl.checkpoints`) with the env settings it was trained with, or the
+package's policies (``--policy analytic1|analytic2|random|zero``). Seeds are ``--seed``,
+``--seed`` + 1, … (held out from the training evaluations by default), so the numbers are
+reproducible per seed.
+
+Checkpoints hold tensors and JSON only, so evaluating one from anywhere runs no code
+from it. A pickled checkpoint (an SB3 ``model.zip`` of an older run, an RLlib checkpoint)
+is refused unless ``--trust-pickle`` is given: unpickling a crafted file runs arbitrary
+code, so give the flag only for files you made or whose source you trust.
 
     python baselines/evaluate.py --checkpoint runs/ppo_anonymous_set/best --episodes 20
     python baselines/evaluate.py --policy analytic1 --observation-mode anonymous --episodes 20
+    python baselines/evaluate.py --checkpoint old_run/best/model.zip --trust-pickle
 """
 
 from __future__ import annotations
@@ -22,7 +28,10 @@ from uavugv_env.dataclass_cli import parse_dataclass
 @dataclass
 class Args:
     checkpoint: str | None = None
-    """checkpoint directory (or model.zip) written by a baselines training script"""
+    """checkpoint directory (or a file in it) written by a baselines training script"""
+    trust_pickle: bool = False
+    """allow loading pickled weights (SB3 model.zip, RLlib): unpickling runs any code
+    the file carries, so only for checkpoints whose source you trust"""
     policy: str | None = None
     """instead of a checkpoint: analytic1, analytic2, random or zero (every action 0)"""
     observation_mode: str = "known_ids"
@@ -54,7 +63,7 @@ def main(argv=None) -> dict:
     import torch
 
     from uavugv_env.envs import UavUgvParallelEnv
-    from uavugv_env.rl.checkpoints import load_checkpoint
+    from uavugv_env.rl.checkpoints import PickleRefusedError, load_checkpoint
     from uavugv_env.rl.evaluation import METRICS, library_policy, run_episodes, summarize
 
     torch.set_num_threads(args.torch_threads)
@@ -62,7 +71,12 @@ def main(argv=None) -> dict:
 
     # 1. The policy and the env it runs in.
     if args.checkpoint is not None:
-        make_policy, env_kwargs, _ = load_checkpoint(args.checkpoint, overrides)
+        try:
+            make_policy, env_kwargs, _ = load_checkpoint(
+                args.checkpoint, overrides, trust_pickle=args.trust_pickle
+            )
+        except PickleRefusedError as e:
+            raise SystemExit(f"refused: {e}") from None
         name = args.checkpoint
     else:
         env_kwargs = {

@@ -10,7 +10,11 @@ Every ``--eval-every`` environment steps the policy is evaluated deterministical
 ``--eval-episodes`` fixed seeds (``--eval-seed``, ``--eval-seed`` + 1, …) and the env's
 metrics are appended to ``OUT/eval.csv`` and logged to TensorBoard (``OUT/tb``);
 ``OUT/best`` keeps the best evaluation (mean return), ``OUT/last`` the latest; each
-holds ``model.zip`` and ``run.json`` (load with ``baselines/evaluate.py``).
+holds ``policy.safetensors`` (the policy's tensors) and ``run.json`` (the env and network
+settings; :mod:`uavugv_env.rl.checkpoints`), a format that cannot run code when loaded
+(load with ``baselines/evaluate.py``). ``OUT/last`` also holds ``resume.pt``, the
+optimizer state and step counters for ``--resume`` (tensors and numbers, read with
+``torch.load(weights_only=True)``); no SB3 ``model.zip`` (a pickle) is written.
 
     python baselines/train_ppo.py --observation-mode anonymous --extractor set \\
         --total-timesteps 200000 --n-envs 2 --out runs/ppo_anonymous_set
@@ -22,7 +26,8 @@ features) are those of the shipped checkpoints in ``baselines/checkpoints/``, ch
 3-minute runs; each checkpoint's ``COMMAND.txt`` holds its full command.
 
 ``--total-timesteps`` counts environment steps in total, including those of a resumed
-checkpoint. SAC resumes its weights but not its replay buffer.
+checkpoint. A resumed run keeps the checkpoint's env settings, network and algorithm
+hyperparameters (``run.json``). SAC resumes its weights but not its replay buffer.
 """
 
 from __future__ import annotations
@@ -107,7 +112,11 @@ class Args:
     out: str = "runs/ppo"
     """output directory (checkpoints, eval.csv, TensorBoard logs, COMMAND.txt)"""
     resume: str | None = None
-    """checkpoint (directory or model.zip) to resume from; the env settings are its own"""
+    """checkpoint directory (OUT/last) to resume from; its env settings, network and
+    hyperparameters are used"""
+    trust_pickle: bool = False
+    """--resume from an older run's SB3 model.zip (a pickle: it runs any code it carries,
+    so only for files whose source you trust)"""
     max_minutes: float = 0.0
     """stop after this much wall-clock time (0: no limit); checkpoints are kept"""
     progress: bool = True
@@ -144,7 +153,16 @@ def main(argv=None) -> None:
 
     import uavugv_env  # noqa: F401  (registers UavUgv-v0)
     from uavugv_env.envs import UavUgvParallelEnv
-    from uavugv_env.rl.checkpoints import read_run, write_run
+    from uavugv_env.rl.checkpoints import (
+        RESUME_FILE,
+        load_resume_state,
+        network_policy_class,
+        policy_kwargs_from_spec,
+        read_run,
+        save_networks,
+        save_resume_state,
+        write_run,
+    )
     from uavugv_env.rl.evaluation import PeriodicEvaluator, SB3TeamPolicy
     from uavugv_env.rl.extractors import (
         FlatWorldExtractor,
@@ -168,6 +186,7 @@ def main(argv=None) -> None:
         "max_cycles": args.max_cycles,
         "ground_backend": args.ground_backend,
     }
+    previous = None
     if args.resume:
         previous = read_run(args.resume)
         if previous["env_kwargs"] != env_kwargs:
@@ -178,6 +197,21 @@ def main(argv=None) -> None:
     image = env_kwargs["observation_mode"] == "image"
     if image and args.extractor == "set":
         raise SystemExit("--extractor set needs a Box observation (not image)")
+    if args.algo == "ppo":
+        algo_kwargs = {
+            "n_steps": args.n_steps,
+            "n_epochs": args.n_epochs,
+            "gae_lambda": args.gae_lambda,
+            "ent_coef": args.ent_coef,
+        }
+    else:
+        algo_kwargs = {"buffer_size": args.buffer_size, "learning_starts": args.learning_starts}
+    algo_kwargs.update(
+        learning_rate=args.learning_rate, batch_size=args.batch_size, gamma=args.gamma
+    )
+    if previous is not None and "algo_kwargs" in previous:
+        algo_kwargs = previous["algo_kwargs"]
+        args.gamma = algo_kwargs["gamma"]
     run = {
         "kind": "sb3",
         "algo": args.algo,
@@ -185,6 +219,7 @@ def main(argv=None) -> None:
         "world_task": args.world_task,
         "termination_penalty": args.termination_penalty,
         "env_kwargs": env_kwargs,
+        "algo_kwargs": algo_kwargs,
         "command": command,
     }
     write_run(out, run)
@@ -211,9 +246,39 @@ def main(argv=None) -> None:
     # 3. The model: new, or resumed from a checkpoint.
     algo_cls = {"ppo": PPO, "sac": SAC}[args.algo]
     tb_dir = str(out / "tb")
-    if args.resume:
-        zip_path = Path(args.resume)
-        zip_path = zip_path if zip_path.suffix == ".zip" else zip_path / "model.zip"
+    common = {
+        "env": venv,
+        "seed": args.seed,
+        "device": "cpu",
+        "tensorboard_log": tb_dir,
+        "verbose": 0,
+        **algo_kwargs,
+    }
+    resume_dir = Path(args.resume) if args.resume else None
+    if resume_dir is not None and resume_dir.suffix == ".zip":
+        resume_dir = resume_dir.parent
+    if resume_dir is not None and "networks" in previous:
+        # The same network (from run.json), then its weights, optimizer and counters.
+        spec = previous["networks"]["policy"]
+        policy_kwargs = policy_kwargs_from_spec(spec)
+        use_sde = policy_kwargs.pop("use_sde", False)
+        model = algo_cls(
+            network_policy_class(spec),
+            policy_kwargs=policy_kwargs,
+            use_sde=use_sde,
+            **common,
+        )
+        if not (resume_dir / RESUME_FILE).exists():
+            raise SystemExit(f"--resume {resume_dir}: no {RESUME_FILE} (resume from OUT/last)")
+        load_resume_state(model, resume_dir / RESUME_FILE)
+        print(f"resumed {resume_dir} at {model.num_timesteps} steps")
+    elif resume_dir is not None:
+        if not args.trust_pickle:
+            raise SystemExit(
+                f"--resume {resume_dir}: only SB3's model.zip, a pickle that runs any code it "
+                "carries; add --trust-pickle if you trust its source"
+            )
+        zip_path = resume_dir / "model.zip"
         model = algo_cls.load(zip_path, env=venv, device="cpu", tensorboard_log=tb_dir)
         print(f"resumed {zip_path} at {model.num_timesteps} steps")
     else:
@@ -235,30 +300,8 @@ def main(argv=None) -> None:
             policy_kwargs["features_extractor_class"] = FlatWorldExtractor
             policy_kwargs["features_extractor_kwargs"] = world
         probe.close()
-        common = {
-            "policy": "MultiInputPolicy" if image else "MlpPolicy",
-            "env": venv,
-            "learning_rate": args.learning_rate,
-            "batch_size": args.batch_size,
-            "gamma": args.gamma,
-            "seed": args.seed,
-            "device": "cpu",
-            "tensorboard_log": tb_dir,
-            "policy_kwargs": policy_kwargs,
-            "verbose": 0,
-        }
-        if args.algo == "ppo":
-            model = PPO(
-                n_steps=args.n_steps,
-                n_epochs=args.n_epochs,
-                gae_lambda=args.gae_lambda,
-                ent_coef=args.ent_coef,
-                **common,
-            )
-        else:
-            model = SAC(
-                buffer_size=args.buffer_size, learning_starts=args.learning_starts, **common
-            )
+        policy = "MultiInputPolicy" if image else "MlpPolicy"
+        model = algo_cls(policy, policy_kwargs=policy_kwargs, **common)
 
     # 4. Periodic evaluation on fixed seeds; best and last checkpoints.
     evaluator = PeriodicEvaluator(
@@ -270,8 +313,9 @@ def main(argv=None) -> None:
     eval_env = UavUgvParallelEnv(**env_kwargs)
 
     def save(tag: str) -> None:
-        write_run(out / tag, run)  # creates the directory
-        model.save(out / tag / "model.zip")
+        save_networks(out / tag, run, {"policy": model})  # tensors + run.json
+        if tag == "last":
+            save_resume_state(model, out / tag / RESUME_FILE)
 
     class EvalCallback(BaseCallback):
         def __init__(self) -> None:

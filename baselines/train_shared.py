@@ -19,7 +19,11 @@ Scheme (no SuperSuit; the wrappers are in :mod:`uavugv_env.rl.shared`):
 
 Evaluation every ``--eval-every`` environment steps on fixed seeds (both policies
 deterministic) → ``OUT/eval.csv`` and TensorBoard (``OUT/tb``); ``OUT/best`` and
-``OUT/last`` hold ``ugv.zip`` (+ ``uav.zip``) and ``run.json``.
+``OUT/last`` hold ``ugv.safetensors`` (+ ``uav.safetensors``) and ``run.json`` (the env,
+scheme and network settings; :mod:`uavugv_env.rl.checkpoints`), a format that cannot run
+code when loaded. ``OUT/last`` also holds ``ugv.resume.pt`` (+ ``uav.resume.pt``), the
+optimizer state and step counters for ``--resume`` (tensors and numbers, read with
+``torch.load(weights_only=True)``); no SB3 zip (a pickle) is written.
 
     python baselines/train_shared.py --observation-mode known_ids --total-timesteps 200000 \\
         --out runs/shared_known
@@ -117,7 +121,15 @@ def main(argv=None) -> None:
     from tqdm import tqdm
 
     from uavugv_env.envs import UavUgvParallelEnv
-    from uavugv_env.rl.checkpoints import read_run, write_run
+    from uavugv_env.rl.checkpoints import (
+        load_resume_state,
+        network_policy_class,
+        policy_kwargs_from_spec,
+        read_run,
+        save_networks,
+        save_resume_state,
+        write_run,
+    )
     from uavugv_env.rl.evaluation import PeriodicEvaluator, SharedTeamPolicy
     from uavugv_env.rl.extractors import SetExtractor, set_extractor_kwargs
     from uavugv_env.rl.shared import SharedUGVVecEnv, UAVControlEnv
@@ -134,16 +146,34 @@ def main(argv=None) -> None:
         "observation_mode": args.observation_mode,
         "max_cycles": args.max_cycles,
     }
+    previous = None
     if args.resume:
         previous = read_run(args.resume)
+        if "networks" not in previous:
+            raise SystemExit(
+                f"--resume {args.resume}: no safetensors networks in its run.json (an older "
+                "run with SB3 zips, which are pickles: convert it with "
+                "uavugv_env.rl.checkpoints.convert_pickled_checkpoint if you trust it)"
+            )
         env_kwargs = previous["env_kwargs"]
         args.uav, args.agent_id = previous["uav"], previous["agent_id"]
         args.extractor = previous["extractor"]
     image = env_kwargs["observation_mode"] == "image"
     if image and args.uav == "analytic1":
         raise SystemExit("the analytic UAV needs detections: use --uav hover or ppo in image mode")
+    algo_kwargs = {
+        "learning_rate": args.learning_rate,
+        "n_steps": args.n_steps,
+        "batch_size": args.batch_size,
+        "n_epochs": args.n_epochs,
+        "gamma": args.gamma,
+    }
+    if previous is not None and "algo_kwargs" in previous:
+        algo_kwargs = previous["algo_kwargs"]  # a resumed run keeps its hyperparameters
+        args.n_steps = algo_kwargs["n_steps"]
     run = {
         "kind": "shared",
+        "algo_kwargs": algo_kwargs,
         "uav": args.uav,
         "agent_id": args.agent_id,
         "extractor": args.extractor,
@@ -165,20 +195,33 @@ def main(argv=None) -> None:
     ugv_venv.seed(args.seed)
     tb_dir = str(out / "tb")
     ppo_kwargs = {
-        "learning_rate": args.learning_rate,
-        "n_steps": args.n_steps,
-        "batch_size": args.batch_size,
-        "n_epochs": args.n_epochs,
-        "gamma": args.gamma,
+        **algo_kwargs,
         "seed": args.seed,
         "device": "cpu",
         "tensorboard_log": tb_dir,
         "verbose": 0,
     }
-    if args.resume:
-        ugv_model = PPO.load(
-            Path(args.resume) / "ugv.zip", env=ugv_venv, device="cpu", tensorboard_log=tb_dir
+
+    def resumed(name: str, venv, n_steps: int):
+        """The network ``name`` of the resumed run, with its optimizer and counters."""
+        spec = previous["networks"][name]
+        kwargs = policy_kwargs_from_spec(spec)
+        use_sde = kwargs.pop("use_sde", False)
+        model = PPO(
+            network_policy_class(spec),
+            venv,
+            policy_kwargs=kwargs,
+            use_sde=use_sde,
+            **{**ppo_kwargs, "n_steps": n_steps},
         )
+        state = Path(args.resume) / f"{name}.resume.pt"
+        if not state.exists():
+            raise SystemExit(f"--resume {args.resume}: no {state.name} (resume from OUT/last)")
+        load_resume_state(model, state)
+        return model
+
+    if args.resume:
+        ugv_model = resumed("ugv", ugv_venv, args.n_steps)
     else:
         ugv_policy_kwargs = {"net_arch": [args.hidden] * 2, "log_std_init": args.log_std_init}
         if args.extractor == "set":
@@ -203,9 +246,7 @@ def main(argv=None) -> None:
         uav_venv = DummyVecEnv([make_uav_env] * args.n_envs)
         uav_venv.seed(args.seed + 10_000)
         if args.resume:
-            uav_model = PPO.load(
-                Path(args.resume) / "uav.zip", env=uav_venv, device="cpu", tensorboard_log=tb_dir
-            )
+            uav_model = resumed("uav", uav_venv, args.n_steps * n)
         else:
             uav_model = PPO(
                 "MultiInputPolicy" if image else "MlpPolicy",
@@ -235,10 +276,11 @@ def main(argv=None) -> None:
     )
 
     def save(tag: str) -> None:
-        write_run(out / tag, run)
-        ugv_model.save(out / tag / "ugv.zip")
-        if uav_model is not None:
-            uav_model.save(out / tag / "uav.zip")
+        models = {"ugv": ugv_model} if uav_model is None else {"ugv": ugv_model, "uav": uav_model}
+        save_networks(out / tag, run, models)  # tensors + run.json
+        if tag == "last":
+            for name, model in models.items():
+                save_resume_state(model, out / tag / f"{name}.resume.pt")
 
     state = {"last_eval": env_steps()}
     eval_logger = configure(str(out / "tb" / "eval"), ["tensorboard"])

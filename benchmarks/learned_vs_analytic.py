@@ -6,7 +6,9 @@ do-nothing policy (every action zero: the UAV hovers, the UGVs stand still), and
 the trained checkpoints under ``--checkpoints`` (default ``baselines/checkpoints/``):
 ``ppo_known_ids``, ``ppo_anonymous_mlp``, ``ppo_anonymous_set``, ``ppo_image`` and any
 other folder there holding a ``run.json`` (e.g. shared-policy or RLlib runs). A missing
-checkpoint is skipped with a note. Each checkpoint runs in the env it was trained in;
+checkpoint is skipped with a note, and so is a pickled one (an SB3 ``model.zip`` of an
+older run, an RLlib checkpoint) unless ``--trust-pickle`` is given: checkpoints are read
+as tensors plus JSON, which cannot run code. Each checkpoint runs in the env it was trained in;
 every policy gets the same seeds (``--seed`` … ``--seed + --seeds - 1``).
 
 Writes to ``--out``:
@@ -63,6 +65,12 @@ def parse_args(argv=None) -> argparse.Namespace:
         help="output folder",
     )
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    p.add_argument(
+        "--trust-pickle",
+        action="store_true",
+        help="also load pickled checkpoints (SB3 zips, RLlib): they run any code they "
+        "carry, so only for files whose source you trust",
+    )
     return p.parse_args(argv)
 
 
@@ -81,7 +89,7 @@ def main(argv=None) -> list[dict]:
 
     from uavugv_env.envs import UavUgvParallelEnv
     from uavugv_env.envs.config import OBSERVATION_MODES
-    from uavugv_env.rl.checkpoints import load_checkpoint
+    from uavugv_env.rl.checkpoints import PickleRefusedError, load_checkpoint
     from uavugv_env.rl.evaluation import library_policy, run_episodes, summarize
 
     torch.set_num_threads(1)
@@ -114,7 +122,13 @@ def main(argv=None) -> list[dict]:
         if ckpt is None:
             notes.append(f"{run_name}: no checkpoint under {root / run_name} (skipped)")
             continue
-        make_policy, env_kwargs, _ = load_checkpoint(ckpt, cycles)
+        try:
+            make_policy, env_kwargs, _ = load_checkpoint(
+                ckpt, cycles, trust_pickle=args.trust_pickle
+            )
+        except PickleRefusedError as e:
+            notes.append(f"{run_name}: skipped, {e}")
+            continue
         curve = root / run_name / "eval.csv"
         entries.append((run_name, env_kwargs, make_policy, curve if curve.exists() else None))
 

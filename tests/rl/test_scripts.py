@@ -42,7 +42,8 @@ def ppo_run(tmp_path_factory):
 
 def test_train_ppo_writes_checkpoints_logs_and_curves(ppo_run):
     for tag in ("best", "last"):
-        assert (ppo_run / tag / "model.zip").exists()
+        assert (ppo_run / tag / "policy.safetensors").exists()
+        assert not list((ppo_run / tag).glob("*.zip"))  # no pickles written
         assert json.loads((ppo_run / tag / "run.json").read_text())["extractor"] == "set"
     assert [int(r["timesteps"]) for r in rows(ppo_run / "eval.csv")] == [64, 128]
     assert any((ppo_run / "tb").rglob("events.out.tfevents.*"))
@@ -70,7 +71,7 @@ def test_train_ppo_resumes_and_evaluation_is_reproducible(ppo_run, tmp_path):
     run_script(
         "evaluate.py",
         "--checkpoint",
-        ppo_run / "last" / "model.zip",
+        ppo_run / "last",
         "--episodes",
         2,
         "--max-cycles",
@@ -107,7 +108,7 @@ def test_train_ppo_image_mode(tmp_path):
         tmp_path,
         *TINY_PPO,
     )
-    assert (tmp_path / "last" / "model.zip").exists()
+    assert (tmp_path / "last" / "policy.safetensors").exists()
 
 
 def test_train_ppo_on_the_batched_vector_env(tmp_path):
@@ -202,8 +203,8 @@ def test_train_shared_with_analytic_uav(tmp_path):
         "--out",
         tmp_path,
     )
-    assert (tmp_path / "best" / "ugv.zip").exists()
-    assert not (tmp_path / "best" / "uav.zip").exists()
+    assert (tmp_path / "best" / "ugv.safetensors").exists()
+    assert not (tmp_path / "best" / "uav.safetensors").exists()
     proc = run_script(
         "evaluate.py", "--checkpoint", tmp_path / "best", "--episodes", 1, "--max-cycles", 20
     )
@@ -250,7 +251,8 @@ def test_train_shared_alternating_ppo_uav_and_resume(tmp_path):
     )
     run = json.loads((tmp_path / "last" / "run.json").read_text())
     assert (run["uav"], run["agent_id"], run["extractor"]) == ("ppo", True, "set")
-    assert (tmp_path / "last" / "uav.zip").exists()
+    assert (tmp_path / "last" / "uav.safetensors").exists()
+    assert (tmp_path / "last" / "uav.resume.pt").exists()
     run_script(
         "train_shared.py",
         "--resume",
@@ -309,7 +311,10 @@ def test_train_rllib_one_iteration_resume_and_evaluate(tmp_path):
         timeout=300,
     )
     assert [int(r["timesteps"]) for r in rows(tmp_path / "eval.csv")] == [100, 200]
-    proc = run_script("evaluate.py", "--checkpoint", tmp_path / "best", "--episodes", 1)
+    # RLlib checkpoints are pickles (class_and_ctor_args.pkl): evaluating needs the flag.
+    proc = run_script(
+        "evaluate.py", "--checkpoint", tmp_path / "best", "--episodes", 1, "--trust-pickle"
+    )
     assert "episode_return" in proc.stdout
 
 
