@@ -24,6 +24,7 @@ episodes ended (truncated, lost UGV, altitude limit).
 from __future__ import annotations
 
 import argparse
+import json
 import time
 
 import numpy as np
@@ -43,6 +44,12 @@ def parse_args(argv=None) -> argparse.Namespace:
         help="also the stochastic policy, reward terms, episode ends",
     )
     p.add_argument("--torch-threads", type=int, default=1, help="torch intra-op threads")
+    p.add_argument(
+        "--env-kwargs",
+        default="{}",
+        help="JSON of extra env keywords for training and evaluation (diagnosis only, e.g. "
+        "'{\"random_yaw\": true}' for the env's earlier default); the check is without",
+    )
     return p.parse_args(argv)
 
 
@@ -105,6 +112,7 @@ def main(argv=None) -> bool:
     import uavugv_env  # noqa: F401  (registers UavUgv-v0)
 
     torch.set_num_threads(args.torch_threads)
+    extra = json.loads(args.env_kwargs)
 
     # 1. Exactly the first try: every default but the observation mode.
     t0 = time.time()
@@ -112,7 +120,7 @@ def main(argv=None) -> bool:
         "UavUgv-v0",
         n_envs=args.n_envs,
         seed=args.seed,
-        env_kwargs={"observation_mode": "anonymous"},
+        env_kwargs={"observation_mode": "anonymous", **extra},
     )
     model = PPO("MlpPolicy", venv, seed=args.seed, device="cpu")
     model.learn(args.timesteps)
@@ -120,7 +128,7 @@ def main(argv=None) -> bool:
     train_s = time.time() - t0
 
     # 2. The trained policy and the zero action on the same held-out seeds.
-    env = gym.make("UavUgv-v0", observation_mode="anonymous", max_cycles=args.max_cycles)
+    env = gym.make("UavUgv-v0", observation_mode="anonymous", max_cycles=args.max_cycles, **extra)
     seeds = range(args.eval_seed, args.eval_seed + args.eval_seeds)
     zero = np.zeros(env.action_space.shape, np.float32)
     rows = {
@@ -137,7 +145,7 @@ def main(argv=None) -> bool:
     print(
         f"SB3 PPO defaults, {args.n_envs} envs, {args.timesteps} steps, anonymous: "
         f"trained in {train_s:.0f} s; eval seeds {seeds[0]}..{seeds[-1]}, "
-        f"{args.max_cycles} steps"
+        f"{args.max_cycles} steps" + (f"; env {extra}" if extra else "")
     )
     print("| policy | centroid err (px) | all in view | formation err (m²) | length | return |")
     print("|---|---|---|---|---|---|")

@@ -119,7 +119,8 @@ def test_attitude_filter_estimates_the_quadrotor_tilt_and_can_be_handed_over():
     roll and pitch to ≈ 0.1–0.2° rms from the 2.24°-noise IMU and the gyro; a second policy
     on the same vehicle continues from it instead of restarting."""
     sim = SimConfig(num_ugvs=4, uav=UAVConfig(model="quadrotor"))  # default gusts
-    env = uavugv_env.parallel_env(sim=sim, max_cycles=600)
+    # random_yaw=True: the start these figures were measured on (before yaw 0 was the default)
+    env = uavugv_env.parallel_env(sim=sim, max_cycles=600, random_yaw=True)
     policy = AnalyticPolicy(env, scheme=1)
     obs, _ = env.reset(seed=1)
     errs = []

@@ -81,7 +81,12 @@ class EnvConfig:
         formation_radius_m: radius R of the formation circle.
         init_height_m: (low, high) range of the UAV's starting height.
         init_spread: UGVs start inside the camera footprint shrunk by this factor.
-        random_yaw: start the UAV at a random yaw (otherwise 0).
+        random_yaw: start the UAV at a yaw uniform in [-π, π); ``False`` (the default)
+            starts it at yaw 0, so image axes and world axes stay aligned (the yaw is not
+            actuated) and the world-frame velocity that centres the image is a fixed
+            linear function of the observation. With a random yaw that map turns with
+            the yaw, which plain PPO does not learn in a first 150k-step run
+            (``benchmarks/first_try.py``).
         num_random_obstacles: circular obstacles drawn at each reset, outside the
             starting footprint, in addition to ``sim.world.obstacles``.
         obstacle_radius_m: (low, high) radius of those obstacles.
@@ -106,7 +111,7 @@ class EnvConfig:
     formation_radius_m: float = 0.8
     init_height_m: tuple[float, float] = (3.5, 5.0)
     init_spread: float = 0.6
-    random_yaw: bool = True
+    random_yaw: bool = False
     num_random_obstacles: int = 0
     obstacle_radius_m: tuple[float, float] = (0.2, 0.5)
     obstacle_sensing_m: float = 1.0

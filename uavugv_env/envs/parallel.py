@@ -126,10 +126,10 @@ class UavUgvParallelEnv(ParallelEnv):
 
     ## Starting State
 
-    UAV at (0, 0) at a height uniform in ``init_height_m`` (3.5–5 m), level, yaw uniform
-    in [-π, π) (0 if ``random_yaw=False``). UGVs at uniform, non-overlapping positions
-    inside the camera footprint shrunk by ``init_spread`` (0.6) about its centre, clear of
-    obstacles, with uniform headings. ``num_random_obstacles`` circles are drawn outside
+    UAV at (0, 0) at a height uniform in ``init_height_m`` (3.5–5 m), level, yaw 0 (image
+    x along world x; uniform in [-π, π) with ``random_yaw=True``). UGVs at uniform,
+    non-overlapping positions inside the camera footprint shrunk by ``init_spread`` (0.6)
+    about its centre, clear of obstacles, with uniform headings. ``num_random_obstacles`` circles are drawn outside
     the footprint. ``reset(options=...)`` may fix ``uav_position``, ``uav_yaw``,
     ``ugv_poses`` (N, 3) and ``obstacles``.
 
@@ -176,6 +176,9 @@ class UavUgvParallelEnv(ParallelEnv):
     ## Version History
 
     - v0: initial release (observation modes known_ids, anonymous, image, estimated).
+      Before release the default ``random_yaw`` became ``False`` (was ``True``): a first
+      PPO run with SB3's defaults then beats the zero action (``benchmarks/first_try.py``);
+      pass ``random_yaw=True`` for the earlier start.
     """
 
     metadata = {

@@ -7,7 +7,8 @@ A *team policy* has ``reset(seed)`` (called at every episode start) and
   :class:`~uavugv_env.policies.AnalyticPolicy` / ``RandomPolicy``; random is reseeded
   from the episode seed, so every policy is reproducible per seed) and ``"zero"``
   (:class:`ZeroPolicy`, every action zero: the do-nothing reference);
-- :class:`SB3TeamPolicy` — an SB3 model trained on ``UavUgv-v0`` (it flattens the
+- :class:`SB3TeamPolicy` — an SB3 model trained on ``UavUgv-v0``, or the SB3 policy
+  :mod:`uavugv_env.rl.checkpoints` rebuilds from a safe checkpoint (it flattens the
   parallel observations exactly as the gym env does);
 - :class:`SharedTeamPolicy` — a shared UGV model plus a UAV controller.
 
@@ -185,7 +186,11 @@ def library_policy(name: str, env: UavUgvParallelEnv):
 
 
 class SB3TeamPolicy:
-    """An SB3 model of ``UavUgv-v0`` acting on the parallel env's observations.
+    """An SB3 model (or policy) of ``UavUgv-v0`` acting on the parallel env's observations.
+
+    ``model`` is anything with SB3's ``predict(obs, deterministic=...)``: a PPO/SAC
+    model, or the ``BasePolicy`` that :func:`~uavugv_env.rl.checkpoints.load_checkpoint`
+    rebuilds from tensors and JSON (the same actions).
 
     The flat vector is the agents' vectors in ``possible_agents`` order (the UAV's
     ``state`` in image mode, with the image under ``"image"``), as ``UavUgvEnv`` builds it.
