@@ -15,7 +15,7 @@ network. ``run.json`` (``"format": 1``) describes the whole run:
   | ``file`` | the weights, ``<name>.safetensors`` in the same directory |
   | ``algo`` | ``"ppo"`` or ``"sac"`` |
   | ``policy_class`` | ``ActorCriticPolicy``, ``MultiInputActorCriticPolicy`` (PPO); ``SACPolicy``, ``MultiInputPolicy`` (SAC) |
-  | ``observation_space``, ``action_space`` | the spaces (``Box``: shape, dtype, low, high; ``Dict``: its ``spaces``) |
+  | ``observation_space``, ``action_space`` | the spaces (``Box``: shape, dtype, low, high, a bound one number when uniform; ``Dict``: its ``spaces``) |
   | ``policy_kwargs`` | SB3 policy keyword arguments; classes by name from an allow-list (:data:`EXTRACTORS`, :data:`ACTIVATIONS`) |
 
 - the scheme's options (``algo``, ``extractor``, ``uav``, ``agent_id``, ``command``, …).
@@ -125,7 +125,7 @@ _POLICY_CLASSES = {
     ("sac", "SACPolicy"),
     ("sac", "MultiInputPolicy"),
 }
-#: policy_kwargs keys accepted, with their JSON check.
+#: policy_kwargs keys a checkpoint may hold (each checked in policy_kwargs_from_spec).
 _KWARG_KEYS = (
     "net_arch",
     "log_std_init",
@@ -226,12 +226,17 @@ def space_to_json(space) -> dict:
     if isinstance(space, spaces.Dict):
         return {"type": "Dict", "spaces": {k: space_to_json(s) for k, s in space.spaces.items()}}
     if isinstance(space, spaces.Box):
+
+        def bound(b: np.ndarray):  # one number when every entry is the same
+            flat = b.ravel()
+            return flat[0].item() if np.all(flat == flat[0]) else flat.tolist()
+
         return {
             "type": "Box",
             "shape": list(space.shape),
             "dtype": np.dtype(space.dtype).name,
-            "low": space.low.ravel().tolist(),
-            "high": space.high.ravel().tolist(),
+            "low": bound(space.low),
+            "high": bound(space.high),
         }
     raise ValueError(f"space {space!r} is not a Box or a Dict of boxes")
 
@@ -256,10 +261,12 @@ def space_from_json(d, where: str = RUN_FILE, at: str = "space"):
     bounds = []
     for key in ("low", "high"):
         v = d.get(key)
+        if isinstance(v, int | float) and not isinstance(v, bool):
+            v = [v] * size
         ok = isinstance(v, list) and len(v) == size
         ok = ok and all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)
         if not ok:
-            _fail(where, f"{at}.{key}", v, f"expected a list of {size} numbers")
+            _fail(where, f"{at}.{key}", v, f"expected a number or a list of {size} numbers")
         bounds.append(np.asarray(v, dtype=d["dtype"]).reshape(shape))
     if np.any(bounds[0] > bounds[1]):
         raise ValueError(f"{where}: {at} has low > high")
