@@ -207,3 +207,10 @@ def test_shipped_checkpoints_are_tensors_and_json_only():
     obs, _ = env.reset(seed=0)
     action = make_policy(env).act(obs)
     assert set(action) == set(env.possible_agents)
+
+
+def test_an_env_that_does_not_fit_the_network_is_a_clear_error(tmp_path):
+    _valid_run(tmp_path)
+    make_policy, env_kwargs, _ = load_checkpoint(tmp_path, {"num_ugvs": 3})
+    with pytest.raises(ValueError, match=r"trained on observations of shape \(\d+,\)"):
+        make_policy(UavUgvParallelEnv(**env_kwargs))
