@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import copy
 import json
 import pathlib
 import pickle
@@ -131,6 +132,12 @@ def _valid_run(tmp_path) -> dict:
     return json.loads((tmp_path / "run.json").read_text())
 
 
+@pytest.fixture(scope="module")
+def valid_run(tmp_path_factory) -> dict:
+    """A valid run.json dict (built once for the validation cases)."""
+    return _valid_run(tmp_path_factory.mktemp("valid"))
+
+
 def _set(run: dict, dotted: str, value) -> dict:
     node = run
     *path, last = dotted.split(".")
@@ -160,8 +167,8 @@ def _set(run: dict, dotted: str, value) -> dict:
         ("networks.policy.action_space.dtype", "object", r"action_space\.dtype"),
     ],
 )
-def test_run_json_is_validated_with_clear_errors(tmp_path, field, value, match):
-    run = _set(_valid_run(tmp_path), field, value)
+def test_run_json_is_validated_with_clear_errors(valid_run, tmp_path, field, value, match):
+    run = _set(copy.deepcopy(valid_run), field, value)
     (tmp_path / "run.json").write_text(json.dumps(run))
     with pytest.raises(ValueError, match=match):
         read_run(tmp_path)
