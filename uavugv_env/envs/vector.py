@@ -665,6 +665,31 @@ class UavUgvVectorEnv(VectorEnv):
             return out
         return self._spread(self._info_arrays(index), index)
 
+    # --- multi-agent views ----------------------------------------------------------
+    def split_observations(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The agents' observations in a (B, ·) batch of observations (views, no copy).
+
+        Returns ``(uav, ugv)``: ``uav`` (B, d_uav) is the parallel env's ``"uav"``
+        observation of each world, ``ugv`` (B, N, d_ugv) its ``"ugv_k"`` observations
+        (the flat vector is the agents' vectors in ``possible_agents`` order).
+        """
+        obs = np.asarray(obs)
+        if obs.ndim != 2 or obs.shape[1] != self.single_observation_space.shape[0]:
+            raise ValueError(
+                f"obs has shape {obs.shape}; expected (B, {self.single_observation_space.shape[0]})"
+            )
+        return obs[:, : self._du], obs[:, self._du :].reshape(obs.shape[0], self.n, self._dg)
+
+    def state(self) -> np.ndarray:
+        """(B, 4 + 3N) float32 global states, the parallel env's ``state()`` of each world:
+        UAV position (3), yaw, then each UGV's (x, y, θ). After a step that ended a world
+        (autoreset ``"NextStep"``) it is that world's final state until the next step."""
+        out = np.empty((self.num_envs, 4 + 3 * self.n), np.float32)
+        out[:, :3] = self.uav_pos
+        out[:, 3] = self.uav_yaw
+        out[:, 4:] = self.ground.poses.reshape(self.num_envs, 3 * self.n)
+        return out
+
     def render(self):
         """The vector env does not render (``render_mode`` is None): warns, returns None."""
         import gymnasium

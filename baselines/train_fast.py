@@ -1,0 +1,709 @@
+"""Fast PPO on the batched env: centralized PPO, IPPO and MAPPO in one file (CleanRL style).
+
+The trainer steps ``gym.make_vec("UavUgv-v0", num_envs=B,
+vectorization_mode="vector_entry_point")`` directly: observations go from the env's
+(B, ·) arrays into torch tensors and actions come back as one (B, 3 + 2N) array; there is
+no per-env Python. One file holds three algorithms that share the rollout, GAE, the
+clipped PPO loss and the checkpoints (``--algo``):
+
+- ``ppo``: one centralized policy and critic on the flat ``UavUgv-v0`` observation,
+  acting for the whole team (the SB3 baselines' setting, much faster);
+- ``ippo``: decentralized policies with parameter sharing, each on its agent's own
+  observation (the parallel env's ``"uav"`` and ``"ugv_k"``): a UAV policy and one UGV
+  policy shared by every UGV; each agent has its own value on its own observation
+  (the same two networks: a UAV critic and a shared UGV critic);
+- ``mappo``: the same decentralized policies, with one centralized critic on the global
+  state (the parallel env's ``state()``, from the vector env's ``state()``).
+
+The team reward is shared; the PPO loss sums over agents (mean over the samples and
+agents), each agent with its own probability ratio and advantage.
+
+Per update (CleanRL's ``ppo_continuous_action.py``, batched): a rollout of
+``--num-steps`` steps in each of the B worlds; GAE(λ) advantages with bootstrapping at
+truncation (:func:`gae`); ``--update-epochs`` passes of minibatch SGD on the clipped
+surrogate, the clipped value loss and an entropy bonus; observations (and the state)
+normalized by running means and variances, rewards scaled by a running estimate of the
+discounted return's standard deviation, advantages normalized per minibatch, the
+learning rate annealed linearly to 0 over ``--total-timesteps``.
+
+Autoreset is Gymnasium's ``"NextStep"``: the step after an episode ends resets that world
+and its action is ignored; those transitions are left out of the loss, and a truncated
+episode is bootstrapped with the value of its final observation.
+
+Every ``--eval-every`` environment steps the deterministic policy plays
+``--eval-episodes`` episodes of the parallel env on fixed seeds (the other baselines'
+:class:`uavugv_env.rl.evaluation.PeriodicEvaluator`): one row of ``OUT/eval.csv``,
+TensorBoard scalars in ``OUT/tb``, and the checkpoints ``OUT/last`` and ``OUT/best``.
+
+Checkpoints are tensors plus JSON, never pickles: ``policy.safetensors`` (the networks
+and the observation normalizers, what evaluation needs), ``trainer.pt`` (the optimizer,
+the reward scaler and the random generator's state: a torch file read with
+``weights_only=True``) and ``run.json`` (``kind: "fast"``, the algorithm, the network
+and env settings, the step count). :func:`load_team_policy` builds a parallel-env team
+policy from one (``baselines/evaluate.py`` and ``benchmarks/learned_vs_analytic.py``).
+
+    python baselines/train_fast.py --algo ppo --total-timesteps 5000000 --out runs/fast_ppo
+    python baselines/train_fast.py --algo mappo --out runs/fast_mappo
+    python baselines/train_fast.py --resume runs/fast_ppo --total-timesteps 10000000
+    tensorboard --logdir runs/fast_ppo/tb
+
+``--resume DIR`` continues from ``DIR/last`` (or a checkpoint directory itself) with its
+step count, weights, optimizer and normalizer state; ``--total-timesteps`` counts every
+environment step, earlier ones included.
+
+Supported env settings: those of the batched env (observation modes ``known_ids`` and
+``anonymous``, the kinematic UAV), either ground backend.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+ALGOS = ("ppo", "ippo", "mappo")
+RUN_FILE = "run.json"
+_HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
+POLICY_FILE = "policy.safetensors"
+TRAINER_FILE = "trainer.pt"
+
+
+@dataclass
+class Args:
+    algo: str = "ppo"
+    """ppo (one centralized policy and critic), ippo (shared decentralized policies, each
+    agent's critic on its own observation) or mappo (the same policies, one critic on the
+    global state)"""
+    observation_mode: str = "anonymous"
+    """env observation mode: known_ids or anonymous (the batched env's modes)"""
+    num_ugvs: int = 4
+    """number N of UGVs"""
+    max_cycles: int = 900
+    """episode length in steps (900 = 30 s)"""
+    ground_backend: str = "kinematic"
+    """ground physics: kinematic (numpy, all worlds in one call) or pymunk"""
+    num_envs: int = 1024
+    """B, the worlds stepped together"""
+    num_steps: int = 32
+    """rollout steps per world between updates (a batch is num_envs × num_steps)"""
+    total_timesteps: int = 5_000_000
+    """environment steps to train for, in total (a resumed run counts its earlier steps)"""
+    seed: int = 0
+    """seed of the training worlds (world i: seed + i), of torch and of the sampling"""
+    learning_rate: float = 3e-4
+    """Adam learning rate (at the start, with --anneal-lr)"""
+    anneal_lr: bool = True
+    """anneal the learning rate linearly to 0 at --total-timesteps"""
+    gamma: float = 0.95
+    """discount factor"""
+    gae_lambda: float = 0.95
+    """GAE lambda"""
+    num_minibatches: int = 4
+    """minibatches per epoch"""
+    update_epochs: int = 4
+    """passes over each batch"""
+    clip_coef: float = 0.2
+    """PPO ratio clipping ε"""
+    clip_vloss: bool = True
+    """clip the value loss around the rollout's values (±clip_coef)"""
+    ent_coef: float = 0.0
+    """entropy bonus coefficient"""
+    vf_coef: float = 0.5
+    """value loss coefficient"""
+    max_grad_norm: float = 0.5
+    """gradient norm clipping"""
+    norm_adv: bool = True
+    """normalize advantages per minibatch"""
+    norm_obs: bool = True
+    """normalize observations (and the state) by running mean and variance"""
+    norm_reward: bool = True
+    """scale rewards by a running std of the discounted return"""
+    hidden: int = 64
+    """width of the two hidden layers of every policy and critic"""
+    log_std_init: float = -1.6
+    """initial log standard deviation of the Gaussian policies (std 0.2)"""
+    eval_every: int = 500_000
+    """evaluate every this many environment steps (0: only at the end)"""
+    eval_episodes: int = 5
+    """evaluation episodes (fixed seeds, the parallel env)"""
+    eval_seed: int = 1_000_000
+    """first evaluation seed"""
+    out: str = "runs/fast"
+    """output directory (last/, best/, eval.csv, tb/, COMMAND.txt)"""
+    resume: str | None = None
+    """run directory (its last/) or checkpoint directory to resume from"""
+    max_minutes: float = 0.0
+    """stop after this much wall-clock time (0: no limit); the checkpoint is kept"""
+    progress: bool = True
+    """show a progress bar"""
+    torch_threads: int = 1
+    """torch intra-op threads (1: on a shared or small machine more threads only wait on
+    each other for these small networks)"""
+
+
+# --- maths --------------------------------------------------------------------------
+def gae(rewards, values, next_value, terminations, dones, gamma: float, lam: float):
+    """Generalized advantage estimates and returns of a rollout.
+
+    Args:
+        rewards: (T, B) rewards r_t of the transitions.
+        values: (T, B, K) value estimates V(o_t) (K agents' or one team value).
+        next_value: (B, K) V(o_T) of the observation after the last step.
+        terminations: (T, B) the episode terminated at step t (no bootstrap).
+        dones: (T, B) the episode ended at step t (terminated or truncated): the
+            advantage chain is cut there. A truncated step bootstraps with the value of
+            the next observation, which with NextStep autoreset is the final one.
+
+    ``δ_t = r_t + γ (1 − term_t) V_{t+1} − V_t`` and ``A_t = δ_t + γ λ (1 − done_t) A_{t+1}``;
+    returns ``(A, A + V)``, both (T, B, K).
+    """
+    steps = rewards.shape[0]
+    adv = torch.zeros_like(values)
+    last = torch.zeros_like(next_value)
+    for t in reversed(range(steps)):
+        nxt = next_value if t == steps - 1 else values[t + 1]
+        keep = (1.0 - terminations[t].float())[:, None]
+        cont = (1.0 - dones[t].float())[:, None]
+        delta = rewards[t][:, None] + gamma * keep * nxt - values[t]
+        last = delta + gamma * lam * cont * last
+        adv[t] = last
+    return adv, adv + values
+
+
+class RunningNorm(nn.Module):
+    """Running mean and variance of vectors (Chan et al.'s parallel update); ``forward``
+    standardizes and clips to ±10. Statistics are buffers (in the state_dict)."""
+
+    def __init__(self, size: int, enabled: bool = True) -> None:
+        super().__init__()
+        self.enabled = enabled
+        self.register_buffer("mean", torch.zeros(size, dtype=torch.float64))
+        self.register_buffer("var", torch.ones(size, dtype=torch.float64))
+        self.register_buffer("count", torch.tensor(1e-4, dtype=torch.float64))
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor) -> None:
+        if not self.enabled:
+            return
+        x = x.reshape(-1, self.mean.shape[0]).double()
+        n = x.shape[0]
+        mean, var = x.mean(0), x.var(0, unbiased=False)
+        delta = mean - self.mean
+        total = self.count + n
+        self.mean += delta * n / total
+        m2 = self.var * self.count + var * n + delta**2 * self.count * n / total
+        self.var.copy_(m2 / total)
+        self.count.copy_(total)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not self.enabled:
+            return x
+        mean, std = self.mean.float(), torch.sqrt(self.var.float() + 1e-8)
+        return torch.clamp((x - mean) / std, -10.0, 10.0)
+
+
+class ReturnScaler:
+    """Scales rewards by the running std of each world's discounted return (as
+    Gymnasium's ``NormalizeReward``, for B worlds at once)."""
+
+    def __init__(self, num_envs: int, gamma: float, enabled: bool = True) -> None:
+        self.gamma, self.enabled = gamma, enabled
+        self.ret = torch.zeros(num_envs, dtype=torch.float64)
+        self.stats = RunningNorm(1)
+
+    def __call__(self, reward: torch.Tensor, done: torch.Tensor) -> torch.Tensor:
+        if not self.enabled:
+            return reward
+        self.ret = self.ret * self.gamma * (~done).double() + reward.double()
+        self.stats.update(self.ret[:, None])
+        return (reward / math.sqrt(float(self.stats.var[0]) + 1e-8)).float()
+
+
+def _mlp(inp: int, out: int, hidden: int, out_std: float) -> nn.Sequential:
+    def layer(a, b, std):
+        lin = nn.Linear(a, b)
+        nn.init.orthogonal_(lin.weight, std)
+        nn.init.zeros_(lin.bias)
+        return lin
+
+    return nn.Sequential(
+        layer(inp, hidden, math.sqrt(2)),
+        nn.Tanh(),
+        layer(hidden, hidden, math.sqrt(2)),
+        nn.Tanh(),
+        layer(hidden, out, out_std),
+    )
+
+
+class Team(nn.Module):
+    """Policies and critics of one algorithm over the flat team observation.
+
+    ``obs`` is (M, d_uav + N d_ugv) (the UAV's vector then each UGV's), ``state`` is
+    (M, 4 + 3N). The centralized ``ppo`` networks read the UAV's vector and, of each UGV's,
+    only the entries ``ugv_own`` (its own parts: odometry, obstacle, …): the other parts of
+    a UGV's vector (the UAV state, the task errors, the detections) are copies of the
+    UAV's, and reading them once makes the first layer three times smaller at N = 4.
+
+    :meth:`mean` and :meth:`log_std_all` give the Gaussian over the (M, 3 + 2N) team
+    action; :meth:`agent_sum` turns per-dimension log-probabilities into per-agent ones, (M, 1)
+    for ``ppo`` (one team agent) and (M, 1 + N) otherwise; :meth:`value` is (M, 1) for
+    ``ppo`` and ``mappo`` (one value per world) and (M, 1 + N) for ``ippo``.
+    """
+
+    def __init__(
+        self, algo, d_uav, d_ugv, n, d_state, hidden, log_std_init, norm_obs, ugv_own=None
+    ) -> None:
+        super().__init__()
+        if algo not in ALGOS:
+            raise ValueError(f"algo={algo!r} is not one of {ALGOS}")
+        self.algo, self.n, self.d_uav, self.d_ugv = algo, n, d_uav, d_ugv
+        act = 3 + 2 * n
+        if algo == "ppo":
+            own = list(range(d_ugv)) if ugv_own is None else [int(i) for i in ugv_own]
+            self.register_buffer("ugv_own", torch.tensor(own, dtype=torch.long))
+            cols = list(range(d_uav)) + [d_uav + k * d_ugv + i for k in range(n) for i in own]
+            self.register_buffer("_columns", torch.tensor(cols, dtype=torch.long), persistent=False)
+            d_in = len(cols)
+            self.norm = RunningNorm(d_in, norm_obs)
+            self.actor = _mlp(d_in, act, hidden, 0.01)
+            self.critic = _mlp(d_in, 1, hidden, 1.0)
+            self.log_std = nn.Parameter(torch.full((act,), log_std_init))
+            return
+        self.norm_uav = RunningNorm(d_uav, norm_obs)
+        self.norm_ugv = RunningNorm(d_ugv, norm_obs)  # pooled over the UGVs
+        self.actor_uav = _mlp(d_uav, 3, hidden, 0.01)
+        self.actor_ugv = _mlp(d_ugv, 2, hidden, 0.01)
+        self.log_std_uav = nn.Parameter(torch.full((3,), log_std_init))
+        self.log_std_ugv = nn.Parameter(torch.full((2,), log_std_init))
+        if algo == "ippo":
+            self.critic_uav = _mlp(d_uav, 1, hidden, 1.0)
+            self.critic_ugv = _mlp(d_ugv, 1, hidden, 1.0)
+        else:
+            self.norm_state = RunningNorm(d_state, norm_obs)
+            self.critic = _mlp(d_state, 1, hidden, 1.0)
+
+    def _split(self, obs):
+        return obs[:, : self.d_uav], obs[:, self.d_uav :].reshape(-1, self.n, self.d_ugv)
+
+    def _team_input(self, obs):
+        return torch.index_select(obs, 1, self._columns)
+
+    def update_norms(self, obs, state) -> None:
+        if self.algo == "ppo":
+            self.norm.update(self._team_input(obs))
+            return
+        uav, ugv = self._split(obs)
+        self.norm_uav.update(uav)
+        self.norm_ugv.update(ugv)
+        if self.algo == "mappo":
+            self.norm_state.update(state)
+
+    def mean(self, obs) -> torch.Tensor:
+        """(M, 3 + 2N) mean action (the deterministic policy, before clipping)."""
+        if self.algo == "ppo":
+            return self.actor(self.norm(self._team_input(obs)))
+        uav, ugv = self._split(obs)
+        mu_ugv = self.actor_ugv(self.norm_ugv(ugv)).reshape(obs.shape[0], 2 * self.n)
+        return torch.cat([self.actor_uav(self.norm_uav(uav)), mu_ugv], dim=1)
+
+    def log_std_all(self) -> torch.Tensor:
+        """(3 + 2N,) log standard deviations of the action dimensions."""
+        if self.algo == "ppo":
+            return self.log_std
+        return torch.cat([self.log_std_uav, self.log_std_ugv.repeat(self.n)])
+
+    def log_prob(self, action, mean, log_std) -> torch.Tensor:
+        """(M, agents) log-densities of ``action`` under N(mean, exp(log_std)²)."""
+        z = (action - mean) * torch.exp(-log_std)
+        return self.agent_sum(-0.5 * z * z - log_std - _HALF_LOG_2PI)
+
+    def entropy(self, log_std) -> torch.Tensor:
+        """(1, agents) entropies of the Gaussian policies."""
+        return self.agent_sum((log_std + 0.5 + _HALF_LOG_2PI)[None])
+
+    def agent_sum(self, per_dim) -> torch.Tensor:
+        if self.algo == "ppo":
+            return per_dim.sum(1, keepdim=True)
+        m = per_dim.shape[0]
+        ugv = per_dim[:, 3:].reshape(m, self.n, 2).sum(2)
+        return torch.cat([per_dim[:, :3].sum(1, keepdim=True), ugv], dim=1)
+
+    def value(self, obs, state) -> torch.Tensor:
+        if self.algo == "ppo":
+            return self.critic(self.norm(self._team_input(obs)))
+        if self.algo == "mappo":
+            return self.critic(self.norm_state(state))
+        uav, ugv = self._split(obs)
+        v_ugv = self.critic_ugv(self.norm_ugv(ugv)).squeeze(-1)
+        return torch.cat([self.critic_uav(self.norm_uav(uav)), v_ugv], dim=1)
+
+
+def ugv_own_entries(venv) -> list[int]:
+    """Indices into a UGV's vector of its own parts: those whose name is not a part of
+    the UAV's vector (the parts with a UAV part's name hold the same values)."""
+    uav = set(venv.uav_layout.slices)
+    return [
+        i
+        for name, sl in venv.ugv_layout.slices.items()
+        if name not in uav
+        for i in range(sl.start, sl.stop)
+    ]
+
+
+# --- checkpoints: tensors + JSON ------------------------------------------------------
+def save_checkpoint(directory, team: Team, trainer_state: dict, run: dict) -> Path:
+    """Write ``policy.safetensors`` (the team's state_dict), ``trainer.pt`` (tensors and
+    numbers only) and ``run.json`` into ``directory`` (created)."""
+    from safetensors.torch import save_file
+
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    save_file({k: v.contiguous() for k, v in team.state_dict().items()}, d / POLICY_FILE)
+    torch.save(trainer_state, d / TRAINER_FILE)
+    (d / RUN_FILE).write_text(json.dumps(run, indent=2, sort_keys=True))
+    return d
+
+
+def checkpoint_dir(path) -> Path:
+    """A checkpoint directory from a run directory (its ``last/``) or itself."""
+    p = Path(path)
+    for d in (p / "last", p):
+        if (d / RUN_FILE).exists() and (d / POLICY_FILE).exists():
+            return d
+    raise FileNotFoundError(f"{str(p)!r} holds no train_fast checkpoint ({RUN_FILE} + {POLICY_FILE})")
+
+
+def build_team(run: dict) -> Team:
+    """An untrained :class:`Team` with the network settings of ``run`` (``run.json``)."""
+    net = run["network"]
+    return Team(
+        run["algo"],
+        net["d_uav"],
+        net["d_ugv"],
+        run["env_kwargs"]["num_ugvs"],
+        net["d_state"],
+        net["hidden"],
+        net["log_std_init"],
+        net["norm_obs"],
+        net.get("ugv_own"),
+    )
+
+
+def load_checkpoint(path, with_trainer: bool = False):
+    """``(team, run)`` (and the trainer state with ``with_trainer``) of a checkpoint;
+    nothing is unpickled (safetensors, and ``torch.load(weights_only=True)``)."""
+    from safetensors.torch import load_file
+
+    d = checkpoint_dir(path)
+    run = json.loads((d / RUN_FILE).read_text())
+    if run.get("kind") != "fast":
+        raise ValueError(f"{d / RUN_FILE} has kind {run.get('kind')!r}; expected 'fast'")
+    team = build_team(run)
+    team.load_state_dict(load_file(d / POLICY_FILE))
+    if not with_trainer:
+        return team, run
+    return team, run, torch.load(d / TRAINER_FILE, weights_only=True)
+
+
+class FastTeamPolicy:
+    """A :class:`Team` acting deterministically on the parallel env's observations (the
+    mean action, clipped), for :func:`uavugv_env.rl.evaluation.run_episodes`."""
+
+    def __init__(self, team: Team, env) -> None:
+        self.team = team
+        self.agents = list(env.possible_agents)
+
+    def reset(self, seed: int | None = None) -> None:
+        pass
+
+    def act(self, obs: dict) -> dict:
+        flat = np.concatenate([obs[a] for a in self.agents]).astype(np.float32)
+        with torch.no_grad():
+            a = self.team.mean(torch.from_numpy(flat)[None])[0].clamp(-1.0, 1.0).numpy()
+        out = {"uav": a[:3]}
+        for k in range(len(self.agents) - 1):
+            out[f"ugv_{k}"] = a[3 + 2 * k : 5 + 2 * k]
+        return out
+
+
+def load_team_policy(path):
+    """``(make_policy, env_kwargs, run)`` as :func:`uavugv_env.rl.checkpoints.load_checkpoint`
+    returns them: ``make_policy(env)`` acts on a parallel env made with ``env_kwargs``."""
+    team, run = load_checkpoint(path)
+    team.eval()
+    return (lambda env: FastTeamPolicy(team, env)), dict(run["env_kwargs"]), run
+
+
+# --- training -------------------------------------------------------------------------
+def parse_args(argv=None) -> Args:
+    """Command-line flags from the dataclass fields; help texts from their docstrings."""
+    from uavugv_env.dataclass_cli import parse_dataclass
+
+    return parse_dataclass(Args, argv, __doc__.split("\n")[0])
+
+
+def train(args: Args, argv=None, log_every: int = 1) -> dict:
+    """Run the training loop of ``args``; returns a summary (steps, rate, losses)."""
+    import gymnasium as gym
+    from torch.utils.tensorboard import SummaryWriter
+    from tqdm import tqdm
+
+    import uavugv_env  # noqa: F401  (registers UavUgv-v0)
+    from uavugv_env.dataclass_cli import record_command
+    from uavugv_env.rl.evaluation import PeriodicEvaluator
+
+    if args.algo not in ALGOS:
+        raise ValueError(f"--algo {args.algo!r} is not one of {ALGOS}")
+    torch.set_num_threads(args.torch_threads)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    command = record_command(out, argv)
+
+    # 1. The run: new, or the resumed checkpoint's settings.
+    resumed = None
+    if args.resume:
+        team, run, resumed = load_checkpoint(args.resume, with_trainer=True)
+        args.algo = run["algo"]
+        env_kwargs = run["env_kwargs"]
+    else:
+        env_kwargs = {
+            "num_ugvs": args.num_ugvs,
+            "observation_mode": args.observation_mode,
+            "max_cycles": args.max_cycles,
+            "ground_backend": args.ground_backend,
+        }
+    b, t_len = args.num_envs, args.num_steps
+    envs = gym.make_vec(
+        "UavUgv-v0", num_envs=b, vectorization_mode="vector_entry_point", **env_kwargs
+    )
+    venv = envs.unwrapped
+    n = venv.n
+    d_uav, d_ugv = venv.uav_layout.size, venv.ugv_layout.size
+    d_obs, d_act, d_state = d_uav + n * d_ugv, 3 + 2 * n, 4 + 3 * n
+    if not args.resume:
+        torch.manual_seed(args.seed)
+        run = {
+            "kind": "fast",
+            "algo": args.algo,
+            "env_kwargs": env_kwargs,
+            "network": {
+                "d_uav": d_uav,
+                "d_ugv": d_ugv,
+                "d_state": d_state,
+                "hidden": args.hidden,
+                "log_std_init": args.log_std_init,
+                "norm_obs": args.norm_obs,
+                "ugv_own": ugv_own_entries(venv),
+            },
+        }
+        team = build_team(run)
+    run["args"] = asdict(args)
+    run["command"] = command
+    optimizer = torch.optim.Adam(team.parameters(), lr=args.learning_rate, eps=1e-5)
+    scaler = ReturnScaler(b, args.gamma, args.norm_reward)
+    gen = torch.Generator().manual_seed(args.seed)
+    global_step = updates = 0
+    if resumed is not None:
+        optimizer.load_state_dict(resumed["optimizer"])
+        scaler.stats.load_state_dict(resumed["reward_stats"])
+        gen.set_state(resumed["generator"])
+        global_step, updates = int(run["global_step"]), int(run["updates"])
+        print(f"resumed {checkpoint_dir(args.resume)} at {global_step} steps")
+
+    def trainer_state() -> dict:
+        return {
+            "optimizer": optimizer.state_dict(),
+            "reward_stats": scaler.stats.state_dict(),
+            "generator": gen.get_state(),
+        }
+
+    def save(tag: str) -> None:
+        run.update(global_step=global_step, updates=updates)
+        save_checkpoint(out / tag, team, trainer_state(), run)
+
+    evaluator = PeriodicEvaluator(
+        env_kwargs, range(args.eval_seed, args.eval_seed + args.eval_episodes), out
+    )
+    eval_env = evaluator.env
+    writer = SummaryWriter(str(out / "tb"))
+
+    def evaluate() -> dict:
+        team.eval()
+        means, best = evaluator(FastTeamPolicy(team, eval_env), global_step)
+        team.train()
+        for k, v in means.items():
+            writer.add_scalar(f"eval/{k}", v, global_step)
+        save("last")
+        if best:
+            save("best")
+        print(
+            f"[eval @ {global_step}] return {means['episode_return']:.1f}  all-in-view "
+            f"{means['all_in_view_frac']:.3f}  centroid {means['centroid_error_px']:.2f} px"
+            + ("  (best)" if best else "")
+        )
+        return means
+
+    # 2. Rollout storage (torch tensors for the whole batch).
+    k_val = 1 + n if args.algo == "ippo" else 1
+    obs_buf = torch.zeros((t_len, b, d_obs))
+    state_buf = torch.zeros((t_len, b, d_state))
+    act_buf = torch.zeros((t_len, b, d_act))
+    logp_buf = torch.zeros((t_len, b, 1 if args.algo == "ppo" else 1 + n))
+    val_buf = torch.zeros((t_len, b, k_val))
+    rew_buf = torch.zeros((t_len, b))
+    term_buf = torch.zeros((t_len, b), dtype=torch.bool)
+    done_buf = torch.zeros((t_len, b), dtype=torch.bool)
+    valid_buf = torch.zeros((t_len, b), dtype=torch.bool)
+
+    # A resumed run restarts its worlds from seeds it has not used (no env state is saved).
+    obs_np, _ = envs.reset(seed=args.seed + global_step)
+    next_obs = torch.from_numpy(obs_np)
+    next_state = torch.from_numpy(venv.state())
+    next_valid = torch.ones(b, dtype=torch.bool)
+    batch = t_len * b
+    minibatch = max(batch // args.num_minibatches, 1)
+    started, cpu_started = time.time(), time.process_time()
+    start_step = global_step
+    env_s = 0.0  # wall time in envs.step, the rest of the loop is the learner's
+    last_eval = global_step
+    total = args.total_timesteps
+    bar = tqdm(total=total, initial=global_step, disable=not args.progress, unit="step")
+    stats: dict = {}
+    while global_step < total:
+        if args.max_minutes and time.time() - started > 60 * args.max_minutes:
+            break
+        if args.anneal_lr:
+            frac = max(1.0 - global_step / total, 0.0)
+            optimizer.param_groups[0]["lr"] = frac * args.learning_rate
+        # 3. Rollout.
+        team.eval()
+        for t in range(t_len):
+            obs_buf[t], state_buf[t], valid_buf[t] = next_obs, next_state, next_valid
+            team.update_norms(next_obs, next_state)
+            with torch.no_grad():
+                mean, log_std = team.mean(next_obs), team.log_std_all()
+                action = mean + log_std.exp() * torch.randn(mean.shape, generator=gen)
+                logp_buf[t] = team.log_prob(action, mean, log_std)
+                val_buf[t] = team.value(next_obs, next_state)
+            act_buf[t] = action
+            t0 = time.perf_counter()
+            obs_np, rew, term, trunc, _ = envs.step(action.clamp(-1.0, 1.0).numpy())
+            env_s += time.perf_counter() - t0
+            term_t, done_t = torch.from_numpy(term), torch.from_numpy(term | trunc)
+            rew_buf[t] = scaler(torch.from_numpy(rew), done_t)
+            term_buf[t], done_buf[t] = term_t, done_t
+            next_obs = torch.from_numpy(obs_np)
+            next_state = torch.from_numpy(venv.state())
+            next_valid = ~done_t  # the next step of an ended world only resets it
+        with torch.no_grad():
+            next_value = team.value(next_obs, next_state)
+        adv, ret = gae(
+            rew_buf, val_buf, next_value, term_buf, done_buf, args.gamma, args.gae_lambda
+        )
+        global_step += batch
+        updates += 1
+        bar.update(batch)
+
+        # 4. PPO update on the valid transitions.
+        team.train()
+        keep = valid_buf.reshape(-1)
+        f_obs = obs_buf.reshape(batch, d_obs)[keep]
+        f_state = state_buf.reshape(batch, d_state)[keep]
+        f_act = act_buf.reshape(batch, d_act)[keep]
+        f_logp = logp_buf.reshape(batch, -1)[keep]
+        f_val = val_buf.reshape(batch, k_val)[keep]
+        f_adv = adv.reshape(batch, k_val)[keep]
+        f_ret = ret.reshape(batch, k_val)[keep]
+        m = f_obs.shape[0]
+        clip_fracs = []
+        for _ in range(args.update_epochs):
+            perm = torch.randperm(m, generator=gen)
+            for lo in range(0, m, minibatch):
+                idx = perm[lo : lo + minibatch]
+                log_std = team.log_std_all()
+                logp = team.log_prob(f_act[idx], team.mean(f_obs[idx]), log_std)
+                log_ratio = logp - f_logp[idx]
+                ratio = log_ratio.exp()
+                with torch.no_grad():
+                    approx_kl = ((ratio - 1) - log_ratio).mean()
+                    clip_fracs.append(((ratio - 1.0).abs() > args.clip_coef).float().mean())
+                mb_adv = f_adv[idx]
+                if args.norm_adv:
+                    mb_adv = (mb_adv - mb_adv.mean()) / (mb_adv.std() + 1e-8)
+                pg_loss = torch.max(
+                    -mb_adv * ratio,
+                    -mb_adv * ratio.clamp(1 - args.clip_coef, 1 + args.clip_coef),
+                ).mean()
+                value = team.value(f_obs[idx], f_state[idx])
+                v_loss_plain = (value - f_ret[idx]) ** 2
+                if args.clip_vloss:
+                    v_clip = f_val[idx] + (value - f_val[idx]).clamp(
+                        -args.clip_coef, args.clip_coef
+                    )
+                    v_loss = 0.5 * torch.max(v_loss_plain, (v_clip - f_ret[idx]) ** 2).mean()
+                else:
+                    v_loss = 0.5 * v_loss_plain.mean()
+                entropy = team.entropy(log_std).mean()
+                loss = pg_loss - args.ent_coef * entropy + args.vf_coef * v_loss
+                optimizer.zero_grad()
+                loss.backward()
+                nn.utils.clip_grad_norm_(team.parameters(), args.max_grad_norm)
+                optimizer.step()
+        wall = max(time.time() - started, 1e-9)
+        rate = (global_step - start_step) / wall
+        stats = {
+            "loss/policy": float(pg_loss.detach()),
+            "loss/value": float(v_loss.detach()),
+            "loss/entropy": float(entropy.detach()),
+            "loss/approx_kl": float(approx_kl),
+            "loss/clip_frac": float(torch.stack(clip_fracs).mean()),
+            "charts/learning_rate": optimizer.param_groups[0]["lr"],
+            "charts/steps_per_s": rate,
+            "charts/env_time_frac": env_s / wall,
+            "charts/reward": float(rew_buf.mean()),
+        }
+        if updates % log_every == 0:
+            for key, v in stats.items():
+                writer.add_scalar(key, v, global_step)
+        bar.set_postfix(sps=f"{rate:,.0f}", v=f"{stats['loss/value']:.3g}")
+        if args.eval_every and global_step - last_eval >= args.eval_every:
+            last_eval = global_step
+            evaluate()
+    bar.close()
+    elapsed, cpu = time.time() - started, time.process_time() - cpu_started
+    if global_step > last_eval or not (out / "last").exists():
+        evaluate()
+    writer.close()
+    envs.close()
+    return {
+        "global_step": global_step,
+        "updates": updates,
+        "steps_per_s": (global_step - start_step) / max(elapsed, 1e-9),
+        "cpu_steps_per_s": (global_step - start_step) / max(cpu, 1e-9),
+        "env_time_frac": env_s / max(elapsed, 1e-9),
+        **stats,
+    }
+
+
+def main(argv=None) -> None:
+    args = parse_args(argv)
+    if args.resume:  # continue in the run directory the checkpoint belongs to
+        d = checkpoint_dir(args.resume)
+        if args.out == Args.out:
+            args.out = str(d.parent if d.name in ("last", "best") else d)
+    summary = train(args, argv)
+    print(
+        f"done: {summary['global_step']} steps at {summary['steps_per_s']:,.0f} steps/s "
+        f"({summary['cpu_steps_per_s']:,.0f} per CPU-second, {summary['env_time_frac']:.0%} in the env); "
+        f"checkpoints in {Path(args.out) / 'best'} and {Path(args.out) / 'last'}"
+    )
+
+
+if __name__ == "__main__":
+    main()
