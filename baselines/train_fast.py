@@ -376,7 +376,9 @@ def checkpoint_dir(path) -> Path:
     for d in (p / "last", p):
         if (d / RUN_FILE).exists() and (d / POLICY_FILE).exists():
             return d
-    raise FileNotFoundError(f"{str(p)!r} holds no train_fast checkpoint ({RUN_FILE} + {POLICY_FILE})")
+    raise FileNotFoundError(
+        f"{str(p)!r} holds no train_fast checkpoint ({RUN_FILE} + {POLICY_FILE})"
+    )
 
 
 def build_team(run: dict) -> Team:

@@ -1,0 +1,221 @@
+"""baselines/train_fast.py: GAE, the three algorithms end to end, checkpoints, resume."""
+
+import csv
+import importlib.util
+import json
+import math
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import uavugv_env
+from uavugv_env.envs import UavUgvParallelEnv
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def tf():
+    spec = importlib.util.spec_from_file_location(
+        "train_fast", ROOT / "baselines" / "train_fast.py"
+    )
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["train_fast"] = mod  # dataclasses look their module up
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _args(tf, out, **kw):
+    base = dict(
+        num_envs=8,
+        num_steps=8,
+        total_timesteps=8 * 8 * 3,
+        max_cycles=20,
+        num_ugvs=2,
+        hidden=16,
+        eval_every=0,
+        eval_episodes=1,
+        progress=False,
+        out=str(out),
+    )
+    base.update(kw)
+    return tf.Args(**base)
+
+
+def test_gae_matches_a_hand_computed_rollout(tf):
+    """T = 3, one world, γ = 0.5, λ = 0.5: a truncation at t = 1 bootstraps with
+    V(o_2) and cuts the chain; a termination would not bootstrap."""
+    r = torch.tensor([[1.0], [2.0], [3.0]])
+    v = torch.tensor([[[0.5]], [[1.0]], [[2.0]]])
+    nxt = torch.tensor([[4.0]])
+    term = torch.zeros(3, 1, dtype=torch.bool)
+    done = torch.tensor([[False], [True], [False]])
+    adv, ret = tf.gae(r, v, nxt, term, done, 0.5, 0.5)
+    # δ2 = 3 + .5·4 − 2 = 3; A2 = 3.  δ1 = 2 + .5·2 − 1 = 2; A1 = 2 (cut).
+    # δ0 = 1 + .5·1 − .5 = 1; A0 = 1 + .25·2 = 1.5.
+    assert adv.flatten().tolist() == pytest.approx([1.5, 2.0, 3.0])
+    assert ret.flatten().tolist() == pytest.approx([2.0, 3.0, 5.0])
+    term[1] = True  # terminated instead: δ1 = 2 − 1 = 1
+    adv, _ = tf.gae(r, v, nxt, term, done, 0.5, 0.5)
+    assert adv.flatten().tolist() == pytest.approx([1.25, 1.0, 3.0])
+
+
+def test_running_norm_matches_numpy(tf):
+    norm = tf.RunningNorm(3)
+    rng = np.random.default_rng(0)
+    data = [rng.normal(2.0, 3.0, (n, 3)) for n in (5, 17, 64)]
+    for d in data:
+        norm.update(torch.from_numpy(d))
+    allx = np.concatenate(data)
+    np.testing.assert_allclose(norm.mean.numpy(), allx.mean(0), rtol=1e-5)  # 1e-4 prior count
+    np.testing.assert_allclose(norm.var.numpy(), allx.var(0), rtol=1e-4)
+
+
+def test_vector_env_agent_views_and_state_match_the_parallel_env():
+    """World i of the batched env (seed s + i) has the parallel env's state() and
+    per-agent observations at reset (seed s + i)."""
+    envs = gym.make_vec(
+        "UavUgv-v0",
+        num_envs=3,
+        vectorization_mode="vector_entry_point",
+        num_ugvs=2,
+        observation_mode="anonymous",
+        noise="per_env",
+    )
+    obs, _ = envs.reset(seed=5)
+    uav, ugv = envs.unwrapped.split_observations(obs)
+    state = envs.unwrapped.state()
+    assert state.shape == (3, 10) and state.dtype == np.float32
+    for i in range(3):
+        env = uavugv_env.parallel_env(num_ugvs=2, observation_mode="anonymous")
+        o, _ = env.reset(seed=5 + i)
+        np.testing.assert_allclose(state[i], env.state(), atol=1e-5)
+        np.testing.assert_allclose(uav[i], o["uav"], atol=1e-5)
+        np.testing.assert_allclose(ugv[i, 1], o["ugv_1"], atol=1e-5)
+    with pytest.raises(ValueError, match="expected"):
+        envs.unwrapped.split_observations(obs[:, :-1])
+
+
+def test_ugv_parts_named_like_uav_parts_repeat_the_uav_values(tf):
+    """The centralized policy reads only each UGV's own parts; the others are copies."""
+    envs = gym.make_vec(
+        "UavUgv-v0", num_envs=4, vectorization_mode="vector_entry_point", num_ugvs=3
+    )
+    venv = envs.unwrapped
+    obs, _ = envs.reset(seed=1)
+    obs, *_ = envs.step(np.random.default_rng(0).uniform(-1, 1, (4, 9)).astype(np.float32))
+    uav, ugv = venv.split_observations(obs)
+    own = set(tf.ugv_own_entries(venv))
+    shared = [n for n in venv.ugv_layout.slices if n in venv.uav_layout.slices]
+    assert shared and own
+    for name in shared:
+        sl_g, sl_u = venv.ugv_layout.slices[name], venv.uav_layout.slices[name]
+        assert not own & set(range(sl_g.start, sl_g.stop))
+        np.testing.assert_array_equal(
+            ugv[:, :, sl_g], np.broadcast_to(uav[:, None, sl_u], ugv[:, :, sl_g].shape)
+        )
+
+
+@pytest.mark.parametrize("algo", ["ppo", "ippo", "mappo"])
+def test_trainer_end_to_end(tf, tmp_path, algo):
+    out = tmp_path / algo
+    summary = tf.train(_args(tf, out, algo=algo))
+    assert summary["global_step"] == 192 and summary["updates"] == 3
+    for key in ("loss/policy", "loss/value", "loss/entropy", "loss/approx_kl"):
+        assert math.isfinite(summary[key]), key
+    rows = list(csv.DictReader((out / "eval.csv").open()))
+    assert len(rows) == 1 and int(rows[0]["timesteps"]) == 192
+    assert math.isfinite(float(rows[0]["episode_return"]))
+    # Tensors and JSON only: safetensors + a torch file that loads with weights_only.
+    from safetensors.torch import load_file
+
+    last = out / "last"
+    assert sorted(p.name for p in last.iterdir()) == [
+        "policy.safetensors",
+        "run.json",
+        "trainer.pt",
+    ]
+    weights = load_file(last / "policy.safetensors")
+    state = torch.load(last / "trainer.pt", weights_only=True)
+    assert set(state) == {"optimizer", "reward_stats", "generator"}
+    run = json.loads((last / "run.json").read_text())
+    assert run["kind"] == "fast" and run["algo"] == algo and run["global_step"] == 192
+    team, _ = tf.load_checkpoint(out)
+    for k, v in team.state_dict().items():
+        assert torch.equal(v, weights[k]), k
+    # The loaded policy acts on the parallel env, inside the action bounds.
+    make_policy, env_kwargs, _ = tf.load_team_policy(out)
+    env = UavUgvParallelEnv(**env_kwargs)
+    obs, _ = env.reset(seed=0)
+    act = make_policy(env).act(obs)
+    assert set(act) == set(env.possible_agents)
+    assert all(np.all(np.abs(a) <= 1.0) for a in act.values())
+
+
+def test_mappo_critic_reads_the_state_and_ippo_critics_the_observations(tf):
+    mappo = tf.Team("mappo", 5, 4, 2, 10, 8, -1.0, False)
+    ippo = tf.Team("ippo", 5, 4, 2, 10, 8, -1.0, False)
+    obs, state = torch.randn(3, 13), torch.randn(3, 10)
+    assert mappo.value(obs, state).shape == (3, 1)
+    assert ippo.value(obs, state).shape == (3, 3)
+    assert torch.equal(mappo.value(obs + 1.0, state), mappo.value(obs, state))
+    assert not torch.equal(mappo.value(obs, state + 1.0), mappo.value(obs, state))
+    assert torch.equal(ippo.value(obs, state + 1.0), ippo.value(obs, state))
+    # One shared UGV policy: swapping two UGVs' observations swaps their actions.
+    swapped = torch.cat([obs[:, :5], obs[:, 9:13], obs[:, 5:9]], dim=1)
+    a, b = ippo.mean(obs), ippo.mean(swapped)
+    assert torch.allclose(a[:, 3:5], b[:, 5:7]) and torch.allclose(a[:, 5:7], b[:, 3:5])
+
+
+def test_log_prob_and_entropy_match_torch_normal(tf):
+    team = tf.Team("ippo", 5, 4, 2, 10, 8, -0.7, False)
+    obs = torch.randn(6, 13)
+    mean, log_std = team.mean(obs), team.log_std_all()
+    act = torch.randn(6, 7)
+    ref = torch.distributions.Normal(mean, log_std.exp())
+    assert torch.allclose(team.log_prob(act, mean, log_std), team.agent_sum(ref.log_prob(act)))
+    assert torch.allclose(team.entropy(log_std), team.agent_sum(ref.entropy()[:1]))
+
+
+def test_resume_continues_from_the_saved_step_with_identical_state(tf, tmp_path):
+    out = tmp_path / "run"
+    tf.train(_args(tf, out, total_timesteps=128))
+    team0, run0, state0 = tf.load_checkpoint(out, with_trainer=True)
+    assert run0["global_step"] == 128 and run0["updates"] == 2
+    # Save again from the loaded objects: the files hold the same tensors (round trip).
+    opt = torch.optim.Adam(team0.parameters(), lr=1e-3)
+    opt.load_state_dict(state0["optimizer"])
+    tf.save_checkpoint(tmp_path / "copy", team0, state0, run0)
+    team1, _, state1 = tf.load_checkpoint(tmp_path / "copy", with_trainer=True)
+    for k, v in team0.state_dict().items():
+        assert torch.equal(v, team1.state_dict()[k])
+    assert torch.equal(state0["generator"], state1["generator"])
+    exp0 = state0["optimizer"]["state"][0]["exp_avg"]
+    assert torch.equal(exp0, state1["optimizer"]["state"][0]["exp_avg"])
+    # Resume: the step count, the update count and the settings continue.
+    summary = tf.train(_args(tf, out, total_timesteps=192, resume=str(out), algo="mappo"))
+    assert summary["global_step"] == 192 and summary["updates"] == 3
+    run = json.loads((out / "last" / "run.json").read_text())
+    assert run["algo"] == "ppo"  # the checkpoint's algorithm wins
+    rows = list(csv.DictReader((out / "eval.csv").open()))
+    assert [int(r["timesteps"]) for r in rows] == [128, 192]
+
+
+def test_a_checkpoint_of_another_kind_is_refused(tf, tmp_path):
+    d = tmp_path / "other"
+    d.mkdir()
+    (d / "run.json").write_text(json.dumps({"kind": "sb3"}))
+    (d / "policy.safetensors").write_bytes(b"")
+    with pytest.raises(ValueError, match="kind"):
+        tf.load_checkpoint(d)
+    with pytest.raises(FileNotFoundError):
+        tf.load_checkpoint(tmp_path)
+
+
+def test_bad_algo_is_refused(tf, tmp_path):
+    with pytest.raises(ValueError, match="algo"):
+        tf.train(_args(tf, tmp_path, algo="dqn"))
