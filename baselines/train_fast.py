@@ -451,7 +451,10 @@ def parse_args(argv=None) -> Args:
 
 
 def train(args: Args, argv=None, log_every: int = 1) -> dict:
-    """Run the training loop of ``args``; returns a summary (steps, rate, losses)."""
+    """Run the training loop of ``args``; returns a summary: steps and updates, the rate
+    in env-steps per second of wall and of CPU time (collection and updates, evaluations
+    excluded, the call's first update excluded as warm-up: ``warmup_s``), the last
+    update's losses."""
     import gymnasium as gym
     from torch.utils.tensorboard import SummaryWriter
     from tqdm import tqdm
@@ -570,7 +573,10 @@ def train(args: Args, argv=None, log_every: int = 1) -> dict:
     next_valid = torch.ones(b, dtype=torch.bool)
     batch = t_len * b
     minibatch = max(batch // args.num_minibatches, 1)
+    if args.eval_every and not args.resume:
+        evaluate()  # the untrained policy: the curve's start
     started, cpu_started = time.time(), time.process_time()
+    steady = None  # (wall, CPU, step) at the end of this call's first update
     start_step = global_step
     env_s = 0.0  # wall time in envs.step, the rest of the loop is the learner's
     last_eval = global_step
@@ -658,7 +664,10 @@ def train(args: Args, argv=None, log_every: int = 1) -> dict:
                 nn.utils.clip_grad_norm_(team.parameters(), args.max_grad_norm)
                 optimizer.step()
         wall = max(time.time() - started, 1e-9)
-        rate = (global_step - start_step) / wall
+        if steady is None:
+            steady = (time.time(), time.process_time(), global_step)
+            warmup_s = steady[0] - started
+        rate = (global_step - steady[2]) / max(time.time() - steady[0], 1e-9)
         stats = {
             "loss/policy": float(pg_loss.detach()),
             "loss/value": float(v_loss.detach()),
@@ -678,7 +687,9 @@ def train(args: Args, argv=None, log_every: int = 1) -> dict:
             last_eval = global_step
             evaluate()
     bar.close()
-    elapsed, cpu = time.time() - started, time.process_time() - cpu_started
+    if steady is None or steady[2] == global_step:  # one update: rate over all of it
+        steady, warmup_s = (started, cpu_started, start_step), 0.0
+    elapsed, cpu = time.time() - steady[0], time.process_time() - steady[1]
     if global_step > last_eval or not (out / "last").exists():
         evaluate()
     writer.close()
@@ -686,9 +697,10 @@ def train(args: Args, argv=None, log_every: int = 1) -> dict:
     return {
         "global_step": global_step,
         "updates": updates,
-        "steps_per_s": (global_step - start_step) / max(elapsed, 1e-9),
-        "cpu_steps_per_s": (global_step - start_step) / max(cpu, 1e-9),
-        "env_time_frac": env_s / max(elapsed, 1e-9),
+        "steps_per_s": (global_step - steady[2]) / max(elapsed, 1e-9),
+        "cpu_steps_per_s": (global_step - steady[2]) / max(cpu, 1e-9),
+        "warmup_s": warmup_s,
+        "env_time_frac": env_s / max(time.time() - started, 1e-9),
         **stats,
     }
 

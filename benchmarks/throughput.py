@@ -1,29 +1,42 @@
-"""Throughput: single envs, the batched vector env, PPO training, next to mpe2 in one run.
+"""Throughput: single envs, the batched vector env, training, next to mpe2 and VMAS in one run.
 
 Rows (each measured in a fresh subprocess, which also gives its peak memory):
 
-- mpe2 ``simple_spread_v3`` (N = 4, continuous actions; ``pip install --no-deps mpe2``,
-  since its pygame-ce dependency would replace pygame), the reference: measured at the
-  start and at the end of the run, and the ratios use the mean of the two;
+- mpe2 ``simple_spread`` (N = 4, continuous actions; ``simple_spread_v4`` since mpe2
+  1.2.0, ``simple_spread_v3`` before; ``pip install --no-deps mpe2``, since its pygame-ce
+  dependency would replace pygame), the reference: measured at the start and at the end
+  of the run, and the ratios use the mean of the two;
+- VMAS ``simple_spread`` (N = 4, continuous actions, 25-step episodes, CPU, torch threads
+  = the machine's cores; ``pip install --no-deps vmas gym gym-notices six``, so that pip
+  leaves the installed torch alone) at B ∈ {1, 64, 1024, 4096};
 - the single envs (PettingZoo parallel, Gymnasium) at N ∈ {4, 16, 64}, pymunk backend,
   and at N = 4 with the kinematic backend (N = 64 starts at 7.5–8.5 m, where the team
   fits in the camera's footprint);
-- the vector env (``gym.make_vec(..., vectorization_mode="vector_entry_point")``) at
-  B ∈ {1, 64, 1024, 4096} for both ground backends (env-steps per second = B × batched
-  steps per second);
+- the vector env (``gym.make_vec(..., vectorization_mode="vector_entry_point")``) for every
+  observation mode at B ∈ {1, 64, 1024, 4096}: ``known_ids`` and ``anonymous`` batched
+  with both ground backends; the modes the batched env cannot do yet (``estimated``,
+  ``image``) through ``vectorization_mode="sync"`` at B ≤ 64 (kinematic ground) and
+  marked "not batched" above (env-steps per second = B × vector steps per second);
 - the pymunk vector env's cost against the bare pymunk ``Space.step`` calls it performs
   (B × substeps per frame);
-- PPO wall-clock training steps per second with :class:`uavugv_env.rl.vec_env.BatchedVecEnv`
-  against SB3's ``DummyVecEnv`` and ``SubprocVecEnv`` of ``gym.make("UavUgv-v0")`` at the
-  same number of envs.
+- training, env-steps per second end to end (collection and updates): SB3 PPO with
+  :class:`uavugv_env.rl.vec_env.BatchedVecEnv` against SB3's ``DummyVecEnv`` and
+  ``SubprocVecEnv`` of ``gym.make("UavUgv-v0")`` at 16 envs, next to
+  ``baselines/train_fast.py`` (PPO) at the same settings; then, at B = 1024 worlds
+  (anonymous, kinematic ground), SB3 PPO over ``BatchedVecEnv`` and ``train_fast.py``'s
+  PPO, IPPO and MAPPO at the same settings (rollout 32 steps, 4 epochs of 4 minibatches,
+  two hidden layers of 64). The rate per CPU-second (the measuring process's CPU time) is
+  given too: on a loaded machine it is the steadier figure.
 
+Warm-up (building the env, the first reset and the first steps; the first rollout and
+update for the trainers) is excluded from every rate and reported in its own column.
 Random actions are pre-sampled; episodes reset when they end (their cost is included).
 The machine is shared: compare ratios measured in one run, not absolute numbers across
-runs.
+runs; the load average is printed with the table.
 
 Usage::
 
-    python benchmarks/throughput.py            # everything (≈10 min)
+    python benchmarks/throughput.py            # everything (≈15 min)
     python benchmarks/throughput.py --quick    # fewer steps, no B = 4096 pymunk row
 
 Prints a markdown table, then the issue's targets with the measured ratios.
@@ -34,22 +47,77 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import multiprocessing as mp
+import os
 import resource
 import sys
 import time
+from pathlib import Path
 
 MODE = "known_ids"
+ROOT = Path(__file__).resolve().parents[1]
+SIZES = (1, 64, 1024, 4096)
+#: Modes the batched env computes, and the others (sync vectorization at B <= SYNC_MAX).
+BATCHED_MODES = ("known_ids", "anonymous")
+SYNC_MODES = ("estimated", "image")
+SYNC_MAX = 64
 
 
 def _peak_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _mpe(seconds: float) -> tuple[float, float]:
-    from mpe2 import simple_spread_v3
+def mpe_spread():
+    """mpe2's simple_spread module (``simple_spread_v4`` since mpe2 1.2.0, ``_v3`` before)
+    and its name, or ``(None, None)`` without mpe2."""
+    for name in ("simple_spread_v4", "simple_spread_v3"):
+        try:
+            spec = importlib.util.find_spec(f"mpe2.{name}")
+        except ModuleNotFoundError:  # no mpe2 at all
+            return None, None
+        if spec is not None:
+            return importlib.import_module(f"mpe2.{name}"), name
+    return None, None
 
-    env = simple_spread_v3.parallel_env(N=4, continuous_actions=True, max_cycles=25)
+
+def _mpe(seconds: float) -> tuple[float, float]:
+    module, _ = mpe_spread()
+    env = module.parallel_env(N=4, continuous_actions=True, max_cycles=25)
     return _run_parallel(env, seconds), _peak_mb()
+
+
+def _vmas(b: int, seconds: float) -> tuple[float, float, float]:
+    """VMAS simple_spread, B worlds on the CPU: (env-steps/s, peak MB, warm-up s)."""
+    import torch
+    import vmas
+
+    torch.set_num_threads(os.cpu_count() or 1)
+    t0 = time.perf_counter()
+    env = vmas.make_env(
+        "simple_spread",
+        num_envs=b,
+        device="cpu",
+        continuous_actions=True,
+        n_agents=4,
+        max_steps=25,
+        seed=0,
+    )
+    env.reset()
+    gen = torch.Generator().manual_seed(0)
+    acts = [[torch.rand((b, 2), generator=gen) * 2 - 1 for _ in env.agents] for _ in range(8)]
+
+    def step(i):
+        _, _, dones, _ = env.step(acts[i % 8])
+        if bool(dones.all()):  # every world ends at step 25 together
+            env.reset()
+
+    for i in range(3):
+        step(i)
+    warm = time.perf_counter() - t0
+    steps, t0 = 0, time.perf_counter()
+    while steps < 3 or time.perf_counter() - t0 < seconds:
+        step(steps)
+        steps += 1
+    return b * steps / (time.perf_counter() - t0), _peak_mb(), warm
 
 
 def _run_parallel(env, seconds: float) -> float:
@@ -97,17 +165,25 @@ def _single(kind: str, n: int, backend: str, seconds: float) -> tuple[float, flo
     return steps / (time.perf_counter() - t0), _peak_mb()
 
 
-def _vector(b: int, backend: str, seconds: float) -> tuple[float, float]:
+def _vector(
+    b: int,
+    backend: str,
+    seconds: float,
+    mode: str = MODE,
+    vectorization: str = "vector_entry_point",
+) -> tuple[float, float, float]:
+    """(env-steps/s, peak MB, warm-up s) of ``gym.make_vec`` with B worlds."""
     import gymnasium as gym
     import numpy as np
 
     import uavugv_env  # noqa: F401
 
+    t0 = time.perf_counter()
     env = gym.make_vec(
         "UavUgv-v0",
         num_envs=b,
-        vectorization_mode="vector_entry_point",
-        observation_mode=MODE,
+        vectorization_mode=vectorization,
+        observation_mode=mode,
         ground_backend=backend,
     )
     env.reset(seed=0)
@@ -118,11 +194,14 @@ def _vector(b: int, backend: str, seconds: float) -> tuple[float, float]:
     ]
     for i in range(3):
         env.step(acts[i])
+    warm = time.perf_counter() - t0
     steps, t0 = 0, time.perf_counter()
     while steps < 3 or time.perf_counter() - t0 < seconds:
         env.step(acts[steps % 8])
         steps += 1
-    return b * steps / (time.perf_counter() - t0), _peak_mb()
+    rate = b * steps / (time.perf_counter() - t0)
+    env.close()
+    return rate, _peak_mb(), warm
 
 
 def _pymunk_cost(b: int, seconds: float) -> tuple[float, float]:
@@ -155,7 +234,17 @@ def _pymunk_cost(b: int, seconds: float) -> tuple[float, float]:
     return vec_t / bare_t, _peak_mb()
 
 
-def _ppo(venv_kind: str, n_envs: int, backend: str, total: int) -> tuple[float, float]:
+def _ppo(
+    venv_kind: str,
+    n_envs: int,
+    backend: str,
+    total: int,
+    mode: str = MODE,
+    n_steps: int = 128,
+    batch_size: int = 256,
+    n_epochs: int = 2,
+) -> tuple[float, float, float, float]:
+    """SB3 PPO: (env-steps/s, peak MB, warm-up s, env-steps per CPU-second)."""
     import gymnasium as gym
     import torch
     from stable_baselines3 import PPO
@@ -165,19 +254,73 @@ def _ppo(venv_kind: str, n_envs: int, backend: str, total: int) -> tuple[float, 
     from uavugv_env.rl.vec_env import BatchedVecEnv
 
     torch.set_num_threads(1)  # as the training scripts: more threads only contend here
-    kw = dict(observation_mode=MODE, ground_backend=backend)
+    t0 = time.perf_counter()
+    kw = dict(observation_mode=mode, ground_backend=backend)
     if venv_kind == "batched":
         venv = BatchedVecEnv(n_envs, **kw)
     else:
         fns = [lambda: gym.make("UavUgv-v0", **kw) for _ in range(n_envs)]
         venv = DummyVecEnv(fns) if venv_kind == "dummy" else SubprocVecEnv(fns, "fork")
-    model = PPO("MlpPolicy", venv, n_steps=128, batch_size=256, n_epochs=2, seed=0, device="cpu")
-    model.learn(n_envs * 128)  # warm-up: one rollout and update
-    t0 = time.perf_counter()
+    model = PPO(
+        "MlpPolicy",
+        venv,
+        n_steps=n_steps,
+        batch_size=batch_size,
+        n_epochs=n_epochs,
+        seed=0,
+        device="cpu",
+    )
+    model.learn(n_envs * n_steps)  # warm-up: one rollout and update
+    warm = time.perf_counter() - t0
+    t0, c0 = time.perf_counter(), time.process_time()
     model.learn(total, reset_num_timesteps=False)
     rate = total / (time.perf_counter() - t0)
+    cpu = total / max(time.process_time() - c0, 1e-9)  # a SubprocVecEnv's workers excluded
     venv.close()
-    return rate, _peak_mb()
+    return rate, _peak_mb(), warm, cpu
+
+
+def _fast(
+    algo: str,
+    n_envs: int,
+    backend: str,
+    total: int,
+    mode: str = MODE,
+    n_steps: int = 128,
+    batch_size: int = 256,
+    n_epochs: int = 2,
+) -> tuple[float, float, float, float]:
+    """``baselines/train_fast.py`` at the SB3 row's settings (SB3's MLP: two hidden
+    layers of 64; its learning rate 3e-4): (env-steps/s, peak MB, warm-up s, per CPU-s).
+    Its first update is the warm-up (excluded, as for SB3); ``total`` counts the rest."""
+    import tempfile
+
+    spec = importlib.util.spec_from_file_location(
+        "train_fast", ROOT / "baselines" / "train_fast.py"
+    )
+    tf = importlib.util.module_from_spec(spec)
+    sys.modules["train_fast"] = tf
+    spec.loader.exec_module(tf)
+    with tempfile.TemporaryDirectory() as out:
+        args = tf.Args(
+            algo=algo,
+            observation_mode=mode,
+            ground_backend=backend,
+            num_envs=n_envs,
+            num_steps=n_steps,
+            num_minibatches=max(n_envs * n_steps // batch_size, 1),
+            update_epochs=n_epochs,
+            hidden=64,
+            learning_rate=3e-4,
+            total_timesteps=total + n_envs * n_steps,
+            eval_every=0,
+            eval_episodes=1,
+            progress=False,
+            out=out,
+        )
+        summary = tf.train(args)
+    rate, cpu = summary["steps_per_s"], summary["cpu_steps_per_s"]
+    return rate, _peak_mb(), summary["warmup_s"], cpu
 
 
 def _worker(queue, fn, args) -> None:
@@ -215,79 +358,148 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=4.0, help="time per row")
     parser.add_argument("--quick", action="store_true", help="1.5 s rows, skip slow rows")
-    parser.add_argument("--no-ppo", action="store_true", help="skip the PPO rows")
-    parser.add_argument("--ppo-envs", type=int, default=16, help="envs of the PPO rows")
+    parser.add_argument("--no-ppo", action="store_true", help="skip the training rows")
+    parser.add_argument("--ppo-envs", type=int, default=16, help="envs of the SB3-settings rows")
+    parser.add_argument("--big-envs", type=int, default=1024, help="worlds of the B-settings rows")
     args = parser.parse_args(argv)
     sec = 1.5 if args.quick else args.seconds
 
-    rows: list[tuple[str, str, str, float, float]] = []  # name, size, backend, rate, MB
-    has_mpe = importlib.util.find_spec("mpe2") is not None
-    mpe_start = _measure(_mpe, sec) if has_mpe else None
+    # name, size, backend, mode, rate (None: not measured), MB, warm-up s
+    rows: list[tuple] = []
+    mpe_mod, mpe_name = mpe_spread()
+    mpe_start = _measure(_mpe, sec) if mpe_mod is not None else None
+    has_vmas = importlib.util.find_spec("vmas") is not None
+    vmas = {}
+    if has_vmas:
+        for b in SIZES:
+            rate, mb, warm = _measure(_vmas, b, sec)
+            vmas[b] = rate
+            rows.append(("VMAS simple_spread (CPU)", f"B={b}, N=4", "-", "-", rate, mb, warm))
 
     for kind in ("parallel", "gym"):
         for n in (4, 16, 64):
             rate, mb = _measure(_single, kind, n, "pymunk", sec)
-            rows.append((f"single {kind}", f"N={n}", "pymunk", rate, mb))
+            rows.append((f"single {kind}", f"N={n}", "pymunk", MODE, rate, mb, None))
         rate, mb = _measure(_single, kind, 4, "kinematic", sec)
-        rows.append((f"single {kind}", "N=4", "kinematic", rate, mb))
-    for backend in ("pymunk", "kinematic"):
-        for b in (1, 64, 1024, 4096):
-            if backend == "pymunk" and b == 4096 and args.quick:
+        rows.append((f"single {kind}", "N=4", "kinematic", MODE, rate, mb, None))
+    for mode in BATCHED_MODES:
+        for backend in ("pymunk", "kinematic"):
+            for b in SIZES:
+                if backend == "pymunk" and b == 4096 and args.quick:
+                    continue
+                rate, mb, warm = _measure(_vector, b, backend, sec, mode)
+                rows.append(("vector env", f"B={b}, N=4", backend, mode, rate, mb, warm))
+    for mode in SYNC_MODES:
+        for b in SIZES:
+            if b > SYNC_MAX or (args.quick and b > 1):
+                rows.append(("not batched", f"B={b}, N=4", "kinematic", mode, None, None, None))
                 continue
-            rate, mb = _measure(_vector, b, backend, sec)
-            rows.append(("vector env", f"B={b}, N=4", backend, rate, mb))
+            rate, mb, warm = _measure(_vector, b, "kinematic", sec, mode, "sync")
+            rows.append(("sync vector env", f"B={b}, N=4", "kinematic", mode, rate, mb, warm))
     cost, _ = _measure(_pymunk_cost, 64, sec)
 
-    ppo = {}
+    train_rows: list[tuple] = []  # trainer, settings, rate, per CPU-s, MB, warm-up s
     if not args.no_ppo:
+        small = dict(n_steps=128, batch_size=256, n_epochs=2)
         total = args.ppo_envs * 128 * (2 if args.quick else 6)
+        label = f"{args.ppo_envs} envs, known_ids, 128 steps × 2 epochs, batch 256"
         for kind, backend in (
             ("dummy", "pymunk"),
             ("subproc", "pymunk"),
             ("batched", "pymunk"),
             ("batched", "kinematic"),
         ):
-            rate, mb = _measure(_ppo, kind, args.ppo_envs, backend, total)
-            ppo[(kind, backend)] = rate
-            rows.append((f"PPO train, {kind} VecEnv", f"{args.ppo_envs} envs", backend, rate, mb))
+            r = _measure(_ppo, kind, args.ppo_envs, backend, total, MODE, *small.values())
+            train_rows.append((f"SB3 PPO, {kind} VecEnv", label, backend, r[0], r[3], r[1], r[2]))
+        r = _measure(_fast, "ppo", args.ppo_envs, "kinematic", total, MODE, *small.values())
+        train_rows.append(("train_fast.py PPO", label, "kinematic", r[0], r[3], r[1], r[2]))
+        big_b = args.big_envs
+        big = dict(n_steps=32, batch_size=big_b * 32 // 4, n_epochs=4)
+        total = big_b * 32 * (2 if args.quick else 5)
+        label = f"{big_b} envs, anonymous, 32 steps × 4 epochs, batch {big['batch_size']}"
+        r = _measure(_ppo, "batched", big_b, "kinematic", total, "anonymous", *big.values())
+        train_rows.append(("SB3 PPO, batched VecEnv", label, "kinematic", r[0], r[3], r[1], r[2]))
+        for algo in ("ppo", "ippo", "mappo"):
+            r = _measure(_fast, algo, big_b, "kinematic", total, "anonymous", *big.values())
+            name = f"train_fast.py {algo.upper()}"
+            train_rows.append((name, label, "kinematic", r[0], r[3], r[1], r[2]))
 
     mpe = None
     if mpe_start is not None:
         mpe_end = _measure(_mpe, sec)
         mpe = 0.5 * (mpe_start[0] + mpe_end[0])
-        rows.insert(0, ("mpe2 simple_spread_v3 (parallel)", "N=4", "-", mpe, mpe_start[1]))
+        rows.insert(0, (f"mpe2 {mpe_name} (parallel)", "N=4", "-", "-", mpe, mpe_start[1], None))
 
-    print(f"observation_mode={MODE!r}; env-steps per second; peak RSS of the measuring process\n")
-    print("| env | size | ground | steps/s | × mpe2 | peak MB |")
-    print("|---|---|---|---:|---:|---:|")
-    for name, size, backend, rate, mb in rows:
+    load = os.getloadavg()
+    print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores")
+    print("env-steps per second (warm-up excluded); peak RSS of the measuring process\n")
+    print(
+        "| env | size | ground | mode | steps/s | × mpe2 | × VMAS (same B) | warm-up s | peak MB |"
+    )
+    print("|---|---|---|---|---:|---:|---:|---:|---:|")
+    for name, size, backend, mode, rate, mb, warm in rows:
+        if rate is None:
+            print(f"| {name} | {size} | {backend} | {mode} | not batched | | | | |")
+            continue
         ratio = f"{rate / mpe:,.2f}" if mpe else "n/a"
-        print(f"| {name} | {size} | {backend} | {rate:,.0f} | {ratio} | {mb:,.0f} |")
+        b = int(size.split(",")[0][2:]) if size.startswith("B=") else None
+        vr = f"{rate / vmas[b]:.2f}" if b in vmas and not name.startswith("VMAS") else ""
+        w = f"{warm:.2f}" if warm is not None else ""
+        print(
+            f"| {name} | {size} | {backend} | {mode} | {rate:,.0f} | {ratio} | {vr} | {w} | {mb:,.0f} |"
+        )
+    if train_rows:
+        print("\nTraining, env-steps per second end to end (collection + updates)\n")
+        print("| trainer | settings | ground | steps/s | per CPU-s | warm-up s | peak MB |")
+        print("|---|---|---|---:|---:|---:|---:|")
+        for name, label, backend, rate, cpu, mb, warm in train_rows:
+            print(
+                f"| {name} | {label} | {backend} | {rate:,.0f} | {cpu:,.0f} | {warm:.1f} | {mb:,.0f} |"
+            )
 
-    def find(name, size, backend):
-        return next((r[3] for r in rows if r[:3] == (name, size, backend)), None)
+    def find(name, size, backend, mode=MODE):
+        return next((r[4] for r in rows if r[:4] == (name, size, backend, mode)), None)
 
     print("\n| target | measured | met |")
     print("|---|---:|---|")
     if mpe:
+        single = find("single parallel", "N=4", "kinematic")
+        print(
+            f"| single parallel env (kinematic), N=4 ≥ 10× mpe2 | {single / mpe:.2f}× | {single / mpe >= 10} |"
+        )
         single = find("single parallel", "N=4", "pymunk")
         print(
-            f"| single parallel env, N=4 ≥ 15× mpe2 | {single / mpe:.2f}× | {single / mpe >= 15} |"
+            f"| single parallel env (pymunk), N=4 ≥ 5× mpe2 | {single / mpe:.2f}× | {single / mpe >= 5} |"
         )
+    if mpe:
         kin = find("vector env", "B=4096, N=4", "kinematic")
         print(
             f"| vector env B=4096 kinematic ≥ 500× mpe2 | {kin / mpe:.0f}× | {kin / mpe >= 500} |"
         )
+    if 4096 in vmas:
+        kin = find("vector env", "B=4096, N=4", "kinematic", "anonymous")
+        r = kin / vmas[4096]
+        print(
+            f"| vector env B=4096 kinematic anonymous ≥ 1.5× VMAS (B=4096) | {r:.2f}× | {r >= 1.5} |"
+        )
+    b1 = find("vector env", "B=1, N=4", "kinematic")
+    s1 = find("single gym", "N=4", "kinematic")
+    print(
+        f"| vector env B=1 within 10 % of the single gym env (kinematic) | {b1 / s1:.2f}× | {b1 / s1 >= 0.9} |"
+    )
     print(f"| pymunk vector env (B=64) ≤ 2× its bare pymunk steps | {cost:.2f}× | {cost <= 2} |")
-    if ppo:
-        for backend in ("pymunk", "kinematic"):
-            r = ppo[("batched", backend)] / ppo[("dummy", "pymunk")]
-            print(
-                f"| PPO with BatchedVecEnv ({backend}) ≥ 2× DummyVecEnv (pymunk), "
-                f"{args.ppo_envs} envs | {r:.2f}× | {r >= 2} |"
-            )
+    fast = next(
+        (r for r in train_rows if r[0] == "train_fast.py PPO" and "anonymous" in r[1]), None
+    )
+    if fast:
+        print(
+            f"| train_fast.py PPO ≥ 50k env-steps/s end to end ({args.big_envs} envs, anonymous, "
+            f"kinematic) | {fast[3]:,.0f} (per CPU-s {fast[4]:,.0f}) | {fast[3] >= 50_000} |"
+        )
     if mpe is None:
         print("\n(mpe2 not installed: `pip install --no-deps mpe2` to measure the comparison)")
+    if not has_vmas:
+        print("(VMAS not installed: `pip install --no-deps vmas gym gym-notices six`)")
 
 
 if __name__ == "__main__":

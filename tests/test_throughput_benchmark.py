@@ -20,7 +20,7 @@ def bench():
 
 @pytest.mark.parametrize("backend", ["pymunk", "kinematic"])
 def test_vector_and_single_rows_measure_positive_rates(bench, backend):
-    rate, mb = bench._vector(4, backend, 0.05)
+    rate, mb, _ = bench._vector(4, backend, 0.05)
     assert rate > 0 and mb > 0
     rate, _ = bench._single("gym", 4, backend, 0.05)
     assert rate > 0
@@ -34,5 +34,93 @@ def test_pymunk_cost_ratio_is_above_one(bench):
 
 def test_ppo_row_trains(bench):
     pytest.importorskip("stable_baselines3")
-    rate, _ = bench._ppo("batched", 2, "kinematic", 256)
+    rate, _, warm, cpu = bench._ppo("batched", 2, "kinematic", 256)
+    assert warm > 0 and cpu > 0
     assert rate > 0
+
+
+def test_vector_rows_of_every_mode_report_warm_up(bench):
+    rate, mb, warm = bench._vector(2, "kinematic", 0.05, "anonymous")
+    assert rate > 0 and mb > 0 and warm > 0
+    rate, _, warm = bench._vector(2, "kinematic", 0.05, "estimated", "sync")
+    assert rate > 0 and warm > 0
+
+
+def test_mpe_module_name_v4_then_v3(bench, monkeypatch):
+    """mpe2 1.2.0 renamed simple_spread_v3 to simple_spread_v4: both are found."""
+    import types
+
+    found = {"mpe2.simple_spread_v3"}
+    monkeypatch.setattr(
+        bench.importlib.util, "find_spec", lambda name: object() if name in found else None
+    )
+    monkeypatch.setattr(
+        bench.importlib, "import_module", lambda name: types.SimpleNamespace(n=name)
+    )
+    module, name = bench.mpe_spread()
+    assert name == "simple_spread_v3" and module.n == "mpe2.simple_spread_v3"
+    found.add("mpe2.simple_spread_v4")
+    assert bench.mpe_spread()[1] == "simple_spread_v4"
+    found.clear()
+    assert bench.mpe_spread() == (None, None)
+
+
+def test_vmas_row_measures(bench):
+    pytest.importorskip("vmas")
+    rate, mb, warm = bench._vmas(4, 0.05)
+    assert rate > 0 and mb > 0 and warm > 0
+
+
+def test_fast_trainer_row_trains(bench):
+    rate, mb, warm, cpu = bench._fast("mappo", 4, "kinematic", 64, "anonymous", 8, 16, 1)
+    assert rate > 0 and cpu > 0 and warm > 0 and mb > 0
+
+
+def test_table_has_every_mode_size_and_trainer_row(bench, monkeypatch, capsys):
+    """The table from fixed measurements: every mode at every B, the unbatched modes
+    marked above the sync limit, the VMAS ratio of the same B, the training rows."""
+    rates = {"_mpe": 1000.0, "_vmas": 2000.0, "_single": 3000.0, "_vector": 4000.0}
+
+    def fake(fn, *args):
+        name = fn.__name__
+        if name in ("_ppo", "_fast"):
+            return (5000.0, 10.0, 0.5, 9000.0)
+        if name == "_pymunk_cost":
+            return (1.5, 10.0)
+        if name in ("_mpe", "_single"):
+            return (rates[name], 10.0)
+        return (rates[name], 10.0, 0.25)
+
+    monkeypatch.setattr(bench, "_measure", fake)
+    monkeypatch.setattr(bench, "mpe_spread", lambda: (object(), "simple_spread_v4"))
+    bench.main(["--seconds", "0"])
+    out = capsys.readouterr().out
+    lines = out.splitlines()
+    for mode in ("known_ids", "anonymous"):
+        for b in (1, 64, 1024, 4096):
+            for backend in ("pymunk", "kinematic"):
+                row = (
+                    f"| vector env | B={b}, N=4 | {backend} | {mode} | 4,000 | 4.00 | 2.00 | 0.25 |"
+                )
+                assert any(line.startswith(row) for line in lines), row
+    for mode in ("estimated", "image"):
+        for b in (1, 64):
+            assert any(
+                line.startswith(f"| sync vector env | B={b}, N=4 | kinematic | {mode} |")
+                for line in lines
+            )
+        for b in (1024, 4096):
+            assert f"| not batched | B={b}, N=4 | kinematic | {mode} | not batched |" in out
+    assert "| mpe2 simple_spread_v4 (parallel) |" in out
+    for b in (1, 64, 1024, 4096):
+        assert f"| VMAS simple_spread (CPU) | B={b}, N=4 |" in out
+    for name in (
+        "SB3 PPO, dummy VecEnv",
+        "SB3 PPO, batched VecEnv",
+        "train_fast.py PPO",
+        "train_fast.py IPPO",
+        "train_fast.py MAPPO",
+    ):
+        assert f"| {name} |" in out, name
+    assert "| vector env B=4096 kinematic anonymous ≥ 1.5× VMAS (B=4096) | 2.00× | True |" in out
+    assert "load average" in out
