@@ -591,6 +591,7 @@ def train(args: Args, argv=None, log_every: int = 1) -> dict:
             optimizer.param_groups[0]["lr"] = frac * args.learning_rate
         # 3. Rollout.
         team.eval()
+        raw_reward = 0.0
         for t in range(t_len):
             obs_buf[t], state_buf[t], valid_buf[t] = next_obs, next_state, next_valid
             team.update_norms(next_obs, next_state)
@@ -604,6 +605,7 @@ def train(args: Args, argv=None, log_every: int = 1) -> dict:
             obs_np, rew, term, trunc, _ = envs.step(action.clamp(-1.0, 1.0).numpy())
             env_s += time.perf_counter() - t0
             term_t, done_t = torch.from_numpy(term), torch.from_numpy(term | trunc)
+            raw_reward += float(rew.sum())
             rew_buf[t] = scaler(torch.from_numpy(rew), done_t)
             term_buf[t], done_buf[t] = term_t, done_t
             next_obs = torch.from_numpy(obs_np)
@@ -677,7 +679,7 @@ def train(args: Args, argv=None, log_every: int = 1) -> dict:
             "charts/learning_rate": optimizer.param_groups[0]["lr"],
             "charts/steps_per_s": rate,
             "charts/env_time_frac": env_s / wall,
-            "charts/reward": float(rew_buf.mean()),
+            "charts/reward": raw_reward / batch,  # the env's, per step (resets count 0)
         }
         if updates % log_every == 0:
             for key, v in stats.items():

@@ -5,7 +5,8 @@ Policies: the paper's controller (Scheme 1 and 2 on ``known_ids``, Scheme 1 on
 do-nothing policy (every action zero: the UAV hovers, the UGVs stand still), and
 the trained checkpoints under ``--checkpoints`` (default ``baselines/checkpoints/``):
 ``ppo_known_ids``, ``ppo_anonymous_mlp``, ``ppo_anonymous_set``, ``ppo_image`` and any
-other folder there holding a ``run.json`` (e.g. shared-policy or RLlib runs). A missing
+other folder there holding a ``run.json`` (e.g. shared-policy or RLlib runs, and the
+PPO, IPPO and MAPPO runs of ``baselines/train_fast.py``, ``kind: "fast"``). A missing
 checkpoint is skipped with a note. Each checkpoint runs in the env it was trained in;
 every policy gets the same seeds (``--seed`` … ``--seed + --seeds - 1``).
 
@@ -27,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import os
 from pathlib import Path
 
@@ -74,6 +76,21 @@ def checkpoint_of(run_dir: Path) -> Path | None:
     return None
 
 
+def _train_fast():
+    """``baselines/train_fast.py`` as a module (its checkpoints' loader)."""
+    import importlib.util
+    import sys
+
+    if "train_fast" not in sys.modules:
+        spec = importlib.util.spec_from_file_location(
+            "train_fast", ROOT / "baselines" / "train_fast.py"
+        )
+        module = importlib.util.module_from_spec(spec)
+        sys.modules["train_fast"] = module
+        spec.loader.exec_module(module)
+    return sys.modules["train_fast"]
+
+
 def main(argv=None) -> list[dict]:
     args = parse_args(argv)
     os.environ.setdefault("MPLBACKEND", "Agg")
@@ -114,7 +131,11 @@ def main(argv=None) -> list[dict]:
         if ckpt is None:
             notes.append(f"{run_name}: no checkpoint under {root / run_name} (skipped)")
             continue
-        make_policy, env_kwargs, _ = load_checkpoint(ckpt, cycles)
+        if json.loads((ckpt / "run.json").read_text()).get("kind") == "fast":
+            make_policy, env_kwargs, _ = _train_fast().load_team_policy(ckpt)
+            env_kwargs.update(cycles)
+        else:
+            make_policy, env_kwargs, _ = load_checkpoint(ckpt, cycles)
         curve = root / run_name / "eval.csv"
         entries.append((run_name, env_kwargs, make_policy, curve if curve.exists() else None))
 

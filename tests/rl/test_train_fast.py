@@ -219,3 +219,41 @@ def test_a_checkpoint_of_another_kind_is_refused(tf, tmp_path):
 def test_bad_algo_is_refused(tf, tmp_path):
     with pytest.raises(ValueError, match="algo"):
         tf.train(_args(tf, tmp_path, algo="dqn"))
+
+
+def test_learned_vs_analytic_evaluates_fast_checkpoints(tf, tmp_path):
+    ckpts = tmp_path / "checkpoints"
+    for algo in ("ppo", "mappo"):
+        tf.train(_args(tf, ckpts / f"fast_{algo}", algo=algo, total_timesteps=64))
+    spec = importlib.util.spec_from_file_location(
+        "learned_vs_analytic", ROOT / "benchmarks" / "learned_vs_analytic.py"
+    )
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    rows = bench.main(
+        [
+            "--seeds",
+            "1",
+            "--max-cycles",
+            "10",
+            "--checkpoints",
+            str(ckpts),
+            "--out",
+            str(tmp_path / "bench"),
+            "--no-plots",
+            "--num-ugvs",
+            "2",
+        ]
+    )
+    by_name = {r["policy"]: r for r in rows}
+    for algo in ("ppo", "mappo"):
+        row = by_name[f"fast_{algo}"]
+        assert row["mode"] == "anonymous"
+        assert math.isfinite(row["centroid_error_px"][0])
+        assert row["length"][0] == 10  # max_cycles overridden as for every row
+
+
+def test_command_line_flags_from_the_dataclass(tf):
+    args = tf.parse_args(["--algo", "mappo", "--no-norm-obs", "--num-envs", "64"])
+    assert (args.algo, args.norm_obs, args.num_envs) == ("mappo", False, 64)
+    assert args.clip_vloss and args.anneal_lr
