@@ -26,10 +26,13 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest
 
-# Benchmarks print tables; mpe2 (the comparison in throughput.py) is installed without
-# its pygame-ce dependency, which would replace pygame.
+# Benchmarks print tables; mpe2 and VMAS (the comparisons in throughput.py) are optional
+# installs made here, without their dependencies: mpe2's pygame-ce would replace pygame,
+# and VMAS's torch requirement could replace the CPU torch (VMAS needs only its light
+# dependencies gym, gym-notices and six besides numpy and torch).
 bench: $(STAMP)
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps mpe2
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps vmas gym gym-notices six
 	$(BIN)/python benchmarks/controller.py
 	$(BIN)/python benchmarks/throughput.py
 

@@ -186,6 +186,7 @@ class RunningNorm(nn.Module):
         self.register_buffer("mean", torch.zeros(size, dtype=torch.float64))
         self.register_buffer("var", torch.ones(size, dtype=torch.float64))
         self.register_buffer("count", torch.tensor(1e-4, dtype=torch.float64))
+        self._cache = None  # float32 (mean, 1 / std), rebuilt after an update or a load
 
     @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
@@ -200,12 +201,19 @@ class RunningNorm(nn.Module):
         m2 = self.var * self.count + var * n + delta**2 * self.count * n / total
         self.var.copy_(m2 / total)
         self.count.copy_(total)
+        self._cache = None
+
+    def _load_from_state_dict(self, *args, **kwargs):
+        self._cache = None
+        super()._load_from_state_dict(*args, **kwargs)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if not self.enabled:
             return x
-        mean, std = self.mean.float(), torch.sqrt(self.var.float() + 1e-8)
-        return torch.clamp((x - mean) / std, -10.0, 10.0)
+        if self._cache is None:
+            self._cache = (self.mean.float(), torch.rsqrt(self.var + 1e-8).float())
+        mean, inv_std = self._cache
+        return torch.clamp((x - mean) * inv_std, -10.0, 10.0)
 
 
 class ReturnScaler:
