@@ -106,8 +106,9 @@ class Args:
     """GAE lambda"""
     num_minibatches: int = 4
     """minibatches per epoch"""
-    update_epochs: int = 4
-    """passes over each batch"""
+    update_epochs: int = 2
+    """passes over each batch (2: each batch is B × num_steps = 32k steps at the
+    defaults, 16× CleanRL's; 4 epochs cost 1.4× the wall time per step)"""
     clip_coef: float = 0.2
     """PPO ratio clipping ε"""
     clip_vloss: bool = True
@@ -319,6 +320,13 @@ class Team(nn.Module):
         uav, ugv = self._split(obs)
         mu_ugv = self.actor_ugv(self.norm_ugv(ugv)).reshape(obs.shape[0], 2 * self.n)
         return torch.cat([self.actor_uav(self.norm_uav(uav)), mu_ugv], dim=1)
+
+    def forward(self, obs, state) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(mean(obs), value(obs, state))``, the shared inputs computed once."""
+        if self.algo != "ppo":
+            return self.mean(obs), self.value(obs, state)
+        x = self.norm(self._team_input(obs))
+        return self.actor(x), self.critic(x)
 
     def log_std_all(self) -> torch.Tensor:
         """(3 + 2N,) log standard deviations of the action dimensions."""
@@ -604,10 +612,10 @@ def train(args: Args, argv=None, log_every: int = 1) -> dict:
             obs_buf[t], state_buf[t], valid_buf[t] = next_obs, next_state, next_valid
             team.update_norms(next_obs, next_state)
             with torch.no_grad():
-                mean, log_std = team.mean(next_obs), team.log_std_all()
+                mean, val_buf[t] = team(next_obs, next_state)
+                log_std = team.log_std_all()
                 action = mean + log_std.exp() * torch.randn(mean.shape, generator=gen)
                 logp_buf[t] = team.log_prob(action, mean, log_std)
-                val_buf[t] = team.value(next_obs, next_state)
             act_buf[t] = action
             t0 = time.perf_counter()
             obs_np, rew, term, trunc, _ = envs.step(action.clamp(-1.0, 1.0).numpy())
@@ -644,8 +652,9 @@ def train(args: Args, argv=None, log_every: int = 1) -> dict:
             perm = torch.randperm(m, generator=gen)
             for lo in range(0, m, minibatch):
                 idx = perm[lo : lo + minibatch]
+                mean, value = team(f_obs[idx], f_state[idx])
                 log_std = team.log_std_all()
-                logp = team.log_prob(f_act[idx], team.mean(f_obs[idx]), log_std)
+                logp = team.log_prob(f_act[idx], mean, log_std)
                 log_ratio = logp - f_logp[idx]
                 ratio = log_ratio.exp()
                 with torch.no_grad():
@@ -658,7 +667,6 @@ def train(args: Args, argv=None, log_every: int = 1) -> dict:
                     -mb_adv * ratio,
                     -mb_adv * ratio.clamp(1 - args.clip_coef, 1 + args.clip_coef),
                 ).mean()
-                value = team.value(f_obs[idx], f_state[idx])
                 v_loss_plain = (value - f_ret[idx]) ** 2
                 if args.clip_vloss:
                     v_clip = f_val[idx] + (value - f_val[idx]).clamp(
