@@ -22,7 +22,8 @@ Per update (CleanRL's ``ppo_continuous_action.py``, batched): a rollout of
 ``--num-steps`` steps in each of the B worlds; GAE(λ) advantages with bootstrapping at
 truncation (:func:`gae`); ``--update-epochs`` passes of minibatch SGD on the clipped
 surrogate, the clipped value loss and an entropy bonus; observations (and the state)
-normalized by running means and variances, rewards scaled by a running estimate of the
+normalized by running means and variances (updated after each update with its rollout,
+so that a rollout and its update see the same statistics), rewards scaled by a running estimate of the
 discounted return's standard deviation, advantages normalized per minibatch, the
 learning rate annealed linearly to 0 over ``--total-timesteps``.
 
@@ -589,6 +590,8 @@ def train(args: Args, argv=None, log_every: int = 1) -> dict:
     next_valid = torch.ones(b, dtype=torch.bool)
     batch = t_len * b
     minibatch = max(batch // args.num_minibatches, 1)
+    if resumed is None:  # first statistics from the first observations
+        team.update_norms(next_obs, next_state)
     if args.eval_every and not args.resume:
         evaluate()  # the untrained policy: the curve's start
     started, cpu_started = time.time(), time.process_time()
@@ -610,7 +613,6 @@ def train(args: Args, argv=None, log_every: int = 1) -> dict:
         raw_reward = 0.0
         for t in range(t_len):
             obs_buf[t], state_buf[t], valid_buf[t] = next_obs, next_state, next_valid
-            team.update_norms(next_obs, next_state)
             with torch.no_grad():
                 mean, val_buf[t] = team(next_obs, next_state)
                 log_std = team.log_std_all()
@@ -682,6 +684,9 @@ def train(args: Args, argv=None, log_every: int = 1) -> dict:
                 nn.utils.clip_grad_norm_(team.parameters(), args.max_grad_norm)
                 optimizer.step()
         wall = max(time.time() - started, 1e-9)
+        # The rollout's observations join the statistics after its update, so that a
+        # rollout and its update normalize with the same statistics.
+        team.update_norms(obs_buf.reshape(batch, d_obs)[keep], f_state)
         if steady is None:
             steady = (time.time(), time.process_time(), global_step)
             warmup_s = steady[0] - started

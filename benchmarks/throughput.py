@@ -24,7 +24,7 @@ Rows (each measured in a fresh subprocess, which also gives its peak memory):
   ``SubprocVecEnv`` of ``gym.make("UavUgv-v0")`` at 16 envs, next to
   ``baselines/train_fast.py`` (PPO) at the same settings; then, at B = 1024 worlds
   (anonymous, kinematic ground), SB3 PPO over ``BatchedVecEnv`` and ``train_fast.py``'s
-  PPO, IPPO and MAPPO at the same settings (rollout 32 steps, 4 epochs of 4 minibatches,
+  PPO, IPPO and MAPPO at the same settings (rollout 32 steps, 2 epochs of 4 minibatches,
   two hidden layers of 64). The rate per CPU-second (the measuring process's CPU time) is
   given too: on a loaded machine it is the steadier figure.
 
@@ -414,9 +414,9 @@ def main(argv=None) -> None:
         r = _measure(_fast, "ppo", args.ppo_envs, "kinematic", total, MODE, *small.values())
         train_rows.append(("train_fast.py PPO", label, "kinematic", r[0], r[3], r[1], r[2]))
         big_b = args.big_envs
-        big = dict(n_steps=32, batch_size=big_b * 32 // 4, n_epochs=4)
+        big = dict(n_steps=32, batch_size=big_b * 32 // 4, n_epochs=2)  # train_fast defaults
         total = big_b * 32 * (2 if args.quick else 5)
-        label = f"{big_b} envs, anonymous, 32 steps × 4 epochs, batch {big['batch_size']}"
+        label = f"{big_b} envs, anonymous, 32 steps × 2 epochs, batch {big['batch_size']}"
         r = _measure(_ppo, "batched", big_b, "kinematic", total, "anonymous", *big.values())
         train_rows.append(("SB3 PPO, batched VecEnv", label, "kinematic", r[0], r[3], r[1], r[2]))
         for algo in ("ppo", "ippo", "mappo"):

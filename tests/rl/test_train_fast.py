@@ -257,3 +257,12 @@ def test_command_line_flags_from_the_dataclass(tf):
     args = tf.parse_args(["--algo", "mappo", "--no-norm-obs", "--num-envs", "64"])
     assert (args.algo, args.norm_obs, args.num_envs) == ("mappo", False, 64)
     assert args.clip_vloss and args.anneal_lr
+
+
+@pytest.mark.parametrize("algo", ["ppo", "mappo"])
+def test_with_a_zero_learning_rate_every_ratio_is_one(tf, tmp_path, algo):
+    """The update sees the rollout's policy exactly (same weights, same normalization
+    statistics), so without learning the KL estimate is 0 and nothing is clipped."""
+    summary = tf.train(_args(tf, tmp_path, algo=algo, learning_rate=0.0, eval_episodes=1))
+    assert abs(summary["loss/approx_kl"]) < 1e-6
+    assert summary["loss/clip_frac"] == 0.0
