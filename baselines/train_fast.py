@@ -139,7 +139,8 @@ class Args:
     out: str = "runs/fast"
     """output directory (last/, best/, eval.csv, tb/, COMMAND.txt)"""
     resume: str | None = None
-    """run directory (its last/) or checkpoint directory to resume from"""
+    """run directory (its last/) or checkpoint directory to resume from: the algorithm,
+    the env and the networks are the checkpoint's, the other settings this command's"""
     max_minutes: float = 0.0
     """stop after this much wall-clock time (0: no limit); the checkpoint is kept"""
     progress: bool = True
