@@ -7,8 +7,10 @@ Rows (each measured in a fresh subprocess, which also gives its peak memory):
   dependency would replace pygame), the reference: measured at the start and at the end
   of the run, and the ratios use the mean of the two;
 - VMAS ``simple_spread`` (N = 4, continuous actions, 25-step episodes, CPU, torch threads
-  = the machine's cores; ``pip install --no-deps vmas gym gym-notices six``, so that pip
-  leaves the installed torch alone) at B ∈ {1, 64, 1024, 4096};
+  = the machine's cores, the comparison; and with 1 thread, since on a loaded machine
+  torch's intra-op threads can cost more than they give; ``pip install --no-deps vmas gym
+  gym-notices six``, so that pip leaves the installed torch alone) at B ∈ {1, 64, 1024,
+  4096}; the "× VMAS" column is against the threads = cores row of the same B;
 - the single envs (PettingZoo parallel, Gymnasium) at N ∈ {4, 16, 64}, pymunk backend,
   and at N = 4 with the kinematic backend (N = 64 starts at 7.5–8.5 m, where the team
   fits in the camera's footprint);
@@ -45,7 +47,9 @@ Prints a markdown table, then the issue's targets with the measured ratios.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib.util
+import io
 import multiprocessing as mp
 import os
 import resource
@@ -85,12 +89,13 @@ def _mpe(seconds: float) -> tuple[float, float]:
     return _run_parallel(env, seconds), _peak_mb()
 
 
-def _vmas(b: int, seconds: float) -> tuple[float, float, float]:
-    """VMAS simple_spread, B worlds on the CPU: (env-steps/s, peak MB, warm-up s)."""
+def _vmas(b: int, seconds: float, threads: int | None = None) -> tuple[float, float, float]:
+    """VMAS simple_spread, B worlds on the CPU with ``threads`` torch threads (default: the
+    machine's cores): (env-steps/s, peak MB, warm-up s)."""
     import torch
     import vmas
 
-    torch.set_num_threads(os.cpu_count() or 1)
+    torch.set_num_threads(threads or os.cpu_count() or 1)
     t0 = time.perf_counter()
     env = vmas.make_env(
         "simple_spread",
@@ -318,7 +323,8 @@ def _fast(
             progress=False,
             out=out,
         )
-        summary = tf.train(args)
+        with contextlib.redirect_stdout(io.StringIO()):  # its evaluation line
+            summary = tf.train(args)
     rate, cpu = summary["steps_per_s"], summary["cpu_steps_per_s"]
     return rate, _peak_mb(), summary["warmup_s"], cpu
 
@@ -369,12 +375,19 @@ def main(argv=None) -> None:
     mpe_mod, mpe_name = mpe_spread()
     mpe_start = _measure(_mpe, sec) if mpe_mod is not None else None
     has_vmas = importlib.util.find_spec("vmas") is not None
-    vmas = {}
+    vmas, vmas1 = {}, {}  # threads = cores (the comparison), and 1 thread
+    cores = os.cpu_count() or 1
     if has_vmas:
         for b in SIZES:
-            rate, mb, warm = _measure(_vmas, b, sec)
+            rate, mb, warm = _measure(_vmas, b, sec, cores)
             vmas[b] = rate
-            rows.append(("VMAS simple_spread (CPU)", f"B={b}, N=4", "-", "-", rate, mb, warm))
+            name = f"VMAS simple_spread (CPU, {cores} threads)"
+            rows.append((name, f"B={b}, N=4", "-", "-", rate, mb, warm))
+            if cores > 1:
+                rate, mb, warm = _measure(_vmas, b, sec, 1)
+                vmas1[b] = rate
+                name = "VMAS simple_spread (CPU, 1 thread)"
+                rows.append((name, f"B={b}, N=4", "-", "-", rate, mb, warm))
 
     for kind in ("parallel", "gym"):
         for n in (4, 16, 64):
@@ -480,8 +493,12 @@ def main(argv=None) -> None:
         kin = find("vector env", "B=4096, N=4", "kinematic", "anonymous")
         r = kin / vmas[4096]
         print(
-            f"| vector env B=4096 kinematic anonymous ≥ 1.5× VMAS (B=4096) | {r:.2f}× | {r >= 1.5} |"
+            f"| vector env B=4096 kinematic anonymous ≥ 1.5× VMAS (B=4096, {cores} threads) "
+            f"| {r:.2f}× | {r >= 1.5} |"
         )
+        if 4096 in vmas1:
+            r = kin / vmas1[4096]
+            print(f"| (same, against VMAS with 1 thread) | {r:.2f}× | {r >= 1.5} |")
     b1 = find("vector env", "B=1, N=4", "kinematic")
     s1 = find("single gym", "N=4", "kinematic")
     print(

@@ -92,6 +92,7 @@ def test_table_has_every_mode_size_and_trainer_row(bench, monkeypatch, capsys):
         return (rates[name], 10.0, 0.25)
 
     monkeypatch.setattr(bench, "_measure", fake)
+    monkeypatch.setattr(bench.os, "cpu_count", lambda: 2)
     monkeypatch.setattr(bench, "mpe_spread", lambda: (object(), "simple_spread_v4"))
     bench.main(["--seconds", "0"])
     out = capsys.readouterr().out
@@ -113,7 +114,8 @@ def test_table_has_every_mode_size_and_trainer_row(bench, monkeypatch, capsys):
             assert f"| not batched | B={b}, N=4 | kinematic | {mode} | not batched |" in out
     assert "| mpe2 simple_spread_v4 (parallel) |" in out
     for b in (1, 64, 1024, 4096):
-        assert f"| VMAS simple_spread (CPU) | B={b}, N=4 |" in out
+        assert f"| VMAS simple_spread (CPU, 2 threads) | B={b}, N=4 |" in out
+        assert f"| VMAS simple_spread (CPU, 1 thread) | B={b}, N=4 |" in out
     for name in (
         "SB3 PPO, dummy VecEnv",
         "SB3 PPO, batched VecEnv",
@@ -122,5 +124,8 @@ def test_table_has_every_mode_size_and_trainer_row(bench, monkeypatch, capsys):
         "train_fast.py MAPPO",
     ):
         assert f"| {name} |" in out, name
-    assert "| vector env B=4096 kinematic anonymous ≥ 1.5× VMAS (B=4096) | 2.00× | True |" in out
+    assert (
+        "| vector env B=4096 kinematic anonymous ≥ 1.5× VMAS (B=4096, 2 threads) | 2.00× | True |"
+        in out
+    )
     assert "load average" in out
