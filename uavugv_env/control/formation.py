@@ -246,7 +246,7 @@ def ring_spread_velocity(positions, gain: float, damping_m: float) -> np.ndarray
     the same angle satisfy it (a "ring" of touching pairs). With the robots off the
     centroid (``|d_k| ≥ ε``) ordered by their angle ``θ_k`` of ``d_k`` about ``p̄``, the
     angular gaps ahead and behind, ``g_k⁺ = θ_next - θ_k`` and ``g_k⁻ = θ_k - θ_prev``
-    (mod 2π), and the counter-clockwise tangent ``τ_k = S d_k/|d_k|``:
+    (mod 2π), and the counter-clockwise tangent ``τ_k = S d_k/|d_k|``::
 
         t_k   = K_ρ |d_k| (g_k⁺ - g_k⁻)/2 · τ_k               (gap consensus)
         ṽ_ρ   = P t - mean(P t),    P = I - J_φ† J_φ           (formation null space)
