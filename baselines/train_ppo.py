@@ -28,10 +28,18 @@ features) are those of the shipped checkpoints in ``baselines/checkpoints/``, ch
 ``--total-timesteps`` counts environment steps in total, including those of a resumed
 checkpoint. A resumed run keeps the checkpoint's env settings, network and algorithm
 hyperparameters (``run.json``). SAC resumes its weights but not its replay buffer.
+
+A bad argument (a count below one such as ``--total-timesteps 0`` or ``--n-envs 0``, a
+learning rate that is not a finite number > 0, γ or λ outside [0, 1], an unknown choice,
+an ``--out`` that is not a writable folder, a ``--resume`` without a run of this script
+to resume, env settings the env refuses, a missing package) stops the script before any
+env is stepped, with one line ``train_ppo.py: error: ...`` and exit status 2.
 """
 
 from __future__ import annotations
 
+import importlib.util
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -130,18 +138,128 @@ def parse_args(argv=None) -> Args:
     return parse_dataclass(Args, argv, __doc__.split("\n")[0])
 
 
+def _fail(message) -> None:
+    """One line on stderr and exit status 2 (a usage error)."""
+    print(f"train_ppo.py: error: {' '.join(str(message).split())}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def check_args(args: Args) -> tuple[dict | None, dict]:
+    """Refuse unusable arguments before any work (module docstring); returns the resumed
+    run's ``run.json`` (or ``None``) and the env settings of this run."""
+    from uavugv_env.cli import UsageError, check_number, writable_dir
+
+    for flag, value, allowed in (
+        ("--algo", args.algo, ("ppo", "sac")),
+        ("--extractor", args.extractor, ("mlp", "set")),
+        ("--cnn", args.cnn, ("small", "nature")),
+        ("--vec-env", args.vec_env, ("dummy", "batched")),
+    ):
+        if value not in allowed:
+            _fail(f"{flag} {value!r} is not one of {', '.join(allowed)}")
+    if args.vec_env == "batched" and args.termination_penalty:
+        _fail("--termination-penalty needs --vec-env dummy (it wraps each env)")
+    try:
+        for flag, value, low in (
+            ("--total-timesteps", args.total_timesteps, 1),
+            ("--n-envs", args.n_envs, 1),
+            ("--n-steps", args.n_steps, 1),
+            ("--batch-size", args.batch_size, 2 if args.algo == "ppo" else 1),
+            ("--n-epochs", args.n_epochs, 1),
+            ("--hidden", args.hidden, 1),
+            ("--cnn-features", args.cnn_features, 1),
+            ("--buffer-size", args.buffer_size, 1),
+            ("--learning-starts", args.learning_starts, 0),
+            ("--eval-every", args.eval_every, 1),
+            ("--eval-episodes", args.eval_episodes, 1),
+            ("--eval-seed", args.eval_seed, 0),
+            ("--seed", args.seed, 0),
+            ("--torch-threads", args.torch_threads, 1),
+            ("--ent-coef", args.ent_coef, 0.0),
+            ("--termination-penalty", args.termination_penalty, 0.0),
+            ("--max-minutes", args.max_minutes, 0.0),
+        ):
+            check_number(flag, value, low)
+        check_number("--learning-rate", args.learning_rate, 0.0, strict=True)
+        check_number("--gamma", args.gamma, 0.0, 1.0)
+        check_number("--gae-lambda", args.gae_lambda, 0.0, 1.0)
+        check_number("--log-std-init", args.log_std_init)
+        if args.algo == "ppo" and args.n_steps * args.n_envs < 2:
+            raise UsageError("--n-steps times --n-envs must be at least 2 (PPO's rollout)")
+    except UsageError as exc:
+        _fail(exc)
+    for module in ("torch", "stable_baselines3"):
+        if importlib.util.find_spec(module) is None:
+            _fail(
+                f"{module!r} is needed but not installed; install it with: "
+                "pip install 'uavugv-env[rl]'"
+            )
+
+    # The run to resume: a run.json of this script and the files --resume reads.
+    env_kwargs = {
+        "num_ugvs": args.num_ugvs,
+        "observation_mode": args.observation_mode,
+        "max_cycles": args.max_cycles,
+        "ground_backend": args.ground_backend,
+    }
+    previous = None
+    if args.resume:
+        from uavugv_env.rl.checkpoints import RESUME_FILE, read_run
+
+        try:
+            previous = read_run(args.resume)
+        except (OSError, ValueError) as exc:
+            _fail(f"--resume {args.resume}: {exc}")
+        if previous["kind"] != "sb3":
+            _fail(f"--resume {args.resume}: a {previous['kind']!r} run, not one of train_ppo.py")
+        resume = Path(args.resume)
+        resume = resume.parent if resume.is_file() else resume
+        if "networks" in previous and not (resume / RESUME_FILE).is_file():
+            _fail(f"--resume {args.resume}: no {RESUME_FILE} (resume from OUT/last)")
+        if "networks" not in previous:
+            if not (resume / "model.zip").is_file():
+                _fail(f"--resume {args.resume}: neither networks in run.json nor a model.zip")
+            if not args.trust_pickle:
+                _fail(
+                    f"--resume {args.resume}: only SB3's model.zip, a pickle that runs any "
+                    "code it carries; add --trust-pickle if you trust its source"
+                )
+        env_kwargs = previous["env_kwargs"]
+        extractor = previous["extractor"]
+    else:
+        extractor = args.extractor
+
+    # The env settings, as the training envs will get them (built, never stepped).
+    if env_kwargs["observation_mode"] == "image" and extractor == "set":
+        _fail("--extractor set needs a Box observation (not image)")
+    try:
+        if args.vec_env == "batched":
+            from uavugv_env.rl.vec_env import BatchedVecEnv
+
+            BatchedVecEnv(1, **env_kwargs).close()
+        else:
+            import gymnasium as gym
+
+            import uavugv_env  # noqa: F401  (registers UavUgv-v0)
+
+            probe = gym.make("UavUgv-v0", **env_kwargs)
+            if previous is None and extractor == "set":
+                from uavugv_env.rl.extractors import set_extractor_kwargs
+
+                set_extractor_kwargs(probe)
+            probe.close()
+    except (ValueError, TypeError) as exc:
+        _fail(exc)
+    try:
+        writable_dir(args.out, "--out")
+    except UsageError as exc:
+        _fail(exc)
+    return previous, env_kwargs
+
+
 def main(argv=None) -> None:
     args = parse_args(argv)
-    if args.algo not in ("ppo", "sac"):
-        raise SystemExit(f"--algo {args.algo!r}: use ppo or sac")
-    if args.extractor not in ("mlp", "set"):
-        raise SystemExit(f"--extractor {args.extractor!r}: use mlp or set")
-    if args.cnn not in ("small", "nature"):
-        raise SystemExit(f"--cnn {args.cnn!r}: use small or nature")
-    if args.vec_env not in ("dummy", "batched"):
-        raise SystemExit(f"--vec-env {args.vec_env!r}: use dummy or batched")
-    if args.vec_env == "batched" and args.termination_penalty:
-        raise SystemExit("--termination-penalty needs --vec-env dummy (it wraps each env)")
+    previous, env_kwargs = check_args(args)
 
     # Heavy imports after parsing, so --help is instant.
     import gymnasium as gym
@@ -158,7 +276,6 @@ def main(argv=None) -> None:
         load_resume_state,
         network_policy_class,
         policy_kwargs_from_spec,
-        read_run,
         save_networks,
         save_resume_state,
         write_run,
@@ -180,23 +297,18 @@ def main(argv=None) -> None:
     command = record_command(out, argv)
 
     # 1. The run's description (the env settings of a resumed checkpoint win).
-    env_kwargs = {
-        "num_ugvs": args.num_ugvs,
-        "observation_mode": args.observation_mode,
-        "max_cycles": args.max_cycles,
-        "ground_backend": args.ground_backend,
-    }
-    previous = None
-    if args.resume:
-        previous = read_run(args.resume)
-        if previous["env_kwargs"] != env_kwargs:
-            print(f"resuming: using the checkpoint's env settings {previous['env_kwargs']}")
-        env_kwargs = previous["env_kwargs"]
+    if previous is not None:
+        asked = {
+            "num_ugvs": args.num_ugvs,
+            "observation_mode": args.observation_mode,
+            "max_cycles": args.max_cycles,
+            "ground_backend": args.ground_backend,
+        }
+        if env_kwargs != asked:
+            print(f"resuming: using the checkpoint's env settings {env_kwargs}")
         args.algo, args.extractor = previous["algo"], previous["extractor"]
         args.world_task = previous.get("world_task", False)
     image = env_kwargs["observation_mode"] == "image"
-    if image and args.extractor == "set":
-        raise SystemExit("--extractor set needs a Box observation (not image)")
     if args.algo == "ppo":
         algo_kwargs = {
             "n_steps": args.n_steps,
@@ -255,7 +367,7 @@ def main(argv=None) -> None:
         **algo_kwargs,
     }
     resume_dir = Path(args.resume) if args.resume else None
-    if resume_dir is not None and resume_dir.suffix == ".zip":
+    if resume_dir is not None and resume_dir.is_file():
         resume_dir = resume_dir.parent
     if resume_dir is not None and "networks" in previous:
         # The same network (from run.json), then its weights, optimizer and counters.
@@ -268,16 +380,9 @@ def main(argv=None) -> None:
             use_sde=use_sde,
             **common,
         )
-        if not (resume_dir / RESUME_FILE).exists():
-            raise SystemExit(f"--resume {resume_dir}: no {RESUME_FILE} (resume from OUT/last)")
         load_resume_state(model, resume_dir / RESUME_FILE)
         print(f"resumed {resume_dir} at {model.num_timesteps} steps")
-    elif resume_dir is not None:
-        if not args.trust_pickle:
-            raise SystemExit(
-                f"--resume {resume_dir}: only SB3's model.zip, a pickle that runs any code it "
-                "carries; add --trust-pickle if you trust its source"
-            )
+    elif resume_dir is not None:  # an older run's model.zip (--trust-pickle checked)
         zip_path = resume_dir / "model.zip"
         model = algo_cls.load(zip_path, env=venv, device="cpu", tensorboard_log=tb_dir)
         print(f"resumed {zip_path} at {model.num_timesteps} steps")

@@ -13,7 +13,11 @@ Ray runs locally by default (``ray.init(num_cpus=2)``, sampling in the driver); 
 Every ``--eval-every`` environment steps the two modules are evaluated deterministically
 in the driver on fixed seeds → ``OUT/eval.csv`` and TensorBoard (``OUT/tb``); ``OUT/best``
 and ``OUT/last`` are RLlib checkpoints (plus ``run.json``) that
-``baselines/evaluate.py`` loads without a Ray cluster.
+``baselines/evaluate.py`` loads without a Ray cluster. RLlib checkpoints are pickles
+(the modules' state and constructors; :mod:`uavugv_env.rl.checkpoints`), and unpickling
+a crafted one runs any code it carries, so ``evaluate.py`` refuses them unless given
+``--trust-pickle``: ``python baselines/evaluate.py --checkpoint runs/rllib/best
+--trust-pickle``, only for checkpoints you made or whose source you trust.
 
     python baselines/train_rllib.py --observation-mode anonymous --total-timesteps 200000 \\
         --out runs/rllib
@@ -21,10 +25,18 @@ and ``OUT/last`` are RLlib checkpoints (plus ``run.json``) that
     python baselines/train_rllib.py --resume runs/rllib/last --total-timesteps 400000
 
 ``--total-timesteps`` counts environment steps in total (a resumed run counts its own).
+
+A bad argument (a count below one such as ``--total-timesteps 0``, a learning rate that
+is not a finite number > 0, γ outside [0, 1], an ``--out`` that is not a writable folder,
+a ``--resume`` without an RLlib run of this script to resume, env settings the env
+refuses or the image mode, Ray or torch not installed) stops the script before Ray starts
+or any env is stepped, with one line ``train_rllib.py: error: ...`` and exit status 2.
 """
 
 from __future__ import annotations
 
+import importlib.util
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -119,8 +131,81 @@ def policy_mapping(agent_id, episode=None, **kwargs) -> str:
     return "uav" if agent_id == "uav" else "ugv"
 
 
+def _fail(message) -> None:
+    """One line on stderr and exit status 2 (a usage error)."""
+    print(f"train_rllib.py: error: {' '.join(str(message).split())}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def check_args(args: Args) -> dict:
+    """Refuse unusable arguments before any work (module docstring); returns the env
+    settings of this run (a resumed run's own)."""
+    from uavugv_env.cli import UsageError, check_number, writable_dir
+
+    try:
+        for flag, value, low in (
+            ("--total-timesteps", args.total_timesteps, 1),
+            ("--train-batch-size", args.train_batch_size, 1),
+            ("--minibatch-size", args.minibatch_size, 1),
+            ("--num-epochs", args.num_epochs, 1),
+            ("--hidden", args.hidden, 1),
+            ("--num-cpus", args.num_cpus, 1),
+            ("--num-env-runners", args.num_env_runners, 0),
+            ("--eval-every", args.eval_every, 1),
+            ("--eval-episodes", args.eval_episodes, 1),
+            ("--eval-seed", args.eval_seed, 0),
+            ("--seed", args.seed, 0),
+            ("--torch-threads", args.torch_threads, 1),
+            ("--termination-penalty", args.termination_penalty, 0.0),
+        ):
+            check_number(flag, value, low)
+        check_number("--learning-rate", args.learning_rate, 0.0, strict=True)
+        check_number("--gamma", args.gamma, 0.0, 1.0)
+    except UsageError as exc:
+        _fail(exc)
+    for module, extra in (("ray", "rllib"), ("torch", "rl"), ("tqdm", "rl")):
+        if importlib.util.find_spec(module) is None:
+            _fail(
+                f"{module!r} is needed but not installed; install it with: "
+                f"pip install 'uavugv-env[{extra}]'"
+            )
+
+    env_kwargs = {
+        "num_ugvs": args.num_ugvs,
+        "observation_mode": args.observation_mode,
+        "max_cycles": args.max_cycles,
+    }
+    if args.resume:
+        from uavugv_env.rl.checkpoints import read_run
+
+        try:
+            previous = read_run(args.resume)
+        except (OSError, ValueError) as exc:
+            _fail(f"--resume {args.resume}: {exc}")
+        if previous["kind"] != "rllib":
+            _fail(f"--resume {args.resume}: a {previous['kind']!r} run, not one of train_rllib.py")
+        resume = Path(args.resume)
+        if not (resume / "learner_group").is_dir():
+            _fail(f"--resume {args.resume}: not an RLlib checkpoint (resume from OUT/last)")
+        env_kwargs = previous["env_kwargs"]
+    if env_kwargs["observation_mode"] == "image":
+        _fail("train_rllib.py supports flat-vector observation modes, not image")
+    try:
+        from uavugv_env.envs import UavUgvParallelEnv
+
+        UavUgvParallelEnv(**env_kwargs).close()  # built, never stepped
+    except (ValueError, TypeError) as exc:
+        _fail(exc)
+    try:
+        writable_dir(args.out, "--out")
+    except UsageError as exc:
+        _fail(exc)
+    return env_kwargs
+
+
 def main(argv=None) -> None:
     args = parse_args(argv)
+    env_kwargs = check_args(args)
 
     import ray
     import torch
@@ -141,15 +226,6 @@ def main(argv=None) -> None:
     command = record_command(out, argv)
 
     # 1. The run's description (a resumed checkpoint's env settings win).
-    env_kwargs = {
-        "num_ugvs": args.num_ugvs,
-        "observation_mode": args.observation_mode,
-        "max_cycles": args.max_cycles,
-    }
-    if args.resume:
-        env_kwargs = read_run(args.resume)["env_kwargs"]
-    if env_kwargs["observation_mode"] == "image":
-        raise SystemExit("train_rllib.py supports flat-vector observation modes, not image")
     run = {
         "kind": "rllib",
         "termination_penalty": args.termination_penalty,

@@ -33,10 +33,18 @@ optimizer state and step counters for ``--resume`` (tensors and numbers, read wi
 
 ``--total-timesteps`` counts environment steps (team frames) over both policies, including
 those of a resumed checkpoint; the UGV model's own counter is N times larger (agent steps).
+
+A bad argument (a count below one such as ``--total-timesteps 0`` or ``--n-envs 0``, a
+learning rate that is not a finite number > 0, γ outside [0, 1], an unknown choice, an
+``--out`` that is not a writable folder, a ``--resume`` without a run of this script to
+resume, env settings the env refuses, a missing package) stops the script before any env
+is stepped, with one line ``train_shared.py: error: ...`` and exit status 2.
 """
 
 from __future__ import annotations
 
+import importlib.util
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -105,12 +113,107 @@ def parse_args(argv=None) -> Args:
     return parse_dataclass(Args, argv, __doc__.split("\n")[0])
 
 
+def _fail(message) -> None:
+    """One line on stderr and exit status 2 (a usage error)."""
+    print(f"train_shared.py: error: {' '.join(str(message).split())}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def check_args(args: Args) -> tuple[dict | None, dict]:
+    """Refuse unusable arguments before any work (module docstring); returns the resumed
+    run's ``run.json`` (or ``None``) and the env settings of this run."""
+    from uavugv_env.cli import UsageError, check_number, writable_dir
+
+    for flag, value, allowed in (
+        ("--uav", args.uav, ("analytic1", "hover", "ppo")),
+        ("--extractor", args.extractor, ("mlp", "set")),
+    ):
+        if value not in allowed:
+            _fail(f"{flag} {value!r} is not one of {', '.join(allowed)}")
+    try:
+        for flag, value, low in (
+            ("--total-timesteps", args.total_timesteps, 1),
+            ("--n-envs", args.n_envs, 1),
+            ("--phase-steps", args.phase_steps, 1),
+            ("--n-steps", args.n_steps, 1),
+            ("--batch-size", args.batch_size, 2),
+            ("--n-epochs", args.n_epochs, 1),
+            ("--hidden", args.hidden, 1),
+            ("--eval-every", args.eval_every, 1),
+            ("--eval-episodes", args.eval_episodes, 1),
+            ("--eval-seed", args.eval_seed, 0),
+            ("--seed", args.seed, 0),
+            ("--torch-threads", args.torch_threads, 1),
+            ("--termination-penalty", args.termination_penalty, 0.0),
+        ):
+            check_number(flag, value, low)
+        check_number("--learning-rate", args.learning_rate, 0.0, strict=True)
+        check_number("--gamma", args.gamma, 0.0, 1.0)
+        check_number("--log-std-init", args.log_std_init)
+    except UsageError as exc:
+        _fail(exc)
+    for module in ("torch", "stable_baselines3", "tqdm"):
+        if importlib.util.find_spec(module) is None:
+            _fail(
+                f"{module!r} is needed but not installed; install it with: "
+                "pip install 'uavugv-env[rl]'"
+            )
+
+    # The run to resume: a run.json of this script and the optimizer states it needs.
+    env_kwargs = {
+        "num_ugvs": args.num_ugvs,
+        "observation_mode": args.observation_mode,
+        "max_cycles": args.max_cycles,
+    }
+    previous = None
+    uav, extractor = args.uav, args.extractor
+    if args.resume:
+        from uavugv_env.rl.checkpoints import read_run
+
+        try:
+            previous = read_run(args.resume)
+        except (OSError, ValueError) as exc:
+            _fail(f"--resume {args.resume}: {exc}")
+        if previous["kind"] != "shared":
+            _fail(f"--resume {args.resume}: a {previous['kind']!r} run, not one of train_shared.py")
+        if "networks" not in previous:
+            _fail(
+                f"--resume {args.resume}: no safetensors networks in its run.json (an older "
+                "run with SB3 zips, which are pickles: convert it with "
+                "uavugv_env.rl.checkpoints.convert_pickled_checkpoint if you trust it)"
+            )
+        resume = Path(args.resume)
+        resume = resume.parent if resume.is_file() else resume
+        for name in ("ugv", "uav") if previous["uav"] == "ppo" else ("ugv",):
+            if not (resume / f"{name}.resume.pt").is_file():
+                _fail(f"--resume {args.resume}: no {name}.resume.pt (resume from OUT/last)")
+        env_kwargs = previous["env_kwargs"]
+        uav, extractor = previous["uav"], previous["extractor"]
+
+    # The env settings, as the training envs will get them (built, never stepped).
+    if env_kwargs["observation_mode"] == "image" and uav == "analytic1":
+        _fail("the analytic UAV needs detections: use --uav hover or ppo in image mode")
+    try:
+        from uavugv_env.envs import UavUgvParallelEnv
+
+        probe = UavUgvParallelEnv(**env_kwargs)
+        if previous is None and extractor == "set":
+            from uavugv_env.rl.extractors import set_extractor_kwargs
+
+            set_extractor_kwargs(None, layout=probe.ugv_layout)
+        probe.close()
+    except (ValueError, TypeError) as exc:
+        _fail(exc)
+    try:
+        writable_dir(args.out, "--out")
+    except UsageError as exc:
+        _fail(exc)
+    return previous, env_kwargs
+
+
 def main(argv=None) -> None:
     args = parse_args(argv)
-    if args.uav not in ("analytic1", "hover", "ppo"):
-        raise SystemExit(f"--uav {args.uav!r}: use analytic1, hover or ppo")
-    if args.extractor not in ("mlp", "set"):
-        raise SystemExit(f"--extractor {args.extractor!r}: use mlp or set")
+    previous, env_kwargs = check_args(args)
 
     import torch
     from stable_baselines3 import PPO
@@ -125,7 +228,6 @@ def main(argv=None) -> None:
         load_resume_state,
         network_policy_class,
         policy_kwargs_from_spec,
-        read_run,
         save_networks,
         save_resume_state,
         write_run,
@@ -141,26 +243,10 @@ def main(argv=None) -> None:
     command = record_command(out, argv)
 
     # 1. The run's description (a resumed checkpoint's settings win).
-    env_kwargs = {
-        "num_ugvs": args.num_ugvs,
-        "observation_mode": args.observation_mode,
-        "max_cycles": args.max_cycles,
-    }
-    previous = None
-    if args.resume:
-        previous = read_run(args.resume)
-        if "networks" not in previous:
-            raise SystemExit(
-                f"--resume {args.resume}: no safetensors networks in its run.json (an older "
-                "run with SB3 zips, which are pickles: convert it with "
-                "uavugv_env.rl.checkpoints.convert_pickled_checkpoint if you trust it)"
-            )
-        env_kwargs = previous["env_kwargs"]
+    if previous is not None:
         args.uav, args.agent_id = previous["uav"], previous["agent_id"]
         args.extractor = previous["extractor"]
     image = env_kwargs["observation_mode"] == "image"
-    if image and args.uav == "analytic1":
-        raise SystemExit("the analytic UAV needs detections: use --uav hover or ppo in image mode")
     algo_kwargs = {
         "learning_rate": args.learning_rate,
         "n_steps": args.n_steps,
@@ -214,10 +300,10 @@ def main(argv=None) -> None:
             use_sde=use_sde,
             **{**ppo_kwargs, "n_steps": n_steps},
         )
-        state = Path(args.resume) / f"{name}.resume.pt"
-        if not state.exists():
-            raise SystemExit(f"--resume {args.resume}: no {state.name} (resume from OUT/last)")
-        load_resume_state(model, state)
+        resume = Path(args.resume)
+        load_resume_state(
+            model, (resume.parent if resume.is_file() else resume) / f"{name}.resume.pt"
+        )
         return model
 
     if args.resume:

@@ -28,6 +28,7 @@ from pathlib import Path
 __all__ = [
     "OneLineParser",
     "UsageError",
+    "check_number",
     "main",
     "nonnegative_float",
     "nonnegative_int",
@@ -86,6 +87,27 @@ def positive_float(text: str) -> float:
 def nonnegative_float(text: str) -> float:
     """argparse type: a finite number >= 0."""
     return _number(float, text, 0.0, False)
+
+
+def check_number(
+    flag: str, value, low: float | None = None, high: float | None = None, *, strict: bool = False
+):
+    """Check a parsed value (of a dataclass command line, say): finite, ``>= low`` (``> low``
+    with ``strict``) and ``<= high``; raises :class:`UsageError` naming ``flag`` with the
+    same words as the argparse types above. Returns ``value``."""
+    ok = isinstance(value, int | float) and math.isfinite(value)
+    ok = ok and (low is None or value > low or (not strict and value == low))
+    ok = ok and (high is None or value <= high)
+    if not ok:
+        what = "an integer" if isinstance(value, int) else "a finite number"
+        if low is not None and high is not None:
+            bound = f"in {'(' if strict else '['}{low:g}, {high:g}]"
+        elif low is not None:
+            bound = f"> {low:g}" if strict else f">= {low:g}"
+        else:
+            bound = f"<= {high:g}" if high is not None else ""
+        raise UsageError(f"{flag} {value} is not allowed: must be {what} {bound}".rstrip())
+    return value
 
 
 def _reason(exc: OSError) -> str:

@@ -434,3 +434,129 @@ def test_benchmark_argument_errors_are_one_line(script, argv, needle, capsys):
     assert exc.value.code == 2
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"{script}: error: ") and needle in lines[0]
+
+
+def _fake_runs(tmp_path):
+    """Paths the training scripts' error tests refer to: a file, runs of each kind
+    without the files a resume needs, a folder without run.json."""
+    file = tmp_path / "a_file"
+    file.write_text("")
+    env = {"num_ugvs": 2, "observation_mode": "known_ids", "max_cycles": 40}
+    for kind, extra in (("rllib", None), ("sb3", None), ("shared", None), ("sb3", "zip")):
+        d = tmp_path / (kind + ("_zip" if extra else ""))
+        d.mkdir()
+        (d / "run.json").write_text(json.dumps({"kind": kind, "env_kwargs": env}))
+        if extra:
+            (d / "model.zip").write_bytes(b"")
+    (tmp_path / "empty").mkdir()
+    return {"file": str(file), "tmp": str(tmp_path)}
+
+
+_TRAIN_ERRORS = [
+    # (script, argv, needle); {file} is an existing file, {tmp} the test's folder.
+    ("train_ppo.py", ["--total-timesteps", "0"], "--total-timesteps 0 is not allowed"),
+    ("train_ppo.py", ["--total-timesteps", "-5"], "--total-timesteps -5 is not allowed"),
+    ("train_ppo.py", ["--n-envs", "0"], "--n-envs 0 is not allowed"),
+    ("train_ppo.py", ["--learning-rate", "0"], "--learning-rate 0.0 is not allowed"),
+    ("train_ppo.py", ["--learning-rate", "nan"], "--learning-rate nan is not allowed"),
+    ("train_ppo.py", ["--learning-rate=-1e-3"], "--learning-rate -0.001 is not allowed"),
+    ("train_ppo.py", ["--gamma", "1.5"], "--gamma 1.5 is not allowed: must be a finite"),
+    ("train_ppo.py", ["--batch-size", "1"], "--batch-size 1 is not allowed"),
+    ("train_ppo.py", ["--n-steps", "1", "--n-envs", "1"], "--n-steps times --n-envs"),
+    ("train_ppo.py", ["--algo", "dqn"], "--algo 'dqn' is not one of ppo, sac"),
+    ("train_ppo.py", ["--out", "{file}"], "--out"),
+    ("train_ppo.py", ["--out", "{file}/sub"], "is not a writable folder"),
+    ("train_ppo.py", ["--resume", "{tmp}/none"], "does not exist"),
+    ("train_ppo.py", ["--resume", "{tmp}/empty"], "has no run.json"),
+    ("train_ppo.py", ["--resume", "{tmp}/rllib"], "a 'rllib' run, not one of train_ppo.py"),
+    ("train_ppo.py", ["--resume", "{tmp}/sb3"], "neither networks in run.json nor a model.zip"),
+    ("train_ppo.py", ["--resume", "{tmp}/sb3_zip"], "add --trust-pickle"),
+    ("train_ppo.py", ["--num-ugvs", "0"], "num_ugvs"),
+    ("train_ppo.py", ["--observation-mode", "pixels"], "observation_mode='pixels'"),
+    ("train_ppo.py", ["--observation-mode", "image", "--extractor", "set"], "Box observation"),
+    ("train_ppo.py", ["--observation-mode", "image", "--vec-env", "batched"], "not batched"),
+    ("train_ppo.py", ["--ground-backend", "box2d"], "ground_backend"),
+    ("train_shared.py", ["--total-timesteps", "0"], "--total-timesteps 0 is not allowed"),
+    ("train_shared.py", ["--n-envs", "0"], "--n-envs 0 is not allowed"),
+    ("train_shared.py", ["--phase-steps", "0"], "--phase-steps 0 is not allowed"),
+    ("train_shared.py", ["--learning-rate", "inf"], "--learning-rate inf is not allowed"),
+    ("train_shared.py", ["--uav", "drone"], "--uav 'drone' is not one of"),
+    ("train_shared.py", ["--out", "{file}"], "is not a writable folder"),
+    ("train_shared.py", ["--resume", "{tmp}/none"], "does not exist"),
+    ("train_shared.py", ["--resume", "{tmp}/sb3"], "a 'sb3' run, not one of train_shared.py"),
+    ("train_shared.py", ["--resume", "{tmp}/shared"], "no safetensors networks"),
+    ("train_shared.py", ["--observation-mode", "image"], "the analytic UAV needs detections"),
+    ("train_shared.py", ["--max-cycles", "0"], "max_cycles"),
+    ("train_rllib.py", ["--total-timesteps", "0"], "--total-timesteps 0 is not allowed"),
+    ("train_rllib.py", ["--learning-rate", "0"], "--learning-rate 0.0 is not allowed"),
+    ("train_rllib.py", ["--num-env-runners", "-1"], "--num-env-runners -1 is not allowed"),
+    ("train_rllib.py", ["--train-batch-size", "0"], "--train-batch-size 0 is not allowed"),
+    ("train_rllib.py", ["--out", "{file}"], "is not a writable folder"),
+    ("train_rllib.py", ["--resume", "{tmp}/empty"], "has no run.json"),
+    ("train_rllib.py", ["--resume", "{tmp}/shared"], "a 'shared' run, not one of"),
+    ("train_rllib.py", ["--resume", "{tmp}/rllib"], "not an RLlib checkpoint"),
+    ("train_rllib.py", ["--observation-mode", "image"], "not image"),
+    ("train_rllib.py", ["--num-ugvs", "-1"], "num_ugvs"),
+]
+
+
+@pytest.mark.parametrize(("script", "argv", "needle"), _TRAIN_ERRORS)
+def test_training_user_errors_are_one_line_before_any_work(
+    script, argv, needle, tmp_path, capsys, monkeypatch
+):
+    """Before: a traceback (or a bare message with status 1), often after the output
+    folder, the Ray cluster or the training envs had been set up. ``record_command`` is
+    the first step of every run and the env's reset the first step of any rollout; both
+    fail the test if reached."""
+    import uavugv_env.dataclass_cli
+    from uavugv_env.envs import UavUgvParallelEnv
+
+    def ran(*args, **kwargs):
+        raise AssertionError("the run started")
+
+    monkeypatch.setattr(uavugv_env.dataclass_cli, "record_command", ran)
+    monkeypatch.setattr(UavUgvParallelEnv, "reset", ran)
+    monkeypatch.setattr("sys.argv", [script])
+    paths = _fake_runs(tmp_path)
+    module = _load_script(ROOT / "baselines" / script)
+    argv = [a.format(**paths) for a in argv]
+    out = [] if "--out" in argv else ["--out", str(tmp_path / "out")]
+    with pytest.raises(SystemExit) as exc:
+        module.main([*argv, *out, "--no-progress"])
+    assert exc.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1, lines
+    assert lines[0].startswith(f"{script}: error: ") and needle in lines[0], lines[0]
+    assert not (tmp_path / "out").exists()  # nothing written before the refusal
+
+
+def test_train_rllib_without_ray_is_one_line(tmp_path, capsys, monkeypatch):
+    import uavugv_env.dataclass_cli
+
+    def ran(*args, **kwargs):
+        raise AssertionError("the run started")
+
+    monkeypatch.setattr(uavugv_env.dataclass_cli, "record_command", ran)
+    monkeypatch.setitem(__import__("sys").modules, "ray", None)  # as if not installed
+    module = _load_script(ROOT / "baselines" / "train_rllib.py")
+    with pytest.raises(SystemExit) as exc:
+        module.main(["--out", str(tmp_path / "out")])
+    assert exc.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert lines == [
+        "train_rllib.py: error: 'ray' is needed but not installed; "
+        "install it with: pip install 'uavugv-env[rllib]'"
+    ]
+
+
+@pytest.mark.parametrize("script", ["train_ppo.py", "train_shared.py", "train_rllib.py"])
+def test_training_checks_accept_the_defaults(script, tmp_path, monkeypatch):
+    """The checks refuse only what cannot run: the defaults (and a fresh --out) pass,
+    with the env settings the run will use."""
+    monkeypatch.setattr("sys.argv", [script])
+    module = _load_script(ROOT / "baselines" / script)
+    args = module.parse_args(["--out", str(tmp_path / "new" / "out")])
+    result = module.check_args(args)
+    env_kwargs = result if script == "train_rllib.py" else result[1]
+    assert env_kwargs["num_ugvs"] == 4 and env_kwargs["observation_mode"] == "known_ids"
+    assert (tmp_path / "new" / "out").is_dir()
