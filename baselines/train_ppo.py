@@ -233,10 +233,10 @@ def check_args(args: Args) -> tuple[dict | None, dict]:
     if env_kwargs["observation_mode"] == "image" and extractor == "set":
         _fail("--extractor set needs a Box observation (not image)")
     try:
-        if args.vec_env == "batched":
-            from uavugv_env.rl.vec_env import BatchedVecEnv
+        if args.vec_env == "batched":  # the vector env BatchedVecEnv wraps
+            from uavugv_env.envs.vector import UavUgvVectorEnv
 
-            BatchedVecEnv(1, **env_kwargs).close()
+            UavUgvVectorEnv(1, autoreset_mode="SameStep", **env_kwargs).close()
         else:
             import gymnasium as gym
 
