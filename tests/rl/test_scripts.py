@@ -5,9 +5,12 @@ from __future__ import annotations
 import csv
 import importlib.util
 import json
+import math
 
 import pytest
 from _rl_helpers import ROOT, TINY_PPO, run_script
+from hypothesis import given
+from hypothesis import strategies as st
 
 from uavugv_env.envs import UavUgvParallelEnv
 from uavugv_env.rl.checkpoints import load_checkpoint
@@ -562,3 +565,23 @@ def test_training_checks_accept_the_defaults(script, tmp_path, monkeypatch):
     env_kwargs = result if script == "train_rllib.py" else result[1]
     assert env_kwargs["num_ugvs"] == 4 and env_kwargs["observation_mode"] == "known_ids"
     assert (tmp_path / "new" / "out").is_dir()
+
+
+@given(
+    value=st.one_of(st.integers(-10, 10), st.floats(allow_nan=True, allow_infinity=True)),
+    low=st.one_of(st.none(), st.integers(-5, 5)),
+    high=st.one_of(st.none(), st.integers(-5, 5)),
+    strict=st.booleans(),
+)
+def test_check_number_accepts_exactly_the_finite_values_in_bounds(value, low, high, strict):
+    from uavugv_env.cli import UsageError, check_number
+
+    inside = math.isfinite(value) and (
+        (low is None or value > low or (not strict and value == low))
+        and (high is None or value <= high)
+    )
+    if inside:
+        assert check_number("--x", value, low, high, strict=strict) == value
+    else:
+        with pytest.raises(UsageError, match=r"^--x .* is not allowed: must be "):
+            check_number("--x", value, low, high, strict=strict)
