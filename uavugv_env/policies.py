@@ -49,6 +49,187 @@ def _unwrap(env):
     return base, None
 
 
+class PersistentDetections:
+    """Raw detections that persist from frame to frame (the robots), without clutter.
+
+    A detection is kept when a detection of one of the previous ``memory`` frames lies
+    within ``radius_px`` of it. Robots move a pixel or two per frame, so a robot is kept
+    unless it was missed in all those frames (probability (1 − p_D)^memory); Poisson
+    clutter, uniform over the W×H image, survives with probability about
+    ``M π r² / (W H)`` (1–3 % at M = 5 detections, r = 10 px). The first frame is kept
+    whole. Works on normalized features ``s = ((u − cu)/f, (v − cv)/f)``.
+    """
+
+    def __init__(self, focal_px: float, radius_px: float = 10.0, memory: int = 2) -> None:
+        if not radius_px > 0:
+            raise ValueError(f"radius_px={radius_px!r} must be > 0")
+        if memory < 1:
+            raise ValueError(f"memory={memory!r} must be >= 1")
+        self.radius = float(radius_px) / float(focal_px)
+        self.memory = int(memory)
+        self.reset()
+
+    def reset(self) -> None:
+        self._past: list[np.ndarray] = []
+
+    def __call__(self, s: np.ndarray) -> np.ndarray:
+        """The persistent rows of this frame's detections ``s`` (M, 2)."""
+        s = np.asarray(s, dtype=float).reshape(-1, 2)
+        if self._past:
+            prev = np.concatenate(self._past, axis=0)
+            if prev.shape[0]:
+                d2 = ((s[:, None, :] - prev[None, :, :]) ** 2).sum(axis=2).min(axis=1)
+                keep = d2 <= self.radius**2
+            else:
+                keep = np.zeros(s.shape[0], dtype=bool)
+        else:
+            keep = np.ones(s.shape[0], dtype=bool)
+        self._past = [s, *self._past][: self.memory]
+        return s[keep]
+
+
+class IdentityTrust:
+    """When to act on reconstructed identities: a hysteresis on the filter's confidences.
+
+    Trust is gained once ``min_explore_steps`` steps have passed and the smallest
+    identity confidence has stayed ``>= gain_confidence`` for ``gain_steps`` consecutive
+    steps; it is lost when the smallest confidence stays ``< lose_confidence`` for
+    ``lose_steps`` consecutive steps (e.g. the filter swapped two identities, or lost a
+    robot), and regained by the same rule as at the start (without the minimum
+    exploration). ``update`` returns the state for this step.
+    """
+
+    def __init__(
+        self,
+        gain_confidence: float = 0.9,
+        lose_confidence: float = 0.5,
+        min_explore_steps: int = 0,
+        gain_steps: int = 15,
+        lose_steps: int = 10,
+        trusted: bool = False,
+    ) -> None:
+        if not 0.0 <= lose_confidence <= gain_confidence <= 1.0:
+            raise ValueError(
+                f"lose_confidence={lose_confidence!r}, gain_confidence={gain_confidence!r} "
+                "must satisfy 0 <= lose <= gain <= 1"
+            )
+        if gain_steps < 1 or lose_steps < 1:
+            raise ValueError(f"gain_steps={gain_steps!r}, lose_steps={lose_steps!r} must be >= 1")
+        self.gain_confidence = float(gain_confidence)
+        self.lose_confidence = float(lose_confidence)
+        self.min_explore_steps = int(max(min_explore_steps, 0))
+        self.gain_steps = int(gain_steps)
+        self.lose_steps = int(lose_steps)
+        self.always = bool(trusted)
+        self.reset()
+
+    def reset(self) -> None:
+        self.trusted = self.always
+        self.steps = 0
+        self._run = 0  # consecutive steps satisfying the switching condition
+        self.switches = 0  # trust gained or lost, for diagnostics
+
+    def update(self, confidence) -> bool:
+        """Fold in this step's confidences (N,) and return whether identities are trusted."""
+        self.steps += 1
+        if self.always:
+            return True
+        c = float(np.min(confidence)) if np.size(confidence) else 0.0
+        if self.trusted:
+            self._run = self._run + 1 if c < self.lose_confidence else 0
+            if self._run >= self.lose_steps:
+                self.trusted, self._run = False, 0
+                self.switches += 1
+        else:
+            self._run = self._run + 1 if c >= self.gain_confidence else 0
+            explored = self.steps >= self.min_explore_steps or self.switches > 0
+            if self._run >= self.gain_steps and explored:
+                self.trusted, self._run = True, 0
+                self.switches += 1
+        return self.trusted
+
+
+class AltitudeGuard:
+    """Limits the UAV's vertical command so that the team stays in the image.
+
+    The variance task moves the UAV down when the features look too close together. An
+    estimate of the spread that is too small (a robot missed, two tracks merged, an
+    identity lost) would bring it down and push robots out of the image. So:
+
+    - no descent unless the primary task used at least N features (the whole team);
+    - no descent while a detection lies within ``margin_px`` of the image border, and a
+      climb of at least ``climb_speed_mps · (depth into the margin) / margin_px``;
+    - a climb of at least ``search_speed_mps`` once fewer than N robots have been
+      detected for ``lost_steps`` consecutive steps (a robot left the image: widen the
+      view to find it again);
+    - descent no faster than ``max_descent_mps``;
+    - no forced climb within ``ceiling_margin_m`` of the ceiling ``max_height_m``.
+
+    The horizontal command is left as it is. Features are the camera's own (tilted) ones,
+    normalized; the image is ``width_px × height_px`` with the principal point ``(cu, cv)``.
+    """
+
+    def __init__(
+        self,
+        num_ugvs: int,
+        camera,
+        max_height_m: float,
+        margin_px: float = 24.0,
+        climb_speed_mps: float = 0.5,
+        search_speed_mps: float = 0.3,
+        lost_steps: int = 10,
+        max_descent_mps: float = 0.3,
+        ceiling_margin_m: float = 1.5,
+    ) -> None:
+        self.n = int(num_ugvs)
+        self.f = float(camera.focal_px)
+        self.cu, self.cv = (float(c) for c in camera.principal_point_px)
+        self.w, self.h = float(camera.width_px), float(camera.height_px)
+        self.max_height = float(max_height_m)
+        self.margin = float(margin_px)
+        self.climb_speed = float(climb_speed_mps)
+        self.search_speed = float(search_speed_mps)
+        self.lost_steps = int(lost_steps)
+        self.max_descent = float(max_descent_mps)
+        self.ceiling_margin = float(ceiling_margin_m)
+        self.reset()
+
+    def reset(self) -> None:
+        self._short = 0  # consecutive steps with fewer than N detected robots
+        self.active = False  # whether the last call changed the command
+
+    def border_depth(self, s: np.ndarray) -> float:
+        """How far (px) the detection nearest the border lies inside the margin band."""
+        if s.shape[0] == 0:
+            return 0.0
+        u = self.f * s[:, 0] + self.cu
+        v = self.f * s[:, 1] + self.cv
+        d = np.minimum(np.minimum(u, self.w - u), np.minimum(v, self.h - v))
+        return float(np.clip(self.margin - d.min(), 0.0, self.margin))
+
+    def __call__(self, v_c: np.ndarray, detected: np.ndarray, n_used: int, height_m: float):
+        """The guarded command from ``v_c`` (3,), the detected robots' features
+        ``detected`` (K, 2) and the number of features the task used."""
+        v = np.array(v_c, dtype=float)
+        vz = v[2]
+        self._short = self._short + 1 if detected.shape[0] < self.n else 0
+        if n_used < self.n or detected.shape[0] < self.n:
+            vz = max(vz, 0.0)
+        depth = self.border_depth(detected)
+        floor = 0.0
+        if depth > 0:
+            vz = max(vz, 0.0)
+            floor = self.climb_speed * depth / self.margin
+        if self._short >= self.lost_steps:
+            floor = max(floor, self.search_speed)
+        if height_m < self.max_height - self.ceiling_margin:
+            vz = max(vz, floor)
+        vz = max(vz, -self.max_descent)
+        self.active = bool(vz != v[2])
+        v[2] = vz
+        return v
+
+
 class AnalyticPolicy:
     """The paper's controller as a policy (module docstring).
 
@@ -82,13 +263,22 @@ class AnalyticPolicy:
             a Kalman filter started without prior), so the estimate converges in a few
             seconds instead of carrying the first reading's noise for 1/(1 − α) frames.
         min_confidence: ``"estimated"`` mode: the reconstructed identities are used once
-            every identity's confidence has reached this value (then for the rest of the
-            episode, as in the paper; the filter itself recovers from a wrong lock);
-            before, the UAV holds the primary task alone (Scheme 1, identity-free) and
-            the UGVs drive smooth random velocities of peak speed ``explore_speed_mps`` —
-            the paper's random motion, which is what lets the filter tell them apart.
-        min_explore_s: that random motion lasts at least this long (s): a confidence
-            reached in the first seconds rests on little evidence.
+            every identity's confidence has stayed at or above this value for 0.5 s
+            (:class:`IdentityTrust`); before, and again whenever the smallest confidence
+            stays below ``lose_confidence`` for 1/3 s, the UAV holds the identity-free
+            primary task alone (Scheme 1 on the raw detections that persist from frame to
+            frame, :class:`PersistentDetections`: no identity, no clutter) and the UGVs
+            drive smooth random velocities of peak speed ``explore_speed_mps`` — the
+            paper's random motion, which is what lets the filter tell them apart.
+        lose_confidence: see ``min_confidence``.
+        min_explore_s: that random motion lasts at least this long (s) at the start: a
+            confidence reached in the first seconds rests on little evidence.
+        explore_excursion_m: bound on each UGV's displacement by the random motion (m):
+            the sines' amplitudes are scaled down where needed, so the team's spread
+            grows by at most twice this and stays in view.
+        altitude_guard: ``"estimated"`` mode (default on there): limit the UAV's vertical
+            command (:class:`AltitudeGuard`: no descent on an incomplete feature set or
+            with a robot near the image border, a climb to bring robots back in).
         seed: seed of those random velocities.
     """
 
@@ -112,6 +302,9 @@ class AnalyticPolicy:
         explore_speed_mps: float = 0.15,
         min_explore_s: float = 15.0,
         seed: int = 0,
+        lose_confidence: float = 0.5,
+        explore_excursion_m: float = 0.4,
+        altitude_guard: bool | None = None,
     ) -> None:
         self.par, self.gym_env = _unwrap(env)
         cfg = self.par.config
@@ -169,9 +362,31 @@ class AnalyticPolicy:
             raise ValueError(f"min_confidence={min_confidence!r} is outside [0, 1]")
         self.min_confidence = float(min_confidence)
         self.min_explore_steps = int(round(max(min_explore_s, 0.0) / cfg.sim.control_dt_s))
-        self._trusted = self.mode == "known_ids"
+        rate = 1.0 / cfg.sim.control_dt_s
+        self.trust = IdentityTrust(
+            gain_confidence=self.min_confidence,
+            lose_confidence=min(float(lose_confidence), self.min_confidence),
+            min_explore_steps=self.min_explore_steps,
+            gain_steps=max(1, int(round(0.5 * rate))),
+            lose_steps=max(1, int(round(rate / 3.0))),
+            trusted=self.mode == "known_ids",
+        )
+        self._trusted = self.trust.trusted
         self._explore = SumOfSinesVelocities(
             cfg.num_ugvs, np.random.default_rng(seed), speed_mps=max(explore_speed_mps, 1e-6)
+        )
+        if not explore_excursion_m > 0:
+            raise ValueError(f"explore_excursion_m={explore_excursion_m!r} must be > 0")
+        scale = np.minimum(1.0, explore_excursion_m / self._explore.max_excursion_m)
+        self._explore.amplitude = self._explore.amplitude * scale[:, None, None]
+        estimated = self.mode == "estimated"
+        if altitude_guard is None:
+            altitude_guard = estimated
+        if altitude_guard and not estimated:
+            raise ValueError("altitude_guard=True needs observation_mode='estimated'")
+        self.persistent = PersistentDetections(cam.focal_px) if estimated else None
+        self.altitude_guard = (
+            AltitudeGuard(cfg.num_ugvs, cam, cfg.sim.uav.max_height_m) if altitude_guard else None
         )
         self._steps = 0
         self.dt = cfg.sim.control_dt_s
@@ -196,8 +411,18 @@ class AnalyticPolicy:
         self._last_rel = np.zeros((self.n, 2))
         self._tilt = None
         self._tilt_count = 0
-        self._trusted = self.mode == "known_ids"
+        self.trust.reset()
+        self._trusted = self.trust.trusted
+        if self.persistent is not None:
+            self.persistent.reset()
+        if self.altitude_guard is not None:
+            self.altitude_guard.reset()
         self._steps = 0
+
+    @property
+    def identities_trusted(self) -> bool:
+        """Whether the last ``act`` used the reconstructed (or known) identities."""
+        return bool(self._trusted)
 
     @property
     def tilt_estimate_rad(self) -> np.ndarray | None:
@@ -269,6 +494,11 @@ class AnalyticPolicy:
             s = self._features(uav["detections"][mask])
             vis = np.ones(s.shape[0], dtype=bool)
             positions = None
+        detected = None
+        if self.persistent is not None:  # estimated: the robots among the raw detections
+            detected = self.persistent(self._features(uav["detections"][uav["mask"] > 0.5]))
+            if not use_ids:  # the identity-free primary task on them
+                s, vis = detected, np.ones(detected.shape[0], dtype=bool)
         v_c = np.zeros(3)
         v_g = np.zeros((self.n, 2))
         self.last_output = None
@@ -298,6 +528,8 @@ class AnalyticPolicy:
                 out = self.free_controller.command(sv, zv, rot, gyro, nav_velocity=self.nav)
                 v_c = out.v_c
             self.last_output = out
+        if self.altitude_guard is not None:
+            v_c = self.altitude_guard(v_c, detected, int(vis.sum()), height)
         if not use_ids:
             v_g = self._identity_free_ugv_terms(ugv)
             if self.identities:  # estimated, not yet trusted: the random motion
@@ -311,8 +543,7 @@ class AnalyticPolicy:
         """Whether to act on the reconstructed identities (see ``min_confidence``)."""
         if self.mode != "estimated":
             return self.mode == "known_ids"
-        if not self._trusted and self._steps >= self.min_explore_steps:
-            self._trusted = bool(np.min(uav["confidence"]) >= self.min_confidence)
+        self._trusted = self.trust.update(uav["confidence"])
         return self._trusted
 
     def _sensed_obstacles(self, positions: np.ndarray, ugv: list) -> tuple:

@@ -69,6 +69,19 @@ def _confidence_part(n: int) -> Part:
     )
 
 
+def _detection_parts(m: int) -> list[Part]:
+    return [
+        Part(
+            "detections",
+            (m, 2),
+            -1.5,
+            1.5,
+            "detections in random order (clutter included), image-normalized; 0 in empty slots",
+        ),
+        Part("mask", (m,), 0.0, 1.0, "1 for a filled slot"),
+    ]
+
+
 def _obstacle_part() -> Part:
     return Part(
         "obstacle",
@@ -95,18 +108,10 @@ def uav_layout(cfg: EnvConfig) -> Layout:
             Part("visible", (n,), 0.0, 1.0, "1 where that UGV was detected this frame"),
         ]
         if mode == "estimated":
-            parts.append(_confidence_part(n))
+            # The raw detections too: the identity-free primary task needs no identities.
+            parts += [_confidence_part(n), *_detection_parts(m)]
     elif mode == "anonymous":
-        parts = [
-            Part(
-                "detections",
-                (m, 2),
-                -1.5,
-                1.5,
-                "detections in random order (clutter included), image-normalized; 0 in empty slots",
-            ),
-            Part("mask", (m,), 0.0, 1.0, "1 for a filled slot"),
-        ]
+        parts = _detection_parts(m)
     else:  # image: the picture is a separate Dict entry
         parts = []
     return Layout([*parts, _uav_state_part(), _task_part()])
@@ -294,6 +299,7 @@ class UavUgvCore:
             vals["visible"] = self.id_visible
             if mode == "estimated":
                 vals["confidence"] = self.estimate.confidence
+                vals["detections"], vals["mask"] = self._slots()
         elif mode == "anonymous":
             vals["detections"], vals["mask"] = self._slots()
         return self.uav_layout.pack(vals)

@@ -92,7 +92,7 @@ class UavUgvParallelEnv(ParallelEnv):
     | ``known_ids`` | ``features`` (N, 2) in identity order, ``visible`` (N), ``uav_state``, ``task`` | ``own_feature`` (2), ``own_visible`` (1), ``rel_position`` (2, m, to the detected team's ground centroid), ``odometry``, ``obstacle``, ``uav_state``, ``task`` |
     | ``anonymous`` | ``detections`` (M, 2) in random order with clutter, ``mask`` (M), ``uav_state``, ``task`` | ``odometry``, ``obstacle``, ``detections``, ``mask``, ``uav_state``, ``task`` |
     | ``image`` | ``Dict(image=Box(0, 255, (H, W, 1), uint8), state=uav_state)`` | ``Dict(state=[odometry, obstacle, uav_state])`` |
-    | ``estimated`` | as ``known_ids`` in the *reconstructed* identity order, plus ``confidence`` (N) | as ``known_ids`` (``rel_position`` from the filter's poses) plus ``est_heading`` (2) and ``confidence`` (1) |
+    | ``estimated`` | as ``known_ids`` in the *reconstructed* identity order, plus ``confidence`` (N), ``detections`` (M, 2) and ``mask`` (M) as in ``anonymous`` | as ``known_ids`` (``rel_position`` from the filter's poses) plus ``est_heading`` (2) and ``confidence`` (1) |
 
     Features are image-normalized: ((u − cu)/(W/2), (v − cv)/(H/2)), in [-1, 1] inside
     the image. M = ``max_detections`` (default N + 4); in anonymous mode the slot order
@@ -101,7 +101,8 @@ class UavUgvParallelEnv(ParallelEnv):
     missed robot's slot is zero with ``visible`` 0. In ``estimated`` mode the robots are
     untagged and the relative localization filter (:mod:`uavugv_env.localization`)
     reconstructs the identities from odometry and anonymous detections: ``features`` holds
-    each identity's assigned detection. In ``image`` mode every agent's
+    each identity's assigned detection, and ``detections``/``mask`` the raw ones (clutter
+    included) for identity-free use. In ``image`` mode every agent's
     observation is a ``Dict`` (the UGVs' has the single key ``"state"``), so all agents
     share one observation class.
 

@@ -72,8 +72,9 @@ Assignment:
     maximizes the total evidence with one target per identity (i.e. it minimizes the
     summed negative log-likelihoods). The reported pose of k is its best hypothesis on its
     target ("best-hypothesis selection": the max-evidence mode, never a mean over modes).
-    Its confidence is ``exp(ℓ_{k,t*}) / Σ_t exp(ℓ_{k,t})`` over the targets k has
-    hypotheses on.
+    Its confidence is the log-odds margin of the joint assignment: with S* the best total
+    evidence and S*₋ₖ the best total when k may not take its target,
+    ``1 / (1 + exp(−(S* − S*₋ₖ)))``.
 
 Known limitation: two robots in contact push each other, which their odometry cannot see;
 during such a contact two identities can swap, and the evidence swaps them back once the
@@ -122,8 +123,8 @@ class LocalizationEstimate:
         position_m: (N, 2) position of each UGV's representative point B (m).
         heading_rad: (N,) heading θ^Y of each UGV (rad, CCW from Y's x axis).
         covariance: (N, 3, 3) covariance of (B_x, B_y, θ) of the selected hypothesis.
-        confidence: (N,) probability in [0, 1] that the identity's target is right, given
-            its own hypotheses (0 when unassigned).
+        confidence: (N,) probability in [0, 1] that the identity's target is right, from
+            the evidence margin of the joint assignment (0 when unassigned).
         assigned: (N,) True where the identity holds a target of its own.
         detection_index: (N,) index into this frame's detections of the identity's
             detection, -1 if it has none this frame.
@@ -556,6 +557,30 @@ class RelativeLocalizer:
         self.assoc[flat] = det
 
     # --- assignment -------------------------------------------------------------------------
+    @staticmethod
+    def _assignment_confidence(cost, rows, cols, assigned, t_of) -> np.ndarray:
+        """Confidence of each identity in its target, given the *joint* assignment.
+
+        With S* the total evidence of the best one-to-one assignment and S*₋ₖ that of the
+        best one where identity k may not take its target, the margin ``S* − S*₋ₖ`` (nats,
+        ≥ 0) is the log-odds of k's target against every alternative that stays one to
+        one: ``confidence_k = 1 / (1 + exp(−margin))`` (the target's own evidence against
+        the best other assignment). Per-identity odds would not do: when two robots move
+        alike, identity k's best hypothesis may sit on robot j's track while the joint
+        assignment (j holds it with more evidence) is right. One extra assignment per
+        identity, on the same (N, T + N) cost matrix.
+        """
+        n = cost.shape[0]
+        conf = np.zeros(n)
+        total = float(cost[rows, cols].sum())
+        for k in np.nonzero(assigned)[0].tolist():
+            alt = cost.copy()
+            alt[k, t_of[k]] = _BIG
+            r2, c2 = linear_sum_assignment(alt)
+            margin = float(alt[r2, c2].sum()) - total
+            conf[k] = 1.0 / (1.0 + math.exp(-min(margin, 700.0)))
+        return conf
+
     def _assign(self, pts, det_index, height, roll, pitch) -> LocalizationEstimate:
         n, m, p = self.n, self.m, self.params
         n_det = pts.shape[0]
@@ -615,12 +640,7 @@ class RelativeLocalizer:
         ar = np.arange(n)
         assigned = real & finite[ar, tk] if n_tgt else np.zeros(n, dtype=bool)
         chosen = np.where(assigned, best_hyp[ar, tk], -1)
-        if assigned.any():
-            top = best_score.max(axis=1, keepdims=True)
-            w = np.exp(best_score - np.where(np.isfinite(top), top, 0.0))  # exp(-inf) = 0
-            conf = np.where(assigned, w[ar, tk] / np.maximum(w.sum(axis=1), 1e-300), 0.0)
-        else:
-            conf = np.zeros(n)
+        conf = self._assignment_confidence(cost, rows, cols, assigned, t_of)
         det_out = np.where(
             assigned & (tk < n_det),
             det_index[np.minimum(tk, max(n_det - 1, 0))] if n_det else -1,
