@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import json
 import time
 from concurrent.futures import ProcessPoolExecutor
 
@@ -100,20 +101,45 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--detectors", nargs="+", default=list(DETECTORS))
     parser.add_argument("--motions", nargs="+", default=["policy", "external"])
     parser.add_argument("--jobs", type=int, default=1, help="worker processes")
+    parser.add_argument(
+        "--rows", help="append each finished episode to this JSON-lines file as it ends"
+    )
+    parser.add_argument(
+        "--from-rows", help="only print the table of the episodes in this JSON-lines file"
+    )
     args = parser.parse_args(argv)
     cells = list(itertools.product(args.schemes, args.detectors, args.motions))
+    # seed-major order: a run stopped early has about as many seeds in every cell
     jobs = [
-        (sc, de, mo, s, args.duration, args.num_ugvs) for (sc, de, mo) in cells for s in range(args.seeds)
+        (sc, de, mo, s, args.duration, args.num_ugvs)
+        for s in range(args.seeds)
+        for (sc, de, mo) in cells
     ]
     t0 = time.perf_counter()
-    if args.jobs > 1:
-        with ProcessPoolExecutor(args.jobs) as pool:
-            rows = list(pool.map(run_episode, jobs, chunksize=1))
+    if args.from_rows:
+        with open(args.from_rows) as fh:
+            rows = [json.loads(line) for line in fh if line.strip()]
+        cells = [
+            c for c in cells if any((r["scheme"], r["detector"], r["motion"]) == c for r in rows)
+        ]
     else:
-        rows = [run_episode(j) for j in jobs]
+        sink = open(args.rows, "a") if args.rows else None  # noqa: SIM115
+        rows = []
+        pool = ProcessPoolExecutor(args.jobs) if args.jobs > 1 else None
+        results = pool.map(run_episode, jobs, chunksize=1) if pool else map(run_episode, jobs)
+        for row in results:
+            rows.append(row)
+            if sink:
+                sink.write(json.dumps(row) + "\n")
+                sink.flush()
+        if pool:
+            pool.shutdown()
+        if sink:
+            sink.close()
     wall = time.perf_counter() - t0
+    seeds = sorted({r["seed"] for r in rows})
     print(
-        f"Estimated identities, all UGVs in view: N = {args.num_ugvs}, {args.seeds} seeds × "
+        f"Estimated identities, all UGVs in view: N = {args.num_ugvs}, {len(seeds)} seeds × "
         f"{args.duration:g} s per cell (wall time {wall:.0f} s)\n"
     )
     print(
@@ -124,6 +150,8 @@ def main(argv: list[str] | None = None) -> None:
     ok_all = True
     for sc, de, mo in cells:
         sel = [r for r in rows if (r["scheme"], r["detector"], r["motion"]) == (sc, de, mo)]
+        if not sel:
+            continue
         steps = sum(r["steps"] for r in sel)
         frac = sum(r["in_view"] for r in sel) / steps
         worst = min(r["in_view"] / r["steps"] for r in sel)
@@ -134,7 +162,8 @@ def main(argv: list[str] | None = None) -> None:
         pd, cl = DETECTORS[de]
         label = "clean" if de == "clean" else f"p_D {pd:g}, κ {cl:g}"
         print(
-            f"| {sc} | {label} | {mo} | {ends}" + (f" (seeds {bad[:6]})" if bad else "")
+            f"| {sc} | {label} | {mo} | {ends}"
+            + (f" (seeds {bad[:6]})" if bad else "")
             + f" | {frac:.4f} | {worst:.3f} | {min(r['min_height_m'] for r in sel):.2f} "
             f"| {sum(r['trusted'] for r in sel) / steps:.2f} | {'pass' if ok else 'FAIL'} |"
         )

@@ -133,3 +133,152 @@ def test_attitude_filter_estimates_the_quadrotor_tilt_and_can_be_handed_over():
     assert other.tilt_estimate_rad is None
     other.continue_from(policy)
     np.testing.assert_array_equal(other.tilt_estimate_rad, policy.tilt_estimate_rad)
+
+
+# --- estimated identities: in view while identities are found (issue 14, item 1) ---------
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from uavugv_env.policies import AltitudeGuard, IdentityTrust, PersistentDetections  # noqa: E402
+from uavugv_env.scenarios import SmoothRandomVelocities  # noqa: E402
+from uavugv_env.sim import CameraConfig  # noqa: E402
+
+
+def _estimated_episode(seed, scheme, seconds, external, **kw):
+    """An estimated-ids episode (N = 4); UGV actions from outside when ``external``."""
+    env = uavugv_env.parallel_env(
+        num_ugvs=4, observation_mode="estimated", max_cycles=int(seconds * 30), **kw
+    )
+    obs, _ = env.reset(seed=seed)
+    pol = AnalyticPolicy(env, scheme=scheme, seed=seed)
+    ext = SmoothRandomVelocities(4, speed_std_mps=0.15, time_constant_s=2.0, k_home=0.2)
+    rng = np.random.default_rng(10_000 + seed)
+    ext.reset(rng)
+    start = env.core.sim.ground.point_positions.copy()
+    trace, terminated = [], False
+    while env.agents:
+        act = pol.act(obs)
+        if external:
+            v = ext(env.core.sim.ground.point_positions - start, env.config.sim.control_dt_s, rng)
+            for k in range(4):
+                act[f"ugv_{k}"] = np.clip(v[k] / env.config.ugv_speed, -1, 1).astype(np.float32)
+        obs, _, terms, _, infos = env.step(act)
+        trace.append(infos["uav"]["metrics"])
+        terminated = terminated or terms["uav"]
+    return trace, terminated
+
+
+@pytest.mark.parametrize("scheme", [1, 2])
+def test_estimated_mode_keeps_every_ugv_in_view_under_external_motion(scheme):
+    """Seed 5 with p_D 0.9, κ 1 and smooth random UGV motion from outside: before the
+    identity-free task on persistent raw detections and the altitude guard, the UAV lost a
+    robot and the episode ended after 4 s (all in view 0.49)."""
+    trace, terminated = _estimated_episode(
+        5, scheme, 5.0, external=True, detection_prob=0.9, clutter_rate=1.0
+    )
+    assert not terminated and len(trace) == 150
+    assert np.mean([m["ugvs_in_fov"] == 4 for m in trace]) >= 0.99
+
+
+def test_estimated_observation_has_the_raw_detections():
+    env = uavugv_env.parallel_env(num_ugvs=3, observation_mode="estimated", clutter_rate=2.0)
+    obs, _ = env.reset(seed=3)
+    uav = env.uav_layout.unpack(obs["uav"])
+    det = env.core.det_features
+    m = min(det.shape[0], env.config.num_slots)
+    assert uav["mask"].sum() == m
+    np.testing.assert_allclose(
+        uav["detections"][:m], det[:m] * env.core.f / env.core.half_size, rtol=1e-6, atol=1e-6
+    )
+
+
+def test_identity_trust_gains_loses_and_regains():
+    trust = IdentityTrust(0.9, 0.5, min_explore_steps=5, gain_steps=3, lose_steps=2)
+    seq = [1.0] * 7 + [0.4, 0.95, 0.4, 0.4, 0.95, 0.95, 0.95, 0.95]
+    got = [trust.update(np.array([1.0, c])) for c in seq]
+    # confident from step 1, but not before 5 steps of exploration; lost after two low
+    # steps in a row (one is not enough), regained after three confident steps
+    want = [False] * 4 + [True] * 3 + [True, True, True, False] + [False, False, True, True]
+    assert got == want
+    assert trust.switches == 3
+    trust.reset()
+    assert not trust.trusted and trust.switches == 0
+    assert IdentityTrust(trusted=True).update(np.zeros(3))  # known ids: always
+
+
+def test_identity_trust_rejects_inconsistent_thresholds():
+    with pytest.raises(ValueError, match="lose_confidence"):
+        IdentityTrust(gain_confidence=0.5, lose_confidence=0.8)
+
+
+def _guard(**kw):
+    return AltitudeGuard(4, CameraConfig(), max_height_m=20.0, **kw)
+
+
+def _centre_features(k, spread=0.1):
+    return np.array([[spread * np.cos(a), spread * np.sin(a)] for a in np.arange(k)])
+
+
+def test_altitude_guard_no_descent_on_an_incomplete_or_collapsed_set():
+    g = _guard()
+    down = np.array([0.1, -0.2, -0.8])
+    full = _centre_features(4)
+    # the whole team seen and used, far from the border: descent allowed but capped
+    np.testing.assert_allclose(g(down, full, 4, 4.0), [0.1, -0.2, -g.max_descent])
+    # a robot missed, or the task used fewer features (e.g. two tracks merged): no descent
+    assert g(down, full[:3], 3, 4.0)[2] == 0.0
+    assert g(down, full, 3, 4.0)[2] == 0.0
+    # horizontal command untouched
+    np.testing.assert_allclose(g(down, full[:3], 3, 4.0)[:2], down[:2])
+
+
+def test_altitude_guard_climbs_near_the_border_and_searches_for_a_lost_robot():
+    g = _guard()
+    cam = CameraConfig()
+    edge = _centre_features(4)
+    edge[0] = [(cam.width_px - 6.0 - cam.principal_point_px[0]) / cam.focal_px, 0.0]  # 6 px
+    out = g(np.array([0.0, 0.0, -0.5]), edge, 4, 4.0)
+    assert out[2] == pytest.approx(g.climb_speed * (g.margin - 6.0) / g.margin)
+    # near the ceiling it never forces a climb
+    assert _guard()(np.array([0.0, 0.0, -0.5]), edge, 4, 19.0)[2] == 0.0
+    g.reset()
+    three = _centre_features(3)
+    zs = [g(np.zeros(3), three, 3, 4.0)[2] for _ in range(g.lost_steps + 1)]
+    assert all(z == 0.0 for z in zs[: g.lost_steps - 1]) and zs[-1] == g.search_speed
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    vz=st.floats(-5, 5),
+    k=st.integers(0, 6),
+    n_used=st.integers(0, 6),
+    h=st.floats(0.6, 25.0),
+    scale=st.floats(0.0, 0.6),
+)
+def test_altitude_guard_never_descends_faster_than_the_command_or_the_cap(vz, k, n_used, h, scale):
+    g = _guard()
+    out = g(np.array([0.0, 0.0, vz]), _centre_features(k, scale), n_used, h)[2]
+    assert out >= -g.max_descent - 1e-12 and out >= min(vz, 0.0)
+    if k < 4 or n_used < 4:
+        assert out >= 0.0
+
+
+def test_persistent_detections_keep_robots_and_drop_clutter():
+    rng = np.random.default_rng(0)
+    f = 272.94
+    pd = PersistentDetections(f)
+    robots = rng.uniform(-0.4, 0.4, (4, 2))
+    kept_robots = kept_clutter = clutter_total = 0
+    for t in range(300):
+        robots = robots + rng.normal(0, 1.0 / f, robots.shape)  # ~1 px per frame
+        seen = robots[rng.random(4) < 0.9]
+        clutter = rng.uniform([-160 / f, -120 / f], [160 / f, 120 / f], (rng.poisson(1.0), 2))
+        out = pd(np.concatenate([seen, clutter]))
+        if t == 0:
+            continue
+        is_robot = np.array([np.min(np.linalg.norm(robots - o, axis=1)) < 1e-12 for o in out])
+        kept_robots += is_robot.sum()
+        kept_clutter += (~is_robot).sum()
+        clutter_total += clutter.shape[0]
+    assert kept_robots >= 0.98 * 0.9 * 4 * 299  # a robot is dropped only after 2 misses
+    assert kept_clutter <= 0.05 * clutter_total

@@ -222,7 +222,7 @@ class AltitudeGuard:
             floor = self.climb_speed * depth / self.margin
         if self._short >= self.lost_steps:
             floor = max(floor, self.search_speed)
-        if height_m < self.max_height - self.ceiling_margin:
+        if floor > 0 and height_m < self.max_height - self.ceiling_margin:
             vz = max(vz, floor)
         vz = max(vz, -self.max_descent)
         self.active = bool(vz != v[2])

@@ -140,6 +140,66 @@ def innovation_stats(
     return d2, log_g
 
 
+def gated_innovation_stats(
+    mean: np.ndarray,
+    cov: np.ndarray,
+    offset_b: float,
+    points: np.ndarray,
+    noise_var: np.ndarray,
+    gate_chi2: float,
+    dense_below: int = 4096,
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """:func:`innovation_stats` inside the gate: Mahalanobis² ``d2 < gate_chi2``.
+
+    Pairs outside the gate get ``d2 = inf`` and ``log_g = -inf`` (a zero likelihood).
+    The gate is exact: since ``S = H P Hᵀ + r I``, ``d2 ≥ |ν|² / λ_max(S)``, so only
+    detections within ``sqrt(gate_chi2 · (λ_max(H P Hᵀ) + max r))`` of a hypothesis'
+    point B can pass; when ``K · M ≥ dense_below`` those candidates come from a k-d tree
+    over the detections (cost ``O((K + M) log M + pairs)`` instead of ``O(K M)``
+    evaluations), otherwise every pair is evaluated. The result is the same either way.
+
+    Returns:
+        ``(d2, log_g, evaluated)``: the (K, M) arrays and the number of (hypothesis,
+        detection) pairs whose likelihood was evaluated.
+    """
+    k, m = mean.shape[0], points.shape[0]
+    if k * m < dense_below:
+        d2, log_g = innovation_stats(mean, cov, offset_b, points, noise_var)
+        out = d2 >= gate_chi2
+        d2[out] = np.inf
+        log_g[out] = -np.inf
+        return d2, log_g, k * m
+    from scipy.spatial import cKDTree
+
+    hb = point_b(mean, offset_b)
+    _, a00, a01, a11 = _pht(mean, cov, offset_b)
+    lam = 0.5 * (a00 + a11) + np.sqrt(0.25 * (a00 - a11) ** 2 + a01 * a01)
+    radius = np.sqrt(gate_chi2 * (lam + float(noise_var.max())))
+    lists = cKDTree(points).query_ball_point(hb, radius, return_sorted=True)
+    counts = np.fromiter((len(x) for x in lists), dtype=np.int64, count=k)
+    rows = np.repeat(np.arange(k), counts)
+    cols = (
+        np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])
+        if rows.size
+        else np.empty(0, dtype=np.int64)
+    )
+    r = noise_var[cols]
+    s00 = a00[rows] + r
+    s11 = a11[rows] + r
+    s01 = a01[rows]
+    det = s00 * s11 - s01 * s01
+    nu0 = points[cols, 0] - hb[rows, 0]
+    nu1 = points[cols, 1] - hb[rows, 1]
+    dd = (s11 * nu0 * nu0 - 2.0 * s01 * nu0 * nu1 + s00 * nu1 * nu1) / det
+    lg = -0.5 * dd - 0.5 * np.log(det) - _LOG_2PI
+    inside = dd < gate_chi2
+    d2 = np.full((k, m), np.inf)
+    log_g = np.full((k, m), -np.inf)
+    d2[rows[inside], cols[inside]] = dd[inside]
+    log_g[rows[inside], cols[inside]] = lg[inside]
+    return d2, log_g, int(rows.size)
+
+
 def update(
     mean: np.ndarray,
     cov: np.ndarray,

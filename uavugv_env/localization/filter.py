@@ -32,6 +32,11 @@ Measurement model:
 
         LR(Z | x) = 1 - p_D v + p_D v Σ_m N(z_m; h(x), S_m) / λ
 
+    where the sum runs over the detections inside the gate (Mahalanobis² < ``gate_chi2``;
+    outside it the density is below e⁻⁸ of its peak and counts as zero): an exact k-d
+    tree gate (:func:`.ekf.gated_innovation_stats`) keeps the cost of a frame at
+    ``O((K + M) log M)`` for K hypotheses and M detections instead of ``O(K M)``, and
+    ``clutter_slots`` caps K, so a dense clutter slows the filter down only gently;
     and the evidence is ``ℓ ← β ℓ + log LR`` with ``β = exp(-Δt / evidence_time_s)``: a
     sliding (exponential) window of log-likelihood ratios. A hypothesis on the right robot
     gains about ``log(p_D g / λ)`` per frame; one on another robot drifts off that robot's
@@ -243,6 +248,9 @@ class RelativeLocalizer:
         self._leads = np.full(self.n, -1, dtype=np.int64)
         self.uav.reset()
         self.frames = 0
+        #: (hypothesis, detection) likelihoods evaluated in the last frame (the gate's
+        #: candidates; see :func:`.ekf.gated_innovation_stats`)
+        self.likelihood_evaluations = 0
         self._estimate: LocalizationEstimate | None = None
 
     @property
@@ -374,7 +382,10 @@ class RelativeLocalizer:
         p_d = p.detection_prob * in_view
         k_all = self.mean.shape[0]
         if n_det and alive.any():
-            d2, log_g = ekf.innovation_stats(self.mean, self.cov, b, pts, rvar)
+            d2, log_g, evaluated = ekf.gated_innovation_stats(
+                self.mean, self.cov, b, pts, rvar, p.gate_chi2
+            )
+            self.likelihood_evaluations = evaluated
             gated = (d2 < p.gate_chi2) & alive[:, None]
             best = np.argmax(log_g, axis=1)
             rows = np.arange(k_all)
@@ -384,6 +395,7 @@ class RelativeLocalizer:
             lik = np.exp(log_g).sum(axis=1) / lam
             log_lr = np.log(1.0 - p_d + p_d * lik)
         else:
+            self.likelihood_evaluations = 0
             gated = np.zeros((k_all, n_det), dtype=bool)
             best = np.zeros(k_all, dtype=np.int64)
             hit = np.zeros(k_all, dtype=bool)

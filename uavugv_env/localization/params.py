@@ -75,7 +75,13 @@ class LocalizerParams:
         heading_slip_std_radps: heading random-walk intensity, rad/√s.
 
     Hypotheses, evidence and assignment:
-        hypotheses_per_ugv: slots per identity (``None``: ``seed_headings · (N + ⌈2κ⌉ + 2)``).
+        hypotheses_per_ugv: slots per identity (``None``:
+            ``seed_headings · (N + min(⌈2κ⌉, clutter_slots) + 2)``).
+        clutter_slots: cap on the slots (per heading) reserved for clutter seeds. The
+            cost of a frame is about (slots × N) × (detections): with the cap it grows
+            linearly with κ instead of quadratically (a dense clutter then competes for
+            a fixed number of slots; seeds replace only hypotheses with negative
+            evidence, so the established ones survive).
         seed_headings: headings H seeded per unexplained detection (evenly spaced, random
             offset).
         evidence_time_s: time constant τ of the exponential forgetting of the evidence
@@ -108,6 +114,7 @@ class LocalizerParams:
     slip_std_mps: float = 0.02
     heading_slip_std_radps: float = 0.03
     hypotheses_per_ugv: int | None = None
+    clutter_slots: int = 8
     seed_headings: int = 8
     evidence_time_s: float = 3.0
     gate_chi2: float = 16.0
@@ -136,6 +143,7 @@ class LocalizerParams:
         if self.hypotheses_per_ugv is not None:
             _check_int("hypotheses_per_ugv", self.hypotheses_per_ugv, 1, 100_000)
         _check_int("seed_headings", self.seed_headings, 1, 360)
+        _check_int("clutter_slots", self.clutter_slots, 0, 100_000)
         _check("evidence_time_s", self.evidence_time_s, 0.0, 1e6, low_open=True)
         _check("gate_chi2", self.gate_chi2, 0.0, 1e4, low_open=True)
         _check("branch_chi2", self.branch_chi2, 0.0, 1e4)
@@ -174,7 +182,8 @@ class LocalizerParams:
         """Hypothesis slots per identity for N UGVs."""
         if self.hypotheses_per_ugv is not None:
             return int(self.hypotheses_per_ugv)
-        return self.seed_headings * (int(num_ugvs) + math.ceil(2.0 * self.clutter_rate) + 2)
+        clutter = min(math.ceil(2.0 * self.clutter_rate), self.clutter_slots)
+        return self.seed_headings * (int(num_ugvs) + clutter + 2)
 
     @classmethod
     def from_sim_config(cls, config: SimConfig, **overrides: Any) -> LocalizerParams:
