@@ -137,7 +137,8 @@ def lock_targets(seeds: int, duration: float, height: float, n_jobs: int) -> Non
         a = aggregate(sel)
         acc = a["accuracy_after_lock"]
         print(
-            f"| {n} | {pd:g} | {cl:g} | {a['locked']}/{len(sel)} ({100 * a['locked_10s']:.0f} %) "
+            f"| {n} | {pd:g} | {cl:g} "
+            f"| {round(a['locked_10s'] * len(sel))}/{len(sel)} ({100 * a['locked_10s']:.0f} %) "
             f"| {fmt_s(a['lock_median_s'])} | {fmt_s(a['lock_worst_s'])} | {acc:.4f} "
             f"| {'pass' if a['locked_10s'] >= 0.9 else 'FAIL'} "
             f"| {'pass' if acc >= 0.99 else 'FAIL'} |"

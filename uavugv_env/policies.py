@@ -264,7 +264,7 @@ class AnalyticPolicy:
             seconds instead of carrying the first reading's noise for 1/(1 − α) frames.
         min_confidence: ``"estimated"`` mode: the reconstructed identities are used once
             every identity's confidence has stayed at or above this value for 0.5 s
-            (:class:`IdentityTrust`); before, and again whenever the smallest confidence
+            (:class:`IdentityTrust`; at 0, at once); before, and again whenever the smallest confidence
             stays below ``lose_confidence`` for 1/3 s, the UAV holds the identity-free
             primary task alone (Scheme 1 on the raw detections that persist from frame to
             frame, :class:`PersistentDetections`: no identity, no clutter) and the UGVs
@@ -367,7 +367,8 @@ class AnalyticPolicy:
             gain_confidence=self.min_confidence,
             lose_confidence=min(float(lose_confidence), self.min_confidence),
             min_explore_steps=self.min_explore_steps,
-            gain_steps=max(1, int(round(0.5 * rate))),
+            # a zero threshold trusts at once (nothing to wait for)
+            gain_steps=max(1, int(round(0.5 * rate))) if self.min_confidence > 0 else 1,
             lose_steps=max(1, int(round(rate / 3.0))),
             trusted=self.mode == "known_ids",
         )
