@@ -13,8 +13,13 @@ Per observation mode:
   detections (a missed robot keeps the position its own observation reported last),
   plus obstacle avoidance from the UGVs' sensors, compensated on the UAV (eq. 18).
 - ``"estimated"``: identities and relative poses reconstructed by the localization
-  filter (:mod:`uavugv_env.localization`); the same laws as with known identities, on
-  each identity's assigned detection and the filter's relative positions.
+  filter (:mod:`uavugv_env.localization`). Once the identities are trusted
+  (:class:`IdentityTrust`), the same laws as with known identities, on each identity's
+  assigned detection and the filter's relative positions; before, and whenever trust is
+  lost, the identity-free Scheme 1 on the raw detections that persist from frame to
+  frame (:class:`PersistentDetections`) while the UGVs explore by bounded random motion.
+  In both, :class:`AltitudeGuard` keeps the UAV from descending on an incomplete or
+  collapsed feature set and climbs when a robot nears the border or is missing.
 - ``"anonymous"``: no identities, so the UGVs cannot take part in the primary task and
   no UGV motion can be compensated (its feature is unknown). The UAV runs Scheme 1 on
   the detection set (clutter included); each UGV gets only the terms that need no
