@@ -143,10 +143,10 @@ def main(argv: list[str] | None = None) -> None:
         f"{args.duration:g} s per cell (wall time {wall:.0f} s)\n"
     )
     print(
-        "| scheme | detector | UGV motion | early ends | all in view (pooled) | worst seed "
+        "| scheme | detector | UGV motion | seeds | early ends | all in view (pooled) | worst seed "
         "| min height (m) | trusted steps | pass |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     ok_all = True
     for sc, de, mo in cells:
         sel = [r for r in rows if (r["scheme"], r["detector"], r["motion"]) == (sc, de, mo)]
@@ -162,7 +162,7 @@ def main(argv: list[str] | None = None) -> None:
         pd, cl = DETECTORS[de]
         label = "clean" if de == "clean" else f"p_D {pd:g}, κ {cl:g}"
         print(
-            f"| {sc} | {label} | {mo} | {ends}"
+            f"| {sc} | {label} | {mo} | {len(sel)} | {ends}"
             + (f" (seeds {bad[:6]})" if bad else "")
             + f" | {frac:.4f} | {worst:.3f} | {min(r['min_height_m'] for r in sel):.2f} "
             f"| {sum(r['trusted'] for r in sel) / steps:.2f} | {'pass' if ok else 'FAIL'} |"
