@@ -28,7 +28,6 @@ from .start import draw_start
 __all__ = ["UavUgvCore", "uav_layout", "ugv_layout"]
 
 
-
 def _uav_state_part() -> Part:
     return Part(
         "uav_state",
