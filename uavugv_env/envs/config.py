@@ -70,8 +70,7 @@ class EnvConfig:
         observation_mode: one of :data:`OBSERVATION_MODES`.
         max_cycles: steps before truncation (900 = 30 s at 30 Hz).
         max_detections: number M of detection slots in ``"anonymous"`` and
-            ``"estimated"`` mode
-            (``None``: N + 4). Extra detections in a frame are dropped.
+            ``"estimated"`` mode (``None``: N + 4). Extra detections in a frame are dropped.
         image_shape: (height, width) of the ``"image"`` observation, >= 36 each.
         uav_speed_mps: scale of the UAV action (horizontal and vertical).
         ugv_speed_mps: scale of the UGV action (point velocity);
