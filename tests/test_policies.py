@@ -282,3 +282,18 @@ def test_persistent_detections_keep_robots_and_drop_clutter():
         clutter_total += clutter.shape[0]
     assert kept_robots >= 0.98 * 0.9 * 4 * 299  # a robot is dropped only after 2 misses
     assert kept_clutter <= 0.05 * clutter_total
+
+
+def test_continue_from_hands_over_the_recent_detections():
+    env = uavugv_env.parallel_env(num_ugvs=3, observation_mode="estimated", clutter_rate=1.0)
+    obs, _ = env.reset(seed=2)
+    first, second = AnalyticPolicy(env), AnalyticPolicy(env, min_confidence=0.0)
+    for _ in range(3):
+        obs, *_ = env.step(first.act(obs))
+    second.continue_from(first)
+    assert len(second.persistent._past) == first.persistent.memory
+    for a, b in zip(second.persistent._past, first.persistent._past, strict=True):
+        np.testing.assert_array_equal(a, b)
+    # the handed-over memory filters the next frame exactly as the first policy would
+    raw = np.array([[0.0, 0.0], *first.persistent._past[0][:1]])
+    np.testing.assert_array_equal(second.persistent(raw), first.persistent(raw))

@@ -440,12 +440,17 @@ class AnalyticPolicy:
         """Take over another policy's onboard estimates on the same vehicle: the attitude
         filter and the remembered relative positions (e.g. when a mission switches from
         one controller to another mid-episode, so the new one does not restart its
-        attitude filter from a single noisy IMU reading)."""
+        attitude filter from a single noisy IMU reading); in estimated mode also the
+        recent raw detections and the altitude guard's count of short frames."""
         if other.n != self.n:
             raise ValueError(f"other policy has {other.n} UGVs, this one {self.n}")
         self._tilt = None if other._tilt is None else other._tilt.copy()
         self._tilt_count = other._tilt_count
         self._last_rel = other._last_rel.copy()
+        if self.persistent is not None and other.persistent is not None:
+            self.persistent._past = [a.copy() for a in other.persistent._past]
+        if self.altitude_guard is not None and other.altitude_guard is not None:
+            self.altitude_guard._short = other.altitude_guard._short
 
     # --- decoding -------------------------------------------------------------------
     def _uav_geometry(self, uav_state: np.ndarray):
