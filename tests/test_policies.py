@@ -239,8 +239,9 @@ def test_altitude_guard_climbs_near_the_border_and_searches_for_a_lost_robot():
     edge[0] = [(cam.width_px - 6.0 - cam.principal_point_px[0]) / cam.focal_px, 0.0]  # 6 px
     out = g(np.array([0.0, 0.0, -0.5]), edge, 4, 4.0)
     assert out[2] == pytest.approx(g.climb_speed * (g.margin - 6.0) / g.margin)
-    # near the ceiling it never forces a climb
+    # near the ceiling it never forces a climb, nor lets the task climb
     assert _guard()(np.array([0.0, 0.0, -0.5]), edge, 4, 19.0)[2] == 0.0
+    assert _guard()(np.array([0.0, 0.0, 0.7]), _centre_features(4), 4, 19.0)[2] == 0.0
     g.reset()
     three = _centre_features(3)
     zs = [g(np.zeros(3), three, 3, 4.0)[2] for _ in range(g.lost_steps + 1)]
@@ -259,8 +260,10 @@ def test_altitude_guard_never_descends_faster_than_the_command_or_the_cap(vz, k,
     g = _guard()
     out = g(np.array([0.0, 0.0, vz]), _centre_features(k, scale), n_used, h)[2]
     assert out >= -g.max_descent - 1e-12 and out >= min(vz, 0.0)
-    if k < 4 or n_used < 4:
+    if (k < 4 or n_used < 4) and h < g.max_height - g.ceiling_margin:
         assert out >= 0.0
+    if h >= g.max_height - g.ceiling_margin:
+        assert out <= 0.0
 
 
 def test_persistent_detections_keep_robots_and_drop_clutter():

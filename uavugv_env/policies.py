@@ -168,7 +168,8 @@ class AltitudeGuard:
       detected for ``lost_steps`` consecutive steps (a robot left the image: widen the
       view to find it again);
     - descent no faster than ``max_descent_mps``;
-    - no forced climb within ``ceiling_margin_m`` of the ceiling ``max_height_m``.
+    - no climb at all within ``ceiling_margin_m`` of the ceiling ``max_height_m`` (the
+      episode ends there).
 
     The horizontal command is left as it is. Features are the camera's own (tilted) ones,
     normalized; the image is ``width_px × height_px`` with the principal point ``(cu, cv)``.
@@ -227,8 +228,11 @@ class AltitudeGuard:
             floor = self.climb_speed * depth / self.margin
         if self._short >= self.lost_steps:
             floor = max(floor, self.search_speed)
-        if floor > 0 and height_m < self.max_height - self.ceiling_margin:
-            vz = max(vz, floor)
+        if height_m < self.max_height - self.ceiling_margin:
+            if floor > 0:
+                vz = max(vz, floor)
+        else:  # near the ceiling (the episode ends there): no climb at all
+            vz = min(vz, 0.0)
         vz = max(vz, -self.max_descent)
         self.active = bool(vz != v[2])
         v[2] = vz
