@@ -94,7 +94,7 @@ def test_table_has_every_mode_size_and_trainer_row(bench, monkeypatch, capsys):
     monkeypatch.setattr(bench, "_measure", fake)
     monkeypatch.setattr(bench.os, "cpu_count", lambda: 2)
     monkeypatch.setattr(bench, "mpe_spread", lambda: (object(), "simple_spread_v4"))
-    bench.main(["--seconds", "0"])
+    bench.main(["--seconds", "0.01"])
     out = capsys.readouterr().out
     lines = out.splitlines()
     for mode in ("known_ids", "anonymous"):
