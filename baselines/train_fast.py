@@ -101,15 +101,18 @@ class Args:
     """Adam learning rate (at the start, with --anneal-lr)"""
     anneal_lr: bool = True
     """anneal the learning rate linearly to 0 at --total-timesteps"""
-    gamma: float = 0.95
-    """discount factor"""
+    gamma: float = 0.99
+    """discount factor (0.99: a UGV is lost 2 s = 60 steps after it leaves the view; at
+    0.95 that loss weighs 0.95⁶⁰ ≈ 0.05 and short runs drifted into it)"""
     gae_lambda: float = 0.95
     """GAE lambda"""
-    num_minibatches: int = 4
-    """minibatches per epoch"""
-    update_epochs: int = 2
-    """passes over each batch (2: each batch is B × num_steps = 32k steps at the
-    defaults, 16× CleanRL's; 4 epochs cost 1.4× the wall time per step)"""
+    num_minibatches: int = 32
+    """minibatches per epoch (32: minibatches of 1024 samples at the defaults)"""
+    update_epochs: int = 4
+    """passes over each batch (each batch is B × num_steps = 32k steps at the defaults).
+    4 epochs of 32 minibatches (128 gradient steps per batch) learn: 31.9 → 6.6 px
+    centroid error in 2M steps (anonymous, N = 4); 2 epochs of 4 (8 gradient steps per
+    batch, 3.5× the env-steps/s) did not beat the untrained policy in 3M steps"""
     clip_coef: float = 0.2
     """PPO ratio clipping ε"""
     clip_vloss: bool = True

@@ -27,7 +27,8 @@ Rows (each measured in a fresh subprocess, which also gives its peak memory):
   ``baselines/train_fast.py`` (PPO) at the same settings; then, at B = 1024 worlds
   (anonymous, kinematic ground), SB3 PPO over ``BatchedVecEnv`` and ``train_fast.py``'s
   PPO, IPPO and MAPPO at the same settings (rollout 32 steps, 2 epochs of 4 minibatches,
-  two hidden layers of 64). The rate per CPU-second (the measuring process's CPU time) is
+  two hidden layers of 64), and ``train_fast.py``'s PPO at its defaults (4 epochs of 32
+  minibatches: the settings that learn, 16× the gradient steps). The rate per CPU-second (the measuring process's CPU time) is
   given too: on a loaded machine it is the steadier figure.
 
 Warm-up (building the env, the first reset and the first steps; the first rollout and
@@ -432,7 +433,7 @@ def main(argv=None) -> None:
         r = _measure(_fast, "ppo", args.ppo_envs, "kinematic", total, MODE, *small.values())
         train_rows.append(("train_fast.py PPO", label, "kinematic", r[0], r[3], r[1], r[2]))
         big_b = args.big_envs
-        big = dict(n_steps=32, batch_size=big_b * 32 // 4, n_epochs=2)  # train_fast defaults
+        big = dict(n_steps=32, batch_size=big_b * 32 // 4, n_epochs=2)  # few updates
         total = big_b * 32 * (2 if args.quick else 5)
         label = f"{big_b} envs, anonymous, 32 steps × 2 epochs, batch {big['batch_size']}"
         r = _measure(_ppo, "batched", big_b, "kinematic", total, "anonymous", *big.values())
@@ -441,6 +442,11 @@ def main(argv=None) -> None:
             r = _measure(_fast, algo, big_b, "kinematic", total, "anonymous", *big.values())
             name = f"train_fast.py {algo.upper()}"
             train_rows.append((name, label, "kinematic", r[0], r[3], r[1], r[2]))
+        # train_fast.py's defaults: 4 epochs of 32 minibatches (the settings that learn)
+        learn = dict(n_steps=32, batch_size=big_b * 32 // 32, n_epochs=4)
+        label = f"{big_b} envs, anonymous, 32 steps × 4 epochs, batch {learn['batch_size']}"
+        r = _measure(_fast, "ppo", big_b, "kinematic", total, "anonymous", *learn.values())
+        train_rows.append(("train_fast.py PPO", label, "kinematic", r[0], r[3], r[1], r[2]))
 
     mpe = None
     if mpe_start is not None:

@@ -124,6 +124,7 @@ def test_table_has_every_mode_size_and_trainer_row(bench, monkeypatch, capsys):
         "train_fast.py MAPPO",
     ):
         assert f"| {name} |" in out, name
+    assert "| train_fast.py PPO | 1024 envs, anonymous, 32 steps × 4 epochs, batch 1024 |" in out
     assert (
         "| vector env B=4096 kinematic anonymous ≥ 1.5× VMAS (B=4096, 2 threads) | 2.00× | True |"
         in out
