@@ -54,19 +54,50 @@ environment step, earlier ones included.
 
 Supported env settings: those of the batched env (observation modes ``known_ids`` and
 ``anonymous``, the kinematic UAV), either ground backend.
+
+Unusable arguments are refused before any work (:func:`check_args`): one line
+``train_fast.py: error: ...`` and exit status 2, before the output folder is created or
+any env is stepped (an out-of-range number, an unknown ``--algo``, env settings the
+batched env does not support, a ``--resume`` that is not a train_fast checkpoint, an
+``--out`` that cannot be written, a missing package of the ``rl`` extra).
 """
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
+import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import numpy as np
-import torch
-from torch import nn
+#: Packages a run needs (all in the ``rl`` extra).
+NEEDED = ("torch", "safetensors", "tqdm", "tensorboard")
+
+
+def _fail(message) -> None:
+    """One line on stderr and exit status 2 (a usage error)."""
+    print(f"train_fast.py: error: {' '.join(str(message).split())}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def check_packages() -> None:
+    """Refuse (:func:`_fail`) when a package of :data:`NEEDED` is not installed."""
+    for module in NEEDED:
+        if importlib.util.find_spec(module) is None:
+            _fail(
+                f"{module!r} is needed but not installed; install it with: "
+                "pip install 'uavugv-env[rl]'"
+            )
+
+
+if __name__ == "__main__":
+    check_packages()  # before the torch import below: one line, not a traceback
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from torch import nn  # noqa: E402
 
 ALGOS = ("ppo", "ippo", "mappo")
 RUN_FILE = "run.json"
@@ -471,6 +502,136 @@ def parse_args(argv=None) -> Args:
     return parse_dataclass(Args, argv, __doc__.split("\n")[0])
 
 
+def _read_resume(path) -> tuple[Path, dict]:
+    """The checkpoint directory and ``run.json`` of ``--resume path``, checked to hold
+    what :func:`train` reads (raises ``UsageError`` naming the problem)."""
+    from uavugv_env.cli import UsageError
+
+    p = Path(path)
+    if not p.exists():
+        raise UsageError(f"--resume {path}: does not exist")
+    d = p / "last" if (p / "last" / RUN_FILE).is_file() else p
+    if not (d / RUN_FILE).is_file():
+        raise UsageError(f"--resume {path}: has no {RUN_FILE} (nor last/{RUN_FILE})")
+    try:
+        run = json.loads((d / RUN_FILE).read_text())
+    except (OSError, ValueError) as exc:
+        raise UsageError(f"--resume {path}: {d / RUN_FILE} is not readable JSON ({exc})") from None
+    if not isinstance(run, dict):
+        raise UsageError(f"--resume {path}: {d / RUN_FILE} is not a JSON object")
+    if run.get("kind") != "fast":
+        raise UsageError(f"--resume {path}: a {run.get('kind')!r} run, not one of train_fast.py")
+    if run.get("algo") not in ALGOS:
+        raise UsageError(
+            f"--resume {path}: algo {run.get('algo')!r} in {RUN_FILE} is not one of "
+            f"{', '.join(ALGOS)}"
+        )
+    net, env_kwargs = run.get("network"), run.get("env_kwargs")
+    keys = ("d_uav", "d_ugv", "d_state", "hidden", "log_std_init", "norm_obs")
+    if not isinstance(net, dict) or any(k not in net for k in keys):
+        raise UsageError(f"--resume {path}: {RUN_FILE} lacks a network with {', '.join(keys)}")
+    if not isinstance(env_kwargs, dict):
+        raise UsageError(f"--resume {path}: {RUN_FILE} lacks env_kwargs")
+    for key in ("global_step", "updates"):
+        if isinstance(run.get(key), bool) or not isinstance(run.get(key), int):
+            raise UsageError(f"--resume {path}: {RUN_FILE} lacks an integer {key}")
+    for name in (POLICY_FILE, TRAINER_FILE):
+        if not (d / name).is_file():
+            raise UsageError(f"--resume {path}: no {name} in {str(d)!r}")
+    return d, run
+
+
+def check_args(args: Args) -> dict:
+    """Refuse unusable arguments before any work (module docstring): exits with one line
+    and status 2 (:func:`_fail`). Sets ``args.out`` to the resumed run's folder when it
+    is the default, and returns the env settings of this run (the checkpoint's when
+    resuming). The env is built (configuration checks), never reset or stepped; ``--out``
+    is checked (and created) last, so a refused command leaves no folder."""
+    from uavugv_env.cli import UsageError, check_number, writable_dir
+
+    if args.algo not in ALGOS:
+        _fail(f"--algo {args.algo!r} is not one of {', '.join(ALGOS)}")
+    try:
+        for flag, value, low in (
+            ("--num-envs", args.num_envs, 1),
+            ("--num-steps", args.num_steps, 1),
+            ("--total-timesteps", args.total_timesteps, 1),
+            ("--seed", args.seed, 0),
+            ("--num-minibatches", args.num_minibatches, 1),
+            ("--update-epochs", args.update_epochs, 1),
+            ("--ent-coef", args.ent_coef, 0.0),
+            ("--vf-coef", args.vf_coef, 0.0),
+            ("--hidden", args.hidden, 1),
+            ("--eval-every", args.eval_every, 0),
+            ("--eval-episodes", args.eval_episodes, 1),
+            ("--eval-seed", args.eval_seed, 0),
+            ("--max-minutes", args.max_minutes, 0.0),
+            ("--torch-threads", args.torch_threads, 1),
+        ):
+            check_number(flag, value, low)
+        check_number("--learning-rate", args.learning_rate, 0.0, strict=True)
+        check_number("--max-grad-norm", args.max_grad_norm, 0.0, strict=True)
+        check_number("--gamma", args.gamma, 0.0, 1.0)
+        check_number("--gae-lambda", args.gae_lambda, 0.0, 1.0)
+        check_number("--clip-coef", args.clip_coef, 0.0, 1.0, strict=True)
+        check_number("--log-std-init", args.log_std_init)
+        if args.num_envs * args.num_steps < 2 * args.num_minibatches:
+            raise UsageError(
+                f"--num-envs times --num-steps ({args.num_envs * args.num_steps}) must be at "
+                f"least 2 × --num-minibatches ({args.num_minibatches}): minibatches of at "
+                "least 2 samples"
+            )
+    except UsageError as exc:
+        _fail(exc)
+    check_packages()
+
+    run = None
+    if args.resume:
+        try:
+            d, run = _read_resume(args.resume)
+        except UsageError as exc:
+            _fail(exc)
+        env_kwargs = dict(run["env_kwargs"])
+        if args.out == Args.out:  # continue in the run directory the checkpoint belongs to
+            args.out = str(d.parent if d.name in ("last", "best") else d)
+    else:
+        env_kwargs = {
+            "num_ugvs": args.num_ugvs,
+            "observation_mode": args.observation_mode,
+            "max_cycles": args.max_cycles,
+            "ground_backend": args.ground_backend,
+        }
+
+    # The env settings, as train() will pass them (built, never reset or stepped).
+    from uavugv_env.envs.vector import VECTOR_OBSERVATION_MODES, UavUgvVectorEnv
+
+    mode = env_kwargs.get("observation_mode", "known_ids")
+    if mode not in VECTOR_OBSERVATION_MODES:
+        where = f"--resume {args.resume}: observation_mode" if run else "--observation-mode"
+        _fail(
+            f"{where} {mode!r} is not one of {', '.join(VECTOR_OBSERVATION_MODES)} (the "
+            "batched env's modes, which train_fast.py steps)"
+        )
+    try:
+        probe = UavUgvVectorEnv(1, **env_kwargs)
+    except (ValueError, TypeError) as exc:
+        _fail(f"--resume {args.resume}: {exc}" if run else exc)
+    sizes = {"d_uav": probe.uav_layout.size, "d_ugv": probe.ugv_layout.size}
+    probe.close()
+    if run is not None:
+        for key, size in sizes.items():
+            if run["network"][key] != size:
+                _fail(
+                    f"--resume {args.resume}: network {key} {run['network'][key]} does not "
+                    f"match its env ({size})"
+                )
+    try:
+        writable_dir(args.out, "--out")
+    except UsageError as exc:
+        _fail(exc)
+    return env_kwargs
+
+
 def train(args: Args, argv=None, log_every: int = 1) -> dict:
     """Run the training loop of ``args``; returns a summary: steps and updates, the rate
     in env-steps per second of wall and of CPU time (collection and updates, evaluations
@@ -734,10 +895,7 @@ def train(args: Args, argv=None, log_every: int = 1) -> dict:
 
 def main(argv=None) -> None:
     args = parse_args(argv)
-    if args.resume:  # continue in the run directory the checkpoint belongs to
-        d = checkpoint_dir(args.resume)
-        if args.out == Args.out:
-            args.out = str(d.parent if d.name in ("last", "best") else d)
+    check_args(args)  # sets args.out to a resumed run's folder when it is the default
     summary = train(args, argv)
     print(
         f"done: {summary['global_step']} steps at {summary['steps_per_s']:,.0f} steps/s "

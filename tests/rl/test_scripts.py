@@ -452,6 +452,20 @@ def _fake_runs(tmp_path):
         if extra:
             (d / "model.zip").write_bytes(b"")
     (tmp_path / "empty").mkdir()
+    # train_fast runs: a run folder whose last/ lacks trainer.pt, one with another algo.
+    fast = {
+        "kind": "fast",
+        "algo": "ppo",
+        "env_kwargs": {"num_ugvs": 2, "observation_mode": "anonymous", "max_cycles": 40},
+        "network": dict.fromkeys(("d_uav", "d_ugv", "d_state", "hidden"), 1)
+        | {"log_std_init": -1.6, "norm_obs": True},
+        "global_step": 0,
+        "updates": 0,
+    }
+    for name, run in (("fast", fast), ("fast_algo", fast | {"algo": "sac"})):
+        (tmp_path / name / "last").mkdir(parents=True)
+        (tmp_path / name / "last" / "run.json").write_text(json.dumps(run))
+        (tmp_path / name / "last" / "policy.safetensors").write_bytes(b"")
     return {"file": str(file), "tmp": str(tmp_path)}
 
 
@@ -502,6 +516,41 @@ _TRAIN_ERRORS = [
     ("train_rllib.py", ["--resume", "{tmp}/rllib"], "not an RLlib checkpoint"),
     ("train_rllib.py", ["--observation-mode", "image"], "not image"),
     ("train_rllib.py", ["--num-ugvs", "-1"], "num_ugvs"),
+    ("train_fast.py", ["--num-envs", "0"], "--num-envs 0 is not allowed"),
+    ("train_fast.py", ["--num-steps", "0"], "--num-steps 0 is not allowed"),
+    ("train_fast.py", ["--total-timesteps", "0"], "--total-timesteps 0 is not allowed"),
+    ("train_fast.py", ["--seed", "-1"], "--seed -1 is not allowed"),
+    ("train_fast.py", ["--learning-rate", "nan"], "--learning-rate nan is not allowed"),
+    ("train_fast.py", ["--learning-rate", "0"], "--learning-rate 0.0 is not allowed"),
+    ("train_fast.py", ["--gamma", "1.5"], "--gamma 1.5 is not allowed: must be a finite"),
+    ("train_fast.py", ["--gae-lambda=-0.1"], "--gae-lambda -0.1 is not allowed"),
+    ("train_fast.py", ["--clip-coef", "0"], "--clip-coef 0.0 is not allowed"),
+    ("train_fast.py", ["--clip-coef", "2"], "--clip-coef 2.0 is not allowed"),
+    ("train_fast.py", ["--num-minibatches", "0"], "--num-minibatches 0 is not allowed"),
+    ("train_fast.py", ["--update-epochs", "0"], "--update-epochs 0 is not allowed"),
+    ("train_fast.py", ["--ent-coef=-1"], "--ent-coef -1.0 is not allowed"),
+    ("train_fast.py", ["--vf-coef", "inf"], "--vf-coef inf is not allowed"),
+    ("train_fast.py", ["--max-grad-norm", "0"], "--max-grad-norm 0.0 is not allowed"),
+    ("train_fast.py", ["--hidden", "0"], "--hidden 0 is not allowed"),
+    ("train_fast.py", ["--log-std-init", "nan"], "--log-std-init nan is not allowed"),
+    ("train_fast.py", ["--eval-every=-1"], "--eval-every -1 is not allowed"),
+    ("train_fast.py", ["--eval-episodes", "0"], "--eval-episodes 0 is not allowed"),
+    ("train_fast.py", ["--eval-seed=-1"], "--eval-seed -1 is not allowed"),
+    ("train_fast.py", ["--max-minutes=-1"], "--max-minutes -1.0 is not allowed"),
+    ("train_fast.py", ["--torch-threads", "0"], "--torch-threads 0 is not allowed"),
+    ("train_fast.py", ["--num-envs", "2", "--num-steps", "4"], "2 × --num-minibatches"),
+    ("train_fast.py", ["--algo", "foo"], "--algo 'foo' is not one of ppo, ippo, mappo"),
+    ("train_fast.py", ["--observation-mode", "image"], "--observation-mode 'image' is not"),
+    ("train_fast.py", ["--ground-backend", "box2d"], "ground_backend"),
+    ("train_fast.py", ["--num-ugvs", "0"], "num_ugvs"),
+    ("train_fast.py", ["--max-cycles", "0"], "max_cycles"),
+    ("train_fast.py", ["--out", "/proc/x"], "--out '/proc/x' is not a writable folder"),
+    ("train_fast.py", ["--out", "{file}/sub"], "is not a writable folder"),
+    ("train_fast.py", ["--resume", "{tmp}/none"], "does not exist"),
+    ("train_fast.py", ["--resume", "{tmp}/empty"], "has no run.json"),
+    ("train_fast.py", ["--resume", "{tmp}/sb3"], "a 'sb3' run, not one of train_fast.py"),
+    ("train_fast.py", ["--resume", "{tmp}/fast_algo"], "algo 'sac' in run.json is not"),
+    ("train_fast.py", ["--resume", "{tmp}/fast"], "no trainer.pt in"),
 ]
 
 
@@ -519,11 +568,17 @@ def test_training_user_errors_are_one_line_before_any_work(
     def ran(*args, **kwargs):
         raise AssertionError("the run started")
 
+    from uavugv_env.envs.vector import UavUgvVectorEnv
+
     monkeypatch.setattr(uavugv_env.dataclass_cli, "record_command", ran)
     monkeypatch.setattr(UavUgvParallelEnv, "reset", ran)
+    monkeypatch.setattr(UavUgvVectorEnv, "reset", ran)
+    monkeypatch.setattr(UavUgvVectorEnv, "step", ran)
     monkeypatch.setattr("sys.argv", [script])
     paths = _fake_runs(tmp_path)
     module = _load_script(ROOT / "baselines" / script)
+    if hasattr(module, "train"):  # train_fast: the training loop itself
+        monkeypatch.setattr(module, "train", ran)
     argv = [a.format(**paths) for a in argv]
     out = [] if "--out" in argv else ["--out", str(tmp_path / "out")]
     with pytest.raises(SystemExit) as exc:
@@ -554,7 +609,9 @@ def test_train_rllib_without_ray_is_one_line(tmp_path, capsys, monkeypatch):
     ]
 
 
-@pytest.mark.parametrize("script", ["train_ppo.py", "train_shared.py", "train_rllib.py"])
+@pytest.mark.parametrize(
+    "script", ["train_ppo.py", "train_shared.py", "train_rllib.py", "train_fast.py"]
+)
 def test_training_checks_accept_the_defaults(script, tmp_path, monkeypatch):
     """The checks refuse only what cannot run: the defaults (and a fresh --out) pass,
     with the env settings the run will use."""
@@ -562,9 +619,50 @@ def test_training_checks_accept_the_defaults(script, tmp_path, monkeypatch):
     module = _load_script(ROOT / "baselines" / script)
     args = module.parse_args(["--out", str(tmp_path / "new" / "out")])
     result = module.check_args(args)
-    env_kwargs = result if script == "train_rllib.py" else result[1]
-    assert env_kwargs["num_ugvs"] == 4 and env_kwargs["observation_mode"] == "known_ids"
+    env_kwargs = result if script in ("train_rllib.py", "train_fast.py") else result[1]
+    mode = "anonymous" if script == "train_fast.py" else "known_ids"
+    assert env_kwargs["num_ugvs"] == 4 and env_kwargs["observation_mode"] == mode
     assert (tmp_path / "new" / "out").is_dir()
+
+
+def test_train_fast_without_torch_is_one_line(tmp_path):
+    """The script imports torch at the top: a missing one is refused before that import
+    (as if not installed: ``sys.modules['torch'] = None``), one line naming the extra."""
+    import subprocess
+    import sys
+
+    code = (
+        "import runpy, sys; sys.modules['torch'] = None; "
+        f"sys.argv = ['train_fast.py', '--out', {str(tmp_path / 'out')!r}]; "
+        f"runpy.run_path({str(ROOT / 'baselines' / 'train_fast.py')!r}, run_name='__main__')"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.strip().splitlines() == [
+        "train_fast.py: error: 'torch' is needed but not installed; "
+        "install it with: pip install 'uavugv-env[rl]'"
+    ]
+    assert not (tmp_path / "out").exists()
+
+
+def test_train_fast_without_tensorboard_is_one_line(tmp_path, capsys, monkeypatch):
+    import uavugv_env.dataclass_cli
+
+    def ran(*args, **kwargs):
+        raise AssertionError("the run started")
+
+    monkeypatch.setattr(uavugv_env.dataclass_cli, "record_command", ran)
+    module = _load_script(ROOT / "baselines" / "train_fast.py")
+    monkeypatch.setattr(module, "train", ran)
+    monkeypatch.setitem(__import__("sys").modules, "tensorboard", None)  # not installed
+    with pytest.raises(SystemExit) as exc:
+        module.main(["--out", str(tmp_path / "out")])
+    assert exc.value.code == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        "train_fast.py: error: 'tensorboard' is needed but not installed; "
+        "install it with: pip install 'uavugv-env[rl]'"
+    ]
+    assert not (tmp_path / "out").exists()
 
 
 @given(

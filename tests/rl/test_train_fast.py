@@ -196,6 +196,15 @@ def test_resume_continues_from_the_saved_step_with_identical_state(tf, tmp_path)
     assert torch.equal(state0["generator"], state1["generator"])
     exp0 = state0["optimizer"]["state"][0]["exp_avg"]
     assert torch.equal(exp0, state1["optimizer"]["state"][0]["exp_avg"])
+    # The checks accept the checkpoint: its env settings, its run folder as --out.
+    args = tf.Args(resume=str(out / "last"), progress=False)
+    assert tf.check_args(args) == run0["env_kwargs"] and args.out == str(out)
+    # A network that does not fit its env is refused before any work (one line, status 2).
+    bad = tmp_path / "bad"
+    tf.save_checkpoint(bad, team0, state0, run0 | {"network": run0["network"] | {"d_ugv": 3}})
+    with pytest.raises(SystemExit) as exc:
+        tf.check_args(tf.Args(resume=str(bad), out=str(tmp_path / "never")))
+    assert exc.value.code == 2 and not (tmp_path / "never").exists()
     # Resume: the step count, the update count and the settings continue.
     summary = tf.train(_args(tf, out, total_timesteps=192, resume=str(out), algo="mappo"))
     assert summary["global_step"] == 192 and summary["updates"] == 3
