@@ -94,6 +94,12 @@ def test_table_has_every_mode_size_and_trainer_row(bench, monkeypatch, capsys):
     monkeypatch.setattr(bench, "_measure", fake)
     monkeypatch.setattr(bench.os, "cpu_count", lambda: 2)
     monkeypatch.setattr(bench, "mpe_spread", lambda: (object(), "simple_spread_v4"))
+    find_spec = bench.importlib.util.find_spec  # VMAS "installed" (the rows are faked)
+    monkeypatch.setattr(
+        bench.importlib.util,
+        "find_spec",
+        lambda name, *a: object() if name == "vmas" else find_spec(name, *a),
+    )
     bench.main(["--seconds", "0.01"])
     out = capsys.readouterr().out
     lines = out.splitlines()
