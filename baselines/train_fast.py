@@ -213,6 +213,19 @@ def gae(rewards, values, next_value, terminations, dones, gamma: float, lam: flo
     return adv, adv + values
 
 
+def minibatch_bounds(m: int, size: int) -> list[tuple[int, int]]:
+    """``(lo, hi)`` slices that split ``m`` samples into minibatches of ``size`` (at least
+    2), none smaller than 2: a remainder of one sample joins the previous minibatch (one advantage
+    has no standard deviation, and its normalization would be NaN), and fewer than 2
+    samples (a rollout of resets only) give no minibatch at all."""
+    if m < 2:
+        return []
+    starts = list(range(0, m, max(size, 2)))
+    if len(starts) > 1 and m - starts[-1] < 2:
+        starts.pop()
+    return list(zip(starts, starts[1:] + [m], strict=True))
+
+
 class RunningNorm(nn.Module):
     """Running mean and variance of vectors (Chan et al.'s parallel update); ``forward``
     standardizes and clips to ±10. Statistics are buffers (in the state_dict)."""
@@ -814,11 +827,12 @@ def train(args: Args, argv=None, log_every: int = 1) -> dict:
         f_adv = adv.reshape(batch, k_val)[keep]
         f_ret = ret.reshape(batch, k_val)[keep]
         m = f_obs.shape[0]
+        bounds = minibatch_bounds(m, minibatch)
         clip_fracs = []
-        for _ in range(args.update_epochs):
+        for _ in range(args.update_epochs if bounds else 0):
             perm = torch.randperm(m, generator=gen)
-            for lo in range(0, m, minibatch):
-                idx = perm[lo : lo + minibatch]
+            for lo, hi in bounds:
+                idx = perm[lo:hi]
                 mean, value = team(f_obs[idx], f_state[idx])
                 log_std = team.log_std_all()
                 logp = team.log_prob(f_act[idx], mean, log_std)
@@ -851,26 +865,28 @@ def train(args: Args, argv=None, log_every: int = 1) -> dict:
         wall = max(time.time() - started, 1e-9)
         # The rollout's observations join the statistics after its update, so that a
         # rollout and its update normalize with the same statistics.
-        team.update_norms(obs_buf.reshape(batch, d_obs)[keep], f_state)
+        if bounds:  # (no update, no new statistics for a rollout of resets only)
+            team.update_norms(obs_buf.reshape(batch, d_obs)[keep], f_state)
         if steady is None:
             steady = (time.time(), time.process_time(), global_step)
             warmup_s = steady[0] - started
         rate = (global_step - steady[2]) / max(time.time() - steady[0], 1e-9)
-        stats = {
-            "loss/policy": float(pg_loss.detach()),
-            "loss/value": float(v_loss.detach()),
-            "loss/entropy": float(entropy.detach()),
-            "loss/approx_kl": float(approx_kl),
-            "loss/clip_frac": float(torch.stack(clip_fracs).mean()),
-            "charts/learning_rate": optimizer.param_groups[0]["lr"],
-            "charts/steps_per_s": rate,
-            "charts/env_time_frac": env_s / wall,
-            "charts/reward": raw_reward / batch,  # the env's, per step (resets count 0)
-        }
-        if updates % log_every == 0:
-            for key, v in stats.items():
-                writer.add_scalar(key, v, global_step)
-        bar.set_postfix(sps=f"{rate:,.0f}", v=f"{stats['loss/value']:.3g}")
+        if clip_fracs:
+            stats = {
+                "loss/policy": float(pg_loss.detach()),
+                "loss/value": float(v_loss.detach()),
+                "loss/entropy": float(entropy.detach()),
+                "loss/approx_kl": float(approx_kl),
+                "loss/clip_frac": float(torch.stack(clip_fracs).mean()),
+                "charts/learning_rate": optimizer.param_groups[0]["lr"],
+                "charts/steps_per_s": rate,
+                "charts/env_time_frac": env_s / wall,
+                "charts/reward": raw_reward / batch,  # the env's, per step (resets: 0)
+            }
+            if updates % log_every == 0:
+                for key, v in stats.items():
+                    writer.add_scalar(key, v, global_step)
+            bar.set_postfix(sps=f"{rate:,.0f}", v=f"{stats['loss/value']:.3g}")
         if args.eval_every and global_step - last_eval >= args.eval_every:
             last_eval = global_step
             evaluate()

@@ -11,6 +11,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import uavugv_env
 from uavugv_env.envs import UavUgvParallelEnv
@@ -275,3 +277,38 @@ def test_with_a_zero_learning_rate_every_ratio_is_one(tf, tmp_path, algo):
     summary = tf.train(_args(tf, tmp_path, algo=algo, learning_rate=0.0, eval_episodes=1))
     assert abs(summary["loss/approx_kl"]) < 1e-6
     assert summary["loss/clip_frac"] == 0.0
+
+
+@settings(max_examples=200, deadline=None)
+@given(m=st.integers(0, 5000), size=st.integers(1, 2048))
+def test_minibatches_cover_the_samples_and_none_is_smaller_than_two(tf, m, size):
+    """Consecutive slices covering [0, m) exactly, each of 2 samples or more and at most
+    ``max(size, 2) + 1`` (a one-sample remainder joins its neighbour); none for m < 2."""
+    bounds = tf.minibatch_bounds(m, size)
+    if m < 2:
+        assert bounds == []
+        return
+    assert bounds[0][0] == 0 and bounds[-1][1] == m
+    assert all(a[1] == b[0] for a, b in zip(bounds, bounds[1:], strict=False))
+    assert all(2 <= hi - lo <= max(size, 2) + 1 for lo, hi in bounds)
+
+
+def test_rollouts_of_resets_only_and_one_sample_remainders_keep_the_weights_finite(tf, tmp_path):
+    """Two worlds truncated together after 3 steps, rollouts of one step: every fourth
+    rollout holds only reset steps (no valid transition) and the others one sample per
+    world; the trainer skips the empty update and the weights and normalizers stay
+    finite (a one-sample minibatch made the advantage normalization NaN)."""
+    args = _args(
+        tf,
+        tmp_path / "run",
+        num_envs=2,
+        num_steps=1,
+        num_minibatches=1,
+        total_timesteps=2 * 1 * 12,
+        max_cycles=3,
+    )
+    tf.train(args, [])
+    from safetensors.torch import load_file
+
+    state = load_file(tmp_path / "run" / "last" / "policy.safetensors")
+    assert state and all(torch.isfinite(t.float()).all() for t in state.values())
