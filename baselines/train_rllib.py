@@ -22,9 +22,10 @@ a crafted one runs any code it carries, so ``evaluate.py`` refuses them unless g
     python baselines/train_rllib.py --observation-mode anonymous --total-timesteps 200000 \\
         --out runs/rllib
     python baselines/train_rllib.py --address auto --num-env-runners 8 --out runs/rllib
-    python baselines/train_rllib.py --resume runs/rllib/last --total-timesteps 400000
+    python baselines/train_rllib.py --resume runs/rllib/last --trust-pickle --total-timesteps 400000
 
 ``--total-timesteps`` counts environment steps in total (a resumed run counts its own).
+Resuming unpickles the checkpoint, so ``--resume`` needs ``--trust-pickle`` too.
 
 A bad argument (a count below one such as ``--total-timesteps 0``, a learning rate that
 is not a finite number > 0, γ outside [0, 1], an ``--out`` that is not a writable folder,
@@ -88,6 +89,9 @@ class Args:
     """output directory (checkpoints, eval.csv, TensorBoard logs, COMMAND.txt)"""
     resume: str | None = None
     """RLlib checkpoint directory to resume from; the env settings are its own"""
+    trust_pickle: bool = False
+    """allow ``--resume`` to unpickle the RLlib checkpoint (a pickle runs any code it
+    carries: only for checkpoints you made or whose source you trust)"""
     progress: bool = True
     """show a progress bar"""
     torch_threads: int = 1
@@ -187,6 +191,12 @@ def check_args(args: Args) -> dict:
         resume = Path(args.resume)
         if not (resume / "learner_group").is_dir():
             _fail(f"--resume {args.resume}: not an RLlib checkpoint (resume from OUT/last)")
+        if not args.trust_pickle:
+            _fail(
+                f"--resume {args.resume}: an RLlib checkpoint is a pickle, which runs any "
+                "code it carries; give --trust-pickle only for a checkpoint you made or "
+                "whose source you trust"
+            )
         env_kwargs = previous["env_kwargs"]
     if env_kwargs["observation_mode"] == "image":
         _fail("train_rllib.py supports flat-vector observation modes, not image")

@@ -308,6 +308,7 @@ def test_train_rllib_one_iteration_resume_and_evaluate(tmp_path):
         "train_rllib.py",
         "--resume",
         tmp_path / "last",
+        "--trust-pickle",
         "--total-timesteps",
         200,
         *common,
@@ -452,6 +453,10 @@ def _fake_runs(tmp_path):
         if extra:
             (d / "model.zip").write_bytes(b"")
     (tmp_path / "empty").mkdir()
+    # an RLlib checkpoint's layout (a crafted one would carry code in its pickles)
+    ckpt = tmp_path / "rllib_ckpt"
+    (ckpt / "learner_group").mkdir(parents=True)
+    (ckpt / "run.json").write_text(json.dumps({"kind": "rllib", "env_kwargs": env}))
     # train_fast runs: a run folder whose last/ lacks trainer.pt, one with another algo.
     fast = {
         "kind": "fast",
@@ -514,6 +519,7 @@ _TRAIN_ERRORS = [
     ("train_rllib.py", ["--resume", "{tmp}/empty"], "has no run.json"),
     ("train_rllib.py", ["--resume", "{tmp}/shared"], "a 'shared' run, not one of"),
     ("train_rllib.py", ["--resume", "{tmp}/rllib"], "not an RLlib checkpoint"),
+    ("train_rllib.py", ["--resume", "{tmp}/rllib_ckpt"], "is a pickle, which runs any code"),
     ("train_rllib.py", ["--observation-mode", "image"], "not image"),
     ("train_rllib.py", ["--num-ugvs", "-1"], "num_ugvs"),
     ("train_fast.py", ["--num-envs", "0"], "--num-envs 0 is not allowed"),
