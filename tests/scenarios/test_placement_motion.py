@@ -194,3 +194,21 @@ def test_home_pull_brings_team_back():
 def test_velocities_validate_arguments(kwargs):
     with pytest.raises(ValueError):
         SmoothRandomVelocities(3, **kwargs)
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(1, 6))
+def test_sum_of_sines_stays_within_its_excursion_bound(seed, n):
+    """The simulated displacement from the mean position never exceeds
+    ``max_excursion_m`` (the bound once used the x-axis frequencies for both axes)."""
+    from uavugv_env.scenarios.random_motion import SumOfSinesVelocities
+
+    motion = SumOfSinesVelocities(n, np.random.default_rng(seed))
+    t = np.arange(0.0, 120.0, 0.01)
+    # exact displacement from the mean: Σ (A/ω) sin(ω t + φ) per axis
+    disp = np.sum(
+        (motion.amplitude / motion.omega)[None]
+        * np.sin(motion.omega[None] * t[:, None, None, None] + motion.phase[None]),
+        axis=2,
+    )  # (T, N, 2)
+    assert np.all(np.linalg.norm(disp, axis=2) <= motion.max_excursion_m + 1e-12)

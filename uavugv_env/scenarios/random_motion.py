@@ -118,5 +118,8 @@ class SumOfSinesVelocities:
 
     @property
     def max_excursion_m(self) -> np.ndarray:
-        """(N,) bound on each robot's displacement from its mean position (m)."""
-        return np.sqrt(2.0) * np.sum(self.amplitude[..., 0] / self.omega[..., 0], axis=1)
+        """(N,) bound on each robot's displacement from its mean position (m): on each
+        axis j the displacement is ``Σ_i (A_ki/ω_kij) sin(ω_kij t + φ_kij)``, at most
+        ``Σ_i A_ki/ω_kij``, and the two axes' frequencies differ."""
+        per_axis = np.sum(self.amplitude / self.omega, axis=1)  # (N, 2)
+        return np.hypot(per_axis[:, 0], per_axis[:, 1])
