@@ -91,6 +91,35 @@ def check_args(args: Args) -> None:
             _fail(exc)
 
 
+def _is_fast_run(path) -> bool:
+    """Whether ``path`` (a checkpoint folder or a run folder with ``last/``) holds a
+    ``baselines/train_fast.py`` checkpoint (``run.json`` of kind ``"fast"``)."""
+    from pathlib import Path
+
+    for d in (Path(path) / "last", Path(path)):
+        try:
+            return json.loads((d / "run.json").read_text()).get("kind") == "fast"
+        except (OSError, ValueError, AttributeError):
+            continue
+    return False
+
+
+def _train_fast():
+    """``baselines/train_fast.py`` (beside this script) as a module: its checkpoints'
+    loader (tensors and JSON only)."""
+    import importlib.util
+    from pathlib import Path
+
+    if "train_fast" not in sys.modules:
+        spec = importlib.util.spec_from_file_location(
+            "train_fast", Path(__file__).resolve().parent / "train_fast.py"
+        )
+        module = importlib.util.module_from_spec(spec)
+        sys.modules["train_fast"] = module  # dataclasses look their module up
+        spec.loader.exec_module(module)
+    return sys.modules["train_fast"]
+
+
 def main(argv=None) -> dict:
     args = parse_args(argv)
     check_args(args)
@@ -106,12 +135,16 @@ def main(argv=None) -> dict:
 
     # 1. The policy and the env it runs in.
     if args.checkpoint is not None:
-        try:
-            make_policy, env_kwargs, _ = load_checkpoint(
-                args.checkpoint, overrides, trust_pickle=args.trust_pickle
-            )
-        except PickleRefusedError as e:
-            raise SystemExit(f"refused: {e}") from None
+        if _is_fast_run(args.checkpoint):  # baselines/train_fast.py's own format
+            make_policy, env_kwargs, _ = _train_fast().load_team_policy(args.checkpoint)
+            env_kwargs.update(overrides)
+        else:
+            try:
+                make_policy, env_kwargs, _ = load_checkpoint(
+                    args.checkpoint, overrides, trust_pickle=args.trust_pickle
+                )
+            except PickleRefusedError as e:
+                raise SystemExit(f"refused: {e}") from None
         name = args.checkpoint
     else:
         env_kwargs = {

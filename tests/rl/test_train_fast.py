@@ -312,3 +312,18 @@ def test_rollouts_of_resets_only_and_one_sample_remainders_keep_the_weights_fini
 
     state = load_file(tmp_path / "run" / "last" / "policy.safetensors")
     assert state and all(torch.isfinite(t.float()).all() for t in state.values())
+
+
+def test_evaluate_script_reads_fast_checkpoints(tf, tmp_path):
+    """``baselines/evaluate.py --checkpoint`` evaluates a train_fast run (its run folder
+    or its ``best/``) in the env the run was trained in, without ``--trust-pickle``."""
+    tf.train(_args(tf, tmp_path / "run", algo="mappo", total_timesteps=64))
+    spec = importlib.util.spec_from_file_location(
+        "evaluate_script", ROOT / "baselines" / "evaluate.py"
+    )
+    evaluate = importlib.util.module_from_spec(spec)
+    sys.modules["evaluate_script"] = evaluate  # dataclasses look their module up
+    spec.loader.exec_module(evaluate)
+    for path in (tmp_path / "run", tmp_path / "run" / "last"):
+        out = evaluate.main(["--checkpoint", str(path), "--episodes", "1", "--max-cycles", "10"])
+        assert out["summary"]["length"][0] == 10

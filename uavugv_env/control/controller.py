@@ -174,7 +174,7 @@ class TaskPriorityController:
         formation_radius_m: R (m) of the formation circle; ``None`` disables formation.
         k_formation: K_φ (1/s) > 0.
         formation_damping_m: damping length ε (m) of the formation pseudoinverse;
-            ``None`` means ``0.15 R`` (:data:`.formation.DEFAULT_DAMPING_REL`).
+            ``None`` means ``0.05 R`` (:data:`.formation.DEFAULT_DAMPING_REL`).
         obstacle_strategy: ``"add"``, ``"override"`` or ``"priority"``.
         obstacle_gain: η (m³/s) > 0 of the repulsive field.
         obstacle_influence_m: influence distance ρ₀ (m) > 0.
