@@ -81,9 +81,17 @@ Assignment:
     evidence and S*₋ₖ the best total when k may not take its target,
     ``1 / (1 + exp(−(S* − S*₋ₖ)))``.
 
-Known limitation: two robots in contact push each other, which their odometry cannot see;
-during such a contact two identities can swap, and the evidence swaps them back once the
-robots move apart (within a few ``evidence_time_s``).
+Contacts: two robots in contact push each other, and a blocked robot's wheels slip, which
+their odometry cannot see, so the reported hypothesis of an identity can fall behind its
+robot, lose its detection to a neighbour and coast away. The reported hypothesis of an
+identity whose reported axle position is within ``2 · radius + contact_margin_m`` of
+another's, or that has missed ``lost_track_misses`` consecutive frames in view, is
+predicted with the extra position and heading random walks ``contact_slip_std_mps`` and
+``contact_heading_slip_std_radps``: its gate widens so it stays on (or catches up with) its
+robot, instead of coasting until a fresh hypothesis outweighs it. The other hypotheses keep
+the tight model, so the evidence still tells identities apart. Known limitation: during a
+long contact two identities can still swap; the evidence swaps them back once the robots
+move apart (within a few ``evidence_time_s``).
 
 Output (:class:`LocalizationEstimate`): per identity the point **B**'s position and the
 heading θ in frame Y, the covariance of (B_x, B_y, θ), the confidence, whether the identity
@@ -205,6 +213,9 @@ class RelativeLocalizer:
             + 2.0 * (wheel / u.wheel_base_m) ** 2
             + (p.gyro_noise_std_radps * self.dt) ** 2
         )
+        self._contact_d2 = (2.0 * float(u.radius_m) + p.contact_margin_m) ** 2
+        self._q_pos_contact = p.contact_slip_std_mps**2 * self.dt
+        self._q_heading_contact = p.contact_heading_slip_std_radps**2 * self.dt
         self._beta = math.exp(-self.dt / p.evidence_time_s)
         self._log_miss_floor = math.log(1.0 - p.detection_prob)
         self._feature_var = p.pixel_noise_var_px2 / (p.focal_px * p.focal_px)
@@ -337,14 +348,15 @@ class RelativeLocalizer:
             cy, sy = math.cos(yaw_prev), math.sin(yaw_prev)
             shift = np.array([cy * vel[0] + sy * vel[1], -sy * vel[0] + cy * vel[1]]) * dt
             odo_k = np.repeat(odo, self.m, axis=0)
+            q_pos, q_heading = self._contact_noise()
             self.mean, self.cov = ekf.predict(
                 self.mean,
                 self.cov,
                 odo_k,
                 shift,
                 dpsi,
-                self._q_pos,
-                self._q_heading,
+                q_pos,
+                q_heading,
                 self._q_travel,
             )
 
@@ -459,6 +471,39 @@ class RelativeLocalizer:
         return est
 
     # --- hypothesis management ------------------------------------------------------------
+    def in_contact(self) -> np.ndarray:
+        """(N,) True where an identity's reported axle position is within contact
+        distance (``2 · radius + contact_margin_m``) of another identity's."""
+        leads = self._leads
+        have = (leads >= 0) & self.alive[np.maximum(leads, 0)]
+        out = np.zeros(self.n, dtype=bool)
+        idx = np.nonzero(have)[0]
+        if idx.size < 2:
+            return out
+        xy = self.mean[leads[idx], :2]
+        d2 = ((xy[:, None, :] - xy[None, :, :]) ** 2).sum(axis=2)
+        np.fill_diagonal(d2, np.inf)
+        out[idx] = (d2 < self._contact_d2).any(axis=1)
+        return out
+
+    def _contact_noise(self):
+        """Process variances of this frame's prediction: scalars, or (K,) arrays where
+        the reported hypothesis of an identity in contact (:meth:`in_contact`) or with
+        ``lost_track_misses`` consecutive misses in view gets the contact slip on top."""
+        if self._q_pos_contact == 0.0 and self._q_heading_contact == 0.0:
+            return self._q_pos, self._q_heading
+        touch = np.zeros(self.n * self.m, dtype=bool)
+        c = self.in_contact()
+        touch[self._leads[c]] = True
+        ld = self._leads[self._leads >= 0]
+        touch[ld[self.misses[ld] >= self.params.lost_track_misses]] = True
+        if not touch.any():
+            return self._q_pos, self._q_heading
+        return (
+            self._q_pos + self._q_pos_contact * touch,
+            self._q_heading + self._q_heading_contact * touch,
+        )
+
     def _associate_leads(self, d2: np.ndarray, best: np.ndarray, hit: np.ndarray) -> None:
         """Global nearest neighbour for the identities' current hypotheses (in place).
 

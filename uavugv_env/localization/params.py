@@ -73,6 +73,17 @@ class LocalizerParams:
         slip_std_mps: position random-walk intensity that covers what odometry cannot
             see (contacts, lateral pushes), m/√s.
         heading_slip_std_radps: heading random-walk intensity, rad/√s.
+        contact_margin_m: two identities whose reported axle positions are closer than
+            ``2 · radius + contact_margin_m`` are taken to be in contact (they may push
+            each other, which their odometry cannot see).
+        contact_slip_std_mps: extra position random-walk intensity (m/√s) of the reported
+            hypothesis of an identity in contact or lost (``lost_track_misses``), for the
+            frames of the contact (0: off).
+        contact_heading_slip_std_radps: extra heading random-walk intensity (rad/√s) in
+            contact, likewise.
+        lost_track_misses: the reported hypothesis of an identity with this many
+            consecutive misses in view gets the contact slip too (its robot was likely
+            pushed or blocked: p_D 0.9 misses two frames in a row 1 % of the time).
 
     Hypotheses, evidence and assignment:
         hypotheses_per_ugv: slots per identity (``None``:
@@ -113,6 +124,10 @@ class LocalizerParams:
     encoder_noise_std_rad: float = 0.005
     slip_std_mps: float = 0.02
     heading_slip_std_radps: float = 0.03
+    contact_margin_m: float = 0.05
+    contact_slip_std_mps: float = 0.05
+    contact_heading_slip_std_radps: float = 0.0
+    lost_track_misses: int = 2
     hypotheses_per_ugv: int | None = None
     clutter_slots: int = 8
     seed_headings: int = 8
@@ -140,6 +155,10 @@ class LocalizerParams:
         _check("encoder_noise_std_rad", self.encoder_noise_std_rad, 0.0, 100.0)
         _check("slip_std_mps", self.slip_std_mps, 0.0, 100.0, low_open=True)
         _check("heading_slip_std_radps", self.heading_slip_std_radps, 0.0, 100.0, low_open=True)
+        _check("contact_margin_m", self.contact_margin_m, 0.0, 10.0)
+        _check("contact_slip_std_mps", self.contact_slip_std_mps, 0.0, 100.0)
+        _check("contact_heading_slip_std_radps", self.contact_heading_slip_std_radps, 0.0, 100.0)
+        _check_int("lost_track_misses", self.lost_track_misses, 1, 100_000)
         if self.hypotheses_per_ugv is not None:
             _check_int("hypotheses_per_ugv", self.hypotheses_per_ugv, 1, 100_000)
         _check_int("seed_headings", self.seed_headings, 1, 360)
@@ -180,6 +199,9 @@ class LocalizerParams:
 
     def slots(self, num_ugvs: int) -> int:
         """Hypothesis slots per identity for N UGVs."""
+        _check("contact_margin_m", self.contact_margin_m, 0.0, 10.0)
+        _check("contact_slip_std_mps", self.contact_slip_std_mps, 0.0, 100.0)
+        _check("contact_heading_slip_std_radps", self.contact_heading_slip_std_radps, 0.0, 100.0)
         if self.hypotheses_per_ugv is not None:
             return int(self.hypotheses_per_ugv)
         clutter = min(math.ceil(2.0 * self.clutter_rate), self.clutter_slots)
