@@ -87,9 +87,9 @@ def _filter_with_leads(xy, misses=(0, 0, 0), **kw) -> RelativeLocalizer:
 
 
 def test_contact_noise_known_answer():
-    # Axles 0.33 m apart: within 2 · 0.15 + 0.05 = 0.35 m; the third robot is far.
+    # Axles 0.29 m apart: within 2 · 0.15 + 0 = 0.30 m; the third robot is far.
     loc = _filter_with_leads(
-        [[0.0, 0.0], [0.33, 0.0], [2.0, 0.0]],
+        [[0.0, 0.0], [0.29, 0.0], [2.0, 0.0]],
         contact_slip_std_mps=0.2,
         contact_heading_slip_std_radps=0.5,
     )
@@ -100,15 +100,26 @@ def test_contact_noise_known_answer():
     touched[[0, loc.m]] = True  # only the two leads, not their other hypotheses
     np.testing.assert_allclose(q_pos, loc._q_pos + 0.04 * dt * touched, rtol=1e-12)
     np.testing.assert_allclose(q_heading, loc._q_heading + 0.25 * dt * touched, rtol=1e-12)
-    # 0.36 m apart is no contact: the scalar base noise is used.
-    far = _filter_with_leads([[0.0, 0.0], [0.36, 0.0], [2.0, 0.0]], contact_slip_std_mps=0.2)
+    # 0.31 m apart is no contact: the scalar base noise is used; with a 5-cm margin it is.
+    far = _filter_with_leads([[0.0, 0.0], [0.31, 0.0], [2.0, 0.0]], contact_slip_std_mps=0.2)
     assert not far.in_contact().any()
     assert far._contact_noise() == (far._q_pos, far._q_heading)
+    np.testing.assert_array_equal(far.in_contact(0.05), [True, True, False])
 
 
-@pytest.mark.parametrize("misses, lost", [((0, 1, 0), False), ((0, 2, 0), True), ((0, 5, 0), True)])
-def test_a_lead_that_lost_its_detections_gets_the_contact_slip(misses, lost):
-    loc = _filter_with_leads([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]], misses=misses)
+@pytest.mark.parametrize(
+    "misses, gap, lost",
+    [
+        ((0, 1, 0), 0.5, False),
+        ((0, 2, 0), 0.5, True),
+        ((0, 5, 0), 0.5, True),
+        ((0, 5, 0), 0.7, False),
+    ],
+)
+def test_a_lead_that_lost_its_detections_near_another_gets_the_contact_slip(misses, gap, lost):
+    # Lost (>= lost_track_misses misses in view) and within 2 · 0.15 + 0.3 = 0.6 m of
+    # another identity: the contact slip; farther away a lost lead keeps the tight model.
+    loc = _filter_with_leads([[0.0, 0.0], [gap, 0.0], [3.0, 0.0]], misses=misses)
     q_pos, _ = loc._contact_noise()
     extra = np.asarray(q_pos) - loc._q_pos
     expect = np.zeros(3 * loc.m)

@@ -213,7 +213,8 @@ class RelativeLocalizer:
             + 2.0 * (wheel / u.wheel_base_m) ** 2
             + (p.gyro_noise_std_radps * self.dt) ** 2
         )
-        self._contact_d2 = (2.0 * float(u.radius_m) + p.contact_margin_m) ** 2
+        self._radius = float(u.radius_m)
+        self._contact_d2 = (2.0 * self._radius + p.contact_margin_m) ** 2
         self._q_pos_contact = p.contact_slip_std_mps**2 * self.dt
         self._q_heading_contact = p.contact_heading_slip_std_radps**2 * self.dt
         self._beta = math.exp(-self.dt / p.evidence_time_s)
@@ -471,19 +472,21 @@ class RelativeLocalizer:
         return est
 
     # --- hypothesis management ------------------------------------------------------------
-    def in_contact(self) -> np.ndarray:
+    def in_contact(self, margin_m: float | None = None) -> np.ndarray:
         """(N,) True where an identity's reported axle position is within contact
-        distance (``2 · radius + contact_margin_m``) of another identity's."""
+        distance ``2 · radius + margin_m`` (default ``contact_margin_m``) of another
+        identity's."""
         leads = self._leads
         have = (leads >= 0) & self.alive[np.maximum(leads, 0)]
         out = np.zeros(self.n, dtype=bool)
         idx = np.nonzero(have)[0]
         if idx.size < 2:
             return out
+        d = self._contact_d2 if margin_m is None else (2.0 * self._radius + margin_m) ** 2
         xy = self.mean[leads[idx], :2]
         d2 = ((xy[:, None, :] - xy[None, :, :]) ** 2).sum(axis=2)
         np.fill_diagonal(d2, np.inf)
-        out[idx] = (d2 < self._contact_d2).any(axis=1)
+        out[idx] = (d2 < d).any(axis=1)
         return out
 
     def _contact_noise(self):
@@ -495,8 +498,10 @@ class RelativeLocalizer:
         touch = np.zeros(self.n * self.m, dtype=bool)
         c = self.in_contact()
         touch[self._leads[c]] = True
-        ld = self._leads[self._leads >= 0]
-        touch[ld[self.misses[ld] >= self.params.lost_track_misses]] = True
+        lost = self.in_contact(self.params.lost_track_margin_m) & (
+            self.misses[np.maximum(self._leads, 0)] >= self.params.lost_track_misses
+        )
+        touch[self._leads[lost]] = True
         if not touch.any():
             return self._q_pos, self._q_heading
         return (

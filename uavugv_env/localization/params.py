@@ -82,8 +82,12 @@ class LocalizerParams:
         contact_heading_slip_std_radps: extra heading random-walk intensity (rad/√s) in
             contact, likewise.
         lost_track_misses: the reported hypothesis of an identity with this many
-            consecutive misses in view gets the contact slip too (its robot was likely
-            pushed or blocked: p_D 0.9 misses two frames in a row 1 % of the time).
+            consecutive misses in view, within ``2 · radius + lost_track_margin_m`` of
+            another identity's, gets the contact slip too (its robot was likely pushed or
+            blocked and the estimate fell behind; p_D 0.9 misses two frames in a row 1 %
+            of the time). Far from the others a lost track keeps the tight model, so a
+            wrong lead drifts off and the evidence corrects it.
+        lost_track_margin_m: see ``lost_track_misses`` (m).
 
     Hypotheses, evidence and assignment:
         hypotheses_per_ugv: slots per identity (``None``:
@@ -124,10 +128,11 @@ class LocalizerParams:
     encoder_noise_std_rad: float = 0.005
     slip_std_mps: float = 0.02
     heading_slip_std_radps: float = 0.03
-    contact_margin_m: float = 0.05
+    contact_margin_m: float = 0.0
     contact_slip_std_mps: float = 0.05
     contact_heading_slip_std_radps: float = 0.0
     lost_track_misses: int = 2
+    lost_track_margin_m: float = 0.3
     hypotheses_per_ugv: int | None = None
     clutter_slots: int = 8
     seed_headings: int = 8
@@ -159,6 +164,7 @@ class LocalizerParams:
         _check("contact_slip_std_mps", self.contact_slip_std_mps, 0.0, 100.0)
         _check("contact_heading_slip_std_radps", self.contact_heading_slip_std_radps, 0.0, 100.0)
         _check_int("lost_track_misses", self.lost_track_misses, 1, 100_000)
+        _check("lost_track_margin_m", self.lost_track_margin_m, 0.0, 10.0)
         if self.hypotheses_per_ugv is not None:
             _check_int("hypotheses_per_ugv", self.hypotheses_per_ugv, 1, 100_000)
         _check_int("seed_headings", self.seed_headings, 1, 360)
