@@ -85,7 +85,8 @@ Contacts: two robots in contact push each other, and a blocked robot's wheels sl
 their odometry cannot see, so the reported hypothesis of an identity can fall behind its
 robot, lose its detection to a neighbour and coast away. The reported hypothesis of an
 identity whose reported axle position is within ``2 · radius + contact_margin_m`` of
-another's, or that has missed ``lost_track_misses`` consecutive frames in view, is
+another's, or that has missed ``lost_track_misses`` consecutive frames in view within
+``2 · radius + lost_track_margin_m`` of another's, is
 predicted with the extra position and heading random walks ``contact_slip_std_mps`` and
 ``contact_heading_slip_std_radps``: its gate widens so it stays on (or catches up with) its
 robot, instead of coasting until a fresh hypothesis outweighs it. The other hypotheses keep
@@ -110,6 +111,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
+from scipy.spatial import cKDTree
 
 from ..sim.config import CameraConfig, SimConfig, UGVConfig
 from . import ekf
@@ -214,7 +216,6 @@ class RelativeLocalizer:
             + (p.gyro_noise_std_radps * self.dt) ** 2
         )
         self._radius = float(u.radius_m)
-        self._contact_d2 = (2.0 * self._radius + p.contact_margin_m) ** 2
         self._q_pos_contact = p.contact_slip_std_mps**2 * self.dt
         self._q_heading_contact = p.contact_heading_slip_std_radps**2 * self.dt
         self._beta = math.exp(-self.dt / p.evidence_time_s)
@@ -482,17 +483,21 @@ class RelativeLocalizer:
         idx = np.nonzero(have)[0]
         if idx.size < 2:
             return out
-        d = self._contact_d2 if margin_m is None else (2.0 * self._radius + margin_m) ** 2
-        xy = self.mean[leads[idx], :2]
-        d2 = ((xy[:, None, :] - xy[None, :, :]) ** 2).sum(axis=2)
-        np.fill_diagonal(d2, np.inf)
-        out[idx] = (d2 < d).any(axis=1)
+        margin = self.params.contact_margin_m if margin_m is None else margin_m
+        # A k-d tree: O(N log N) per frame, not O(N²) (the strict "<" of the distance
+        # is kept by shrinking the radius by one ulp).
+        tree = cKDTree(self.mean[leads[idx], :2])
+        pairs = tree.query_pairs(
+            np.nextafter(2.0 * self._radius + margin, 0.0), output_type="ndarray"
+        )
+        out[idx[pairs.reshape(-1)]] = True
         return out
 
     def _contact_noise(self):
         """Process variances of this frame's prediction: scalars, or (K,) arrays where
-        the reported hypothesis of an identity in contact (:meth:`in_contact`) or with
-        ``lost_track_misses`` consecutive misses in view gets the contact slip on top."""
+        the reported hypothesis of an identity in contact (:meth:`in_contact`), or with
+        ``lost_track_misses`` consecutive misses in view within ``lost_track_margin_m``
+        contact margin of another, gets the contact slip on top."""
         if self._q_pos_contact == 0.0 and self._q_heading_contact == 0.0:
             return self._q_pos, self._q_heading
         touch = np.zeros(self.n * self.m, dtype=bool)
