@@ -113,11 +113,12 @@ def test_contact_noise_known_answer():
         ((0, 1, 0), 0.5, False),
         ((0, 2, 0), 0.5, True),
         ((0, 5, 0), 0.5, True),
-        ((0, 5, 0), 0.7, False),
+        ((0, 5, 0), 0.8, True),
+        ((0, 5, 0), 1.0, False),
     ],
 )
 def test_a_lead_that_lost_its_detections_near_another_gets_the_contact_slip(misses, gap, lost):
-    # Lost (>= lost_track_misses misses in view) and within 2 · 0.15 + 0.3 = 0.6 m of
+    # Lost (>= lost_track_misses misses in view) and within 2 · 0.15 + 0.6 = 0.9 m of
     # another identity: the contact slip; farther away a lost lead keeps the tight model.
     loc = _filter_with_leads([[0.0, 0.0], [gap, 0.0], [3.0, 0.0]], misses=misses)
     q_pos, _ = loc._contact_noise()

@@ -132,7 +132,7 @@ class LocalizerParams:
     contact_slip_std_mps: float = 0.05
     contact_heading_slip_std_radps: float = 0.0
     lost_track_misses: int = 2
-    lost_track_margin_m: float = 0.3
+    lost_track_margin_m: float = 0.6
     hypotheses_per_ugv: int | None = None
     clutter_slots: int = 8
     seed_headings: int = 8
