@@ -81,9 +81,18 @@ Assignment:
     evidence and S*₋ₖ the best total when k may not take its target,
     ``1 / (1 + exp(−(S* − S*₋ₖ)))``.
 
-Known limitation: two robots in contact push each other, which their odometry cannot see;
-during such a contact two identities can swap, and the evidence swaps them back once the
-robots move apart (within a few ``evidence_time_s``).
+Contacts: two robots in contact push each other, and a blocked robot's wheels slip, which
+their odometry cannot see, so the reported hypothesis of an identity can fall behind its
+robot, lose its detection to a neighbour and coast away. The reported hypothesis of an
+identity whose reported axle position is within ``2 · radius + contact_margin_m`` of
+another's, or that has missed ``lost_track_misses`` consecutive frames in view within
+``2 · radius + lost_track_margin_m`` of another's, is
+predicted with the extra position and heading random walks ``contact_slip_std_mps`` and
+``contact_heading_slip_std_radps``: its gate widens so it stays on (or catches up with) its
+robot, instead of coasting until a fresh hypothesis outweighs it. The other hypotheses keep
+the tight model, so the evidence still tells identities apart. Known limitation: during a
+long contact two identities can still swap; the evidence swaps them back once the robots
+move apart (within a few ``evidence_time_s``).
 
 Output (:class:`LocalizationEstimate`): per identity the point **B**'s position and the
 heading θ in frame Y, the covariance of (B_x, B_y, θ), the confidence, whether the identity
@@ -102,6 +111,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
+from scipy.spatial import cKDTree
 
 from ..sim.config import CameraConfig, SimConfig, UGVConfig
 from . import ekf
@@ -205,6 +215,9 @@ class RelativeLocalizer:
             + 2.0 * (wheel / u.wheel_base_m) ** 2
             + (p.gyro_noise_std_radps * self.dt) ** 2
         )
+        self._radius = float(u.radius_m)
+        self._q_pos_contact = p.contact_slip_std_mps**2 * self.dt
+        self._q_heading_contact = p.contact_heading_slip_std_radps**2 * self.dt
         self._beta = math.exp(-self.dt / p.evidence_time_s)
         self._log_miss_floor = math.log(1.0 - p.detection_prob)
         self._feature_var = p.pixel_noise_var_px2 / (p.focal_px * p.focal_px)
@@ -337,14 +350,15 @@ class RelativeLocalizer:
             cy, sy = math.cos(yaw_prev), math.sin(yaw_prev)
             shift = np.array([cy * vel[0] + sy * vel[1], -sy * vel[0] + cy * vel[1]]) * dt
             odo_k = np.repeat(odo, self.m, axis=0)
+            q_pos, q_heading = self._contact_noise()
             self.mean, self.cov = ekf.predict(
                 self.mean,
                 self.cov,
                 odo_k,
                 shift,
                 dpsi,
-                self._q_pos,
-                self._q_heading,
+                q_pos,
+                q_heading,
                 self._q_travel,
             )
 
@@ -459,6 +473,47 @@ class RelativeLocalizer:
         return est
 
     # --- hypothesis management ------------------------------------------------------------
+    def in_contact(self, margin_m: float | None = None) -> np.ndarray:
+        """(N,) True where an identity's reported axle position is within contact
+        distance ``2 · radius + margin_m`` (default ``contact_margin_m``) of another
+        identity's."""
+        leads = self._leads
+        have = (leads >= 0) & self.alive[np.maximum(leads, 0)]
+        out = np.zeros(self.n, dtype=bool)
+        idx = np.nonzero(have)[0]
+        if idx.size < 2:
+            return out
+        margin = self.params.contact_margin_m if margin_m is None else margin_m
+        # A k-d tree: O(N log N) per frame, not O(N²) (the strict "<" of the distance
+        # is kept by shrinking the radius by one ulp).
+        tree = cKDTree(self.mean[leads[idx], :2])
+        pairs = tree.query_pairs(
+            np.nextafter(2.0 * self._radius + margin, 0.0), output_type="ndarray"
+        )
+        out[idx[pairs.reshape(-1)]] = True
+        return out
+
+    def _contact_noise(self):
+        """Process variances of this frame's prediction: scalars, or (K,) arrays where
+        the reported hypothesis of an identity in contact (:meth:`in_contact`), or with
+        ``lost_track_misses`` consecutive misses in view within ``lost_track_margin_m``
+        contact margin of another, gets the contact slip on top."""
+        if self._q_pos_contact == 0.0 and self._q_heading_contact == 0.0:
+            return self._q_pos, self._q_heading
+        touch = np.zeros(self.n * self.m, dtype=bool)
+        c = self.in_contact()
+        touch[self._leads[c]] = True
+        lost = self.in_contact(self.params.lost_track_margin_m) & (
+            self.misses[np.maximum(self._leads, 0)] >= self.params.lost_track_misses
+        )
+        touch[self._leads[lost]] = True
+        if not touch.any():
+            return self._q_pos, self._q_heading
+        return (
+            self._q_pos + self._q_pos_contact * touch,
+            self._q_heading + self._q_heading_contact * touch,
+        )
+
     def _associate_leads(self, d2: np.ndarray, best: np.ndarray, hit: np.ndarray) -> None:
         """Global nearest neighbour for the identities' current hypotheses (in place).
 
