@@ -12,6 +12,8 @@ import pickle
 import gymnasium as gym
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import uavugv_env
 from uavugv_env.sim.config import SimConfig
@@ -186,3 +188,27 @@ def test_copying_does_not_change_the_original():
         a.step(u)
         b.step(u)
     assert a.poses.tobytes() == b.poses.tobytes()
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("mode", ["known_ids", "anonymous", "estimated"])
+@settings(max_examples=6, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), copy_at=st.integers(0, 60))
+def test_copy_at_any_step_continues_identically(backend, mode, seed, copy_at):
+    """A pickle made at a step drawn by hypothesis (resets crossed before and after it)
+    continues bit-identically in each observation mode, the localization filter's state
+    included (estimated)."""
+    env = uavugv_env.parallel_env(ground_backend=backend, observation_mode=mode, **CROWDED)
+    env.reset(seed=seed, options=START)
+    rng = np.random.default_rng(seed)
+    for _ in range(copy_at):
+        *_, term, trunc, _ = env.step({a: _act(env.action_space(a), rng) for a in env.agents})
+        if any(term.values()) or any(trunc.values()):
+            env.reset(options=START)
+    twin = _copy(env, "pickle")
+    for _ in range(25):
+        a = {k: _act(env.action_space(k), rng) for k in env.agents}
+        out, twin_out = env.step(a), twin.step(a)
+        assert _same(out, twin_out), (seed, copy_at)
+        if any(out[2].values()) or any(out[3].values()):
+            assert _same(env.reset(options=START), twin.reset(options=START))
