@@ -27,6 +27,7 @@ import json
 import sys
 from dataclasses import dataclass
 
+from uavugv_env.cli import usage_exit
 from uavugv_env.dataclass_cli import parse_dataclass
 
 
@@ -60,10 +61,9 @@ def parse_args(argv=None) -> Args:
     return parse_dataclass(Args, argv, __doc__.split("\n")[0])
 
 
-def _fail(message: str):
+def _fail(message) -> None:
     """One line on stderr and exit status 2 (a usage error)."""
-    print(f"evaluate.py: error: {' '.join(str(message).split())}", file=sys.stderr)
-    raise SystemExit(2)
+    usage_exit("evaluate.py", message)
 
 
 def check_args(args: Args) -> None:

@@ -64,13 +64,13 @@ batched env does not support, a ``--resume`` that is not a train_fast checkpoint
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
-import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+
+from uavugv_env.cli import UsageError, check_installed, usage_exit
 
 #: Packages a run needs (all in the ``rl`` extra).
 NEEDED = ("torch", "safetensors", "tqdm", "tensorboard")
@@ -78,18 +78,15 @@ NEEDED = ("torch", "safetensors", "tqdm", "tensorboard")
 
 def _fail(message) -> None:
     """One line on stderr and exit status 2 (a usage error)."""
-    print(f"train_fast.py: error: {' '.join(str(message).split())}", file=sys.stderr)
-    raise SystemExit(2)
+    usage_exit("train_fast.py", message)
 
 
 def check_packages() -> None:
     """Refuse (:func:`_fail`) when a package of :data:`NEEDED` is not installed."""
-    for module in NEEDED:
-        if importlib.util.find_spec(module) is None:
-            _fail(
-                f"{module!r} is needed but not installed; install it with: "
-                "pip install 'uavugv-env[rl]'"
-            )
+    try:
+        check_installed((m, "rl") for m in NEEDED)
+    except UsageError as exc:
+        _fail(exc)
 
 
 if __name__ == "__main__":
@@ -518,7 +515,6 @@ def parse_args(argv=None) -> Args:
 def _read_resume(path) -> tuple[Path, dict]:
     """The checkpoint directory and ``run.json`` of ``--resume path``, checked to hold
     what :func:`train` reads (raises ``UsageError`` naming the problem)."""
-    from uavugv_env.cli import UsageError
 
     p = Path(path)
     if not p.exists():

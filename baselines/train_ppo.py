@@ -38,12 +38,11 @@ env is stepped, with one line ``train_ppo.py: error: ...`` and exit status 2.
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from uavugv_env.cli import check_installed, read_resume_run, usage_exit
 from uavugv_env.dataclass_cli import parse_dataclass, record_command
 
 
@@ -140,8 +139,7 @@ def parse_args(argv=None) -> Args:
 
 def _fail(message) -> None:
     """One line on stderr and exit status 2 (a usage error)."""
-    print(f"train_ppo.py: error: {' '.join(str(message).split())}", file=sys.stderr)
-    raise SystemExit(2)
+    usage_exit("train_ppo.py", message)
 
 
 def check_args(args: Args) -> tuple[dict | None, dict]:
@@ -188,12 +186,10 @@ def check_args(args: Args) -> tuple[dict | None, dict]:
             raise UsageError("--n-steps times --n-envs must be at least 2 (PPO's rollout)")
     except UsageError as exc:
         _fail(exc)
-    for module in ("torch", "stable_baselines3"):
-        if importlib.util.find_spec(module) is None:
-            _fail(
-                f"{module!r} is needed but not installed; install it with: "
-                "pip install 'uavugv-env[rl]'"
-            )
+    try:
+        check_installed((m, "rl") for m in ("torch", "stable_baselines3"))
+    except UsageError as exc:
+        _fail(exc)
 
     # The run to resume: a run.json of this script and the files --resume reads.
     env_kwargs = {
@@ -204,14 +200,12 @@ def check_args(args: Args) -> tuple[dict | None, dict]:
     }
     previous = None
     if args.resume:
-        from uavugv_env.rl.checkpoints import RESUME_FILE, read_run
+        from uavugv_env.rl.checkpoints import RESUME_FILE
 
         try:
-            previous = read_run(args.resume)
-        except (OSError, ValueError) as exc:
-            _fail(f"--resume {args.resume}: {exc}")
-        if previous["kind"] != "sb3":
-            _fail(f"--resume {args.resume}: a {previous['kind']!r} run, not one of train_ppo.py")
+            previous = read_resume_run(args.resume, "sb3", "train_ppo.py")
+        except UsageError as exc:
+            _fail(exc)
         resume = Path(args.resume)
         resume = resume.parent if resume.is_file() else resume
         if "networks" in previous and not (resume / RESUME_FILE).is_file():

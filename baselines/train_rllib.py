@@ -36,11 +36,10 @@ or any env is stepped, with one line ``train_rllib.py: error: ...`` and exit sta
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from uavugv_env.cli import check_installed, read_resume_run, usage_exit
 from uavugv_env.dataclass_cli import parse_dataclass, record_command
 
 
@@ -137,8 +136,7 @@ def policy_mapping(agent_id, episode=None, **kwargs) -> str:
 
 def _fail(message) -> None:
     """One line on stderr and exit status 2 (a usage error)."""
-    print(f"train_rllib.py: error: {' '.join(str(message).split())}", file=sys.stderr)
-    raise SystemExit(2)
+    usage_exit("train_rllib.py", message)
 
 
 def check_args(args: Args) -> dict:
@@ -167,12 +165,10 @@ def check_args(args: Args) -> dict:
         check_number("--gamma", args.gamma, 0.0, 1.0)
     except UsageError as exc:
         _fail(exc)
-    for module, extra in (("ray", "rllib"), ("torch", "rl"), ("tqdm", "rl")):
-        if importlib.util.find_spec(module) is None:
-            _fail(
-                f"{module!r} is needed but not installed; install it with: "
-                f"pip install 'uavugv-env[{extra}]'"
-            )
+    try:
+        check_installed((("ray", "rllib"), ("torch", "rl"), ("tqdm", "rl")))
+    except UsageError as exc:
+        _fail(exc)
 
     env_kwargs = {
         "num_ugvs": args.num_ugvs,
@@ -180,14 +176,10 @@ def check_args(args: Args) -> dict:
         "max_cycles": args.max_cycles,
     }
     if args.resume:
-        from uavugv_env.rl.checkpoints import read_run
-
         try:
-            previous = read_run(args.resume)
-        except (OSError, ValueError) as exc:
-            _fail(f"--resume {args.resume}: {exc}")
-        if previous["kind"] != "rllib":
-            _fail(f"--resume {args.resume}: a {previous['kind']!r} run, not one of train_rllib.py")
+            previous = read_resume_run(args.resume, "rllib", "train_rllib.py")
+        except UsageError as exc:
+            _fail(exc)
         resume = Path(args.resume)
         if not (resume / "learner_group").is_dir():
             _fail(f"--resume {args.resume}: not an RLlib checkpoint (resume from OUT/last)")

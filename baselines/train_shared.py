@@ -43,11 +43,10 @@ is stepped, with one line ``train_shared.py: error: ...`` and exit status 2.
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from uavugv_env.cli import check_installed, read_resume_run, usage_exit
 from uavugv_env.dataclass_cli import parse_dataclass, record_command
 
 
@@ -115,8 +114,7 @@ def parse_args(argv=None) -> Args:
 
 def _fail(message) -> None:
     """One line on stderr and exit status 2 (a usage error)."""
-    print(f"train_shared.py: error: {' '.join(str(message).split())}", file=sys.stderr)
-    raise SystemExit(2)
+    usage_exit("train_shared.py", message)
 
 
 def check_args(args: Args) -> tuple[dict | None, dict]:
@@ -152,12 +150,10 @@ def check_args(args: Args) -> tuple[dict | None, dict]:
         check_number("--log-std-init", args.log_std_init)
     except UsageError as exc:
         _fail(exc)
-    for module in ("torch", "stable_baselines3", "tqdm"):
-        if importlib.util.find_spec(module) is None:
-            _fail(
-                f"{module!r} is needed but not installed; install it with: "
-                "pip install 'uavugv-env[rl]'"
-            )
+    try:
+        check_installed((m, "rl") for m in ("torch", "stable_baselines3", "tqdm"))
+    except UsageError as exc:
+        _fail(exc)
 
     # The run to resume: a run.json of this script and the optimizer states it needs.
     env_kwargs = {
@@ -168,14 +164,10 @@ def check_args(args: Args) -> tuple[dict | None, dict]:
     previous = None
     uav, extractor = args.uav, args.extractor
     if args.resume:
-        from uavugv_env.rl.checkpoints import read_run
-
         try:
-            previous = read_run(args.resume)
-        except (OSError, ValueError) as exc:
-            _fail(f"--resume {args.resume}: {exc}")
-        if previous["kind"] != "shared":
-            _fail(f"--resume {args.resume}: a {previous['kind']!r} run, not one of train_shared.py")
+            previous = read_resume_run(args.resume, "shared", "train_shared.py")
+        except UsageError as exc:
+            _fail(exc)
         if "networks" not in previous:
             _fail(
                 f"--resume {args.resume}: no safetensors networks in its run.json (an older "

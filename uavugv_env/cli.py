@@ -20,6 +20,7 @@ The argument types and path probes here (:class:`OneLineParser`, :func:`positive
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import math
 import os
 import sys
@@ -53,6 +54,38 @@ class OneLineParser(argparse.ArgumentParser):
 
     def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def usage_exit(prog: str, message) -> None:
+    """Print ``prog: error: message`` (the message on one line) to stderr and exit with
+    status 2: the scripts' usage errors, worded as :class:`OneLineParser`'s."""
+    print(f"{prog}: error: {' '.join(str(message).split())}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def check_installed(modules) -> None:
+    """Raise :class:`UsageError` for the first ``(module, extra)`` pair whose module is
+    not installed (looked up, not imported), naming the extra that installs it."""
+    for module, extra in modules:
+        if importlib.util.find_spec(module) is None:
+            raise UsageError(
+                f"{module!r} is needed but not installed; install it with: "
+                f"pip install 'uavugv-env[{extra}]'"
+            )
+
+
+def read_resume_run(path, kind: str, prog: str) -> dict:
+    """The ``run.json`` of the run ``--resume path`` names; :class:`UsageError` when it
+    cannot be read or is not a ``kind`` run (a run of ``prog``)."""
+    from .rl.checkpoints import read_run
+
+    try:
+        run = read_run(path)
+    except (OSError, ValueError) as exc:
+        raise UsageError(f"--resume {path}: {exc}") from None
+    if run["kind"] != kind:
+        raise UsageError(f"--resume {path}: a {run['kind']!r} run, not one of {prog}")
+    return run
 
 
 def _number(kind, text: str, low: float, strict: bool):
