@@ -15,10 +15,8 @@ Rows (each measured in a fresh subprocess, which also gives its peak memory):
   and at N = 4 with the kinematic backend (N = 64 starts at 7.5–8.5 m, where the team
   fits in the camera's footprint);
 - the vector env (``gym.make_vec(..., vectorization_mode="vector_entry_point")``) for every
-  observation mode at B ∈ {1, 64, 1024, 4096}: ``known_ids`` and ``anonymous`` batched
-  with both ground backends; the modes the batched env cannot do yet (``estimated``,
-  ``image``) through ``vectorization_mode="sync"`` at B ≤ 64 (kinematic ground) and
-  marked "not batched" above (env-steps per second = B × vector steps per second);
+  observation mode at B ∈ {1, 64, 1024, 4096} with both ground backends (``estimated`` up
+  to B = 256 and ``image`` up to B = 1024, their heaviest per-world work);
 - the pymunk vector env's cost against the bare pymunk ``Space.step`` calls it performs
   (B × substeps per frame);
 - training, env-steps per second end to end (collection and updates): SB3 PPO with
@@ -60,10 +58,10 @@ from pathlib import Path
 MODE = "known_ids"
 ROOT = Path(__file__).resolve().parents[1]
 SIZES = (1, 64, 1024, 4096)
-#: Modes the batched env computes, and the others (sync vectorization at B <= SYNC_MAX).
-BATCHED_MODES = ("known_ids", "anonymous")
-SYNC_MODES = ("estimated", "image")
-SYNC_MAX = 64
+#: Every mode runs batched (one core for one world and for B worlds).
+BATCHED_MODES = ("known_ids", "anonymous", "estimated", "image")
+#: Batch sizes of the modes whose per-world work is heaviest, beyond which a row is skipped.
+HEAVY_MODES = {"estimated": 256, "image": 1024}
 
 
 def _peak_mb() -> float:
@@ -406,15 +404,10 @@ def main(argv=None) -> None:
             for b in SIZES:
                 if backend == "pymunk" and b == 4096 and args.quick:
                     continue
+                if b > HEAVY_MODES.get(mode, b):
+                    continue
                 rate, mb, warm = _measure(_vector, b, backend, sec, mode)
                 rows.append(("vector env", f"B={b}, N=4", backend, mode, rate, mb, warm))
-    for mode in SYNC_MODES:
-        for b in SIZES:
-            if b > SYNC_MAX or (args.quick and b > 1):
-                rows.append(("not batched", f"B={b}, N=4", "kinematic", mode, None, None, None))
-                continue
-            rate, mb, warm = _measure(_vector, b, "kinematic", sec, mode, "sync")
-            rows.append(("sync vector env", f"B={b}, N=4", "kinematic", mode, rate, mb, warm))
     cost, _ = _measure(_pymunk_cost, 64, sec)
 
     train_rows: list[tuple] = []  # trainer, settings, rate, per CPU-s, MB, warm-up s

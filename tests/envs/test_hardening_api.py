@@ -108,7 +108,7 @@ def test_random_starts_are_inside_a_small_arena(backend):
         assert np.all(np.abs(poses[:, :2]) <= a - R + 1e-12), poses
     vec = UavUgvVectorEnv(4, arena_half_size_m=a, ground_backend=backend)
     vec.reset(seed=0)
-    assert np.all(np.abs(vec.ground.poses[..., :2]) <= a - R + 1e-12)
+    assert np.all(np.abs(vec.core.world.ground.poses[..., :2]) <= a - R + 1e-12)
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -217,7 +217,7 @@ def test_vector_refused_reset_keeps_every_world(backend):
         e.reset(seed=5)
         e.step(act)
     gens = [copy.deepcopy(g.bit_generator.state) for g in env.gens]
-    batch = copy.deepcopy(env.batch_rng.bit_generator.state)
+    batch = copy.deepcopy(env.core.world.batch_rng.bit_generator.state)
     bad_world = {
         "ugv_poses": np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0]]),
         "obstacles": [CircleObstacle((0.5, 0.0), 0.1)],
@@ -231,7 +231,7 @@ def test_vector_refused_reset_keeps_every_world(backend):
         with pytest.raises((ValueError, TypeError)):
             env.reset(**bad)
     assert [g.bit_generator.state for g in env.gens] == gens
-    assert env.batch_rng.bit_generator.state == batch
+    assert env.core.world.batch_rng.bit_generator.state == batch
     np.testing.assert_array_equal(env.step(act)[0], twin.step(act)[0])
     np.testing.assert_array_equal(env.reset()[0], twin.reset()[0])
 

@@ -305,11 +305,11 @@ def _check_gym(env, obs) -> None:
 def _vector_fingerprint(vec) -> tuple:
     return (
         tuple(None if g is None else repr(g.bit_generator.state) for g in vec.gens),
-        repr(vec.batch_rng.bit_generator.state),
-        vec.obs.tobytes(),
-        vec.uav_pos.tobytes(),
-        vec.ground.poses.tobytes(),
-        vec.steps.tobytes(),
+        repr(vec.core.world.batch_rng.bit_generator.state),
+        vec.core.obs.tobytes(),
+        vec.core.world.uav.position.tobytes(),
+        vec.core.world.ground.poses.tobytes(),
+        vec.core.steps.tobytes(),
         vec._autoreset.tobytes(),
     )
 
@@ -345,7 +345,7 @@ def test_vector_env_property(data):
 
 def _check_vector(env, obs) -> None:
     for i in range(env.num_envs):
-        _check_ground(env.config, env.ground.poses[i], env.obstacles[i])
+        _check_ground(env.config, env.core.world.ground.poses[i], env.core.obstacles[i])
     _check_obs(env.observation_space, obs)
 
 

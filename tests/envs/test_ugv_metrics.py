@@ -62,7 +62,7 @@ def test_vector_env_metrics_match_known_answers(backend):
         _, _, _, _, infos = vec.step(a)
         total += infos["metrics"]["ugv_contacts"]
         d = infos["metrics"]["min_ugv_distance_m"]
-        poses = vec.ground.poses
+        poses = vec.core.world.ground.poses
         ref = [np.linalg.norm(poses[b, 0, :2] - poses[b, 1, :2]) for b in range(2)]
         np.testing.assert_allclose(d, ref, rtol=1e-12)
     assert total.tolist() == [1, 0]

@@ -9,7 +9,7 @@ from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 import uavugv_env  # noqa: F401  (registers UavUgv-v0)
 from uavugv_env.envs.vector import UavUgvVectorEnv
-from uavugv_env.sim import CircleObstacle, PolygonObstacle
+from uavugv_env.sim import CircleObstacle, PolygonObstacle, UAVConfig
 
 OBSTACLES = (
     PolygonObstacle(((1.0, 1.0), (2.0, 1.0), (2.0, 2.0))),
@@ -37,17 +37,42 @@ def _actions(rng, b: int, dim: int) -> np.ndarray:
     return a
 
 
-@pytest.mark.parametrize("mode", ["known_ids", "anonymous"])
+def _equal_obs(x, y) -> None:
+    if isinstance(y, dict):
+        assert set(x) == set(y)
+        for k in y:
+            np.testing.assert_array_equal(x[k], y[k], err_msg=k)
+    else:
+        np.testing.assert_array_equal(x, y)
+
+
+CONFIGS = {
+    "known_ids": dict(),
+    "anonymous": dict(),
+    "estimated": dict(max_cycles=40),
+    "image": dict(image_shape=(40, 48)),
+    "quadrotor": dict(uav=UAVConfig(model="quadrotor"), max_cycles=30),
+    "drift": dict(uav=UAVConfig(drift_tilt_std_rad=0.05)),
+    "kinematic_ground": dict(ground_backend="kinematic"),
+}
+
+
+@pytest.mark.parametrize("case", list(CONFIGS))
 @pytest.mark.parametrize("autoreset", ["NextStep", "SameStep"])
-def test_vector_env_equals_independent_single_envs(mode, autoreset):
-    """Same seeds, same actions: the batched env gives each world the single env's run."""
+def test_vector_env_equals_independent_single_envs(case, autoreset):
+    """Same seeds, same actions: world i of the batched env is, bit for bit, the single
+    env's run (one core: the single env is the same core at B = 1), in every mode and
+    configuration, across autoresets."""
     b = 3
-    kw = _kwargs(mode)
+    mode = case if case in ("known_ids", "anonymous", "estimated", "image") else "anonymous"
+    kw = _kwargs(mode, **CONFIGS[case])
+    steps = 300 if case in ("known_ids", "anonymous", "drift", "kinematic_ground") else 90
     vec = gym.make_vec(
         "UavUgv-v0",
         num_envs=b,
         vectorization_mode="vector_entry_point",
         autoreset_mode=autoreset,
+        noise="per_env",
         **kw,
     )
     ref = SyncVectorEnv(
@@ -55,30 +80,30 @@ def test_vector_env_equals_independent_single_envs(mode, autoreset):
     )
     o1, i1 = vec.reset(seed=[3, 9, 11])
     o2, i2 = ref.reset(seed=[3, 9, 11])
-    np.testing.assert_allclose(o1, o2, atol=1e-6)
+    _equal_obs(o1, o2)
     rng = np.random.default_rng(0)
     ends = 0
-    for _ in range(300):
+    for _ in range(steps):
         a = _actions(rng, b, vec.single_action_space.shape[0])
         o1, r1, te1, tr1, i1 = vec.step(a)
         o2, r2, te2, tr2, i2 = ref.step(a)
-        np.testing.assert_allclose(o1, o2, atol=1e-6)
-        np.testing.assert_allclose(r1, r2, rtol=1e-9, atol=1e-12)
+        _equal_obs(o1, o2)
+        np.testing.assert_array_equal(r1, r2)
         np.testing.assert_array_equal(te1, te2)
         np.testing.assert_array_equal(tr1, tr2)
         for k, v in i2["metrics"].items():
-            np.testing.assert_allclose(i1["metrics"][k], v, rtol=1e-9, atol=1e-9, err_msg=k)
+            np.testing.assert_array_equal(i1["metrics"][k], v, err_msg=k)
         for k, v in i2["reward_terms"].items():
-            np.testing.assert_allclose(i1["reward_terms"][k], v, rtol=1e-9, atol=1e-12, err_msg=k)
+            np.testing.assert_array_equal(i1["reward_terms"][k], v, err_msg=k)
         if "final_obs" in i2:
             np.testing.assert_array_equal(i1["_final_obs"], i2["_final_obs"])
             for w in np.flatnonzero(i2["_final_obs"]):
-                np.testing.assert_allclose(i1["final_obs"][w], i2["final_obs"][w], atol=1e-6)
+                _equal_obs(i1["final_obs"][w], i2["final_obs"][w])
             fm1, fm2 = i1["final_info"]["metrics"], i2["final_info"]["metrics"]
             for w in np.flatnonzero(i2["_final_obs"]):
-                assert fm1["formation_error_m2"][w] == pytest.approx(fm2["formation_error_m2"][w])
+                assert fm1["formation_error_m2"][w] == fm2["formation_error_m2"][w]
         ends += int(te1.sum() + tr1.sum())
-    assert ends >= 6  # the comparison went through several autoresets, both kinds of end
+    assert ends >= (6 if steps == 300 else 2)  # the comparison went through autoresets
 
 
 def test_spaces_and_metadata_match_the_single_env():
@@ -107,7 +132,7 @@ def test_next_step_autoreset_returns_the_first_observation_with_zero_reward():
     obs, rew, term, trunc, infos = vec.step(zero)  # the autoreset step
     np.testing.assert_array_equal(rew, 0.0)
     assert not term.any() and not trunc.any()
-    assert (vec.steps == 0).all()
+    assert (vec.core.steps == 0).all()
     assert infos["metrics"]["collisions"].tolist() == [0, 0]
     # The worlds restarted from their own generators: not their first start again.
     first, _ = twin.reset(seed=0)
@@ -129,12 +154,12 @@ def test_disabled_autoreset_needs_a_masked_reset_that_touches_only_masked_worlds
     np.testing.assert_array_equal(new[1], obs[1])
     assert not np.allclose(new[0], obs[0])
     np.testing.assert_array_equal(infos["_metrics"], mask)
-    assert vec.steps.tolist() == [0, 3, 0]
+    assert vec.core.steps.tolist() == [0, 3, 0]
     with pytest.raises(RuntimeError, match="reset_mask"):
         vec.step(zero)  # world 1 has still ended
     vec.reset(options={"reset_mask": ~mask})
     vec.step(zero)
-    assert vec.steps.tolist() == [1, 1, 1]
+    assert vec.core.steps.tolist() == [1, 1, 1]
 
 
 @pytest.mark.parametrize("noise", ["per_env", "batched"])
@@ -208,8 +233,6 @@ def test_bad_actions_name_the_entry_and_leave_every_world_untouched():
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        (dict(observation_mode="image"), "observation_mode='image'"),
-        (dict(observation_mode="estimated"), "observation_mode='estimated'"),
         (dict(num_envs=0), "num_envs=0"),
         (dict(autoreset_mode="Sometimes"), "autoreset_mode='Sometimes'"),
         (dict(noise="loud"), "noise='loud'"),
@@ -230,10 +253,10 @@ def test_seed_list_must_match_the_batch():
 
 def test_chunked_sensing_gives_the_same_run(monkeypatch):
     """Large batches are sensed a chunk at a time; with per-env noise that changes nothing."""
-    import uavugv_env.envs.vector as vector
+    import uavugv_env.envs.core as core
 
     def run(chunk):
-        monkeypatch.setattr(vector, "_CHUNK", chunk)
+        monkeypatch.setattr(core, "CHUNK_WORLDS", chunk)
         vec = UavUgvVectorEnv(
             5, observation_mode="anonymous", clutter_rate=1.0, max_cycles=30, num_random_obstacles=2
         )
@@ -245,13 +268,6 @@ def test_chunked_sensing_gives_the_same_run(monkeypatch):
         return out
 
     assert all(np.array_equal(x, y) for x, y in zip(run(1024), run(2), strict=True))
-
-
-def test_the_quadrotor_is_not_batched():
-    from uavugv_env.sim import UAVConfig
-
-    with pytest.raises(ValueError, match="uav.model='quadrotor'"):
-        UavUgvVectorEnv(2, uav=UAVConfig(model="quadrotor"))
 
 
 def test_kinematic_backend_runs_batched_and_is_deterministic():
@@ -294,7 +310,7 @@ def test_backends_agree_on_contact_free_motion():
     for _ in range(60):
         o1, *_ = envs[0].step(a)
         o2, *_ = envs[1].step(a)
-    p1, p2 = (e.ground.point_positions for e in envs)
+    p1, p2 = (e.core.world.ground.point_positions for e in envs)
     assert np.abs(p1 - p2).max() < 5e-3
     assert np.abs(p1 - p2).max() > 0.0  # two models, not one
     np.testing.assert_allclose(o1, o2, atol=5e-3)  # every observation part

@@ -1,435 +1,565 @@
-"""The environment core shared by the PettingZoo and Gymnasium front ends.
+"""The env core: B ≥ 1 worlds of the RL problem, stepped as arrays (the one core).
 
-:class:`UavUgvCore` owns a :class:`~uavugv_env.sim.Simulator` and turns it into an RL
-problem, in Gymnasium's functional verbs: :meth:`initial` (starting state),
-:meth:`transition` (SI commands → physics and sensing), :meth:`observations`,
-:meth:`reward`, :meth:`terminal`. The front ends only translate actions and dictionaries.
+:class:`Core` owns a :class:`~uavugv_env.sim.world.World` of B worlds and turns it into
+the RL problem, in Gymnasium's functional verbs: :meth:`Core.reset_worlds` (starting
+state), :meth:`Core.step` (actions → SI commands → physics and sensing), then for every
+world the observations (:attr:`Core.obs`, and :attr:`Core.images` in ``"image"`` mode),
+the reward and its named terms, the metrics and the episode's end. Every front end is a
+view of it: the PettingZoo parallel and AEC envs and ``gym.make("UavUgv-v0")`` at B = 1
+(:class:`UavUgvCore`), ``gym.make_vec(..., vectorization_mode="vector_entry_point")`` at
+B (:class:`~uavugv_env.envs.vector.UavUgvVectorEnv`). There is no second implementation:
+world i of a batch with per-world noise is the single env reset with seed s + i.
 
-Everything an observation contains comes from the robots' sensors (detections, sonar,
-IMU, odometry, the UGVs' local obstacle sensor); the reward and the metrics may use the
-simulator's ground truth. See :class:`uavugv_env.envs.parallel.UavUgvParallelEnv` for
-the observation tables, the reward formula and the episode's end.
+What an observation contains comes from the robots' sensors (detections, sonar, IMU,
+odometry, the UGVs' local obstacle sensor), through the observation mode object
+(:mod:`uavugv_env.envs.modes`); the reward and the metrics may use the simulator's ground
+truth. See :class:`uavugv_env.envs.parallel.UavUgvParallelEnv` for the observation
+tables, the reward formula and the episode's end.
+
+The flat observation of world b, ``obs[b]``, is the UAV's vector then the N UGVs'
+vectors, in ``possible_agents`` order (``split`` gives views of the parts).
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from ..control.separation import min_pair_distances
-from ..localization import RelativeLocalizer
-from ..sim import PinholeCamera, Simulator
-from ..sim.batch import row_count, row_sum
-from ..sim.geometry import camera_rotation, rot2d
-from .config import IDENTITY_MODES, EnvConfig
+from ..sim.camera import image_moments
+from ..sim.config import CircleObstacle
+from ..sim.geometry import wrap_angle
+from ..sim.world import World, as_index
+from .config import EnvConfig
 from .image import render_camera_image
-from .layout import Layout, Part
-from .start import draw_start
+from .modes import Sensed, make_mode, relative_ground_positions
+from .reward import REWARD_TERMS, reward_terms
 
-__all__ = ["UavUgvCore", "relative_ground_positions", "uav_layout", "ugv_layout"]
+__all__ = [
+    "CHUNK_WORLDS",
+    "METRICS",
+    "Core",
+    "UavUgvCore",
+    "relative_ground_positions",
+    "task_errors",
+    "uav_layout",
+    "ugv_layout",
+]
 
-
-def _uav_state_part() -> Part:
-    return Part(
-        "uav_state",
-        (8,),
-        -30.0,
-        30.0,
-        "height_m (sonar + IMU), roll, pitch (rad), cos yaw, sin yaw, gyro x, y, z (rad/s)",
-    )
-
-
-def _task_part() -> Part:
-    return Part(
-        "task",
-        (3,),
-        -10.0,
-        10.0,
-        "e_σ (2, image-normalized: px / half-size) and e_γ / γ_d, from the detections",
-    )
-
-
-def _odometry_part() -> Part:
-    return Part(
-        "odometry",
-        (4,),
-        -10.0,
-        10.0,
-        "own forward speed (m/s), yaw rate (rad/s), cos and sin of the odometry heading",
-    )
+#: Worlds sensed per numpy pass: the temporaries of a chunk stay in the CPU's cache.
+CHUNK_WORLDS = 1024
+#: The metrics of every mode (``estimated`` adds ``id_accuracy``, ``localization_rmse_m``).
+METRICS = (
+    "centroid_error_px",
+    "variance_error_px2",
+    "formation_error_m2",
+    "ugvs_in_fov",
+    "num_ugvs",
+    "collisions",
+    "uav_height_m",
+    "ugv_contacts",
+    "min_ugv_distance_m",
+)
+INT_METRICS = ("ugvs_in_fov", "num_ugvs", "collisions", "ugv_contacts")
 
 
-def _confidence_part(n: int) -> Part:
-    return Part(
-        "confidence",
-        (n,),
-        0.0,
-        1.0,
-        "the localization filter's confidence in each identity's estimate",
-    )
-
-
-def _detection_parts(m: int) -> list[Part]:
-    return [
-        Part(
-            "detections",
-            (m, 2),
-            -1.5,
-            1.5,
-            "detections in random order (clutter included), image-normalized; 0 in empty slots",
-        ),
-        Part("mask", (m,), 0.0, 1.0, "1 for a filled slot"),
-    ]
-
-
-def _obstacle_part() -> Part:
-    return Part(
-        "obstacle",
-        (3,),
-        -10.0,
-        10.0,
-        "vector to the nearest obstacle point in range (m, world axes), proximity 1 - d/range",
-    )
-
-
-def uav_layout(cfg: EnvConfig) -> Layout:
+def uav_layout(cfg: EnvConfig):
     """Layout of the UAV's vector observation for ``cfg.observation_mode``."""
-    n, m = cfg.num_ugvs, cfg.num_slots
-    mode = cfg.observation_mode
-    if mode in IDENTITY_MODES:
-        parts = [
-            Part(
-                "features",
-                (n, 2),
-                -1.5,
-                1.5,
-                "each UGV's detection in identity order, image-normalized ((u-cu)/(W/2), (v-cv)/(H/2)); 0 if missed",
-            ),
-            Part("visible", (n,), 0.0, 1.0, "1 where that UGV was detected this frame"),
-        ]
-        if mode == "estimated":
-            # The raw detections too: the identity-free primary task needs no identities.
-            parts += [_confidence_part(n), *_detection_parts(m)]
-    elif mode == "anonymous":
-        parts = _detection_parts(m)
-    else:  # image: the picture is a separate Dict entry
-        parts = []
-    return Layout([*parts, _uav_state_part(), _task_part()])
+    return make_mode(cfg).uav_layout
 
 
-def ugv_layout(cfg: EnvConfig) -> Layout:
+def ugv_layout(cfg: EnvConfig):
     """Layout of each UGV's observation for ``cfg.observation_mode``."""
-    m = cfg.num_slots
-    mode = cfg.observation_mode
-    parts = [_odometry_part(), _obstacle_part()]
-    if mode in IDENTITY_MODES:
-        ident = [
-            Part("own_feature", (2,), -1.5, 1.5, "own detection, image-normalized; 0 if missed"),
-            Part("own_visible", (1,), 0.0, 1.0, "1 if detected this frame"),
-            Part(
-                "rel_position",
-                (2,),
-                -20.0,
-                20.0,
-                "own ground position minus the team's ground centroid (m, world axes)",
-            ),
-        ]
-        if mode == "estimated":
-            ident += [
-                Part("est_heading", (2,), -1.0, 1.0, "cos, sin of the estimated heading (world)"),
-                Part("confidence", (1,), 0.0, 1.0, "the filter's confidence in this identity"),
-            ]
-        parts = [*ident, *parts]
-    elif mode == "anonymous":
-        parts = [
-            *parts,
-            Part(
-                "detections", (m, 2), -1.5, 1.5, "the UAV's anonymous detections (as for the UAV)"
-            ),
-            Part("mask", (m,), 0.0, 1.0, "1 for a filled slot"),
-        ]
-    parts += [_uav_state_part()]
-    if mode != "image":
-        parts += [_task_part()]
-    return Layout(parts)
+    return make_mode(cfg).ugv_layout
 
 
-def relative_ground_positions(feats, visible, height, rot) -> np.ndarray:
-    """``rel_position``: (K, N, 2) back-projected ground positions minus their centroid.
+def task_errors(features, valid, config: EnvConfig) -> np.ndarray:
+    """(K, 3) task errors (e_σ image-normalized (2), e_γ / γ_d) from features (K, L, 2)
+    valid where ``valid`` (K, L); zeros for a world with no valid feature."""
+    cam = config.sim.camera
+    sigma, gamma, count = image_moments(features, valid)
+    out = np.empty((sigma.shape[0], 3))
+    out[:, 0] = (config.sigma_d[0] - sigma[:, 0]) * (cam.focal_px / (cam.width_px / 2.0))
+    out[:, 1] = (config.sigma_d[1] - sigma[:, 1]) * (cam.focal_px / (cam.height_px / 2.0))
+    out[:, 2] = (config.gamma_d - gamma) / config.gamma_d
+    out[count == 0] = 0.0
+    return out
 
-    The batched :meth:`PinholeCamera.back_project` of the features ``feats`` (K, N, 2)
-    from the camera at (0, 0, ``height`` (K,)) with the rotations ``rot`` (K, 3, 3), for
-    the ``visible`` (K, N) ones; the centroid is theirs. A feature whose ray does not
-    point down (a large pixel noise on a tilted camera) has no ground point: it is left
-    out of the centroid and gets 0, like a missed one, so every entry is finite. Used by
-    the single and the vector env.
+
+def _clip(values, part) -> np.ndarray:
+    return np.clip(values, part.low, part.high)
+
+
+class Core:
+    """B worlds of the env (module docstring).
+
+    Args:
+        config: the env config.
+        batch_size: B >= 1.
+        noise: ``"per_world"`` or ``"batched"`` (:mod:`uavugv_env.sim.world`).
     """
-    s0, s1 = feats[..., 0], feats[..., 1]
-    down = rot[:, None, 2, 0] * s0 + rot[:, None, 2, 1] * s1 + rot[:, None, 2, 2]
-    hits = visible & (down < -1e-9)
-    z = np.where(hits, -height[:, None] / np.where(hits, down, -1.0), 0.0)
-    ground = np.stack(
-        [
-            z * (rot[:, None, 0, 0] * s0 + rot[:, None, 0, 1] * s1 + rot[:, None, 0, 2]),
-            z * (rot[:, None, 1, 0] * s0 + rot[:, None, 1, 1] * s1 + rot[:, None, 1, 2]),
-        ],
-        axis=-1,
-    )
-    cnt = row_count(hits)
-    centroid = row_sum(np.where(hits[..., None], ground, 0.0)) / np.maximum(cnt, 1)[:, None]
-    return np.where(hits[..., None], ground - centroid[:, None, :], 0.0)
+
+    def __init__(self, config: EnvConfig, batch_size: int = 1, noise: str = "per_world") -> None:
+        self.config = cfg = config
+        self.world = World(cfg.sim, batch_size, noise)
+        self.batch_size = b = self.world.batch_size
+        self.n = n = cfg.num_ugvs
+        self.camera = self.world.camera
+        cam = cfg.sim.camera
+        self.f = cam.focal_px
+        self.half_size = np.array([cam.width_px / 2.0, cam.height_px / 2.0])
+        self._scale = self.f / self.half_size
+        self.mode = make_mode(cfg)
+        self.mode.reset(b)
+        self.uav_layout = self.mode.uav_layout
+        self.ugv_layout = self.mode.ugv_layout
+        self.du, self.dg = self.uav_layout.size, self.ugv_layout.size
+        self.obs = np.zeros((b, self.du + n * self.dg), np.float32)
+        shape = self.mode.image_shape
+        self.images = None if shape is None else np.zeros((b, *shape, 1), np.uint8)
+        # The frame's derived state, (B, ...) arrays.
+        self.steps = np.zeros(b, dtype=np.int64)
+        self.out_of_view_steps = np.zeros((b, n), dtype=np.int64)
+        self.action_sq = np.zeros(b)
+        self.total_collisions = np.zeros(b, dtype=np.int64)
+        self.uav_state = np.zeros((b, 8))
+        self.task = np.zeros((b, 3))
+        self.est_height = np.zeros(b)
+        self.est_rot = np.zeros((b, 3, 3))
+        self.id_features = np.zeros((b, n, 2))
+        self.id_visible = np.zeros((b, n), dtype=bool)
+        self.true_features = np.zeros((b, n, 2))
+        self.true_visible = np.zeros((b, n), dtype=bool)
+        names = METRICS + (
+            ("id_accuracy", "localization_rmse_m") if self.mode.name == "estimated" else ()
+        )
+        self.metrics = {k: np.zeros(b, np.int64 if k in INT_METRICS else np.float64) for k in names}
+        self.metrics["num_ugvs"][:] = n
+        self.reward_terms = {k: np.zeros(b) for k in REWARD_TERMS}
+        self.rewards = np.zeros(b)
+        self.last_frame = None  # the last Frame, when one pass sensed every world
+        self.obstacles: list[tuple] = [()] * b
+        self._circles = np.zeros((b, 0, 3))
+        self._slot_kind = np.zeros((b, 0), dtype=np.int8)  # 0 none, 1 circle, 2 polygon
+
+    # --- starting state -----------------------------------------------------------
+    def reset_worlds(self, index, gens, starts) -> None:
+        """Start the worlds ``index`` from ``starts`` (:func:`~uavugv_env.envs.start.draw_start`),
+        ``gens`` their generators from now on, and sense their first frame.
+
+        Everything is validated before any world changes."""
+        idx = as_index(index, self.batch_size)
+        if idx.size == 0:
+            return
+        self.world.reset(
+            idx,
+            gens,
+            np.stack([s.uav_position for s in starts]),
+            np.array([s.uav_yaw for s in starts]),
+            np.stack([np.asarray(s.ugv_poses, dtype=float) for s in starts]),
+            [s.obstacles for s in starts],
+        )
+        for j, w in enumerate(idx):
+            self.obstacles[w] = tuple(starts[j].obstacles)
+        self._pack_obstacles(idx)
+        self.mode.reset_worlds(idx, starts)
+        self.steps[idx] = 0
+        self.out_of_view_steps[idx] = 0
+        self.total_collisions[idx] = 0
+        self.action_sq[idx] = 0.0
+        self._after_step(idx)
+
+    def _pack_obstacles(self, index) -> None:
+        """Circles of the worlds ``index`` into the (B, K, 3) slots; polygons flagged."""
+        k = max((len(self.obstacles[i]) for i in index), default=0)
+        if k > self._circles.shape[1]:  # grow the slots (rare: at most once per size)
+            b, old = self.batch_size, self._circles.shape[1]
+            circles = np.zeros((b, k, 3))
+            circles[..., 2] = 1.0
+            circles[:, :old] = self._circles
+            kind = np.zeros((b, k), dtype=np.int8)
+            kind[:, :old] = self._slot_kind
+            self._circles, self._slot_kind = circles, kind
+        self._slot_kind[index] = 0
+        for i in index:
+            for j, ob in enumerate(self.obstacles[i]):
+                if isinstance(ob, CircleObstacle):
+                    self._circles[i, j] = (*ob.center, ob.radius)
+                    self._slot_kind[i, j] = 1
+                else:
+                    self._slot_kind[i, j] = 2
+
+    # --- transition ---------------------------------------------------------------
+    def step(self, actions, index=None) -> None:
+        """Step the worlds ``index`` (None: all) with checked actions (B, 3 + 2N) in
+        [-1, 1] (the front ends check and clip them), then sense and evaluate them."""
+        cfg = self.config
+        b, n = self.batch_size, self.n
+        a = actions
+        uav_cmd = a[:, :3] * cfg.uav_speed_mps
+        ugv_cmd = a[:, 3:].reshape(b, n, 2) * cfg.ugv_speed
+        idx = None if index is None else as_index(index, b)
+        self.world.step(uav_cmd, np.zeros(b), ugv_cmd, idx)
+        sel = slice(None) if idx is None else idx
+        self.steps[sel] += 1
+        self.action_sq[sel] = np.mean(a[sel] ** 2, axis=1)
+        self.total_collisions[sel] += self.world.ground.step_collisions[sel].sum(axis=1)
+        self._after_step(idx)
+
+    def _after_step(self, idx) -> None:
+        """Sense and evaluate the worlds ``idx`` (None: all), a chunk at a time."""
+        b = self.batch_size
+        if idx is not None and idx.size == 0:
+            return
+        if idx is not None and idx.size == b and np.array_equal(idx, np.arange(b)):
+            idx = None
+        if idx is None and b > CHUNK_WORLDS:
+            self.last_frame = None
+            for lo in range(0, b, CHUNK_WORLDS):
+                self._sense(slice(lo, min(lo + CHUNK_WORLDS, b)))
+        elif idx is None:
+            self._sense(slice(None))
+        else:
+            self._sense(idx)
+
+    def _sense(self, sel) -> None:
+        """Read every sensor of the worlds ``sel`` and derive their observations,
+        metrics, reward and counters."""
+        cfg = self.config
+        mode = self.mode
+        n = self.n
+        world = self.world
+        worlds = np.arange(self.batch_size)[sel]
+        frame = world.sense(sel, detections=mode.needs_detections)
+        if isinstance(sel, slice) and worlds.shape[0] == self.batch_size:
+            self.last_frame = frame
+        elif not isinstance(sel, slice):
+            self.last_frame = None
+        k = worlds.shape[0]
+        proj = frame.truth
+        vis_true = proj.visible
+        self.true_features[sel] = proj.features
+        self.true_visible[sel] = vis_true
+        self.out_of_view_steps[sel] = np.where(vis_true, 0, self.out_of_view_steps[sel] + 1)
+        # The UAV's state estimate from the IMU and the sonar.
+        att = frame.imu_attitude
+        est_rot = _camera_rotations(att[:, 0], att[:, 1], att[:, 2])
+        height = frame.sonar_range_m * np.maximum(-est_rot[:, 2, 2], 0.0)
+        uav_state = np.empty((k, 8))
+        uav_state[:, 0] = height
+        uav_state[:, 1:3] = att[:, :2]
+        uav_state[:, 3] = np.cos(att[:, 2])
+        uav_state[:, 4] = np.sin(att[:, 2])
+        uav_state[:, 5:] = frame.gyro
+        # Detection slots (the first M detections, image-normalized).
+        m = cfg.num_slots
+        slots = np.zeros((k, m, 2))
+        mask = np.zeros((k, m))
+        det = frame.detections
+        if det is not None:
+            width = min(m, det.features.shape[1])
+            slots[:, :width] = det.features[:, :width] * self._scale
+            mask[:, :width] = det.valid[:, :width]
+        sensed = Sensed(
+            worlds, frame, world.uav.velocity[sel], height, est_rot, slots, mask, self._scale
+        )
+        ids = mode.identities(sensed)
+        if ids is not None:
+            self.id_features[sel], self.id_visible[sel] = ids
+        task = task_errors(*mode.task_features(sensed, ids), cfg)
+        self.uav_state[sel] = uav_state
+        self.task[sel] = task
+        self.est_height[sel] = height
+        self.est_rot[sel] = est_rot
+        # Observation vectors: each part clipped, then written where it goes.
+        uav_vals, ugv_vals = mode.values(sensed, ids)
+        uav_vals["uav_state"] = uav_state
+        uav_vals["task"] = task
+        inc, th = frame.odometry_increments, frame.odometry_poses[..., 2]
+        dt = world.dt
+        od = np.stack([inc[..., 0] / dt, inc[..., 2] / dt, np.cos(th), np.sin(th)], axis=-1)
+        ugv_vals["odometry"] = od
+        ugv_vals["obstacle"] = self._obstacle_sensing(sel)
+        ugv_vals["uav_state"] = np.broadcast_to(uav_state[:, None], (k, n, 8))
+        ugv_vals["task"] = np.broadcast_to(task[:, None], (k, n, 3))
+        obs = np.empty((k, self.obs.shape[1]), np.float32)
+        ul, gl = self.uav_layout, self.ugv_layout
+        for p in ul.parts:
+            obs[:, ul.slices[p.name]] = _clip(uav_vals[p.name], p).reshape(k, p.size)
+        ugv = obs[:, self.du :].reshape(k, n, self.dg)
+        for p in gl.parts:
+            if p.name in ugv_vals:
+                ugv[:, :, gl.slices[p.name]] = _clip(ugv_vals[p.name], p).reshape(k, n, p.size)
+        self.obs[sel] = obs
+        if self.images is not None:
+            self._render_images(worlds)
+        self._evaluate(sel, worlds, proj, sensed)
+
+    def _render_images(self, worlds) -> None:
+        """The ``"image"`` observation of the worlds: the picture from the camera model."""
+        w = self.world
+        r = self.config.sim.ugv.radius_m
+        pos, rot, pts = w.uav.position, w.uav.rotation, w.ground.point_positions
+        for i in worlds:
+            self.images[i] = render_camera_image(
+                self.camera, pos[i], rot[i], pts[i], r, self.obstacles[i], self.mode.image_shape
+            )
+
+    def _obstacle_sensing(self, sel) -> np.ndarray:
+        """(K, N, 3): vector to the nearest obstacle point within range, and proximity."""
+        rng_m = self.config.obstacle_sensing_m
+        points = self.world.ground.point_positions[sel]
+        k, n = points.shape[:2]
+        out = np.zeros((k, n, 3))
+        kind = self._slot_kind[sel]
+        if kind.shape[1] == 0 or not kind.any():
+            return out
+        circles = self._circles[sel]
+        worlds = np.arange(self.batch_size)[sel]
+        best = np.full((k, n), np.inf)
+        for j in range(circles.shape[1]):
+            c = circles[:, None, j, :]
+            diff = points - c[..., :2]
+            dist = np.sqrt(diff[..., 0] * diff[..., 0] + diff[..., 1] * diff[..., 1])
+            at_centre = dist < 1e-12
+            nrm = diff / np.where(at_centre, 1.0, dist)[..., None]
+            nrm[at_centre] = (1.0, 0.0)
+            rho = dist - c[..., 2]
+            cp = points - rho[..., None] * nrm
+            for w in np.flatnonzero(kind[:, j] == 2):
+                cp[w], rho[w] = self.obstacles[worlds[w]][j].closest_points(points[w])
+            closer = (kind[:, j, None] > 0) & (rho < best) & (rho < rng_m)
+            best = np.where(closer, rho, best)
+            out[..., :2] = np.where(closer[..., None], cp - points, out[..., :2])
+            out[..., 2] = np.where(closer, 1.0 - np.maximum(rho, 0.0) / rng_m, out[..., 2])
+        return out
+
+    # --- metrics, reward ------------------------------------------------------------
+    def _evaluate(self, sel, worlds, proj, sensed) -> None:
+        """Ground-truth metrics (the env docstring's *Info*) and the reward terms.
+
+        ``collisions`` and ``ugv_contacts`` count the contacts begun during the step (0
+        at reset); ``min_ugv_distance_m`` is the smallest centre distance between two
+        UGVs (m; ``inf`` with one UGV)."""
+        cfg = self.config
+        w = self.world
+        m = self.metrics
+        sigma, gamma, _ = image_moments(proj.features, None)
+        e = np.asarray(cfg.sigma_d) - sigma
+        centroid = np.sqrt(e[:, 0] ** 2 + e[:, 1] ** 2) * self.f
+        variance = np.abs(cfg.gamma_d - gamma) * self.f**2
+        p = w.ground.point_positions[sel]
+        q = p - p.mean(axis=1)[:, None, :]
+        e_phi = 0.5 * cfg.formation_radius_m**2 - 0.5 * (q[..., 0] ** 2 + q[..., 1] ** 2)
+        formation = np.sqrt(np.mean(e_phi**2, axis=1))
+        started = self.steps[sel] > 0
+        coll = w.ground.step_collisions[sel]
+        collisions = np.where(started, coll.sum(axis=1), 0)
+        m["centroid_error_px"][sel] = centroid
+        m["variance_error_px2"][sel] = variance
+        m["formation_error_m2"][sel] = formation
+        m["ugvs_in_fov"][sel] = np.count_nonzero(proj.visible, axis=1)
+        m["collisions"][sel] = collisions
+        m["uav_height_m"][sel] = w.uav.position[sel, 2]
+        m["ugv_contacts"][sel] = np.where(started, coll[:, 0], 0)
+        m["min_ugv_distance_m"][sel] = min_pair_distances(w.ground.poses[sel, :, :2])
+        if self.mode.name == "estimated":
+            yaw = w.uav.attitude[sel, 2]
+            c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+            d = p - w.uav.position[sel, None, :2]
+            truth_y = np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
+            for key, v in self.mode.metrics(sensed, truth_y).items():
+                m[key][sel] = v
+        terms = reward_terms(
+            cfg,
+            {
+                "centroid_error_px": centroid,
+                "variance_error_px2": variance,
+                "formation_error_m2": formation,
+                "ugvs_in_fov": m["ugvs_in_fov"][sel],
+                "collisions": collisions,
+            },
+            self.action_sq[sel],
+        )
+        total = 0.0
+        for name in REWARD_TERMS:
+            self.reward_terms[name][sel] = terms[name]
+            total = total + terms[name]
+        self.rewards[sel] = total
+
+    # --- episode end ----------------------------------------------------------------
+    def terminal(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(terminated, truncated)`` (B,) bools: see the env docstring's *Episode End*."""
+        cfg = self.config
+        z = self.world.uav.position[:, 2]
+        uav = cfg.sim.uav
+        out = (z <= uav.min_height_m) | (z >= uav.max_height_m)
+        lost = (self.steps > 0) & np.any(self.out_of_view_steps > cfg.lost_timeout_steps, axis=1)
+        term = out | lost
+        trunc = (self.steps >= cfg.max_cycles) & ~term
+        return term, trunc
+
+    # --- views ------------------------------------------------------------------------
+    def split(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(uav (B, d_uav), ugv (B, N, d_ugv))`` views of a (B, ·) batch of flat observations."""
+        return obs[:, : self.du], obs[:, self.du :].reshape(obs.shape[0], self.n, self.dg)
+
+    def state(self) -> np.ndarray:
+        """(B, 4 + 3N) float32 global states: UAV position (3), yaw, each UGV's (x, y, θ)."""
+        b = self.batch_size
+        out = np.empty((b, 4 + 3 * self.n), np.float32)
+        out[:, :3] = self.world.uav.position
+        out[:, 3] = self.world.uav.attitude[:, 2]
+        out[:, 4:] = self.world.ground.poses.reshape(b, 3 * self.n)
+        return out
+
+
+def _camera_rotations(roll, pitch, yaw) -> np.ndarray:
+    from ..sim.batch import camera_rotations
+
+    return camera_rotations(roll, pitch, wrap_angle(yaw))
 
 
 class UavUgvCore:
-    """Simulator + observations + reward + metrics (module docstring).
+    """The one-world view of :class:`Core` used by the single envs (B = 1).
+
+    It drives a ``Core(config, 1)`` and exposes world 0's state the way a one-world
+    simulator would: ``sim`` (:class:`~uavugv_env.sim.simulator.Simulator` of the same
+    world), ``frame`` (the last :class:`~uavugv_env.sim.simulator.SensorFrame`), the
+    metrics as Python numbers, and the observations of the agents.
 
     Args:
         config: the environment config.
     """
 
     def __init__(self, config: EnvConfig) -> None:
-        self.config = config
-        self.n = config.num_ugvs
-        self.sim = Simulator(config.sim)
-        self.camera: PinholeCamera = self.sim.camera
-        cam = config.sim.camera
-        self.half_size = np.array([cam.width_px / 2.0, cam.height_px / 2.0])
-        self.cu, self.cv = cam.principal_point_px
-        self.f = cam.focal_px
-        self.uav_layout = uav_layout(config)
-        self.ugv_layout = ugv_layout(config)
-        self.rng = np.random.default_rng(0)
-        self.steps = 0
-        self.out_of_view_steps = np.zeros(self.n, dtype=np.int64)
-        self.total_collisions = 0
-        self.frame = None
-        self.last_action_sq = 0.0
-        self.localizer: RelativeLocalizer | None = None
-        self.estimate = None
+        from ..sim.simulator import Simulator
 
-    # --- starting state -----------------------------------------------------------
+        self.config = config
+        self.batch = Core(config, 1)
+        self.n = config.num_ugvs
+        self.sim = Simulator(world=self.batch.world)
+        self.camera = self.batch.camera
+        self.f = self.batch.f
+        self.half_size = self.batch.half_size
+        self.mode = self.batch.mode
+        self.uav_layout = self.batch.uav_layout
+        self.ugv_layout = self.batch.ugv_layout
+        self.rng: np.random.Generator | None = None
+        self._frame = None
+        self._zeros = np.zeros((1, 3 + 2 * self.n))
+
+    # --- starting state, transition ----------------------------------------------------
     def initial(self, rng: np.random.Generator, options: dict | None = None) -> None:
         """Draw the starting state (:func:`~uavugv_env.envs.start.draw_start`, whose
         ``options`` fix parts of it) and sense the first frame.
 
         Everything is validated before any state changes: a refused start raises
         ``ValueError``/``TypeError`` and leaves this core and ``rng`` untouched."""
-        cfg = self.config
-        start = draw_start(cfg, self.camera, rng, options)  # validates first: may raise
+        from .start import draw_start
+
+        start = draw_start(self.config, self.camera, rng, options)  # validates first
+        self.batch.reset_worlds(np.array([0]), [rng], [start])
         self.rng = rng
-        self.sim.reset(rng, start.uav_position, start.uav_yaw, start.ugv_poses, start.obstacles)
-        self.estimate = None
-        if cfg.observation_mode == "estimated":
-            self.localizer = RelativeLocalizer.from_sim_config(
-                cfg.sim, np.random.default_rng(start.filter_seed), params=cfg.localizer_params
-            )
-        self.steps = 0
-        self.out_of_view_steps[:] = 0
-        self.total_collisions = 0
-        self.last_action_sq = 0.0
-        self.frame = self.sim.sense()
-        self._after_sensing()
+        self._frame = None
 
-    # --- transition ---------------------------------------------------------------
-    def transition(self, uav_velocity, ugv_velocities, action_sq: float = 0.0) -> None:
-        """Step the simulator with SI commands (W frame) and sense the new frame."""
-        self.sim.step(uav_velocity, 0.0, ugv_velocities)
-        self.steps += 1
-        self.total_collisions += sum(self.sim.ground.step_collisions.values())
-        self.last_action_sq = float(action_sq)
-        self.frame = self.sim.sense()
-        self._after_sensing()
+    def transition(self, actions: np.ndarray) -> None:
+        """Step with the team's checked, clipped actions (3 + 2N,) in [-1, 1]."""
+        self.batch.step(actions[None])
+        self._frame = None
 
-    def _after_sensing(self) -> None:
-        """Derive what every observation shares from the new sensor frame."""
-        frame = self.frame
-        s_true, _, vis_true = self.sim.true_features()
-        self.true_features = s_true
-        self.true_visible = vis_true
-        self.out_of_view_steps = np.where(vis_true, 0, self.out_of_view_steps + 1)
-        imu = frame.imu
-        roll, pitch, yaw = imu.attitude_rpy
-        self.est_rot = camera_rotation(roll, pitch, yaw)
-        self.est_height = self.sim.sonar.height(frame.sonar.range_m, self.est_rot)
-        self.uav_state = np.array(
-            [self.est_height, roll, pitch, math.cos(yaw), math.sin(yaw), *imu.gyro_radps]
-        )
-        det = frame.detections
-        self.det_features = det.features  # normalized s (M, 2)
-        self.id_features = np.zeros((self.n, 2))
-        self.id_visible = np.zeros(self.n, dtype=bool)
-        if self.config.observation_mode == "estimated":
-            # Identities reconstructed by the filter: each identity's assigned detection.
-            est = self.localizer.step(frame, self.sim.uav.velocity)
-            self.estimate = est
-            idx = est.detection_index
-            self.id_visible = idx >= 0
-            self.id_features[self.id_visible] = det.features[idx[self.id_visible]]
-        else:
-            # Identity-ordered detections (tagged robots): clutter cannot carry a tag.
-            real = det.source >= 0
-            self.id_features[det.source[real]] = det.features[real]
-            self.id_visible[det.source[real]] = True
-        if self.config.observation_mode in IDENTITY_MODES:
-            self.task = self._task_errors(self.id_features[self.id_visible])
-        else:
-            self.task = self._task_errors(det.features)
-        self.metrics = self._metrics()
+    # --- world 0's state ------------------------------------------------------------
+    @property
+    def steps(self) -> int:
+        return int(self.batch.steps[0])
 
-    def _task_errors(self, s: np.ndarray) -> np.ndarray:
-        """(e_σ image-normalized (2,), e_γ / γ_d) from normalized features (K, 2)."""
-        if s.shape[0] == 0:
-            return np.zeros(3)
-        sigma = s.mean(axis=0)
-        gamma = 0.5 * float(np.mean(np.sum((s - sigma) ** 2, axis=1)))
-        sigma_d = np.asarray(self.config.sigma_d)
-        e_sigma = (sigma_d - sigma) * self.f / self.half_size
-        gamma_d = self.config.gamma_d
-        return np.array([e_sigma[0], e_sigma[1], (gamma_d - gamma) / gamma_d])
+    @property
+    def frame(self):
+        """The last frame's sensor readings (a :class:`~uavugv_env.sim.simulator.SensorFrame`)."""
+        if self._frame is None and self.batch.last_frame is not None:
+            self._frame = self.batch.last_frame.world(0)
+        return self._frame
 
-    # --- observations ---------------------------------------------------------------
-    def _image_normalized(self, s: np.ndarray) -> np.ndarray:
-        return s * self.f / self.half_size
+    @property
+    def det_features(self) -> np.ndarray:
+        """(L, 2) this frame's detections, normalized features."""
+        return self.frame.detections.features
 
-    def _slots(self) -> tuple[np.ndarray, np.ndarray]:
-        m = self.config.num_slots
-        feats = self._image_normalized(self.det_features[:m])
-        slots = np.zeros((m, 2))
-        mask = np.zeros(m)
-        slots[: feats.shape[0]] = feats
-        mask[: feats.shape[0]] = 1.0
-        return slots, mask
+    @property
+    def true_features(self) -> np.ndarray:
+        return self.batch.true_features[0]
 
-    def _odometry(self) -> np.ndarray:
-        inc = self.frame.odometry_increments
-        dt = self.sim.dt
-        th = self.frame.odometry_poses[:, 2]
-        return np.stack([inc[:, 0] / dt, inc[:, 2] / dt, np.cos(th), np.sin(th)], axis=1)
+    @property
+    def true_visible(self) -> np.ndarray:
+        return self.batch.true_visible[0]
 
-    def _obstacle_sensing(self) -> np.ndarray:
-        """(N, 3): vector to the nearest obstacle point within range, and proximity."""
-        rng_m = self.config.obstacle_sensing_m
-        p = self.sim.ground.point_positions
-        out = np.zeros((self.n, 3))
-        best = np.full(self.n, np.inf)
-        for ob in self.sim.ground.obstacles:
-            cp, d = ob.closest_points(p)
-            closer = (d < best) & (d < rng_m)
-            best = np.where(closer, d, best)
-            out[closer, :2] = cp[closer] - p[closer]
-            out[closer, 2] = 1.0 - np.maximum(d[closer], 0.0) / rng_m
-        return out
+    @property
+    def out_of_view_steps(self) -> np.ndarray:
+        return self.batch.out_of_view_steps[0]
 
+    @property
+    def total_collisions(self) -> int:
+        return int(self.batch.total_collisions[0])
+
+    @property
+    def id_features(self) -> np.ndarray:
+        return self.batch.id_features[0]
+
+    @property
+    def id_visible(self) -> np.ndarray:
+        return self.batch.id_visible[0]
+
+    @property
+    def uav_state(self) -> np.ndarray:
+        return self.batch.uav_state[0]
+
+    @property
+    def task(self) -> np.ndarray:
+        return self.batch.task[0]
+
+    @property
+    def est_rot(self) -> np.ndarray:
+        return self.batch.est_rot[0]
+
+    @property
+    def est_height(self) -> float:
+        return float(self.batch.est_height[0])
+
+    @property
+    def localizer(self):
+        locs = getattr(self.mode, "localizers", None)
+        return None if locs is None else locs[0]
+
+    @property
+    def estimate(self):
+        ests = getattr(self.mode, "estimates", None)
+        return None if ests is None else ests[0]
+
+    @property
+    def metrics(self) -> dict:
+        """World 0's metrics as Python numbers."""
+        return {
+            k: (int(v[0]) if v.dtype.kind in "iu" else float(v[0]))
+            for k, v in self.batch.metrics.items()
+        }
+
+    # --- observations, reward, end ---------------------------------------------------
     def uav_observation(self) -> np.ndarray:
-        vals = {"uav_state": self.uav_state, "task": self.task}
-        mode = self.config.observation_mode
-        if mode in IDENTITY_MODES:
-            vals["features"] = self._image_normalized(self.id_features) * self.id_visible[:, None]
-            vals["visible"] = self.id_visible
-            if mode == "estimated":
-                vals["confidence"] = self.estimate.confidence
-                vals["detections"], vals["mask"] = self._slots()
-        elif mode == "anonymous":
-            vals["detections"], vals["mask"] = self._slots()
-        return self.uav_layout.pack(vals)
+        return self.batch.obs[0, : self.batch.du].copy()
 
     def ugv_observations(self) -> np.ndarray:
         """(N, size) UGV observations."""
-        mode = self.config.observation_mode
-        vals = {
-            "uav_state": self.uav_state,
-            "task": self.task,
-            "odometry": self._odometry(),
-            "obstacle": self._obstacle_sensing(),
-        }
-        if mode in IDENTITY_MODES:
-            vis = self.id_visible
-            if mode == "estimated":
-                # The filter's poses (frame Y) in world axes, relative to their centroid.
-                est = self.estimate
-                ground = est.position_m @ rot2d(est.uav_yaw_rad).T
-                vals["rel_position"] = ground - ground.mean(axis=0)
-                heading = est.heading_rad + est.uav_yaw_rad
-                vals["est_heading"] = np.stack([np.cos(heading), np.sin(heading)], axis=1)
-                vals["confidence"] = est.confidence[:, None]
-            else:
-                vals["rel_position"] = relative_ground_positions(
-                    self.id_features[None],
-                    vis[None],
-                    np.array([self.est_height]),
-                    self.est_rot[None],
-                )[0]
-            vals["own_feature"] = self._image_normalized(self.id_features) * vis[:, None]
-            vals["own_visible"] = vis.astype(np.float64)[:, None]
-        elif mode == "anonymous":
-            vals["detections"], vals["mask"] = self._slots()
-        return self.ugv_layout.pack_rows(vals, self.n)
+        return self.batch.obs[0, self.batch.du :].reshape(self.n, self.batch.dg).copy()
 
     def camera_image(self) -> np.ndarray:
         """The ``"image"`` observation: (H, W, 1) uint8 rendered from the camera model."""
-        return render_camera_image(
-            self.camera,
-            self.sim.uav.position,
-            self.sim.uav.rotation,
-            self.sim.ground.point_positions,
-            self.config.sim.ugv.radius_m,
-            self.sim.ground.obstacles,
-            self.config.image_shape,
-        )
-
-    # --- reward, metrics, termination ----------------------------------------------
-    def _metrics(self) -> dict:
-        """Ground-truth metrics of the frame (the env docstring's *Info*), plus
-        ``ugv_contacts`` (UGV–UGV contacts begun during the step, 0 at reset) and
-        ``min_ugv_distance_m`` (the smallest centre distance between two UGVs, m; ``inf``
-        with one UGV)."""
-        cfg = self.config
-        s = self.true_features
-        sigma = s.mean(axis=0)
-        gamma = 0.5 * float(np.mean(np.sum((s - sigma) ** 2, axis=1)))
-        sigma_d = np.asarray(cfg.sigma_d)
-        p = self.sim.ground.point_positions
-        d2 = np.sum((p - p.mean(axis=0)) ** 2, axis=1)
-        e_phi = 0.5 * cfg.formation_radius_m**2 - 0.5 * d2
-        out = {
-            "centroid_error_px": float(np.linalg.norm(sigma_d - sigma) * self.f),
-            "variance_error_px2": float(abs(cfg.gamma_d - gamma) * self.f**2),
-            "formation_error_m2": float(np.sqrt(np.mean(e_phi**2))),
-            "ugvs_in_fov": int(self.true_visible.sum()),
-            "num_ugvs": int(self.n),
-            "collisions": int(sum(self.sim.ground.step_collisions.values())) if self.steps else 0,
-            "uav_height_m": float(self.sim.uav.position[2]),
-            # UGV–UGV contacts begun during the step, and the smallest centre distance
-            # between two UGVs (m; inf for one UGV)
-            "ugv_contacts": int(self.sim.ground.step_collisions["ugv_ugv"]) if self.steps else 0,
-            "min_ugv_distance_m": min_pair_distances(self.sim.ground.poses[:, :2]),
-        }
-        if self.estimate is not None:
-            # The filter's estimates against the truth in the UAV's yaw-aligned frame Y:
-            # identity k is right when its estimate is nearest to UGV k.
-            uav = self.sim.uav.position
-            truth = (p - uav[:2]) @ rot2d(float(self.sim.uav.attitude[2]))
-            est = self.estimate.position_m
-            d = np.linalg.norm(est[:, None, :] - truth[None, :, :], axis=2)
-            out["id_accuracy"] = float(np.mean(np.argmin(d, axis=1) == np.arange(self.n)))
-            err2 = np.sum((est - truth) ** 2, axis=1)
-            out["localization_rmse_m"] = float(np.sqrt(np.mean(err2)))
-        return out
+        return self.batch.images[0].copy()
 
     def reward(self) -> tuple[float, dict]:
         """The team reward and its named terms (formula in the env docstring)."""
-        from .reward import REWARD_TERMS, reward_terms  # the vector env's formula too
-
-        terms = reward_terms(self.config, self.metrics, self.last_action_sq)
-        terms = {k: float(terms[k]) for k in REWARD_TERMS}
-        return float(sum(terms.values())), terms
+        terms = {k: float(self.batch.reward_terms[k][0]) for k in REWARD_TERMS}
+        return float(self.batch.rewards[0]), terms
 
     def terminal(self) -> tuple[bool, bool]:
         """``(terminated, truncated)``: see the env docstring's *Episode End*."""
-        cfg = self.config
-        z = self.sim.uav.position[2]
-        uav = cfg.sim.uav
-        out_of_envelope = bool(z <= uav.min_height_m or z >= uav.max_height_m)
-        lost = bool(self.steps > 0 and np.any(self.out_of_view_steps > cfg.lost_timeout_steps))
-        return out_of_envelope or lost, self.steps >= cfg.max_cycles
+        term, trunc = self.batch.terminal()
+        return bool(term[0]), bool(self.batch.steps[0] >= self.config.max_cycles)

@@ -71,24 +71,12 @@ class UavUgvEnv(gym.Env):
         self.num_ugvs = n
         self.agents = list(self.par.possible_agents)
         self.action_space = spaces.Box(-1.0, 1.0, (3 + 2 * n,), dtype=np.float32)
-        image = self.config.observation_mode == "image"
-        vec_spaces = [self.par.uav_layout.space()] + [
-            self.par.ugv_layout.space() for _ in self.agents[1:]
-        ]
-        low = np.concatenate([s.low for s in vec_spaces])
-        high = np.concatenate([s.high for s in vec_spaces])
-        vector = spaces.Box(low, high, dtype=np.float32)
-        self.obs_slices: dict[str, slice] = {}
-        i = 0
-        for a, s in zip(self.agents, vec_spaces, strict=True):
-            self.obs_slices[a] = slice(i, i + s.shape[0])
-            i += s.shape[0]
-        if image:
-            self.observation_space = spaces.Dict(
-                {"image": self.par.observation_space("uav")["image"], "vector": vector}
-            )
-        else:
-            self.observation_space = vector
+        du, dg = self.par.uav_layout.size, self.par.ugv_layout.size
+        self.obs_slices: dict[str, slice] = {"uav": slice(0, du)}
+        for k in range(n):
+            self.obs_slices[f"ugv_{k}"] = slice(du + k * dg, du + (k + 1) * dg)
+        self.observation_space = self.par.core.mode.team_space()
+        i = du + n * dg
         self._vec = np.empty(i, np.float32)
 
     @property

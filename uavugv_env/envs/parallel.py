@@ -239,22 +239,10 @@ class UavUgvParallelEnv(ParallelEnv):
         self.agents: list[str] = []
         self.uav_layout = self.core.uav_layout
         self.ugv_layout = self.core.ugv_layout
-        uav_vec = self.uav_layout.space()
-        if cfg.observation_mode == "image":
-            h, w = cfg.image_shape
-            uav_obs = spaces.Dict(
-                {"image": spaces.Box(0, 255, (h, w, 1), dtype=np.uint8), "state": uav_vec}
-            )
-        else:
-            uav_obs = uav_vec
-        self._observation_spaces = {"uav": uav_obs}
+        self._observation_spaces = dict(self.core.mode.agent_spaces())
         self._action_spaces = {"uav": spaces.Box(-1.0, 1.0, (3,), dtype=np.float32)}
-        image = cfg.observation_mode == "image"
         for k in range(self.num_ugvs):
-            name = f"ugv_{k}"
-            vec = self.ugv_layout.space()
-            self._observation_spaces[name] = spaces.Dict({"state": vec}) if image else vec
-            self._action_spaces[name] = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+            self._action_spaces[f"ugv_{k}"] = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         self.observation_spaces = self._observation_spaces
         self.action_spaces = self._action_spaces
         self._np_random: np.random.Generator | None = None
@@ -290,8 +278,7 @@ class UavUgvParallelEnv(ParallelEnv):
     def step(self, actions: dict):
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
-        uav_cmd, ugv_cmd, action_sq = self._commands(actions)
-        self.core.transition(uav_cmd, ugv_cmd, action_sq)
+        self.core.transition(self._actions(actions))
         reward, terms = self.core.reward()
         terminated, truncated = self.core.terminal()
         truncated = truncated or self.core.steps >= self.max_cycles
@@ -307,8 +294,9 @@ class UavUgvParallelEnv(ParallelEnv):
             self.render()
         return obs, rewards, terminations, truncations, infos
 
-    def _commands(self, actions: dict):
-        """Validate every action first (state untouched on error), then scale to SI."""
+    def _actions(self, actions: dict) -> np.ndarray:
+        """The team's flat action (3 + 2N,): every action validated first (state untouched
+        on error) and clipped; a live agent missing from the dict stands still."""
         if not isinstance(actions, dict):
             raise ValueError(
                 f"actions must be a dict agent -> action, got {type(actions).__name__}"
@@ -318,22 +306,16 @@ class UavUgvParallelEnv(ParallelEnv):
                 raise ValueError(
                     f"actions has an unknown agent {agent!r}; agents are {self.possible_agents}"
                 )
-        cfg = self.config
-        uav = np.zeros(3)
-        ugv = np.zeros((self.num_ugvs, 2))
-        total_sq = 0.0
+        flat = np.zeros(3 + 2 * self.num_ugvs)
         for agent, act in actions.items():
             if agent not in self.agents:
                 continue
             if agent == "uav":
-                uav = validate_action(agent, act, (3,))
-                total_sq += float(uav @ uav)
+                flat[:3] = validate_action(agent, act, (3,))
             else:
                 k = int(agent[4:])
-                ugv[k] = validate_action(agent, act, (2,))
-                total_sq += float(ugv[k] @ ugv[k])
-        n_entries = 3 + 2 * self.num_ugvs
-        return uav * cfg.uav_speed_mps, ugv * cfg.ugv_speed, total_sq / n_entries
+                flat[3 + 2 * k : 5 + 2 * k] = validate_action(agent, act, (2,))
+        return flat
 
     def _observations(self) -> dict:
         core = self.core
@@ -375,7 +357,7 @@ class UavUgvParallelEnv(ParallelEnv):
 
             gymnasium.logger.warn("render() called without a render_mode; pass render_mode=...")
             return None
-        if not hasattr(self.core, "metrics"):
+        if self.core.rng is None:
             raise RuntimeError("render() called before reset(); call reset() first")
         if self._renderer is None:
             from .rendering import Renderer

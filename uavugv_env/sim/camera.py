@@ -38,7 +38,7 @@ import numpy as np
 
 from .config import CameraConfig
 
-__all__ = ["Detections", "PinholeCamera", "image_jacobians"]
+__all__ = ["Detections", "PinholeCamera", "image_jacobians", "image_moments"]
 
 
 def _as_ground_points(points) -> np.ndarray:
@@ -99,6 +99,44 @@ class Detections:
 
     def __len__(self) -> int:
         return int(self.pixels.shape[0])
+
+
+def image_moments(features, valid=None):
+    """The image moments of the paper: centroid σ and variance γ of features, per world.
+
+    ``σ = (1/m) Σ_k s_k`` and ``γ = (1/(2m)) Σ_k |s_k - σ|²`` over the m valid features of
+    each world (normalized coordinates; design.md §2).
+
+    Args:
+        features: (K, L, 2) normalized features.
+        valid: (K, L) bool mask of the features to use (None: all).
+
+    Returns:
+        ``(sigma (K, 2), gamma (K,), count (K,))``; a world without a valid feature gets
+        σ = 0 and γ = 0 (its ``count`` is 0).
+
+    >>> s = np.array([[[1.0, 0.0], [-1.0, 0.0], [5.0, 5.0]]])
+    >>> sigma, gamma, count = image_moments(s, np.array([[True, True, False]]))
+    >>> sigma.tolist(), gamma.tolist(), count.tolist()
+    ([[0.0, 0.0]], [0.5], [2])
+    """
+    s = np.asarray(features, dtype=float)
+    if valid is None:
+        count = np.full(s.shape[0], s.shape[1], dtype=np.int64)
+        total = s.sum(axis=1)
+    else:
+        valid = np.asarray(valid, dtype=bool)
+        count = np.count_nonzero(valid, axis=1)
+        s = np.where(valid[..., None], s, 0.0)
+        total = s.sum(axis=1)
+    safe = np.maximum(count, 1)
+    sigma = total / safe[:, None]
+    dev = s - sigma[:, None, :]
+    sq = dev[..., 0] ** 2 + dev[..., 1] ** 2
+    if valid is not None:
+        sq = np.where(valid, sq, 0.0)
+    gamma = 0.5 * sq.sum(axis=1) / safe
+    return sigma, gamma, count
 
 
 class PinholeCamera:

@@ -16,13 +16,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .camera import Detections, PinholeCamera
+from .camera import Detections
 from .config import SimConfig
-from .ground import GroundWorld
-from .kinematic_ground import KinematicGroundWorld
-from .quadrotor import QuadrotorUAV
-from .sensors import IMU, IMUReading, Odometry, Sonar, SonarReading, WheelEncoders
-from .uav import KinematicUAV, UAVModel
+from .ground import check_ground_command, check_ground_reset
+from .kinematic_ground import COLLISION_KEYS
+from .sensors import IMUReading, Sonar, SonarReading
+from .uav import check_uav_reset
+from .world import World
 
 __all__ = ["SensorFrame", "Simulator"]
 
@@ -48,42 +48,148 @@ class SensorFrame:
     odometry_poses: np.ndarray
 
 
-def _make_uav(config: SimConfig) -> UAVModel:
-    if config.uav.model == "kinematic":
-        return KinematicUAV(config.uav)
-    if config.uav.model == "quadrotor":
-        # Its altitude and attitude loops read their own sonar and IMU (same noise model).
-        return QuadrotorUAV(config.uav, config.sensors)
-    raise ValueError(f"uav.model={config.uav.model!r} is not one of ('kinematic', 'quadrotor')")
+class _UAVView:
+    """World 0 of a batched UAV model, with the single model's read-only properties."""
+
+    def __init__(self, batch) -> None:
+        self._batch = batch
+        self.config = batch.config
+
+    @property
+    def position(self) -> np.ndarray:
+        """Focus position in W (m), (3,)."""
+        return np.array(self._batch.position[0])
+
+    @property
+    def rotation(self) -> np.ndarray:
+        """Camera-to-world rotation R_c, (3, 3)."""
+        return np.array(self._batch.rotation[0])
+
+    @property
+    def omega_c(self) -> np.ndarray:
+        """Mean body rate over the last step, camera frame (rad/s), (3,)."""
+        return np.array(self._batch.omega_c[0])
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """Velocity applied over the last step, W (m/s), (3,)."""
+        return np.array(self._batch.velocity[0])
+
+    @property
+    def attitude(self) -> np.ndarray:
+        """(roll, pitch, yaw) in rad."""
+        return np.array(self._batch.attitude[0])
+
+    @property
+    def height_m(self) -> float:
+        return float(self._batch.position[0, 2])
+
+    def get_state(self) -> dict:
+        """A copy of world 0's full state (for save/restore)."""
+        return {
+            k: (np.array(v[0]) if isinstance(v, np.ndarray) else v)
+            for k, v in self._batch.get_state().items()
+        }
+
+    def __getattr__(self, name):
+        # The model's other per-world diagnostics (e.g. the quadrotor's rotor thrusts).
+        if name.startswith("_"):
+            raise AttributeError(name)
+        value = getattr(self._batch, name)
+        return np.array(value[0]) if isinstance(value, np.ndarray) else value
+
+
+class _GroundView:
+    """World 0 of a batched ground, with the single ground's read-only properties."""
+
+    def __init__(self, batch) -> None:
+        self._batch = batch
+        self.config = batch.config
+        self.n = batch.n
+
+    @property
+    def obstacles(self) -> tuple:
+        return self._batch.obstacles[0]
+
+    @property
+    def poses(self) -> np.ndarray:
+        """(N, 3) axle poses (x, y, θ), θ in [-π, π)."""
+        return np.array(self._batch.poses[0])
+
+    @property
+    def point_positions(self) -> np.ndarray:
+        """(N, 2) positions of the representative points B."""
+        return np.array(self._batch.point_positions[0])
+
+    @property
+    def velocities(self) -> np.ndarray:
+        return np.array(self._batch.velocities[0])
+
+    @property
+    def point_velocities(self) -> np.ndarray:
+        return np.array(self._batch.point_velocities[0])
+
+    @property
+    def wheel_angles(self) -> np.ndarray:
+        return np.array(self._batch.wheel_angles[0])
+
+    @property
+    def last_wheel_speeds(self) -> np.ndarray:
+        return np.array(self._batch.last_wheel_speeds[0])
+
+    @property
+    def step_collisions(self) -> dict[str, int]:
+        """Contacts that began during the last step, per pair type."""
+        c = self._batch.step_collisions[0]
+        return {k: int(v) for k, v in zip(COLLISION_KEYS, c, strict=True)}
+
+    def __getattr__(self, name):
+        # Backend-specific members (the pymunk world's space, its bodies...).
+        if name.startswith("_"):
+            raise AttributeError(name)
+        worlds = getattr(self._batch, "worlds", None)
+        if worlds is None:
+            raise AttributeError(name)
+        return getattr(worlds[0], name)
 
 
 class Simulator:
-    """UAV + ground world + sensors (module docstring).
+    """UAV + ground world + sensors of one world: the B = 1 view of :class:`World`
+    (module docstring).
 
     Args:
         config: the simulator configuration.
+        world: an existing one-world :class:`World` to view (default: a new one).
     """
 
-    def __init__(self, config: SimConfig | None = None) -> None:
-        self.config = config if config is not None else SimConfig()
-        cfg = self.config
-        self.n = cfg.num_ugvs
-        self.dt = cfg.control_dt_s
-        self.camera = PinholeCamera(cfg.camera)
-        self.uav = _make_uav(cfg)
-        self.ground = (
-            KinematicGroundWorld(cfg)
-            if cfg.world.ground_backend == "kinematic"
-            else GroundWorld(cfg)
-        )
-        self.sonar = Sonar(cfg.sensors)
-        self.imu = IMU(cfg.sensors)
-        self.encoders = WheelEncoders(self.n, cfg.sensors)
-        self.odometry = Odometry(self.n, cfg.ugv)
-        self.rng = np.random.default_rng(0)
-        self.time_s = 0.0
-        self.steps = 0
-        self._projection = None
+    def __init__(self, config: SimConfig | None = None, world: World | None = None) -> None:
+        if world is None:
+            world = World(config if config is not None else SimConfig(), 1)
+        elif world.batch_size != 1:
+            raise ValueError(f"world has {world.batch_size} worlds; a Simulator views one")
+        if world.gens[0] is None:
+            world.gens[0] = np.random.default_rng(0)  # until reset() gives the run's own
+        self.world = world
+        self.config = world.config
+        self.n = world.n
+        self.dt = world.dt
+        self.camera = world.camera
+        self.uav = _UAVView(world.uav)
+        self.ground = _GroundView(world.ground)
+        self.sonar = Sonar(self.config.sensors)
+
+    @property
+    def rng(self) -> np.random.Generator:
+        """The run's generator (from :meth:`reset`)."""
+        return self.world.gens[0]
+
+    @property
+    def steps(self) -> int:
+        return int(self.world.steps[0])
+
+    @property
+    def time_s(self) -> float:
+        return self.steps * self.dt
 
     def reset(
         self, rng: np.random.Generator, uav_position, uav_yaw: float, ugv_poses, obstacles=None
@@ -94,15 +200,11 @@ class Simulator:
         """
         if not isinstance(rng, np.random.Generator):
             raise ValueError(f"rng={rng!r} must be a numpy.random.Generator")
-        self.uav.check_reset(uav_position, uav_yaw)  # validate before changing anything
-        self.ground.reset(ugv_poses, obstacles)
-        self.rng = rng
-        self.uav.reset(uav_position, uav_yaw, rng)
-        self.encoders.reset(self.ground.wheel_angles)
-        self.odometry.reset(self.ground.poses)
-        self.time_s = 0.0
-        self.steps = 0
-        self._projection = None
+        pos = check_uav_reset(self.config.uav, uav_position, uav_yaw)
+        poses, obstacles = check_ground_reset(self.config, ugv_poses, obstacles)
+        self.world.reset(
+            np.array([0]), [rng], pos[None], [float(uav_yaw)], poses[None], [obstacles]
+        )
 
     def step(self, uav_velocity, uav_yaw_rate: float, ugv_point_velocities) -> None:
         """Advance one frame. Commands are in W: UAV (3,) m/s and rad/s; UGVs (N, 2) m/s."""
@@ -111,42 +213,15 @@ class Simulator:
             raise ValueError(f"uav_velocity={uav_velocity!r} must be 3 finite numbers (m/s)")
         if not np.isfinite(uav_yaw_rate):
             raise ValueError(f"uav_yaw_rate={uav_yaw_rate!r} must be finite (rad/s)")
-        self.ground.step(ugv_point_velocities)  # validates the UGV commands first
-        self.uav.step(v, uav_yaw_rate, self.dt, self.rng)
-        self.time_s += self.dt
-        self.steps += 1
-        self._projection = None
+        u = check_ground_command(self.n, ugv_point_velocities)
+        self.world.step(v[None], np.array([float(uav_yaw_rate)]), u[None])
 
     def sense(self) -> SensorFrame:
         """Read every sensor at the current state (draws from the run's generator)."""
-        rng = self.rng
-        pos, rot = self.uav.position, self.uav.rotation
-        _, z, _, pix = self._project()
-        det = self.camera.detect_projected(pix, z, rng)
-        sonar = self.sonar.read(pos, rot, rng)
-        imu = self.imu.read(self.uav.attitude, self.uav.omega_c, rng)
-        wheel = self.encoders.read(self.ground.wheel_angles, rng)
-        inc = self.odometry.update(wheel)
-        return SensorFrame(
-            detections=det,
-            sonar=sonar,
-            imu=imu,
-            wheel_increments=wheel,
-            odometry_increments=inc,
-            odometry_poses=self.odometry.poses.copy(),
-        )
+        return self.world.sense().world(0)
 
     # --- ground truth -------------------------------------------------------------
-    def _project(self):
-        """(features, depths, in-view mask, pixels) of the points B, cached per state."""
-        if self._projection is None:
-            cam = self.camera
-            s, z = cam.project(self.ground.point_positions, self.uav.position, self.uav.rotation)
-            pix = cam.features_to_pixels(s)
-            self._projection = (s, z, (z > 0) & cam.pixels_in_image(pix), pix)
-        return self._projection
-
     def true_features(self):
         """Noise-free features (N, 2), depths (N,) and in-view mask (N,) of the points B."""
-        s, z, vis, _ = self._project()
-        return s.copy(), z.copy(), vis.copy()
+        p = self.world.project()
+        return p.features[0].copy(), p.depths[0].copy(), p.visible[0].copy()

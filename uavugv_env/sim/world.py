@@ -1,0 +1,451 @@
+"""The simulator of B worlds: UAVs, ground worlds, camera and sensors as batched arrays.
+
+:class:`World` is the one simulator of the project. It steps B ≥ 1 worlds at once; every
+state array has a leading batch axis B. :class:`~uavugv_env.sim.simulator.Simulator` is
+its view of one world (B = 1), the env core (:mod:`uavugv_env.envs.core`) drives it at
+any B. One :meth:`World.step` is one camera frame (``1 / camera.rate_hz`` seconds): the
+ground worlds run their physics substeps with the UGVs' point-velocity commands, then the
+UAVs integrate their (saturated) velocity commands; :meth:`World.sense` reads every sensor
+at the new state.
+
+Components (each batch-first, each with the same small interface of ``reset(index, ...)``
+and ``step(..., index=None)``):
+
+- the UAVs: :class:`~uavugv_env.sim.uav.BatchKinematicUAV` or
+  :class:`~uavugv_env.sim.quadrotor.BatchQuadrotorUAV` (``uav.model``);
+- the grounds: :class:`~uavugv_env.sim.kinematic_ground.BatchKinematicGround` or
+  :class:`~uavugv_env.sim.ground.PymunkGrounds` (``world.ground_backend``);
+- the sensors, here: the camera's detector (:class:`~uavugv_env.sim.camera.PinholeCamera`'s
+  model), the sonar, the IMU, the wheel encoders and the odometry of :mod:`.sensors`.
+
+Randomness
+----------
+``noise="per_world"``: world i draws only from its own generator (given at
+:meth:`World.reset`), in one fixed order per frame: the UAV's step draws (attitude drift,
+the quadrotor's disturbances), then the detector (hit uniforms (N,), pixel normals (N, 2)
+in the points' canonical order, the clutter count and positions, the detections'
+permutation), the sonar normal, the IMU's attitude (3) and gyro (3) normals, the encoder
+normals (N, 2). World i of a batch is then bit-identical to a batch of one world given the
+same generator and commands. ``noise="batched"``: one generator for the batch
+(:meth:`World.seed_batch_noise`) makes a few large draws for all worlds; a world's stream
+then depends on the batch (the fast choice at large B).
+
+Ground truth (poses, UAV position and rotation, the true projection) is for evaluation and
+rendering; what a robot could really measure is in the :class:`Frame`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .batch import (
+    BatchDetections,
+    canonical_order,
+    detect,
+    draw_noise_batched,
+    draw_noise_per_world,
+    gather_rows,
+    odometry_step,
+    sonar_ranges,
+    tagged_features,
+)
+from .camera import Detections, PinholeCamera
+from .config import SimConfig
+from .geometry import wrap_angle
+from .ground import GroundWorld
+from .kinematic_ground import BatchKinematicGround
+from .quadrotor import QuadrotorUAV
+from .uav import KinematicUAV
+
+__all__ = ["NOISE_MODES", "Frame", "Projection", "World", "as_index"]
+
+#: Values of ``World(noise=...)``.
+NOISE_MODES = ("per_world", "batched")
+
+
+def as_index(index, batch: int) -> np.ndarray:
+    """``index`` (None: every world; an int array; a bool mask of length B) as an int array."""
+    if index is None:
+        return np.arange(batch)
+    idx = np.asarray(index)
+    if idx.dtype == np.bool_:
+        if idx.shape != (batch,):
+            raise ValueError(f"index mask has shape {idx.shape}; expected ({batch},)")
+        return np.flatnonzero(idx)
+    if idx.ndim != 1 or idx.dtype.kind not in "iu":
+        raise ValueError(f"index={index!r} must be a 1-D int array or a bool mask")
+    if idx.size and (idx.min() < 0 or idx.max() >= batch):
+        raise ValueError(f"index={index!r} has worlds outside [0, {batch})")
+    return idx.astype(np.intp, copy=False)
+
+
+@dataclass
+class Projection:
+    """The true projection of the UGVs' points B in the worlds sensed (K of them).
+
+    Attributes:
+        features: (K, N, 2) normalized features (NaN behind the camera).
+        depths: (K, N) depths along the optical axis (m).
+        visible: (K, N) in front of the camera and inside the image.
+        pixels: (K, N, 2) pixel coordinates.
+    """
+
+    features: np.ndarray
+    depths: np.ndarray
+    visible: np.ndarray
+    pixels: np.ndarray
+
+
+@dataclass
+class Frame:
+    """Everything the robots of K worlds sense in one frame.
+
+    Attributes:
+        detections: the anonymous detections (padded; ``None`` when not asked for).
+        tagged_features: (K, N, 2) each UGV's detection in identity order (normalized; 0
+            where missed): what tagged robots would give (clutter cannot carry a tag).
+        tagged_visible: (K, N) where a UGV was detected.
+        sonar_range_m: (K,) quantized noisy slant ranges; sonar_valid: (K,).
+        imu_attitude: (K, 3) noisy roll, pitch, yaw (rad, yaw wrapped).
+        gyro: (K, 3) noisy body rates (camera frame, rad/s).
+        wheel_increments: (K, N, 2) noisy (right, left) wheel increments (rad).
+        odometry_increments: (K, N, 3) robot-frame increments (Δx, Δy, Δθ).
+        odometry_poses: (K, N, 3) dead-reckoned axle poses (W).
+        truth: the true :class:`Projection` the frame was sensed from (ground truth).
+    """
+
+    detections: BatchDetections | None
+    tagged_features: np.ndarray
+    tagged_visible: np.ndarray
+    sonar_range_m: np.ndarray
+    sonar_valid: np.ndarray
+    imu_attitude: np.ndarray
+    gyro: np.ndarray
+    wheel_increments: np.ndarray
+    odometry_increments: np.ndarray
+    odometry_poses: np.ndarray
+    truth: Projection
+
+    def world(self, j: int):
+        """World j's frame as a :class:`~uavugv_env.sim.simulator.SensorFrame`."""
+        from .sensors import IMUReading, SonarReading
+        from .simulator import SensorFrame
+
+        det = self.detections
+        c = int(det.count[j])
+        detections = Detections(
+            pixels=det.pixels[j, :c].copy(),
+            features=det.features[j, :c].copy(),
+            source=det.source[j, :c].copy(),
+        )
+        return SensorFrame(
+            detections=detections,
+            sonar=SonarReading(
+                range_m=float(self.sonar_range_m[j]), valid=bool(self.sonar_valid[j])
+            ),
+            imu=IMUReading(
+                attitude_rpy=self.imu_attitude[j].copy(), gyro_radps=self.gyro[j].copy()
+            ),
+            wheel_increments=self.wheel_increments[j].copy(),
+            odometry_increments=self.odometry_increments[j].copy(),
+            odometry_poses=self.odometry_poses[j].copy(),
+        )
+
+
+class _UAVLoop:
+    """B single UAV models behind the batch interface (interim)."""
+
+    def __init__(self, make, config, batch: int) -> None:
+        self.config = config
+        self.batch_size = batch
+        self.models = [make() for _ in range(batch)]
+        self._read()
+
+    def _read(self) -> None:
+        m = self.models
+        self.position = np.array([u.position for u in m])
+        self.rotation = np.array([u.rotation for u in m])
+        self.attitude = np.array([u.attitude for u in m])
+        self.omega_c = np.array([u.omega_c for u in m])
+        self.velocity = np.array([u.velocity for u in m])
+
+    def check_reset(self, positions, yaws) -> None:
+        for j in range(positions.shape[0]):
+            try:
+                self.models[0].check_reset(positions[j], float(yaws[j]))
+            except ValueError as exc:
+                raise ValueError(f"world {j}: {exc}") from None
+
+    def reset(self, index, positions, yaws, rng) -> None:
+        for j, w in enumerate(index):
+            g = rng[j] if isinstance(rng, list) else rng
+            self.models[w].reset(positions[j], float(yaws[j]), g)
+        self._read()
+
+    def step(self, v, yaw_rate, dt, rng, index=None) -> None:
+        idx = range(self.batch_size) if index is None else index
+        for j, w in enumerate(idx):
+            g = rng[j] if isinstance(rng, list) else rng
+            self.models[w].step(v[w], float(yaw_rate[w]), dt, g)
+        self._read()
+
+    def get_state(self) -> dict:
+        states = [u.get_state() for u in self.models]
+        return {k: np.array([st[k] for st in states]) for k in states[0]}
+
+    def __getattr__(self, name):
+        if name.startswith("_") or name == "models":
+            raise AttributeError(name)
+        return np.array([getattr(u, name) for u in self.models])
+
+
+class _PymunkLoop:
+    """B pymunk ground worlds behind the batched backend's interface (interim)."""
+
+    def __init__(self, config, batch: int) -> None:
+        self.config = config
+        self.batch_size = batch
+        self.n = config.num_ugvs
+        self.worlds = [GroundWorld(config) for _ in range(batch)]
+        self._read(range(batch))
+
+    @property
+    def obstacles(self) -> list:
+        return [w.obstacles for w in self.worlds]
+
+    def _read(self, idx) -> None:
+        w = self.worlds
+        self.point_positions = np.array([x.point_positions for x in w])
+        self.poses = np.array([x.poses for x in w])
+        self.velocities = np.array([x.velocities for x in w])
+        self.point_velocities = np.array([x.point_velocities for x in w])
+        self.wheel_angles = np.array([x.wheel_angles for x in w])
+        self.last_wheel_speeds = np.array([x.last_wheel_speeds for x in w])
+        self.step_collisions = np.array(
+            [[x.step_collisions[k] for k in ("ugv_ugv", "ugv_obstacle", "ugv_wall")] for x in w],
+            dtype=np.int64,
+        )
+
+    def reset(self, index, poses, obstacles) -> None:
+        for j, b in enumerate(index):
+            self.worlds[b].reset(poses[j], obstacles[j])
+        self._read(index)
+
+    def step(self, u, index=None) -> None:
+        idx = range(self.batch_size) if index is None else index
+        for b in idx:
+            self.worlds[b].step(u[b])
+        self._read(idx)
+
+
+def _make_uavs(config: SimConfig, batch: int):
+    if config.uav.model == "kinematic":
+        return _UAVLoop(lambda: KinematicUAV(config.uav), config.uav, batch)
+    if config.uav.model == "quadrotor":
+        # Its altitude and attitude loops read their own sonar and IMU (same noise model).
+        return _UAVLoop(lambda: QuadrotorUAV(config.uav, config.sensors), config.uav, batch)
+    raise ValueError(f"uav.model={config.uav.model!r} is not one of ('kinematic', 'quadrotor')")
+
+
+def _make_grounds(config: SimConfig, batch: int):
+    if config.world.ground_backend == "kinematic":
+        return BatchKinematicGround(config, batch)
+    return _PymunkLoop(config, batch)
+
+
+class World:
+    """B worlds of one UAV and N UGVs (module docstring).
+
+    Args:
+        config: the simulator configuration (every world shares it; obstacles are per
+            world, given at :meth:`reset`).
+        batch_size: B >= 1.
+        noise: ``"per_world"`` or ``"batched"`` (module docstring).
+    """
+
+    def __init__(self, config: SimConfig, batch_size: int = 1, noise: str = "per_world") -> None:
+        if not isinstance(config, SimConfig):
+            raise ValueError(f"config={config!r} must be a SimConfig")
+        if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)):
+            raise ValueError(f"batch_size={batch_size!r} must be an int >= 1")
+        if batch_size < 1:
+            raise ValueError(f"batch_size={batch_size!r} must be >= 1")
+        if noise not in NOISE_MODES:
+            raise ValueError(f"noise={noise!r} is not one of {NOISE_MODES}")
+        self.config = config
+        self.batch_size = b = int(batch_size)
+        self.n = n = config.num_ugvs
+        self.noise = noise
+        self.dt = config.control_dt_s
+        self.camera = PinholeCamera(config.camera)
+        self.uav = _make_uavs(config, b)
+        self.ground = _make_grounds(config, b)
+        self.gens: list[np.random.Generator | None] = [None] * b
+        self.batch_rng = np.random.default_rng()
+        self.steps = np.zeros(b, dtype=np.int64)
+        self._enc_last = np.zeros((b, n, 2))
+        self.odometry_poses = np.zeros((b, n, 3))
+
+    # --- randomness -----------------------------------------------------------------
+    def seed_batch_noise(self, seeds) -> None:
+        """Reseed the batch's noise generator (``noise="batched"``) from the worlds' seeds."""
+        self.batch_rng = np.random.default_rng(np.random.SeedSequence([int(s) for s in seeds]))
+
+    def _rng(self, idx: np.ndarray):
+        """The noise source of the worlds ``idx`` (batch protocol)."""
+        if self.noise == "batched":
+            return self.batch_rng
+        return [self.gens[i] for i in idx]
+
+    def _all_rng(self):
+        if self.noise == "batched":
+            return self.batch_rng
+        return self.gens
+
+    # --- reset ------------------------------------------------------------------------
+    def check_reset(self, uav_positions, uav_yaws) -> None:
+        """Validate UAV starts (k, 3) and yaws (k,) without changing anything."""
+        self.uav.check_reset(np.asarray(uav_positions, float), np.asarray(uav_yaws, float))
+
+    def reset(self, index, gens, uav_positions, uav_yaws, ugv_poses, obstacles) -> None:
+        """Start the worlds ``index`` (k of them).
+
+        Args:
+            index: int array of the worlds to reset.
+            gens: k generators, the worlds' noise sources from now on.
+            uav_positions: (k, 3) m; uav_yaws: (k,) rad.
+            ugv_poses: (k, N, 3) axle poses; obstacles: k tuples of obstacles.
+
+        Everything is validated before any world changes (``ValueError`` naming the
+        argument and the world).
+        """
+        idx = as_index(index, self.batch_size)
+        k = idx.size
+        gens = list(gens)
+        if len(gens) != k or not all(isinstance(g, np.random.Generator) for g in gens):
+            raise ValueError(f"gens must be {k} numpy Generators, one per world reset")
+        pos = np.asarray(uav_positions, dtype=float).reshape(k, 3)
+        yaw = np.asarray(uav_yaws, dtype=float).reshape(k)
+        self.uav.check_reset(pos, yaw)  # the grounds validate their own arguments
+        self.ground.reset(idx, np.asarray(ugv_poses, dtype=float), list(obstacles))
+        for j, w in enumerate(idx):
+            self.gens[w] = gens[j]
+        rng = gens if self.noise == "per_world" else self.batch_rng
+        self.uav.reset(idx, pos, yaw, rng)
+        self._enc_last[idx] = self.ground.wheel_angles[idx]
+        self.odometry_poses[idx] = self.ground.poses[idx]
+        self.steps[idx] = 0
+
+    # --- step -------------------------------------------------------------------------
+    def step(self, uav_velocity, uav_yaw_rate, ugv_velocity, index=None) -> None:
+        """Advance the worlds ``index`` (None: all) by one frame.
+
+        Args:
+            uav_velocity: (B, 3) world-frame UAV velocity commands (m/s).
+            uav_yaw_rate: (B,) yaw-rate commands (rad/s).
+            ugv_velocity: (B, N, 2) world-frame point-velocity commands (m/s).
+            index: the worlds to step (the others keep their state); rows of the commands
+                of other worlds are ignored.
+        """
+        b, n = self.batch_size, self.n
+        v = np.asarray(uav_velocity, dtype=float)
+        w = np.asarray(uav_yaw_rate, dtype=float)
+        u = np.asarray(ugv_velocity, dtype=float)
+        if v.shape != (b, 3):
+            raise ValueError(f"uav_velocity has shape {v.shape}; expected ({b}, 3)")
+        if w.shape != (b,):
+            raise ValueError(f"uav_yaw_rate has shape {w.shape}; expected ({b},)")
+        if u.shape != (b, n, 2):
+            raise ValueError(f"ugv_velocity has shape {u.shape}; expected ({b}, {n}, 2)")
+        for name, a in (("uav_velocity", v), ("uav_yaw_rate", w), ("ugv_velocity", u)):
+            if not np.all(np.isfinite(a)):
+                bad = tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])
+                raise ValueError(f"{name}[{', '.join(map(str, bad))}] = {a[bad]!r} is not finite")
+        idx = None if index is None else as_index(index, b)
+        if isinstance(self.ground, BatchKinematicGround):
+            # Interim: the kinematic ground steps every world (the vector env resets the
+            # worlds it does not step right after).
+            self.ground.step(u)
+        else:
+            self.ground.step(u, idx)
+        if idx is None:
+            self.uav.step(v, w, self.dt, self._all_rng())
+            self.steps += 1
+        else:
+            self.uav.step(v, w, self.dt, self._rng(idx), idx)
+            self.steps[idx] += 1
+
+    # --- ground truth ---------------------------------------------------------------
+    def project(self, idx=None) -> Projection:
+        """The true projection of the points B in the worlds ``idx`` (None: all)."""
+        sel = slice(None) if idx is None else idx
+        pos = self.uav.position[sel]
+        rot = self.uav.rotation[sel]
+        points = self.ground.point_positions[sel]
+        cam = self.config.camera
+        d = np.empty(points.shape[:2] + (3,))
+        d[..., :2] = points - pos[:, None, :2]
+        d[..., 2] = -pos[:, None, 2]
+        xc = np.einsum("kni,kij->knj", d, rot)  # x^c = R_cᵀ (x - x_c), row form
+        z = xc[..., 2]
+        front = z > 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = np.where(front[..., None], xc[..., :2] / z[..., None], np.nan)
+        f = cam.focal_px
+        cu, cv = cam.principal_point_px
+        pix = np.empty_like(s)
+        np.multiply(s[..., 0], f, out=pix[..., 0])
+        pix[..., 0] += cu
+        np.multiply(s[..., 1], f, out=pix[..., 1])
+        pix[..., 1] += cv
+        with np.errstate(invalid="ignore"):
+            vis = front & (pix[..., 0] >= 0.0) & (pix[..., 0] <= cam.width_px)
+            vis &= (pix[..., 1] >= 0.0) & (pix[..., 1] <= cam.height_px)
+        return Projection(s, z, vis, pix)
+
+    # --- sensing ----------------------------------------------------------------------
+    def sense(self, idx=None, detections: bool = True) -> Frame:
+        """Read every sensor of the worlds ``idx`` (None: all; a slice or an int array).
+
+        ``detections=False`` skips the anonymous detections' clutter and random order
+        (tagged observations do not use them) in ``noise="batched"``; with per-world noise
+        they are always drawn, so a world's stream does not depend on the observation mode.
+        """
+        cfg = self.config
+        cam = cfg.camera
+        sens = cfg.sensors
+        n = self.n
+        sel = slice(None) if idx is None else idx
+        worlds = np.arange(self.batch_size)[sel]
+        proj = self.project(idx)
+        pix, vis = proj.pixels, proj.visible
+        k = pix.shape[0]
+        # NaN pixels (behind the camera) sort last, as in the single detector.
+        canon = canonical_order(pix)
+        vis_c = gather_rows(vis, canon)
+        if self.noise == "per_world":
+            noise = draw_noise_per_world([self.gens[i] for i in worlds], n, vis_c, cam)
+            want = True
+        else:
+            noise = draw_noise_batched(self.batch_rng, k, n, vis_c, cam, permute=detections)
+            want = detections
+        pix0 = np.where(vis[..., None], pix, 0.0)  # keep NaNs out of the arithmetic
+        tf, tv = tagged_features(pix0, vis, canon, noise, cam)
+        det = detect(pix0, canon, noise, cam) if want else None
+        # Sonar and IMU.
+        rot = self.uav.rotation[sel]
+        rng_m, valid = sonar_ranges(self.uav.position[sel, 2], -rot[:, 2, 2], noise.sonar, sens)
+        att = self.uav.attitude[sel] + noise.imu * sens.imu_attitude_noise_std_rad
+        att[:, 2] = wrap_angle(att[:, 2])
+        gyro = self.uav.omega_c[sel] + noise.gyro * sens.gyro_noise_std_radps
+        # Encoders and odometry.
+        angles = self.ground.wheel_angles[sel]
+        wheel = angles - self._enc_last[sel]
+        wheel += noise.encoders * sens.encoder_noise_std_rad
+        self._enc_last[sel] = angles
+        odo = self.odometry_poses[sel]
+        inc = odometry_step(odo, wheel, cfg.ugv)  # odo updated in place
+        self.odometry_poses[sel] = odo
+        return Frame(det, tf, tv, rng_m, valid, att, gyro, wheel, inc, odo.copy(), proj)
