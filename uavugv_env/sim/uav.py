@@ -7,32 +7,51 @@ which the controller sees as a drift (measured by the IMU, not commanded):
 
     ẋ_c = v_c,        Ṙ_c = R_c S(ω_c)
 
-:class:`KinematicUAV` takes a world-frame Cartesian velocity and a yaw rate. Its roll and
-pitch are zero unless ``drift_tilt_std_rad > 0``, in which case they follow independent
-Ornstein–Uhlenbeck processes (stationary standard deviation ``drift_tilt_std_rad``,
-correlation time ``drift_time_constant_s``), a stand-in for the attitude motion an
-underactuated vehicle makes while it translates; the resulting ``ω_c`` is what the
-image-Jacobian term ``J^ω ω_c`` of the controller compensates.
+:class:`BatchKinematicUAV` holds B worlds' kinematic UAVs as arrays with a leading batch
+axis; :class:`KinematicUAV` is its B = 1 view (one implementation of the model). Each
+takes a world-frame Cartesian velocity and a yaw rate. Roll and pitch are zero unless
+``drift_tilt_std_rad > 0``, in which case they follow independent Ornstein–Uhlenbeck
+processes (stationary standard deviation ``drift_tilt_std_rad``, correlation time
+``drift_time_constant_s``), a stand-in for the attitude motion an underactuated vehicle
+makes while it translates; the resulting ``ω_c`` is what the image-Jacobian term
+``J^ω ω_c`` of the controller compensates.
 
 Limits: the horizontal velocity is scaled down to ``max_speed_xy_mps`` keeping its
 direction; the vertical velocity and the yaw rate are clipped; the height stays inside
 ``[min_height_m, max_height_m]`` (the vertical velocity is cut at the floor and ceiling
-and :attr:`KinematicUAV.at_altitude_limit` reports it).
+and ``at_altitude_limit`` reports it).
 
-Any model with the :class:`UAVModel` interface (the quadrotor of a later release) can
+Randomness (the batch protocol): ``rng`` is a list of B generators (world i draws only
+from ``rng[i]``: with drift, 2 normals (roll, pitch) at each reset and each step, none
+without drift), so world i of a batch is bit-identical to a batch of one given the same
+generator and inputs; or one generator, from which all the stepped (reset) worlds' normals
+are drawn at once, a (k, 2) block.
+
+Any model with the :class:`UAVModel` interface (:class:`~.quadrotor.QuadrotorUAV`) can
 replace the kinematic one without changing the callers.
 """
 
 from __future__ import annotations
 
+import operator
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from .batch import camera_rotations
 from .config import UAVConfig
-from .geometry import camera_rotation, log_so3
+from .geometry import log_so3, unskew
 
-__all__ = ["UAVModel", "KinematicUAV", "check_uav_reset", "saturate_uav_velocity"]
+__all__ = [
+    "BatchKinematicUAV",
+    "KinematicUAV",
+    "UAVModel",
+    "check_uav_reset",
+    "check_uav_resets",
+    "log_so3_rows",
+    "saturate_uav_velocities",
+    "saturate_uav_velocity",
+]
 
 
 @runtime_checkable
@@ -86,33 +105,181 @@ def check_uav_reset(config: UAVConfig, position, yaw: float) -> np.ndarray:
     return pos
 
 
-def saturate_uav_velocity(velocity, config: UAVConfig) -> np.ndarray:
-    """Apply the velocity limits of ``config`` to a world-frame command (3,)."""
+def check_uav_resets(config: UAVConfig, positions, yaws, index=None):
+    """:func:`check_uav_reset` for k worlds: ``positions`` (k, 3), ``yaws`` (k,).
+
+    Returns ``(positions, yaws)`` as float arrays (copies). A ValueError names the world
+    (``index[j]`` when ``index`` is given, else the row j) and the rule it breaks.
+    """
+    try:
+        pos = np.array(positions, dtype=float)
+        yaw = np.array(yaws, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"positions={positions!r}, yaws={yaws!r} must be a (k, 3) and a (k,) array of "
+            "numbers"
+        ) from None
+    if pos.ndim != 2 or pos.shape[1] != 3:
+        raise ValueError(f"positions has shape {pos.shape}; a (k, 3) array is needed (m)")
+    if yaw.shape != (pos.shape[0],):
+        raise ValueError(f"yaws has shape {yaw.shape}; ({pos.shape[0]},) is needed (rad)")
+    names = np.arange(pos.shape[0]) if index is None else np.asarray(index)
+    bad = ~(
+        np.isfinite(pos).all(axis=1)
+        & np.isfinite(yaw)
+        & (pos[:, 2] >= config.min_height_m)
+        & (pos[:, 2] <= config.max_height_m)
+    )
+    if bad.any():
+        j = int(np.flatnonzero(bad)[0])
+        try:
+            check_uav_reset(config, pos[j], float(yaw[j]))
+        except ValueError as err:
+            raise ValueError(f"world {int(names[j])}: {err}") from None
+    return pos, yaw
+
+
+def saturate_uav_velocities(velocity, config: UAVConfig) -> np.ndarray:
+    """Apply the velocity limits of ``config`` to world-frame commands (k, 3) (a copy):
+    the horizontal part is scaled down to ``max_speed_xy_mps`` keeping its direction, the
+    vertical part clipped to ``±max_speed_z_mps``."""
     v = np.array(velocity, dtype=float, copy=True)
-    speed_xy = float(np.hypot(v[0], v[1]))
-    if speed_xy > config.max_speed_xy_mps:
-        v[:2] *= config.max_speed_xy_mps / speed_xy
-    v[2] = min(max(v[2], -config.max_speed_z_mps), config.max_speed_z_mps)
+    speed_xy = np.hypot(v[:, 0], v[:, 1])
+    over = speed_xy > config.max_speed_xy_mps
+    if over.any():
+        v[over, :2] *= (config.max_speed_xy_mps / speed_xy[over])[:, None]
+    np.clip(v[:, 2], -config.max_speed_z_mps, config.max_speed_z_mps, out=v[:, 2])
     return v
 
 
-class KinematicUAV:
-    """The kinematic UAV of eq. (1): world-frame velocity and yaw-rate inputs.
+def saturate_uav_velocity(velocity, config: UAVConfig) -> np.ndarray:
+    """Apply the velocity limits of ``config`` to a world-frame command (3,) (a copy)."""
+    v = np.asarray(velocity, dtype=float)
+    if v.shape != (3,):
+        raise ValueError(f"velocity={velocity!r} must be 3 numbers (m/s)")
+    return saturate_uav_velocities(v[None], config)[0]
+
+
+def log_so3_rows(rot) -> np.ndarray:
+    """:func:`~.geometry.log_so3` of each of k rotations (k, 3, 3): (k, 3).
+
+    The same arithmetic as the single routine, row for row (bit-identical); the rare
+    rows near a half turn (``cos θ ≤ -0.9``) go through :func:`~.geometry.log_so3` itself.
+    """
+    r = np.asarray(rot, dtype=float)
+    w_sin = unskew(r)  # sin(θ) · axis
+    sin_t = np.linalg.norm(w_sin, axis=-1)
+    cos_t = (np.trace(r, axis1=-2, axis2=-1) - 1.0) / 2.0
+    theta = np.arctan2(sin_t, cos_t)
+    out = w_sin.copy()
+    turned = theta >= 1e-8
+    mid = turned & (cos_t > -0.9)
+    out[mid] = (theta[mid] / sin_t[mid])[:, None] * w_sin[mid]
+    for j in np.flatnonzero(turned & ~mid):
+        out[j] = log_so3(r[j])
+    return out
+
+
+def world_index(index, batch_size: int) -> np.ndarray:
+    """Validate a batch protocol ``index``: distinct ints in ``[0, batch_size)``, (k,) int64."""
+    idx = np.asarray(index)
+    if idx.ndim != 1 or not (idx.size == 0 or np.issubdtype(idx.dtype, np.integer)):
+        raise ValueError(f"index={index!r} must be a 1-D array of world indices (ints)")
+    idx = idx.astype(np.int64)
+    if idx.size and (idx.min() < 0 or idx.max() >= batch_size):
+        raise ValueError(f"index={index!r} has worlds outside [0, {batch_size})")
+    if np.unique(idx).size != idx.size:
+        raise ValueError(f"index={index!r} repeats a world")
+    return idx
+
+
+def world_generators(rng, batch_size: int):
+    """Validate a batch protocol ``rng``: one Generator (returned as is) or a list/tuple of
+    ``batch_size`` Generators (returned as a list)."""
+    if isinstance(rng, np.random.Generator):
+        return rng
+    if isinstance(rng, (list, tuple)) and len(rng) == batch_size:
+        for i, g in enumerate(rng):
+            if not isinstance(g, np.random.Generator):
+                raise ValueError(f"rng[{i}]={g!r} must be a numpy.random.Generator")
+        return list(rng)
+    raise ValueError(
+        f"rng={rng!r} must be a numpy.random.Generator or a list of {batch_size} of them"
+    )
+
+
+def check_step(batch_size: int, velocity_cmd, yaw_rate_cmd, dt: float, rng, index):
+    """Validate a batch ``step``'s arguments; returns ``(idx, v (k, 3), yaw rate (k,), rng)``.
+
+    Commands are (B, 3) and (B,); only the rows of the stepped worlds are read (and must
+    be finite); ``dt`` is a positive finite number.
+    """
+    if not (isinstance(dt, (int, float, np.floating, np.integer)) and np.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt={dt!r} must be a positive finite number (s)")
+    idx = np.arange(batch_size) if index is None else world_index(index, batch_size)
+    try:
+        v = np.asarray(velocity_cmd, dtype=float)
+        r = np.asarray(yaw_rate_cmd, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"velocity_cmd={velocity_cmd!r}, yaw_rate_cmd={yaw_rate_cmd!r} must be numbers"
+        ) from None
+    if v.shape != (batch_size, 3):
+        raise ValueError(f"velocity_cmd has shape {v.shape}; ({batch_size}, 3) is needed (m/s)")
+    if r.shape != (batch_size,):
+        raise ValueError(f"yaw_rate_cmd has shape {r.shape}; ({batch_size},) is needed (rad/s)")
+    v, r = v[idx], r[idx]
+    bad = ~(np.isfinite(v).all(axis=1) & np.isfinite(r))
+    if bad.any():
+        j = int(np.flatnonzero(bad)[0])
+        raise ValueError(
+            f"world {int(idx[j])}: velocity_cmd={v[j].tolist()!r}, "
+            f"yaw_rate_cmd={float(r[j])!r} must be finite"
+        )
+    return idx, v, r, world_generators(rng, batch_size)
+
+
+def check_batch_size(batch_size) -> int:
+    """``batch_size`` as an int ≥ 1 (ValueError otherwise)."""
+    try:
+        b = operator.index(batch_size)
+    except TypeError:
+        raise ValueError(f"batch_size={batch_size!r} must be an int >= 1") from None
+    if b < 1:
+        raise ValueError(f"batch_size={batch_size!r} must be an int >= 1")
+    return b
+
+
+class BatchKinematicUAV:
+    """B worlds' kinematic UAVs of eq. (1): world-frame velocity and yaw-rate inputs.
+
+    State arrays (float64 unless said): ``position`` (B, 3) m, W; ``rotation`` (B, 3, 3)
+    camera-to-world R_c; ``attitude`` (B, 3) roll, pitch, yaw (rad; the yaw is not
+    wrapped); ``omega_c`` (B, 3) body rate over the last step, camera frame (rad/s);
+    ``velocity`` (B, 3) applied over the last step (m/s, W); ``at_altitude_limit`` (B,)
+    bool. Every property returns a new array (a copy): an array a caller keeps never
+    changes under it, and writing to it does not change the model.
 
     Args:
-        config: limits and drift settings.
+        config: limits and drift settings (shared by the B worlds).
+        batch_size: B ≥ 1. Worlds start at rest, level, at (0, 0, ``min_height_m``).
     """
 
-    def __init__(self, config: UAVConfig | None = None) -> None:
+    def __init__(self, config: UAVConfig | None = None, batch_size: int = 1) -> None:
         self.config = config if config is not None else UAVConfig()
-        self._pos = np.array([0.0, 0.0, self.config.min_height_m])
-        self._att = np.zeros(3)  # roll, pitch, yaw (rad)
-        self._rot = camera_rotation(0.0, 0.0, 0.0)
-        self._omega = np.zeros(3)
-        self._vel = np.zeros(3)
-        self.at_altitude_limit = False
+        if not isinstance(self.config, UAVConfig):
+            raise ValueError(f"config={self.config!r} must be a UAVConfig")
+        b = check_batch_size(batch_size)
+        self.batch_size = b
+        self._pos = np.zeros((b, 3))
+        self._pos[:, 2] = self.config.min_height_m
+        self._att = np.zeros((b, 3))  # roll, pitch, yaw (rad)
+        self._rot = camera_rotations(self._att[:, 0], self._att[:, 1], self._att[:, 2])
+        self._omega = np.zeros((b, 3))
+        self._vel = np.zeros((b, 3))
+        self._limit = np.zeros(b, dtype=bool)
 
-    # --- state --------------------------------------------------------------------
+    # --- state (copies) -------------------------------------------------------------
     @property
     def position(self) -> np.ndarray:
         return self._pos.copy()
@@ -134,18 +301,174 @@ class KinematicUAV:
         return self._att.copy()
 
     @property
-    def height_m(self) -> float:
-        return float(self._pos[2])
+    def at_altitude_limit(self) -> np.ndarray:
+        """(B,) bool: the envelope cut the vertical velocity in the last step."""
+        return self._limit.copy()
+
+    @property
+    def height_m(self) -> np.ndarray:
+        return self._pos[:, 2].copy()
 
     def get_state(self) -> dict:
-        """A copy of the full state (for save/restore)."""
+        """A copy of the full state, (B, ...) arrays (for save/restore)."""
         return {
             "position": self._pos.copy(),
             "attitude": self._att.copy(),
             "omega_c": self._omega.copy(),
             "velocity": self._vel.copy(),
-            "at_altitude_limit": self.at_altitude_limit,
+            "at_altitude_limit": self._limit.copy(),
         }
+
+    # --- dynamics -----------------------------------------------------------------
+    def check_reset(self, positions, yaws, index=None):
+        """Validate :meth:`reset`'s ``positions`` (k, 3) and ``yaws`` (k,) without changing
+        anything (ValueError naming the world); returns them as float arrays."""
+        return check_uav_resets(self.config, positions, yaws, index)
+
+    def reset(self, index, positions, yaws, rng) -> None:
+        """Place the worlds ``index`` (k,) at ``positions`` (k, 3) m, W with ``yaws`` (k,)
+        rad, at rest; the other worlds keep their state.
+
+        With drift enabled the initial roll and pitch are drawn from the drift's
+        stationary distribution (2 normals per world, module docstring). Everything is
+        validated before any state changes.
+        """
+        idx = world_index(index, self.batch_size)
+        pos, yaw = self.check_reset(positions, yaws, idx)
+        if pos.shape[0] != idx.size:
+            raise ValueError(f"positions has {pos.shape[0]} rows for {idx.size} worlds in index")
+        gens = world_generators(rng, self.batch_size)
+        cfg = self.config
+        k = idx.size
+        tilt = np.zeros((k, 2))
+        if cfg.drift_tilt_std_rad > 0:
+            tilt = self._normals(gens, idx) * cfg.drift_tilt_std_rad
+        att = np.empty((k, 3))
+        att[:, :2] = tilt
+        att[:, 2] = yaw
+        self._pos[idx] = pos
+        self._att[idx] = att
+        self._rot[idx] = camera_rotations(att[:, 0], att[:, 1], att[:, 2])
+        self._omega[idx] = 0.0
+        self._vel[idx] = 0.0
+        self._limit[idx] = False
+
+    @staticmethod
+    def _normals(gens, idx) -> np.ndarray:
+        """(k, 2) standard normals: 2 from each world's generator, or a block from one."""
+        if isinstance(gens, np.random.Generator):
+            return gens.standard_normal((idx.size, 2))
+        out = np.empty((idx.size, 2))
+        for j, i in enumerate(idx):
+            out[j] = gens[i].standard_normal(2)
+        return out
+
+    def step(self, velocity_cmd, yaw_rate_cmd, dt: float, rng, index=None) -> None:
+        """Advance the worlds ``index`` (all when None) by ``dt`` seconds holding the
+        (saturated) commands; the other worlds keep their state exactly.
+
+        Args:
+            velocity_cmd: (B, 3) world-frame velocities (m/s); only the stepped worlds'
+                rows are read.
+            yaw_rate_cmd: (B,) yaw rates (rad/s, CCW about world z).
+            dt: step (s), > 0.
+            rng: the batch protocol's generators (used only when drift is enabled).
+            index: (k,) worlds to step, or None for all.
+        """
+        idx, v_in, yaw_rate_in, gens = check_step(
+            self.batch_size, velocity_cmd, yaw_rate_cmd, dt, rng, index
+        )
+        cfg = self.config
+        lo, hi = cfg.min_height_m, cfg.max_height_m
+        v = saturate_uav_velocities(v_in, cfg)
+        # Altitude envelope: never cross the floor or the ceiling.
+        z = self._pos[idx, 2]
+        z_next = z + v[:, 2] * dt
+        below = z_next <= lo
+        above = ~below & (z_next >= hi)
+        v[:, 2] = np.where(below, (lo - z) / dt, np.where(above, (hi - z) / dt, v[:, 2]))
+        limit = below | above
+        pos = self._pos[idx] + v * dt
+        if limit.any():  # land exactly on the limit (no rounding drift)
+            pos[limit, 2] = np.clip(pos[limit, 2], lo, hi)
+        yaw_rate = np.clip(yaw_rate_in, -cfg.max_yaw_rate_radps, cfg.max_yaw_rate_radps)
+        att = self._att[idx]
+        att[:, 2] = att[:, 2] + yaw_rate * dt
+        drift = cfg.drift_tilt_std_rad > 0
+        if drift:
+            a = np.exp(-dt / cfg.drift_time_constant_s)
+            att[:, :2] = a * att[:, :2] + np.sqrt(
+                1.0 - a * a
+            ) * cfg.drift_tilt_std_rad * self._normals(gens, idx)
+        rot_next = camera_rotations(att[:, 0], att[:, 1], att[:, 2])
+        if drift:
+            # Body rate (camera frame) that carries R_c to its next value in dt: Ṙ = R S(ω).
+            omega = log_so3_rows(self._rot[idx].transpose(0, 2, 1) @ rot_next) / dt
+        else:
+            # Level: a yaw about world z is a turn about the camera's z axis, which points
+            # down, so ω_c = (0, 0, -yaw rate).
+            omega = np.zeros((idx.size, 3))
+            omega[:, 2] = -yaw_rate
+        self._pos[idx] = pos
+        self._vel[idx] = v
+        self._limit[idx] = limit
+        self._att[idx] = att
+        self._rot[idx] = rot_next
+        self._omega[idx] = omega
+
+
+_WORLD0 = np.zeros(1, dtype=np.int64)
+
+
+class KinematicUAV:
+    """The kinematic UAV of eq. (1) for one world: the B = 1 view of
+    :class:`BatchKinematicUAV` (world-frame velocity and yaw-rate inputs).
+
+    Args:
+        config: limits and drift settings.
+    """
+
+    def __init__(self, config: UAVConfig | None = None) -> None:
+        self.batch = BatchKinematicUAV(config, 1)
+
+    @property
+    def config(self) -> UAVConfig:
+        return self.batch.config
+
+    # --- state (copies) -------------------------------------------------------------
+    @property
+    def position(self) -> np.ndarray:
+        return self.batch._pos[0].copy()
+
+    @property
+    def rotation(self) -> np.ndarray:
+        return self.batch._rot[0].copy()
+
+    @property
+    def omega_c(self) -> np.ndarray:
+        return self.batch._omega[0].copy()
+
+    @property
+    def velocity(self) -> np.ndarray:
+        return self.batch._vel[0].copy()
+
+    @property
+    def attitude(self) -> np.ndarray:
+        return self.batch._att[0].copy()
+
+    @property
+    def at_altitude_limit(self) -> bool:
+        return bool(self.batch._limit[0])
+
+    @property
+    def height_m(self) -> float:
+        return float(self.batch._pos[0, 2])
+
+    def get_state(self) -> dict:
+        """A copy of the full state (for save/restore)."""
+        state = {k: v[0].copy() for k, v in self.batch.get_state().items()}
+        state["at_altitude_limit"] = bool(state["at_altitude_limit"])
+        return state
 
     # --- dynamics -----------------------------------------------------------------
     def check_reset(self, position, yaw: float) -> np.ndarray:
@@ -156,21 +479,10 @@ class KinematicUAV:
         """Place the UAV at ``position`` (m, W) with ``yaw`` (rad), at rest.
 
         With drift enabled the initial roll and pitch are drawn from the drift's
-        stationary distribution.
+        stationary distribution (2 normals from ``rng``).
         """
         pos = self.check_reset(position, yaw)
-        cfg = self.config
-        self._pos = pos.copy()
-        tilt = (
-            rng.standard_normal(2) * cfg.drift_tilt_std_rad
-            if cfg.drift_tilt_std_rad > 0
-            else np.zeros(2)
-        )
-        self._att = np.array([tilt[0], tilt[1], float(yaw)])
-        self._rot = camera_rotation(*self._att)
-        self._omega = np.zeros(3)
-        self._vel = np.zeros(3)
-        self.at_altitude_limit = False
+        self.batch.reset(_WORLD0, pos[None], np.array([float(yaw)]), [rng])
 
     def step(self, velocity_cmd, yaw_rate_cmd: float, dt: float, rng: np.random.Generator) -> None:
         """Advance by ``dt`` seconds holding the (saturated) command.
@@ -178,39 +490,19 @@ class KinematicUAV:
         Args:
             velocity_cmd: (3,) world-frame velocity (m/s).
             yaw_rate_cmd: yaw rate (rad/s, CCW about world z).
-            dt: step (s).
-            rng: the simulation's generator (used only when drift is enabled).
+            dt: step (s), > 0.
+            rng: the simulation's generator (used only when drift is enabled: 2 normals).
         """
-        cfg = self.config
-        v = saturate_uav_velocity(velocity_cmd, cfg)
-        # Altitude envelope: never cross the floor or the ceiling.
-        z_next = self._pos[2] + v[2] * dt
-        self.at_altitude_limit = False
-        if z_next <= cfg.min_height_m:
-            v[2] = (cfg.min_height_m - self._pos[2]) / dt
-            self.at_altitude_limit = True
-        elif z_next >= cfg.max_height_m:
-            v[2] = (cfg.max_height_m - self._pos[2]) / dt
-            self.at_altitude_limit = True
-        self._pos = self._pos + v * dt
-        if self.at_altitude_limit:  # land exactly on the limit (no rounding drift)
-            self._pos[2] = min(max(self._pos[2], cfg.min_height_m), cfg.max_height_m)
-        self._vel = v
-        yaw_rate = min(max(float(yaw_rate_cmd), -cfg.max_yaw_rate_radps), cfg.max_yaw_rate_radps)
-        att = self._att.copy()
-        att[2] = att[2] + yaw_rate * dt
-        if cfg.drift_tilt_std_rad > 0:
-            a = np.exp(-dt / cfg.drift_time_constant_s)
-            att[:2] = a * att[:2] + np.sqrt(
-                1.0 - a * a
-            ) * cfg.drift_tilt_std_rad * rng.standard_normal(2)
-        rot_next = camera_rotation(*att)
-        if cfg.drift_tilt_std_rad > 0:
-            # Body rate (camera frame) that carries R_c to its next value in dt: Ṙ = R S(ω).
-            self._omega = log_so3(self._rot.T @ rot_next) / dt
-        else:
-            # Level: a yaw about world z is a turn about the camera's z axis, which points
-            # down, so ω_c = (0, 0, -yaw rate).
-            self._omega = np.array([0.0, 0.0, -yaw_rate])
-        self._rot = rot_next
-        self._att = att
+        v = single_command(velocity_cmd)
+        self.batch.step(v[None], np.array([float(yaw_rate_cmd)]), dt, [rng])
+
+
+def single_command(velocity_cmd) -> np.ndarray:
+    """A single model's velocity command as a (3,) float array (ValueError otherwise)."""
+    try:
+        v = np.asarray(velocity_cmd, dtype=float)
+    except (TypeError, ValueError):
+        v = None
+    if v is None or v.shape != (3,):
+        raise ValueError(f"velocity_cmd={velocity_cmd!r} must be 3 numbers (m/s)")
+    return v
