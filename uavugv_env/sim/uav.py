@@ -116,8 +116,7 @@ def check_uav_resets(config: UAVConfig, positions, yaws, index=None):
         yaw = np.array(yaws, dtype=float)
     except (TypeError, ValueError):
         raise ValueError(
-            f"positions={positions!r}, yaws={yaws!r} must be a (k, 3) and a (k,) array of "
-            "numbers"
+            f"positions={positions!r}, yaws={yaws!r} must be a (k, 3) and a (k,) array of numbers"
         ) from None
     if pos.ndim != 2 or pos.shape[1] != 3:
         raise ValueError(f"positions has shape {pos.shape}; a (k, 3) array is needed (m)")
