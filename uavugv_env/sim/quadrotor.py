@@ -1244,7 +1244,5 @@ class QuadrotorUAV:
             rng: the simulation's generator: one sonar draw, then an (n, 14) block for
                 the IMU attitude, gyro, accelerometer, velocity estimate and gusts.
         """
-        if not (np.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt={dt!r} must be a positive finite number (s)")
         v = single_command(velocity_cmd)
         self.batch.step(v[None], np.array([float(yaw_rate_cmd)]), dt, [rng])

@@ -213,7 +213,8 @@ def check_step(batch_size: int, velocity_cmd, yaw_rate_cmd, dt: float, rng, inde
     Commands are (B, 3) and (B,); only the rows of the stepped worlds are read (and must
     be finite); ``dt`` is a positive finite number.
     """
-    if not (isinstance(dt, (int, float, np.floating, np.integer)) and np.isfinite(dt) and dt > 0):
+    number = isinstance(dt, (int, float, np.floating, np.integer)) and not isinstance(dt, bool)
+    if not (number and np.isfinite(dt) and dt > 0):
         raise ValueError(f"dt={dt!r} must be a positive finite number (s)")
     idx = np.arange(batch_size) if index is None else world_index(index, batch_size)
     try:
