@@ -149,6 +149,9 @@ from .batch import sonar_ranges
 from .config import GRAVITY_MPS2, SensorConfig, UAVConfig
 from .geometry import CAMERA_FROM_LEVEL
 from .uav import (
+    _clip,
+    _pmax,
+    _pmin,
     check_batch_size,
     check_step,
     check_uav_reset,
@@ -184,24 +187,6 @@ _EXT_START = np.array([0.0, 0.0, math.inf, -math.inf, math.inf, -math.inf])
 # ``math.remainder`` through :func:`_hypot` / :func:`_remainder` (correctly rounded; the
 # same results as CPython's), the transcendental functions from the C library (as
 # CPython's ``math``).
-
-
-@njit(cache=True)
-def _pmax(a, b):
-    """Python's ``max(a, b)``: ``a`` unless ``b > a``."""
-    return b if b > a else a
-
-
-@njit(cache=True)
-def _pmin(a, b):
-    """Python's ``min(a, b)``: ``a`` unless ``b < a``."""
-    return b if b < a else a
-
-
-@njit(cache=True)
-def _clip(x, lo, hi):
-    """``min(max(x, lo), hi)`` with Python's semantics."""
-    return _pmin(_pmax(x, lo), hi)
 
 
 @njit(cache=True)

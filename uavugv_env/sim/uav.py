@@ -33,10 +33,12 @@ replace the kinematic one without changing the callers.
 
 from __future__ import annotations
 
+import math
 import operator
 from typing import Protocol, runtime_checkable
 
 import numpy as np
+from numba import njit
 
 from .batch import camera_rotations
 from .config import UAVConfig
@@ -89,6 +91,95 @@ class UAVModel(Protocol):
     ) -> None: ...
 
 
+@njit(cache=True)
+def _pmax(a, b):
+    """Python's ``max(a, b)``: ``a`` unless ``b > a`` (ties keep the first, signed zeros)."""
+    return b if b > a else a
+
+
+@njit(cache=True)
+def _pmin(a, b):
+    """Python's ``min(a, b)``: ``a`` unless ``b < a``."""
+    return b if b < a else a
+
+
+@njit(cache=True)
+def _clip(x, lo, hi):
+    """``min(max(x, lo), hi)`` with Python's semantics."""
+    return _pmin(_pmax(x, lo), hi)
+
+
+@njit(cache=True)
+def _saturate(vx, vy, vz, vmax_xy, vmax_z):
+    """The velocity limits: the horizontal part scaled down to ``vmax_xy`` keeping its
+    direction, the vertical part clipped to ``±vmax_z``."""
+    speed_xy = math.hypot(vx, vy)  # the C library's (as numpy's)
+    if speed_xy > vmax_xy:
+        s = vmax_xy / speed_xy
+        vx, vy = vx * s, vy * s
+    return vx, vy, _clip(vz, -vmax_z, vmax_z)
+
+
+@njit(cache=True)
+def _saturate_rows(v, vmax_xy, vmax_z, out):
+    for j in range(v.shape[0]):
+        out[j, 0], out[j, 1], out[j, 2] = _saturate(v[j, 0], v[j, 1], v[j, 2], vmax_xy, vmax_z)
+
+
+@njit(cache=True)
+def _kinematic_step(
+    idx, v_cmd, yaw_rate_cmd, tilt_noise, dt, a, c, vmax_xy, vmax_z, rmax, lo, hi,
+    pos, vel, att, rot, omega, limit,
+):  # fmt: skip
+    """:meth:`BatchKinematicUAV.step` for the worlds ``idx``, in place (its docstring).
+
+    ``v_cmd`` (k, 3), ``yaw_rate_cmd`` (k,) aligned with ``idx``; with drift
+    (``tilt_noise`` (k, 2) normals) roll and pitch become ``a x + c ξ`` and ``omega`` is
+    left to the caller; without (``tilt_noise`` of width 0) ``ω_c = (0, 0, -yaw rate)``.
+    """
+    drift = tilt_noise.shape[1] > 0
+    for j in range(idx.shape[0]):
+        i = idx[j]
+        vx, vy, vz = _saturate(v_cmd[j, 0], v_cmd[j, 1], v_cmd[j, 2], vmax_xy, vmax_z)
+        # Altitude envelope: never cross the floor or the ceiling.
+        z = pos[i, 2]
+        z_next = z + vz * dt
+        at_limit = True
+        if z_next <= lo:
+            vz = (lo - z) / dt
+        elif z_next >= hi:
+            vz = (hi - z) / dt
+        else:
+            at_limit = False
+        px, py, pz = pos[i, 0] + vx * dt, pos[i, 1] + vy * dt, z + vz * dt
+        if at_limit:  # land exactly on the limit (no rounding drift)
+            pz = _clip(pz, lo, hi)
+        pos[i, 0], pos[i, 1], pos[i, 2] = px, py, pz
+        vel[i, 0], vel[i, 1], vel[i, 2] = vx, vy, vz
+        limit[i] = at_limit
+        yaw_rate = _clip(yaw_rate_cmd[j], -rmax, rmax)
+        roll, pitch, yaw = att[i, 0], att[i, 1], att[i, 2] + yaw_rate * dt
+        if drift:
+            roll = a * roll + c * tilt_noise[j, 0]
+            pitch = a * pitch + c * tilt_noise[j, 1]
+        else:
+            omega[i, 0], omega[i, 1], omega[i, 2] = 0.0, 0.0, -yaw_rate
+        att[i, 0], att[i, 1], att[i, 2] = roll, pitch, yaw
+        # R_c = Rz(yaw) Ry(pitch) Rx(roll) diag(1, -1, -1) (geometry.camera_rotation).
+        cr, sr = math.cos(roll), math.sin(roll)
+        cp, sp = math.cos(pitch), math.sin(pitch)
+        cy, sy = math.cos(yaw), math.sin(yaw)
+        rot[i, 0, 0] = cy * cp
+        rot[i, 0, 1] = -(cy * sp * sr - sy * cr)
+        rot[i, 0, 2] = -(cy * sp * cr + sy * sr)
+        rot[i, 1, 0] = sy * cp
+        rot[i, 1, 1] = -(sy * sp * sr + cy * cr)
+        rot[i, 1, 2] = -(sy * sp * cr - cy * sr)
+        rot[i, 2, 0] = -sp
+        rot[i, 2, 1] = -(cp * sr)
+        rot[i, 2, 2] = -(cp * cr)
+
+
 def check_uav_reset(config: UAVConfig, position, yaw: float) -> np.ndarray:
     """Validate a UAV start (3 finite coordinates inside the altitude envelope, a finite
     yaw); returns the position as an array. Shared by every :class:`UAVModel`."""
@@ -139,16 +230,13 @@ def check_uav_resets(config: UAVConfig, positions, yaws, index=None):
 
 
 def saturate_uav_velocities(velocity, config: UAVConfig) -> np.ndarray:
-    """Apply the velocity limits of ``config`` to world-frame commands (k, 3) (a copy):
-    the horizontal part is scaled down to ``max_speed_xy_mps`` keeping its direction, the
-    vertical part clipped to ``±max_speed_z_mps``."""
-    v = np.array(velocity, dtype=float, copy=True)
-    speed_xy = np.hypot(v[:, 0], v[:, 1])
-    over = speed_xy > config.max_speed_xy_mps
-    if over.any():
-        v[over, :2] *= (config.max_speed_xy_mps / speed_xy[over])[:, None]
-    np.clip(v[:, 2], -config.max_speed_z_mps, config.max_speed_z_mps, out=v[:, 2])
-    return v
+    """Apply the velocity limits of ``config`` to world-frame commands (k, 3) (a new
+    array): the horizontal part is scaled down to ``max_speed_xy_mps`` keeping its
+    direction, the vertical part clipped to ``±max_speed_z_mps``."""
+    v = np.asarray(velocity, dtype=float)
+    out = np.empty(v.shape)
+    _saturate_rows(v, config.max_speed_xy_mps, config.max_speed_z_mps, out)
+    return out
 
 
 def saturate_uav_velocity(velocity, config: UAVConfig) -> np.ndarray:
@@ -379,42 +467,25 @@ class BatchKinematicUAV:
             self.batch_size, velocity_cmd, yaw_rate_cmd, dt, rng, index
         )
         cfg = self.config
-        lo, hi = cfg.min_height_m, cfg.max_height_m
-        v = saturate_uav_velocities(v_in, cfg)
-        # Altitude envelope: never cross the floor or the ceiling.
-        z = self._pos[idx, 2]
-        z_next = z + v[:, 2] * dt
-        below = z_next <= lo
-        above = ~below & (z_next >= hi)
-        v[:, 2] = np.where(below, (lo - z) / dt, np.where(above, (hi - z) / dt, v[:, 2]))
-        limit = below | above
-        pos = self._pos[idx] + v * dt
-        if limit.any():  # land exactly on the limit (no rounding drift)
-            pos[limit, 2] = np.clip(pos[limit, 2], lo, hi)
-        yaw_rate = np.clip(yaw_rate_in, -cfg.max_yaw_rate_radps, cfg.max_yaw_rate_radps)
-        att = self._att[idx]
-        att[:, 2] = att[:, 2] + yaw_rate * dt
         drift = cfg.drift_tilt_std_rad > 0
+        a = c = 0.0
+        noise = np.empty((idx.size, 0))
         if drift:
             a = np.exp(-dt / cfg.drift_time_constant_s)
-            att[:, :2] = a * att[:, :2] + np.sqrt(
-                1.0 - a * a
-            ) * cfg.drift_tilt_std_rad * self._normals(gens, idx)
-        rot_next = camera_rotations(att[:, 0], att[:, 1], att[:, 2])
+            c = float(np.sqrt(1.0 - a * a) * cfg.drift_tilt_std_rad)
+            a = float(a)
+            noise = self._normals(gens, idx)
+            rot0 = self._rot[idx]
+        _kinematic_step(
+            idx, v_in, yaw_rate_in, noise, float(dt), a, c, cfg.max_speed_xy_mps,
+            cfg.max_speed_z_mps, cfg.max_yaw_rate_radps, cfg.min_height_m, cfg.max_height_m,
+            self._pos, self._vel, self._att, self._rot, self._omega, self._limit,
+        )  # fmt: skip
         if drift:
             # Body rate (camera frame) that carries R_c to its next value in dt: Ṙ = R S(ω).
-            omega = log_so3_rows(self._rot[idx].transpose(0, 2, 1) @ rot_next) / dt
-        else:
-            # Level: a yaw about world z is a turn about the camera's z axis, which points
-            # down, so ω_c = (0, 0, -yaw rate).
-            omega = np.zeros((idx.size, 3))
-            omega[:, 2] = -yaw_rate
-        self._pos[idx] = pos
-        self._vel[idx] = v
-        self._limit[idx] = limit
-        self._att[idx] = att
-        self._rot[idx] = rot_next
-        self._omega[idx] = omega
+            self._omega[idx] = log_so3_rows(rot0.transpose(0, 2, 1) @ self._rot[idx]) / dt
+        # Level: a yaw about world z is a turn about the camera's z axis, which points
+        # down, so ω_c = (0, 0, -yaw rate) (set by the kernel).
 
 
 _WORLD0 = np.zeros(1, dtype=np.int64)
