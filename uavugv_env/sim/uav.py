@@ -42,7 +42,7 @@ from numba import njit
 
 from .batch import camera_rotations
 from .config import UAVConfig
-from .geometry import log_so3, unskew
+from .geometry import log_so3
 
 __all__ = [
     "BatchKinematicUAV",
@@ -254,16 +254,23 @@ def log_so3_rows(rot) -> np.ndarray:
     rows near a half turn (``cos θ ≤ -0.9``) go through :func:`~.geometry.log_so3` itself.
     """
     r = np.asarray(rot, dtype=float)
-    w_sin = unskew(r)  # sin(θ) · axis
-    sin_t = np.linalg.norm(w_sin, axis=-1)
-    cos_t = (np.trace(r, axis1=-2, axis2=-1) - 1.0) / 2.0
+    w_sin = np.empty(r.shape[:-1])  # sin(θ) · axis: geometry.unskew
+    np.subtract(r[:, 2, 1], r[:, 1, 2], out=w_sin[:, 0])
+    np.subtract(r[:, 0, 2], r[:, 2, 0], out=w_sin[:, 1])
+    np.subtract(r[:, 1, 0], r[:, 0, 1], out=w_sin[:, 2])
+    w_sin *= 0.5
+    sq = w_sin * w_sin
+    sin_t = np.sqrt(sq[:, 0] + sq[:, 1] + sq[:, 2])  # np.linalg.norm's sum, in its order
+    cos_t = (r[:, 0, 0] + r[:, 1, 1] + r[:, 2, 2] - 1.0) / 2.0  # np.trace's
     theta = np.arctan2(sin_t, cos_t)
-    out = w_sin.copy()
     turned = theta >= 1e-8
     mid = turned & (cos_t > -0.9)
-    out[mid] = (theta[mid] / sin_t[mid])[:, None] * w_sin[mid]
-    for j in np.flatnonzero(turned & ~mid):
-        out[j] = log_so3(r[j])
+    scale = np.ones(theta.shape)
+    np.divide(theta, sin_t, out=scale, where=mid)
+    out = scale[:, None] * w_sin
+    if not mid.all():
+        for j in np.flatnonzero(turned & ~mid):
+            out[j] = log_so3(r[j])
     return out
 
 
@@ -295,6 +302,17 @@ def world_generators(rng, batch_size: int):
     )
 
 
+class _AllWorlds(dict):
+    """``np.arange(b)`` per batch size, made once (internal: never written to)."""
+
+    def __missing__(self, b: int) -> np.ndarray:
+        idx = self[b] = np.arange(b)
+        return idx
+
+
+_ALL = _AllWorlds()
+
+
 def check_step(batch_size: int, velocity_cmd, yaw_rate_cmd, dt: float, rng, index):
     """Validate a batch ``step``'s arguments; returns ``(idx, v (k, 3), yaw rate (k,), rng)``.
 
@@ -304,7 +322,7 @@ def check_step(batch_size: int, velocity_cmd, yaw_rate_cmd, dt: float, rng, inde
     number = isinstance(dt, (int, float, np.floating, np.integer)) and not isinstance(dt, bool)
     if not (number and np.isfinite(dt) and dt > 0):
         raise ValueError(f"dt={dt!r} must be a positive finite number (s)")
-    idx = np.arange(batch_size) if index is None else world_index(index, batch_size)
+    idx = _ALL[batch_size] if index is None else world_index(index, batch_size)
     try:
         v = np.asarray(velocity_cmd, dtype=float)
         r = np.asarray(yaw_rate_cmd, dtype=float)
@@ -316,9 +334,10 @@ def check_step(batch_size: int, velocity_cmd, yaw_rate_cmd, dt: float, rng, inde
         raise ValueError(f"velocity_cmd has shape {v.shape}; ({batch_size}, 3) is needed (m/s)")
     if r.shape != (batch_size,):
         raise ValueError(f"yaw_rate_cmd has shape {r.shape}; ({batch_size},) is needed (rad/s)")
-    v, r = v[idx], r[idx]
-    bad = ~(np.isfinite(v).all(axis=1) & np.isfinite(r))
-    if bad.any():
+    if index is not None:
+        v, r = v[idx], r[idx]
+    if not (np.isfinite(v).all() and np.isfinite(r).all()):
+        bad = ~(np.isfinite(v).all(axis=1) & np.isfinite(r))
         j = int(np.flatnonzero(bad)[0])
         raise ValueError(
             f"world {int(idx[j])}: velocity_cmd={v[j].tolist()!r}, "
