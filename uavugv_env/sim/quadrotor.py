@@ -1,8 +1,8 @@
 """Quadrotor UAV: rigid-body dynamics, rotor lag, drag, gusts, and its own inner loops.
 
-:class:`QuadrotorUAV` is a drop-in replacement for
-:class:`~uavugv_env.sim.uav.KinematicUAV` (``UAVConfig(model="quadrotor")``): it takes
-the same world-frame velocity command and yaw rate, and satisfies the same
+:class:`QuadrotorUAV` (:class:`BatchQuadrotorUAV` for B worlds) is a drop-in replacement
+for :class:`~uavugv_env.sim.uav.KinematicUAV` (``UAVConfig(model="quadrotor")``): it
+takes the same world-frame velocity command and yaw rate, and satisfies the same
 :class:`~uavugv_env.sim.uav.UAVModel` interface, but realizes the command through the
 control hierarchy of the paper's Sect. VII — high-level inputs thrust + attitude obtained
 by inverting the translational dynamics, a low-level altitude loop on the quantized sonar
@@ -134,8 +134,18 @@ frame resolution of 33 ms; the mean error 4–7 s after the step is below 0.006 
 tilt under 0.45°. With gusts of std σ (0.3–1.5 m/s) the horizontal velocity error has a
 std of 0.033–0.043 σ and zero mean (0.09–0.13 σ with ``drag_feedforward="model"``; the
 rise times and hover figures are the same in both modes); a constant wind leaves no
-steady-state error (integral action). Cost: ≈ 0.4 ms per 30 Hz frame (pure-Python inner
-loop, 10 inner steps).
+steady-state error (integral action).
+
+Batch and implementation
+------------------------
+:class:`BatchQuadrotorUAV` holds B worlds as (B, ...) arrays; :class:`QuadrotorUAV` is its
+B = 1 view (one implementation). A frame is one numba kernel call over the stepped
+worlds (the inner steps of each world on scalars, 3×3 matrices as 9-tuples), then the
+per-frame orthonormalization (numpy SVD), mean velocity and ``omega_c`` for all of them
+at once. The kernel reproduces the former pure-Python loop operation for operation
+(bit-identical trajectories, ``tests/sim/test_uav_batch.py``). Cost, measured with
+``nice`` on a shared 2-core machine, defaults, per world and frame: the former Python loop
+≈ 0.8–1.7 ms, the B = 1 view ≈ 0.3 ms, B = 256 ≈ 0.03–0.04 ms (about half of it the SVDs).
 """
 
 from __future__ import annotations
