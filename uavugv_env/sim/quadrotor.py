@@ -143,9 +143,11 @@ B = 1 view (one implementation). A frame is one numba kernel call over the stepp
 worlds (the inner steps of each world on scalars, 3×3 matrices as 9-tuples), then the
 per-frame orthonormalization (numpy SVD), mean velocity and ``omega_c`` for all of them
 at once. The kernel reproduces the former pure-Python loop operation for operation
-(bit-identical trajectories, ``tests/sim/test_uav_batch.py``). Cost, measured with
-``nice`` on a shared 2-core machine, defaults, per world and frame: the former Python loop
-≈ 0.8–1.7 ms, the B = 1 view ≈ 0.3 ms, B = 256 ≈ 0.03–0.04 ms (about half of it the SVDs).
+(bit-identical trajectories, ``tests/sim/test_uav_batch.py``). Cost per world and frame
+(defaults; ratios measured side by side on a shared 2-core machine): the B = 1 view is
+3–4× faster than the former pure-Python loop (≈ 0.4 ms per 30 Hz frame unloaded), a
+batch of 256 worlds 26–33× (about half of its time in the SVDs). The kernel's first
+compilation takes some seconds; numba caches it on disk.
 """
 
 from __future__ import annotations
@@ -736,8 +738,8 @@ class BatchQuadrotorUAV:
     when the gusts are off). With a list of B generators world i draws these from
     ``rng[i]`` (world by world in index order), so world i of a batch is bit-identical
     to a batch of one (and to :class:`QuadrotorUAV`) with that generator; with one
-    generator the stepped worlds' sonar normals (k,) then their blocks (k, n, 14) are
-    drawn at once.
+    generator the stepped worlds' draws are one (k, 1 + 14 n) block, a row per world in
+    index order (the sonar normal, then the inner steps').
 
     Diagnostics (B, ...): :attr:`body_rate_radps` (FLU), :attr:`velocity_end`,
     :attr:`rotor_thrusts_n`, :attr:`thrust_cmd_n`, :attr:`attitude_ref` (R_d, body FLU),
@@ -1058,16 +1060,15 @@ class BatchQuadrotorUAV:
 
         rot_c0 = self._R[idx].reshape(k, 3, 3) @ CAMERA_FROM_LEVEL
         p0 = self._p[idx]
+        # Per world: the sonar normal, then the (n, 14) block (one draw of the same stream).
         if isinstance(gens, np.random.Generator):
-            sonar_xi = gens.standard_normal(k)
-            noise = gens.standard_normal((k, n, _NOISE_PER_STEP))
+            draws = gens.standard_normal((k, 1 + n * _NOISE_PER_STEP))
         else:
-            sonar_xi = np.empty(k)
-            noise = np.empty((k, n, _NOISE_PER_STEP))
+            draws = np.empty((k, 1 + n * _NOISE_PER_STEP))
             for j, i in enumerate(idx):
-                g = gens[i]
-                sonar_xi[j] = g.standard_normal()  # the sonar runs at the frame rate
-                noise[j] = g.standard_normal((n, _NOISE_PER_STEP))
+                gens[i].standard_normal(out=draws[j])
+        sonar_xi = draws[:, 0]  # the sonar runs at the frame rate
+        noise = draws[:, 1:].reshape(k, n, _NOISE_PER_STEP)
         sonar_r, sonar_ok = sonar_ranges(p0[:, 2], -rot_c0[:, 2, 2], sonar_xi, self.sensors)
         _frames(
             idx, cmd, yaw_rate, h, float(dt), noise, sonar_r, sonar_ok, self._params_for(h),
