@@ -27,6 +27,11 @@ without drift), so world i of a batch is bit-identical to a batch of one given t
 generator and inputs; or one generator, from which all the stepped (reset) worlds' normals
 are drawn at once, a (k, 2) block.
 
+Implementation: a step is one numba kernel call over the stepped worlds (saturation,
+envelope, integration, drift, rotation), and with drift ``ω_c`` from
+:func:`log_so3_rows`; the arithmetic is the former per-world class's, so
+:class:`KinematicUAV` reproduces it bit for bit (``tests/sim/test_uav_batch.py``).
+
 Any model with the :class:`UAVModel` interface (:class:`~.quadrotor.QuadrotorUAV`) can
 replace the kinematic one without changing the callers.
 """
