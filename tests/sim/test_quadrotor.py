@@ -28,7 +28,7 @@ from uavugv_env.sim import (
 )
 from uavugv_env.sim.config import GRAVITY_MPS2
 from uavugv_env.sim.geometry import CAMERA_FROM_LEVEL, camera_rotation, exp_so3
-from uavugv_env.sim.quadrotor import quadrotor_allocation, quadrotor_mixer
+from uavugv_env.sim.quadrotor import BatchQuadrotorUAV, quadrotor_allocation, quadrotor_mixer
 
 DT = 1.0 / 30.0  # one camera frame
 NO_GUSTS = dict(gust_std_xy_mps=0.0, gust_std_z_mps=0.0)
@@ -349,7 +349,7 @@ def run_sim(seed: int, frames: int = 60, **uav):
 
 def test_simulator_runs_the_quadrotor_end_to_end():
     sim, frames = run_sim(0)
-    assert isinstance(sim.uav, QuadrotorUAV)
+    assert isinstance(sim.world.uav, BatchQuadrotorUAV)
     assert sim.uav.sensors is sim.config.sensors
     frame = frames[-1]
     assert len(frame.detections.pixels) == 4  # all four UGVs in view

@@ -56,8 +56,8 @@ from .config import SimConfig
 from .geometry import wrap_angle
 from .ground import GroundWorld
 from .kinematic_ground import BatchKinematicGround
-from .quadrotor import QuadrotorUAV
-from .uav import KinematicUAV
+from .quadrotor import BatchQuadrotorUAV
+from .uav import BatchKinematicUAV
 
 __all__ = ["NOISE_MODES", "Frame", "Projection", "World", "as_index"]
 
@@ -154,53 +154,6 @@ class Frame:
         )
 
 
-class _UAVLoop:
-    """B single UAV models behind the batch interface (interim)."""
-
-    def __init__(self, make, config, batch: int) -> None:
-        self.config = config
-        self.batch_size = batch
-        self.models = [make() for _ in range(batch)]
-        self._read()
-
-    def _read(self) -> None:
-        m = self.models
-        self.position = np.array([u.position for u in m])
-        self.rotation = np.array([u.rotation for u in m])
-        self.attitude = np.array([u.attitude for u in m])
-        self.omega_c = np.array([u.omega_c for u in m])
-        self.velocity = np.array([u.velocity for u in m])
-
-    def check_reset(self, positions, yaws) -> None:
-        for j in range(positions.shape[0]):
-            try:
-                self.models[0].check_reset(positions[j], float(yaws[j]))
-            except ValueError as exc:
-                raise ValueError(f"world {j}: {exc}") from None
-
-    def reset(self, index, positions, yaws, rng) -> None:
-        for j, w in enumerate(index):
-            g = rng[j] if isinstance(rng, list) else rng
-            self.models[w].reset(positions[j], float(yaws[j]), g)
-        self._read()
-
-    def step(self, v, yaw_rate, dt, rng, index=None) -> None:
-        idx = range(self.batch_size) if index is None else index
-        for j, w in enumerate(idx):
-            g = rng[j] if isinstance(rng, list) else rng
-            self.models[w].step(v[w], float(yaw_rate[w]), dt, g)
-        self._read()
-
-    def get_state(self) -> dict:
-        states = [u.get_state() for u in self.models]
-        return {k: np.array([st[k] for st in states]) for k in states[0]}
-
-    def __getattr__(self, name):
-        if name.startswith("_") or name == "models":
-            raise AttributeError(name)
-        return np.array([getattr(u, name) for u in self.models])
-
-
 class _PymunkLoop:
     """B pymunk ground worlds behind the batched backend's interface (interim)."""
 
@@ -242,10 +195,10 @@ class _PymunkLoop:
 
 def _make_uavs(config: SimConfig, batch: int):
     if config.uav.model == "kinematic":
-        return _UAVLoop(lambda: KinematicUAV(config.uav), config.uav, batch)
+        return BatchKinematicUAV(config.uav, batch)
     if config.uav.model == "quadrotor":
         # Its altitude and attitude loops read their own sonar and IMU (same noise model).
-        return _UAVLoop(lambda: QuadrotorUAV(config.uav, config.sensors), config.uav, batch)
+        return BatchQuadrotorUAV(config.uav, config.sensors, batch)
     raise ValueError(f"uav.model={config.uav.model!r} is not one of ('kinematic', 'quadrotor')")
 
 
@@ -293,13 +246,8 @@ class World:
         """Reseed the batch's noise generator (``noise="batched"``) from the worlds' seeds."""
         self.batch_rng = np.random.default_rng(np.random.SeedSequence([int(s) for s in seeds]))
 
-    def _rng(self, idx: np.ndarray):
-        """The noise source of the worlds ``idx`` (batch protocol)."""
-        if self.noise == "batched":
-            return self.batch_rng
-        return [self.gens[i] for i in idx]
-
     def _all_rng(self):
+        """The noise source of the batch protocol: every world's generator, or the batch's."""
         if self.noise == "batched":
             return self.batch_rng
         return self.gens
@@ -332,8 +280,7 @@ class World:
         self.ground.reset(idx, np.asarray(ugv_poses, dtype=float), list(obstacles))
         for j, w in enumerate(idx):
             self.gens[w] = gens[j]
-        rng = gens if self.noise == "per_world" else self.batch_rng
-        self.uav.reset(idx, pos, yaw, rng)
+        self.uav.reset(idx, pos, yaw, self._all_rng())
         self._enc_last[idx] = self.ground.wheel_angles[idx]
         self.odometry_poses[idx] = self.ground.poses[idx]
         self.steps[idx] = 0
@@ -370,11 +317,10 @@ class World:
             self.ground.step(u)
         else:
             self.ground.step(u, idx)
+        self.uav.step(v, w, self.dt, self._all_rng(), idx)
         if idx is None:
-            self.uav.step(v, w, self.dt, self._all_rng())
             self.steps += 1
         else:
-            self.uav.step(v, w, self.dt, self._rng(idx), idx)
             self.steps[idx] += 1
 
     # --- ground truth ---------------------------------------------------------------
