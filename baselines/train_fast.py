@@ -103,6 +103,9 @@ POLICY_FILE = "policy.safetensors"
 TRAINER_FILE = "trainer.pt"
 
 
+#: Observation modes with vector observations (the MLP policies read them).
+VECTOR_MODES = ("known_ids", "anonymous", "estimated")
+
 @dataclass
 class Args:
     algo: str = "ppo"
@@ -612,14 +615,14 @@ def check_args(args: Args) -> dict:
         }
 
     # The env settings, as train() will pass them (built, never reset or stepped).
-    from uavugv_env.envs.vector import VECTOR_OBSERVATION_MODES, UavUgvVectorEnv
+    from uavugv_env.envs.vector import UavUgvVectorEnv
 
     mode = env_kwargs.get("observation_mode", "known_ids")
-    if mode not in VECTOR_OBSERVATION_MODES:
+    if mode not in VECTOR_MODES:
         where = f"--resume {args.resume}: observation_mode" if run else "--observation-mode"
         _fail(
-            f"{where} {mode!r} is not one of {', '.join(VECTOR_OBSERVATION_MODES)} (the "
-            "batched env's modes, which train_fast.py steps)"
+            f"{where} {mode!r} is not one of {', '.join(VECTOR_MODES)} (the modes with "
+            "vector observations, which train_fast.py's MLP policies read)"
         )
     try:
         probe = UavUgvVectorEnv(1, **env_kwargs)

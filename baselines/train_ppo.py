@@ -66,8 +66,8 @@ class Args:
     """parallel training envs (worlds)"""
     vec_env: str = "dummy"
     """how the n_envs worlds run: dummy (SB3's DummyVecEnv of gym.make envs) or batched
-    (one batched vector env, uavugv_env.rl.vec_env.BatchedVecEnv: known_ids and anonymous
-    modes, the kinematic UAV; the fast choice for many envs)"""
+    (one batched vector env, uavugv_env.rl.vec_env.BatchedVecEnv, every mode and UAV
+    model; the fast choice for many envs)"""
     ground_backend: str = "pymunk"
     """ground physics: pymunk (faithful contacts) or kinematic (numpy, for large batches)"""
     total_timesteps: int = 200_000

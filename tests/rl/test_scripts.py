@@ -496,7 +496,6 @@ _TRAIN_ERRORS = [
     ("train_ppo.py", ["--num-ugvs", "0"], "num_ugvs"),
     ("train_ppo.py", ["--observation-mode", "pixels"], "observation_mode='pixels'"),
     ("train_ppo.py", ["--observation-mode", "image", "--extractor", "set"], "Box observation"),
-    ("train_ppo.py", ["--observation-mode", "image", "--vec-env", "batched"], "not batched"),
     ("train_ppo.py", ["--ground-backend", "box2d"], "ground_backend"),
     ("train_ppo.py", ["--extractor", "set"], "the set extractor needs 'detections'"),
     ("train_shared.py", ["--total-timesteps", "0"], "--total-timesteps 0 is not allowed"),

@@ -67,10 +67,8 @@ from .core import Core
 from .parallel import check_seed
 from .start import draw_start
 
-__all__ = ["UavUgvVectorEnv", "VECTOR_OBSERVATION_MODES"]
+__all__ = ["UavUgvVectorEnv"]
 
-#: Observation modes the batched env computes (all of them).
-VECTOR_OBSERVATION_MODES = ("known_ids", "anonymous", "image", "estimated")
 NOISE_MODES = ("per_env", "batched")
 
 
