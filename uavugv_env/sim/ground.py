@@ -64,25 +64,14 @@ import pickle
 
 import numpy as np
 import pymunk
+import pymunk.batch as _pb
 
 from .config import CircleObstacle, PolygonObstacle, SimConfig
 
-try:  # Chipmunk's C accessors, which pymunk's Body properties wrap (GroundWorld._accessors).
-    from pymunk._chipmunk import lib as _cp
-
-    _FAST = hasattr(pymunk.Body(1.0, 1.0), "_body") and all(
-        hasattr(_cp, name)
-        for name in (
-            "cpBodyGetAngle",
-            "cpBodyGetAngularVelocity",
-            "cpBodyGetPosition",
-            "cpBodyGetVelocity",
-            "cpBodySetVelocity",
-            "cpBodySetAngularVelocity",
-        )
-    )
-except ImportError:  # another pymunk layout: use the public properties
-    _FAST = False
+try:  # optional: compiles the per-substep drive law (_drive); without it, plain Python
+    from numba import njit as _njit
+except ImportError:  # pragma: no cover - numba absent
+    _njit = None
 
 __all__ = [
     "ANCHOR_EVERY_STEPS",
@@ -208,6 +197,85 @@ def check_ground_command(n: int, point_velocity_cmd) -> np.ndarray:
     return u
 
 
+#: Body fields read from pymunk in one call after every substep (``pymunk.batch``): per
+#: body ``(θ, x, y, vx, vy, θ̇)``; and those written in one call before it ``(vx, vy, θ̇)``.
+_GET_FIELDS = (
+    _pb.BodyFields.ANGLE
+    | _pb.BodyFields.POSITION
+    | _pb.BodyFields.VELOCITY
+    | _pb.BodyFields.ANGULAR_VELOCITY
+)
+_SET_FIELDS = _pb.BodyFields.VELOCITY | _pb.BodyFields.ANGULAR_VELOCITY
+_BODY_ID = _pb.BodyFields.BODY_ID
+
+
+def _check_batch_layout() -> None:
+    """Raise ImportError unless pymunk.batch packs the records as this module reads them."""
+    get = _pb.get_body_layout(_GET_FIELDS)
+    put = _pb.get_body_layout(_SET_FIELDS)
+    fields = _pb.BodyFields
+    got = (
+        [get[f][0] for f in (fields.ANGLE, fields.POSITION, fields.VELOCITY)]
+        + [get[fields.ANGULAR_VELOCITY][0], get.float_stride]
+        + [put[fields.VELOCITY][0], put[fields.ANGULAR_VELOCITY][0], put.float_stride]
+    )
+    if got != [0, 1, 3, 5, 6, 0, 2, 3]:
+        raise ImportError(
+            f"pymunk {pymunk.version}: pymunk.batch packs body records as {got} (offsets and "
+            "strides); uavugv_env.sim.ground expects [0, 1, 3, 5, 6, 0, 2, 3]"
+        )
+
+
+_check_batch_layout()
+
+
+def _drive_py(state, body_rows, control_rows, u, lead, offset_b, half_base, inv_r, w_max, out):
+    """The drive law of one substep for every robot of a world (readable reference).
+
+    Args:
+        state: (M, 6) pymunk's bodies ``(θ, x, y, vx, vy, θ̇)`` in its iteration order.
+        body_rows, control_rows: (N,) row of robot k's body and of its control body.
+        u: (N, 2) commanded point velocities (m/s).
+        lead: the heading prediction time (s): the law is evaluated at ``θ + lead θ̇``.
+        offset_b, half_base, inv_r, w_max: b (m), L/2 (m), 1/r_w (1/m), the wheel limit.
+        out: (M, 3) written: every row its body's ``(vx, vy, θ̇)`` from ``state``, except
+            the control bodies, which get the limited law ``(v cos θ, v sin θ, ω)``.
+
+    The scalar form of :func:`feedback_linearization` and :func:`limit_wheel_speeds`,
+    operation by operation (numba compiles this function when it is installed; the
+    compiled and the plain function give the same bits, which the tests check).
+    """
+    for i in range(out.shape[0]):
+        out[i, 0] = state[i, 3]
+        out[i, 1] = state[i, 4]
+        out[i, 2] = state[i, 5]
+    for k in range(u.shape[0]):
+        i = body_rows[k]
+        th = state[i, 0] + lead * state[i, 5]
+        c = math.cos(th)
+        sn = math.sin(th)
+        u1 = u[k, 0]
+        u2 = u[k, 1]
+        v = c * u1 + sn * u2
+        w = (c * u2 - sn * u1) / offset_b
+        peak = max(abs(v + half_base * w), abs(v - half_base * w)) * inv_r
+        if peak > w_max:
+            scale = w_max / peak
+            v *= scale
+            w *= scale
+        j = control_rows[k]
+        out[j, 0] = v * c
+        out[j, 1] = v * sn
+        out[j, 2] = w
+
+
+_drive = _drive_py if _njit is None else _njit(cache=True)(_drive_py)
+
+#: Attributes of a GroundWorld bound to its pymunk space (rebuilt by ``_bind``, never
+#: pickled).
+_BOUND = ("_body_rows", "_control_rows", "_state", "_get_buf", "_set_out", "_set_buf")
+
+
 class GroundWorld:
     """pymunk world of N diff-drive UGVs, obstacles and arena walls (module docstring).
 
@@ -283,11 +351,14 @@ class GroundWorld:
         ):
             space.on_collision(UGV_TYPE, other, begin=self._counter, data=key)
         self._circles = [_bounding_circle(ob) for ob in self.obstacles]
+        self._circle_arr = np.array(self._circles, dtype=float).reshape(-1, 3)
         self.space = space
         self.wheel_angles = np.zeros((self.n, 2))  # (right, left), rad
         self.last_wheel_speeds = np.zeros((self.n, 2))
         self.step_collisions = dict(self._collision_counts)
         self.time_s = 0.0
+        self._bind()
+        self._read_bodies()
         self._refresh_state()
 
     def reset(self, poses, obstacles=None) -> None:
@@ -319,6 +390,7 @@ class GroundWorld:
             self._build(anchor[1])
         else:
             self.__dict__.update(pickle.loads(anchor[1]))
+            self._bind()
         self._anchor = anchor
         self._log = []
         for u in state["log"]:
@@ -326,26 +398,50 @@ class GroundWorld:
 
     def _reanchor(self) -> None:
         """Snapshot the world with pymunk's pickle and continue from the snapshot."""
-        core = {k: v for k, v in self.__dict__.items() if k not in ("_anchor", "_log")}
+        skip = ("_anchor", "_log") + _BOUND
+        core = {k: v for k, v in self.__dict__.items() if k not in skip}
         blob = pickle.dumps(core, protocol=pickle.HIGHEST_PROTOCOL)
         self.__dict__.update(pickle.loads(blob))
+        self._bind()
         self._anchor = ("snapshot", blob)
         self._log = []
 
+    # --- bulk body state (pymunk.batch) ----------------------------------------------
+    def _bind(self) -> None:
+        """Bind the bulk state buffers to ``self.space`` (after a build or a restore).
+
+        pymunk.batch reads and writes every body of the space in its own iteration order
+        (robots, control bodies and the static body, in an order that a restore from a
+        pickle may change), so each robot's body and control body are located by id.
+        The buffers are numpy arrays with one spare record: pymunk fills them in place
+        and never needs to grow them. ``self._state`` (M, 6) holds ``(θ, x, y, vx, vy,
+        θ̇)`` per body as of the last :meth:`_read_bodies`.
+        """
+        ids = _pb.Buffer()
+        _pb.get_space_bodies(self.space, _BODY_ID, ids)
+        order = np.frombuffer(ids.int_buf(), dtype=np.uintp).tolist()
+        row = {body_id: i for i, body_id in enumerate(order)}
+        m = len(order)
+        self._body_rows = np.array([row[b.id] for b in self.bodies], dtype=np.intp)
+        self._control_rows = np.array([row[c.id] for c in self.controls], dtype=np.intp)
+        state = np.zeros((m + 1, 6))
+        self._state = state[:m]
+        self._get_buf = _pb.Buffer()
+        self._get_buf.set_float_buf(state.reshape(-1))
+        out = np.zeros((m + 1, 3))
+        self._set_out = out[:m]
+        self._set_buf = _pb.Buffer()
+        self._set_buf.set_float_buf(out.reshape(-1))
+
+    def _read_bodies(self) -> None:
+        """Read every body of the space into ``self._state`` (one pymunk.batch call)."""
+        self._get_buf.clear()
+        _pb.get_space_bodies(self.space, _GET_FIELDS, self._get_buf)
+
     # --- state --------------------------------------------------------------------
     def _refresh_state(self) -> None:
-        """Read every body once and cache poses and velocities (after build and step)."""
-        if _FAST:
-            rows = []
-            for body in self.bodies:
-                h = body._body
-                p, v = _cp.cpBodyGetPosition(h), _cp.cpBodyGetVelocity(h)
-                rows.append(
-                    (p.x, p.y, _cp.cpBodyGetAngle(h), v.x, v.y, _cp.cpBodyGetAngularVelocity(h))
-                )
-        else:
-            rows = [(*b.position, b.angle, *b.velocity, b.angular_velocity) for b in self.bodies]
-        st = np.array(rows).reshape(self.n, 6)
+        """Cache poses and velocities from ``self._state`` (after build and step)."""
+        st = self._state[self._body_rows][:, [1, 2, 0, 3, 4, 5]]
         st[:, 2] = (st[:, 2] + np.pi) % (2 * np.pi) - np.pi
         c, s = np.cos(st[:, 2]), np.sin(st[:, 2])
         b = self.config.ugv.offset_b_m
@@ -375,36 +471,18 @@ class GroundWorld:
         return self._point_vel.copy()
 
     # --- dynamics -----------------------------------------------------------------
-    def _accessors(self):
-        """(get angle, get angular velocity, set velocity, set angular velocity, handles).
-
-        The C accessors that pymunk's ``Body`` properties wrap, called on the bodies'
-        Chipmunk handles (the same values, without pymunk's Python attribute layer,
-        which costs more than the physics at small N); the properties if this pymunk
-        does not expose them.
-        """
-        pairs = zip(self.bodies, self.controls, strict=True)
-        if _FAST:
-            handles = [(body._body, control._body) for body, control in pairs]
-            return (
-                _cp.cpBodyGetAngle,
-                _cp.cpBodyGetAngularVelocity,
-                _cp.cpBodySetVelocity,
-                _cp.cpBodySetAngularVelocity,
-                handles,
-            )
-        return (
-            lambda body: body.angle,
-            lambda body: body.angular_velocity,
-            lambda control, vel: setattr(control, "velocity", vel),
-            lambda control, w: setattr(control, "angular_velocity", w),
-            list(pairs),
-        )
-
     def step(self, point_velocity_cmd) -> None:
         """Advance one control period holding the point-velocity commands (N, 2), m/s."""
-        u = check_ground_command(self.n, point_velocity_cmd)
-        self._log.append(u.copy())
+        self._advance(check_ground_command(self.n, point_velocity_cmd))
+
+    def _advance(self, u: np.ndarray) -> None:
+        """:meth:`step` with validated commands ``u`` (N, 2) (copied into the log).
+
+        Each substep is one bulk write of every body's velocity (the control bodies get
+        the drive law, :func:`_drive_py`), one pymunk step and one bulk read.
+        """
+        u = np.array(u, dtype=np.float64, order="C")  # owned: the log keeps it
+        self._log.append(u)
         cfg_u = self.config.ugv
         for key in self._collision_counts:
             self._collision_counts[key] = 0
@@ -413,32 +491,22 @@ class GroundWorld:
         half_base = 0.5 * cfg_u.wheel_base_m
         inv_r = 1.0 / cfg_u.wheel_radius_m
         w_max = cfg_u.max_wheel_speed_radps
+        # pymunk moves a body with the velocity solved in the previous step, so the
+        # velocity set now acts over the next substep: linearize at the heading
+        # predicted for the middle of it (θ + 1.5 ω dt), not at the current one.
         lead = 1.5 * dt
-        cos, sin = math.cos, math.sin
-        cmds = u.tolist()
-        get_a, get_w, set_v, set_w, handles = self._accessors()
         before = self._poses
         near = self._near_contacts()
+        space, state, out, put = self.space, self._state, self._set_out, self._set_buf
+        rows, controls = self._body_rows, self._control_rows
+        self._read_bodies()
         for _ in range(self.substeps):
-            # pymunk moves a body with the velocity solved in the previous step, so the
-            # velocity set now acts over the next substep: linearize at the heading
-            # predicted for the middle of it (θ + 1.5 ω dt), not at the current one.
-            # (Scalar form of feedback_linearization + limit_wheel_speeds, per robot.)
-            for (body, control), (u1, u2) in zip(handles, cmds, strict=True):
-                th = get_a(body) + lead * get_w(body)
-                c, sn = cos(th), sin(th)
-                v = c * u1 + sn * u2
-                w = (c * u2 - sn * u1) / b
-                peak = max(abs(v + half_base * w), abs(v - half_base * w)) * inv_r
-                if peak > w_max:
-                    scale = w_max / peak
-                    v *= scale
-                    w *= scale
-                set_v(control, (v * c, v * sn))
-                set_w(control, w)
+            _drive(state, rows, controls, u, lead, b, half_base, inv_r, w_max, out)
+            _pb.set_space_bodies(space, _SET_FIELDS, put)
             if near:
-                prev = {k: self.bodies[k].position for k, _, _ in near}
-            self.space.step(dt)
+                prev = {k: (float(state[rows[k], 1]), float(state[rows[k], 2])) for k, _, _ in near}
+            space.step(dt)
+            self._read_bodies()
             if near:
                 self._contain(near, prev)
         self._refresh_state()
@@ -462,37 +530,42 @@ class GroundWorld:
 
     def _near_contacts(self) -> list[tuple[int, bool, list]]:
         """Robots that may reach a wall or an obstacle within this step: ``(k, wall,
-        obstacles)`` for each (a broad phase for :meth:`_contain`)."""
+        obstacles)`` for each (a broad phase for :meth:`_contain`; polygons by their
+        bounding circle; the margin is twice the travel of a step, so a robot that the
+        clamp could move is always far inside it)."""
         cfg_u = self.config.ugv
         r = cfg_u.radius_m
         inner = self.config.world.arena_half_size_m - r - 1e-3
         travel = 2.0 * self.dt_physics * self.substeps  # twice the step, for safety
-        v_max = cfg_u.max_speed_mps
-        hypot = math.hypot
+        p = self._poses[:, :2]
+        vel = self._velocities
+        reach = travel * np.maximum(np.hypot(vel[:, 0], vel[:, 1]), cfg_u.max_speed_mps)
+        wall = np.maximum(np.abs(p[:, 0]), np.abs(p[:, 1])) > inner - reach
+        circ = self._circle_arr
+        if circ.shape[0]:
+            dist = np.hypot(p[:, 0:1] - circ[:, 0], p[:, 1:2] - circ[:, 1])
+            hit = dist < circ[:, 2] + (r + 1e-3) + reach[:, None]
+            cand = np.flatnonzero(wall | hit.any(axis=1))
+        else:
+            hit = None
+            cand = np.flatnonzero(wall)
         out = []
-        rows = zip(self._poses.tolist(), self._velocities.tolist(), strict=True)
-        for k, ((x, y, _), (vx, vy, _)) in enumerate(rows):
-            reach = travel * max(hypot(vx, vy), v_max)
-            wall = max(abs(x), abs(y)) > inner - reach
-            obstacles = [
-                ob
-                for ob, (cx, cy, cr) in zip(self.obstacles, self._circles, strict=True)
-                if hypot(x - cx, y - cy) < cr + r + 1e-3 + reach
-            ]
-            if wall or obstacles:
-                out.append((k, wall, obstacles))
+        for k in cand.tolist():
+            obstacles = [] if hit is None else [self.obstacles[j] for j in np.flatnonzero(hit[k])]
+            out.append((k, bool(wall[k]), obstacles))
         return out
 
     def _contain(self, near, prev) -> None:
         """Clamp the robots in ``near`` to the penetration tolerance (module docstring);
-        ``prev`` holds their positions before the substep."""
+        ``prev`` holds their positions before the substep. Reads and updates
+        ``self._state`` as well as the bodies."""
         r = self.config.ugv.radius_m
         keep = r * (1.0 - PENETRATION_TOLERANCE_RADII)  # least centre-to-surface distance
         lim = self.config.world.arena_half_size_m - keep
+        state = self._state
         for k, wall, obstacles in near:
-            body = self.bodies[k]
-            x, y = body.position
-            vx, vy = body.velocity
+            row = state[self._body_rows[k]]
+            x, y, vx, vy = (float(v) for v in row[1:5])
             moved = False
             for _ in range(_CLAMP_PASSES):  # alternating projections (a robot in a notch)
                 again = False
@@ -521,5 +594,7 @@ class GroundWorld:
                 x, y = prev[k]  # position that satisfied every constraint, stopped
                 vx = vy = 0.0
             if moved:
+                body = self.bodies[k]
                 body.position = (x, y)
                 body.velocity = (vx, vy)
+                row[1:5] = (x, y, vx, vy)
