@@ -77,6 +77,7 @@ __all__ = [
     "ANCHOR_EVERY_STEPS",
     "PENETRATION_TOLERANCE_RADII",
     "GroundWorld",
+    "PymunkGrounds",
     "check_ground_command",
     "check_ground_reset",
     "check_inside_walls",
@@ -271,6 +272,127 @@ def _drive_py(state, body_rows, control_rows, u, lead, offset_b, half_base, inv_
 
 _drive = _drive_py if _njit is None else _njit(cache=True)(_drive_py)
 
+
+def _broad_phase(config: SimConfig, poses: np.ndarray, velocities: np.ndarray):
+    """``(wall, reach)`` (..., N): robots that may reach a wall within a step, and how
+    far any robot may travel in one (twice the step at the larger of its speed and
+    ``max_speed_mps``, for safety). The broad phase of the containment clamp; a robot the
+    clamp could move is always far inside these margins."""
+    cfg_u = config.ugv
+    inner = config.world.arena_half_size_m - cfg_u.radius_m - 1e-3
+    travel = 2.0 * config.physics_dt_s * config.substeps
+    speed = np.hypot(velocities[..., 0], velocities[..., 1])
+    reach = travel * np.maximum(speed, cfg_u.max_speed_mps)
+    wall = np.maximum(np.abs(poses[..., 0]), np.abs(poses[..., 1])) > inner - reach
+    return wall, reach
+
+
+def _frame_outputs(config: SimConfig, rows: np.ndarray, before):
+    """``(poses, velocities, points, point_velocities, travel)`` from the bodies.
+
+    Args:
+        config: the simulator config.
+        rows: (..., N, 6) robots' bodies ``(θ, x, y, vx, vy, θ̇)`` (pymunk's, θ unwrapped).
+        before: (..., N, 3) the poses at the start of the frame, or None (no travel).
+
+    ``poses`` wrap θ to [-π, π). ``travel`` (..., N, 2) is the (right, left) wheel
+    rotation that the robot's actual motion over the frame implies (forward travel along
+    the mid-frame heading, and the turn), clipped to what a wheel can turn in a frame;
+    lateral motion (the robot pushed sideways) turns no wheel. Element-wise numpy, so a
+    world of a stack gets the bits it gets alone.
+    """
+    b = config.ugv.offset_b_m
+    st = rows[..., [1, 2, 0, 3, 4, 5]]
+    st[..., 2] = (st[..., 2] + np.pi) % (2 * np.pi) - np.pi
+    c, s = np.cos(st[..., 2]), np.sin(st[..., 2])
+    poses = st[..., :3]
+    velocities = st[..., 3:]
+    points = st[..., :2] + b * np.stack([c, s], axis=-1)
+    point_vel = st[..., 3:5] + b * st[..., 5:6] * np.stack([-s, c], axis=-1)
+    if before is None:
+        return poses, velocities, points, point_vel, None
+    cfg_u = config.ugv
+    half_base = 0.5 * cfg_u.wheel_base_m
+    inv_r = 1.0 / cfg_u.wheel_radius_m
+    limit = cfg_u.max_wheel_speed_radps * (config.physics_dt_s * config.substeps)
+    dth = (poses[..., 2] - before[..., 2] + np.pi) % (2 * np.pi) - np.pi
+    mid = before[..., 2] + 0.5 * dth
+    dxy = poses[..., :2] - before[..., :2]
+    ds = dxy[..., 0] * np.cos(mid) + dxy[..., 1] * np.sin(mid)
+    travel = np.stack([ds + half_base * dth, ds - half_base * dth], axis=-1) * inv_r
+    np.clip(travel, -limit, limit, out=travel)
+    return poses, velocities, points, point_vel, travel
+
+
+def _frame_kernel_py(rows, before, offset_b, half_base, inv_r, limit, out):
+    """:func:`_frame_outputs` as one loop over robots (numba compiles it when installed).
+
+    ``rows`` (R, 6) and ``before`` (R, 3) (or (0, 3): no travel) flattened over the
+    leading axes; writes ``out`` (R, 12): pose (x, y, θ), velocity (vx, vy, θ̇), point
+    (x, y), point velocity (x, y), travel (right, left). The same operations in the same
+    order as the numpy reference, so the same bits (the tests check it).
+    """
+    pi = math.pi
+    two_pi = 2 * math.pi
+    travel = before.shape[0] > 0
+    for i in range(rows.shape[0]):
+        th = (rows[i, 0] + pi) % two_pi - pi
+        c = math.cos(th)
+        s = math.sin(th)
+        x = rows[i, 1]
+        y = rows[i, 2]
+        vx = rows[i, 3]
+        vy = rows[i, 4]
+        bw = offset_b * rows[i, 5]
+        o = out[i]
+        o[0] = x
+        o[1] = y
+        o[2] = th
+        o[3] = vx
+        o[4] = vy
+        o[5] = rows[i, 5]
+        o[6] = x + offset_b * c
+        o[7] = y + offset_b * s
+        o[8] = vx + bw * -s
+        o[9] = vy + bw * c
+        if travel:
+            th0 = before[i, 2]
+            dth = (th - th0 + pi) % two_pi - pi
+            mid = th0 + 0.5 * dth
+            ds = (x - before[i, 0]) * math.cos(mid) + (y - before[i, 1]) * math.sin(mid)
+            o[10] = min(max((ds + half_base * dth) * inv_r, -limit), limit)
+            o[11] = min(max((ds - half_base * dth) * inv_r, -limit), limit)
+
+
+_frame_kernel = None if _njit is None else _njit(cache=True)(_frame_kernel_py)
+_NO_TRAVEL = np.zeros((0, 3))
+
+
+def _frame_outputs_fast(config: SimConfig, rows: np.ndarray, before):
+    """:func:`_frame_outputs` through :func:`_frame_kernel_py` compiled by numba (the
+    numpy function itself without numba); the same results, as views of one array."""
+    if _frame_kernel is None:
+        return _frame_outputs(config, rows, before)
+    lead = rows.shape[:-1]
+    flat = np.ascontiguousarray(rows).reshape(-1, 6)
+    prev = _NO_TRAVEL if before is None else np.ascontiguousarray(before).reshape(-1, 3)
+    cfg_u = config.ugv
+    limit = cfg_u.max_wheel_speed_radps * (config.physics_dt_s * config.substeps)
+    out = np.empty((flat.shape[0], 12))
+    _frame_kernel(
+        flat,
+        prev,
+        cfg_u.offset_b_m,
+        0.5 * cfg_u.wheel_base_m,
+        1.0 / cfg_u.wheel_radius_m,
+        limit,
+        out,
+    )
+    out = out.reshape(lead + (12,))
+    travel = None if before is None else out[..., 10:12]
+    return out[..., 0:3], out[..., 3:6], out[..., 6:8], out[..., 8:10], travel
+
+
 #: Attributes of a GroundWorld bound to its pymunk space (rebuilt by ``_bind``, never
 #: pickled).
 _BOUND = ("_body_rows", "_control_rows", "_state", "_get_buf", "_set_out", "_set_buf")
@@ -440,15 +562,9 @@ class GroundWorld:
 
     # --- state --------------------------------------------------------------------
     def _refresh_state(self) -> None:
-        """Cache poses and velocities from ``self._state`` (after build and step)."""
-        st = self._state[self._body_rows][:, [1, 2, 0, 3, 4, 5]]
-        st[:, 2] = (st[:, 2] + np.pi) % (2 * np.pi) - np.pi
-        c, s = np.cos(st[:, 2]), np.sin(st[:, 2])
-        b = self.config.ugv.offset_b_m
-        self._poses = st[:, :3]
-        self._velocities = st[:, 3:]
-        self._points = st[:, :2] + b * np.stack([c, s], axis=1)
-        self._point_vel = st[:, 3:5] + b * st[:, 5:6] * np.stack([-s, c], axis=1)
+        """Cache poses and velocities from ``self._state`` (after a build)."""
+        out = _frame_outputs_fast(self.config, self._state[self._body_rows], None)
+        self._poses, self._velocities, self._points, self._point_vel = out[:4]
 
     @property
     def poses(self) -> np.ndarray:
@@ -473,10 +589,16 @@ class GroundWorld:
     # --- dynamics -----------------------------------------------------------------
     def step(self, point_velocity_cmd) -> None:
         """Advance one control period holding the point-velocity commands (N, 2), m/s."""
-        self._advance(check_ground_command(self.n, point_velocity_cmd))
+        u = check_ground_command(self.n, point_velocity_cmd)
+        wall, reach = _broad_phase(self.config, self._poses, self._velocities)
+        before = self._poses
+        self._physics(u, self._near_contacts(wall, reach))
+        self._finish(*_frame_outputs_fast(self.config, self._state[self._body_rows], before))
 
-    def _advance(self, u: np.ndarray) -> None:
-        """:meth:`step` with validated commands ``u`` (N, 2) (copied into the log).
+    def _physics(self, u: np.ndarray, near: list) -> None:
+        """The physics of one control period for validated commands ``u`` (N, 2) (copied
+        into the log); ``near`` from :meth:`_near_contacts`. :meth:`_finish` completes
+        the step.
 
         Each substep is one bulk write of every body's velocity (the control bodies get
         the drive law, :func:`_drive_py`), one pymunk step and one bulk read.
@@ -495,8 +617,6 @@ class GroundWorld:
         # velocity set now acts over the next substep: linearize at the heading
         # predicted for the middle of it (θ + 1.5 ω dt), not at the current one.
         lead = 1.5 * dt
-        before = self._poses
-        near = self._near_contacts()
         space, state, out, put = self.space, self._state, self._set_out, self._set_buf
         rows, controls = self._body_rows, self._control_rows
         self._read_bodies()
@@ -509,49 +629,35 @@ class GroundWorld:
             self._read_bodies()
             if near:
                 self._contain(near, prev)
-        self._refresh_state()
-        # Encoders: the wheel rotation that the robot's actual motion over the frame implies
-        # (forward travel along the mid-frame heading, and the turn), clipped to what a wheel
-        # can turn in a frame; lateral motion (the robot pushed sideways) turns no wheel.
-        dth = (self._poses[:, 2] - before[:, 2] + np.pi) % (2 * np.pi) - np.pi
-        mid = before[:, 2] + 0.5 * dth
-        dxy = self._poses[:, :2] - before[:, :2]
-        ds = dxy[:, 0] * np.cos(mid) + dxy[:, 1] * np.sin(mid)
-        frame_dt = dt * self.substeps
-        limit = w_max * frame_dt
-        travel = np.stack([ds + half_base * dth, ds - half_base * dth], axis=1) * inv_r
-        np.clip(travel, -limit, limit, out=travel)
+
+    def _finish(self, poses, velocities, points, point_vel, travel) -> None:
+        """Complete a step with the outputs of :func:`_frame_outputs` (kept, not copied)."""
+        self._poses, self._velocities, self._points, self._point_vel = (
+            poses,
+            velocities,
+            points,
+            point_vel,
+        )
         self.wheel_angles += travel
-        self.last_wheel_speeds = travel / frame_dt
+        self.last_wheel_speeds = travel / (self.dt_physics * self.substeps)
         self.step_collisions = dict(self._collision_counts)
-        self.time_s += dt * self.substeps
+        self.time_s += self.dt_physics * self.substeps
         if len(self._log) >= ANCHOR_EVERY_STEPS:
             self._reanchor()
 
-    def _near_contacts(self) -> list[tuple[int, bool, list]]:
+    def _near_contacts(self, wall: np.ndarray, reach: np.ndarray) -> list[tuple[int, bool, list]]:
         """Robots that may reach a wall or an obstacle within this step: ``(k, wall,
-        obstacles)`` for each (a broad phase for :meth:`_contain`; polygons by their
-        bounding circle; the margin is twice the travel of a step, so a robot that the
-        clamp could move is always far inside it)."""
-        cfg_u = self.config.ugv
-        r = cfg_u.radius_m
-        inner = self.config.world.arena_half_size_m - r - 1e-3
-        travel = 2.0 * self.dt_physics * self.substeps  # twice the step, for safety
-        p = self._poses[:, :2]
-        vel = self._velocities
-        reach = travel * np.maximum(np.hypot(vel[:, 0], vel[:, 1]), cfg_u.max_speed_mps)
-        wall = np.maximum(np.abs(p[:, 0]), np.abs(p[:, 1])) > inner - reach
+        obstacles)`` for each (a broad phase for :meth:`_contain`); ``wall`` and ``reach``
+        (N,) from :func:`_broad_phase`. Obstacles are tested by their bounding circles."""
         circ = self._circle_arr
-        if circ.shape[0]:
-            dist = np.hypot(p[:, 0:1] - circ[:, 0], p[:, 1:2] - circ[:, 1])
-            hit = dist < circ[:, 2] + (r + 1e-3) + reach[:, None]
-            cand = np.flatnonzero(wall | hit.any(axis=1))
-        else:
-            hit = None
-            cand = np.flatnonzero(wall)
+        if not circ.shape[0]:
+            return [(k, True, []) for k in np.flatnonzero(wall).tolist()]
+        p = self._poses
+        dist = np.hypot(p[:, 0:1] - circ[:, 0], p[:, 1:2] - circ[:, 1])
+        hit = dist < circ[:, 2] + (self.config.ugv.radius_m + 1e-3) + reach[:, None]
         out = []
-        for k in cand.tolist():
-            obstacles = [] if hit is None else [self.obstacles[j] for j in np.flatnonzero(hit[k])]
+        for k in np.flatnonzero(wall | hit.any(axis=1)).tolist():
+            obstacles = [self.obstacles[j] for j in np.flatnonzero(hit[k]).tolist()]
             out.append((k, bool(wall[k]), obstacles))
         return out
 
@@ -598,3 +704,237 @@ class GroundWorld:
                 body.position = (x, y)
                 body.velocity = (vx, vy)
                 row[1:5] = (x, y, vx, vy)
+
+
+def _kinematic():
+    """The kinematic backend module (imported late: it imports this module)."""
+    from . import kinematic_ground
+
+    return kinematic_ground
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
+
+
+_PUBLISHED = (
+    "_poses",
+    "_points",
+    "_velocities",
+    "_point_vel",
+    "_wheel",
+    "_wheel_speeds",
+    "_collisions",
+)
+
+
+class PymunkGrounds:
+    """B pymunk ground worlds behind the interface of
+    :class:`~uavugv_env.sim.kinematic_ground.BatchKinematicGround`.
+
+    Args:
+        config: the simulator config (N, UGV, world and the substep rate; the config's
+            obstacles are not used: every world takes its obstacles at :meth:`reset`).
+        batch_size: B >= 1.
+
+    World i is a :class:`GroundWorld` (``worlds[i]``) and evolves exactly as a
+    GroundWorld given the same resets and commands: the same bits, whatever the other
+    worlds do and whichever worlds a step selects. The physics runs world by world (one
+    pymunk space each); the per-frame outputs (poses, points, velocities, encoder travel)
+    and the containment broad phase are computed for all stepped worlds at once.
+
+    All worlds start with their UGVs at the origin, heading 0, and no obstacles; call
+    :meth:`reset` first. The state arrays are float64 (``step_collisions`` int64) and
+    read-only; every reset and step publishes new arrays and never writes to those
+    already returned. ``copy.deepcopy`` and pickle continue bit-identically (each world
+    copies as its anchor and the commands since, see the module docstring).
+    """
+
+    def __init__(self, config: SimConfig, batch_size: int) -> None:
+        if not isinstance(config, SimConfig):
+            raise ValueError(f"config={config!r} must be a SimConfig")
+        if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)):
+            raise ValueError(f"batch_size={batch_size!r} must be an int >= 1")
+        if batch_size < 1:
+            raise ValueError(f"batch_size={batch_size!r} must be >= 1")
+        self.config = config
+        self.batch_size = int(batch_size)
+        self.n = config.num_ugvs
+        self.substeps = config.substeps
+        self.dt_physics = config.physics_dt_s
+        b, n = self.batch_size, self.n
+        zeros = np.zeros((n, 3))
+        self.worlds: list[GroundWorld] = []
+        for _ in range(b):
+            world = GroundWorld(config)
+            world.reset(zeros, ())
+            self.worlds.append(world)
+        self._poses = np.stack([w._poses for w in self.worlds])
+        self._points = np.stack([w._points for w in self.worlds])
+        self._velocities = np.stack([w._velocities for w in self.worlds])
+        self._point_vel = np.stack([w._point_vel for w in self.worlds])
+        self._wheel = np.zeros((b, n, 2))
+        self._wheel_speeds = np.zeros((b, n, 2))
+        self._collisions = np.zeros((b, 3), dtype=np.int64)
+        self._publish()
+
+    def _publish(self) -> None:
+        for name in _PUBLISHED:
+            _readonly(getattr(self, name))
+
+    def __setstate__(self, state) -> None:
+        self.__dict__.update(state)
+        self._publish()  # (unpickled arrays come back writeable)
+
+    # --- reset ------------------------------------------------------------------------
+    def reset(self, index, poses, obstacles) -> None:
+        """Reset the worlds ``index`` (int array or bool mask of length B).
+
+        Args:
+            index: the worlds to reset (k of them).
+            poses: (k, N, 3) axle poses (x, y, θ), finite, each UGV's disc inside the walls.
+            obstacles: k tuples of :class:`CircleObstacle` / :class:`PolygonObstacle`
+                (each world's complete set).
+
+        Each reset world is rebuilt (:meth:`GroundWorld.reset`): wheel angles, wheel
+        speeds, velocities and collision counts go to zero. Everything is validated
+        before any world changes; raises ``ValueError`` naming the bad argument.
+        """
+        idx = _kinematic()._as_index(index, self.batch_size)
+        k, n = idx.size, self.n
+        p = np.asarray(poses, dtype=float)
+        if p.shape != (k, n, 3):
+            raise ValueError(f"poses has shape {p.shape}; expected ({k}, {n}, 3)")
+        if not np.all(np.isfinite(p)):
+            raise ValueError("poses must be finite")
+        check_inside_walls(self.config, p)
+        if isinstance(obstacles, (str, bytes)):
+            raise ValueError("obstacles must be a sequence of tuples of obstacles")
+        obs = [tuple(o) for o in obstacles]
+        if len(obs) != k:
+            raise ValueError(f"obstacles has {len(obs)} entries; expected one per world ({k})")
+        for j, world_obs in enumerate(obs):
+            for i, ob in enumerate(world_obs):
+                if not isinstance(ob, (CircleObstacle, PolygonObstacle)):
+                    raise ValueError(
+                        f"obstacles[{j}][{i}]={ob!r} must be a CircleObstacle or PolygonObstacle"
+                    )
+        for j, w in enumerate(idx.tolist()):
+            self.worlds[w].reset(p[j], obs[j])
+        new = {name: getattr(self, name).copy() for name in _PUBLISHED}
+        for w in idx.tolist():
+            world = self.worlds[w]
+            new["_poses"][w] = world._poses
+            new["_points"][w] = world._points
+            new["_velocities"][w] = world._velocities
+            new["_point_vel"][w] = world._point_vel
+        for name in ("_wheel", "_wheel_speeds", "_collisions"):
+            new[name][idx] = 0
+        self.__dict__.update(new)
+        self._publish()
+
+    # --- step -------------------------------------------------------------------------
+    def step(self, u, index=None) -> None:
+        """Advance worlds one control period holding the commands ``u`` (B, N, 2).
+
+        ``u`` are the point-B velocities in W (m/s). ``index`` (int array or bool mask)
+        selects the worlds to step; None steps all. Worlds not stepped keep their whole
+        state, including ``last_wheel_speeds`` and ``step_collisions``, and their rows of
+        ``u`` are ignored (not validated). Raises ``ValueError`` for a wrong shape, a bad
+        index or non-finite commands of a stepped world.
+        """
+        kin = _kinematic()
+        b, n = self.batch_size, self.n
+        idx = None if index is None else kin._as_index(index, b)
+        u = np.asarray(u, dtype=np.float64)
+        if u.shape != (b, n, 2):
+            raise ValueError(f"u has shape {u.shape}; expected {(b, n, 2)}")
+        sub = u if idx is None else u[idx]
+        if not np.isfinite(sub).all():
+            j, i, c = np.argwhere(~np.isfinite(sub))[0].tolist()
+            w = j if idx is None else int(idx[j])
+            raise ValueError(f"u must be finite; u[{w}, {i}, {c}]={u[w, i, c]!r}")
+        ws = list(range(b)) if idx is None else idx.tolist()
+        if not ws:
+            return
+        before = self._poses if idx is None else self._poses[idx]
+        vel = self._velocities if idx is None else self._velocities[idx]
+        wall, reach = _broad_phase(self.config, before, vel)
+        busy = wall.any(axis=1).tolist()
+        worlds = self.worlds
+        for j, w in enumerate(ws):
+            world = worlds[w]
+            near = world._near_contacts(wall[j], reach[j]) if busy[j] or world.obstacles else []
+            world._physics(sub[j], near)
+        rows = np.stack([worlds[w]._state[worlds[w]._body_rows] for w in ws])
+        poses, velocities, points, point_vel, travel = _frame_outputs_fast(
+            self.config, rows, before
+        )
+        keys = kin.COLLISION_KEYS
+        counts = np.empty((len(ws), 3), dtype=np.int64)
+        for j, w in enumerate(ws):
+            world = worlds[w]
+            world._finish(poses[j], velocities[j], points[j], point_vel[j], travel[j])
+            c = world.step_collisions
+            counts[j] = [c[key] for key in keys]
+        speeds = travel / (self.dt_physics * self.substeps)
+        if idx is None:
+            self._poses, self._velocities = poses, velocities
+            self._points, self._point_vel = points, point_vel
+            self._wheel = self._wheel + travel
+            self._wheel_speeds = speeds
+            self._collisions = counts
+        else:
+            new = {name: getattr(self, name).copy() for name in _PUBLISHED}
+            new["_poses"][idx] = poses
+            new["_velocities"][idx] = velocities
+            new["_points"][idx] = points
+            new["_point_vel"][idx] = point_vel
+            new["_wheel"][idx] += travel
+            new["_wheel_speeds"][idx] = speeds
+            new["_collisions"][idx] = counts
+            self.__dict__.update(new)
+        self._publish()
+
+    # --- outputs ------------------------------------------------------------------------
+    @property
+    def obstacles(self) -> list[tuple]:
+        """Each world's obstacles (a new list of B tuples)."""
+        return [w.obstacles for w in self.worlds]
+
+    @property
+    def poses(self) -> np.ndarray:
+        """(B, N, 3) axle poses (x, y, θ), θ in [-π, π); read-only."""
+        return self._poses
+
+    @property
+    def point_positions(self) -> np.ndarray:
+        """(B, N, 2) positions of the points B = axle + b (cos θ, sin θ); read-only."""
+        return self._points
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """(B, N, 3) body velocities (vx, vy, θ̇) at the end of the step; read-only."""
+        return self._velocities
+
+    @property
+    def point_velocities(self) -> np.ndarray:
+        """(B, N, 2) velocities of the points B; read-only."""
+        return self._point_vel
+
+    @property
+    def wheel_angles(self) -> np.ndarray:
+        """(B, N, 2) accumulated (right, left) wheel angles (rad); read-only."""
+        return self._wheel
+
+    @property
+    def last_wheel_speeds(self) -> np.ndarray:
+        """(B, N, 2) (right, left) wheel rates of the last step (rad/s); read-only."""
+        return self._wheel_speeds
+
+    @property
+    def step_collisions(self) -> np.ndarray:
+        """(B, 3) int64 contacts that began in the last step, columns
+        :data:`~uavugv_env.sim.kinematic_ground.COLLISION_KEYS`."""
+        return self._collisions
