@@ -116,6 +116,35 @@ def _bounding_circle(ob) -> tuple[float, float, float]:
     return float(c[0]), float(c[1]), float(np.max(np.hypot(*(v - c).T)))
 
 
+def _distance_bound(ob) -> tuple[tuple[float, float, float], ...]:
+    """Lines ``(nx, ny, c)`` whose largest ``nx x + ny y - c`` is a lower bound of the
+    obstacle's signed distance at (x, y) (:meth:`GroundWorld._contain` skips an obstacle
+    that is surely farther than the clamp acts): for a circle, the bound is the distance
+    to the centre minus the radius, marked ``(nan, cx, cy)`` and ``c`` the radius; for a
+    convex polygon, the edge lines with outward unit normals (the polygon lies on their
+    inner side, so the distance is at least the largest of them)."""
+    if isinstance(ob, CircleObstacle):
+        return ((math.nan, float(ob.center[0]), float(ob.center[1]), float(ob.radius)),)
+    v = ob.vertices  # counter-clockwise
+    out = []
+    for (ax, ay), (bx, by) in zip(v, v[1:] + v[:1], strict=True):
+        ex, ey = bx - ax, by - ay
+        length = math.hypot(ex, ey)
+        nx, ny = ey / length, -ex / length
+        out.append((nx, ny, nx * ax + ny * ay))
+    return tuple(out)
+
+
+def _surely_farther(bound, x: float, y: float, keep: float) -> bool:
+    """True when the obstacle of ``bound`` (:func:`_distance_bound`) is farther than
+    ``keep`` from (x, y), with a margin far above the rounding of either computation."""
+    margin = keep + 1e-9
+    first = bound[0]
+    if first[0] != first[0]:  # circle
+        return math.hypot(x - first[1], y - first[2]) - first[3] > margin
+    return any(nx * x + ny * y - c > margin for nx, ny, c in bound)
+
+
 def feedback_linearization(u, heading, offset_b: float):
     """Unicycle inputs ``(v, ω)`` that drive point B at velocity ``u``; vectorized.
 
@@ -474,6 +503,7 @@ class GroundWorld:
             space.on_collision(UGV_TYPE, other, begin=self._counter, data=key)
         self._circles = [_bounding_circle(ob) for ob in self.obstacles]
         self._circle_arr = np.array(self._circles, dtype=float).reshape(-1, 3)
+        self._bounds = [_distance_bound(ob) for ob in self.obstacles]
         self.space = space
         self.wheel_angles = np.zeros((self.n, 2))  # (right, left), rad
         self.last_wheel_speeds = np.zeros((self.n, 2))
@@ -647,7 +677,7 @@ class GroundWorld:
 
     def _near_contacts(self, wall: np.ndarray, reach: np.ndarray) -> list[tuple[int, bool, list]]:
         """Robots that may reach a wall or an obstacle within this step: ``(k, wall,
-        obstacles)`` for each (a broad phase for :meth:`_contain`); ``wall`` and ``reach``
+        obstacle indices)`` for each (a broad phase for :meth:`_contain`); ``wall`` and ``reach``
         (N,) from :func:`_broad_phase`. Obstacles are tested by their bounding circles."""
         circ = self._circle_arr
         if not circ.shape[0]:
@@ -657,8 +687,7 @@ class GroundWorld:
         hit = dist < circ[:, 2] + (self.config.ugv.radius_m + 1e-3) + reach[:, None]
         out = []
         for k in np.flatnonzero(wall | hit.any(axis=1)).tolist():
-            obstacles = [self.obstacles[j] for j in np.flatnonzero(hit[k]).tolist()]
-            out.append((k, bool(wall[k]), obstacles))
+            out.append((k, bool(wall[k]), np.flatnonzero(hit[k]).tolist()))
         return out
 
     def _contain(self, near, prev) -> None:
@@ -668,15 +697,17 @@ class GroundWorld:
         r = self.config.ugv.radius_m
         keep = r * (1.0 - PENETRATION_TOLERANCE_RADII)  # least centre-to-surface distance
         lim = self.config.world.arena_half_size_m - keep
-        state = self._state
+        state, bounds = self._state, self._bounds
         for k, wall, obstacles in near:
             row = state[self._body_rows[k]]
             x, y, vx, vy = (float(v) for v in row[1:5])
             moved = False
             for _ in range(_CLAMP_PASSES):  # alternating projections (a robot in a notch)
                 again = False
-                for ob in obstacles:
-                    rho, nrm = ob.distance_and_normal(((x, y),))
+                for j in obstacles:
+                    if _surely_farther(bounds[j], x, y, keep):
+                        continue  # (the clamp would not act: saves the exact distance)
+                    rho, nrm = self.obstacles[j].distance_and_normal(((x, y),))
                     if rho[0] < keep - 1e-12:
                         nx, ny = float(nrm[0, 0]), float(nrm[0, 1])
                         depth = keep - float(rho[0])
