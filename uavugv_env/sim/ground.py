@@ -55,6 +55,20 @@ wheel speed is reported.
 The physics runs at ``physics_rate_hz``, a whole multiple of the camera rate; one call to
 :meth:`GroundWorld.step` advances one control period. Contacts that begin during a step are
 counted per pair type in :attr:`GroundWorld.step_collisions`.
+
+Bulk state: each substep writes the velocity of every body of the space in one call and
+reads every body's pose and velocity in one call (``pymunk.batch``; the robots' own
+velocities are written back unchanged), and evaluates the drive law for all robots in
+one function (:func:`_drive_py`, compiled by numba when it is installed); the per-frame
+outputs (poses, points, velocities, encoder travel) come from one more function
+(:func:`_frame_outputs`, its compiled twin :func:`_frame_kernel_py`). These give the same
+bits as applying the law body by body through pymunk's ``Body`` properties and numpy
+(the tests check both), so runs are unchanged.
+
+Batches: :class:`PymunkGrounds` holds B GroundWorlds behind the interface of
+:class:`~uavugv_env.sim.kinematic_ground.BatchKinematicGround` (the batched vector env's
+ground); world i evolves exactly as a GroundWorld alone, and the per-frame outputs of all
+the stepped worlds are computed in one call.
 """
 
 from __future__ import annotations
