@@ -812,8 +812,9 @@ class PymunkGrounds:
         zeros = np.zeros((n, 3))
         self.worlds: list[GroundWorld] = []
         for _ in range(b):
-            world = GroundWorld(config)
-            world.reset(zeros, ())
+            world = GroundWorld(config)  # at the origin, with the config's obstacles
+            if world.obstacles:
+                world.reset(zeros, ())
             self.worlds.append(world)
         self._poses = np.stack([w._poses for w in self.worlds])
         self._points = np.stack([w._points for w in self.worlds])
@@ -895,6 +896,8 @@ class PymunkGrounds:
         u = np.asarray(u, dtype=np.float64)
         if u.shape != (b, n, 2):
             raise ValueError(f"u has shape {u.shape}; expected {(b, n, 2)}")
+        if idx is not None and idx.size == b:  # every world (a permutation: no repeats)
+            idx = None
         sub = u if idx is None else u[idx]
         if not np.isfinite(sub).all():
             j, i, c = np.argwhere(~np.isfinite(sub))[0].tolist()
