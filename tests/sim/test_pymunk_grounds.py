@@ -244,10 +244,11 @@ finite = st.floats(-50, 50, allow_nan=False)
 @settings(max_examples=60, deadline=None)
 @given(
     rows=arrays(np.float64, (5, 6), elements=finite),
-    before=arrays(np.float64, (5, 3), elements=finite),
+    delta=arrays(np.float64, (5, 3), elements=st.floats(-0.06, 0.06)),
 )
-def test_frame_kernel_gives_the_numpy_reference_bits(rows, before):
+def test_frame_kernel_gives_the_numpy_reference_bits(rows, delta):
     cfg = config(5)
+    before = rows[:, [1, 2, 0]] - delta  # travel around the wheel limit, clipped or not
     for prev in (before, None):
         want = ground._frame_outputs(cfg, rows, prev)
         got = ground._frame_outputs_fast(cfg, rows, prev)
@@ -258,15 +259,19 @@ def test_frame_kernel_gives_the_numpy_reference_bits(rows, before):
                 np.testing.assert_array_equal(x, y)
     # the stacked form: each world of a stack gets its own bits
     stack = ground._frame_outputs_fast(cfg, np.stack([rows, rows[::-1]]), np.stack([before] * 2))
-    np.testing.assert_array_equal(stack[0][0], ground._frame_outputs(cfg, rows, before)[0])
+    want = ground._frame_outputs(cfg, rows, before)
+    for x, y in zip(stack, want, strict=True):
+        np.testing.assert_array_equal(x[0], y)
 
 
 @settings(max_examples=60, deadline=None)
 @given(
     state=arrays(np.float64, (7, 6), elements=finite),
-    u=arrays(np.float64, (3, 2), elements=st.floats(-20, 20)),
+    u=arrays(np.float64, (3, 2), elements=st.floats(-1, 1)),
+    scale=st.sampled_from([0.05, 0.3, 20.0]),  # free, near the wheel limit, saturated
 )
-def test_drive_kernel_gives_the_python_reference_bits(state, u):
+def test_drive_kernel_gives_the_python_reference_bits(state, u, scale):
+    u = u * scale
     rows, controls = np.array([4, 0, 2]), np.array([1, 6, 3])
     args = (1.5 / 240, 0.2, 0.12, 1 / 0.05, 14.0)
     got, want = np.zeros((7, 3)), np.zeros((7, 3))
