@@ -12,8 +12,9 @@ Rows:
 
 ``--baseline REV`` also times the GroundWorld of git revision REV (its
 ``uavugv_env/sim/ground.py``, loaded as a module next to the current one) in the same
-process, alternating the two in rounds, and prints the ratio. Warm-up is excluded; the
-figure of a cell is the median over the rounds. The machine may be shared: compare the
+process, alternating the two in rounds, and prints the ratio. Times are this process's
+CPU time (steadier than wall time on a shared machine; the code is single-threaded).
+Warm-up is excluded; the figure of a cell is the median over the rounds. Compare the
 ratios of one run, not absolute numbers across runs (the load average is printed).
 
 Usage::
@@ -57,6 +58,11 @@ OBSTACLES = (
     PolygonObstacle(((3.0, -1.0), (4.0, -0.2), (3.0, 0.5))),
     PolygonObstacle(((-0.6, 3.0), (0.6, 3.0), (0.0, 4.0))),
 )
+
+
+def _clock() -> float:
+    """This process's CPU time (s): on a shared machine far steadier than wall time."""
+    return time.process_time()
 
 
 def load_baseline(rev: str):
@@ -112,10 +118,10 @@ def time_world(cls, cfg: SimConfig, steps: int) -> float:
     u = commands(cfg, steps + 10, (cfg.num_ugvs,), 1)
     for c in u[:10]:
         w.step(c)
-    t = time.perf_counter()
+    t = _clock()
     for c in u[10:]:
         w.step(c)
-    return (time.perf_counter() - t) / steps
+    return (_clock() - t) / steps
 
 
 def time_batch(make, cfg: SimConfig, b: int, steps: int) -> float:
@@ -126,14 +132,14 @@ def time_batch(make, cfg: SimConfig, b: int, steps: int) -> float:
     idx = np.arange(b)
     for c in u[:2]:
         g.step(c, idx)
-    t = time.perf_counter()
+    t = _clock()
     for c in u[2:]:
         g.step(c, idx)
-    return (time.perf_counter() - t) / steps
+    return (_clock() - t) / steps
 
 
 def time_env(steps: int) -> float:
-    """Steps per second of ``uavugv_env.parallel_env()`` with random actions."""
+    """Steps per CPU-second of ``uavugv_env.parallel_env()`` with random actions."""
     env = uavugv_env.parallel_env()
     env.reset(seed=0)
     rng = np.random.default_rng(0)
@@ -153,9 +159,9 @@ def time_env(steps: int) -> float:
                 seed += 1
 
     run(acts[:20])
-    t = time.perf_counter()
+    t = _clock()
     run(acts[20:])
-    return steps / (time.perf_counter() - t)
+    return steps / (_clock() - t)
 
 
 def rounds(fns: dict, r: int) -> dict:
@@ -192,7 +198,7 @@ def main(argv=None) -> None:
     scale = 0.3 if args.quick else 1.0
     print(f"load average {os.getloadavg()[0]:.2f}; baseline {args.baseline or '-'}")
     print()
-    print("| what | before (µs) | after (µs) | after / before |")
+    print("| what | before (CPU µs) | after (CPU µs) | after / before |")
     print("|---|---|---|---|")
 
     def row(name, fns, per=1.0, unit=1e6):
@@ -226,7 +232,7 @@ def main(argv=None) -> None:
                 )
             where = "obstacles" if obst else "open"
             row(f"PymunkGrounds B={b} N=4 {where}, per world-step", fns, per=b)
-    steps = max(100, int(600 * scale))
+    steps = max(200, int(1500 * scale))
     saved = simulator.GroundWorld
     fns = {"after": lambda: 1.0 / time_env(steps)}
     if old is not None:
@@ -243,9 +249,9 @@ def main(argv=None) -> None:
     after = 1.0 / res["after"]
     if old is not None:
         bef = 1.0 / res["before"]
-        print(f"| parallel_env() steps/s (not µs) | {bef:.0f} | {after:.0f} | {after / bef:.2f} |")
+        print(f"| parallel_env() steps per CPU-s | {bef:.0f} | {after:.0f} | {after / bef:.2f} |")
     else:
-        print(f"| parallel_env() steps/s (not µs) | - | {after:.0f} | - |")
+        print(f"| parallel_env() steps per CPU-s | - | {after:.0f} | - |")
     print(f"\nload average {os.getloadavg()[0]:.2f}")
 
 

@@ -438,7 +438,15 @@ def _frame_outputs_fast(config: SimConfig, rows: np.ndarray, before):
 
 #: Attributes of a GroundWorld bound to its pymunk space (rebuilt by ``_bind``, never
 #: pickled).
-_BOUND = ("_body_rows", "_control_rows", "_state", "_get_buf", "_set_out", "_set_buf")
+_BOUND = (
+    "_body_rows",
+    "_control_rows",
+    "_state",
+    "_get_buf",
+    "_set_out",
+    "_set_buf",
+    "_ids_buf",
+)
 
 
 class GroundWorld:
@@ -580,16 +588,23 @@ class GroundWorld:
         (robots, control bodies and the static body, in an order that a restore from a
         pickle may change), so each robot's body and control body are located by id.
         The buffers are numpy arrays with one spare record: pymunk fills them in place
-        and never needs to grow them. ``self._state`` (M, 6) holds ``(θ, x, y, vx, vy,
-        θ̇)`` per body as of the last :meth:`_read_bodies`.
+        and never needs to grow them. They are kept across builds (pymunk never frees
+        a ``pymunk.batch.Buffer``'s native arrays, so new ones per reset would leak).
+        ``self._state`` (M, 6) holds ``(θ, x, y, vx, vy, θ̇)`` per body as of the last
+        :meth:`_read_bodies`.
         """
-        ids = _pb.Buffer()
+        if getattr(self, "_ids_buf", None) is None:
+            self._ids_buf = _pb.Buffer()
+        ids = self._ids_buf
+        ids.clear()
         _pb.get_space_bodies(self.space, _BODY_ID, ids)
         order = np.frombuffer(ids.int_buf(), dtype=np.uintp).tolist()
         row = {body_id: i for i, body_id in enumerate(order)}
         m = len(order)
         self._body_rows = np.array([row[b.id] for b in self.bodies], dtype=np.intp)
         self._control_rows = np.array([row[c.id] for c in self.controls], dtype=np.intp)
+        if getattr(self, "_state", None) is not None and self._state.shape[0] == m:
+            return  # the buffers of the last build fit: reuse them (pymunk never frees one)
         state = np.zeros((m + 1, 6))
         self._state = state[:m]
         self._get_buf = _pb.Buffer()
