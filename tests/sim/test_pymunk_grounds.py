@@ -274,8 +274,10 @@ def test_drive_kernel_gives_the_python_reference_bits(state, u, scale):
     u = u * scale
     rows, controls = np.array([4, 0, 2]), np.array([1, 6, 3])
     args = (1.5 / 240, 0.2, 0.12, 1 / 0.05, 14.0)
-    got, want = np.zeros((7, 3)), np.zeros((7, 3))
+    got, plain, want = np.zeros((7, 3)), np.zeros((7, 3)), np.zeros((7, 3))
     ground._drive(state, rows, controls, u, *args, got)
+    ground._drive_plain(state, rows, controls, u, *args, plain)  # the fallback
     ground._drive_py(state, rows, controls, u, *args, want)
     np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(plain, want)
     np.testing.assert_array_equal(got[[0, 2, 4, 5]], state[[0, 2, 4, 5], 3:])

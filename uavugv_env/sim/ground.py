@@ -313,7 +313,30 @@ def _drive_py(state, body_rows, control_rows, u, lead, offset_b, half_base, inv_
         out[j, 2] = w
 
 
-_drive = _drive_py if _njit is None else _njit(cache=True)(_drive_py)
+def _drive_plain(state, body_rows, control_rows, u, lead, offset_b, half_base, inv_r, w_max, out):
+    """:func:`_drive_py` on Python floats through memoryviews (the same operations, so
+    the same bits): the fallback without numba, far faster than indexing numpy arrays
+    value by value. ``state`` and ``out`` must be C-contiguous."""
+    out[:] = state[:, 3:6]
+    st = memoryview(state)
+    put = memoryview(out)
+    for i, j, (u1, u2) in zip(body_rows.tolist(), control_rows.tolist(), u.tolist(), strict=True):
+        th = st[i, 0] + lead * st[i, 5]
+        c = math.cos(th)
+        sn = math.sin(th)
+        v = c * u1 + sn * u2
+        w = (c * u2 - sn * u1) / offset_b
+        peak = max(abs(v + half_base * w), abs(v - half_base * w)) * inv_r
+        if peak > w_max:
+            scale = w_max / peak
+            v *= scale
+            w *= scale
+        put[j, 0] = v * c
+        put[j, 1] = v * sn
+        put[j, 2] = w
+
+
+_drive = _drive_plain if _njit is None else _njit(cache=True)(_drive_py)
 
 
 def _broad_phase(config: SimConfig, poses: np.ndarray, velocities: np.ndarray):
