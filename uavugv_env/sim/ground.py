@@ -63,7 +63,9 @@ one function (:func:`_drive_py`, compiled by numba when it is installed); the pe
 outputs (poses, points, velocities, encoder travel) come from one more function
 (:func:`_frame_outputs`, its compiled twin :func:`_frame_kernel_py`). These give the same
 bits as applying the law body by body through pymunk's ``Body`` properties and numpy
-(the tests check both), so runs are unchanged.
+(the tests check both), so runs are unchanged. numba is optional: without it the same
+functions run as plain Python (same bits; at N = 4 about 1.4× the step time of the
+former per-body code, at N >= 16 no slower; ``benchmarks/pymunk_ground.py --no-numba``).
 
 Batches: :class:`PymunkGrounds` holds B GroundWorlds behind the interface of
 :class:`~uavugv_env.sim.kinematic_ground.BatchKinematicGround` (the batched vector env's
