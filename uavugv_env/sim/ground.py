@@ -55,6 +55,22 @@ wheel speed is reported.
 The physics runs at ``physics_rate_hz``, a whole multiple of the camera rate; one call to
 :meth:`GroundWorld.step` advances one control period. Contacts that begin during a step are
 counted per pair type in :attr:`GroundWorld.step_collisions`.
+
+Bulk state: each substep writes the velocity of every body of the space in one call and
+reads every body's pose and velocity in one call (``pymunk.batch``; the robots' own
+velocities are written back unchanged), and evaluates the drive law for all robots in
+one function (:func:`_drive_py`, compiled by numba when it is installed); the per-frame
+outputs (poses, points, velocities, encoder travel) come from one more function
+(:func:`_frame_outputs`, its compiled twin :func:`_frame_kernel_py`). These give the same
+bits as applying the law body by body through pymunk's ``Body`` properties and numpy
+(the tests check both), so runs are unchanged. numba is optional: without it the same
+functions run as plain Python (same bits; at N = 4 about 1.4× the step time of the
+former per-body code, at N >= 16 no slower; ``benchmarks/pymunk_ground.py --no-numba``).
+
+Batches: :class:`PymunkGrounds` holds B GroundWorlds behind the interface of
+:class:`~uavugv_env.sim.kinematic_ground.BatchKinematicGround` (the batched vector env's
+ground); world i evolves exactly as a GroundWorld alone, and the per-frame outputs of all
+the stepped worlds are computed in one call.
 """
 
 from __future__ import annotations
@@ -64,30 +80,20 @@ import pickle
 
 import numpy as np
 import pymunk
+import pymunk.batch as _pb
 
 from .config import CircleObstacle, PolygonObstacle, SimConfig
 
-try:  # Chipmunk's C accessors, which pymunk's Body properties wrap (GroundWorld._accessors).
-    from pymunk._chipmunk import lib as _cp
-
-    _FAST = hasattr(pymunk.Body(1.0, 1.0), "_body") and all(
-        hasattr(_cp, name)
-        for name in (
-            "cpBodyGetAngle",
-            "cpBodyGetAngularVelocity",
-            "cpBodyGetPosition",
-            "cpBodyGetVelocity",
-            "cpBodySetVelocity",
-            "cpBodySetAngularVelocity",
-        )
-    )
-except ImportError:  # another pymunk layout: use the public properties
-    _FAST = False
+try:  # optional: compiles the per-substep drive law (_drive); without it, plain Python
+    from numba import njit as _njit
+except ImportError:  # pragma: no cover - numba absent
+    _njit = None
 
 __all__ = [
     "ANCHOR_EVERY_STEPS",
     "PENETRATION_TOLERANCE_RADII",
     "GroundWorld",
+    "PymunkGrounds",
     "check_ground_command",
     "check_ground_reset",
     "check_inside_walls",
@@ -124,6 +130,35 @@ def _bounding_circle(ob) -> tuple[float, float, float]:
     v = np.asarray(ob.vertices, dtype=float)
     c = v.mean(axis=0)
     return float(c[0]), float(c[1]), float(np.max(np.hypot(*(v - c).T)))
+
+
+def _distance_bound(ob) -> tuple[tuple[float, float, float], ...]:
+    """Lines ``(nx, ny, c)`` whose largest ``nx x + ny y - c`` is a lower bound of the
+    obstacle's signed distance at (x, y) (:meth:`GroundWorld._contain` skips an obstacle
+    that is surely farther than the clamp acts): for a circle, the bound is the distance
+    to the centre minus the radius, marked ``(nan, cx, cy)`` and ``c`` the radius; for a
+    convex polygon, the edge lines with outward unit normals (the polygon lies on their
+    inner side, so the distance is at least the largest of them)."""
+    if isinstance(ob, CircleObstacle):
+        return ((math.nan, float(ob.center[0]), float(ob.center[1]), float(ob.radius)),)
+    v = ob.vertices  # counter-clockwise
+    out = []
+    for (ax, ay), (bx, by) in zip(v, v[1:] + v[:1], strict=True):
+        ex, ey = bx - ax, by - ay
+        length = math.hypot(ex, ey)
+        nx, ny = ey / length, -ex / length
+        out.append((nx, ny, nx * ax + ny * ay))
+    return tuple(out)
+
+
+def _surely_farther(bound, x: float, y: float, keep: float) -> bool:
+    """True when the obstacle of ``bound`` (:func:`_distance_bound`) is farther than
+    ``keep`` from (x, y), with a margin far above the rounding of either computation."""
+    margin = keep + 1e-9
+    first = bound[0]
+    if first[0] != first[0]:  # circle
+        return math.hypot(x - first[1], y - first[2]) - first[3] > margin
+    return any(nx * x + ny * y - c > margin for nx, ny, c in bound)
 
 
 def feedback_linearization(u, heading, offset_b: float):
@@ -208,6 +243,237 @@ def check_ground_command(n: int, point_velocity_cmd) -> np.ndarray:
     return u
 
 
+#: Body fields read from pymunk in one call after every substep (``pymunk.batch``): per
+#: body ``(θ, x, y, vx, vy, θ̇)``; and those written in one call before it ``(vx, vy, θ̇)``.
+_GET_FIELDS = (
+    _pb.BodyFields.ANGLE
+    | _pb.BodyFields.POSITION
+    | _pb.BodyFields.VELOCITY
+    | _pb.BodyFields.ANGULAR_VELOCITY
+)
+_SET_FIELDS = _pb.BodyFields.VELOCITY | _pb.BodyFields.ANGULAR_VELOCITY
+_BODY_ID = _pb.BodyFields.BODY_ID
+
+
+def _check_batch_layout() -> None:
+    """Raise ImportError unless pymunk.batch packs the records as this module reads them."""
+    get = _pb.get_body_layout(_GET_FIELDS)
+    put = _pb.get_body_layout(_SET_FIELDS)
+    fields = _pb.BodyFields
+    got = (
+        [get[f][0] for f in (fields.ANGLE, fields.POSITION, fields.VELOCITY)]
+        + [get[fields.ANGULAR_VELOCITY][0], get.float_stride]
+        + [put[fields.VELOCITY][0], put[fields.ANGULAR_VELOCITY][0], put.float_stride]
+    )
+    if got != [0, 1, 3, 5, 6, 0, 2, 3]:
+        raise ImportError(
+            f"pymunk {pymunk.version}: pymunk.batch packs body records as {got} (offsets and "
+            "strides); uavugv_env.sim.ground expects [0, 1, 3, 5, 6, 0, 2, 3]"
+        )
+
+
+_check_batch_layout()
+
+
+def _drive_py(state, body_rows, control_rows, u, lead, offset_b, half_base, inv_r, w_max, out):
+    """The drive law of one substep for every robot of a world (readable reference).
+
+    Args:
+        state: (M, 6) pymunk's bodies ``(θ, x, y, vx, vy, θ̇)`` in its iteration order.
+        body_rows, control_rows: (N,) row of robot k's body and of its control body.
+        u: (N, 2) commanded point velocities (m/s).
+        lead: the heading prediction time (s): the law is evaluated at ``θ + lead θ̇``.
+        offset_b, half_base, inv_r, w_max: b (m), L/2 (m), 1/r_w (1/m), the wheel limit.
+        out: (M, 3) written: every row its body's ``(vx, vy, θ̇)`` from ``state``, except
+            the control bodies, which get the limited law ``(v cos θ, v sin θ, ω)``.
+
+    The scalar form of :func:`feedback_linearization` and :func:`limit_wheel_speeds`,
+    operation by operation (numba compiles this function when it is installed; the
+    compiled and the plain function give the same bits, which the tests check).
+    """
+    for i in range(out.shape[0]):
+        out[i, 0] = state[i, 3]
+        out[i, 1] = state[i, 4]
+        out[i, 2] = state[i, 5]
+    for k in range(u.shape[0]):
+        i = body_rows[k]
+        th = state[i, 0] + lead * state[i, 5]
+        c = math.cos(th)
+        sn = math.sin(th)
+        u1 = u[k, 0]
+        u2 = u[k, 1]
+        v = c * u1 + sn * u2
+        w = (c * u2 - sn * u1) / offset_b
+        peak = max(abs(v + half_base * w), abs(v - half_base * w)) * inv_r
+        if peak > w_max:
+            scale = w_max / peak
+            v *= scale
+            w *= scale
+        j = control_rows[k]
+        out[j, 0] = v * c
+        out[j, 1] = v * sn
+        out[j, 2] = w
+
+
+def _drive_plain(state, body_rows, control_rows, u, lead, offset_b, half_base, inv_r, w_max, out):
+    """:func:`_drive_py` on Python floats through memoryviews (the same operations, so
+    the same bits): the fallback without numba, far faster than indexing numpy arrays
+    value by value. ``state`` and ``out`` must be C-contiguous."""
+    out[:] = state[:, 3:6]
+    st = memoryview(state)
+    put = memoryview(out)
+    for i, j, (u1, u2) in zip(body_rows.tolist(), control_rows.tolist(), u.tolist(), strict=True):
+        th = st[i, 0] + lead * st[i, 5]
+        c = math.cos(th)
+        sn = math.sin(th)
+        v = c * u1 + sn * u2
+        w = (c * u2 - sn * u1) / offset_b
+        peak = max(abs(v + half_base * w), abs(v - half_base * w)) * inv_r
+        if peak > w_max:
+            scale = w_max / peak
+            v *= scale
+            w *= scale
+        put[j, 0] = v * c
+        put[j, 1] = v * sn
+        put[j, 2] = w
+
+
+_drive = _drive_plain if _njit is None else _njit(cache=True)(_drive_py)
+
+
+def _broad_phase(config: SimConfig, poses: np.ndarray, velocities: np.ndarray):
+    """``(wall, reach)`` (..., N): robots that may reach a wall within a step, and how
+    far any robot may travel in one (twice the step at the larger of its speed and
+    ``max_speed_mps``, for safety). The broad phase of the containment clamp; a robot the
+    clamp could move is always far inside these margins."""
+    cfg_u = config.ugv
+    inner = config.world.arena_half_size_m - cfg_u.radius_m - 1e-3
+    travel = 2.0 * config.physics_dt_s * config.substeps
+    speed = np.hypot(velocities[..., 0], velocities[..., 1])
+    reach = travel * np.maximum(speed, cfg_u.max_speed_mps)
+    wall = np.maximum(np.abs(poses[..., 0]), np.abs(poses[..., 1])) > inner - reach
+    return wall, reach
+
+
+def _frame_outputs(config: SimConfig, rows: np.ndarray, before):
+    """``(poses, velocities, points, point_velocities, travel)`` from the bodies.
+
+    Args:
+        config: the simulator config.
+        rows: (..., N, 6) robots' bodies ``(θ, x, y, vx, vy, θ̇)`` (pymunk's, θ unwrapped).
+        before: (..., N, 3) the poses at the start of the frame, or None (no travel).
+
+    ``poses`` wrap θ to [-π, π). ``travel`` (..., N, 2) is the (right, left) wheel
+    rotation that the robot's actual motion over the frame implies (forward travel along
+    the mid-frame heading, and the turn), clipped to what a wheel can turn in a frame;
+    lateral motion (the robot pushed sideways) turns no wheel. Element-wise numpy, so a
+    world of a stack gets the bits it gets alone.
+    """
+    b = config.ugv.offset_b_m
+    st = rows[..., [1, 2, 0, 3, 4, 5]]
+    st[..., 2] = (st[..., 2] + np.pi) % (2 * np.pi) - np.pi
+    c, s = np.cos(st[..., 2]), np.sin(st[..., 2])
+    poses = st[..., :3]
+    velocities = st[..., 3:]
+    points = st[..., :2] + b * np.stack([c, s], axis=-1)
+    point_vel = st[..., 3:5] + b * st[..., 5:6] * np.stack([-s, c], axis=-1)
+    if before is None:
+        return poses, velocities, points, point_vel, None
+    cfg_u = config.ugv
+    half_base = 0.5 * cfg_u.wheel_base_m
+    inv_r = 1.0 / cfg_u.wheel_radius_m
+    limit = cfg_u.max_wheel_speed_radps * (config.physics_dt_s * config.substeps)
+    dth = (poses[..., 2] - before[..., 2] + np.pi) % (2 * np.pi) - np.pi
+    mid = before[..., 2] + 0.5 * dth
+    dxy = poses[..., :2] - before[..., :2]
+    ds = dxy[..., 0] * np.cos(mid) + dxy[..., 1] * np.sin(mid)
+    travel = np.stack([ds + half_base * dth, ds - half_base * dth], axis=-1) * inv_r
+    np.clip(travel, -limit, limit, out=travel)
+    return poses, velocities, points, point_vel, travel
+
+
+def _frame_kernel_py(rows, before, offset_b, half_base, inv_r, limit, out):
+    """:func:`_frame_outputs` as one loop over robots (numba compiles it when installed).
+
+    ``rows`` (R, 6) and ``before`` (R, 3) (or (0, 3): no travel) flattened over the
+    leading axes; writes ``out`` (R, 12): pose (x, y, θ), velocity (vx, vy, θ̇), point
+    (x, y), point velocity (x, y), travel (right, left). The same operations in the same
+    order as the numpy reference, so the same bits (the tests check it).
+    """
+    pi = math.pi
+    two_pi = 2 * math.pi
+    travel = before.shape[0] > 0
+    for i in range(rows.shape[0]):
+        th = (rows[i, 0] + pi) % two_pi - pi
+        c = math.cos(th)
+        s = math.sin(th)
+        x = rows[i, 1]
+        y = rows[i, 2]
+        vx = rows[i, 3]
+        vy = rows[i, 4]
+        bw = offset_b * rows[i, 5]
+        o = out[i]
+        o[0] = x
+        o[1] = y
+        o[2] = th
+        o[3] = vx
+        o[4] = vy
+        o[5] = rows[i, 5]
+        o[6] = x + offset_b * c
+        o[7] = y + offset_b * s
+        o[8] = vx + bw * -s
+        o[9] = vy + bw * c
+        if travel:
+            th0 = before[i, 2]
+            dth = (th - th0 + pi) % two_pi - pi
+            mid = th0 + 0.5 * dth
+            ds = (x - before[i, 0]) * math.cos(mid) + (y - before[i, 1]) * math.sin(mid)
+            o[10] = min(max((ds + half_base * dth) * inv_r, -limit), limit)
+            o[11] = min(max((ds - half_base * dth) * inv_r, -limit), limit)
+
+
+_frame_kernel = None if _njit is None else _njit(cache=True)(_frame_kernel_py)
+_NO_TRAVEL = np.zeros((0, 3))
+
+
+def _frame_outputs_fast(config: SimConfig, rows: np.ndarray, before):
+    """:func:`_frame_outputs` through :func:`_frame_kernel_py` compiled by numba (the
+    numpy function itself without numba); the same results, as views of one array."""
+    if _frame_kernel is None:
+        return _frame_outputs(config, rows, before)
+    lead = rows.shape[:-1]
+    flat = np.ascontiguousarray(rows).reshape(-1, 6)
+    prev = _NO_TRAVEL if before is None else np.ascontiguousarray(before).reshape(-1, 3)
+    cfg_u = config.ugv
+    limit = cfg_u.max_wheel_speed_radps * (config.physics_dt_s * config.substeps)
+    out = np.empty((flat.shape[0], 12))
+    _frame_kernel(
+        flat,
+        prev,
+        cfg_u.offset_b_m,
+        0.5 * cfg_u.wheel_base_m,
+        1.0 / cfg_u.wheel_radius_m,
+        limit,
+        out,
+    )
+    out = out.reshape(lead + (12,))
+    travel = None if before is None else out[..., 10:12]
+    return out[..., 0:3], out[..., 3:6], out[..., 6:8], out[..., 8:10], travel
+
+
+#: Attributes of a GroundWorld bound to its pymunk space (rebuilt by ``_bind``, never
+#: pickled).
+_BOUND = (
+    "_body_rows",
+    "_control_rows",
+    "_state",
+    "_get_buf",
+    "_set_out",
+    "_set_buf",
+    "_ids_buf",
+)
+
+
 class GroundWorld:
     """pymunk world of N diff-drive UGVs, obstacles and arena walls (module docstring).
 
@@ -283,11 +549,15 @@ class GroundWorld:
         ):
             space.on_collision(UGV_TYPE, other, begin=self._counter, data=key)
         self._circles = [_bounding_circle(ob) for ob in self.obstacles]
+        self._circle_arr = np.array(self._circles, dtype=float).reshape(-1, 3)
+        self._bounds = [_distance_bound(ob) for ob in self.obstacles]
         self.space = space
         self.wheel_angles = np.zeros((self.n, 2))  # (right, left), rad
         self.last_wheel_speeds = np.zeros((self.n, 2))
         self.step_collisions = dict(self._collision_counts)
         self.time_s = 0.0
+        self._bind()
+        self._read_bodies()
         self._refresh_state()
 
     def reset(self, poses, obstacles=None) -> None:
@@ -319,6 +589,7 @@ class GroundWorld:
             self._build(anchor[1])
         else:
             self.__dict__.update(pickle.loads(anchor[1]))
+            self._bind()
         self._anchor = anchor
         self._log = []
         for u in state["log"]:
@@ -326,33 +597,58 @@ class GroundWorld:
 
     def _reanchor(self) -> None:
         """Snapshot the world with pymunk's pickle and continue from the snapshot."""
-        core = {k: v for k, v in self.__dict__.items() if k not in ("_anchor", "_log")}
+        skip = ("_anchor", "_log") + _BOUND
+        core = {k: v for k, v in self.__dict__.items() if k not in skip}
         blob = pickle.dumps(core, protocol=pickle.HIGHEST_PROTOCOL)
         self.__dict__.update(pickle.loads(blob))
+        self._bind()
         self._anchor = ("snapshot", blob)
         self._log = []
 
+    # --- bulk body state (pymunk.batch) ----------------------------------------------
+    def _bind(self) -> None:
+        """Bind the bulk state buffers to ``self.space`` (after a build or a restore).
+
+        pymunk.batch reads and writes every body of the space in its own iteration order
+        (robots, control bodies and the static body, in an order that a restore from a
+        pickle may change), so each robot's body and control body are located by id.
+        The buffers are numpy arrays with one spare record: pymunk fills them in place
+        and never needs to grow them. They are kept across builds (pymunk never frees
+        a ``pymunk.batch.Buffer``'s native arrays, so new ones per reset would leak).
+        ``self._state`` (M, 6) holds ``(θ, x, y, vx, vy, θ̇)`` per body as of the last
+        :meth:`_read_bodies`.
+        """
+        if getattr(self, "_ids_buf", None) is None:
+            self._ids_buf = _pb.Buffer()
+        ids = self._ids_buf
+        ids.clear()
+        _pb.get_space_bodies(self.space, _BODY_ID, ids)
+        order = np.frombuffer(ids.int_buf(), dtype=np.uintp).tolist()
+        row = {body_id: i for i, body_id in enumerate(order)}
+        m = len(order)
+        self._body_rows = np.array([row[b.id] for b in self.bodies], dtype=np.intp)
+        self._control_rows = np.array([row[c.id] for c in self.controls], dtype=np.intp)
+        if getattr(self, "_state", None) is not None and self._state.shape[0] == m:
+            return  # the buffers of the last build fit: reuse them (pymunk never frees one)
+        state = np.zeros((m + 1, 6))
+        self._state = state[:m]
+        self._get_buf = _pb.Buffer()
+        self._get_buf.set_float_buf(state.reshape(-1))
+        out = np.zeros((m + 1, 3))
+        self._set_out = out[:m]
+        self._set_buf = _pb.Buffer()
+        self._set_buf.set_float_buf(out.reshape(-1))
+
+    def _read_bodies(self) -> None:
+        """Read every body of the space into ``self._state`` (one pymunk.batch call)."""
+        self._get_buf.clear()
+        _pb.get_space_bodies(self.space, _GET_FIELDS, self._get_buf)
+
     # --- state --------------------------------------------------------------------
     def _refresh_state(self) -> None:
-        """Read every body once and cache poses and velocities (after build and step)."""
-        if _FAST:
-            rows = []
-            for body in self.bodies:
-                h = body._body
-                p, v = _cp.cpBodyGetPosition(h), _cp.cpBodyGetVelocity(h)
-                rows.append(
-                    (p.x, p.y, _cp.cpBodyGetAngle(h), v.x, v.y, _cp.cpBodyGetAngularVelocity(h))
-                )
-        else:
-            rows = [(*b.position, b.angle, *b.velocity, b.angular_velocity) for b in self.bodies]
-        st = np.array(rows).reshape(self.n, 6)
-        st[:, 2] = (st[:, 2] + np.pi) % (2 * np.pi) - np.pi
-        c, s = np.cos(st[:, 2]), np.sin(st[:, 2])
-        b = self.config.ugv.offset_b_m
-        self._poses = st[:, :3]
-        self._velocities = st[:, 3:]
-        self._points = st[:, :2] + b * np.stack([c, s], axis=1)
-        self._point_vel = st[:, 3:5] + b * st[:, 5:6] * np.stack([-s, c], axis=1)
+        """Cache poses and velocities from ``self._state`` (after a build)."""
+        out = _frame_outputs_fast(self.config, self._state[self._body_rows], None)
+        self._poses, self._velocities, self._points, self._point_vel = out[:4]
 
     @property
     def poses(self) -> np.ndarray:
@@ -375,36 +671,24 @@ class GroundWorld:
         return self._point_vel.copy()
 
     # --- dynamics -----------------------------------------------------------------
-    def _accessors(self):
-        """(get angle, get angular velocity, set velocity, set angular velocity, handles).
-
-        The C accessors that pymunk's ``Body`` properties wrap, called on the bodies'
-        Chipmunk handles (the same values, without pymunk's Python attribute layer,
-        which costs more than the physics at small N); the properties if this pymunk
-        does not expose them.
-        """
-        pairs = zip(self.bodies, self.controls, strict=True)
-        if _FAST:
-            handles = [(body._body, control._body) for body, control in pairs]
-            return (
-                _cp.cpBodyGetAngle,
-                _cp.cpBodyGetAngularVelocity,
-                _cp.cpBodySetVelocity,
-                _cp.cpBodySetAngularVelocity,
-                handles,
-            )
-        return (
-            lambda body: body.angle,
-            lambda body: body.angular_velocity,
-            lambda control, vel: setattr(control, "velocity", vel),
-            lambda control, w: setattr(control, "angular_velocity", w),
-            list(pairs),
-        )
-
     def step(self, point_velocity_cmd) -> None:
         """Advance one control period holding the point-velocity commands (N, 2), m/s."""
         u = check_ground_command(self.n, point_velocity_cmd)
-        self._log.append(u.copy())
+        wall, reach = _broad_phase(self.config, self._poses, self._velocities)
+        before = self._poses
+        self._physics(u, self._near_contacts(wall, reach))
+        self._finish(*_frame_outputs_fast(self.config, self._state[self._body_rows], before))
+
+    def _physics(self, u: np.ndarray, near: list) -> None:
+        """The physics of one control period for validated commands ``u`` (N, 2) (copied
+        into the log); ``near`` from :meth:`_near_contacts`. :meth:`_finish` completes
+        the step.
+
+        Each substep is one bulk write of every body's velocity (the control bodies get
+        the drive law, :func:`_drive_py`), one pymunk step and one bulk read.
+        """
+        u = np.array(u, dtype=np.float64, order="C")  # owned: the log keeps it
+        self._log.append(u)
         cfg_u = self.config.ugv
         for key in self._collision_counts:
             self._collision_counts[key] = 0
@@ -413,91 +697,71 @@ class GroundWorld:
         half_base = 0.5 * cfg_u.wheel_base_m
         inv_r = 1.0 / cfg_u.wheel_radius_m
         w_max = cfg_u.max_wheel_speed_radps
+        # pymunk moves a body with the velocity solved in the previous step, so the
+        # velocity set now acts over the next substep: linearize at the heading
+        # predicted for the middle of it (θ + 1.5 ω dt), not at the current one.
         lead = 1.5 * dt
-        cos, sin = math.cos, math.sin
-        cmds = u.tolist()
-        get_a, get_w, set_v, set_w, handles = self._accessors()
-        before = self._poses
-        near = self._near_contacts()
+        space, state, out, put = self.space, self._state, self._set_out, self._set_buf
+        rows, controls = self._body_rows, self._control_rows
+        self._read_bodies()
         for _ in range(self.substeps):
-            # pymunk moves a body with the velocity solved in the previous step, so the
-            # velocity set now acts over the next substep: linearize at the heading
-            # predicted for the middle of it (θ + 1.5 ω dt), not at the current one.
-            # (Scalar form of feedback_linearization + limit_wheel_speeds, per robot.)
-            for (body, control), (u1, u2) in zip(handles, cmds, strict=True):
-                th = get_a(body) + lead * get_w(body)
-                c, sn = cos(th), sin(th)
-                v = c * u1 + sn * u2
-                w = (c * u2 - sn * u1) / b
-                peak = max(abs(v + half_base * w), abs(v - half_base * w)) * inv_r
-                if peak > w_max:
-                    scale = w_max / peak
-                    v *= scale
-                    w *= scale
-                set_v(control, (v * c, v * sn))
-                set_w(control, w)
+            _drive(state, rows, controls, u, lead, b, half_base, inv_r, w_max, out)
+            _pb.set_space_bodies(space, _SET_FIELDS, put)
             if near:
-                prev = {k: self.bodies[k].position for k, _, _ in near}
-            self.space.step(dt)
+                prev = {k: (float(state[rows[k], 1]), float(state[rows[k], 2])) for k, _, _ in near}
+            space.step(dt)
+            self._read_bodies()
             if near:
                 self._contain(near, prev)
-        self._refresh_state()
-        # Encoders: the wheel rotation that the robot's actual motion over the frame implies
-        # (forward travel along the mid-frame heading, and the turn), clipped to what a wheel
-        # can turn in a frame; lateral motion (the robot pushed sideways) turns no wheel.
-        dth = (self._poses[:, 2] - before[:, 2] + np.pi) % (2 * np.pi) - np.pi
-        mid = before[:, 2] + 0.5 * dth
-        dxy = self._poses[:, :2] - before[:, :2]
-        ds = dxy[:, 0] * np.cos(mid) + dxy[:, 1] * np.sin(mid)
-        frame_dt = dt * self.substeps
-        limit = w_max * frame_dt
-        travel = np.stack([ds + half_base * dth, ds - half_base * dth], axis=1) * inv_r
-        np.clip(travel, -limit, limit, out=travel)
+
+    def _finish(self, poses, velocities, points, point_vel, travel) -> None:
+        """Complete a step with the outputs of :func:`_frame_outputs` (kept, not copied)."""
+        self._poses, self._velocities, self._points, self._point_vel = (
+            poses,
+            velocities,
+            points,
+            point_vel,
+        )
         self.wheel_angles += travel
-        self.last_wheel_speeds = travel / frame_dt
+        self.last_wheel_speeds = travel / (self.dt_physics * self.substeps)
         self.step_collisions = dict(self._collision_counts)
-        self.time_s += dt * self.substeps
+        self.time_s += self.dt_physics * self.substeps
         if len(self._log) >= ANCHOR_EVERY_STEPS:
             self._reanchor()
 
-    def _near_contacts(self) -> list[tuple[int, bool, list]]:
+    def _near_contacts(self, wall: np.ndarray, reach: np.ndarray) -> list[tuple[int, bool, list]]:
         """Robots that may reach a wall or an obstacle within this step: ``(k, wall,
-        obstacles)`` for each (a broad phase for :meth:`_contain`)."""
-        cfg_u = self.config.ugv
-        r = cfg_u.radius_m
-        inner = self.config.world.arena_half_size_m - r - 1e-3
-        travel = 2.0 * self.dt_physics * self.substeps  # twice the step, for safety
-        v_max = cfg_u.max_speed_mps
-        hypot = math.hypot
+        obstacle indices)`` for each (a broad phase for :meth:`_contain`); ``wall`` and ``reach``
+        (N,) from :func:`_broad_phase`. Obstacles are tested by their bounding circles."""
+        circ = self._circle_arr
+        if not circ.shape[0]:
+            return [(k, True, []) for k in np.flatnonzero(wall).tolist()]
+        p = self._poses
+        dist = np.hypot(p[:, 0:1] - circ[:, 0], p[:, 1:2] - circ[:, 1])
+        hit = dist < circ[:, 2] + (self.config.ugv.radius_m + 1e-3) + reach[:, None]
         out = []
-        rows = zip(self._poses.tolist(), self._velocities.tolist(), strict=True)
-        for k, ((x, y, _), (vx, vy, _)) in enumerate(rows):
-            reach = travel * max(hypot(vx, vy), v_max)
-            wall = max(abs(x), abs(y)) > inner - reach
-            obstacles = [
-                ob
-                for ob, (cx, cy, cr) in zip(self.obstacles, self._circles, strict=True)
-                if hypot(x - cx, y - cy) < cr + r + 1e-3 + reach
-            ]
-            if wall or obstacles:
-                out.append((k, wall, obstacles))
+        for k in np.flatnonzero(wall | hit.any(axis=1)).tolist():
+            out.append((k, bool(wall[k]), np.flatnonzero(hit[k]).tolist()))
         return out
 
     def _contain(self, near, prev) -> None:
         """Clamp the robots in ``near`` to the penetration tolerance (module docstring);
-        ``prev`` holds their positions before the substep."""
+        ``prev`` holds their positions before the substep. Reads and updates
+        ``self._state`` as well as the bodies."""
         r = self.config.ugv.radius_m
         keep = r * (1.0 - PENETRATION_TOLERANCE_RADII)  # least centre-to-surface distance
         lim = self.config.world.arena_half_size_m - keep
+        state, bounds = self._state, self._bounds
         for k, wall, obstacles in near:
-            body = self.bodies[k]
-            x, y = body.position
-            vx, vy = body.velocity
+            row = state[self._body_rows[k]]
+            x, y, vx, vy = (float(v) for v in row[1:5])
             moved = False
             for _ in range(_CLAMP_PASSES):  # alternating projections (a robot in a notch)
                 again = False
-                for ob in obstacles:
-                    rho, nrm = ob.distance_and_normal(((x, y),))
+                for j in obstacles:
+                    if _surely_farther(bounds[j], x, y, keep):
+                        continue  # (the clamp would not act: saves the exact distance)
+                    rho, nrm = self.obstacles[j].distance_and_normal(((x, y),))
                     if rho[0] < keep - 1e-12:
                         nx, ny = float(nrm[0, 0]), float(nrm[0, 1])
                         depth = keep - float(rho[0])
@@ -521,5 +785,244 @@ class GroundWorld:
                 x, y = prev[k]  # position that satisfied every constraint, stopped
                 vx = vy = 0.0
             if moved:
+                body = self.bodies[k]
                 body.position = (x, y)
                 body.velocity = (vx, vy)
+                row[1:5] = (x, y, vx, vy)
+
+
+def _kinematic():
+    """The kinematic backend module (imported late: it imports this module)."""
+    from . import kinematic_ground
+
+    return kinematic_ground
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
+
+
+_PUBLISHED = (
+    "_poses",
+    "_points",
+    "_velocities",
+    "_point_vel",
+    "_wheel",
+    "_wheel_speeds",
+    "_collisions",
+)
+
+
+class PymunkGrounds:
+    """B pymunk ground worlds behind the interface of
+    :class:`~uavugv_env.sim.kinematic_ground.BatchKinematicGround`.
+
+    Args:
+        config: the simulator config (N, UGV, world and the substep rate; the config's
+            obstacles are not used: every world takes its obstacles at :meth:`reset`).
+        batch_size: B >= 1.
+
+    World i is a :class:`GroundWorld` (``worlds[i]``) and evolves exactly as a
+    GroundWorld given the same resets and commands: the same bits, whatever the other
+    worlds do and whichever worlds a step selects. The physics runs world by world (one
+    pymunk space each); the per-frame outputs (poses, points, velocities, encoder travel)
+    and the containment broad phase are computed for all stepped worlds at once.
+
+    All worlds start with their UGVs at the origin, heading 0, and no obstacles; call
+    :meth:`reset` first. The state arrays are float64 (``step_collisions`` int64) and
+    read-only; every reset and step publishes new arrays and never writes to those
+    already returned. ``copy.deepcopy`` and pickle continue bit-identically (each world
+    copies as its anchor and the commands since, see the module docstring).
+    """
+
+    def __init__(self, config: SimConfig, batch_size: int) -> None:
+        if not isinstance(config, SimConfig):
+            raise ValueError(f"config={config!r} must be a SimConfig")
+        if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)):
+            raise ValueError(f"batch_size={batch_size!r} must be an int >= 1")
+        if batch_size < 1:
+            raise ValueError(f"batch_size={batch_size!r} must be >= 1")
+        self.config = config
+        self.batch_size = int(batch_size)
+        self.n = config.num_ugvs
+        self.substeps = config.substeps
+        self.dt_physics = config.physics_dt_s
+        b, n = self.batch_size, self.n
+        zeros = np.zeros((n, 3))
+        self.worlds: list[GroundWorld] = []
+        for _ in range(b):
+            world = GroundWorld(config)  # at the origin, with the config's obstacles
+            if world.obstacles:
+                world.reset(zeros, ())
+            self.worlds.append(world)
+        self._poses = np.stack([w._poses for w in self.worlds])
+        self._points = np.stack([w._points for w in self.worlds])
+        self._velocities = np.stack([w._velocities for w in self.worlds])
+        self._point_vel = np.stack([w._point_vel for w in self.worlds])
+        self._wheel = np.zeros((b, n, 2))
+        self._wheel_speeds = np.zeros((b, n, 2))
+        self._collisions = np.zeros((b, 3), dtype=np.int64)
+        self._publish()
+
+    def _publish(self) -> None:
+        for name in _PUBLISHED:
+            _readonly(getattr(self, name))
+
+    def __setstate__(self, state) -> None:
+        self.__dict__.update(state)
+        self._publish()  # (unpickled arrays come back writeable)
+
+    # --- reset ------------------------------------------------------------------------
+    def reset(self, index, poses, obstacles) -> None:
+        """Reset the worlds ``index`` (int array or bool mask of length B).
+
+        Args:
+            index: the worlds to reset (k of them).
+            poses: (k, N, 3) axle poses (x, y, θ), finite, each UGV's disc inside the walls.
+            obstacles: k tuples of :class:`CircleObstacle` / :class:`PolygonObstacle`
+                (each world's complete set).
+
+        Each reset world is rebuilt (:meth:`GroundWorld.reset`): wheel angles, wheel
+        speeds, velocities and collision counts go to zero. Everything is validated
+        before any world changes; raises ``ValueError`` naming the bad argument.
+        """
+        idx = _kinematic()._as_index(index, self.batch_size)
+        k, n = idx.size, self.n
+        p = np.asarray(poses, dtype=float)
+        if p.shape != (k, n, 3):
+            raise ValueError(f"poses has shape {p.shape}; expected ({k}, {n}, 3)")
+        if not np.all(np.isfinite(p)):
+            raise ValueError("poses must be finite")
+        check_inside_walls(self.config, p)
+        if isinstance(obstacles, (str, bytes)):
+            raise ValueError("obstacles must be a sequence of tuples of obstacles")
+        obs = [tuple(o) for o in obstacles]
+        if len(obs) != k:
+            raise ValueError(f"obstacles has {len(obs)} entries; expected one per world ({k})")
+        for j, world_obs in enumerate(obs):
+            for i, ob in enumerate(world_obs):
+                if not isinstance(ob, (CircleObstacle, PolygonObstacle)):
+                    raise ValueError(
+                        f"obstacles[{j}][{i}]={ob!r} must be a CircleObstacle or PolygonObstacle"
+                    )
+        for j, w in enumerate(idx.tolist()):
+            self.worlds[w].reset(p[j], obs[j])
+        new = {name: getattr(self, name).copy() for name in _PUBLISHED}
+        for w in idx.tolist():
+            world = self.worlds[w]
+            new["_poses"][w] = world._poses
+            new["_points"][w] = world._points
+            new["_velocities"][w] = world._velocities
+            new["_point_vel"][w] = world._point_vel
+        for name in ("_wheel", "_wheel_speeds", "_collisions"):
+            new[name][idx] = 0
+        self.__dict__.update(new)
+        self._publish()
+
+    # --- step -------------------------------------------------------------------------
+    def step(self, u, index=None) -> None:
+        """Advance worlds one control period holding the commands ``u`` (B, N, 2).
+
+        ``u`` are the point-B velocities in W (m/s). ``index`` (int array or bool mask)
+        selects the worlds to step; None steps all. Worlds not stepped keep their whole
+        state, including ``last_wheel_speeds`` and ``step_collisions``, and their rows of
+        ``u`` are ignored (not validated). Raises ``ValueError`` for a wrong shape, a bad
+        index or non-finite commands of a stepped world.
+        """
+        kin = _kinematic()
+        b, n = self.batch_size, self.n
+        idx = None if index is None else kin._as_index(index, b)
+        u = np.asarray(u, dtype=np.float64)
+        if u.shape != (b, n, 2):
+            raise ValueError(f"u has shape {u.shape}; expected {(b, n, 2)}")
+        if idx is not None and idx.size == b:  # every world (a permutation: no repeats)
+            idx = None
+        sub = u if idx is None else u[idx]
+        if not np.isfinite(sub).all():
+            j, i, c = np.argwhere(~np.isfinite(sub))[0].tolist()
+            w = j if idx is None else int(idx[j])
+            raise ValueError(f"u must be finite; u[{w}, {i}, {c}]={u[w, i, c]!r}")
+        ws = list(range(b)) if idx is None else idx.tolist()
+        if not ws:
+            return
+        before = self._poses if idx is None else self._poses[idx]
+        vel = self._velocities if idx is None else self._velocities[idx]
+        wall, reach = _broad_phase(self.config, before, vel)
+        busy = wall.any(axis=1).tolist()
+        worlds = self.worlds
+        for j, w in enumerate(ws):
+            world = worlds[w]
+            near = world._near_contacts(wall[j], reach[j]) if busy[j] or world.obstacles else []
+            world._physics(sub[j], near)
+        rows = np.stack([worlds[w]._state[worlds[w]._body_rows] for w in ws])
+        poses, velocities, points, point_vel, travel = _frame_outputs_fast(
+            self.config, rows, before
+        )
+        keys = kin.COLLISION_KEYS
+        counts = np.empty((len(ws), 3), dtype=np.int64)
+        for j, w in enumerate(ws):
+            world = worlds[w]
+            world._finish(poses[j], velocities[j], points[j], point_vel[j], travel[j])
+            c = world.step_collisions
+            counts[j] = [c[key] for key in keys]
+        speeds = travel / (self.dt_physics * self.substeps)
+        if idx is None:
+            self._poses, self._velocities = poses, velocities
+            self._points, self._point_vel = points, point_vel
+            self._wheel = self._wheel + travel
+            self._wheel_speeds = speeds
+            self._collisions = counts
+        else:
+            new = {name: getattr(self, name).copy() for name in _PUBLISHED}
+            new["_poses"][idx] = poses
+            new["_velocities"][idx] = velocities
+            new["_points"][idx] = points
+            new["_point_vel"][idx] = point_vel
+            new["_wheel"][idx] += travel
+            new["_wheel_speeds"][idx] = speeds
+            new["_collisions"][idx] = counts
+            self.__dict__.update(new)
+        self._publish()
+
+    # --- outputs ------------------------------------------------------------------------
+    @property
+    def obstacles(self) -> list[tuple]:
+        """Each world's obstacles (a new list of B tuples)."""
+        return [w.obstacles for w in self.worlds]
+
+    @property
+    def poses(self) -> np.ndarray:
+        """(B, N, 3) axle poses (x, y, θ), θ in [-π, π); read-only."""
+        return self._poses
+
+    @property
+    def point_positions(self) -> np.ndarray:
+        """(B, N, 2) positions of the points B = axle + b (cos θ, sin θ); read-only."""
+        return self._points
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """(B, N, 3) body velocities (vx, vy, θ̇) at the end of the step; read-only."""
+        return self._velocities
+
+    @property
+    def point_velocities(self) -> np.ndarray:
+        """(B, N, 2) velocities of the points B; read-only."""
+        return self._point_vel
+
+    @property
+    def wheel_angles(self) -> np.ndarray:
+        """(B, N, 2) accumulated (right, left) wheel angles (rad); read-only."""
+        return self._wheel
+
+    @property
+    def last_wheel_speeds(self) -> np.ndarray:
+        """(B, N, 2) (right, left) wheel rates of the last step (rad/s); read-only."""
+        return self._wheel_speeds
+
+    @property
+    def step_collisions(self) -> np.ndarray:
+        """(B, 3) int64 contacts that began in the last step, columns
+        :data:`~uavugv_env.sim.kinematic_ground.COLLISION_KEYS`."""
+        return self._collisions
