@@ -1,0 +1,236 @@
+"""Compiled (numba) rasterizer behind :func:`uavugv_env.envs.image.render_camera_images`.
+
+Imported lazily by :mod:`uavugv_env.envs.image` so that importing the env does not import
+numba. The arithmetic of every quantity that decides a pixel (the ray's ``down``
+component, the ground point, the obstacle and disc tests, the disc's pixel window) is
+written out in the same order as the numpy reference of the tests
+(``tests/envs/test_image.py``), with no fused multiply-adds, so the two agree bit for bit.
+The obstacle windows (:func:`_shape_window`) are not part of the picture: they only
+restrict which pixels are tested and are conservative (a margin of one pixel plus a
+slightly enlarged circle), so they cannot change a pixel.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+_CIRCLE_SIDES = 8  # circles are windowed through a circumscribed octagon
+_CIRCLE_INFLATE = 1.0 / math.cos(math.pi / _CIRCLE_SIDES) * (1.0 + 1e-6)
+
+
+@njit(cache=True)
+def _to_int_clamped(x, lo, hi):
+    """``int(x)`` (truncation toward zero, as Python's ``int``) of a float clamped to
+    [lo, hi] first, so infinities and huge values stay representable."""
+    if x < lo:
+        x = lo
+    elif x > hi:
+        x = hi
+    return int(x)
+
+
+@njit(cache=True)
+def _grid_coords(q0, q1, c, r, cam, sx, sy):
+    """Grid coordinates (column, row) of the ground point (q0, q1, 0); pixel (i, j) of
+    the output has its sample at (j, i). ``cam = (f, cu, cv, width, height)``,
+    ``sx = W / width``, ``sy = H / height``."""
+    d0 = q0 - c[0]
+    d1 = q1 - c[1]
+    d2 = -c[2]
+    x = d0 * r[0, 0] + d1 * r[1, 0] + d2 * r[2, 0]
+    y = d0 * r[0, 1] + d1 * r[1, 1] + d2 * r[2, 1]
+    z = d0 * r[0, 2] + d1 * r[1, 2] + d2 * r[2, 2]
+    return (cam[0] * (x / z) + cam[1]) * sx - 0.5, (cam[0] * (y / z) + cam[2]) * sy - 0.5
+
+
+@njit(cache=True)
+def _depth(q0, q1, c, r):
+    """Depth (m) in C of the ground point (q0, q1, 0)."""
+    return (q0 - c[0]) * r[0, 2] + (q1 - c[1]) * r[1, 2] + (-c[2]) * r[2, 2]
+
+
+@njit(cache=True)
+def _shape_window(px, py, n, c, r, z_clip, cam, h, w):
+    """Pixel window (i0, i1, j0, j1), inclusive, that holds every pixel whose ground point
+    can lie in the convex polygon ``(px[k], py[k]), k < n``; empty when i0 > i1.
+
+    Every ground point that a pixel sees lies at depth >= 2 z_clip (the caller's bound), so
+    the polygon is first clipped to depth >= z_clip; the clipped polygon projects to the
+    convex hull of its projected vertices (a homography on the half-space in front of the
+    camera), whose bounding box plus one pixel is the window.
+    """
+    sx = w / cam[3]
+    sy = h / cam[4]
+    umin = np.inf
+    umax = -np.inf
+    vmin = np.inf
+    vmax = -np.inf
+    for k in range(n):
+        k2 = k + 1 if k + 1 < n else 0
+        a0, a1, b0, b1 = px[k], py[k], px[k2], py[k2]
+        da = _depth(a0, a1, c, r)
+        db = _depth(b0, b1, c, r)
+        if da >= z_clip:
+            u, v = _grid_coords(a0, a1, c, r, cam, sx, sy)
+            umin, umax, vmin, vmax = min(umin, u), max(umax, u), min(vmin, v), max(vmax, v)
+        if (da >= z_clip) != (db >= z_clip):
+            t = (z_clip - da) / (db - da)
+            u, v = _grid_coords(a0 + t * (b0 - a0), a1 + t * (b1 - a1), c, r, cam, sx, sy)
+            umin, umax, vmin, vmax = min(umin, u), max(umax, u), min(vmin, v), max(vmax, v)
+    if not (umin <= umax and vmin <= vmax):  # nothing in front (or NaN): empty window
+        return 0, -1, 0, -1
+    j0 = max(_to_int_clamped(math.floor(umin) - 1.0, -2.0, w + 2.0), 0)
+    j1 = min(_to_int_clamped(math.ceil(umax) + 1.0, -2.0, w + 2.0), w - 1)
+    i0 = max(_to_int_clamped(math.floor(vmin) - 1.0, -2.0, h + 2.0), 0)
+    i1 = min(_to_int_clamped(math.ceil(vmax) + 1.0, -2.0, h + 2.0), h - 1)
+    return i0, i1, j0, j1
+
+
+@njit(cache=True)
+def _paint_obstacles(img, su, sv, c, r, cam, value, z_clip, shapes, s0, s1, px, py):
+    """Paint ``value`` on the pixels whose ground point is in one of the shapes
+    ``s0 <= s < s1`` (see :func:`render_batch`); tested only in their windows when
+    ``z_clip > 0`` (else on every pixel)."""
+    kind, circle, vstart, verts, normals = shapes
+    h, w = img.shape
+    r20, r21, r22 = r[2, 0], r[2, 1], r[2, 2]
+    for s in range(s0, s1):
+        if kind[s] == 0:
+            cx, cy, rad = circle[s, 0], circle[s, 1], circle[s, 2]
+            n = _CIRCLE_SIDES
+            for k in range(n):
+                ang = 2.0 * math.pi * k / n
+                px[k] = cx + rad * _CIRCLE_INFLATE * math.cos(ang)
+                py[k] = cy + rad * _CIRCLE_INFLATE * math.sin(ang)
+        else:
+            v0, v1 = vstart[s], vstart[s + 1]
+            n = v1 - v0
+            for k in range(n):
+                px[k] = verts[v0 + k, 0]
+                py[k] = verts[v0 + k, 1]
+        if z_clip > 0.0:
+            i0, i1, j0, j1 = _shape_window(px, py, n, c, r, z_clip, cam, h, w)
+        else:
+            i0, i1, j0, j1 = 0, h - 1, 0, w - 1
+        for i in range(i0, i1 + 1):
+            b = sv[i]
+            t = b * r21
+            for j in range(j0, j1 + 1):
+                a = su[j]
+                down = a * r20 + t + r22
+                if not down < 0.0:
+                    continue
+                z = -c[2] / down
+                g0 = c[0] + z * (a * r[0, 0] + b * r[0, 1] + r[0, 2])
+                g1 = c[1] + z * (a * r[1, 0] + b * r[1, 1] + r[1, 2])
+                if kind[s] == 0:
+                    d0 = g0 - cx
+                    d1 = g1 - cy
+                    inside = math.sqrt(d0 * d0 + d1 * d1) - rad <= 0.0
+                else:
+                    hmax = -np.inf
+                    for k in range(v0, v1):
+                        hk = (g0 - verts[k, 0]) * normals[k, 0] + (g1 - verts[k, 1]) * normals[k, 1]
+                        if hk > hmax:
+                            hmax = hk
+                    inside = hmax <= 0.0
+                if inside:
+                    img[i, j] = value
+
+
+@njit(cache=True)
+def _paint_discs(img, su, sv, c, r, cam, value, pts, radius, r2):
+    """Paint ``value`` on the pixels of each disc's window whose ground point is within
+    ``radius`` of the disc's centre (``r2 = radius**2``, as the caller computes it)."""
+    h, w = img.shape
+    f, cu, cv, width, height = cam[0], cam[1], cam[2], cam[3], cam[4]
+    reach_scale = max(w / width, h / height)
+    r20, r21, r22 = r[2, 0], r[2, 1], r[2, 2]
+    for k in range(pts.shape[0]):
+        p0, p1 = pts[k, 0], pts[k, 1]
+        d0 = p0 - c[0]
+        d1 = p1 - c[1]
+        d2 = 0.0 - c[2]
+        x = d0 * r[0, 0] + d1 * r[1, 0] + d2 * r[2, 0]
+        y = d0 * r[0, 1] + d1 * r[1, 1] + d2 * r[2, 1]
+        z = d0 * r[0, 2] + d1 * r[1, 2] + d2 * r[2, 2]
+        if not z > 0.0:
+            continue
+        gx = (f * (x / z) + cu) * w / width - 0.5
+        gy = (f * (y / z) + cv) * h / height - 0.5
+        if not (math.isfinite(gx) and math.isfinite(gy)):
+            continue
+        reach = 2.0 * f * radius / z * reach_scale + 2.0
+        x0 = max(_to_int_clamped(gx - reach, -2.0, w + 2.0), 0)
+        x1 = min(_to_int_clamped(gx + reach, -2.0, w + 2.0) + 2, w)
+        y0 = max(_to_int_clamped(gy - reach, -2.0, h + 2.0), 0)
+        y1 = min(_to_int_clamped(gy + reach, -2.0, h + 2.0) + 2, h)
+        for i in range(y0, y1):
+            b = sv[i]
+            t = b * r21
+            for j in range(x0, x1):
+                a = su[j]
+                down = a * r20 + t + r22
+                if not down < 0.0:
+                    continue
+                zz = -c[2] / down
+                g0 = c[0] + zz * (a * r[0, 0] + b * r[0, 1] + r[0, 2])
+                g1 = c[1] + zz * (a * r[1, 0] + b * r[1, 1] + r[1, 2])
+                e0 = g0 - p0
+                e1 = g1 - p1
+                if e0 * e0 + e1 * e1 <= r2:
+                    img[i, j] = value
+
+
+@njit(cache=True, parallel=True)
+def render_batch(su, sv, cam, values, positions, rotations, points, radius, r2, shapes, out):
+    """Paint ``out`` (B, H, W) uint8 in place: nothing / floor, then obstacles, then discs.
+
+    ``su`` (W,), ``sv`` (H,): the normalized features of the output columns and rows;
+    ``cam = (f, cu, cv, width, height)``; ``values = (nothing, floor, obstacle, disc)``.
+    ``shapes = (world_start, kind, circle, vstart, verts, normals)``: world b's obstacles
+    are the shapes ``world_start[b] <= s < world_start[b + 1]``, each a circle
+    (``kind[s] == 0``, ``circle[s] = (cx, cy, radius)``) or a convex polygon (``kind 1``,
+    vertices ``verts[vstart[s]:vstart[s + 1]]`` counter-clockwise, with the outward unit
+    edge normals in the same rows of ``normals``).
+    """
+    world_start = shapes[0]
+    polygons = shapes[1:]
+    vstart = shapes[3]
+    nb = positions.shape[0]
+    h = out.shape[1]
+    w = out.shape[2]
+    max_sides = _CIRCLE_SIDES
+    for s in range(vstart.shape[0] - 1):
+        max_sides = max(max_sides, vstart[s + 1] - vstart[s])
+    su_max = 0.0
+    for j in range(w):
+        su_max = max(su_max, abs(su[j]))
+    sv_max = 0.0
+    for i in range(h):
+        sv_max = max(sv_max, abs(sv[i]))
+    for bw in prange(nb):
+        img = out[bw]
+        c = positions[bw]
+        r = rotations[bw]
+        r20, r21, r22 = r[2, 0], r[2, 1], r[2, 2]
+        for i in range(h):
+            t = sv[i] * r21
+            for j in range(w):
+                down = su[j] * r20 + t + r22
+                img[i, j] = values[1] if down < 0.0 else values[0]
+        s0, s1 = world_start[bw], world_start[bw + 1]
+        if s1 > s0:
+            # Every ground point a pixel sees is at depth -c_z / down >= c_z / bound; no
+            # windows (z_clip = 0) when the focus is not above the ground.
+            bound = abs(r20) * su_max + abs(r21) * sv_max + abs(r22)
+            z_clip = 0.5 * c[2] / bound
+            if not (c[2] > 0.0 and z_clip > 0.0 and math.isfinite(z_clip)):
+                z_clip = 0.0
+            px = np.empty(max_sides)
+            py = np.empty(max_sides)
+            _paint_obstacles(img, su, sv, c, r, cam, values[2], z_clip, polygons, s0, s1, px, py)
+        _paint_discs(img, su, sv, c, r, cam, values[3], points[bw], radius, r2)
