@@ -7,13 +7,17 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
+from uavugv_env.envs import _image_kernels
 from uavugv_env.envs.image import (
     FLOOR_VALUE,
     OBSTACLE_VALUE,
     UGV_VALUE,
+    _camera_vector,
+    _grid_axes,
+    _packed_obstacles,
     render_camera_image,
     render_camera_images,
 )
@@ -275,6 +279,70 @@ def test_matmul_version_differs_only_at_rounding_boundaries():
             near += list(np.abs(np.hypot(*(g - pts).T) - 0.3) < 1e-9)
             assert abs(down) < 1e-12 or any(near), (i, j, new[i, j], old[i, j])
     assert differing <= 3
+
+
+def outline(ob):
+    """The outline the obstacle windows are built from (the kernel's, restated)."""
+    if isinstance(ob, CircleObstacle):
+        a = 2 * np.pi * np.arange(8) / 8
+        rad = ob.radius / math.cos(math.pi / 8) * (1 + 1e-6)
+        return np.column_stack([ob.center[0] + rad * np.cos(a), ob.center[1] + rad * np.sin(a)])
+    return np.asarray(ob.vertices)
+
+
+@MATH
+@given(world(), shapes)
+def test_obstacle_windows_hold_their_pixels_and_no_more(wd, shape):
+    """Each obstacle's window holds every pixel the reference paints for it; a shape wholly
+    behind the camera has an empty window; a shape wholly in front (at depth >= c_z / bound,
+    where no clipping happens) has at most the box of its projected outline plus one pixel."""
+    c, r, _, obs = wd
+    assume(obs)
+    su, sv = _grid_axes(CAM, shape)
+    win = _image_kernels.obstacle_windows(
+        su, sv, _camera_vector(CAM), c[None], r[None], _packed_obstacles([obs], 1), *shape
+    )
+    h, w = shape
+    bound = abs(r[2, 0]) * np.abs(su).max() + abs(r[2, 1]) * np.abs(sv).max() + abs(r[2, 2])
+    for s, ob in enumerate(obs):
+        i0, i1, j0, j1 = win[s]
+        held = np.zeros(shape, dtype=bool)
+        held[max(i0, 0) : i1 + 1, max(j0, 0) : j1 + 1] = True
+        mask = reference_image(CAM, c, r, np.zeros((0, 2)), 0.1, (ob,), shape)[..., 0]
+        assert not ((mask == OBSTACLE_VALUE) & ~held).any(), (s, win[s])
+        ring = outline(ob)
+        xc = (np.column_stack([ring, np.zeros(len(ring))]) - c) @ r
+        if (xc[:, 2] < 0).all():
+            assert i0 > i1 or j0 > j1
+        elif (xc[:, 2] >= c[2] / bound).all():
+            gx = (CAM.f * xc[:, 0] / xc[:, 2] + CAM.cu) * w / CAM.width - 0.5
+            gy = (CAM.f * xc[:, 1] / xc[:, 2] + CAM.cv) * h / CAM.height - 0.5
+            if i0 <= i1 and j0 <= j1:
+                assert j0 >= min(np.floor(gx.min()) - 1, w) and j1 <= max(np.ceil(gx.max()) + 1, -1)
+                assert i0 >= min(np.floor(gy.min()) - 1, h) and i1 <= max(np.ceil(gy.max()) + 1, -1)
+
+
+def test_a_disc_centred_behind_the_camera_is_not_drawn():
+    """Pitched 1.2 rad from 0.5 m: a 2 m disc centred 1 m ahead of the camera is drawn
+    whole; centred 1 m behind it (depth < 0) it is not drawn at all, though part of it lies
+    in the view (module docstring), in the compiled picture as in the reference."""
+    c = np.array([0.0, 0.0, 0.5])
+    r = camera_rotation(0.0, -1.2, 0.0)
+    feats = CAM.pixels_to_features(
+        np.stack(
+            np.meshgrid((np.arange(84) + 0.5) * 320 / 84, (np.arange(84) + 0.5) * 240 / 84), -1
+        )
+    ).reshape(-1, 2)
+    hits = feats @ r[2, :2] + r[2, 2] < 0
+    ground = CAM.back_project(feats[hits], c, r)
+    for x, drawn in ((1.0, True), (-1.0, False)):
+        pts = np.array([[x, 0.0]])
+        got = render_camera_image(CAM, c, r, pts, 2.0, (), (84, 84))
+        np.testing.assert_array_equal(got, reference_image(CAM, c, r, pts, 2.0, (), (84, 84)))
+        whole = np.zeros(84 * 84, dtype=bool)
+        whole[hits] = np.hypot(*(ground - pts[0]).T) <= 2.0
+        assert whole.sum() > 1000
+        assert (got[..., 0].ravel() == UGV_VALUE).sum() == (whole.sum() if drawn else 0)
 
 
 # --- the batch ----------------------------------------------------------------------

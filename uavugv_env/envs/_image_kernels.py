@@ -90,31 +90,85 @@ def _shape_window(px, py, n, c, r, z_clip, cam, h, w):
 
 
 @njit(cache=True)
-def _paint_obstacles(img, su, sv, c, r, cam, value, z_clip, shapes, s0, s1, px, py):
+def _z_clip(su, sv, c, r):
+    """Half the smallest depth (m) of a ground point seen by any pixel, or 0 when there is
+    no such bound (the focus is not above the ground): ``down`` is at most
+    ``|R20| max|s1| + |R21| max|s2| + |R22|`` in size, the depth is ``-c_z / down``."""
+    su_max = 0.0
+    for j in range(su.shape[0]):
+        su_max = max(su_max, abs(su[j]))
+    sv_max = 0.0
+    for i in range(sv.shape[0]):
+        sv_max = max(sv_max, abs(sv[i]))
+    bound = abs(r[2, 0]) * su_max + abs(r[2, 1]) * sv_max + abs(r[2, 2])
+    z_clip = 0.5 * c[2] / bound
+    if c[2] > 0.0 and z_clip > 0.0 and math.isfinite(z_clip):
+        return z_clip
+    return 0.0
+
+
+@njit(cache=True)
+def _obstacle_window(s, shapes, c, r, cam, z_clip, h, w, px, py):
+    """Pixel window (i0, i1, j0, j1), inclusive, of shape s: a polygon's own outline, a
+    circle's circumscribed octagon (enlarged by 1e-6), through :func:`_shape_window`; the
+    whole picture when ``z_clip == 0``."""
+    kind, circle, vstart, verts = shapes[0], shapes[1], shapes[2], shapes[3]
+    if z_clip <= 0.0:
+        return 0, h - 1, 0, w - 1
+    if kind[s] == 0:
+        n = _CIRCLE_SIDES
+        rad = circle[s, 2] * _CIRCLE_INFLATE
+        for k in range(n):
+            ang = 2.0 * math.pi * k / n
+            px[k] = circle[s, 0] + rad * math.cos(ang)
+            py[k] = circle[s, 1] + rad * math.sin(ang)
+    else:
+        n = vstart[s + 1] - vstart[s]
+        for k in range(n):
+            px[k] = verts[vstart[s] + k, 0]
+            py[k] = verts[vstart[s] + k, 1]
+    return _shape_window(px, py, n, c, r, z_clip, cam, h, w)
+
+
+@njit(cache=True)
+def _max_sides(vstart):
+    m = _CIRCLE_SIDES
+    for s in range(vstart.shape[0] - 1):
+        m = max(m, vstart[s + 1] - vstart[s])
+    return m
+
+
+@njit(cache=True)
+def obstacle_windows(su, sv, cam, positions, rotations, shapes, h, w):
+    """The pixel windows (S, 4) = (i0, i1, j0, j1), inclusive, in which
+    :func:`render_batch` tests each obstacle of each world (empty when i0 > i1);
+    ``shapes`` as there. For tests and diagnostics."""
+    world_start = shapes[0]
+    out = np.empty((world_start[-1], 4), dtype=np.int64)
+    px = np.empty(_max_sides(shapes[3]))
+    py = np.empty(px.shape[0])
+    for b in range(positions.shape[0]):
+        z_clip = _z_clip(su, sv, positions[b], rotations[b])
+        for s in range(world_start[b], world_start[b + 1]):
+            win = _obstacle_window(
+                s, shapes[1:], positions[b], rotations[b], cam, z_clip, h, w, px, py
+            )
+            out[s, 0], out[s, 1], out[s, 2], out[s, 3] = win
+    return out
+
+
+@njit(cache=True)
+def _paint_obstacles(img, su, sv, c, r, cam, value, shapes, s0, s1, px, py):
     """Paint ``value`` on the pixels whose ground point is in one of the shapes
-    ``s0 <= s < s1`` (see :func:`render_batch`); tested only in their windows when
-    ``z_clip > 0`` (else on every pixel)."""
+    ``s0 <= s < s1`` (see :func:`render_batch`), testing only their windows."""
     kind, circle, vstart, verts, normals = shapes
     h, w = img.shape
     r20, r21, r22 = r[2, 0], r[2, 1], r[2, 2]
+    z_clip = _z_clip(su, sv, c, r)
     for s in range(s0, s1):
-        if kind[s] == 0:
-            cx, cy, rad = circle[s, 0], circle[s, 1], circle[s, 2]
-            n = _CIRCLE_SIDES
-            for k in range(n):
-                ang = 2.0 * math.pi * k / n
-                px[k] = cx + rad * _CIRCLE_INFLATE * math.cos(ang)
-                py[k] = cy + rad * _CIRCLE_INFLATE * math.sin(ang)
-        else:
-            v0, v1 = vstart[s], vstart[s + 1]
-            n = v1 - v0
-            for k in range(n):
-                px[k] = verts[v0 + k, 0]
-                py[k] = verts[v0 + k, 1]
-        if z_clip > 0.0:
-            i0, i1, j0, j1 = _shape_window(px, py, n, c, r, z_clip, cam, h, w)
-        else:
-            i0, i1, j0, j1 = 0, h - 1, 0, w - 1
+        i0, i1, j0, j1 = _obstacle_window(s, shapes, c, r, cam, z_clip, h, w, px, py)
+        cx, cy, rad = circle[s, 0], circle[s, 1], circle[s, 2]
+        v0, v1 = vstart[s], vstart[s + 1]
         for i in range(i0, i1 + 1):
             b = sv[i]
             t = b * r21
@@ -199,19 +253,10 @@ def render_batch(su, sv, cam, values, positions, rotations, points, radius, r2, 
     """
     world_start = shapes[0]
     polygons = shapes[1:]
-    vstart = shapes[3]
     nb = positions.shape[0]
     h = out.shape[1]
     w = out.shape[2]
-    max_sides = _CIRCLE_SIDES
-    for s in range(vstart.shape[0] - 1):
-        max_sides = max(max_sides, vstart[s + 1] - vstart[s])
-    su_max = 0.0
-    for j in range(w):
-        su_max = max(su_max, abs(su[j]))
-    sv_max = 0.0
-    for i in range(h):
-        sv_max = max(sv_max, abs(sv[i]))
+    max_sides = _max_sides(shapes[3])
     for bw in prange(nb):
         img = out[bw]
         c = positions[bw]
@@ -224,13 +269,7 @@ def render_batch(su, sv, cam, values, positions, rotations, points, radius, r2, 
                 img[i, j] = values[1] if down < 0.0 else values[0]
         s0, s1 = world_start[bw], world_start[bw + 1]
         if s1 > s0:
-            # Every ground point a pixel sees is at depth -c_z / down >= c_z / bound; no
-            # windows (z_clip = 0) when the focus is not above the ground.
-            bound = abs(r20) * su_max + abs(r21) * sv_max + abs(r22)
-            z_clip = 0.5 * c[2] / bound
-            if not (c[2] > 0.0 and z_clip > 0.0 and math.isfinite(z_clip)):
-                z_clip = 0.0
             px = np.empty(max_sides)
             py = np.empty(max_sides)
-            _paint_obstacles(img, su, sv, c, r, cam, values[2], z_clip, polygons, s0, s1, px, py)
+            _paint_obstacles(img, su, sv, c, r, cam, values[2], polygons, s0, s1, px, py)
         _paint_discs(img, su, sv, c, r, cam, values[3], points[bw], radius, r2)

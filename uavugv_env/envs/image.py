@@ -20,10 +20,9 @@ centre in C, ``x = R_cᵀ (p_k - x_c)`` (depth ``x_z``), its grid position
 ``g_x = (f x_x / x_z + cu) W / W_cam - 0.5`` (``g_y`` alike) and
 ``reach = 2 f radius / x_z · max(W / W_cam, H / H_cam) + 2``, the columns
 ``max(int(g_x - reach), 0) <= j < min(int(g_x + reach) + 2, W)`` and the rows alike
-(``int`` truncates toward zero); a disc whose centre is not in front of the camera
-(``x_z <= 0``) is not drawn. The window holds the whole disc unless the disc is so close
-that its near edge is at under about half the depth of its centre (or it spans the
-horizon).
+(``int`` truncates toward zero): twice the disc's radius at its centre's depth, plus two
+pixels. A disc whose centre is not in front of the camera (``x_z <= 0``) is not drawn,
+even when part of it lies in the view.
 
 The formulas fix the order of every floating-point operation (no fused multiply-add, no
 BLAS), so the picture is the same on every machine. The rasterizer is compiled (numba,
