@@ -322,6 +322,30 @@ def test_obstacle_windows_hold_their_pixels_and_no_more(wd, shape):
                 assert i0 >= min(np.floor(gy.min()) - 1, h) and i1 <= max(np.ceil(gy.max()) + 1, -1)
 
 
+def test_window_of_a_shape_behind_the_camera_is_empty():
+    """A square wholly behind a camera pitched toward +x: its points' mirror images
+    (x/z, y/z with z < 0) fall in the picture, but its window is empty; a square ahead gets
+    a window that holds its pixels."""
+    c = np.array([0.0, 0.0, 1.0])
+    r = camera_rotation(0.0, -1.2, 0.0)
+    behind = PolygonObstacle(vertices=((-8.0, -1.0), (-7.0, -1.0), (-7.0, 1.0), (-8.0, 1.0)))
+    ahead = PolygonObstacle(vertices=((3.0, -1.0), (4.0, -1.0), (4.0, 1.0), (3.0, 1.0)))
+    xc = (np.column_stack([outline(behind), np.zeros(4)]) - c) @ r
+    mirror = CAM.features_to_pixels(xc[:, :2] / xc[:, 2:])
+    assert (xc[:, 2] < 0).all() and CAM.pixels_in_image(mirror).all()
+    su, sv = _grid_axes(CAM, (84, 84))
+    packed = _packed_obstacles([(behind, ahead)], 1)
+    win = _image_kernels.obstacle_windows(
+        su, sv, _camera_vector(CAM), c[None], r[None], packed, 84, 84
+    )
+    assert win[0, 0] > win[0, 1] or win[0, 2] > win[0, 3]
+    mask = reference_image(CAM, c, r, np.zeros((0, 2)), 0.1, (ahead,), (84, 84))[..., 0]
+    ys, xs = np.nonzero(mask == OBSTACLE_VALUE)
+    assert len(xs) > 20
+    assert win[1, 0] <= ys.min() and ys.max() <= win[1, 1]
+    assert win[1, 2] <= xs.min() and xs.max() <= win[1, 3]
+
+
 def test_a_disc_centred_behind_the_camera_is_not_drawn():
     """Pitched 1.2 rad from 0.5 m: a 2 m disc centred 1 m ahead of the camera is drawn
     whole; centred 1 m behind it (depth < 0) it is not drawn at all, though part of it lies
