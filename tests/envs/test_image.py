@@ -14,6 +14,7 @@ from uavugv_env.envs import _image_kernels
 from uavugv_env.envs.image import (
     FLOOR_VALUE,
     OBSTACLE_VALUE,
+    PARALLEL_MIN_WORLDS,
     UGV_VALUE,
     _camera_vector,
     _grid_axes,
@@ -373,8 +374,10 @@ def test_a_disc_centred_behind_the_camera_is_not_drawn():
 
 
 def test_worlds_are_independent_and_out_is_filled_in_place():
+    """A batch large enough for the parallel kernel: world i equals its batch of one (the
+    serial kernel) and the reference; ``out`` is filled in place."""
     rng = np.random.default_rng(3)
-    b = 5
+    b = PARALLEL_MIN_WORLDS + 3
     pos = np.column_stack([rng.uniform(-2, 2, (b, 2)), rng.uniform(2, 6, b)])
     rot = np.stack(
         [camera_rotation(*rng.uniform(-0.3, 0.3, 2), rng.uniform(-3, 3)) for _ in range(b)]
@@ -394,6 +397,9 @@ def test_worlds_are_independent_and_out_is_filled_in_place():
                 CAM, pos[i : i + 1], rot[i : i + 1], pts[i : i + 1], 0.2, obs[i : i + 1], (60, 70)
             )[0],
         )
+        want = reference_image(CAM, pos[i], rot[i], pts[i], 0.2, obs[i], (60, 70))
+        np.testing.assert_array_equal(out[i], want)
+    assert (out == UGV_VALUE).any() and (out == OBSTACLE_VALUE).any()
     again = render_camera_images(CAM, pos, rot, pts, 0.2, [tuple(o) for o in obs], (60, 70))
     np.testing.assert_array_equal(again, out)  # repacked obstacles, same pictures
 

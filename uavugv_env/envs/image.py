@@ -56,6 +56,10 @@ FLOOR_VALUE = 40
 #: Largest allowed deviation of a rotation from orthonormal, max |R^T R - I|.
 ROTATION_TOLERANCE = 1e-6
 
+#: Batches of at least this many worlds are rendered in parallel threads (numba's); smaller
+#: ones in the calling thread, where waking the thread pool would cost more than it gives.
+PARALLEL_MIN_WORLDS = 8
+
 _VALUES = np.array([0, FLOOR_VALUE, OBSTACLE_VALUE, UGV_VALUE], dtype=np.uint8)
 _AXES_CACHE: dict = {}
 _OBSTACLE_CACHE: dict = {}
@@ -259,9 +263,9 @@ def render_camera_images(
         )
     su, sv = _grid_axes(camera, (h, w))
     cam = _camera_vector(camera)
-    _kernels().render_batch(
-        su, sv, cam, _VALUES, pos, rot, pts, radius, radius**2, packed, out.reshape(batch, h, w)
-    )
+    kernels = _kernels()
+    render = kernels.render_batch if batch >= PARALLEL_MIN_WORLDS else kernels.render_serial
+    render(su, sv, cam, _VALUES, pos, rot, pts, radius, radius**2, packed, out.reshape(batch, h, w))
     return out
 
 
