@@ -98,7 +98,8 @@ def worlds(batch: int, n: int, seed: int = 0):
     return pos, rot, pts, obs
 
 
-def per_world_us(fn, per_call_worlds: int, repeats: int, min_time: float) -> float:
+def per_world_us(fn, per_call_worlds: int, repeats: int, min_time: float, clock=time.perf_counter):
+    """Median over repeats of the time per world (µs) on ``clock``, warm-up excluded."""
     fn()  # warm-up
     t = time.perf_counter()
     loops = 0
@@ -107,10 +108,10 @@ def per_world_us(fn, per_call_worlds: int, repeats: int, min_time: float) -> flo
         loops += 1
     times = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         for _ in range(loops):
             fn()
-        times.append((time.perf_counter() - t0) / loops)
+        times.append((clock() - t0) / loops)
     return 1e6 * float(np.median(times)) / per_call_worlds
 
 
@@ -119,28 +120,76 @@ import time
 t0 = time.perf_counter()
 import numpy as np
 from uavugv_env.envs.image import render_camera_images
+t1 = time.perf_counter()
+import numba
+from uavugv_env.envs import _image_kernels
+t1b = time.perf_counter()
+print(t1b - t1)
 from uavugv_env.sim.camera import PinholeCamera
 from uavugv_env.sim.config import CircleObstacle, PolygonObstacle
 from uavugv_env.sim.geometry import camera_rotation
-t1 = time.perf_counter()
-render_camera_images(PinholeCamera(), np.array([[0, 0, 4.0]]), camera_rotation()[None],
-                     np.zeros((1, 2, 2)), 0.15,
-                     [(CircleObstacle(center=(1, 0), radius=0.5),
-                       PolygonObstacle(vertices=((0, 1), (1, 1), (0, 2))))], (84, 84))
 t2 = time.perf_counter()
-print(t1 - t0, t2 - t1)
+obs = (CircleObstacle(center=(1, 0), radius=0.5), PolygonObstacle(vertices=((0, 1), (1, 1), (0, 2))))
+for b in (1, 256):  # the serial kernel (B < PARALLEL_MIN_WORLDS), then the parallel one
+    render_camera_images(PinholeCamera(), np.tile([[0, 0, 4.0]], (b, 1)),
+                         np.tile(camera_rotation(), (b, 1, 1)), np.zeros((b, 2, 2)), 0.15,
+                         [obs] * b, (84, 84))
+    t3 = time.perf_counter()
+    print(t3 - t2)
+    t2 = t3
+print(t1 - t0)
 """
 
 
-def warmup(cache_dir: str | None) -> tuple[float, float]:
+def warmup(cache_dir: str | None) -> tuple[float, float, float, float]:
+    """In a fresh process: (import of envs.image, import of numba and the kernels, first
+    B = 1 call, first B = 256 call), seconds."""
     env = dict(os.environ)
     if cache_dir is not None:
         env["NUMBA_CACHE_DIR"] = cache_dir
     out = subprocess.run(
         [sys.executable, "-c", WARMUP_SNIPPET], capture_output=True, text=True, env=env, check=True
     )
-    a, b = out.stdout.split()
-    return float(a), float(b)
+    numba_s, serial_s, parallel_s, image_s = (float(x) for x in out.stdout.split())
+    return image_s, numba_s, serial_s, parallel_s
+
+
+def measure(camera, shape, radius, n, threads, repeats, min_time) -> dict:
+    """One table row: the figures at N UGVs (µs per world)."""
+    import numba
+
+    pos, rot, pts, obs = worlds(256, n)
+    differing = sum(  # the old one's BLAS products may round differently
+        int(
+            np.sum(
+                old_render(camera, pos[b], rot[b], pts[b], radius, obs[b], shape)
+                != render_camera_image(camera, pos[b], rot[b], pts[b], radius, obs[b], shape)
+            )
+        )
+        for b in range(32)
+    )
+    out = np.empty((256, *shape, 1), dtype=np.uint8)
+
+    def old():
+        old_render(camera, pos[0], rot[0], pts[0], radius, obs[0], shape)
+
+    def one():
+        render_camera_image(camera, pos[0], rot[0], pts[0], radius, obs[0], shape)
+
+    def batch():
+        render_camera_images(camera, pos, rot, pts, radius, obs, shape, out=out)
+
+    res = dict(differing=differing)
+    res["old"] = per_world_us(old, 1, repeats, min_time)
+    res["one"] = per_world_us(one, 1, repeats, min_time)
+    res["batch"] = per_world_us(batch, 256, repeats, min_time)
+    res["cpu_old"] = per_world_us(old, 1, repeats, min_time, clock=time.thread_time)
+    res["cpu_one"] = per_world_us(one, 1, repeats, min_time, clock=time.thread_time)
+    numba.set_num_threads(1)
+    res["batch1"] = per_world_us(batch, 256, repeats, min_time)
+    res["cpu_batch1"] = per_world_us(batch, 256, repeats, min_time, clock=time.thread_time)
+    numba.set_num_threads(threads)
+    return res
 
 
 def main() -> None:
@@ -160,60 +209,35 @@ def main() -> None:
     )
     print()
     print(
-        "| N | old numpy (µs/world) | B = 1 (µs/world) | B = 256 (µs/world) | "
-        "B = 256, 1 thread (µs/world) | old / B = 1 | old / B = 256 | pixels differing "
-        "from old (32 worlds) |"
+        f"| N | old numpy | B = 1 | B = 256, {threads} threads | B = 256, 1 thread | "
+        "CPU: old numpy | CPU: B = 1 | CPU: B = 256, 1 thread | old / B = 1 (CPU) | "
+        "old / B = 256 (CPU, 1 thread) | pixels ≠ old (32 worlds) |"
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for n in (4, 16):
-        pos, rot, pts, obs = worlds(256, n)
-        differing = sum(  # the old one's BLAS products may round differently
-            int(
-                np.sum(
-                    old_render(camera, pos[b], rot[b], pts[b], radius, obs[b], shape)
-                    != render_camera_image(camera, pos[b], rot[b], pts[b], radius, obs[b], shape)
-                )
-            )
-            for b in range(32)
-        )
-        out = np.empty((256, *shape, 1), dtype=np.uint8)
-        t_old = per_world_us(
-            lambda: old_render(camera, pos[0], rot[0], pts[0], radius, obs[0], shape),
-            1,
-            repeats,
-            min_time,
-        )
-        t_one = per_world_us(
-            lambda: render_camera_image(camera, pos[0], rot[0], pts[0], radius, obs[0], shape),
-            1,
-            repeats,
-            min_time,
-        )
-        t_batch = per_world_us(
-            lambda: render_camera_images(camera, pos, rot, pts, radius, obs, shape, out=out),
-            256,
-            repeats,
-            min_time,
-        )
-        numba.set_num_threads(1)
-        t_batch1 = per_world_us(
-            lambda: render_camera_images(camera, pos, rot, pts, radius, obs, shape, out=out),
-            256,
-            repeats,
-            min_time,
-        )
-        numba.set_num_threads(threads)
+        r = measure(camera, shape, radius, n, threads, repeats, min_time)
         print(
-            f"| {n} | {t_old:.1f} | {t_one:.1f} | {t_batch:.2f} | {t_batch1:.2f} | "
-            f"{t_old / t_one:.0f}× | {t_old / t_batch:.0f}× | {differing} |"
+            f"| {n} | {r['old']:.0f} | {r['one']:.1f} | {r['batch']:.2f} | {r['batch1']:.2f} | "
+            f"{r['cpu_old']:.0f} | {r['cpu_one']:.1f} | {r['cpu_batch1']:.2f} | "
+            f"{r['cpu_old'] / r['cpu_one']:.0f}× | "
+            f"{r['cpu_old'] / r['cpu_batch1']:.0f}× | {r['differing']} |"
         )
     print()
+    print("(µs per world; medians of repeats; CPU = the measuring thread's CPU time)")
+    print()
     warm = warmup(None)
-    print(f"warm-up, warm cache: import {warm[0]:.2f} s, first call {warm[1]:.3f} s")
+    print(
+        f"warm-up, warm cache: import of envs.image {warm[0]:.2f} s, of numba and the kernels "
+        f"{warm[1]:.2f} s; first call (loading the cached kernel) B = 1 {warm[2]:.2f} s, "
+        f"then B = 256 {warm[3]:.2f} s"
+    )
     if not args.quick:
         with tempfile.TemporaryDirectory() as tmp:
             cold = warmup(tmp)
-        print(f"warm-up, empty cache (compile): import {cold[0]:.2f} s, first call {cold[1]:.2f} s")
+        print(
+            f"warm-up, empty cache (the compile): first call B = 1 {cold[2]:.1f} s, "
+            f"then B = 256 {cold[3]:.1f} s"
+        )
 
 
 if __name__ == "__main__":

@@ -16,7 +16,6 @@ from uavugv_env.envs.image import (
     OBSTACLE_VALUE,
     PARALLEL_MIN_WORLDS,
     UGV_VALUE,
-    _camera_vector,
     _grid_axes,
     _packed_obstacles,
     render_camera_image,
@@ -299,9 +298,9 @@ def test_obstacle_windows_hold_their_pixels_and_no_more(wd, shape):
     where no clipping happens) has at most the box of its projected outline plus one pixel."""
     c, r, _, obs = wd
     assume(obs)
-    su, sv = _grid_axes(CAM, shape)
+    su, sv, cam = _grid_axes(CAM, shape)
     win = _image_kernels.obstacle_windows(
-        su, sv, _camera_vector(CAM), c[None], r[None], _packed_obstacles([obs], 1), *shape
+        su, sv, cam, c[None], r[None], _packed_obstacles([obs], 1), *shape
     )
     h, w = shape
     bound = abs(r[2, 0]) * np.abs(su).max() + abs(r[2, 1]) * np.abs(sv).max() + abs(r[2, 2])
@@ -334,11 +333,9 @@ def test_window_of_a_shape_behind_the_camera_is_empty():
     xc = (np.column_stack([outline(behind), np.zeros(4)]) - c) @ r
     mirror = CAM.features_to_pixels(xc[:, :2] / xc[:, 2:])
     assert (xc[:, 2] < 0).all() and CAM.pixels_in_image(mirror).all()
-    su, sv = _grid_axes(CAM, (84, 84))
+    su, sv, cam = _grid_axes(CAM, (84, 84))
     packed = _packed_obstacles([(behind, ahead)], 1)
-    win = _image_kernels.obstacle_windows(
-        su, sv, _camera_vector(CAM), c[None], r[None], packed, 84, 84
-    )
+    win = _image_kernels.obstacle_windows(su, sv, cam, c[None], r[None], packed, 84, 84)
     assert win[0, 0] > win[0, 1] or win[0, 2] > win[0, 3]
     mask = reference_image(CAM, c, r, np.zeros((0, 2)), 0.1, (ahead,), (84, 84))[..., 0]
     ys, xs = np.nonzero(mask == OBSTACLE_VALUE)

@@ -22,6 +22,30 @@ _CIRCLE_INFLATE = 1.0 / math.cos(math.pi / _CIRCLE_SIDES) * (1.0 + 1e-6)
 
 
 @njit(cache=True, error_model="numpy")
+def input_error(positions, rotations, points, tol):
+    """True when an entry is not finite or a rotation is not orthonormal within ``tol``
+    (max |RᵀR - I|); the caller then finds and names the entry."""
+    for b in range(positions.shape[0]):
+        for k in range(3):
+            if not math.isfinite(positions[b, k]):
+                return True
+        r = rotations[b]
+        for i in range(3):
+            for j in range(3):
+                if not math.isfinite(r[i, j]):
+                    return True
+        for i in range(3):
+            for j in range(3):
+                g = r[0, i] * r[0, j] + r[1, i] * r[1, j] + r[2, i] * r[2, j]
+                if abs(g - (1.0 if i == j else 0.0)) > tol:
+                    return True
+        for k in range(points.shape[1]):
+            if not (math.isfinite(points[b, k, 0]) and math.isfinite(points[b, k, 1])):
+                return True
+    return False
+
+
+@njit(cache=True, error_model="numpy")
 def _to_int_clamped(x, lo, hi):
     """``int(x)`` (truncation toward zero, as Python's ``int``) of a float clamped to
     [lo, hi] first, so infinities and huge values stay representable."""

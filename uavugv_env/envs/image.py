@@ -81,8 +81,9 @@ def _kernels():
     return _KERNELS
 
 
-def _grid_axes(camera: PinholeCamera, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """Normalized features of the output columns (W,) and rows (H,) (module docstring)."""
+def _grid_axes(camera: PinholeCamera, shape: tuple[int, int]):
+    """Normalized features of the output columns (W,) and rows (H,) (module docstring),
+    and the camera as the kernel's vector ``(f, cu, cv, width, height)``."""
     key = (camera.width, camera.height, camera.f, camera.cu, camera.cv, shape)
     axes = _AXES_CACHE.get(key)
     if axes is None:
@@ -91,13 +92,12 @@ def _grid_axes(camera: PinholeCamera, shape: tuple[int, int]) -> tuple[np.ndarra
         v = (np.arange(h) + 0.5) * camera.height / h
         su = np.ascontiguousarray(camera.pixels_to_features(np.stack([u, u], axis=1))[:, 0])
         sv = np.ascontiguousarray(camera.pixels_to_features(np.stack([v, v], axis=1))[:, 1])
-        axes = (su, sv)
+        cam = np.array(
+            [camera.f, camera.cu, camera.cv, camera.width, camera.height], dtype=np.float64
+        )
+        axes = (su, sv, cam)
         _AXES_CACHE[key] = axes
     return axes
-
-
-def _camera_vector(camera: PinholeCamera) -> np.ndarray:
-    return np.array([camera.f, camera.cu, camera.cv, camera.width, camera.height], dtype=np.float64)
 
 
 def _pack_world_obstacles(b: int, world, kinds, circles, polygons) -> None:
@@ -171,16 +171,22 @@ def _packed_obstacles(obstacles, batch: int):
     return packed
 
 
-def _float_array(name: str, value, shape: tuple) -> np.ndarray:
-    a = np.ascontiguousarray(value, dtype=np.float64)
-    if a.shape != shape:
-        raise ValueError(f"{name} has shape {np.shape(value)}; expected {shape}")
-    if not np.isfinite(a).all():
-        bad = np.argwhere(~np.isfinite(a))[0]
-        raise ValueError(
-            f"{name}[{', '.join(map(str, bad))}]={a[tuple(bad)]} is not finite (world {bad[0]})"
-        )
-    return a
+def _raise_input_error(pos: np.ndarray, rot: np.ndarray, pts: np.ndarray) -> None:
+    """Raise the ValueError for the first bad entry (kernels.input_error found one)."""
+    for name, a in (("positions", pos), ("rotations", rot), ("points", pts)):
+        bad = np.argwhere(~np.isfinite(a))
+        if bad.size:
+            idx = tuple(int(i) for i in bad[0])
+            raise ValueError(
+                f"{name}[{', '.join(map(str, idx))}]={a[idx]} is not finite (world {idx[0]})"
+            )
+    gram = np.einsum("bji,bjk->bik", rot, rot) - np.eye(3)
+    dev = np.abs(gram).reshape(-1, 9).max(axis=1)
+    b = int(np.argmax(dev))
+    raise ValueError(
+        f"rotations[{b}] is not orthonormal (max |R^T R - I| = {dev[b]:.3g}); "
+        f"allowed: <= {ROTATION_TOLERANCE}"
+    )
 
 
 def render_camera_images(
@@ -229,21 +235,15 @@ def render_camera_images(
     if pos.ndim != 2 or pos.shape[1] != 3:
         raise ValueError(f"positions has shape {np.shape(positions)}; expected (B, 3)")
     batch = pos.shape[0]
-    pos = _float_array("positions", pos, (batch, 3))
-    rot = _float_array("rotations", rotations, (batch, 3, 3))
-    gram = np.einsum("bji,bjk->bik", rot, rot)
-    gram[:, [0, 1, 2], [0, 1, 2]] -= 1.0
-    dev = np.abs(gram).reshape(batch, 9).max(axis=1, initial=0.0)
-    if batch and dev.max() > ROTATION_TOLERANCE:
-        b = int(np.argmax(dev))
-        raise ValueError(
-            f"rotations[{b}] is not orthonormal (max |R^T R - I| = {dev[b]:.3g}); "
-            f"allowed: <= {ROTATION_TOLERANCE}"
-        )
-    pts = np.asarray(points, dtype=np.float64)
+    rot = np.ascontiguousarray(rotations, dtype=np.float64)
+    if rot.shape != (batch, 3, 3):
+        raise ValueError(f"rotations has shape {np.shape(rotations)}; expected ({batch}, 3, 3)")
+    pts = np.ascontiguousarray(points, dtype=np.float64)
     if pts.ndim != 3 or pts.shape[0] != batch or pts.shape[2] != 2:
         raise ValueError(f"points has shape {np.shape(points)}; expected (B={batch}, N, 2)")
-    pts = _float_array("points", pts, pts.shape)
+    kernels = _kernels()
+    if kernels.input_error(pos, rot, pts, ROTATION_TOLERANCE):
+        _raise_input_error(pos, rot, pts)
     radius = float(radius)
     if not (np.isfinite(radius) and radius >= 0.0):
         raise ValueError(f"radius={radius} must be finite and >= 0")
@@ -261,9 +261,7 @@ def render_camera_images(
             f"out must be a C-contiguous writable uint8 array of shape {(batch, h, w, 1)}; "
             f"got {type(out).__name__} {getattr(out, 'dtype', None)} {np.shape(out)}"
         )
-    su, sv = _grid_axes(camera, (h, w))
-    cam = _camera_vector(camera)
-    kernels = _kernels()
+    su, sv, cam = _grid_axes(camera, (h, w))
     render = kernels.render_batch if batch >= PARALLEL_MIN_WORLDS else kernels.render_serial
     render(su, sv, cam, _VALUES, pos, rot, pts, radius, radius**2, packed, out.reshape(batch, h, w))
     return out
