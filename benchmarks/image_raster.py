@@ -11,8 +11,11 @@ view) and one circular obstacle in view. Rows at N ∈ {4, 16}:
 - ``B = 256``: one :func:`~uavugv_env.envs.image.render_camera_images` call into a
   reused ``out``, with numba's default threads and with one thread.
 
-Each figure is the median over repeats of the time per world (µs), warm-up excluded; the
-ratio column is old / new from the same run. The warm-up is then measured in fresh
+Each figure is the median over repeats of the time per world (µs), warm-up excluded, on
+the wall clock and in the process's CPU time (all threads: on a loaded machine the steadier
+figure); the ratio columns are old / new from the same run. On a machine with more runnable
+threads than cores, the ``omp`` threading layer's spin-waits make the parallel row slower
+than the one-thread row; ``NUMBA_THREADING_LAYER=workqueue`` avoids them. The warm-up is then measured in fresh
 processes: importing ``uavugv_env.envs.image`` and the first call, with the on-disk numba
 cache warm (its normal state) and with an empty cache (the compile).
 
@@ -183,11 +186,11 @@ def measure(camera, shape, radius, n, threads, repeats, min_time) -> dict:
     res["old"] = per_world_us(old, 1, repeats, min_time)
     res["one"] = per_world_us(one, 1, repeats, min_time)
     res["batch"] = per_world_us(batch, 256, repeats, min_time)
-    res["cpu_old"] = per_world_us(old, 1, repeats, min_time, clock=time.thread_time)
-    res["cpu_one"] = per_world_us(one, 1, repeats, min_time, clock=time.thread_time)
+    res["cpu_old"] = per_world_us(old, 1, repeats, min_time, clock=time.process_time)
+    res["cpu_one"] = per_world_us(one, 1, repeats, min_time, clock=time.process_time)
     numba.set_num_threads(1)
     res["batch1"] = per_world_us(batch, 256, repeats, min_time)
-    res["cpu_batch1"] = per_world_us(batch, 256, repeats, min_time, clock=time.thread_time)
+    res["cpu_batch1"] = per_world_us(batch, 256, repeats, min_time, clock=time.process_time)
     numba.set_num_threads(threads)
     return res
 
@@ -203,9 +206,10 @@ def main() -> None:
     shape = EnvConfig().image_shape
     radius = 0.15
     threads = numba.get_num_threads()
+    render_camera_images(camera, *worlds(8, 1)[:3], radius, [()] * 8, shape)  # load a layer
     print(
         f"picture {shape}, camera {camera.width}x{camera.height}, numba threads {threads}, "
-        f"load average {os.getloadavg()[0]:.2f}"
+        f"threading layer {numba.threading_layer()}, load average {os.getloadavg()[0]:.2f}"
     )
     print()
     print(
@@ -223,7 +227,7 @@ def main() -> None:
             f"{r['cpu_old'] / r['cpu_batch1']:.0f}× | {r['differing']} |"
         )
     print()
-    print("(µs per world; medians of repeats; CPU = the measuring thread's CPU time)")
+    print("(µs per world; medians of repeats; CPU = the process's CPU time, all threads)")
     print()
     warm = warmup(None)
     print(
