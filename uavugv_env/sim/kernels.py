@@ -33,9 +33,16 @@ their state once, upstream); shapes are as documented. Units: metres, radians, p
 (px) and normalized image coordinates (features, ``(pixel - principal point) / f``).
 
 Each kernel exists as a serial and a parallel (``prange`` over the worlds) variant; a
-call runs the parallel one for at least :data:`PARALLEL_MIN_WORLDS` worlds (below that
-the threads' start costs more than they give). The thread count is numba's
-(``numba.set_num_threads``); nothing here sets it. No ``fastmath``: the results match the
+call runs the parallel one for at least :data:`PARALLEL_MIN_WORLDS` worlds when numba has
+more than one thread (``numba.get_num_threads()``; nothing here sets it). The serial
+kernels take microseconds per thousand worlds, so threads pay only for large batches on
+free cores: on a loaded machine, GNU OpenMP (numba's default threading layer where it is
+installed) spin-waits its workers after each parallel region, and a frame of six
+parallel kernels at B = 1024 took 20× *longer* than the serial ones (2 cores, load 5);
+with ``OMP_WAIT_POLICY=PASSIVE`` or ``NUMBA_THREADING_LAYER=workqueue`` the parallel
+variants gained 1.3–1.6× at B = 4096–16384, N = 16 on the same machine. Hence the
+default threshold (8192 worlds); lower it (``kernels.PARALLEL_MIN_WORLDS = ...``) on a
+machine with free cores. No ``fastmath``: the results match the
 numpy functions to rounding (the sums run in another order than numpy's ``einsum``;
 most outputs are bit-identical).
 
@@ -49,6 +56,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -68,8 +76,8 @@ __all__ = [
     "task_errors",
 ]
 
-#: Worlds from which a call runs the parallel variant of a kernel.
-PARALLEL_MIN_WORLDS = 256
+#: Worlds from which a call runs the parallel variant of a kernel (module docstring).
+PARALLEL_MIN_WORLDS = 8192
 
 #: The layout of :func:`reward_params`' array (the constants of :func:`evaluate_frame`).
 REWARD_PARAMS = (
@@ -94,7 +102,16 @@ _P = {name: i for i, name in enumerate(REWARD_PARAMS)}
 
 
 def _parallel(b: int) -> bool:
-    return b >= PARALLEL_MIN_WORLDS
+    return b >= PARALLEL_MIN_WORLDS and numba.get_num_threads() > 1
+
+
+def _variants(factory):
+    """``(serial, parallel)`` compilations of a kernel written once as ``factory(loop)``:
+    its world loop is ``loop(B)``, ``range`` or ``prange``. (Two closures, not one
+    function compiled twice: numba's cache tells them apart by their closure cells, and
+    a per-world helper function called from two drivers cost ~0.4 µs a world in argument
+    passing.)"""
+    return njit(cache=True)(factory(range)), njit(cache=True, parallel=True)(factory(prange))
 
 
 def _out(out, shape, dtype):
@@ -112,72 +129,58 @@ def _lt(a, b):
     return a < b or (b != b and a == a)
 
 
-@njit(cache=True)
-def _project_world(
-    b, points, cam_pos, rot, f, cu, cv, width, height, feats, depths, pix, vis, canon, vis_c
-):
-    n = points.shape[1]
-    cx, cy, cz = cam_pos[b, 0], cam_pos[b, 1], cam_pos[b, 2]
-    for k in range(n):
-        dx = points[b, k, 0] - cx
-        dy = points[b, k, 1] - cy
-        dz = 0.0 - cz
-        # x^c = R_cᵀ (x - x_c): column j of R_c dotted with the offset.
-        x0 = rot[b, 0, 0] * dx + rot[b, 1, 0] * dy + rot[b, 2, 0] * dz
-        x1 = rot[b, 0, 1] * dx + rot[b, 1, 1] * dy + rot[b, 2, 1] * dz
-        z = rot[b, 0, 2] * dx + rot[b, 1, 2] * dy + rot[b, 2, 2] * dz
-        depths[b, k] = z
-        if z > 0.0:
-            s0 = x0 / z
-            s1 = x1 / z
-        else:
-            s0 = np.nan
-            s1 = np.nan
-        feats[b, k, 0] = s0
-        feats[b, k, 1] = s1
-        u = s0 * f + cu
-        v = s1 * f + cv
-        pix[b, k, 0] = u
-        pix[b, k, 1] = v
-        vis[b, k] = z > 0.0 and u >= 0.0 and u <= width and v >= 0.0 and v <= height
-    # Canonical order: by u, then v, then index (numpy's stable lexsort; NaN last).
-    for k in range(n):
-        canon[b, k] = k
-    for i in range(1, n):
-        key = canon[b, i]
-        ku, kv = pix[b, key, 0], pix[b, key, 1]
-        j = i - 1
-        while j >= 0:
-            o = canon[b, j]
-            ou, ov = pix[b, o, 0], pix[b, o, 1]
-            if _lt(ku, ou) or (not _lt(ou, ku) and _lt(kv, ov)):
-                canon[b, j + 1] = o
-                j -= 1
-            else:
-                break
-        canon[b, j + 1] = key
-    for k in range(n):
-        vis_c[b, k] = vis[b, canon[b, k]]
+def _project_kernel(loop):
+    def kernel(
+        points, cam_pos, rot, f, cu, cv, width, height, feats, depths, pix, vis, canon, vis_c
+    ):
+        for b in loop(points.shape[0]):
+            n = points.shape[1]
+            cx, cy, cz = cam_pos[b, 0], cam_pos[b, 1], cam_pos[b, 2]
+            for k in range(n):
+                dx = points[b, k, 0] - cx
+                dy = points[b, k, 1] - cy
+                dz = 0.0 - cz
+                # x^c = R_cᵀ (x - x_c): column j of R_c dotted with the offset.
+                x0 = rot[b, 0, 0] * dx + rot[b, 1, 0] * dy + rot[b, 2, 0] * dz
+                x1 = rot[b, 0, 1] * dx + rot[b, 1, 1] * dy + rot[b, 2, 1] * dz
+                z = rot[b, 0, 2] * dx + rot[b, 1, 2] * dy + rot[b, 2, 2] * dz
+                depths[b, k] = z
+                if z > 0.0:
+                    s0 = x0 / z
+                    s1 = x1 / z
+                else:
+                    s0 = np.nan
+                    s1 = np.nan
+                feats[b, k, 0] = s0
+                feats[b, k, 1] = s1
+                u = s0 * f + cu
+                v = s1 * f + cv
+                pix[b, k, 0] = u
+                pix[b, k, 1] = v
+                vis[b, k] = z > 0.0 and u >= 0.0 and u <= width and v >= 0.0 and v <= height
+            # Canonical order: by u, then v, then index (numpy's stable lexsort; NaN last).
+            for k in range(n):
+                canon[b, k] = k
+            for i in range(1, n):
+                key = canon[b, i]
+                ku, kv = pix[b, key, 0], pix[b, key, 1]
+                j = i - 1
+                while j >= 0:
+                    o = canon[b, j]
+                    ou, ov = pix[b, o, 0], pix[b, o, 1]
+                    if _lt(ku, ou) or (not _lt(ou, ku) and _lt(kv, ov)):
+                        canon[b, j + 1] = o
+                        j -= 1
+                    else:
+                        break
+                canon[b, j + 1] = key
+            for k in range(n):
+                vis_c[b, k] = vis[b, canon[b, k]]
+
+    return kernel
 
 
-@njit(cache=True)
-def _project_serial(
-    points, cam_pos, rot, f, cu, cv, width, height, feats, depths, pix, vis, canon, vis_c
-):
-    for b in range(points.shape[0]):
-        _project_world(
-            b, points, cam_pos, rot, f, cu, cv, width, height, feats, depths, pix, vis, canon, vis_c
-        )
-
-
-@njit(cache=True, parallel=True)
-def _project_parallel(
-    points, cam_pos, rot, f, cu, cv, width, height, feats, depths, pix, vis, canon, vis_c
-):
-    for b in prange(points.shape[0]):
-        _project_world(
-            b, points, cam_pos, rot, f, cu, cv, width, height, feats, depths, pix, vis, canon, vis_c
-        )
+_project = _variants(_project_kernel)
 
 
 def project_ground(
@@ -220,7 +223,7 @@ def project_ground(
             np.empty((b, n), dtype=np.bool_),
         )
     cu, cv = principal_point_px
-    run = _project_parallel if _parallel(b) else _project_serial
+    run = _project[_parallel(b)]
     run(
         points,
         cam_pos,
@@ -238,155 +241,74 @@ def project_ground(
 # --------------------------------------------------------------------------------------
 # Detector
 # --------------------------------------------------------------------------------------
-@njit(cache=True)
-def _detect_world(
-    b,
-    pixels,
-    canonical,
-    keys,
-    noise,
-    std,
-    clutter,
-    width,
-    height,
-    f,
-    cu,
-    cv,
-    out_pix,
-    out_feat,
-    out_src,
-    out_count,
-    out_valid,
-    order,
-):
-    n = canonical.shape[1]
-    c_max = clutter.shape[1]
-    width_all = n + c_max
-    # order[b]: the candidates sorted by key (stable insertion sort; inf = not detected).
-    for j in range(width_all):
-        order[b, j] = j
-    for i in range(1, width_all):
-        key = order[b, i]
-        kk = keys[b, key]
-        j = i - 1
-        while j >= 0 and kk < keys[b, order[b, j]]:
-            order[b, j + 1] = order[b, j]
-            j -= 1
-        order[b, j + 1] = key
-    count = 0
-    for j in range(width_all):
-        e = order[b, j]
-        if keys[b, e] < np.inf:
-            count += 1
-            if e < n:
-                src = canonical[b, e]
-                # numpy: the noise times the deviation in the noise's dtype, then added.
-                u = pixels[b, src, 0] + np.float64(noise[b, e, 0] * std)
-                v = pixels[b, src, 1] + np.float64(noise[b, e, 1] * std)
-            else:
-                src = -1
-                u = clutter[b, e - n, 0] * width
-                v = clutter[b, e - n, 1] * height
-            out_pix[b, j, 0] = u
-            out_pix[b, j, 1] = v
-            out_feat[b, j, 0] = (u - cu) / f
-            out_feat[b, j, 1] = (v - cv) / f
-            out_src[b, j] = src
-            out_valid[b, j] = True
-        else:
-            out_pix[b, j, 0] = 0.0
-            out_pix[b, j, 1] = 0.0
-            out_feat[b, j, 0] = 0.0
-            out_feat[b, j, 1] = 0.0
-            out_src[b, j] = -1
-            out_valid[b, j] = False
-    out_count[b] = count
+def _detect_kernel(loop):
+    def kernel(
+        pixels,
+        canonical,
+        keys,
+        noise,
+        std,
+        clutter,
+        width,
+        height,
+        f,
+        cu,
+        cv,
+        out_pix,
+        out_feat,
+        out_src,
+        out_count,
+        out_valid,
+        order,
+    ):
+        for b in loop(pixels.shape[0]):
+            n = canonical.shape[1]
+            c_max = clutter.shape[1]
+            width_all = n + c_max
+            # order[b]: the candidates sorted by key (stable insertion sort; inf = not detected).
+            for j in range(width_all):
+                order[b, j] = j
+            for i in range(1, width_all):
+                key = order[b, i]
+                kk = keys[b, key]
+                j = i - 1
+                while j >= 0 and kk < keys[b, order[b, j]]:
+                    order[b, j + 1] = order[b, j]
+                    j -= 1
+                order[b, j + 1] = key
+            count = 0
+            for j in range(width_all):
+                e = order[b, j]
+                if keys[b, e] < np.inf:
+                    count += 1
+                    if e < n:
+                        src = canonical[b, e]
+                        # numpy: the noise times the deviation in the noise's dtype, then added.
+                        u = pixels[b, src, 0] + np.float64(noise[b, e, 0] * std)
+                        v = pixels[b, src, 1] + np.float64(noise[b, e, 1] * std)
+                    else:
+                        src = -1
+                        u = clutter[b, e - n, 0] * width
+                        v = clutter[b, e - n, 1] * height
+                    out_pix[b, j, 0] = u
+                    out_pix[b, j, 1] = v
+                    out_feat[b, j, 0] = (u - cu) / f
+                    out_feat[b, j, 1] = (v - cv) / f
+                    out_src[b, j] = src
+                    out_valid[b, j] = True
+                else:
+                    out_pix[b, j, 0] = 0.0
+                    out_pix[b, j, 1] = 0.0
+                    out_feat[b, j, 0] = 0.0
+                    out_feat[b, j, 1] = 0.0
+                    out_src[b, j] = -1
+                    out_valid[b, j] = False
+            out_count[b] = count
+
+    return kernel
 
 
-@njit(cache=True)
-def _detect_serial(
-    pixels,
-    canonical,
-    keys,
-    noise,
-    std,
-    clutter,
-    width,
-    height,
-    f,
-    cu,
-    cv,
-    out_pix,
-    out_feat,
-    out_src,
-    out_count,
-    out_valid,
-    order,
-):
-    for b in range(pixels.shape[0]):
-        _detect_world(
-            b,
-            pixels,
-            canonical,
-            keys,
-            noise,
-            std,
-            clutter,
-            width,
-            height,
-            f,
-            cu,
-            cv,
-            out_pix,
-            out_feat,
-            out_src,
-            out_count,
-            out_valid,
-            order,
-        )
-
-
-@njit(cache=True, parallel=True)
-def _detect_parallel(
-    pixels,
-    canonical,
-    keys,
-    noise,
-    std,
-    clutter,
-    width,
-    height,
-    f,
-    cu,
-    cv,
-    out_pix,
-    out_feat,
-    out_src,
-    out_count,
-    out_valid,
-    order,
-):
-    for b in prange(pixels.shape[0]):
-        _detect_world(
-            b,
-            pixels,
-            canonical,
-            keys,
-            noise,
-            std,
-            clutter,
-            width,
-            height,
-            f,
-            cu,
-            cv,
-            out_pix,
-            out_feat,
-            out_src,
-            out_count,
-            out_valid,
-            order,
-        )
+_detect = _variants(_detect_kernel)
 
 
 def detect_anonymous(
@@ -441,7 +363,7 @@ def detect_anonymous(
     order = np.empty((b, width_all), dtype=np.int64)
     std = pixel_noise.dtype.type(pixel_noise_std_px)
     cu, cv = principal_point_px
-    run = _detect_parallel if _parallel(b) else _detect_serial
+    run = _detect[_parallel(b)]
     run(
         pixels,
         canonical,
@@ -460,33 +382,27 @@ def detect_anonymous(
     return out
 
 
-@njit(cache=True)
-def _tagged_world(b, pixels, visible, canonical, hit, noise, std, p_d, f, cu, cv, feats, det):
-    n = canonical.shape[1]
-    for j in range(n):
-        k = canonical[b, j]
-        d = visible[b, k] and hit[b, j] < p_d
-        det[b, k] = d
-        if d:
-            u = pixels[b, k, 0] + np.float64(noise[b, j, 0] * std)
-            v = pixels[b, k, 1] + np.float64(noise[b, j, 1] * std)
-            feats[b, k, 0] = (u - cu) / f
-            feats[b, k, 1] = (v - cv) / f
-        else:
-            feats[b, k, 0] = 0.0
-            feats[b, k, 1] = 0.0
+def _tagged_kernel(loop):
+    def kernel(pixels, visible, canonical, hit, noise, std, p_d, f, cu, cv, feats, det):
+        for b in loop(pixels.shape[0]):
+            n = canonical.shape[1]
+            for j in range(n):
+                k = canonical[b, j]
+                d = visible[b, k] and hit[b, j] < p_d
+                det[b, k] = d
+                if d:
+                    u = pixels[b, k, 0] + np.float64(noise[b, j, 0] * std)
+                    v = pixels[b, k, 1] + np.float64(noise[b, j, 1] * std)
+                    feats[b, k, 0] = (u - cu) / f
+                    feats[b, k, 1] = (v - cv) / f
+                else:
+                    feats[b, k, 0] = 0.0
+                    feats[b, k, 1] = 0.0
+
+    return kernel
 
 
-@njit(cache=True)
-def _tagged_serial(pixels, visible, canonical, hit, noise, std, p_d, f, cu, cv, feats, det):
-    for b in range(pixels.shape[0]):
-        _tagged_world(b, pixels, visible, canonical, hit, noise, std, p_d, f, cu, cv, feats, det)
-
-
-@njit(cache=True, parallel=True)
-def _tagged_parallel(pixels, visible, canonical, hit, noise, std, p_d, f, cu, cv, feats, det):
-    for b in prange(pixels.shape[0]):
-        _tagged_world(b, pixels, visible, canonical, hit, noise, std, p_d, f, cu, cv, feats, det)
+_tagged = _variants(_tagged_kernel)
 
 
 def detect_tagged(
@@ -522,7 +438,7 @@ def detect_tagged(
         out = (np.empty((b, n, 2)), np.empty((b, n), dtype=np.bool_))
     std = pixel_noise.dtype.type(pixel_noise_std_px)
     cu, cv = principal_point_px
-    run = _tagged_parallel if _parallel(b) else _tagged_serial
+    run = _tagged[_parallel(b)]
     run(
         pixels,
         visible,
@@ -542,46 +458,40 @@ def detect_tagged(
 # --------------------------------------------------------------------------------------
 # Task errors
 # --------------------------------------------------------------------------------------
-@njit(cache=True)
-def _task_world(b, feats, valid, sd0, sd1, gamma_d, f, hw, hh, out):
-    m = feats.shape[1]
-    count = 0
-    s0 = 0.0
-    s1 = 0.0
-    for j in range(m):
-        if valid[b, j]:
-            count += 1
-            s0 += feats[b, j, 0]
-            s1 += feats[b, j, 1]
-    if count == 0:
-        out[b, 0] = 0.0
-        out[b, 1] = 0.0
-        out[b, 2] = 0.0
-        return
-    s0 /= count
-    s1 /= count
-    sq = 0.0
-    for j in range(m):
-        if valid[b, j]:
-            d0 = feats[b, j, 0] - s0
-            d1 = feats[b, j, 1] - s1
-            sq += d0 * d0 + d1 * d1
-    gamma = 0.5 * sq / count
-    out[b, 0] = (sd0 - s0) * f / hw
-    out[b, 1] = (sd1 - s1) * f / hh
-    out[b, 2] = (gamma_d - gamma) / gamma_d
+def _task_kernel(loop):
+    def kernel(feats, valid, sd0, sd1, gamma_d, f, hw, hh, out):
+        for b in loop(feats.shape[0]):
+            m = feats.shape[1]
+            count = 0
+            s0 = 0.0
+            s1 = 0.0
+            for j in range(m):
+                if valid[b, j]:
+                    count += 1
+                    s0 += feats[b, j, 0]
+                    s1 += feats[b, j, 1]
+            if count == 0:
+                out[b, 0] = 0.0
+                out[b, 1] = 0.0
+                out[b, 2] = 0.0
+            else:
+                s0 /= count
+                s1 /= count
+                sq = 0.0
+                for j in range(m):
+                    if valid[b, j]:
+                        d0 = feats[b, j, 0] - s0
+                        d1 = feats[b, j, 1] - s1
+                        sq += d0 * d0 + d1 * d1
+                gamma = 0.5 * sq / count
+                out[b, 0] = (sd0 - s0) * f / hw
+                out[b, 1] = (sd1 - s1) * f / hh
+                out[b, 2] = (gamma_d - gamma) / gamma_d
+
+    return kernel
 
 
-@njit(cache=True)
-def _task_serial(feats, valid, sd0, sd1, gamma_d, f, hw, hh, out):
-    for b in range(feats.shape[0]):
-        _task_world(b, feats, valid, sd0, sd1, gamma_d, f, hw, hh, out)
-
-
-@njit(cache=True, parallel=True)
-def _task_parallel(feats, valid, sd0, sd1, gamma_d, f, hw, hh, out):
-    for b in prange(feats.shape[0]):
-        _task_world(b, feats, valid, sd0, sd1, gamma_d, f, hw, hh, out)
+_task = _variants(_task_kernel)
 
 
 def task_errors(features, valid, sigma_d, gamma_d, focal_px, half_size_px, out=None):
@@ -601,7 +511,7 @@ def task_errors(features, valid, sigma_d, gamma_d, focal_px, half_size_px, out=N
     """
     b = features.shape[0]
     out = _out(out, (b, 3), np.float64)
-    run = _task_parallel if _parallel(b) else _task_serial
+    run = _task[_parallel(b)]
     run(
         features,
         valid,
@@ -619,7 +529,7 @@ def task_errors(features, valid, sigma_d, gamma_d, focal_px, half_size_px, out=N
 # --------------------------------------------------------------------------------------
 # Metrics and reward
 # --------------------------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _min_pair_world(b, pts):
     n = pts.shape[1]
     best = np.inf
@@ -635,16 +545,15 @@ def _min_pair_world(b, pts):
     return math.sqrt(best)
 
 
-@njit(cache=True)
-def _min_pair_serial(pts, out):
-    for b in range(pts.shape[0]):
-        out[b] = _min_pair_world(b, pts)
+def _min_pair_kernel(loop):
+    def kernel(pts, out):
+        for b in loop(pts.shape[0]):
+            out[b] = _min_pair_world(b, pts)
+
+    return kernel
 
 
-@njit(cache=True, parallel=True)
-def _min_pair_parallel(pts, out):
-    for b in prange(pts.shape[0]):
-        out[b] = _min_pair_world(b, pts)
+_min_pair = _variants(_min_pair_kernel)
 
 
 def min_pair_distances(points, out=None):
@@ -660,7 +569,7 @@ def min_pair_distances(points, out=None):
     """
     b = points.shape[0]
     out = _out(out, (b,), np.float64)
-    run = _min_pair_parallel if _parallel(b) else _min_pair_serial
+    run = _min_pair[_parallel(b)]
     run(points, out)
     return out
 
@@ -692,158 +601,89 @@ def reward_params(config) -> np.ndarray:
     return np.array([float(values[k]) for k in REWARD_PARAMS])
 
 
-@njit(cache=True)
-def _evaluate_world(
-    b,
-    s,
-    vis,
-    p,
-    sep,
-    collisions,
-    action_sq,
-    prm,
-    centroid,
-    variance,
-    formation,
-    in_fov,
-    min_dist,
-    terms,
-    reward,
-):
-    n = s.shape[1]
-    # Features' centroid and variance (all N points, in view or not).
-    m0 = 0.0
-    m1 = 0.0
-    for k in range(n):
-        m0 += s[b, k, 0]
-        m1 += s[b, k, 1]
-    m0 /= n
-    m1 /= n
-    sq = 0.0
-    for k in range(n):
-        d0 = s[b, k, 0] - m0
-        d1 = s[b, k, 1] - m1
-        sq += d0 * d0 + d1 * d1
-    gamma = 0.5 * (sq / n)
-    e0 = prm[0] - m0
-    e1 = prm[1] - m1
-    c_err = math.sqrt(e0 * e0 + e1 * e1) * prm[3]
-    v_err = abs(prm[2] - gamma) * prm[4]
-    # Formation: e_φ,k = ½R² - ½|p_k - p̄|², error sqrt(mean e_φ²).
-    q0 = 0.0
-    q1 = 0.0
-    for k in range(n):
-        q0 += p[b, k, 0]
-        q1 += p[b, k, 1]
-    q0 /= n
-    q1 /= n
-    ee = 0.0
-    for k in range(n):
-        d0 = p[b, k, 0] - q0
-        d1 = p[b, k, 1] - q1
-        e_phi = prm[5] - 0.5 * (d0 * d0 + d1 * d1)
-        ee += e_phi * e_phi
-    f_err = math.sqrt(ee / n)
-    count = 0
-    for k in range(n):
-        if vis[b, k]:
-            count += 1
-    centroid[b] = c_err
-    variance[b] = v_err
-    formation[b] = f_err
-    in_fov[b] = count
-    min_dist[b] = _min_pair_world(b, sep)
-    # The reward's terms (envs.reward.reward_terms), summed in their order.
-    a = action_sq[b]
-    t0 = -prm[9] * min(c_err / prm[7], 1.0)
-    t1 = -prm[10] * min(v_err / prm[8], 1.0)
-    t2 = -prm[11] * min(f_err / prm[5], 1.0)
-    t3 = -prm[12] * (1.0 - count / prm[6])
-    t4 = -prm[13] * collisions[b]
-    t5 = -prm[14] * a
-    t6 = prm[15] + 0.0 * a
-    terms[b, 0] = t0
-    terms[b, 1] = t1
-    terms[b, 2] = t2
-    terms[b, 3] = t3
-    terms[b, 4] = t4
-    terms[b, 5] = t5
-    terms[b, 6] = t6
-    reward[b] = 0.0 + t0 + t1 + t2 + t3 + t4 + t5 + t6
+def _evaluate_kernel(loop):
+    def kernel(
+        s,
+        vis,
+        p,
+        sep,
+        collisions,
+        action_sq,
+        prm,
+        centroid,
+        variance,
+        formation,
+        in_fov,
+        min_dist,
+        terms,
+        reward,
+    ):
+        for b in loop(s.shape[0]):
+            n = s.shape[1]
+            # Features' centroid and variance (all N points, in view or not).
+            m0 = 0.0
+            m1 = 0.0
+            for k in range(n):
+                m0 += s[b, k, 0]
+                m1 += s[b, k, 1]
+            m0 /= n
+            m1 /= n
+            sq = 0.0
+            for k in range(n):
+                d0 = s[b, k, 0] - m0
+                d1 = s[b, k, 1] - m1
+                sq += d0 * d0 + d1 * d1
+            gamma = 0.5 * (sq / n)
+            e0 = prm[0] - m0
+            e1 = prm[1] - m1
+            c_err = math.sqrt(e0 * e0 + e1 * e1) * prm[3]
+            v_err = abs(prm[2] - gamma) * prm[4]
+            # Formation: e_φ,k = ½R² - ½|p_k - p̄|², error sqrt(mean e_φ²).
+            q0 = 0.0
+            q1 = 0.0
+            for k in range(n):
+                q0 += p[b, k, 0]
+                q1 += p[b, k, 1]
+            q0 /= n
+            q1 /= n
+            ee = 0.0
+            for k in range(n):
+                d0 = p[b, k, 0] - q0
+                d1 = p[b, k, 1] - q1
+                e_phi = prm[5] - 0.5 * (d0 * d0 + d1 * d1)
+                ee += e_phi * e_phi
+            f_err = math.sqrt(ee / n)
+            count = 0
+            for k in range(n):
+                if vis[b, k]:
+                    count += 1
+            centroid[b] = c_err
+            variance[b] = v_err
+            formation[b] = f_err
+            in_fov[b] = count
+            min_dist[b] = _min_pair_world(b, sep)
+            # The reward's terms (envs.reward.reward_terms), summed in their order.
+            a = action_sq[b]
+            t0 = -prm[9] * min(c_err / prm[7], 1.0)
+            t1 = -prm[10] * min(v_err / prm[8], 1.0)
+            t2 = -prm[11] * min(f_err / prm[5], 1.0)
+            t3 = -prm[12] * (1.0 - count / prm[6])
+            t4 = -prm[13] * collisions[b]
+            t5 = -prm[14] * a
+            t6 = prm[15] + 0.0 * a
+            terms[b, 0] = t0
+            terms[b, 1] = t1
+            terms[b, 2] = t2
+            terms[b, 3] = t3
+            terms[b, 4] = t4
+            terms[b, 5] = t5
+            terms[b, 6] = t6
+            reward[b] = 0.0 + t0 + t1 + t2 + t3 + t4 + t5 + t6
+
+    return kernel
 
 
-@njit(cache=True)
-def _evaluate_serial(
-    s,
-    vis,
-    p,
-    sep,
-    collisions,
-    action_sq,
-    prm,
-    centroid,
-    variance,
-    formation,
-    in_fov,
-    min_dist,
-    terms,
-    reward,
-):
-    for b in range(s.shape[0]):
-        _evaluate_world(
-            b,
-            s,
-            vis,
-            p,
-            sep,
-            collisions,
-            action_sq,
-            prm,
-            centroid,
-            variance,
-            formation,
-            in_fov,
-            min_dist,
-            terms,
-            reward,
-        )
-
-
-@njit(cache=True, parallel=True)
-def _evaluate_parallel(
-    s,
-    vis,
-    p,
-    sep,
-    collisions,
-    action_sq,
-    prm,
-    centroid,
-    variance,
-    formation,
-    in_fov,
-    min_dist,
-    terms,
-    reward,
-):
-    for b in prange(s.shape[0]):
-        _evaluate_world(
-            b,
-            s,
-            vis,
-            p,
-            sep,
-            collisions,
-            action_sq,
-            prm,
-            centroid,
-            variance,
-            formation,
-            in_fov,
-            min_dist,
-            terms,
-            reward,
-        )
+_evaluate = _variants(_evaluate_kernel)
 
 
 def evaluate_frame(
@@ -890,7 +730,7 @@ def evaluate_frame(
             np.empty((b, 7)),
             np.empty(b),
         )
-    run = _evaluate_parallel if _parallel(b) else _evaluate_serial
+    run = _evaluate[_parallel(b)]
     run(true_features, visible, points, separation_points, collisions, action_sq, params, *out)
     return out
 
@@ -898,46 +738,40 @@ def evaluate_frame(
 # --------------------------------------------------------------------------------------
 # Obstacle sensing, relative positions, odometry
 # --------------------------------------------------------------------------------------
-@njit(cache=True)
-def _obstacle_world(b, points, circles, kind, rng_m, out):
-    n = points.shape[1]
-    for k in range(n):
-        px, py = points[b, k, 0], points[b, k, 1]
-        best = np.inf
-        o0 = 0.0
-        o1 = 0.0
-        o2 = 0.0
-        for j in range(circles.shape[1]):
-            if kind[b, j] != 1:
-                continue
-            dx = px - circles[b, j, 0]
-            dy = py - circles[b, j, 1]
-            dist = math.sqrt(dx * dx + dy * dy)
-            if dist < 1e-12:
-                n0, n1 = 1.0, 0.0
-            else:
-                n0, n1 = dx / dist, dy / dist
-            rho = dist - circles[b, j, 2]
-            if rho < best and rho < rng_m:
-                best = rho
-                o0 = (px - rho * n0) - px
-                o1 = (py - rho * n1) - py
-                o2 = 1.0 - max(rho, 0.0) / rng_m
-        out[b, k, 0] = o0
-        out[b, k, 1] = o1
-        out[b, k, 2] = o2
+def _obstacle_kernel(loop):
+    def kernel(points, circles, kind, rng_m, out):
+        for b in loop(points.shape[0]):
+            n = points.shape[1]
+            for k in range(n):
+                px, py = points[b, k, 0], points[b, k, 1]
+                best = np.inf
+                o0 = 0.0
+                o1 = 0.0
+                o2 = 0.0
+                for j in range(circles.shape[1]):
+                    if kind[b, j] != 1:
+                        continue
+                    dx = px - circles[b, j, 0]
+                    dy = py - circles[b, j, 1]
+                    dist = math.sqrt(dx * dx + dy * dy)
+                    if dist < 1e-12:
+                        n0, n1 = 1.0, 0.0
+                    else:
+                        n0, n1 = dx / dist, dy / dist
+                    rho = dist - circles[b, j, 2]
+                    if rho < best and rho < rng_m:
+                        best = rho
+                        o0 = (px - rho * n0) - px
+                        o1 = (py - rho * n1) - py
+                        o2 = 1.0 - max(rho, 0.0) / rng_m
+                out[b, k, 0] = o0
+                out[b, k, 1] = o1
+                out[b, k, 2] = o2
+
+    return kernel
 
 
-@njit(cache=True)
-def _obstacle_serial(points, circles, kind, rng_m, out):
-    for b in range(points.shape[0]):
-        _obstacle_world(b, points, circles, kind, rng_m, out)
-
-
-@njit(cache=True, parallel=True)
-def _obstacle_parallel(points, circles, kind, rng_m, out):
-    for b in prange(points.shape[0]):
-        _obstacle_world(b, points, circles, kind, rng_m, out)
+_obstacle = _variants(_obstacle_kernel)
 
 
 def obstacle_sensing_circles(points, circles, kind, range_m, out=None):
@@ -960,56 +794,50 @@ def obstacle_sensing_circles(points, circles, kind, range_m, out=None):
     """
     b, n = points.shape[:2]
     out = _out(out, (b, n, 3), np.float64)
-    run = _obstacle_parallel if _parallel(b) else _obstacle_serial
+    run = _obstacle[_parallel(b)]
     run(points, circles, kind, float(range_m), out)
     return out
 
 
-@njit(cache=True)
-def _relative_world(b, feats, visible, height, rot, out):
-    n = feats.shape[1]
-    r00, r01, r02 = rot[b, 0, 0], rot[b, 0, 1], rot[b, 0, 2]
-    r10, r11, r12 = rot[b, 1, 0], rot[b, 1, 1], rot[b, 1, 2]
-    r20, r21, r22 = rot[b, 2, 0], rot[b, 2, 1], rot[b, 2, 2]
-    h = height[b]
-    cnt = 0
-    c0 = 0.0
-    c1 = 0.0
-    for k in range(n):
-        s0, s1 = feats[b, k, 0], feats[b, k, 1]
-        down = r20 * s0 + r21 * s1 + r22
-        if visible[b, k] and down < -1e-9:
-            z = -h / down
-            g0 = z * (r00 * s0 + r01 * s1 + r02)
-            g1 = z * (r10 * s0 + r11 * s1 + r12)
-            out[b, k, 0] = g0
-            out[b, k, 1] = g1
-            c0 += g0
-            c1 += g1
-            cnt += 1
-    if cnt > 0:
-        c0 /= cnt
-        c1 /= cnt
-    for k in range(n):
-        down = r20 * feats[b, k, 0] + r21 * feats[b, k, 1] + r22
-        if visible[b, k] and down < -1e-9:
-            out[b, k, 0] -= c0
-            out[b, k, 1] -= c1
-        else:
-            out[b, k, 0] = 0.0
-            out[b, k, 1] = 0.0
+def _relative_kernel(loop):
+    def kernel(feats, visible, height, rot, out):
+        for b in loop(feats.shape[0]):
+            n = feats.shape[1]
+            r00, r01, r02 = rot[b, 0, 0], rot[b, 0, 1], rot[b, 0, 2]
+            r10, r11, r12 = rot[b, 1, 0], rot[b, 1, 1], rot[b, 1, 2]
+            r20, r21, r22 = rot[b, 2, 0], rot[b, 2, 1], rot[b, 2, 2]
+            h = height[b]
+            cnt = 0
+            c0 = 0.0
+            c1 = 0.0
+            for k in range(n):
+                s0, s1 = feats[b, k, 0], feats[b, k, 1]
+                down = r20 * s0 + r21 * s1 + r22
+                if visible[b, k] and down < -1e-9:
+                    z = -h / down
+                    g0 = z * (r00 * s0 + r01 * s1 + r02)
+                    g1 = z * (r10 * s0 + r11 * s1 + r12)
+                    out[b, k, 0] = g0
+                    out[b, k, 1] = g1
+                    c0 += g0
+                    c1 += g1
+                    cnt += 1
+            if cnt > 0:
+                c0 /= cnt
+                c1 /= cnt
+            for k in range(n):
+                down = r20 * feats[b, k, 0] + r21 * feats[b, k, 1] + r22
+                if visible[b, k] and down < -1e-9:
+                    out[b, k, 0] -= c0
+                    out[b, k, 1] -= c1
+                else:
+                    out[b, k, 0] = 0.0
+                    out[b, k, 1] = 0.0
+
+    return kernel
 
 
-@njit(cache=True)
-def _relative_serial(feats, visible, height, rot, out):
-    for b in range(feats.shape[0]):
-        _relative_world(b, feats, visible, height, rot, out)
-
-
-@njit(cache=True, parallel=True)
-def _relative_parallel(feats, visible, height, rot, out):
-    for b in prange(feats.shape[0]):
-        _relative_world(b, feats, visible, height, rot, out)
+_relative = _variants(_relative_kernel)
 
 
 def relative_ground_positions(features, visible, height, rot, out=None):
@@ -1027,7 +855,7 @@ def relative_ground_positions(features, visible, height, rot, out=None):
     """
     b, n = features.shape[:2]
     out = _out(out, (b, n, 2), np.float64)
-    run = _relative_parallel if _parallel(b) else _relative_serial
+    run = _relative[_parallel(b)]
     run(features, visible, height, rot, out)
     return out
 
@@ -1042,35 +870,43 @@ def _wrap(a):
 
 
 @njit(cache=True)
-def _odometry_world(b, poses, wheel, r, base, inc):
-    for k in range(poses.shape[1]):
-        d_right = wheel[b, k, 0] * r
-        d_left = wheel[b, k, 1] * r
-        ds = 0.5 * (d_right + d_left)
-        dth = (d_right - d_left) / base
-        half = 0.5 * dth
-        i0 = ds * math.cos(half)
-        i1 = ds * math.sin(half)
-        inc[b, k, 0] = i0
-        inc[b, k, 1] = i1
-        inc[b, k, 2] = dth
-        th = poses[b, k, 2]
-        c, s = math.cos(th), math.sin(th)
-        poses[b, k, 0] += c * i0 - s * i1
-        poses[b, k, 1] += s * i0 + c * i1
-        poses[b, k, 2] = _wrap(th + dth)
+def _odometry_point(x, y, th, w_right, w_left, r, base):
+    """One dead-reckoning step: ``(x', y', θ', Δx, Δy, Δθ)`` (odometry_step's docstring)."""
+    d_right = w_right * r
+    d_left = w_left * r
+    ds = 0.5 * (d_right + d_left)
+    dth = (d_right - d_left) / base
+    half = 0.5 * dth
+    i0 = ds * math.cos(half)
+    i1 = ds * math.sin(half)
+    c, s = math.cos(th), math.sin(th)
+    return x + (c * i0 - s * i1), y + (s * i0 + c * i1), _wrap(th + dth), i0, i1, dth
 
 
-@njit(cache=True)
-def _odometry_serial(poses, wheel, r, base, inc):
-    for b in range(poses.shape[0]):
-        _odometry_world(b, poses, wheel, r, base, inc)
+def _odometry_kernel(loop):
+    def kernel(poses, wheel, r, base, inc):
+        for b in loop(poses.shape[0]):
+            for k in range(poses.shape[1]):
+                x, y, th, i0, i1, dth = _odometry_point(
+                    poses[b, k, 0],
+                    poses[b, k, 1],
+                    poses[b, k, 2],
+                    wheel[b, k, 0],
+                    wheel[b, k, 1],
+                    r,
+                    base,
+                )
+                poses[b, k, 0] = x
+                poses[b, k, 1] = y
+                poses[b, k, 2] = th
+                inc[b, k, 0] = i0
+                inc[b, k, 1] = i1
+                inc[b, k, 2] = dth
+
+    return kernel
 
 
-@njit(cache=True, parallel=True)
-def _odometry_parallel(poses, wheel, r, base, inc):
-    for b in prange(poses.shape[0]):
-        _odometry_world(b, poses, wheel, r, base, inc)
+_odometry = _variants(_odometry_kernel)
 
 
 def odometry_step(poses, wheel_increments, wheel_radius_m, wheel_base_m, out=None):
@@ -1091,31 +927,39 @@ def odometry_step(poses, wheel_increments, wheel_radius_m, wheel_base_m, out=Non
     """
     b, n = poses.shape[:2]
     inc = _out(out, (b, n, 3), np.float64)
-    run = _odometry_parallel if _parallel(b) else _odometry_serial
+    run = _odometry[_parallel(b)]
     run(poses, wheel_increments, float(wheel_radius_m), float(wheel_base_m), inc)
     return inc
 
 
-@njit(cache=True)
-def _encoder_world(b, angles, last, noise, std, poses, r, base, inc, wheel):
-    for k in range(poses.shape[1]):
-        for w in range(2):
-            a = angles[b, k, w]
-            wheel[b, k, w] = (a - last[b, k, w]) + np.float64(noise[b, k, w] * std)
-            last[b, k, w] = a
-    _odometry_world(b, poses, wheel, r, base, inc)
+def _encoder_kernel(loop):
+    def kernel(angles, last, noise, std, poses, r, base, inc, wheel):
+        for b in loop(angles.shape[0]):
+            for k in range(poses.shape[1]):
+                for w in range(2):
+                    a = angles[b, k, w]
+                    wheel[b, k, w] = (a - last[b, k, w]) + np.float64(noise[b, k, w] * std)
+                    last[b, k, w] = a
+                x, y, th, i0, i1, dth = _odometry_point(
+                    poses[b, k, 0],
+                    poses[b, k, 1],
+                    poses[b, k, 2],
+                    wheel[b, k, 0],
+                    wheel[b, k, 1],
+                    r,
+                    base,
+                )
+                poses[b, k, 0] = x
+                poses[b, k, 1] = y
+                poses[b, k, 2] = th
+                inc[b, k, 0] = i0
+                inc[b, k, 1] = i1
+                inc[b, k, 2] = dth
+
+    return kernel
 
 
-@njit(cache=True)
-def _encoder_serial(angles, last, noise, std, poses, r, base, inc, wheel):
-    for b in range(poses.shape[0]):
-        _encoder_world(b, angles, last, noise, std, poses, r, base, inc, wheel)
-
-
-@njit(cache=True, parallel=True)
-def _encoder_parallel(angles, last, noise, std, poses, r, base, inc, wheel):
-    for b in prange(poses.shape[0]):
-        _encoder_world(b, angles, last, noise, std, poses, r, base, inc, wheel)
+_encoder = _variants(_encoder_kernel)
 
 
 def encoder_odometry(
@@ -1149,7 +993,7 @@ def encoder_odometry(
     if out is None:
         out = (np.empty((b, n, 3)), np.empty((b, n, 2)))
     std = encoder_noise.dtype.type(encoder_noise_std_rad)
-    run = _encoder_parallel if _parallel(b) else _encoder_serial
+    run = _encoder[_parallel(b)]
     run(
         wheel_angles,
         last_angles,
