@@ -40,10 +40,21 @@ import numba  # noqa: E402
 import numpy as np  # noqa: E402
 
 import uavugv_env  # noqa: E402, F401
+from uavugv_env.envs.core import relative_ground_positions  # noqa: E402
 from uavugv_env.envs.reward import REWARD_TERMS  # noqa: E402
 from uavugv_env.envs.vector import _CHUNK, _clip_part  # noqa: E402
 from uavugv_env.sim import kernels as K  # noqa: E402
-from uavugv_env.sim.batch import camera_rotations, draw_noise_batched, sonar_ranges  # noqa: E402
+from uavugv_env.sim.batch import (  # noqa: E402
+    camera_rotations,
+    canonical_order,
+    detect,
+    draw_noise_batched,
+    gather_rows,
+    level_features,
+    odometry_step,
+    sonar_ranges,
+    tagged_features,
+)
 from uavugv_env.sim.geometry import wrap_angle  # noqa: E402
 
 SIZES = (1, 64, 1024, 4096)
@@ -231,20 +242,133 @@ def max_difference(a, b) -> float:
     return d
 
 
-def timed(fn, env, min_s: float) -> float:
-    """Seconds per call: the median of 5 runs of enough calls to last ``min_s`` in all."""
-    fn(env)  # warm-up
-    t = time.perf_counter()
-    fn(env)
-    once = max(time.perf_counter() - t, 1e-7)
-    reps = max(1, int(min_s / 5 / once))
-    runs = []
-    for _ in range(5):
-        t = time.perf_counter()
-        for _ in range(reps):
-            fn(env)
-        runs.append((time.perf_counter() - t) / reps)
-    return float(np.median(runs))
+def timed(fns, envs, min_s: float) -> list[float]:
+    """CPU seconds per call of each ``fns[i](envs[i])``, measured side by side.
+
+    After a warm-up call each, 7 rounds run every function for ``reps`` calls in turn
+    (``reps`` such that the rounds last about ``min_s`` in all); the figure is the median
+    over the rounds of the process's CPU time per call (steadier than the wall clock on
+    a shared machine; the serial kernels use one thread, like numpy).
+    """
+    for fn, env in zip(fns, envs, strict=True):
+        fn(env)
+    t = time.process_time()
+    for fn, env in zip(fns, envs, strict=True):
+        fn(env)
+    once = max(time.process_time() - t, 1e-6)
+    reps = max(1, int(min_s / 7 / once))
+    runs = [[] for _ in fns]
+    for _ in range(7):
+        for i, (fn, env) in enumerate(zip(fns, envs, strict=True)):
+            t = time.process_time()
+            for _ in range(reps):
+                fn(env)
+            runs[i].append((time.process_time() - t) / reps)
+    return [float(np.median(r)) for r in runs]
+
+
+class Parts:
+    """The replaced parts alone (projection through canonical order, detector, task
+    errors, encoders + odometry, obstacle sensing, relative positions, metrics + reward)
+    on the first chunk of worlds, with one frame's noise drawn beforehand: ``numpy``
+    runs the numpy functions (the env's own ``_task_errors``, ``_obstacle_sensing`` and
+    ``_evaluate``), ``kernels`` the kernels."""
+
+    def __init__(self, env) -> None:
+        self.kern = KernelFrame(env)
+        self.part = slice(0, min(env.num_envs, _CHUNK))
+        cam = env.config.sim.camera
+        k = self.part.stop
+        pos = env.uav_pos[self.part]
+        rot = camera_rotations(np.zeros(k), np.zeros(k), env.uav_yaw[self.part])
+        pts = env.ground.point_positions[self.part]
+        *_, vis_c = K.project_ground(pts, pos, rot, cam.focal_px, self.kern.c, 1, 1)
+        self.noise = draw_noise_batched(
+            np.random.default_rng(0), k, env.n, vis_c, cam,
+            permute=env.config.observation_mode == "anonymous",
+        )  # fmt: skip
+        self.height = pos[:, 2].copy()
+        self.rot = rot
+
+    def numpy(self, env) -> None:
+        cfg, part, noise = env.config, self.part, self.noise
+        cam = cfg.sim.camera
+        pos, yaw = env.uav_pos[part], env.uav_yaw[part]
+        points = env.ground.point_positions[part]
+        s = level_features(points, pos, np.cos(yaw), np.sin(yaw))
+        pix = s * env._f
+        pix += env._c
+        vis = (pix[..., 0] >= 0.0) & (pix[..., 0] <= cam.width_px)
+        vis &= pix[..., 1] >= 0.0
+        vis &= pix[..., 1] <= cam.height_px
+        canon = canonical_order(pix)
+        gather_rows(vis, canon)
+        if cfg.observation_mode == "known_ids":
+            feats, valid = tagged_features(pix, vis, canon, noise, cam)
+            relative_ground_positions(feats, valid, self.height, self.rot)
+        else:
+            det = detect(pix, canon, noise, cam)
+            feats, valid = det.features, det.valid
+        env._task_errors(feats, valid)
+        angles = env.ground.wheel_angles[part]
+        wheel = angles - env.enc_last[part]
+        wheel += noise.encoders * cfg.sim.sensors.encoder_noise_std_rad
+        env.enc_last[part] = angles
+        odo = env.odo[part]
+        odometry_step(odo, wheel, cfg.sim.ugv)
+        env.odo[part] = odo
+        env._obstacle_sensing(part, points)
+        env._true = (s, vis, points)
+        env._evaluate(part)
+
+    def kernels(self, env) -> None:
+        cfg, part, noise, kern = env.config, self.part, self.noise, self.kern
+        cam = cfg.sim.camera
+        sens = cfg.sim.sensors
+        pos = env.uav_pos[part]
+        points = env.ground.point_positions[part]
+        s, _, pix, vis, canon, _ = K.project_ground(
+            points, pos, self.rot, kern.f, kern.c, cam.width_px, cam.height_px
+        )
+        std = cam.pixel_noise_std_px
+        if cfg.observation_mode == "known_ids":
+            feats, valid = K.detect_tagged(
+                pix, vis, canon, noise.hit, noise.pixel, std, cam.detection_prob, kern.f, kern.c
+            )
+            K.relative_ground_positions(feats, valid, self.height, self.rot)
+        else:
+            _, feats, _, _, valid = K.detect_anonymous(
+                pix, canon, noise.keys, noise.pixel, noise.clutter, std, kern.f, kern.c,
+                cam.width_px, cam.height_px,
+            )  # fmt: skip
+        K.task_errors(feats, valid, cfg.sigma_d, cfg.gamma_d, kern.f, kern.half)
+        K.encoder_odometry(
+            env.ground.wheel_angles[part], env.enc_last[part], noise.encoders,
+            sens.encoder_noise_std_rad, env.odo[part], cfg.sim.ugv.wheel_radius_m,
+            cfg.sim.ugv.wheel_base_m,
+        )  # fmt: skip
+        kind = env._slot_kind[part]
+        if env._circles.shape[1] and kind.any():
+            K.obstacle_sensing_circles(points, env._circles[part], kind, cfg.obstacle_sensing_m)
+        steps = env.steps[part]
+        sc = env.ground.step_collisions[part]
+        collisions = np.where(steps > 0, sc.sum(axis=1), 0)
+        cen, var, form, fov, dmin, terms, rew = K.evaluate_frame(
+            s, vis, points, env.ground.poses[part, :, :2], collisions, env.action_sq[part],
+            kern.params,
+        )  # fmt: skip
+        m = env.metrics
+        m["centroid_error_px"][part] = cen
+        m["variance_error_px2"][part] = var
+        m["formation_error_m2"][part] = form
+        m["ugvs_in_fov"][part] = fov
+        m["collisions"][part] = collisions
+        m["uav_height_m"][part] = pos[:, 2]
+        m["ugv_contacts"][part] = np.where(steps > 0, sc[:, 0], 0)
+        m["min_ugv_distance_m"][part] = dmin
+        for j, name in enumerate(REWARD_TERMS):
+            env.reward_terms[name][part] = terms[:, j]
+        env.rewards[part] = rew
 
 
 def main() -> None:
@@ -272,10 +396,10 @@ def main() -> None:
     )
     print()
     print(
-        "| mode | N | B | numpy ms/frame | kernels ms/frame | speed-up | "
-        "kernels, prange at every B, ms/frame | max rel. diff |"
+        "| mode | N | B | numpy ms/frame | kernels ms/frame | speed-up | replaced parts: "
+        "numpy ms | kernels ms | speed-up | prange ms/frame | max rel. diff |"
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     threshold = K.PARALLEL_MIN_WORLDS
     for mode in MODES:
         for n in teams:
@@ -286,16 +410,20 @@ def main() -> None:
                 numpy_frame(ref)
                 kern(new)
                 diff = max_difference(ref, new)
-                t_np = timed(numpy_frame, copy.deepcopy(env), args.seconds)
-                t_k = timed(kern, copy.deepcopy(env), args.seconds)
+                envs = [copy.deepcopy(env) for _ in range(4)]
+                parts = Parts(env)
+                t_np, t_k, p_np, p_k = timed(
+                    [numpy_frame, kern, parts.numpy, parts.kernels], envs, args.seconds
+                )
                 t_p = np.nan
                 if args.prange:
                     K.PARALLEL_MIN_WORLDS = 1
-                    t_p = timed(kern, copy.deepcopy(env), args.seconds)
+                    (t_p,) = timed([kern], [copy.deepcopy(env)], args.seconds / 4)
                     K.PARALLEL_MIN_WORLDS = threshold
                 print(
                     f"| {mode} | {n} | {b} | {t_np * 1e3:.3f} | {t_k * 1e3:.3f} | "
-                    f"{t_np / t_k:.2f}× | {t_p * 1e3:.3f} | {diff:.1e} |",
+                    f"{t_np / t_k:.2f}× | {p_np * 1e3:.3f} | {p_k * 1e3:.3f} | "
+                    f"{p_np / p_k:.2f}× | {t_p * 1e3:.3f} | {diff:.1e} |",
                     flush=True,
                 )
 

@@ -34,17 +34,19 @@ their state once, upstream); shapes are as documented. Units: metres, radians, p
 
 Each kernel exists as a serial and a parallel (``prange`` over the worlds) variant; a
 call runs the parallel one for at least :data:`PARALLEL_MIN_WORLDS` worlds when numba has
-more than one thread (``numba.get_num_threads()``; nothing here sets it). The serial
-kernels take microseconds per thousand worlds, so threads pay only for large batches on
-free cores: on a loaded machine, GNU OpenMP (numba's default threading layer where it is
-installed) spin-waits its workers after each parallel region, and a frame of six
-parallel kernels at B = 1024 took 20× *longer* than the serial ones (2 cores, load 5);
-with ``OMP_WAIT_POLICY=PASSIVE`` or ``NUMBA_THREADING_LAYER=workqueue`` the parallel
-variants gained 1.3–1.6× at B = 4096–16384, N = 16 on the same machine. Hence the
+more than one thread (``numba.get_num_threads()``; nothing here sets it). A serial
+kernel takes tens of microseconds per thousand worlds, so threads pay only for large
+batches on free cores: on a loaded machine, GNU OpenMP (numba's default threading layer
+where it is installed) spin-waits its workers after each parallel region, and a frame of
+seven parallel kernels at B = 1024 took 20× *longer* than the serial ones (2 cores, load
+5); with ``OMP_WAIT_POLICY=PASSIVE`` or ``NUMBA_THREADING_LAYER=workqueue`` the parallel
+projection gained 1.3–1.6× at B = 4096–16384, N = 16 on the same machine. Hence the
 default threshold (8192 worlds); lower it (``kernels.PARALLEL_MIN_WORLDS = ...``) on a
-machine with free cores. No ``fastmath``: the results match the
-numpy functions to rounding (the sums run in another order than numpy's ``einsum``;
-most outputs are bit-identical).
+machine with free cores.
+
+No ``fastmath``: the results match the numpy functions to rounding (sums run in another
+order than numpy's ``einsum``, and libm's sin/cos may differ from numpy's in the last
+bit; the projection, the detector and the pair distances are bit-identical).
 
 Noise dtype: :func:`~.batch.draw_noise_batched` draws its normals as float32, and numpy
 multiplies a float32 array by a Python float in float32; the kernels do the same (the
