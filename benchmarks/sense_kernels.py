@@ -2,26 +2,31 @@
 
 The numpy path is the vector env's own ``_sense`` + ``_evaluate`` over the whole batch, in
 chunks of 1024 worlds as ``UavUgvVectorEnv.step`` runs them (batched noise, the kinematic
-ground's default). The kernel path (:func:`kernel_frame`) computes the same outputs
+ground's default). The kernel path (:class:`KernelFrame`) computes the same outputs
 (observations, metrics, reward terms, rewards, odometry, out-of-view counters) with the
 kernels of :mod:`uavugv_env.sim.kernels` for the projection, the detector, the task
 errors, the encoders and odometry, the obstacle sensing, the relative positions and the
 metrics + reward, and the same numpy code as ``_sense`` for the rest (noise draws, sonar,
 IMU, packing the observation vector). Both start from copies of one env's state (same
-noise stream), and the table's last column is the largest difference between their
-observations and rewards.
+noise stream), and the table's last column is the largest relative difference between
+their observations, odometry, metrics, reward terms and rewards. The "replaced parts"
+columns time only the code the kernels replace (class :class:`Parts`), on the first
+chunk of at most 1024 worlds; the rest of a frame (noise draws, sonar, IMU, packing the
+observation vector) is the same numpy code on both sides.
 
 Rows: B ∈ {1, 64, 1024, 4096}, N ∈ {4, 16}, observation modes ``anonymous`` and
 ``known_ids``; the worlds are those of ``reset(seed=0)`` after a few random steps. Times
-are the median of a few timed runs, numpy and kernels measured side by side, warm-up
-excluded; the kernels run serially below ``kernels.PARALLEL_MIN_WORLDS``, and the
-"prange" column forces their parallel variants at every B (numba's thread count); "first call" is the kernels' first frame in this process (loading the compiled
-code from numba's cache when it is warm, compiling otherwise; run the script twice to
-see the warm figure).
+are CPU milliseconds per frame (the process's CPU time: steadier than the wall clock on
+a shared machine), the median of 7 interleaved rounds, warm-up excluded. The kernels
+run serially below ``kernels.PARALLEL_MIN_WORLDS``; the "prange" column (``--prange``)
+forces their parallel variants at every B with numba's thread count (CPU time then
+counts every thread). The header line gives the kernels' first calls in this process:
+loading the compiled code from numba's cache when it is warm, compiling otherwise (run
+the script twice to see the warm figure).
 
 Usage::
 
-    nice python benchmarks/sense_kernels.py            # the table (≈ 1 min)
+    nice python benchmarks/sense_kernels.py            # the table (≈ 5 min on a loaded machine)
     nice python benchmarks/sense_kernels.py --quick    # B ∈ {1, 1024}, N = 4
     nice python benchmarks/sense_kernels.py --obstacles 3   # with 3 random circles
 """
@@ -396,8 +401,9 @@ def main() -> None:
     )
     print()
     print(
-        "| mode | N | B | numpy ms/frame | kernels ms/frame | speed-up | replaced parts: "
-        "numpy ms | kernels ms | speed-up | prange ms/frame | max rel. diff |"
+        "| mode | N | B | numpy ms/frame | kernels ms/frame | speed-up | replaced parts "
+        "(first ≤ 1024 worlds): numpy ms | kernels ms | speed-up | prange ms/frame | "
+        "max rel. diff |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     threshold = K.PARALLEL_MIN_WORLDS
