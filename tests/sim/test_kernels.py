@@ -289,6 +289,16 @@ def test_obstacle_sensing_matches_the_vector_env(s, size, k):
     np.testing.assert_array_equal(got, ref)
 
 
+def test_obstacle_sensing_tie_goes_to_the_first_slot(variant):
+    # Two circles at the same distance on either side: the first slot wins, as numpy.
+    pts = np.array([[[0.0, 0.0], [2.0, 0.0]]])
+    circles = np.array([[[1.0, 0.0, 0.5], [-1.0, 0.0, 0.5], [5.0, 5.0, 0.5]]])
+    kind = np.array([[1, 1, 0]], np.int8)
+    got = K.obstacle_sensing_circles(pts, circles, kind, 1.0)
+    np.testing.assert_array_equal(got[0, 0], [0.5, 0.0, 0.5])
+    np.testing.assert_array_equal(got[0, 1], [-0.5, 0.0, 0.5])  # only the first in range
+
+
 @settings(max_examples=30, deadline=None)
 @given(seed, sizes, st.sampled_from([0.0, 0.4, 1.5]))
 def test_relative_ground_positions_match_core(s, size, tilt):
