@@ -30,7 +30,7 @@ from ..sim.config import CircleObstacle
 from ..sim.geometry import wrap_angle
 from ..sim.world import World, as_index
 from .config import EnvConfig
-from .image import render_camera_image
+from .image import render_camera_images
 from .modes import Sensed, make_mode, relative_ground_positions
 from .reward import REWARD_TERMS, reward_terms
 
@@ -291,18 +291,24 @@ class Core:
                 ugv[:, :, gl.slices[p.name]] = _clip(ugv_vals[p.name], p).reshape(k, n, p.size)
         self.obs[sel] = obs
         if self.images is not None:
-            self._render_images(worlds)
+            self._render_images(sel, worlds)
         self._evaluate(sel, worlds, proj, sensed)
 
-    def _render_images(self, worlds) -> None:
+    def _render_images(self, sel, worlds) -> None:
         """The ``"image"`` observation of the worlds: the picture from the camera model."""
         w = self.world
-        r = self.config.sim.ugv.radius_m
-        pos, rot, pts = w.uav.position, w.uav.rotation, w.ground.point_positions
-        for i in worlds:
-            self.images[i] = render_camera_image(
-                self.camera, pos[i], rot[i], pts[i], r, self.obstacles[i], self.mode.image_shape
-            )
+        out = render_camera_images(
+            self.camera,
+            w.uav.position[sel],
+            w.uav.rotation[sel],
+            w.ground.point_positions[sel],
+            self.config.sim.ugv.radius_m,
+            [self.obstacles[i] for i in worlds],
+            self.mode.image_shape,
+            out=self.images[sel] if isinstance(sel, slice) else None,
+        )
+        if not isinstance(sel, slice):
+            self.images[sel] = out
 
     def _obstacle_sensing(self, sel) -> np.ndarray:
         """(K, N, 3): vector to the nearest obstacle point within range, and proximity."""

@@ -54,7 +54,7 @@ from .batch import (
 from .camera import Detections, PinholeCamera
 from .config import SimConfig
 from .geometry import wrap_angle
-from .ground import GroundWorld
+from .ground import PymunkGrounds
 from .kinematic_ground import BatchKinematicGround
 from .quadrotor import BatchQuadrotorUAV
 from .uav import BatchKinematicUAV
@@ -154,45 +154,6 @@ class Frame:
         )
 
 
-class _PymunkLoop:
-    """B pymunk ground worlds behind the batched backend's interface (interim)."""
-
-    def __init__(self, config, batch: int) -> None:
-        self.config = config
-        self.batch_size = batch
-        self.n = config.num_ugvs
-        self.worlds = [GroundWorld(config) for _ in range(batch)]
-        self._read(range(batch))
-
-    @property
-    def obstacles(self) -> list:
-        return [w.obstacles for w in self.worlds]
-
-    def _read(self, idx) -> None:
-        w = self.worlds
-        self.point_positions = np.array([x.point_positions for x in w])
-        self.poses = np.array([x.poses for x in w])
-        self.velocities = np.array([x.velocities for x in w])
-        self.point_velocities = np.array([x.point_velocities for x in w])
-        self.wheel_angles = np.array([x.wheel_angles for x in w])
-        self.last_wheel_speeds = np.array([x.last_wheel_speeds for x in w])
-        self.step_collisions = np.array(
-            [[x.step_collisions[k] for k in ("ugv_ugv", "ugv_obstacle", "ugv_wall")] for x in w],
-            dtype=np.int64,
-        )
-
-    def reset(self, index, poses, obstacles) -> None:
-        for j, b in enumerate(index):
-            self.worlds[b].reset(poses[j], obstacles[j])
-        self._read(index)
-
-    def step(self, u, index=None) -> None:
-        idx = range(self.batch_size) if index is None else index
-        for b in idx:
-            self.worlds[b].step(u[b])
-        self._read(idx)
-
-
 def _make_uavs(config: SimConfig, batch: int):
     if config.uav.model == "kinematic":
         return BatchKinematicUAV(config.uav, batch)
@@ -205,7 +166,7 @@ def _make_uavs(config: SimConfig, batch: int):
 def _make_grounds(config: SimConfig, batch: int):
     if config.world.ground_backend == "kinematic":
         return BatchKinematicGround(config, batch)
-    return _PymunkLoop(config, batch)
+    return PymunkGrounds(config, batch)
 
 
 class World:
