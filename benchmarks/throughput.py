@@ -15,8 +15,8 @@ Rows (each measured in a fresh subprocess, which also gives its peak memory):
   and at N = 4 with the kinematic backend (N = 64 starts at 7.5–8.5 m, where the team
   fits in the camera's footprint);
 - the vector env (``gym.make_vec(..., vectorization_mode="vector_entry_point")``) for every
-  observation mode at B ∈ {1, 64, 1024, 4096} with both ground backends (``estimated`` up
-  to B = 256 and ``image`` up to B = 1024, their heaviest per-world work);
+  observation mode at B ∈ {1, 64, 1024, 4096} with both ground backends (``estimated`` at
+  B ∈ {1, 64, 256} and ``image`` at B ∈ {1, 64, 256, 1024}, their heaviest per-world work);
 - the pymunk vector env's cost against the bare pymunk ``Space.step`` calls it performs
   (B × substeps per frame);
 - training, env-steps per second end to end (collection and updates): SB3 PPO with
@@ -60,8 +60,8 @@ ROOT = Path(__file__).resolve().parents[1]
 SIZES = (1, 64, 1024, 4096)
 #: Every mode runs batched (one core for one world and for B worlds).
 BATCHED_MODES = ("known_ids", "anonymous", "estimated", "image")
-#: Batch sizes of the modes whose per-world work is heaviest, beyond which a row is skipped.
-HEAVY_MODES = {"estimated": 256, "image": 1024}
+#: Batch sizes of the modes whose per-world work is heaviest (B = 256: the issue's target).
+MODE_SIZES = {"estimated": (1, 64, 256), "image": (1, 64, 256, 1024)}
 
 
 def _peak_mb() -> float:
@@ -219,7 +219,7 @@ def _pymunk_cost(b: int, seconds: float) -> tuple[float, float]:
     )
     env.reset(seed=0)
     a = np.zeros((b, env.single_action_space.shape[0]), np.float32)
-    worlds = env.ground.worlds
+    worlds = env.unwrapped.core.world.ground.worlds
     dt, sub = worlds[0].dt_physics, worlds[0].substeps
     vec_t = bare_t = 0.0
     reps = 0
@@ -401,10 +401,8 @@ def main(argv=None) -> None:
         rows.append((f"single {kind}", "N=4", "kinematic", MODE, rate, mb, None))
     for mode in BATCHED_MODES:
         for backend in ("pymunk", "kinematic"):
-            for b in SIZES:
+            for b in MODE_SIZES.get(mode, SIZES):
                 if backend == "pymunk" and b == 4096 and args.quick:
-                    continue
-                if b > HEAVY_MODES.get(mode, b):
                     continue
                 rate, mb, warm = _measure(_vector, b, backend, sec, mode)
                 rows.append(("vector env", f"B={b}, N=4", backend, mode, rate, mb, warm))

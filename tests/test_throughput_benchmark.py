@@ -110,14 +110,12 @@ def test_table_has_every_mode_size_and_trainer_row(bench, monkeypatch, capsys):
                     f"| vector env | B={b}, N=4 | {backend} | {mode} | 4,000 | 4.00 | 2.00 | 0.25 |"
                 )
                 assert any(line.startswith(row) for line in lines), row
-    for mode in ("estimated", "image"):
-        for b in (1, 64):
-            assert any(
-                line.startswith(f"| sync vector env | B={b}, N=4 | kinematic | {mode} |")
-                for line in lines
-            )
-        for b in (1024, 4096):
-            assert f"| not batched | B={b}, N=4 | kinematic | {mode} | not batched |" in out
+    for mode, sizes in (("estimated", (1, 64, 256)), ("image", (1, 64, 256, 1024))):
+        for b in sizes:  # every mode batched, up to its heaviest size
+            for backend in ("pymunk", "kinematic"):
+                row = f"| vector env | B={b}, N=4 | {backend} | {mode} |"
+                assert any(line.startswith(row) for line in lines), row
+    assert "not batched" not in out
     assert "| mpe2 simple_spread_v4 (parallel) |" in out
     for b in (1, 64, 1024, 4096):
         assert f"| VMAS simple_spread (CPU, 2 threads) | B={b}, N=4 |" in out
