@@ -2,7 +2,7 @@
 
 The oracles are the project's readable numpy code: ``PinholeCamera.project``/``in_view``,
 ``sim.batch`` (level_features, canonical_order, detect, tagged_features, odometry_step),
-``UavUgvCore._task_errors`` and ``_metrics``' formulas with ``reward_terms``,
+the env's task errors (``sim.camera.image_moments``) and metrics' formulas with ``reward_terms``,
 ``separation.min_pair_distances``, ``core.relative_ground_positions`` and the vector env's
 ``_obstacle_sensing``.
 """
@@ -16,10 +16,9 @@ from hypothesis import strategies as st
 
 from uavugv_env.control.separation import min_pair_distances as np_min_pair
 from uavugv_env.envs.config import make_env_config
-from uavugv_env.envs.core import UavUgvCore
+from uavugv_env.envs.core import Core
 from uavugv_env.envs.core import relative_ground_positions as np_relative
 from uavugv_env.envs.reward import REWARD_TERMS, reward_terms
-from uavugv_env.envs.vector import UavUgvVectorEnv
 from uavugv_env.sim import PinholeCamera
 from uavugv_env.sim import kernels as K
 from uavugv_env.sim.batch import (
@@ -33,6 +32,7 @@ from uavugv_env.sim.batch import (
     tagged_features,
 )
 from uavugv_env.sim.batch import odometry_step as np_odometry
+from uavugv_env.sim.camera import image_moments
 from uavugv_env.sim.config import CameraConfig
 
 seed = st.integers(0, 2**32 - 1)
@@ -200,12 +200,21 @@ def test_task_errors_match_the_single_env(s, size):
     valid = rng.random((b, m)) < 0.6
     got = K.task_errors(feats, valid, cfg.sigma_d, cfg.gamma_d, view.f, view.half_size)
     for w in range(b):
-        ref = UavUgvCore._task_errors(view, feats[w][valid[w]])
+        ref = _task_reference(cfg, view, feats[w][valid[w]])
         np.testing.assert_allclose(got[w], ref, **TOL)
 
 
+def _task_reference(cfg, view, s):
+    """The task errors of the env docstring for one world's valid features (K, 2)."""
+    if s.shape[0] == 0:
+        return np.zeros(3)
+    sigma, gamma, _ = image_moments(s[None])
+    e_sigma = (np.asarray(cfg.sigma_d) - sigma[0]) * view.f / view.half_size
+    return np.array([e_sigma[0], e_sigma[1], (cfg.gamma_d - gamma[0]) / cfg.gamma_d])
+
+
 def _metrics_reference(cfg, s, vis, p, sep, collisions, action_sq):
-    """UavUgvCore._metrics' formulas world by world, then reward_terms."""
+    """The env metrics formulas world by world, then reward_terms."""
     f = cfg.sim.camera.focal_px
     rows = []
     for w in range(s.shape[0]):
@@ -277,14 +286,15 @@ def test_obstacle_sensing_matches_the_vector_env(s, size, k):
     if k and n:
         circles[0, 0, :2] = pts[0, 0]  # a point at a circle's centre
         kind[0, 0] = 1
-    env = SimpleNamespace(
+    core = SimpleNamespace(
         config=SimpleNamespace(obstacle_sensing_m=1.0),
+        world=SimpleNamespace(ground=SimpleNamespace(point_positions=pts)),
         _circles=circles,
         _slot_kind=kind,
-        num_envs=b,
+        batch_size=b,
         obstacles=[()] * b,
     )
-    ref = UavUgvVectorEnv._obstacle_sensing(env, slice(None), pts)
+    ref = Core._obstacle_sensing(core, slice(None))
     got = K.obstacle_sensing_circles(pts, circles, kind, 1.0)
     np.testing.assert_array_equal(got, ref)
 

@@ -24,15 +24,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..control.separation import min_pair_distances
-from ..sim.camera import image_moments
+from ..sim import kernels
 from ..sim.config import CircleObstacle
 from ..sim.geometry import wrap_angle
 from ..sim.world import World, as_index
 from .config import EnvConfig
 from .image import render_camera_images
 from .modes import Sensed, make_mode, relative_ground_positions
-from .reward import REWARD_TERMS, reward_terms
+from .reward import REWARD_TERMS
 
 __all__ = [
     "CHUNK_WORLDS",
@@ -74,15 +73,14 @@ def ugv_layout(cfg: EnvConfig):
 
 def task_errors(features, valid, config: EnvConfig) -> np.ndarray:
     """(K, 3) task errors (e_σ image-normalized (2), e_γ / γ_d) from features (K, L, 2)
-    valid where ``valid`` (K, L); zeros for a world with no valid feature."""
+    valid where ``valid`` (K, L); zeros for a world with no valid feature.
+
+    σ and γ are the image moments of :func:`~uavugv_env.sim.camera.image_moments` (the
+    readable definition); the compiled :func:`~uavugv_env.sim.kernels.task_errors`
+    computes them here."""
     cam = config.sim.camera
-    sigma, gamma, count = image_moments(features, valid)
-    out = np.empty((sigma.shape[0], 3))
-    out[:, 0] = (config.sigma_d[0] - sigma[:, 0]) * (cam.focal_px / (cam.width_px / 2.0))
-    out[:, 1] = (config.sigma_d[1] - sigma[:, 1]) * (cam.focal_px / (cam.height_px / 2.0))
-    out[:, 2] = (config.gamma_d - gamma) / config.gamma_d
-    out[count == 0] = 0.0
-    return out
+    half = (cam.width_px / 2.0, cam.height_px / 2.0)
+    return kernels.task_errors(features, valid, config.sigma_d, config.gamma_d, cam.focal_px, half)
 
 
 def _clip(values, part) -> np.ndarray:
@@ -108,6 +106,7 @@ class Core:
         self.f = cam.focal_px
         self.half_size = np.array([cam.width_px / 2.0, cam.height_px / 2.0])
         self._scale = self.f / self.half_size
+        self._reward_params = kernels.reward_params(cfg)
         self.mode = make_mode(cfg)
         self.mode.reset(b)
         self.uav_layout = self.mode.uav_layout
@@ -346,28 +345,29 @@ class Core:
         ``collisions`` and ``ugv_contacts`` count the contacts begun during the step (0
         at reset); ``min_ugv_distance_m`` is the smallest centre distance between two
         UGVs (m; ``inf`` with one UGV)."""
-        cfg = self.config
         w = self.world
         m = self.metrics
-        sigma, gamma, _ = image_moments(proj.features, None)
-        e = np.asarray(cfg.sigma_d) - sigma
-        centroid = np.sqrt(e[:, 0] ** 2 + e[:, 1] ** 2) * self.f
-        variance = np.abs(cfg.gamma_d - gamma) * self.f**2
-        p = w.ground.point_positions[sel]
-        q = p - p.mean(axis=1)[:, None, :]
-        e_phi = 0.5 * cfg.formation_radius_m**2 - 0.5 * (q[..., 0] ** 2 + q[..., 1] ** 2)
-        formation = np.sqrt(np.mean(e_phi**2, axis=1))
         started = self.steps[sel] > 0
         coll = w.ground.step_collisions[sel]
         collisions = np.where(started, coll.sum(axis=1), 0)
+        p = w.ground.point_positions[sel]
+        centroid, variance, formation, in_fov, min_d, terms, reward = kernels.evaluate_frame(
+            np.nan_to_num(proj.features),
+            proj.visible,
+            p,
+            w.ground.poses[sel, :, :2],
+            collisions,
+            self.action_sq[sel],
+            self._reward_params,
+        )
         m["centroid_error_px"][sel] = centroid
         m["variance_error_px2"][sel] = variance
         m["formation_error_m2"][sel] = formation
-        m["ugvs_in_fov"][sel] = np.count_nonzero(proj.visible, axis=1)
+        m["ugvs_in_fov"][sel] = in_fov
         m["collisions"][sel] = collisions
         m["uav_height_m"][sel] = w.uav.position[sel, 2]
         m["ugv_contacts"][sel] = np.where(started, coll[:, 0], 0)
-        m["min_ugv_distance_m"][sel] = min_pair_distances(w.ground.poses[sel, :, :2])
+        m["min_ugv_distance_m"][sel] = min_d
         if self.mode.name == "estimated":
             yaw = w.uav.attitude[sel, 2]
             c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
@@ -375,22 +375,9 @@ class Core:
             truth_y = np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
             for key, v in self.mode.metrics(sensed, truth_y).items():
                 m[key][sel] = v
-        terms = reward_terms(
-            cfg,
-            {
-                "centroid_error_px": centroid,
-                "variance_error_px2": variance,
-                "formation_error_m2": formation,
-                "ugvs_in_fov": m["ugvs_in_fov"][sel],
-                "collisions": collisions,
-            },
-            self.action_sq[sel],
-        )
-        total = 0.0
-        for name in REWARD_TERMS:
-            self.reward_terms[name][sel] = terms[name]
-            total = total + terms[name]
-        self.rewards[sel] = total
+        for j, name in enumerate(REWARD_TERMS):
+            self.reward_terms[name][sel] = terms[:, j]
+        self.rewards[sel] = reward
 
     # --- episode end ----------------------------------------------------------------
     def terminal(self) -> tuple[np.ndarray, np.ndarray]:

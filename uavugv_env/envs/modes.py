@@ -28,6 +28,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ..localization import RelativeLocalizer
+from ..sim import kernels
 from ..sim.geometry import rot2d
 from .config import EnvConfig
 from .layout import Layout, Part
@@ -132,7 +133,9 @@ def relative_ground_positions(feats, visible, height, rot) -> np.ndarray:
     from the camera at (0, 0, ``height`` (K,)) with the rotations ``rot`` (K, 3, 3), for
     the ``visible`` (K, N) ones; the centroid is theirs. A feature whose ray does not
     point down (a large pixel noise on a tilted camera) has no ground point: it is left
-    out of the centroid and gets 0, like a missed one, so every entry is finite.
+    out of the centroid and gets 0, like a missed one, so every entry is finite. (The
+    readable reference of :func:`uavugv_env.sim.kernels.relative_ground_positions`,
+    which the env runs.)
     """
     s0, s1 = feats[..., 0], feats[..., 1]
     down = rot[:, None, 2, 0] * s0 + rot[:, None, 2, 1] * s1 + rot[:, None, 2, 2]
@@ -296,8 +299,8 @@ class KnownIdsMode(ObservationMode):
         return uav, ugv
 
     def _rel_position(self, sensed: Sensed, ids) -> np.ndarray:
-        feats, vis = ids
-        return relative_ground_positions(feats, vis, sensed.est_height, sensed.est_rot)
+        feats, vis = ids  # the compiled relative_ground_positions
+        return kernels.relative_ground_positions(feats, vis, sensed.est_height, sensed.est_rot)
 
 
 class AnonymousMode(ObservationMode):

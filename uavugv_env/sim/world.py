@@ -40,17 +40,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .batch import (
-    BatchDetections,
-    canonical_order,
-    detect,
-    draw_noise_batched,
-    draw_noise_per_world,
-    gather_rows,
-    odometry_step,
-    sonar_ranges,
-    tagged_features,
-)
+from . import kernels
+from .batch import BatchDetections, draw_noise_batched, draw_noise_per_world, sonar_ranges
 from .camera import Detections, PinholeCamera
 from .config import SimConfig
 from .geometry import wrap_angle
@@ -287,30 +278,21 @@ class World:
     # --- ground truth ---------------------------------------------------------------
     def project(self, idx=None) -> Projection:
         """The true projection of the points B in the worlds ``idx`` (None: all)."""
-        sel = slice(None) if idx is None else idx
-        pos = self.uav.position[sel]
-        rot = self.uav.rotation[sel]
-        points = self.ground.point_positions[sel]
+        return self._project(slice(None) if idx is None else idx)[0]
+
+    def _project(self, sel):
+        """(:class:`Projection`, canonical order (K, N), in view in canonical order (K, N))."""
         cam = self.config.camera
-        d = np.empty(points.shape[:2] + (3,))
-        d[..., :2] = points - pos[:, None, :2]
-        d[..., 2] = -pos[:, None, 2]
-        xc = np.einsum("kni,kij->knj", d, rot)  # x^c = R_cᵀ (x - x_c), row form
-        z = xc[..., 2]
-        front = z > 0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            s = np.where(front[..., None], xc[..., :2] / z[..., None], np.nan)
-        f = cam.focal_px
-        cu, cv = cam.principal_point_px
-        pix = np.empty_like(s)
-        np.multiply(s[..., 0], f, out=pix[..., 0])
-        pix[..., 0] += cu
-        np.multiply(s[..., 1], f, out=pix[..., 1])
-        pix[..., 1] += cv
-        with np.errstate(invalid="ignore"):
-            vis = front & (pix[..., 0] >= 0.0) & (pix[..., 0] <= cam.width_px)
-            vis &= (pix[..., 1] >= 0.0) & (pix[..., 1] <= cam.height_px)
-        return Projection(s, z, vis, pix)
+        s, z, pix, vis, canon, vis_c = kernels.project_ground(
+            self.ground.point_positions[sel],
+            self.uav.position[sel],
+            self.uav.rotation[sel],
+            cam.focal_px,
+            cam.principal_point_px,
+            cam.width_px,
+            cam.height_px,
+        )
+        return Projection(s, z, vis, pix), canon, vis_c
 
     # --- sensing ----------------------------------------------------------------------
     def sense(self, idx=None, detections: bool = True) -> Frame:
@@ -326,33 +308,50 @@ class World:
         n = self.n
         sel = slice(None) if idx is None else idx
         worlds = np.arange(self.batch_size)[sel]
-        proj = self.project(idx)
+        proj, canon, vis_c = self._project(sel)
         pix, vis = proj.pixels, proj.visible
         k = pix.shape[0]
-        # NaN pixels (behind the camera) sort last, as in the single detector.
-        canon = canonical_order(pix)
-        vis_c = gather_rows(vis, canon)
         if self.noise == "per_world":
             noise = draw_noise_per_world([self.gens[i] for i in worlds], n, vis_c, cam)
             want = True
         else:
             noise = draw_noise_batched(self.batch_rng, k, n, vis_c, cam, permute=detections)
             want = detections
-        pix0 = np.where(vis[..., None], pix, 0.0)  # keep NaNs out of the arithmetic
-        tf, tv = tagged_features(pix0, vis, canon, noise, cam)
-        det = detect(pix0, canon, noise, cam) if want else None
+        f, pp = cam.focal_px, cam.principal_point_px
+        tf, tv = kernels.detect_tagged(
+            pix,
+            vis,
+            canon,
+            noise.hit,
+            noise.pixel,
+            cam.pixel_noise_std_px,
+            cam.detection_prob,
+            f,
+            pp,
+        )
+        det = None
+        if want:
+            det = BatchDetections(
+                *kernels.detect_anonymous(
+                    pix, canon, noise.keys, noise.pixel, noise.clutter, cam.pixel_noise_std_px,
+                    f, pp, cam.width_px, cam.height_px,
+                )
+            )  # fmt: skip
         # Sonar and IMU.
         rot = self.uav.rotation[sel]
         rng_m, valid = sonar_ranges(self.uav.position[sel, 2], -rot[:, 2, 2], noise.sonar, sens)
         att = self.uav.attitude[sel] + noise.imu * sens.imu_attitude_noise_std_rad
         att[:, 2] = wrap_angle(att[:, 2])
         gyro = self.uav.omega_c[sel] + noise.gyro * sens.gyro_noise_std_radps
-        # Encoders and odometry.
-        angles = self.ground.wheel_angles[sel]
-        wheel = angles - self._enc_last[sel]
-        wheel += noise.encoders * sens.encoder_noise_std_rad
-        self._enc_last[sel] = angles
+        # Encoders and odometry (the last angles and the poses are updated in place).
+        view = isinstance(sel, slice)
+        last = self._enc_last[sel]
         odo = self.odometry_poses[sel]
-        inc = odometry_step(odo, wheel, cfg.ugv)  # odo updated in place
-        self.odometry_poses[sel] = odo
+        inc, wheel = kernels.encoder_odometry(
+            self.ground.wheel_angles[sel], last, noise.encoders, sens.encoder_noise_std_rad,
+            odo, cfg.ugv.wheel_radius_m, cfg.ugv.wheel_base_m,
+        )  # fmt: skip
+        if not view:
+            self._enc_last[sel] = last
+            self.odometry_poses[sel] = odo
         return Frame(det, tf, tv, rng_m, valid, att, gyro, wheel, inc, odo.copy(), proj)
