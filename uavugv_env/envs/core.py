@@ -83,10 +83,6 @@ def task_errors(features, valid, config: EnvConfig) -> np.ndarray:
     return kernels.task_errors(features, valid, config.sigma_d, config.gamma_d, cam.focal_px, half)
 
 
-def _clip(values, part) -> np.ndarray:
-    return np.clip(values, part.low, part.high)
-
-
 class Core:
     """B worlds of the env (module docstring).
 
@@ -112,6 +108,9 @@ class Core:
         self.uav_layout = self.mode.uav_layout
         self.ugv_layout = self.mode.ugv_layout
         self.du, self.dg = self.uav_layout.size, self.ugv_layout.size
+        team = self.mode.team_space()
+        vector = team["vector"] if self.mode.image_shape is not None else team
+        self._low, self._high = vector.low, vector.high
         self.obs = np.zeros((b, self.du + n * self.dg), np.float32)
         shape = self.mode.image_shape
         self.images = None if shape is None else np.zeros((b, *shape, 1), np.uint8)
@@ -259,7 +258,7 @@ class Core:
             slots[:, :width] = det.features[:, :width] * self._scale
             mask[:, :width] = det.valid[:, :width]
         sensed = Sensed(
-            worlds, frame, world.uav.velocity[sel], height, est_rot, slots, mask, self._scale
+            worlds, frame, world.uav_state.velocity[sel], height, est_rot, slots, mask, self._scale
         )
         ids = mode.identities(sensed)
         if ids is not None:
@@ -283,11 +282,11 @@ class Core:
         obs = np.empty((k, self.obs.shape[1]), np.float32)
         ul, gl = self.uav_layout, self.ugv_layout
         for p in ul.parts:
-            obs[:, ul.slices[p.name]] = _clip(uav_vals[p.name], p).reshape(k, p.size)
+            obs[:, ul.slices[p.name]] = uav_vals[p.name].reshape(k, p.size)
         ugv = obs[:, self.du :].reshape(k, n, self.dg)
         for p in gl.parts:
-            if p.name in ugv_vals:
-                ugv[:, :, gl.slices[p.name]] = _clip(ugv_vals[p.name], p).reshape(k, n, p.size)
+            ugv[:, :, gl.slices[p.name]] = ugv_vals[p.name].reshape(k, n, p.size)
+        np.clip(obs, self._low, self._high, out=obs)  # every part into its bounds, at once
         self.obs[sel] = obs
         if self.images is not None:
             self._render_images(sel, worlds)
@@ -298,8 +297,8 @@ class Core:
         w = self.world
         out = render_camera_images(
             self.camera,
-            w.uav.position[sel],
-            w.uav.rotation[sel],
+            w.uav_state.position[sel],
+            w.uav_state.rotation[sel],
             w.ground.point_positions[sel],
             self.config.sim.ugv.radius_m,
             [self.obstacles[i] for i in worlds],
@@ -365,13 +364,13 @@ class Core:
         m["formation_error_m2"][sel] = formation
         m["ugvs_in_fov"][sel] = in_fov
         m["collisions"][sel] = collisions
-        m["uav_height_m"][sel] = w.uav.position[sel, 2]
+        m["uav_height_m"][sel] = w.uav_state.position[sel, 2]
         m["ugv_contacts"][sel] = np.where(started, coll[:, 0], 0)
         m["min_ugv_distance_m"][sel] = min_d
         if self.mode.name == "estimated":
-            yaw = w.uav.attitude[sel, 2]
+            yaw = w.uav_state.attitude[sel, 2]
             c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
-            d = p - w.uav.position[sel, None, :2]
+            d = p - w.uav_state.position[sel, None, :2]
             truth_y = np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
             for key, v in self.mode.metrics(sensed, truth_y).items():
                 m[key][sel] = v
@@ -383,7 +382,7 @@ class Core:
     def terminal(self) -> tuple[np.ndarray, np.ndarray]:
         """``(terminated, truncated)`` (B,) bools: see the env docstring's *Episode End*."""
         cfg = self.config
-        z = self.world.uav.position[:, 2]
+        z = self.world.uav_state.position[:, 2]
         uav = cfg.sim.uav
         out = (z <= uav.min_height_m) | (z >= uav.max_height_m)
         lost = (self.steps > 0) & np.any(self.out_of_view_steps > cfg.lost_timeout_steps, axis=1)
@@ -400,8 +399,8 @@ class Core:
         """(B, 4 + 3N) float32 global states: UAV position (3), yaw, each UGV's (x, y, θ)."""
         b = self.batch_size
         out = np.empty((b, 4 + 3 * self.n), np.float32)
-        out[:, :3] = self.world.uav.position
-        out[:, 3] = self.world.uav.attitude[:, 2]
+        out[:, :3] = self.world.uav_state.position
+        out[:, 3] = self.world.uav_state.attitude[:, 2]
         out[:, 4:] = self.world.ground.poses.reshape(b, 3 * self.n)
         return out
 

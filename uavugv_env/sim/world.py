@@ -50,7 +50,7 @@ from .kinematic_ground import BatchKinematicGround
 from .quadrotor import BatchQuadrotorUAV
 from .uav import BatchKinematicUAV
 
-__all__ = ["NOISE_MODES", "Frame", "Projection", "World", "as_index"]
+__all__ = ["NOISE_MODES", "Frame", "Projection", "UAVState", "World", "as_index"]
 
 #: Values of ``World(noise=...)``.
 NOISE_MODES = ("per_world", "batched")
@@ -70,6 +70,23 @@ def as_index(index, batch: int) -> np.ndarray:
     if idx.size and (idx.min() < 0 or idx.max() >= batch):
         raise ValueError(f"index={index!r} has worlds outside [0, {batch})")
     return idx.astype(np.intp, copy=False)
+
+
+@dataclass(frozen=True)
+class UAVState:
+    """The UAVs' state in one frame, (B, ·) read-only arrays (ground truth).
+
+    Attributes:
+        position: (B, 3) focus positions (m, W); rotation: (B, 3, 3) R_c;
+        attitude: (B, 3) roll, pitch, yaw (rad); omega_c: (B, 3) body rates (camera
+        frame, rad/s); velocity: (B, 3) velocities applied over the last step (m/s, W).
+    """
+
+    position: np.ndarray
+    rotation: np.ndarray
+    attitude: np.ndarray
+    omega_c: np.ndarray
+    velocity: np.ndarray
 
 
 @dataclass
@@ -190,8 +207,21 @@ class World:
         self.gens: list[np.random.Generator | None] = [None] * b
         self.batch_rng = np.random.default_rng()
         self.steps = np.zeros(b, dtype=np.int64)
+        self._uav_state: UAVState | None = None
         self._enc_last = np.zeros((b, n, 2))
         self.odometry_poses = np.zeros((b, n, 3))
+
+    # --- the UAVs' state, read once per frame ---------------------------------------------
+    @property
+    def uav_state(self) -> UAVState:
+        """The UAVs' (B, ·) state arrays of this frame (read-only; read once per step)."""
+        if self._uav_state is None:
+            u = self.uav
+            arrays = [u.position, u.rotation, u.attitude, u.omega_c, u.velocity]
+            for a in arrays:
+                a.flags.writeable = False
+            self._uav_state = UAVState(*arrays)
+        return self._uav_state
 
     # --- randomness -----------------------------------------------------------------
     def seed_batch_noise(self, seeds) -> None:
@@ -233,6 +263,7 @@ class World:
         for j, w in enumerate(idx):
             self.gens[w] = gens[j]
         self.uav.reset(idx, pos, yaw, self._all_rng())
+        self._uav_state = None
         self._enc_last[idx] = self.ground.wheel_angles[idx]
         self.odometry_poses[idx] = self.ground.poses[idx]
         self.steps[idx] = 0
@@ -270,6 +301,7 @@ class World:
         else:
             self.ground.step(u, idx)
         self.uav.step(v, w, self.dt, self._all_rng(), idx)
+        self._uav_state = None
         if idx is None:
             self.steps += 1
         else:
@@ -285,8 +317,8 @@ class World:
         cam = self.config.camera
         s, z, pix, vis, canon, vis_c = kernels.project_ground(
             self.ground.point_positions[sel],
-            self.uav.position[sel],
-            self.uav.rotation[sel],
+            self.uav_state.position[sel],
+            self.uav_state.rotation[sel],
             cam.focal_px,
             cam.principal_point_px,
             cam.width_px,
@@ -338,11 +370,12 @@ class World:
                 )
             )  # fmt: skip
         # Sonar and IMU.
-        rot = self.uav.rotation[sel]
-        rng_m, valid = sonar_ranges(self.uav.position[sel, 2], -rot[:, 2, 2], noise.sonar, sens)
-        att = self.uav.attitude[sel] + noise.imu * sens.imu_attitude_noise_std_rad
+        u = self.uav_state
+        rot = u.rotation[sel]
+        rng_m, valid = sonar_ranges(u.position[sel, 2], -rot[:, 2, 2], noise.sonar, sens)
+        att = u.attitude[sel] + noise.imu * sens.imu_attitude_noise_std_rad
         att[:, 2] = wrap_angle(att[:, 2])
-        gyro = self.uav.omega_c[sel] + noise.gyro * sens.gyro_noise_std_radps
+        gyro = u.omega_c[sel] + noise.gyro * sens.gyro_noise_std_radps
         # Encoders and odometry (the last angles and the poses are updated in place).
         view = isinstance(sel, slice)
         last = self._enc_last[sel]
