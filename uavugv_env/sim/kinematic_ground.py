@@ -92,6 +92,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import threads
 from .config import CircleObstacle, PolygonObstacle, SimConfig
 from .ground import check_ground_command, check_ground_reset, check_inside_walls
 
@@ -99,6 +100,7 @@ __all__ = [
     "BLOCK_ROBOTS",
     "COLLISION_KEYS",
     "MAX_PROJECTION_ITERATIONS",
+    "PARALLEL_MIN_WORLDS",
     "BatchKinematicGround",
     "KinematicGroundWorld",
 ]
@@ -108,10 +110,25 @@ COLLISION_KEYS = ("ugv_ugv", "ugv_obstacle", "ugv_wall")
 #: Cap on the Jacobi projection iterations per contact interval.
 MAX_PROJECTION_ITERATIONS = 40
 _PROJECTION_TOL_M = 1e-9
-#: Worlds are stepped in blocks of about this many robots (arrays of 64 KiB).
+#: Worlds are stepped in blocks of about this many robots (arrays of 64 KiB; reference).
 BLOCK_ROBOTS = 4096
+#: Smallest batch the compiled step spreads over numba's threads (below, one thread).
+PARALLEL_MIN_WORLDS = 16
 _FAR = 1e100  # centre of the empty obstacle slots (no arena is larger than 1e4 m)
 _TINY = 1e-300
+
+
+def _kernels():
+    """The compiled kernels (numba is imported at the first compiled step)."""
+    from . import _ground_kernels
+
+    return _ground_kernels
+
+
+def numba_threads() -> int:
+    import numba
+
+    return numba.get_num_threads()
 
 
 def _expi_taylor(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -252,9 +269,38 @@ class BatchKinematicGround:
         )
         self._reach = travel + self._slop + 1e-9  # broad phase margin per body
         b, n = self.batch_size, self.n
-        iu, ju = np.triu_indices(n, 1)
+        iu, ju = (a.astype(np.int64) for a in np.triu_indices(n, 1))
         self._npairs = iu.size
         self._pair_i, self._pair_j = iu, ju  # D = P[:, j] - P[:, i] for every pair i < j
+        # the compiled kernel's parameters (_ground_kernels module docstring)
+        self._fp = np.array(
+            [
+                self._r,
+                self._b,
+                self._c,
+                self._v_top,
+                self._u_free,
+                self._u_cap,
+                self._half,
+                self._slop,
+                self._reach,
+                self.dt_physics,
+                self._frame_dt,
+                self._half_base,
+                self._inv_rw,
+                self._w_max,
+            ]
+        )
+        self._ip = np.array(
+            [
+                self.substeps,
+                self._intervals,
+                int(self._expi is _expi_taylor),
+                MAX_PROJECTION_ITERATIONS,
+            ],
+            dtype=np.int64,
+        )
+        self._views = None
         # pushes: robot k's N - 1 pair terms in pair order (the order of the product with
         # the signed pair-incidence matrix), as columns of [+h, -h] (+ as j, - as i)
         terms = np.empty((max(n - 1, 0), n), dtype=np.intp)
@@ -712,15 +758,8 @@ class BatchKinematicGround:
         return counts
 
     # --- step -----------------------------------------------------------------------
-    def step(self, u) -> None:
-        """Advance every world one control period holding the commands ``u`` (B, N, 2).
-
-        ``u`` are the point-B velocities in W (m/s); raises ``ValueError`` for a wrong
-        shape or non-finite values. Element-wise work over every robot runs in blocks of
-        about :data:`BLOCK_ROBOTS` robots (temporaries stay small and in cache); the
-        saturated robots and the worlds the broad phase flags are gathered once over the
-        whole batch into compact arrays, processed, and scattered back.
-        """
+    def _check_command(self, u) -> np.ndarray:
+        """``u`` as a C-contiguous float64 (B, N, 2) array; ValueError if not valid."""
         u = np.asarray(u, dtype=np.float64)
         shape = (self.batch_size, self.n, 2)
         if u.shape != shape:
@@ -732,7 +771,89 @@ class BatchKinematicGround:
         if not finite:
             bad = np.argwhere(~np.isfinite(u))[0]
             raise ValueError(f"u must be finite; u[{bad[0]}, {bad[1]}, {bad[2]}]={u[tuple(bad)]!r}")
-        U = np.ascontiguousarray(u).view(np.complex128)[..., 0]
+        return np.ascontiguousarray(u)
+
+    def _kernel_views(self) -> tuple:
+        """The obstacle arrays as float64 (..., 2) views for the kernels (cached while
+        they are views of the current arrays; a copy of the object rebuilds them)."""
+        v = self._views
+        if v is None or v[0].base is not self._circ_c or v[4].base is not self._poly_a:
+            v = self._views = (
+                self._circ_c.view(np.float64).reshape(self._circ_c.shape + (2,)),
+                self._circ_r,
+                self._poly_c.view(np.float64).reshape(self._poly_c.shape + (2,)),
+                self._poly_rad,
+                self._poly_a.view(np.float64).reshape(self._poly_a.shape + (2,)),
+                self._poly_e.view(np.float64).reshape(self._poly_e.shape + (2,)),
+                self._poly_n.view(np.float64).reshape(self._poly_n.shape + (2,)),
+                self._poly_len2,
+            )
+        return v
+
+    def step(self, u) -> None:
+        """Advance every world one control period holding the commands ``u`` (B, N, 2).
+
+        ``u`` are the point-B velocities in W (m/s); raises ``ValueError`` for a wrong
+        shape or non-finite values. Compiled: each world is one task of the numba kernel
+        :func:`~uavugv_env.sim._ground_kernels.step_world` (the model of the module
+        docstring, the same operations as :meth:`_step_reference`); batches of at least
+        :data:`PARALLEL_MIN_WORLDS` worlds run over numba's threads
+        (:func:`uavugv_env.sim.set_num_threads`), bit-identically for any thread count.
+        """
+        U = self._check_command(u)
+        k = _kernels()
+        b, n = self.batch_size, self.n
+        P1 = np.empty((b, n), dtype=complex)
+        z1 = np.empty((b, n), dtype=complex)
+        V = np.empty((b, n), dtype=complex)
+        Vp = np.empty((b, n), dtype=complex)
+        omega = np.empty((b, n))
+        travel = np.empty((b, n, 2))
+        collisions = np.empty((b, 3), dtype=np.int64)
+        kernel = k.step_serial
+        if b >= PARALLEL_MIN_WORLDS:
+            threads.apply_env()
+            if numba_threads() > 1:
+                kernel = k.step_parallel
+        kernel(
+            self._P.view(np.float64).reshape(b, n, 2),
+            self._z.view(np.float64).reshape(b, n, 2),
+            self._omega,
+            U,
+            *self._kernel_views(),
+            self._pair_i,
+            self._pair_j,
+            self._fp,
+            self._ip,
+            self._in_pair,
+            self._in_circ,
+            self._in_poly,
+            self._in_wall,
+            P1.view(np.float64).reshape(b, n, 2),
+            z1.view(np.float64).reshape(b, n, 2),
+            V.view(np.float64).reshape(b, n, 2),
+            Vp.view(np.float64).reshape(b, n, 2),
+            omega,
+            travel,
+            collisions,
+        )
+        self._P, self._z = P1, z1
+        self._V, self._Vp, self._omega = V, Vp, omega
+        self._wheel = self._wheel + travel
+        self._wheel_speeds = travel * (1.0 / self._frame_dt)
+        self._collisions = collisions
+        self._publish()
+
+    def _step_reference(self, u) -> None:
+        """:meth:`step` in numpy: the readable reference and the test oracle of the
+        compiled kernel (same model, same results to rounding; slower).
+
+        Element-wise work over every robot runs in blocks of about :data:`BLOCK_ROBOTS`
+        robots (temporaries stay small and in cache); the saturated robots and the worlds
+        the broad phase flags are gathered once over the whole batch into compact arrays,
+        processed, and scattered back.
+        """
+        U = self._check_command(u).view(np.complex128)[..., 0]
         b, n = self.batch_size, self.n
         blk = max(1, BLOCK_ROBOTS // n)
         blocks = [slice(lo, min(lo + blk, b)) for lo in range(0, b, blk)]
