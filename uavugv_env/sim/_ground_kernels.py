@@ -1,6 +1,6 @@
 """Compiled (numba) step of :class:`~uavugv_env.sim.kinematic_ground.BatchKinematicGround`.
 
-One function, :func:`step_world`, advances one world by one control period: the free
+One pass of :func:`_step_range` per world advances it by one control period: the free
 motion (exact tractrix solution, or the midpoint substeps of saturated commands), the
 broad phase, the contact intervals (Jacobi position projection against the other UGVs,
 circles, convex polygons and the arena, then the contact-begin counting with its
@@ -11,8 +11,8 @@ the same order, as the numpy reference ``BatchKinematicGround._step_reference`` 
 oracle); fastmath is off, so the two agree to the last bits up to the differences
 between numpy's and the C library's ``exp``/``atan2``/``hypot`` (≲ 1e-15 relative).
 
-:func:`step_serial` loops over the worlds, :func:`step_parallel` does the same with
-``prange`` (numba threads; :func:`uavugv_env.sim.set_num_threads`). Every world reads
+:func:`step_serial` loops over the worlds, :func:`step_parallel` splits them into
+contiguous chunks run with ``prange`` (numba threads; :func:`uavugv_env.sim.set_num_threads`). Every world reads
 only its own inputs and writes only its own outputs, and nothing is reduced across
 worlds, so the results are bit-identical whatever the number of threads or the schedule.
 
@@ -36,6 +36,13 @@ _TOL = 1e-9  # projection tolerance (kinematic_ground._PROJECTION_TOL_M)
 
 
 @njit(cache=True)
+def _norm(x, y):
+    """``|(x, y)|`` as ``sqrt(x² + y²)`` (within an ulp of numpy's ``hypot``, several
+    times faster; every length here is far from overflow)."""
+    return math.sqrt(x * x + y * y)
+
+
+@njit(cache=True)
 def _expi(a, taylor):
     """(cos a, sin a, sin(a)/a) as ``_expi_taylor`` (taylor) or ``_expi_exact``."""
     if taylor:
@@ -49,82 +56,67 @@ def _expi(a, taylor):
 
 
 @njit(cache=True)
-def _advance(px, py, zc, zs, U, s, sat, om, substeps, fp, taylor):
-    """Motion of one world's robots over ``substeps`` physics steps (in place)."""
-    b, c, v_top, dt = fp[1], fp[2], fp[3], fp[9]
-    duration = substeps * dt
-    k_free = -duration / b
-    half = 0.5 * dt
-    k_rot = -half / b
-    for k in range(px.size):
-        u1, u2 = U[k, 0], U[k, 1]
-        c0, s0 = zc[k], zs[k]
-        if not sat[k]:  # the exact closed loop (tractrix)
-            zr = c0 * u1 + s0 * u2  # conj(z) U
-            zi = c0 * u2 - s0 * u1
-            a = s[k] + zr
-            q = math.exp(s[k] * k_free)
-            gr = a * a + q * (zi * zi)
-            gi = (a * zi) * (1.0 - q)
-            inv = 1.0 / (gr * gr + gi * gi + _TINY)
-            rr = (gr * gr - gi * gi + _TINY) * inv
-            ri = (gr * gi + gi * gr) * inv
-            c1 = c0 * rr - s0 * ri
-            s1 = c0 * ri + s0 * rr
-            px[k] = px[k] + b * (c0 - c1) + u1 * duration
-            py[k] = py[k] + b * (s0 - s1) + u2 * duration
-            zc[k], zs[k] = c1, s1
-            continue
-        # explicit midpoint substeps of the limited law, exact arcs
-        x, y = px[k], py[k]
-        rr, ri, sinc = _expi(om[k] * half, taylor)
-        for _ in range(substeps):
-            zmr = c0 * rr - s0 * ri
-            zmi = c0 * ri + s0 * rr
-            qr = zmr * u1 + zmi * u2  # conj(v + i b ω)
-            qi = zmi * u1 - zmr * u2
-            peak = abs(qi) * c + abs(qr)
-            peak = max(peak, v_top)
-            f = v_top / peak
-            qr *= f
-            qi *= f
-            rr, ri, sinc = _expi(qi * k_rot, taylor)
-            zmr = c0 * rr - s0 * ri
-            zmi = c0 * ri + s0 * rr
-            t = qr * (sinc * dt)
-            x += zmr * t
-            y += zmi * t
-            c0 = zmr * rr - zmi * ri
-            s0 = zmr * ri + zmi * rr
-        px[k], py[k] = x, y
-        zc[k], zs[k] = c0, s0
+def _free_robot(x, y, c0, s0, u1, u2, sm, duration, k_free, b):
+    """The exact closed loop (tractrix) over ``duration``, ``k_free = -duration / b``:
+    ``tan(ψ/2)`` decays as ``exp(-|u| t / b)`` and ``p_B`` moves at exactly ``u``."""
+    zr = c0 * u1 + s0 * u2  # conj(z) U = |u| e^{iψ}
+    zi = c0 * u2 - s0 * u1
+    a = sm + zr
+    q = math.exp(sm * k_free)
+    gr = a * a + q * (zi * zi)  # g ∝ e^{i(ψ - ψ')/2}
+    gi = (a * zi) * (1.0 - q)
+    inv = 1.0 / (gr * gr + gi * gi + _TINY)
+    rr = (gr * gr - gi * gi + _TINY) * inv  # g² / |g|²
+    ri = (gr * gi + gi * gr) * inv
+    c1 = c0 * rr - s0 * ri
+    s1 = c0 * ri + s0 * rr
+    return x + b * (c0 - c1) + u1 * duration, y + b * (s0 - s1) + u2 * duration, c1, s1
 
 
 @njit(cache=True)
-def _busy(P, w, circ_c, circ_r, poly_c, poly_rad, pair_i, pair_j, fp):
-    """The broad phase of world w at the start positions P (N, 2)."""
-    r, half, reach = fp[0], fp[6], fp[8]
-    n = P.shape[0]
-    edge = half - reach
-    for k in range(n):
-        if abs(P[k, 0]) > edge or abs(P[k, 1]) > edge:
-            return True
-    lim = 2 * r + 2 * reach
-    for p in range(pair_i.size):
-        i, j = pair_i[p], pair_j[p]
-        if math.hypot(P[j, 0] - P[i, 0], P[j, 1] - P[i, 1]) < lim:
-            return True
-    rr = r + reach
-    for k in range(n):
-        for m in range(circ_r.shape[1]):
-            d = math.hypot(P[k, 0] - circ_c[w, m, 0], P[k, 1] - circ_c[w, m, 1])
-            if d < rr + circ_r[w, m]:
-                return True
-        for m in range(poly_rad.shape[1]):
-            d = math.hypot(P[k, 0] - poly_c[w, m, 0], P[k, 1] - poly_c[w, m, 1])
-            if d < rr + poly_rad[w, m]:
-                return True
-    return False
+def _midpoint_robot(x, y, c0, s0, u1, u2, om, substeps, dt, b, c, v_top, taylor):
+    """Saturated commands: ``substeps`` explicit-midpoint steps (the limited law at the
+    heading predicted for the middle of the substep from the previous substep's turn,
+    ``om`` before the first), each an exact arc."""
+    half = 0.5 * dt
+    k_rot = -half / b
+    rr, ri, sinc = _expi(om * half, taylor)
+    for _ in range(substeps):
+        zmr = c0 * rr - s0 * ri
+        zmi = c0 * ri + s0 * rr
+        qr = zmr * u1 + zmi * u2  # conj(v + i b ω)
+        qi = zmi * u1 - zmr * u2
+        peak = abs(qi) * c + abs(qr)
+        peak = max(peak, v_top)
+        f = v_top / peak  # the common wheel-speed factor
+        qr *= f
+        qi *= f
+        rr, ri, sinc = _expi(qi * k_rot, taylor)  # half the turn of the substep
+        zmr = c0 * rr - s0 * ri
+        zmi = c0 * ri + s0 * rr
+        t = qr * (sinc * dt)
+        x += zmr * t
+        y += zmi * t
+        c0 = zmr * rr - zmi * ri
+        s0 = zmr * ri + zmi * rr
+    return x, y, c0, s0
+
+
+@njit(cache=True)
+def _advance(st, U, sat, om, substeps, fp, taylor):
+    """One world's robots over ``substeps`` physics steps; state rows of ``st``:
+    |u|, x, y, cos θ, sin θ (in place)."""
+    b, c, v_top, dt = fp[1], fp[2], fp[3], fp[9]
+    duration = substeps * dt
+    k_free = -duration / b
+    for k in range(U.shape[0]):
+        if sat[k]:
+            x, y, c1, s1 = _midpoint_robot(st[1, k], st[2, k], st[3, k], st[4, k], U[k, 0],
+                                           U[k, 1], om[k], substeps, dt, b, c, v_top, taylor)  # fmt: skip
+        else:
+            x, y, c1, s1 = _free_robot(st[1, k], st[2, k], st[3, k], st[4, k], U[k, 0],
+                                       U[k, 1], st[0, k], duration, k_free, b)  # fmt: skip
+        st[1, k], st[2, k], st[3, k], st[4, k] = x, y, c1, s1
 
 
 @njit(cache=True)
@@ -147,7 +139,7 @@ def _detect(px, py, w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp,
     for p in range(pair_i.size):
         i, j = pair_i[p], pair_j[p]
         dx, dy = px[j] - px[i], py[j] - py[i]
-        dist = math.hypot(dx, dy)
+        dist = _norm(dx, dy)
         g_pair[p] = dist - 2 * r
         d_pair[p, 0], d_pair[p, 1] = _unit(dx, dy, dist)
         low = min(low, g_pair[p])
@@ -155,7 +147,7 @@ def _detect(px, py, w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp,
         x, y = px[k], py[k]
         for m in range(circ_r.shape[1]):
             dx, dy = x - circ_c[w, m, 0], y - circ_c[w, m, 1]
-            dist = math.hypot(dx, dy)
+            dist = _norm(dx, dy)
             g_circ[k, m] = dist - (r + circ_r[w, m])
             d_circ[k, m, 0], d_circ[k, m, 1] = _unit(dx, dy, dist)
             low = min(low, g_circ[k, m])
@@ -169,7 +161,7 @@ def _detect(px, py, w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp,
                 t = (rx * ex + ry * ey) / pl2[w, m, v]
                 t = min(max(t, 0.0), 1.0)
                 gx, gy = rx - t * ex, ry - t * ey
-                seg = math.hypot(gx, gy)
+                seg = _norm(gx, gy)
                 if v == 0 or h > h_max:
                     h_max, i_in = h, v
                 if v == 0 or seg < d_out:
@@ -193,35 +185,35 @@ def _detect(px, py, w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp,
 
 @njit(cache=True)
 def _project(px, py, w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp, max_iter,
-             in_pair, in_circ, in_poly, in_wall, counts, pwx, pwy):  # fmt: skip
+             in_pair, in_circ, in_poly, in_wall, counts, pwx, pwy, work, g_pair, d_pair,
+             g_circ, d_circ, g_poly, d_poly, g_wall, pre_pair, pre_circ, pre_poly,
+             pre_wall):  # fmt: skip
     """Remove the overlaps of world w (positions in place): Jacobi iterations, then the
-    contact states and begins (added to ``counts``); the total push into (pwx, pwy)."""
+    contact states and begins (added to ``counts``); the total push into (pwx, pwy).
+    The other arrays are scratch buffers (:func:`_step_range`)."""
     r_slop = fp[7]
     half = fp[6]
     n, m = px.size, pair_i.size
     kc, kp = circ_r.shape[1], pl2.shape[1]
-    g_pair = np.empty(m)
-    d_pair = np.empty((m, 2))
-    g_circ = np.empty((n, kc))
-    d_circ = np.empty((n, kc, 2))
-    g_poly = np.empty((n, kp))
-    d_poly = np.empty((n, kp, 2))
-    g_wall = np.empty((n, 4))
     low = _detect(px, py, w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp,
                   g_pair, d_pair, g_circ, d_circ, g_poly, d_poly, g_wall)  # fmt: skip
     # the contacts before projection (overlaps after the motion)
-    pre_pair = g_pair < 0.0
-    pre_circ = g_circ < 0.0
-    pre_poly = g_poly < 0.0
-    pre_wall = g_wall < 0.0
-    x0 = px.copy()
-    y0 = py.copy()
+    for p in range(m):
+        pre_pair[p] = g_pair[p] < 0.0
+    for k in range(n):
+        for q in range(kc):
+            pre_circ[k, q] = g_circ[k, q] < 0.0
+        for q in range(kp):
+            pre_poly[k, q] = g_poly[k, q] < 0.0
+        for q in range(4):
+            pre_wall[k, q] = g_wall[k, q] < 0.0
+    x0, y0 = work[0], work[1]
+    sx, sy = work[2], work[3]  # pair sums of the Jacobi push
+    cx, cy = work[4], work[5]  # circle sums
+    x0[:] = px
+    y0[:] = py
     fresh = True  # the gaps are those of the current positions
     if low < -_TOL:
-        sx = np.empty(n)  # pair, circle and polygon sums of the Jacobi push
-        sy = np.empty(n)
-        cx = np.empty(n)
-        cy = np.empty(n)
         for _ in range(max_iter):
             if not fresh:
                 low = _detect(px, py, w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp,
@@ -290,103 +282,175 @@ def _project(px, py, w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp, max
         pwy[k] = py[k] - y0[k]
 
 
+
+
 @njit(cache=True)
-def step_world(w, P0, z0, om0, U_in, circ_c, circ_r, poly_c, poly_rad, pa, pe, pn, pl2,
-               pair_i, pair_j, fp, ip, in_pair, in_circ, in_poly, in_wall,
-               P1, z1, V, Vp, omega, travel, collisions):  # fmt: skip
-    """Advance world w one control period (module docstring); writes its outputs."""
-    b, u_free, u_cap = fp[1], fp[4], fp[5]
-    frame_dt, half_base, inv_rw, w_max = fp[10], fp[11], fp[12], fp[13]
-    c, v_top = fp[2], fp[3]
+def _contacts(w, st, U, sat, om, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp, ip,
+              in_pair, in_circ, in_poly, in_wall, counts, work, g_pair, d_pair, g_circ,
+              d_circ, g_poly, d_poly, g_wall, pre_pair, pre_circ, pre_poly,
+              pre_wall):  # fmt: skip
+    """A world the broad phase flagged: the motion in contact intervals, each followed by
+    the projection; the last interval's push into rows 5, 6 of ``st``."""
     substeps, intervals, taylor, max_iter = ip[0], ip[1], ip[2] != 0, ip[3]
+    per = substeps // intervals
+    for _ in range(intervals):
+        _advance(st, U, sat, om, per, fp, taylor)
+        _project(st[1], st[2], w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp,
+                 max_iter, in_pair, in_circ, in_poly, in_wall, counts, st[5], st[6], work,
+                 g_pair, d_pair, g_circ, d_circ, g_poly, d_poly, g_wall, pre_pair, pre_circ,
+                 pre_poly, pre_wall)  # fmt: skip
+
+
+@njit(cache=True)
+def _step_range(lo, hi, P0, z0, om0, U_in, circ_c, circ_r, poly_c, poly_rad, pa, pe, pn,
+                pl2, pair_i, pair_j, fp, ip, in_pair, in_circ, in_poly, in_wall,
+                wheel0, P1, z1, V, Vp, omega, wheel1, speeds, collisions):  # fmt: skip
+    """Advance the worlds lo..hi-1 one control period each (module docstring).
+
+    One set of scratch buffers serves every world (each overwrites them before reading
+    them). The common case, a world the broad phase clears, runs inline here."""
+    r, b, c, v_top, u_free, u_cap = fp[0], fp[1], fp[2], fp[3], fp[4], fp[5]
+    half, reach, dt = fp[6], fp[8], fp[9]
+    frame_dt, half_base, inv_rw, w_max = fp[10], fp[11], fp[12], fp[13]
+    substeps, taylor = ip[0], ip[2] != 0
     n = P0.shape[1]
+    m = pair_i.size
+    kc, kp = circ_r.shape[1], pl2.shape[1]
+    st = np.empty((7, n))  # |u|, x, y, cos θ, sin θ, push x, push y
     U = np.empty((n, 2))
-    s = np.empty(n)
     sat = np.empty(n, dtype=np.bool_)
-    for k in range(n):  # commands: |u|, saturation, the cap
-        u1, u2 = U_in[w, k, 0], U_in[w, k, 1]
-        sk = math.hypot(u1, u2)
-        sat[k] = sk > u_free
-        if sk > u_cap:
-            scale = u_cap / sk
-            u1 *= scale
-            u2 *= scale
-            sk *= scale
-        U[k, 0], U[k, 1], s[k] = u1, u2, sk
-    px = P0[w, :, 0].copy()
-    py = P0[w, :, 1].copy()
-    zc = z0[w, :, 0].copy()
-    zs = z0[w, :, 1].copy()
-    om = om0[w]
-    pwx = np.zeros(n)
-    pwy = np.zeros(n)
-    counts = collisions[w]
-    counts[:] = 0
-    busy = _busy(P0[w], w, circ_c, circ_r, poly_c, poly_rad, pair_i, pair_j, fp)
-    if not busy:
-        _advance(px, py, zc, zs, U, s, sat, om, substeps, fp, taylor)
-    else:
-        per = substeps // intervals if intervals > 1 else substeps
-        for _ in range(intervals):
-            _advance(px, py, zc, zs, U, s, sat, om, per, fp, taylor)
-            _project(px, py, w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp,
-                     max_iter, in_pair, in_circ, in_poly, in_wall, counts, pwx, pwy)  # fmt: skip
+    work = np.empty((6, n))
+    g_pair = np.empty(m)
+    d_pair = np.empty((m, 2))
+    g_circ = np.empty((n, kc))
+    d_circ = np.empty((n, kc, 2))
+    g_poly = np.empty((n, kp))
+    d_poly = np.empty((n, kp, 2))
+    g_wall = np.empty((n, 4))
+    pre_pair = np.empty(m, dtype=np.bool_)
+    pre_circ = np.empty((n, kc), dtype=np.bool_)
+    pre_poly = np.empty((n, kp), dtype=np.bool_)
+    pre_wall = np.empty((n, 4), dtype=np.bool_)
+    duration = substeps * dt
+    k_free = -duration / b
+    edge = half - reach
+    lim_pair = 2 * r + 2 * reach
+    lim_pair2 = lim_pair * lim_pair
+    r_reach = r + reach
     limit = w_max * frame_dt
+    inv_frame = 1.0 / frame_dt
     inv_b = 1.0 / b
-    for k in range(n):
-        inv = 1.0 / math.hypot(zc[k], zs[k])
-        c1, s1 = zc[k] * inv, zs[k] * inv
-        u1, u2 = U[k, 0], U[k, 1]
-        wr = c1 * u1 + s1 * u2  # conj(z1) U = v + i b ω, limited
-        wi = c1 * u2 - s1 * u1
-        if s[k] > (1.0 - 1e-6) * u_free:
-            peak = max(abs(wi) * c + abs(wr), v_top)
-            f = v_top / peak
-            wr *= f
-            wi *= f
-        vx, vy = wr * c1, wr * s1
-        mag = math.hypot(pwx[k], pwy[k])
-        if mag > 0.0:  # a pushed robot: no velocity into its contact
-            inv = 1.0 / max(mag, _TINY)
-            nx, ny = pwx[k] * inv, pwy[k] * inv
-            into = min(vx * nx + vy * ny, 0.0)
-            vx -= into * nx
-            vy -= into * ny
-        om_k = wi * inv_b
-        V[w, k, 0], V[w, k, 1] = vx, vy
-        omega[w, k] = om_k
-        Vp[w, k, 0] = vx - b * (om_k * s1)
-        Vp[w, k, 1] = vy + b * (om_k * c1)
-        P1[w, k, 0], P1[w, k, 1] = px[k], py[k]
-        z1[w, k, 0], z1[w, k, 1] = c1, s1
-        # encoders: travel along the mid-frame heading and the turn, clipped
-        c0, s0 = z0[w, k, 0], z0[w, k, 1]
-        turn = math.atan2(s1 * c0 - c1 * s0, c1 * c0 + s1 * s0) * half_base
-        mx, my = c0 + c1, s0 + s1
-        ds = ((px[k] - P0[w, k, 0]) * mx + (py[k] - P0[w, k, 1]) * my) / math.hypot(mx, my)
-        tr0 = (ds + turn) * inv_rw
-        tr1 = (ds - turn) * inv_rw
-        travel[w, k, 0] = min(max(tr0, -limit), limit)
-        travel[w, k, 1] = min(max(tr1, -limit), limit)
+    for w in range(lo, hi):
+        # commands: |u|, saturation, the cap; the broad phase on the start positions
+        # (squared distances: the flag only decides whether the contact code runs)
+        busy = False
+        for k in range(n):
+            u1, u2 = U_in[w, k, 0], U_in[w, k, 1]
+            sk = math.hypot(u1, u2)  # any finite command
+            sat[k] = sk > u_free
+            if sk > u_cap:
+                scale = u_cap / sk
+                u1 *= scale
+                u2 *= scale
+                sk *= scale
+            U[k, 0], U[k, 1] = u1, u2
+            x, y = P0[w, k, 0], P0[w, k, 1]
+            st[0, k], st[1, k], st[2, k] = sk, x, y
+            st[3, k], st[4, k] = z0[w, k, 0], z0[w, k, 1]
+            st[5, k], st[6, k] = 0.0, 0.0
+            if abs(x) > edge or abs(y) > edge:
+                busy = True
+            for q in range(kc):
+                dx, dy = x - circ_c[w, q, 0], y - circ_c[w, q, 1]
+                d = r_reach + circ_r[w, q]
+                busy |= dx * dx + dy * dy < d * d
+            for q in range(kp):
+                dx, dy = x - poly_c[w, q, 0], y - poly_c[w, q, 1]
+                d = r_reach + poly_rad[w, q]
+                busy |= dx * dx + dy * dy < d * d
+        for p in range(m):
+            i, j = pair_i[p], pair_j[p]
+            dx, dy = P0[w, j, 0] - P0[w, i, 0], P0[w, j, 1] - P0[w, i, 1]
+            busy |= dx * dx + dy * dy < lim_pair2
+        counts = collisions[w]
+        counts[:] = 0
+        if busy:
+            _contacts(w, st, U, sat, om0[w], circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j,
+                      fp, ip, in_pair, in_circ, in_poly, in_wall, counts, work, g_pair,
+                      d_pair, g_circ, d_circ, g_poly, d_poly, g_wall, pre_pair, pre_circ,
+                      pre_poly, pre_wall)  # fmt: skip
+        else:
+            for k in range(n):
+                if sat[k]:
+                    x, y, c1, s1 = _midpoint_robot(st[1, k], st[2, k], st[3, k], st[4, k],
+                                                   U[k, 0], U[k, 1], om0[w, k], substeps, dt,
+                                                   b, c, v_top, taylor)  # fmt: skip
+                else:
+                    x, y, c1, s1 = _free_robot(st[1, k], st[2, k], st[3, k], st[4, k],
+                                               U[k, 0], U[k, 1], st[0, k], duration, k_free,
+                                               b)  # fmt: skip
+                st[1, k], st[2, k], st[3, k], st[4, k] = x, y, c1, s1
+        for k in range(n):  # headings, velocities, encoders
+            inv = 1.0 / _norm(st[3, k], st[4, k])
+            c1, s1 = st[3, k] * inv, st[4, k] * inv
+            u1, u2 = U[k, 0], U[k, 1]
+            wr = c1 * u1 + s1 * u2  # conj(z1) U = v + i b ω, limited
+            wi = c1 * u2 - s1 * u1
+            if st[0, k] > (1.0 - 1e-6) * u_free:
+                peak = max(abs(wi) * c + abs(wr), v_top)
+                f = v_top / peak
+                wr *= f
+                wi *= f
+            vx, vy = wr * c1, wr * s1
+            pwx, pwy = st[5, k], st[6, k]
+            if pwx != 0.0 or pwy != 0.0:  # pushed: no velocity into the contact
+                inv = 1.0 / max(_norm(pwx, pwy), _TINY)
+                nx, ny = pwx * inv, pwy * inv
+                into = min(vx * nx + vy * ny, 0.0)
+                vx -= into * nx
+                vy -= into * ny
+            om_k = wi * inv_b
+            V[w, k, 0], V[w, k, 1] = vx, vy
+            omega[w, k] = om_k
+            Vp[w, k, 0] = vx - b * (om_k * s1)
+            Vp[w, k, 1] = vy + b * (om_k * c1)
+            x, y = st[1, k], st[2, k]
+            P1[w, k, 0], P1[w, k, 1] = x, y
+            z1[w, k, 0], z1[w, k, 1] = c1, s1
+            # encoders: travel along the mid-frame heading and the turn, clipped
+            c0, s0 = z0[w, k, 0], z0[w, k, 1]
+            turn = math.atan2(s1 * c0 - c1 * s0, c1 * c0 + s1 * s0) * half_base
+            mx, my = c0 + c1, s0 + s1
+            ds = ((x - P0[w, k, 0]) * mx + (y - P0[w, k, 1]) * my) / _norm(mx, my)
+            tr0 = (ds + turn) * inv_rw
+            tr1 = (ds - turn) * inv_rw
+            tr0 = min(max(tr0, -limit), limit)
+            tr1 = min(max(tr1, -limit), limit)
+            wheel1[w, k, 0] = wheel0[w, k, 0] + tr0
+            wheel1[w, k, 1] = wheel0[w, k, 1] + tr1
+            speeds[w, k, 0] = tr0 * inv_frame
+            speeds[w, k, 1] = tr1 * inv_frame
 
 
 @njit(cache=True)
 def step_serial(P0, z0, om0, U, circ_c, circ_r, poly_c, poly_rad, pa, pe, pn, pl2,
                 pair_i, pair_j, fp, ip, in_pair, in_circ, in_poly, in_wall,
-                P1, z1, V, Vp, omega, travel, collisions):  # fmt: skip
-    """:func:`step_world` for every world, in order."""
-    for w in range(P0.shape[0]):
-        step_world(w, P0, z0, om0, U, circ_c, circ_r, poly_c, poly_rad, pa, pe, pn, pl2,
-                   pair_i, pair_j, fp, ip, in_pair, in_circ, in_poly, in_wall,
-                   P1, z1, V, Vp, omega, travel, collisions)  # fmt: skip
+                wheel0, P1, z1, V, Vp, omega, wheel1, speeds, collisions):  # fmt: skip
+    """Every world, in order."""
+    _step_range(0, P0.shape[0], P0, z0, om0, U, circ_c, circ_r, poly_c, poly_rad, pa, pe,
+                pn, pl2, pair_i, pair_j, fp, ip, in_pair, in_circ, in_poly, in_wall,
+                wheel0, P1, z1, V, Vp, omega, wheel1, speeds, collisions)  # fmt: skip
 
 
 @njit(cache=True, parallel=True)
-def step_parallel(P0, z0, om0, U, circ_c, circ_r, poly_c, poly_rad, pa, pe, pn, pl2,
-                  pair_i, pair_j, fp, ip, in_pair, in_circ, in_poly, in_wall,
-                  P1, z1, V, Vp, omega, travel, collisions):  # fmt: skip
-    """:func:`step_world` for every world, over numba's threads (``prange``)."""
-    for w in prange(P0.shape[0]):
-        step_world(w, P0, z0, om0, U, circ_c, circ_r, poly_c, poly_rad, pa, pe, pn, pl2,
-                   pair_i, pair_j, fp, ip, in_pair, in_circ, in_poly, in_wall,
-                   P1, z1, V, Vp, omega, travel, collisions)  # fmt: skip
+def step_parallel(chunks, P0, z0, om0, U, circ_c, circ_r, poly_c, poly_rad, pa, pe, pn,
+                  pl2, pair_i, pair_j, fp, ip, in_pair, in_circ, in_poly, in_wall,
+                  wheel0, P1, z1, V, Vp, omega, wheel1, speeds, collisions):  # fmt: skip
+    """Every world, in ``chunks`` contiguous runs of worlds over numba's threads
+    (``prange``); which thread runs a world never changes its result."""
+    b = P0.shape[0]
+    for i in prange(chunks):
+        _step_range(i * b // chunks, (i + 1) * b // chunks, P0, z0, om0, U, circ_c, circ_r,
+                    poly_c, poly_rad, pa, pe, pn, pl2, pair_i, pair_j, fp, ip, in_pair,
+                    in_circ, in_poly, in_wall, wheel0, P1, z1, V, Vp, omega, wheel1,
+                    speeds, collisions)  # fmt: skip

@@ -90,6 +90,8 @@ along the mid-frame heading, and the turn), clipped to the wheel-speed limit.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from . import threads
@@ -301,6 +303,7 @@ class BatchKinematicGround:
             dtype=np.int64,
         )
         self._views = None
+        self._spare = None  # the step's second set of private state arrays
         # pushes: robot k's N - 1 pair terms in pair order (the order of the product with
         # the signed pair-incidence matrix), as columns of [+h, -h] (+ as j, - as i)
         terms = np.empty((max(n - 1, 0), n), dtype=np.intp)
@@ -771,7 +774,10 @@ class BatchKinematicGround:
         if not finite:
             bad = np.argwhere(~np.isfinite(u))[0]
             raise ValueError(f"u must be finite; u[{bad[0]}, {bad[1]}, {bad[2]}]={u[tuple(bad)]!r}")
-        return np.ascontiguousarray(u)
+        u = np.ascontiguousarray(u)
+        if not u.flags.writeable:  # one kernel signature: writeable C arrays
+            u = u.copy()
+        return u
 
     def _kernel_views(self) -> tuple:
         """The obstacle arrays as float64 (..., 2) views for the kernels (cached while
@@ -795,7 +801,7 @@ class BatchKinematicGround:
 
         ``u`` are the point-B velocities in W (m/s); raises ``ValueError`` for a wrong
         shape or non-finite values. Compiled: each world is one task of the numba kernel
-        :func:`~uavugv_env.sim._ground_kernels.step_world` (the model of the module
+        :func:`~uavugv_env.sim._ground_kernels._step_world` (the model of the module
         docstring, the same operations as :meth:`_step_reference`); batches of at least
         :data:`PARALLEL_MIN_WORLDS` worlds run over numba's threads
         (:func:`uavugv_env.sim.set_num_threads`), bit-identically for any thread count.
@@ -803,18 +809,23 @@ class BatchKinematicGround:
         U = self._check_command(u)
         k = _kernels()
         b, n = self.batch_size, self.n
-        P1 = np.empty((b, n), dtype=complex)
-        z1 = np.empty((b, n), dtype=complex)
-        V = np.empty((b, n), dtype=complex)
-        Vp = np.empty((b, n), dtype=complex)
-        omega = np.empty((b, n))
-        travel = np.empty((b, n, 2))
+        # the private state is double-buffered (its arrays are never handed out); the
+        # published wheel angles, wheel speeds and counts are new arrays every step
+        spare = self._spare
+        if spare is None or spare[0].shape != (b, n):
+            spare = tuple(np.empty((b, n), dtype=complex) for _ in range(4)) + (
+                np.empty((b, n)),
+            )
+        P1, z1, V, Vp, omega = spare
+        wheel = np.empty((b, n, 2))
+        speeds = np.empty((b, n, 2))
         collisions = np.empty((b, 3), dtype=np.int64)
         kernel = k.step_serial
         if b >= PARALLEL_MIN_WORLDS:
             threads.apply_env()
-            if numba_threads() > 1:
-                kernel = k.step_parallel
+            t = numba_threads()
+            if t > 1:
+                kernel = functools.partial(k.step_parallel, min(b // 8, 4 * t))
         kernel(
             self._P.view(np.float64).reshape(b, n, 2),
             self._z.view(np.float64).reshape(b, n, 2),
@@ -829,18 +840,21 @@ class BatchKinematicGround:
             self._in_circ,
             self._in_poly,
             self._in_wall,
+            self._wheel,
             P1.view(np.float64).reshape(b, n, 2),
             z1.view(np.float64).reshape(b, n, 2),
             V.view(np.float64).reshape(b, n, 2),
             Vp.view(np.float64).reshape(b, n, 2),
             omega,
-            travel,
+            wheel,
+            speeds,
             collisions,
         )
+        self._spare = (self._P, self._z, self._V, self._Vp, self._omega)
         self._P, self._z = P1, z1
         self._V, self._Vp, self._omega = V, Vp, omega
-        self._wheel = self._wheel + travel
-        self._wheel_speeds = travel * (1.0 / self._frame_dt)
+        self._wheel = wheel
+        self._wheel_speeds = speeds
         self._collisions = collisions
         self._publish()
 
