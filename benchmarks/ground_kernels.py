@@ -5,7 +5,7 @@ arena with the default obstacles-free world, random point-velocity commands in
 [-1, 1]² · ugv speed (contacts happen: robots start 0.6 m apart), the numpy reference
 (``_step_reference``) against the compiled step at 1 and 2 numba threads, measured side
 by side in one process after a warm-up (the JIT compile excluded; it is printed).
-Also the pinned-robot case (one robot pressed into a corner by three others, which
+Also the pinned-robot case (a row of four pressed into a corner along a wall, which
 makes the projection run to its iteration cap) at B = 1.
 
     nice python benchmarks/ground_kernels.py [--seconds 1.0]
@@ -24,7 +24,9 @@ from uavugv_env.sim.threads import set_num_threads
 
 
 def make(b: int, n: int = 4, arena: float = 5.0, seed: int = 0):
-    cfg = SimConfig(num_ugvs=n, world=WorldConfig(arena_half_size_m=arena, ground_backend="kinematic"))
+    cfg = SimConfig(
+        num_ugvs=n, world=WorldConfig(arena_half_size_m=arena, ground_backend="kinematic")
+    )
     g = BatchKinematicGround(cfg, b)
     rng = np.random.default_rng(seed)
     xy = rng.uniform(-arena + 0.5, arena - 0.5, (b, n, 2))
@@ -46,11 +48,14 @@ def rate(step, commands, seconds: float) -> float:
 
 
 def pinned(b: int = 1):
-    """Robot 0 in the corner, three robots driven into it: the projection's worst case."""
-    cfg = SimConfig(num_ugvs=4, world=WorldConfig(arena_half_size_m=2.0, ground_backend="kinematic"))
+    """A row of 4 along the top wall driven into the corner: the projection's worst
+    case (it reaches its iteration cap in every step)."""
+    cfg = SimConfig(
+        num_ugvs=4, world=WorldConfig(arena_half_size_m=2.0, ground_backend="kinematic")
+    )
     g = BatchKinematicGround(cfg, b)
     h = 2.0 - cfg.ugv.radius_m
-    poses = np.array([[h, h, 0.0], [h - 0.3, h, 0.0], [h, h - 0.3, 0.0], [h - 0.3, h - 0.3, 0.0]])
+    poses = np.array([[h - 0.3 * i, h, 0.0] for i in range(4)])  # a row along the wall
     g.reset(np.arange(b), np.repeat(poses[None], b, 0), [()] * b)
     u = np.repeat(np.array([[0.5, 0.5]] * 4)[None], b, 0)
     return g, u
@@ -65,7 +70,9 @@ def main() -> None:
     g.step(np.zeros((1, 4, 2)))
     print(f"first compiled step (import + JIT or cache load): {time.perf_counter() - t0:.2f} s")
     speed = SimConfig().ugv.max_point_speed_mps
-    print(f"{'B':>6} {'numpy':>10} {'numba 1t':>10} {'numba 2t':>10} {'x 1t':>6} {'x 2t':>6}  steps/s")
+    print(
+        f"{'B':>6} {'numpy':>10} {'numba 1t':>10} {'numba 2t':>10} {'x 1t':>6} {'x 2t':>6}  steps/s"
+    )
     for b in (1, 64, 1024, 4096):
         cmds = [rng.uniform(-1, 1, (b, 4, 2)) * speed for _ in range(8)]
         ref, _ = make(b)
@@ -75,7 +82,9 @@ def main() -> None:
         r_1 = rate(fast.step, cmds, args.seconds)
         set_num_threads(2)
         r_2 = rate(fast.step, cmds, args.seconds)
-        print(f"{b:>6} {r_np:>10.0f} {r_1:>10.0f} {r_2:>10.0f} {r_1 / r_np:>6.1f} {r_2 / r_np:>6.1f}")
+        print(
+            f"{b:>6} {r_np:>10.0f} {r_1:>10.0f} {r_2:>10.0f} {r_1 / r_np:>6.1f} {r_2 / r_np:>6.1f}"
+        )
     set_num_threads(1)
     ref, u = pinned()
     fast, _ = pinned()

@@ -12,7 +12,8 @@ Modules:
     uav        kinematic UAV model (eq. 1) behind the :class:`UAVModel` interface
     quadrotor  quadrotor UAV (rotor lag, drag, gusts, thrust/attitude inner loops), same interface
     ground     pymunk world: diff-drive UGVs, feedback linearization, obstacles, walls
-    kinematic_ground  numpy-vectorized kinematic ground backend (B worlds as arrays)
+    kinematic_ground  kinematic ground backend over B worlds (numba kernels, numpy reference)
+    threads    number of threads of the compiled kernels (``UAVUGV_NUM_THREADS``)
     sensors    sonar altimeter, IMU, wheel encoders and odometry
     simulator  everything stepped together at the camera rate
     config     frozen, validated configuration dataclasses
@@ -37,6 +38,7 @@ from .kinematic_ground import BatchKinematicGround, KinematicGroundWorld
 from .quadrotor import QuadrotorUAV
 from .sensors import IMU, Odometry, Sonar, WheelEncoders
 from .simulator import SensorFrame, Simulator
+from .threads import get_num_threads, set_num_threads
 from .uav import KinematicUAV, UAVModel, saturate_uav_velocity
 
 __all__ = [
@@ -64,7 +66,9 @@ __all__ = [
     "WheelEncoders",
     "WorldConfig",
     "feedback_linearization",
+    "get_num_threads",
     "image_jacobians",
     "limit_wheel_speeds",
     "saturate_uav_velocity",
+    "set_num_threads",
 ]

@@ -61,7 +61,8 @@ def _free_robot(x, y, c0, s0, u1, u2, sm, duration, k_free, b):
     ``tan(ψ/2)`` decays as ``exp(-|u| t / b)`` and ``p_B`` moves at exactly ``u``."""
     zr = c0 * u1 + s0 * u2  # conj(z) U = |u| e^{iψ}
     zi = c0 * u2 - s0 * u1
-    a = sm + zr
+    # a = |u| + Re ζ, as β² / (|u| - Re ζ) when Re ζ < 0 (no cancellation near ψ = π)
+    a = sm + zr if zr >= 0.0 else (zi * zi) / (sm - zr)
     q = math.exp(sm * k_free)
     gr = a * a + q * (zi * zi)  # g ∝ e^{i(ψ - ψ')/2}
     gi = (a * zi) * (1.0 - q)
@@ -280,8 +281,6 @@ def _project(px, py, w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp, max
             in_wall[w, k, q] = new
         pwx[k] = px[k] - x0[k]
         pwy[k] = py[k] - y0[k]
-
-
 
 
 @njit(cache=True)

@@ -158,6 +158,18 @@ def _expi_exact(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 _BLAS_CHUNK = 8192
 
 
+def _one_plus_cos(s: np.ndarray, re: np.ndarray, im: np.ndarray) -> np.ndarray:
+    """``|ζ| + Re ζ`` (``s = |ζ|``), as ``(Im ζ)² / (|ζ| - Re ζ)`` where ``Re ζ < 0``.
+
+    The two are equal; the second has no cancellation when ζ points backwards, where the
+    plain sum loses all its digits (the heading of a robot commanded to reverse)."""
+    a = s + re
+    neg = re < 0.0
+    if neg.any():
+        a[neg] = (im[neg] * im[neg]) / (s[neg] - re[neg])
+    return a
+
+
 def _row_count(mask: np.ndarray) -> np.ndarray:
     """Number of true entries per leading index (S,) as float64; through a matmul, which
     is far faster than numpy's reductions over short trailing axes (in row chunks that
@@ -456,14 +468,15 @@ class BatchKinematicGround:
         """The exact closed loop over ``duration`` (valid for unsaturated commands)."""
         b = self._b
         # tan(ψ/2) ← tan(ψ/2)·exp(-|u| t / b), p_B ← p_B + u t. Plain form:
-        #   ζ = conj(z) U (= |u| e^{iψ} = v + i b ω),  a = |u| + Re ζ,  β = Im ζ,
+        #   ζ = conj(z) U (= |u| e^{iψ} = v + i b ω),  a = |u| + Re ζ,  β = Im ζ
+        #   (a as β² / (|u| - Re ζ) where Re ζ < 0: no cancellation near ψ = π),
         #   q = exp(-|u| t / b),  g = (a² + q β²) + i (a β)(1 - q)  (∝ e^{i(ψ - ψ')/2}),
         #   rot = (g² + tiny) / (|g|² + tiny),  z' = z rot,  P' = P + b (z - z') + U t;
         # evaluated with the same roundings on the real parts (no complex-real casts) for
         # large arrays, as written for small ones (fewer calls).
         if z.size < 1024:
             zeta = z.conjugate() * U
-            a = s + zeta.real
+            a = _one_plus_cos(s, zeta.real, zeta.imag)
             bb = zeta.imag
             q = np.exp(s * (-duration / b))
             g = (a * a + q * (bb * bb)) + 1j * ((a * bb) * (1.0 - q))
@@ -471,7 +484,7 @@ class BatchKinematicGround:
             z1 = z * rot
             return P + b * (z - z1) + U * duration, z1
         zeta = z.conjugate() * U
-        a = s + zeta.real
+        a = _one_plus_cos(s, zeta.real, zeta.imag)
         bb = zeta.imag
         q = s * (-duration / b)
         np.exp(q, out=q)
@@ -813,13 +826,13 @@ class BatchKinematicGround:
         # published wheel angles, wheel speeds and counts are new arrays every step
         spare = self._spare
         if spare is None or spare[0].shape != (b, n):
-            spare = tuple(np.empty((b, n), dtype=complex) for _ in range(4)) + (
-                np.empty((b, n)),
-            )
+            spare = tuple(np.empty((b, n), dtype=complex) for _ in range(4)) + (np.empty((b, n)),)
         P1, z1, V, Vp, omega = spare
         wheel = np.empty((b, n, 2))
         speeds = np.empty((b, n, 2))
         collisions = np.empty((b, 3), dtype=np.int64)
+        wheel0 = self._wheel.view()  # read-only whatever a copy did to the flags (one
+        wheel0.flags.writeable = False  # kernel signature)
         kernel = k.step_serial
         if b >= PARALLEL_MIN_WORLDS:
             threads.apply_env()
@@ -840,7 +853,7 @@ class BatchKinematicGround:
             self._in_circ,
             self._in_poly,
             self._in_wall,
-            self._wheel,
+            wheel0,
             P1.view(np.float64).reshape(b, n, 2),
             z1.view(np.float64).reshape(b, n, 2),
             V.view(np.float64).reshape(b, n, 2),

@@ -72,9 +72,7 @@ def apply_env() -> None:
     try:
         n = int(raw)
     except ValueError:
-        raise ValueError(
-            f"{ENV_VAR}={raw!r} must be an int in [1, {_pool_size()}]"
-        ) from None
+        raise ValueError(f"{ENV_VAR}={raw!r} must be an int in [1, {_pool_size()}]") from None
     import numba
 
     numba.set_num_threads(_check(n, ENV_VAR))
