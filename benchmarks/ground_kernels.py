@@ -1,10 +1,11 @@
 """Steps per second of ``BatchKinematicGround.step`` alone: numpy reference vs numba.
 
-A table printer, not a test: B ∈ {1, 64, 1024, 4096} worlds of N = 4 UGVs in the default
-arena with the default obstacles-free world, random point-velocity commands in
-[-1, 1]² · ugv speed (contacts happen: robots start 0.6 m apart), the numpy reference
+A table printer, not a test: B ∈ {1, 64, 1024, 4096} worlds of N = 4 UGVs in a 10 m
+arena without obstacles, at uniform random starts (a few worlds have contacts), random
+point-velocity commands in [-1, 1]² · max_point_speed_mps, the numpy reference
 (``_step_reference``) against the compiled step at 1 and 2 numba threads, measured side
-by side in one process after a warm-up (the JIT compile excluded; it is printed).
+by side in one process after a warm-up (the JIT compile excluded; it is printed),
+as the best of five bursts per cell.
 Also the pinned-robot case (a row of four pressed into a corner along a wall, which
 makes the projection run to its iteration cap) at B = 1.
 
@@ -35,16 +36,22 @@ def make(b: int, n: int = 4, arena: float = 5.0, seed: int = 0):
     return g, rng
 
 
-def rate(step, commands, seconds: float) -> float:
-    """Steps per second of ``step`` cycling over ``commands`` for about ``seconds``."""
+def rate(step, commands, seconds: float, bursts: int = 5) -> float:
+    """Steps per second of ``step`` cycling over ``commands``: the best of ``bursts``
+    bursts of about ``seconds / bursts`` each (robust to a shared, loaded machine)."""
     step(commands[0])  # warm-up
-    k, t0 = 0, time.perf_counter()
-    while True:
-        step(commands[k % len(commands)])
-        k += 1
-        el = time.perf_counter() - t0
-        if el >= seconds and k >= 3:
-            return k / el
+    best, k = 0.0, 0
+    for _ in range(bursts):
+        m, t0 = 0, time.perf_counter()
+        while True:
+            step(commands[k % len(commands)])
+            k += 1
+            m += 1
+            el = time.perf_counter() - t0
+            if el >= seconds / bursts and m >= 2:
+                break
+        best = max(best, m / el)
+    return best
 
 
 def pinned(b: int = 1):

@@ -271,7 +271,7 @@ def test_one_compiled_signature():
         ro = np.asfortranarray(np.full((b, n, 2), 0.2))
         ro.flags.writeable = False
         g.step(ro)
-    assert len(kernels.step_serial.signatures) == 1
+    assert len(kernels.step_range.signatures) == 1
     assert len(kernels.step_parallel.signatures) <= 1
 
 
@@ -280,7 +280,7 @@ def test_cache_directory_is_used():
     process loads it instead of compiling)."""
     d = os.path.join(os.path.dirname(kernels.__file__), "__pycache__")
     names = os.listdir(d) if os.path.isdir(d) else []
-    assert any(name.startswith("_ground_kernels.step_serial") for name in names) or not os.access(
+    assert any(name.startswith("_ground_kernels.step_range") for name in names) or not os.access(
         os.path.dirname(kernels.__file__), os.W_OK
     )
     assert math.isfinite(kernels._norm(3.0, 4.0)) and kernels._norm(3.0, 4.0) == 5.0

@@ -1,6 +1,6 @@
 """Compiled (numba) step of :class:`~uavugv_env.sim.kinematic_ground.BatchKinematicGround`.
 
-One pass of :func:`_step_range` per world advances it by one control period: the free
+One pass of :func:`step_range` per world advances it by one control period: the free
 motion (exact tractrix solution, or the midpoint substeps of saturated commands), the
 broad phase, the contact intervals (Jacobi position projection against the other UGVs,
 circles, convex polygons and the arena, then the contact-begin counting with its
@@ -11,7 +11,7 @@ the same order, as the numpy reference ``BatchKinematicGround._step_reference`` 
 oracle); fastmath is off, so the two agree to the last bits up to the differences
 between numpy's and the C library's ``exp``/``atan2``/``hypot`` (≲ 1e-15 relative).
 
-:func:`step_serial` loops over the worlds, :func:`step_parallel` splits them into
+:func:`step_range` loops over a range of worlds, :func:`step_parallel` splits them into
 contiguous chunks run with ``prange`` (numba threads; :func:`uavugv_env.sim.set_num_threads`). Every world reads
 only its own inputs and writes only its own outputs, and nothing is reduced across
 worlds, so the results are bit-identical whatever the number of threads or the schedule.
@@ -191,7 +191,7 @@ def _project(px, py, w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp, max
              pre_wall):  # fmt: skip
     """Remove the overlaps of world w (positions in place): Jacobi iterations, then the
     contact states and begins (added to ``counts``); the total push into (pwx, pwy).
-    The other arrays are scratch buffers (:func:`_step_range`)."""
+    The other arrays are scratch buffers (:func:`step_range`)."""
     r_slop = fp[7]
     half = fp[6]
     n, m = px.size, pair_i.size
@@ -284,24 +284,7 @@ def _project(px, py, w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp, max
 
 
 @njit(cache=True)
-def _contacts(w, st, U, sat, om, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp, ip,
-              in_pair, in_circ, in_poly, in_wall, counts, work, g_pair, d_pair, g_circ,
-              d_circ, g_poly, d_poly, g_wall, pre_pair, pre_circ, pre_poly,
-              pre_wall):  # fmt: skip
-    """A world the broad phase flagged: the motion in contact intervals, each followed by
-    the projection; the last interval's push into rows 5, 6 of ``st``."""
-    substeps, intervals, taylor, max_iter = ip[0], ip[1], ip[2] != 0, ip[3]
-    per = substeps // intervals
-    for _ in range(intervals):
-        _advance(st, U, sat, om, per, fp, taylor)
-        _project(st[1], st[2], w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp,
-                 max_iter, in_pair, in_circ, in_poly, in_wall, counts, st[5], st[6], work,
-                 g_pair, d_pair, g_circ, d_circ, g_poly, d_poly, g_wall, pre_pair, pre_circ,
-                 pre_poly, pre_wall)  # fmt: skip
-
-
-@njit(cache=True)
-def _step_range(lo, hi, P0, z0, om0, U_in, circ_c, circ_r, poly_c, poly_rad, pa, pe, pn,
+def step_range(lo, hi, P0, z0, om0, U_in, circ_c, circ_r, poly_c, poly_rad, pa, pe, pn,
                 pl2, pair_i, pair_j, fp, ip, in_pair, in_circ, in_poly, in_wall,
                 wheel0, P1, z1, V, Vp, omega, wheel1, speeds, collisions):  # fmt: skip
     """Advance the worlds lo..hi-1 one control period each (module docstring).
@@ -311,7 +294,8 @@ def _step_range(lo, hi, P0, z0, om0, U_in, circ_c, circ_r, poly_c, poly_rad, pa,
     r, b, c, v_top, u_free, u_cap = fp[0], fp[1], fp[2], fp[3], fp[4], fp[5]
     half, reach, dt = fp[6], fp[8], fp[9]
     frame_dt, half_base, inv_rw, w_max = fp[10], fp[11], fp[12], fp[13]
-    substeps, taylor = ip[0], ip[2] != 0
+    substeps, intervals, taylor, max_iter = ip[0], ip[1], ip[2] != 0, ip[3]
+    per = substeps // intervals
     n = P0.shape[1]
     m = pair_i.size
     kc, kp = circ_r.shape[1], pl2.shape[1]
@@ -373,11 +357,15 @@ def _step_range(lo, hi, P0, z0, om0, U_in, circ_c, circ_r, poly_c, poly_rad, pa,
             busy |= dx * dx + dy * dy < lim_pair2
         counts = collisions[w]
         counts[:] = 0
-        if busy:
-            _contacts(w, st, U, sat, om0[w], circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j,
-                      fp, ip, in_pair, in_circ, in_poly, in_wall, counts, work, g_pair,
-                      d_pair, g_circ, d_circ, g_poly, d_poly, g_wall, pre_pair, pre_circ,
-                      pre_poly, pre_wall)  # fmt: skip
+        if busy:  # contact intervals: the motion, then the projection (last push: st[5:7])
+            for _ in range(intervals):
+                _advance(st, U, sat, om0[w], per, fp, taylor)
+                _project(
+                    st[1], st[2], w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp,
+                    max_iter, in_pair, in_circ, in_poly, in_wall, counts, st[5], st[6], work,
+                    g_pair, d_pair, g_circ, d_circ, g_poly, d_poly, g_wall, pre_pair,
+                    pre_circ, pre_poly, pre_wall,
+                )  # fmt: skip
         else:
             for k in range(n):
                 if sat[k]:
@@ -431,16 +419,6 @@ def _step_range(lo, hi, P0, z0, om0, U_in, circ_c, circ_r, poly_c, poly_rad, pa,
             speeds[w, k, 1] = tr1 * inv_frame
 
 
-@njit(cache=True)
-def step_serial(P0, z0, om0, U, circ_c, circ_r, poly_c, poly_rad, pa, pe, pn, pl2,
-                pair_i, pair_j, fp, ip, in_pair, in_circ, in_poly, in_wall,
-                wheel0, P1, z1, V, Vp, omega, wheel1, speeds, collisions):  # fmt: skip
-    """Every world, in order."""
-    _step_range(0, P0.shape[0], P0, z0, om0, U, circ_c, circ_r, poly_c, poly_rad, pa, pe,
-                pn, pl2, pair_i, pair_j, fp, ip, in_pair, in_circ, in_poly, in_wall,
-                wheel0, P1, z1, V, Vp, omega, wheel1, speeds, collisions)  # fmt: skip
-
-
 @njit(cache=True, parallel=True)
 def step_parallel(chunks, P0, z0, om0, U, circ_c, circ_r, poly_c, poly_rad, pa, pe, pn,
                   pl2, pair_i, pair_j, fp, ip, in_pair, in_circ, in_poly, in_wall,
@@ -449,7 +427,7 @@ def step_parallel(chunks, P0, z0, om0, U, circ_c, circ_r, poly_c, poly_rad, pa, 
     (``prange``); which thread runs a world never changes its result."""
     b = P0.shape[0]
     for i in prange(chunks):
-        _step_range(i * b // chunks, (i + 1) * b // chunks, P0, z0, om0, U, circ_c, circ_r,
+        step_range(i * b // chunks, (i + 1) * b // chunks, P0, z0, om0, U, circ_c, circ_r,
                     poly_c, poly_rad, pa, pe, pn, pl2, pair_i, pair_j, fp, ip, in_pair,
                     in_circ, in_poly, in_wall, wheel0, P1, z1, V, Vp, omega, wheel1,
                     speeds, collisions)  # fmt: skip

@@ -833,7 +833,7 @@ class BatchKinematicGround:
         collisions = np.empty((b, 3), dtype=np.int64)
         wheel0 = self._wheel.view()  # read-only whatever a copy did to the flags (one
         wheel0.flags.writeable = False  # kernel signature)
-        kernel = k.step_serial
+        kernel = functools.partial(k.step_range, 0, b)
         if b >= PARALLEL_MIN_WORLDS:
             threads.apply_env()
             t = numba_threads()
