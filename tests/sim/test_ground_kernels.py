@@ -196,10 +196,8 @@ def test_pinned_robot_is_cheap_and_matches_the_reference():
 # --- threads and determinism ------------------------------------------------------------
 @pytest.fixture
 def restore_threads():
-    before = numba.get_num_threads()
     yield
-    numba.set_num_threads(before)
-    threads._env_checked = False
+    threads._reset()
 
 
 def test_results_are_bit_identical_for_any_thread_count(restore_threads):
@@ -231,32 +229,35 @@ def test_results_are_bit_identical_for_any_thread_count(restore_threads):
         np.testing.assert_array_equal(getattr(one, name)[0], getattr(b, name)[7], err_msg=name)
 
 
-def test_set_num_threads_validates(restore_threads):
+def test_set_num_threads_validates(restore_threads, monkeypatch):
+    monkeypatch.delenv(threads.ENV_VAR, raising=False)
+    threads._reset()
+    assert threads.get_num_threads() == 1  # the default
     pool = numba.config.NUMBA_NUM_THREADS
     for bad in (0, -1, pool + 1, 1.0, True, "2"):
         with pytest.raises(ValueError, match="must be"):
             threads.set_num_threads(bad)
-    threads.set_num_threads(1)
-    assert threads.get_num_threads() == 1
     from uavugv_env.sim import get_num_threads, set_num_threads
 
     set_num_threads(pool)
     assert get_num_threads() == pool
+    monkeypatch.setenv(threads.ENV_VAR, "1")  # set_num_threads wins
+    assert get_num_threads() == pool
 
 
 def test_environment_variable(restore_threads, monkeypatch):
-    monkeypatch.setenv(threads.ENV_VAR, "1")
-    threads._env_checked = False
-    assert threads.get_num_threads() == 1
-    for bad in ("zero", "0", str(numba.config.NUMBA_NUM_THREADS + 1)):
+    pool = numba.config.NUMBA_NUM_THREADS
+    monkeypatch.setenv(threads.ENV_VAR, str(pool))
+    threads._reset()
+    assert threads.get_num_threads() == pool
+    for bad in ("zero", "0", "1.5", str(pool + 1)):
         monkeypatch.setenv(threads.ENV_VAR, bad)
-        threads._env_checked = False
+        threads._reset()
         with pytest.raises(ValueError, match=threads.ENV_VAR):
-            threads.apply_env()
-    monkeypatch.delenv(threads.ENV_VAR)
-    threads._env_checked = False
-    threads.apply_env()  # unset: numba's default is kept
-    assert threads._env_checked
+            threads.get_num_threads()
+    monkeypatch.setenv(threads.ENV_VAR, " ")
+    threads._reset()
+    assert threads.get_num_threads() == 1
 
 
 def test_one_compiled_signature():

@@ -1,4 +1,4 @@
-"""A numpy-vectorized kinematic ground backend: B worlds × N diff-drive UGVs as arrays.
+"""A compiled kinematic ground backend: B worlds × N diff-drive UGVs as arrays.
 
 ``WorldConfig(ground_backend="kinematic")`` selects it; :class:`BatchKinematicGround`
 steps B worlds at once (the batched vector env), :class:`KinematicGroundWorld` is one world
@@ -76,6 +76,30 @@ so a contact that begins and ends inside one control period is not counted. On
 contact-free motion the two backends agree closely (the test bounds the difference):
 both integrate the same continuous-time law, pymunk to second order in the substep.
 
+Implementation
+--------------
+:meth:`BatchKinematicGround.step` runs numba kernels (:mod:`._ground_kernels`): one task
+per run of worlds, each world's robots in plain float64 ``(x, y)``/``(cos θ, sin θ)``
+pairs, fastmath off. :meth:`BatchKinematicGround._step_reference` is the same model in
+numpy (complex numbers, whole-batch array operations), kept as the readable reference and
+the test oracle: on contact-free motion the two agree to ~1e-15 (``exp``, ``atan2`` and
+the norms round differently in numpy and the C library), with contacts to ~1e-12 and
+with the same contact counts. Large batches may run over several threads
+(:mod:`uavugv_env.sim.threads`: ``set_num_threads``, ``UAVUGV_NUM_THREADS``; default 1);
+every world is computed alone, so results are bit-identical for any thread count and
+world i of a batch equals a batch of one. A world whose projection runs to the iteration
+cap (a row of robots pressed into a corner) costs ~0.07 ms per step compiled against ~5
+ms in numpy.
+
+The kernels are compiled at the first step of a process and cached (``cache=True``, in
+``__pycache__`` next to the module, or ``NUMBA_CACHE_DIR``): measured as CPU time on a
+loaded 2-core machine, a cold compile takes ~15 s for the serial kernel and ~9 s more
+for the parallel one at the first multi-threaded step; with a warm cache the first step
+costs ~0.7 s (≈2.5 s of wall time on that machine), the first parallel step ~0.05 s more.
+Every call uses one signature per kernel (C-contiguous, writeable float64/int64/bool
+arrays; commands are copied into that form), so nothing recompiles per batch size, UGV
+count or obstacle set.
+
 Outputs
 -------
 Every state array is float64 and read-only; each step and reset publishes new arrays and
@@ -114,7 +138,7 @@ MAX_PROJECTION_ITERATIONS = 40
 _PROJECTION_TOL_M = 1e-9
 #: Worlds are stepped in blocks of about this many robots (arrays of 64 KiB; reference).
 BLOCK_ROBOTS = 4096
-#: Smallest batch the compiled step spreads over numba's threads (below, one thread).
+#: Smallest batch the compiled step spreads over numba's threads (:mod:`.threads`).
 PARALLEL_MIN_WORLDS = 16
 _FAR = 1e100  # centre of the empty obstacle slots (no arena is larger than 1e4 m)
 _TINY = 1e-300
@@ -127,10 +151,12 @@ def _kernels():
     return _ground_kernels
 
 
-def numba_threads() -> int:
+def _set_numba_threads(n: int) -> None:
+    """numba's thread count for the calling thread (numba keeps one per thread)."""
     import numba
 
-    return numba.get_num_threads()
+    if numba.get_num_threads() != n:
+        numba.set_num_threads(n)
 
 
 def _expi_taylor(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -816,8 +842,8 @@ class BatchKinematicGround:
         shape or non-finite values. Compiled: each world is one task of the numba kernel
         :func:`~uavugv_env.sim._ground_kernels._step_world` (the model of the module
         docstring, the same operations as :meth:`_step_reference`); batches of at least
-        :data:`PARALLEL_MIN_WORLDS` worlds run over numba's threads
-        (:func:`uavugv_env.sim.set_num_threads`), bit-identically for any thread count.
+        :data:`PARALLEL_MIN_WORLDS` worlds run over numba's threads when more than one is
+        asked for (:mod:`uavugv_env.sim.threads`), bit-identically for any count.
         """
         U = self._check_command(u)
         k = _kernels()
@@ -835,9 +861,9 @@ class BatchKinematicGround:
         wheel0.flags.writeable = False  # kernel signature)
         kernel = functools.partial(k.step_range, 0, b)
         if b >= PARALLEL_MIN_WORLDS:
-            threads.apply_env()
-            t = numba_threads()
+            t = threads.get_num_threads()
             if t > 1:
+                _set_numba_threads(t)
                 kernel = functools.partial(k.step_parallel, min(b // 8, 4 * t))
         kernel(
             self._P.view(np.float64).reshape(b, n, 2),

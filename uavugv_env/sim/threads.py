@@ -1,16 +1,20 @@
 """Number of threads of the compiled (numba) kernels.
 
-The compiled step of :class:`~uavugv_env.sim.kinematic_ground.BatchKinematicGround`
-spreads large batches over numba's threads (one world per task; results are
-bit-identical whatever the count). The count is, in order of precedence:
+The compiled step of :class:`~uavugv_env.sim.kinematic_ground.BatchKinematicGround` can
+spread a batch of at least ``PARALLEL_MIN_WORLDS`` worlds over numba's threads (runs of
+worlds per task; the results are bit-identical whatever the count). The count is, in
+order of precedence:
 
-- :func:`set_num_threads` (for the calling thread, as ``numba.set_num_threads``);
+- :func:`set_num_threads` (process-wide; it applies to every Python thread);
 - the environment variable ``UAVUGV_NUM_THREADS`` (an int >= 1, read at the first
-  compiled step; at most numba's pool size);
-- numba's default: ``NUMBA_NUM_THREADS``, i.e. the number of CPU cores.
+  compiled step);
+- 1 (serial; no thread pool is started).
 
-With one thread the kernels run serially (no thread pool is started). The pool size
-itself is numba's ``NUMBA_NUM_THREADS`` (set before the first parallel call).
+The default is one thread because threads only pay on cores of one's own: on a shared,
+loaded machine (2 cores, 7 busy processes) two threads made a 4096-world step 2-3x
+*slower* than one (the pool's barrier waits for a descheduled worker), while on idle
+cores the kernel scales with the count. At most numba's pool size (``NUMBA_NUM_THREADS``,
+by default the number of cores) can be used.
 """
 
 from __future__ import annotations
@@ -22,7 +26,8 @@ __all__ = ["ENV_VAR", "get_num_threads", "set_num_threads"]
 #: Environment variable read at the first compiled step.
 ENV_VAR = "UAVUGV_NUM_THREADS"
 
-_env_checked = False
+_requested: int | None = None  # set_num_threads
+_from_env: int | None = None  # UAVUGV_NUM_THREADS, once read (0: unset)
 
 
 def _pool_size() -> int:
@@ -44,36 +49,33 @@ def _check(n, name: str) -> int:
 
 def set_num_threads(n: int) -> None:
     """Use ``n`` threads (1 <= n <= numba's ``NUMBA_NUM_THREADS``) for the compiled
-    kernels called from this thread; raises ``ValueError`` otherwise."""
-    import numba
-
-    global _env_checked
-    numba.set_num_threads(_check(n, "n"))
-    _env_checked = True  # an explicit choice wins over the environment variable
+    kernels, in every Python thread; raises ``ValueError`` otherwise. It overrides
+    ``UAVUGV_NUM_THREADS``."""
+    global _requested
+    _requested = _check(n, "n")
 
 
 def get_num_threads() -> int:
-    """The number of threads the compiled kernels use (called from this thread)."""
-    import numba
+    """The number of threads the compiled kernels use (module docstring)."""
+    global _from_env
+    if _requested is not None:
+        return _requested
+    if _from_env is None:
+        raw = os.environ.get(ENV_VAR, "").strip()
+        if not raw:
+            _from_env = 0
+        else:
+            try:
+                n = int(raw)
+            except ValueError:
+                raise ValueError(
+                    f"{ENV_VAR}={raw!r} must be an int in [1, {_pool_size()}]"
+                ) from None
+            _from_env = _check(n, ENV_VAR)
+    return _from_env or 1
 
-    apply_env()
-    return int(numba.get_num_threads())
 
-
-def apply_env() -> None:
-    """Apply ``UAVUGV_NUM_THREADS`` once (no-op when unset or already applied)."""
-    global _env_checked
-    if _env_checked:
-        return
-    raw = os.environ.get(ENV_VAR)
-    if raw is None or raw.strip() == "":
-        _env_checked = True
-        return
-    try:
-        n = int(raw)
-    except ValueError:
-        raise ValueError(f"{ENV_VAR}={raw!r} must be an int in [1, {_pool_size()}]") from None
-    import numba
-
-    numba.set_num_threads(_check(n, ENV_VAR))
-    _env_checked = True
+def _reset() -> None:
+    """Forget :func:`set_num_threads` and the environment variable (tests)."""
+    global _requested, _from_env
+    _requested = _from_env = None
