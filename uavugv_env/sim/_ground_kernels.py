@@ -329,7 +329,9 @@ def step_range(lo, hi, P0, z0, om0, U_in, circ_c, circ_r, poly_c, poly_rad, pa, 
         busy = False
         for k in range(n):
             u1, u2 = U_in[w, k, 0], U_in[w, k, 1]
-            sk = math.hypot(u1, u2)  # any finite command
+            sq = u1 * u1 + u2 * u2
+            # hypot only where the squares over- or underflow (any finite command)
+            sk = math.sqrt(sq) if 1e-290 < sq < 1e290 else math.hypot(u1, u2)
             sat[k] = sk > u_free
             if sk > u_cap:
                 scale = u_cap / sk
