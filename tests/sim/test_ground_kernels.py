@@ -285,3 +285,28 @@ def test_cache_directory_is_used():
         os.path.dirname(kernels.__file__), os.W_OK
     )
     assert math.isfinite(kernels._norm(3.0, 4.0)) and kernels._norm(3.0, 4.0) == 5.0
+
+
+@pytest.mark.parametrize("how", ["deepcopy", "pickle"])
+def test_copies_mid_run_continue_bit_identically(how):
+    """A copy taken mid-run (contact states, double-buffered state and cached kernel
+    views included) continues exactly as the original, also after a new obstacle set."""
+    import pickle
+
+    g, rng = random_batch(9)
+    us = [commands(rng, g.batch_size, g.n) for _ in range(30)]
+    for u in us[:10]:
+        g.step(u)
+    c = copy.deepcopy(g) if how == "deepcopy" else pickle.loads(pickle.dumps(g))
+    for u in us[10:20]:
+        g.step(u)
+        c.step(u)
+    obs = [SHAPES[:3]] + [()] * (g.batch_size - 1)
+    poses = g.poses
+    for x in (g, c):
+        x.reset(np.arange(g.batch_size), poses, obs)
+    for u in us[20:]:
+        g.step(u)
+        c.step(u)
+    for name in OUTPUTS + ("step_collisions", "last_wheel_speeds"):
+        np.testing.assert_array_equal(getattr(c, name), getattr(g, name), err_msg=name)
