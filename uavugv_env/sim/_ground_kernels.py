@@ -6,15 +6,20 @@ broad phase, the contact intervals (Jacobi position projection against the other
 circles, convex polygons and the arena, then the contact-begin counting with its
 hysteresis), the final velocities and the wheel encoders, all as documented in
 :mod:`uavugv_env.sim.kinematic_ground`. It is the same model, written per robot in plain
-float64 ``(x, y)`` / ``(cos θ, sin θ)`` pairs with the same floating-point operations, in
-the same order, as the numpy reference ``BatchKinematicGround._step_reference`` (the test
-oracle); fastmath is off, so the two agree to the last bits up to the differences
-between numpy's and the C library's ``exp``/``atan2``/``hypot`` (≲ 1e-15 relative).
+float64 ``(x, y)`` / ``(cos θ, sin θ)`` pairs with the floating-point operations of the
+numpy reference ``BatchKinematicGround._step_reference`` (the test oracle), in the same
+order, fastmath off. They differ only in rounding: lengths are ``sqrt(x² + y²)`` here
+(numpy's complex ``abs`` is a differently rounded ``hypot``), and numpy's SIMD
+``exp``/``atan2`` are not the C library's; the tests bound the results at 1e-12 on
+contact-free motion (measured ≲ 3e-15) and 1e-9 per step with contacts, with identical
+contact counts. The broad phase compares squared distances (its flag only decides
+whether the contact code runs; near its threshold nothing can touch).
 
 :func:`step_range` loops over a range of worlds, :func:`step_parallel` splits them into
-contiguous chunks run with ``prange`` (numba threads; :func:`uavugv_env.sim.set_num_threads`). Every world reads
-only its own inputs and writes only its own outputs, and nothing is reduced across
-worlds, so the results are bit-identical whatever the number of threads or the schedule.
+contiguous chunks run with ``prange`` (numba threads, :mod:`uavugv_env.sim.threads`).
+Every world reads only its own inputs and writes only its own outputs, and nothing is
+reduced across worlds, so the results are bit-identical whatever the number of threads
+or the schedule.
 
 Parameter vectors (built by ``BatchKinematicGround``):
 
@@ -37,8 +42,9 @@ _TOL = 1e-9  # projection tolerance (kinematic_ground._PROJECTION_TOL_M)
 
 @njit(cache=True)
 def _norm(x, y):
-    """``|(x, y)|`` as ``sqrt(x² + y²)`` (within an ulp of numpy's ``hypot``, several
-    times faster; every length here is far from overflow)."""
+    """``|(x, y)|`` as ``sqrt(x² + y²)`` (within an ulp of ``hypot``, several times
+    faster). No length measured with it comes near overflow; below ~1e-154 it gives 0,
+    which its callers treat as they treat every length under 1e-12."""
     return math.sqrt(x * x + y * y)
 
 
