@@ -95,7 +95,8 @@ The kernels are compiled at the first step of a process and cached (``cache=True
 ``__pycache__`` next to the module, or ``NUMBA_CACHE_DIR``): measured as CPU time on a
 loaded 2-core machine, a cold compile takes ~15 s for the serial kernel and ~9 s more
 for the parallel one at the first multi-threaded step; with a warm cache the first step
-costs ~0.7 s (≈2.5 s of wall time on that machine), the first parallel step ~0.05 s more.
+costs ~0.7 s (1.4-2.5 s of wall time on that machine), the first parallel step ~0.05 s
+more.
 Every call uses one signature per kernel (C-contiguous, writeable float64/int64/bool
 arrays; commands are copied into that form), so nothing recompiles per batch size, UGV
 count or obstacle set.
