@@ -1,4 +1,4 @@
-"""A numpy-vectorized kinematic ground backend: B worlds × N diff-drive UGVs as arrays.
+"""A compiled kinematic ground backend: B worlds × N diff-drive UGVs as arrays.
 
 ``WorldConfig(ground_backend="kinematic")`` selects it; :class:`BatchKinematicGround`
 steps B worlds at once (the batched vector env), :class:`KinematicGroundWorld` is one world
@@ -76,6 +76,31 @@ so a contact that begins and ends inside one control period is not counted. On
 contact-free motion the two backends agree closely (the test bounds the difference):
 both integrate the same continuous-time law, pymunk to second order in the substep.
 
+Implementation
+--------------
+:meth:`BatchKinematicGround.step` runs numba kernels (:mod:`._ground_kernels`): one task
+per run of worlds, each world's robots in plain float64 ``(x, y)``/``(cos θ, sin θ)``
+pairs, fastmath off. :meth:`BatchKinematicGround._step_reference` is the same model in
+numpy (complex numbers, whole-batch array operations), kept as the readable reference and
+the test oracle: on contact-free motion the two agree to ~1e-15 (``exp``, ``atan2`` and
+the norms round differently in numpy and the C library), with contacts to ~1e-12 and
+with the same contact counts. Large batches may run over several threads
+(:mod:`uavugv_env.sim.threads`: ``set_num_threads``, ``UAVUGV_NUM_THREADS``; default 1);
+every world is computed alone, so results are bit-identical for any thread count and
+world i of a batch equals a batch of one. A world whose projection runs to the iteration
+cap (a row of robots pressed into a corner) costs ~0.07 ms per step compiled against ~5
+ms in numpy.
+
+The kernels are compiled at the first step of a process and cached (``cache=True``, in
+``__pycache__`` next to the module, or ``NUMBA_CACHE_DIR``): measured as CPU time on a
+loaded 2-core machine, a cold compile takes ~15 s for the serial kernel and ~9 s more
+for the parallel one at the first multi-threaded step; with a warm cache the first step
+costs ~0.7 s (1.4-2.5 s of wall time on that machine), the first parallel step ~0.05 s
+more.
+Every call uses one signature per kernel (C-contiguous, writeable float64/int64/bool
+arrays; commands are copied into that form), so nothing recompiles per batch size, UGV
+count or obstacle set.
+
 Outputs
 -------
 Every state array is float64 and read-only; each step and reset publishes new arrays and
@@ -90,8 +115,11 @@ along the mid-frame heading, and the turn), clipped to the wheel-speed limit.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
+from . import threads
 from .config import CircleObstacle, PolygonObstacle, SimConfig
 from .ground import check_ground_command, check_ground_reset, check_inside_walls
 
@@ -99,6 +127,7 @@ __all__ = [
     "BLOCK_ROBOTS",
     "COLLISION_KEYS",
     "MAX_PROJECTION_ITERATIONS",
+    "PARALLEL_MIN_WORLDS",
     "BatchKinematicGround",
     "KinematicGroundWorld",
 ]
@@ -108,10 +137,27 @@ COLLISION_KEYS = ("ugv_ugv", "ugv_obstacle", "ugv_wall")
 #: Cap on the Jacobi projection iterations per contact interval.
 MAX_PROJECTION_ITERATIONS = 40
 _PROJECTION_TOL_M = 1e-9
-#: Worlds are stepped in blocks of about this many robots (arrays of 64 KiB).
+#: Worlds are stepped in blocks of about this many robots (arrays of 64 KiB; reference).
 BLOCK_ROBOTS = 4096
+#: Smallest batch the compiled step spreads over numba's threads (:mod:`.threads`).
+PARALLEL_MIN_WORLDS = 16
 _FAR = 1e100  # centre of the empty obstacle slots (no arena is larger than 1e4 m)
 _TINY = 1e-300
+
+
+def _kernels():
+    """The compiled kernels (numba is imported at the first compiled step)."""
+    from . import _ground_kernels
+
+    return _ground_kernels
+
+
+def _set_numba_threads(n: int) -> None:
+    """numba's thread count for the calling thread (numba keeps one per thread)."""
+    import numba
+
+    if numba.get_num_threads() != n:
+        numba.set_num_threads(n)
 
 
 def _expi_taylor(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -137,6 +183,18 @@ def _expi_exact(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 #: single-threaded below 9216 entries, and waking its threads costs far more than the
 #: product (on a loaded machine, more than a whole step).
 _BLAS_CHUNK = 8192
+
+
+def _one_plus_cos(s: np.ndarray, re: np.ndarray, im: np.ndarray) -> np.ndarray:
+    """``|ζ| + Re ζ`` (``s = |ζ|``), as ``(Im ζ)² / (|ζ| - Re ζ)`` where ``Re ζ < 0``.
+
+    The two are equal; the second has no cancellation when ζ points backwards, where the
+    plain sum loses all its digits (the heading of a robot commanded to reverse)."""
+    a = s + re
+    neg = re < 0.0
+    if neg.any():
+        a[neg] = (im[neg] * im[neg]) / (s[neg] - re[neg])
+    return a
 
 
 def _row_count(mask: np.ndarray) -> np.ndarray:
@@ -252,9 +310,39 @@ class BatchKinematicGround:
         )
         self._reach = travel + self._slop + 1e-9  # broad phase margin per body
         b, n = self.batch_size, self.n
-        iu, ju = np.triu_indices(n, 1)
+        iu, ju = (a.astype(np.int64) for a in np.triu_indices(n, 1))
         self._npairs = iu.size
         self._pair_i, self._pair_j = iu, ju  # D = P[:, j] - P[:, i] for every pair i < j
+        # the compiled kernel's parameters (_ground_kernels module docstring)
+        self._fp = np.array(
+            [
+                self._r,
+                self._b,
+                self._c,
+                self._v_top,
+                self._u_free,
+                self._u_cap,
+                self._half,
+                self._slop,
+                self._reach,
+                self.dt_physics,
+                self._frame_dt,
+                self._half_base,
+                self._inv_rw,
+                self._w_max,
+            ]
+        )
+        self._ip = np.array(
+            [
+                self.substeps,
+                self._intervals,
+                int(self._expi is _expi_taylor),
+                MAX_PROJECTION_ITERATIONS,
+            ],
+            dtype=np.int64,
+        )
+        self._views = None
+        self._spare = None  # the step's second set of private state arrays
         # pushes: robot k's N - 1 pair terms in pair order (the order of the product with
         # the signed pair-incidence matrix), as columns of [+h, -h] (+ as j, - as i)
         terms = np.empty((max(n - 1, 0), n), dtype=np.intp)
@@ -407,14 +495,15 @@ class BatchKinematicGround:
         """The exact closed loop over ``duration`` (valid for unsaturated commands)."""
         b = self._b
         # tan(ψ/2) ← tan(ψ/2)·exp(-|u| t / b), p_B ← p_B + u t. Plain form:
-        #   ζ = conj(z) U (= |u| e^{iψ} = v + i b ω),  a = |u| + Re ζ,  β = Im ζ,
+        #   ζ = conj(z) U (= |u| e^{iψ} = v + i b ω),  a = |u| + Re ζ,  β = Im ζ
+        #   (a as β² / (|u| - Re ζ) where Re ζ < 0: no cancellation near ψ = π),
         #   q = exp(-|u| t / b),  g = (a² + q β²) + i (a β)(1 - q)  (∝ e^{i(ψ - ψ')/2}),
         #   rot = (g² + tiny) / (|g|² + tiny),  z' = z rot,  P' = P + b (z - z') + U t;
         # evaluated with the same roundings on the real parts (no complex-real casts) for
         # large arrays, as written for small ones (fewer calls).
         if z.size < 1024:
             zeta = z.conjugate() * U
-            a = s + zeta.real
+            a = _one_plus_cos(s, zeta.real, zeta.imag)
             bb = zeta.imag
             q = np.exp(s * (-duration / b))
             g = (a * a + q * (bb * bb)) + 1j * ((a * bb) * (1.0 - q))
@@ -422,7 +511,7 @@ class BatchKinematicGround:
             z1 = z * rot
             return P + b * (z - z1) + U * duration, z1
         zeta = z.conjugate() * U
-        a = s + zeta.real
+        a = _one_plus_cos(s, zeta.real, zeta.imag)
         bb = zeta.imag
         q = s * (-duration / b)
         np.exp(q, out=q)
@@ -712,15 +801,8 @@ class BatchKinematicGround:
         return counts
 
     # --- step -----------------------------------------------------------------------
-    def step(self, u) -> None:
-        """Advance every world one control period holding the commands ``u`` (B, N, 2).
-
-        ``u`` are the point-B velocities in W (m/s); raises ``ValueError`` for a wrong
-        shape or non-finite values. Element-wise work over every robot runs in blocks of
-        about :data:`BLOCK_ROBOTS` robots (temporaries stay small and in cache); the
-        saturated robots and the worlds the broad phase flags are gathered once over the
-        whole batch into compact arrays, processed, and scattered back.
-        """
+    def _check_command(self, u) -> np.ndarray:
+        """``u`` as a C-contiguous float64 (B, N, 2) array; ValueError if not valid."""
         u = np.asarray(u, dtype=np.float64)
         shape = (self.batch_size, self.n, 2)
         if u.shape != shape:
@@ -732,7 +814,100 @@ class BatchKinematicGround:
         if not finite:
             bad = np.argwhere(~np.isfinite(u))[0]
             raise ValueError(f"u must be finite; u[{bad[0]}, {bad[1]}, {bad[2]}]={u[tuple(bad)]!r}")
-        U = np.ascontiguousarray(u).view(np.complex128)[..., 0]
+        u = np.ascontiguousarray(u)
+        if not u.flags.writeable:  # one kernel signature: writeable C arrays
+            u = u.copy()
+        return u
+
+    def _kernel_views(self) -> tuple:
+        """The obstacle arrays as float64 (..., 2) views for the kernels (cached while
+        they are views of the current arrays; a copy of the object rebuilds them)."""
+        v = self._views
+        if v is None or v[0].base is not self._circ_c or v[4].base is not self._poly_a:
+            v = self._views = (
+                self._circ_c.view(np.float64).reshape(self._circ_c.shape + (2,)),
+                self._circ_r,
+                self._poly_c.view(np.float64).reshape(self._poly_c.shape + (2,)),
+                self._poly_rad,
+                self._poly_a.view(np.float64).reshape(self._poly_a.shape + (2,)),
+                self._poly_e.view(np.float64).reshape(self._poly_e.shape + (2,)),
+                self._poly_n.view(np.float64).reshape(self._poly_n.shape + (2,)),
+                self._poly_len2,
+            )
+        return v
+
+    def step(self, u) -> None:
+        """Advance every world one control period holding the commands ``u`` (B, N, 2).
+
+        ``u`` are the point-B velocities in W (m/s); raises ``ValueError`` for a wrong
+        shape or non-finite values. Compiled: each world is one task of the numba kernel
+        :func:`~uavugv_env.sim._ground_kernels._step_world` (the model of the module
+        docstring, the same operations as :meth:`_step_reference`); batches of at least
+        :data:`PARALLEL_MIN_WORLDS` worlds run over numba's threads when more than one is
+        asked for (:mod:`uavugv_env.sim.threads`), bit-identically for any count.
+        """
+        U = self._check_command(u)
+        k = _kernels()
+        b, n = self.batch_size, self.n
+        # the private state is double-buffered (its arrays are never handed out); the
+        # published wheel angles, wheel speeds and counts are new arrays every step
+        spare = self._spare
+        if spare is None or spare[0].shape != (b, n):
+            spare = tuple(np.empty((b, n), dtype=complex) for _ in range(4)) + (np.empty((b, n)),)
+        P1, z1, V, Vp, omega = spare
+        wheel = np.empty((b, n, 2))
+        speeds = np.empty((b, n, 2))
+        collisions = np.empty((b, 3), dtype=np.int64)
+        wheel0 = self._wheel.view()  # read-only whatever a copy did to the flags (one
+        wheel0.flags.writeable = False  # kernel signature)
+        kernel = functools.partial(k.step_range, 0, b)
+        if b >= PARALLEL_MIN_WORLDS:
+            t = threads.get_num_threads()
+            if t > 1:
+                _set_numba_threads(t)
+                kernel = functools.partial(k.step_parallel, min(b // 8, 4 * t))
+        kernel(
+            self._P.view(np.float64).reshape(b, n, 2),
+            self._z.view(np.float64).reshape(b, n, 2),
+            self._omega,
+            U,
+            *self._kernel_views(),
+            self._pair_i,
+            self._pair_j,
+            self._fp,
+            self._ip,
+            self._in_pair,
+            self._in_circ,
+            self._in_poly,
+            self._in_wall,
+            wheel0,
+            P1.view(np.float64).reshape(b, n, 2),
+            z1.view(np.float64).reshape(b, n, 2),
+            V.view(np.float64).reshape(b, n, 2),
+            Vp.view(np.float64).reshape(b, n, 2),
+            omega,
+            wheel,
+            speeds,
+            collisions,
+        )
+        self._spare = (self._P, self._z, self._V, self._Vp, self._omega)
+        self._P, self._z = P1, z1
+        self._V, self._Vp, self._omega = V, Vp, omega
+        self._wheel = wheel
+        self._wheel_speeds = speeds
+        self._collisions = collisions
+        self._publish()
+
+    def _step_reference(self, u) -> None:
+        """:meth:`step` in numpy: the readable reference and the test oracle of the
+        compiled kernel (same model, same results to rounding; slower).
+
+        Element-wise work over every robot runs in blocks of about :data:`BLOCK_ROBOTS`
+        robots (temporaries stay small and in cache); the saturated robots and the worlds
+        the broad phase flags are gathered once over the whole batch into compact arrays,
+        processed, and scattered back.
+        """
+        U = self._check_command(u).view(np.complex128)[..., 0]
         b, n = self.batch_size, self.n
         blk = max(1, BLOCK_ROBOTS // n)
         blocks = [slice(lo, min(lo + blk, b)) for lo in range(0, b, blk)]
