@@ -24,7 +24,7 @@ from uavugv_env.sim.config import (
     UGVConfig,
     WorldConfig,
 )
-from uavugv_env.sim.ground import GroundWorld
+from uavugv_env.sim.ground import GroundWorld, PymunkGrounds
 from uavugv_env.sim.kinematic_ground import (
     COLLISION_KEYS,
     BatchKinematicGround,
@@ -506,12 +506,12 @@ def test_bad_inputs_raise():
 # --- simulator and environments -----------------------------------------------------
 def test_simulator_uses_the_configured_backend():
     sim = Simulator(config(3, arena=4.0, obstacles=OBSTACLES[:1]))
-    assert isinstance(sim.ground, KinematicGroundWorld)
+    assert isinstance(sim.world.ground, BatchKinematicGround)
     sim.reset(np.random.default_rng(0), [0, 0, 4.0], 0.0, [[0, 0, 0], [0.5, 0, 1], [-0.5, 0, 2]])
     sim.step([0, 0, 0], 0.0, np.full((3, 2), 0.2))
     frame = sim.sense()
     assert frame.wheel_increments.shape == (3, 2) and np.all(np.isfinite(frame.odometry_poses))
-    assert isinstance(Simulator(SimConfig()).ground, GroundWorld)
+    assert isinstance(Simulator(SimConfig()).world.ground, PymunkGrounds)
 
 
 def _rollout(env, seed: int, steps: int = 60):
@@ -537,3 +537,23 @@ def test_gym_env_with_kinematic_backend():
 
 def test_parallel_api_with_kinematic_backend():
     parallel_api_test(uavugv_env.parallel_env(ground_backend="kinematic"), num_cycles=100)
+
+
+def test_a_step_of_some_worlds_leaves_the_others_exactly_as_they_were():
+    """The batch protocol: ``step(u, index)`` advances only ``index``; a world stepped
+    alone in a batch of three equals a batch of one given the same commands."""
+    cfg = config(4)
+    batch, one = BatchKinematicGround(cfg, 3), BatchKinematicGround(cfg, 1)
+    rng = np.random.default_rng(0)
+    poses = np.stack([np.c_[rng.uniform(-1, 1, (4, 2)), rng.uniform(-3, 3, 4)] for _ in range(3)])
+    batch.reset(np.arange(3), poses, [(), (), ()])
+    one.reset(np.array([0]), poses[1:2], [()])
+    before = [a.copy() for a in (batch.poses, batch.wheel_angles, batch.velocities)]
+    for _ in range(40):
+        u = rng.uniform(-1.0, 1.0, (3, 4, 2))
+        batch.step(u, np.array([1]))
+        one.step(u[1:2])
+    for a, b0 in zip((batch.poses, batch.wheel_angles, batch.velocities), before, strict=True):
+        np.testing.assert_array_equal(a[[0, 2]], b0[[0, 2]])
+    np.testing.assert_array_equal(batch.poses[1], one.poses[0])
+    np.testing.assert_array_equal(batch.wheel_angles[1], one.wheel_angles[0])

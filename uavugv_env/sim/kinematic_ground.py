@@ -836,8 +836,10 @@ class BatchKinematicGround:
             )
         return v
 
-    def step(self, u) -> None:
-        """Advance every world one control period holding the commands ``u`` (B, N, 2).
+    def step(self, u, index=None) -> None:
+        """Advance the worlds ``index`` (None: every world) one control period holding
+        the commands ``u`` (B, N, 2); the other worlds keep their state exactly (their
+        rows of ``u`` are not read).
 
         ``u`` are the point-B velocities in W (m/s); raises ``ValueError`` for a wrong
         shape or non-finite values. Compiled: each world is one task of the numba kernel
@@ -846,9 +848,22 @@ class BatchKinematicGround:
         :data:`PARALLEL_MIN_WORLDS` worlds run over numba's threads when more than one is
         asked for (:mod:`uavugv_env.sim.threads`), bit-identically for any count.
         """
+        b, n = self.batch_size, self.n
+        keep = None
+        if index is not None:
+            idx = _as_index(index, b)
+            if idx.size < b:
+                keep = np.ones(b, dtype=bool)
+                keep[idx] = False
+                u = np.array(u, dtype=float, copy=True)
+                if u.shape == (b, n, 2):
+                    u[keep] = 0.0  # not read: the kept worlds are restored below
+                saved = [a[keep].copy() for a in self._contact_arrays()]
+                old = [a[keep].copy() for a in (self._P, self._z, self._V, self._Vp,
+                                                 self._omega, self._wheel,
+                                                 self._wheel_speeds, self._collisions)]  # fmt: skip
         U = self._check_command(u)
         k = _kernels()
-        b, n = self.batch_size, self.n
         # the private state is double-buffered (its arrays are never handed out); the
         # published wheel angles, wheel speeds and counts are new arrays every step
         spare = self._spare
@@ -896,7 +911,17 @@ class BatchKinematicGround:
         self._wheel = wheel
         self._wheel_speeds = speeds
         self._collisions = collisions
+        if keep is not None:
+            for a, v in zip(self._contact_arrays(), saved, strict=True):
+                a[keep] = v
+            for a, v in zip((self._P, self._z, self._V, self._Vp, self._omega, self._wheel,
+                             self._wheel_speeds, self._collisions), old, strict=True):  # fmt: skip
+                a[keep] = v
         self._publish()
+
+    def _contact_arrays(self) -> tuple:
+        """The contact states the kernel updates in place."""
+        return (self._in_pair, self._in_circ, self._in_poly, self._in_wall)
 
     def _step_reference(self, u) -> None:
         """:meth:`step` in numpy: the readable reference and the test oracle of the

@@ -294,12 +294,7 @@ class World:
                 bad = tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])
                 raise ValueError(f"{name}[{', '.join(map(str, bad))}] = {a[bad]!r} is not finite")
         idx = None if index is None else as_index(index, b)
-        if isinstance(self.ground, BatchKinematicGround):
-            # Interim: the kinematic ground steps every world (the vector env resets the
-            # worlds it does not step right after).
-            self.ground.step(u)
-        else:
-            self.ground.step(u, idx)
+        self.ground.step(u, idx)
         self.uav.step(v, w, self.dt, self._all_rng(), idx)
         self._uav_state = None
         if idx is None:
