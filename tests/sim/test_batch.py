@@ -4,7 +4,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from uavugv_env.sim import PinholeCamera, SensorConfig, UAVConfig, UGVConfig
+from uavugv_env.sim import PinholeCamera, SensorConfig, UGVConfig
 from uavugv_env.sim.batch import (
     camera_rotations,
     gather_rows,
@@ -14,11 +14,9 @@ from uavugv_env.sim.batch import (
     row_sum,
     scatter_rows,
     sonar_ranges,
-    uav_step,
 )
 from uavugv_env.sim.geometry import camera_rotation
 from uavugv_env.sim.sensors import Odometry, Sonar
-from uavugv_env.sim.uav import KinematicUAV
 
 angle = st.floats(-3.0, 3.0)
 seed = st.integers(0, 2**32 - 1)
@@ -43,22 +41,6 @@ def test_level_features_match_the_pinhole_projection(s):
         want, z = camera.project(pts[i], cam[i], camera_rotation(0.0, 0.0, yaw[i]))
         np.testing.assert_allclose(got[i], want, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(z, cam[i, 2])  # a level camera sees the ground at depth h
-
-
-@given(seed)
-def test_uav_step_matches_the_kinematic_uav(s):
-    rng = np.random.default_rng(s)
-    cfg = UAVConfig()
-    b = 6
-    pos = np.concatenate([rng.uniform(-1, 1, (b, 2)), rng.uniform(0.55, 19.9, (b, 1))], axis=1)
-    cmd = rng.uniform(-3, 3, (b, 3))
-    new, vel = uav_step(pos, cmd, 1 / 30, cfg)
-    for i in range(b):
-        uav = KinematicUAV(cfg)
-        uav.reset(pos[i], 0.0, rng)
-        uav.step(cmd[i], 0.0, 1 / 30, rng)
-        np.testing.assert_allclose(new[i], uav.position, atol=1e-15)
-        np.testing.assert_allclose(vel[i], uav.velocity, atol=1e-15)
 
 
 @given(seed)

@@ -1,24 +1,21 @@
-"""Batched simulator pieces: B worlds' UAVs and sensors as arrays with a leading axis B.
+"""The frame's randomness for B worlds, and the readable numpy sensing it feeds.
 
-The batched vector env (:mod:`uavugv_env.envs.vector`) runs B worlds with one numpy call
-per quantity instead of B Python objects. This module holds the maths: the kinematic UAV
-of eq. (1) (no attitude drift, so its camera is level), camera rotations, the level
-camera's projection, the anonymous detector and its tagged variant, sonar, wheel
-encoders and odometry, each the same model as the single-world class it mirrors (:class:`~uavugv_env.sim.uav.KinematicUAV`,
-:class:`~uavugv_env.sim.camera.PinholeCamera`, :mod:`uavugv_env.sim.sensors`).
+:class:`~uavugv_env.sim.world.World` draws every random number of a frame here and
+hands it to the compiled kernels (:mod:`uavugv_env.sim.kernels`). :class:`FrameNoise`
+holds the draws of B worlds; they are drawn either
 
-Randomness is separated from the maths. :class:`FrameNoise` holds every random number one
-frame needs, for B worlds; it is drawn either
-
-- per world, from each world's own generator in exactly the order the single-world
-  :meth:`Simulator.sense <uavugv_env.sim.simulator.Simulator.sense>` draws them
-  (:func:`draw_noise_per_world`): world b then gives the same detections and readings as
-  a single simulator with that generator, or
+- per world, from each world's own generator in one fixed order
+  (:func:`draw_noise_per_world`: the detector's draws of :func:`draw_detector_noise`, then
+  the sonar, the IMU and the encoders): world b then gives the same detections and
+  readings as a one-world simulator with that generator, or
 - for the whole batch from one generator (:func:`draw_noise_batched`): a few large draws,
   the fast choice at large B, where a world's stream then depends on the batch.
 
-:func:`detect` turns the true pixels and a :class:`FrameNoise` into the batch's
-detections, padded to a common length with a count per world.
+The numpy functions here are the readable definitions the kernels are tested against
+(``tests/sim/test_kernels.py``): camera rotations, the level camera's projection, the
+canonical order of the draws, the anonymous detector (:func:`detect`) and its tagged
+variant, the sonar (:func:`sonar_ranges`, which the simulator runs), the IMU
+(:func:`imu_readings`, likewise) and the odometry.
 """
 
 from __future__ import annotations
@@ -27,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import CameraConfig, SensorConfig, UAVConfig, UGVConfig
+from .config import CameraConfig, SensorConfig, UGVConfig
 from .geometry import wrap_angle
 
 __all__ = [
@@ -36,8 +33,10 @@ __all__ = [
     "camera_rotations",
     "canonical_order",
     "detect",
+    "draw_detector_noise",
     "draw_noise_batched",
     "draw_noise_per_world",
+    "imu_readings",
     "gather_rows",
     "level_features",
     "odometry_step",
@@ -46,7 +45,6 @@ __all__ = [
     "scatter_rows",
     "sonar_ranges",
     "tagged_features",
-    "uav_step",
 ]
 
 
@@ -78,36 +76,6 @@ def camera_rotations(roll, pitch, yaw) -> np.ndarray:
     r[..., 2, 1] = -(cp * sr)
     r[..., 2, 2] = -(cp * cr)
     return r
-
-
-def uav_step(position, velocity_cmd, dt: float, config: UAVConfig):
-    """The kinematic UAV of eq. (1) for B worlds: saturate, integrate, keep the envelope.
-
-    Args:
-        position: (B, 3) positions (m); not modified.
-        velocity_cmd: (B, 3) world-frame velocity commands (m/s).
-        dt: step (s).
-        config: limits (``max_speed_xy_mps``, ``max_speed_z_mps``, the altitude envelope).
-    Returns:
-        ``(new_position, applied_velocity)``, both (B, 3).
-    """
-    v = np.array(velocity_cmd, dtype=float, copy=True)
-    speed = np.hypot(v[:, 0], v[:, 1])
-    vmax = config.max_speed_xy_mps
-    over = speed > vmax
-    if over.any():
-        v[over, :2] *= (vmax / speed[over])[:, None]
-    np.clip(v[:, 2], -config.max_speed_z_mps, config.max_speed_z_mps, out=v[:, 2])
-    z = position[:, 2]
-    z_next = z + v[:, 2] * dt
-    lo, hi = config.min_height_m, config.max_height_m
-    below, above = z_next <= lo, z_next >= hi
-    v[:, 2] = np.where(below, (lo - z) / dt, np.where(above, (hi - z) / dt, v[:, 2]))
-    new = position + v * dt
-    limit = below | above
-    if limit.any():  # land exactly on the limit (no rounding drift)
-        new[limit, 2] = np.clip(new[limit, 2], lo, hi)
-    return new, v
 
 
 def level_features(points, cam_pos, yaw_cos, yaw_sin) -> np.ndarray:
@@ -158,13 +126,15 @@ class FrameNoise:
     encoders: np.ndarray
 
 
-def draw_noise_per_world(
-    gens, num_ugvs: int, visible_canonical, camera: CameraConfig
-) -> FrameNoise:
-    """One frame's noise drawn from each world's generator in the single simulator's order.
+def draw_detector_noise(gens, num_ugvs: int, visible_canonical, camera: CameraConfig):
+    """The detector's draws of one frame from each world's generator, in the detector's
+    order: hit uniforms (N,), pixel normals (N, 2), the clutter count and positions, the
+    permutation of the detections.
 
-    ``gens`` holds B generators; ``visible_canonical`` (B, N) says which points are in the
+    ``gens`` holds K generators; ``visible_canonical`` (K, N) says which points are in the
     image, in each world's canonical order (the permutation's length depends on it).
+    Returns ``(hit (K, N), pixel (K, N, 2), clutter (K, C, 2), clutter_count (K,),
+    keys (K, N + C))`` as in :class:`FrameNoise`.
     """
     b_count, n = len(gens), num_ugvs
     hit = np.empty((b_count, n))
@@ -172,10 +142,6 @@ def draw_noise_per_world(
     counts = np.zeros(b_count, dtype=np.int64)
     clutter_lists = []
     perms = []
-    sonar = np.empty(b_count)
-    imu = np.empty((b_count, 3))
-    gyro = np.empty((b_count, 3))
-    enc = np.empty((b_count, n, 2))
     lam, p_d = camera.clutter_rate, camera.detection_prob
     for b, g in enumerate(gens):
         hit[b] = g.random(n)
@@ -188,15 +154,11 @@ def draw_noise_per_world(
         else:
             clutter_lists.append(None)
         perms.append(g.permutation(detected + int(counts[b])))
-        sonar[b] = g.standard_normal()
-        imu[b] = g.standard_normal(3)
-        gyro[b] = g.standard_normal(3)
-        enc[b] = g.standard_normal((n, 2))
     c_max = int(counts.max()) if b_count else 0
     clutter = np.zeros((b_count, c_max, 2))
     valid = _candidates(visible_canonical, hit, p_d, counts, c_max)
-    # The single detector permutes the list of detections (points, then clutter):
-    # entry j of that list lands at position inv[j], inv the inverse permutation.
+    # The detector permutes the list of detections (points, then clutter): entry j of
+    # that list lands at position inv[j], inv the inverse permutation.
     keys = np.full((b_count, n + c_max), np.inf)
     for b in range(b_count):
         if counts[b]:
@@ -204,7 +166,44 @@ def draw_noise_per_world(
         inv = np.empty_like(perms[b])
         inv[perms[b]] = np.arange(perms[b].shape[0])
         keys[b, valid[b]] = inv
+    return hit, pixel, clutter, counts, keys
+
+
+def draw_noise_per_world(
+    gens, num_ugvs: int, visible_canonical, camera: CameraConfig
+) -> FrameNoise:
+    """One frame's noise drawn from each world's generator, in the frame's order: the
+    detector's draws (:func:`draw_detector_noise`), the sonar normal, the IMU's attitude (3)
+    and gyro (3) normals, the encoder normals (N, 2).
+
+    ``gens`` holds B generators; ``visible_canonical`` (B, N) as for the detector.
+    """
+    hit, pixel, clutter, counts, keys = draw_detector_noise(
+        gens, num_ugvs, visible_canonical, camera
+    )
+    b_count, n = len(gens), num_ugvs
+    sonar = np.empty(b_count)
+    imu = np.empty((b_count, 3))
+    gyro = np.empty((b_count, 3))
+    enc = np.empty((b_count, n, 2))
+    for b, g in enumerate(gens):  # each world's own stream: its order is what counts
+        sonar[b] = g.standard_normal()
+        imu[b] = g.standard_normal(3)
+        gyro[b] = g.standard_normal(3)
+        enc[b] = g.standard_normal((n, 2))
     return FrameNoise(hit, pixel, clutter, counts, keys, sonar, imu, gyro, enc)
+
+
+def imu_readings(attitude, omega_c, attitude_noise, gyro_noise, sensors: SensorConfig):
+    """Noisy IMU readings of K worlds: ``(attitude + n_a σ_a (yaw wrapped), ω_c + n_g σ_g)``.
+
+    Args:
+        attitude: (K, 3) true roll, pitch, yaw (rad); omega_c: (K, 3) body rates (rad/s).
+        attitude_noise, gyro_noise: (K, 3) standard normals.
+    """
+    att = attitude + attitude_noise * sensors.imu_attitude_noise_std_rad
+    att[:, 2] = wrap_angle(att[:, 2])
+    return att, omega_c + gyro_noise * sensors.gyro_noise_std_radps
 
 
 def _candidates(visible_canonical, hit, detection_prob, clutter_count, c_max: int):

@@ -254,26 +254,33 @@ class PinholeCamera:
         return self.detect_projected(self.features_to_pixels(s), z, rng)
 
     def detect_projected(self, pix, depths, rng: np.random.Generator) -> Detections:
-        """:meth:`detect` from the true pixels (N, 2) and depths (N,) of the points."""
+        """:meth:`detect` from the true pixels (N, 2) and depths (N,) of the points.
+
+        The one-world view of the batched detector (:func:`~uavugv_env.sim.batch.draw_detector_noise`
+        then :func:`~uavugv_env.sim.kernels.detect_anonymous`), the one the simulator runs."""
+        from . import kernels
+        from .batch import canonical_order, draw_detector_noise, gather_rows
+
         cfg = self.config
-        z = depths
+        pix = np.asarray(pix, dtype=float)
+        z = np.asarray(depths, dtype=float)
         visible = (z > 0) & self.pixels_in_image(pix)
-        # Draw the per-point randomness in an identity-free order (by true pixel), so that
+        # The per-point draws go in an identity-free order (by true pixel), so that
         # relabelling the robots leaves the detections unchanged.
-        n = pix.shape[0]
-        canonical = np.lexsort((pix[:, 1], pix[:, 0]))
-        hit = np.empty(n, dtype=bool)
-        hit[canonical] = rng.random(n) < cfg.detection_prob
-        noise = np.empty((n, 2))
-        noise[canonical] = rng.standard_normal((n, 2)) * cfg.pixel_noise_std_px
-        keep = canonical[(visible & hit)[canonical]]  # detected points, identity-free order
-        det = pix[keep] + noise[keep]
-        n_clutter = int(rng.poisson(cfg.clutter_rate)) if cfg.clutter_rate > 0 else 0
-        clutter = rng.random((n_clutter, 2)) * np.array([self.width, self.height], dtype=float)
-        pixels = np.concatenate([det, clutter], axis=0)
-        source = np.concatenate([keep, np.full(n_clutter, -1, dtype=np.int64)])
-        order = rng.permutation(pixels.shape[0])
-        pixels = pixels[order]
-        return Detections(
-            pixels=pixels, features=self.pixels_to_features(pixels), source=source[order]
+        canonical = canonical_order(pix[None])
+        vis_c = gather_rows(visible[None], canonical)
+        _, pixel, clutter, _, keys = draw_detector_noise([rng], pix.shape[0], vis_c, cfg)
+        pixels, feats, source, count, _ = kernels.detect_anonymous(
+            np.where(visible[:, None], pix, 0.0)[None],
+            canonical,
+            keys,
+            pixel,
+            clutter,
+            cfg.pixel_noise_std_px,
+            self.f,
+            (self.cu, self.cv),
+            self.width,
+            self.height,
         )
+        c = int(count[0])
+        return Detections(pixels=pixels[0, :c], features=feats[0, :c], source=source[0, :c])

@@ -22,13 +22,11 @@ keeps a generator of its own. Units: metres, radians, seconds.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .config import SensorConfig, UGVConfig
-from .geometry import wrap_angle
 
 __all__ = ["Sonar", "SonarReading", "IMU", "IMUReading", "WheelEncoders", "Odometry"]
 
@@ -52,21 +50,15 @@ class Sonar:
         return float(np.asarray(position)[2]) / cos_tilt
 
     def read(self, position, rot_c, rng: np.random.Generator) -> SonarReading:
-        cfg = self.config
-        r = self.true_range(position, rot_c)
-        noise = rng.standard_normal() * cfg.sonar_noise_std_m
-        valid = bool(np.isfinite(r) and cfg.sonar_min_range_m <= r <= cfg.sonar_max_range_m)
-        if not np.isfinite(r):
-            r = cfg.sonar_max_range_m
-        r = r + noise
-        lo, hi = cfg.sonar_min_range_m, cfg.sonar_max_range_m
-        q = cfg.sonar_quantum_m
-        if q > 0:
-            # Round to the grid, then clip to the grid points inside [min, max].
-            r = round(r / q) * q
-            lo, hi = math.ceil(lo / q - 1e-9) * q, math.floor(hi / q + 1e-9) * q
-        r = min(max(r, lo), hi)
-        return SonarReading(range_m=float(r), valid=valid)
+        """One reading (one normal drawn from ``rng``): the one-world view of
+        :func:`~uavugv_env.sim.batch.sonar_ranges`, which the simulator runs."""
+        from .batch import sonar_ranges
+
+        cos_tilt = -float(np.asarray(rot_c)[2, 2])
+        noise = np.array([rng.standard_normal()])
+        h = np.array([float(np.asarray(position)[2])])
+        r, valid = sonar_ranges(h, np.array([cos_tilt]), noise, self.config)
+        return SonarReading(range_m=float(r[0]), valid=bool(valid[0]))
 
     @staticmethod
     def height(range_m: float, rot_c) -> float:
@@ -87,14 +79,20 @@ class IMU:
         self.config = config if config is not None else SensorConfig()
 
     def read(self, attitude_rpy, omega_c, rng: np.random.Generator) -> IMUReading:
-        cfg = self.config
-        att = (
-            np.asarray(attitude_rpy, dtype=float)
-            + rng.standard_normal(3) * cfg.imu_attitude_noise_std_rad
+        """One reading (3 attitude then 3 gyro normals from ``rng``): the one-world view of
+        :func:`~uavugv_env.sim.batch.imu_readings`, which the simulator runs."""
+        from .batch import imu_readings
+
+        n_att = rng.standard_normal(3)
+        n_gyro = rng.standard_normal(3)
+        att, gyro = imu_readings(
+            np.asarray(attitude_rpy, dtype=float)[None],
+            np.asarray(omega_c, dtype=float)[None],
+            n_att[None],
+            n_gyro[None],
+            self.config,
         )
-        att[2] = float(wrap_angle(att[2]))
-        gyro = np.asarray(omega_c, dtype=float) + rng.standard_normal(3) * cfg.gyro_noise_std_radps
-        return IMUReading(attitude_rpy=att, gyro_radps=gyro)
+        return IMUReading(attitude_rpy=att[0], gyro_radps=gyro[0])
 
 
 class WheelEncoders:
@@ -128,17 +126,22 @@ class Odometry:
 
     def increments(self, wheel_increments) -> np.ndarray:
         """Robot-frame pose increments (N, 3) = (Δx, Δy, Δθ) from wheel increments."""
-        d = np.asarray(wheel_increments, dtype=float).reshape(self.n, 2) * self.ugv.wheel_radius_m
-        ds = 0.5 * (d[:, 0] + d[:, 1])
-        dth = (d[:, 0] - d[:, 1]) / self.ugv.wheel_base_m
-        return np.stack([ds * np.cos(0.5 * dth), ds * np.sin(0.5 * dth), dth], axis=1)
+        from . import kernels
+
+        wheel = np.asarray(wheel_increments, dtype=float).reshape(1, self.n, 2)
+        poses = np.zeros((1, self.n, 3))  # the increments do not depend on the pose
+        ugv = self.ugv
+        return kernels.odometry_step(poses, wheel, ugv.wheel_radius_m, ugv.wheel_base_m)[0]
 
     def update(self, wheel_increments) -> np.ndarray:
-        """Integrate one frame of increments; returns the robot-frame increments."""
-        inc = self.increments(wheel_increments)
-        th = self.poses[:, 2]
-        c, s = np.cos(th), np.sin(th)
-        self.poses[:, 0] += c * inc[:, 0] - s * inc[:, 1]
-        self.poses[:, 1] += s * inc[:, 0] + c * inc[:, 1]
-        self.poses[:, 2] = wrap_angle(th + inc[:, 2])
+        """Integrate one frame of increments; returns the robot-frame increments (the
+        one-world view of :func:`~uavugv_env.sim.kernels.odometry_step`, which the
+        simulator runs)."""
+        from . import kernels
+
+        wheel = np.asarray(wheel_increments, dtype=float).reshape(1, self.n, 2)
+        poses = self.poses.reshape(1, self.n, 3)
+        inc = kernels.odometry_step(poses, wheel, self.ugv.wheel_radius_m, self.ugv.wheel_base_m)
+        self.poses = poses[0]
+        inc = inc[0]
         return inc

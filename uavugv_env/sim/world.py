@@ -41,10 +41,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import kernels
-from .batch import BatchDetections, draw_noise_batched, draw_noise_per_world, sonar_ranges
+from .batch import (
+    BatchDetections,
+    draw_noise_batched,
+    draw_noise_per_world,
+    imu_readings,
+    sonar_ranges,
+)
 from .camera import Detections, PinholeCamera
 from .config import SimConfig
-from .geometry import wrap_angle
 from .ground import PymunkGrounds
 from .kinematic_ground import BatchKinematicGround
 from .quadrotor import BatchQuadrotorUAV
@@ -368,9 +373,7 @@ class World:
         u = self.uav_state
         rot = u.rotation[sel]
         rng_m, valid = sonar_ranges(u.position[sel, 2], -rot[:, 2, 2], noise.sonar, sens)
-        att = u.attitude[sel] + noise.imu * sens.imu_attitude_noise_std_rad
-        att[:, 2] = wrap_angle(att[:, 2])
-        gyro = u.omega_c[sel] + noise.gyro * sens.gyro_noise_std_radps
+        att, gyro = imu_readings(u.attitude[sel], u.omega_c[sel], noise.imu, noise.gyro, sens)
         # Encoders and odometry (the last angles and the poses are updated in place).
         view = isinstance(sel, slice)
         last = self._enc_last[sel]
