@@ -12,7 +12,9 @@ try:
     settings.register_profile(
         "ci", derandomize=True, suppress_health_check=[HealthCheck.too_slow], deadline=None
     )
-    if os.environ.get("CI"):
-        settings.load_profile("ci")
+    # No deadline outside CI either: a compiled kernel's first call in a process loads it
+    # from numba's cache (about a second), which is not the test's own time.
+    settings.register_profile("dev", deadline=None)
+    settings.load_profile("ci" if os.environ.get("CI") else "dev")
 except ImportError:  # pragma: no cover
     pass
