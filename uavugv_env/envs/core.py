@@ -38,7 +38,6 @@ __all__ = [
     "METRICS",
     "Core",
     "UavUgvCore",
-    "relative_ground_positions",
     "task_errors",
     "uav_layout",
     "ugv_layout",

@@ -15,7 +15,9 @@ Modules:
     kinematic_ground  kinematic ground backend over B worlds (numba kernels, numpy reference)
     threads    number of threads of the compiled kernels (``UAVUGV_NUM_THREADS``)
     sensors    sonar altimeter, IMU, wheel encoders and odometry
-    simulator  everything stepped together at the camera rate
+    world      the one simulator: B worlds stepped together at the camera rate
+    simulator  its view of one world (B = 1)
+    kernels    compiled (numba) sensing, observation and reward kernels
     config     frozen, validated configuration dataclasses
 
 All noise is drawn from one ``np.random.Generator`` passed in explicitly.
@@ -33,16 +35,19 @@ from .config import (
     UGVConfig,
     WorldConfig,
 )
-from .ground import GroundWorld, feedback_linearization, limit_wheel_speeds
+from .ground import GroundWorld, PymunkGrounds, feedback_linearization, limit_wheel_speeds
 from .kinematic_ground import BatchKinematicGround, KinematicGroundWorld
-from .quadrotor import QuadrotorUAV
+from .quadrotor import BatchQuadrotorUAV, QuadrotorUAV
 from .sensors import IMU, Odometry, Sonar, WheelEncoders
 from .simulator import SensorFrame, Simulator
+from .world import World
 from .threads import get_num_threads, set_num_threads
-from .uav import KinematicUAV, UAVModel, saturate_uav_velocity
+from .uav import BatchKinematicUAV, KinematicUAV, UAVModel, saturate_uav_velocity
 
 __all__ = [
     "BatchKinematicGround",
+    "BatchKinematicUAV",
+    "BatchQuadrotorUAV",
     "CameraConfig",
     "CircleObstacle",
     "Detections",
@@ -53,6 +58,7 @@ __all__ = [
     "Odometry",
     "PinholeCamera",
     "PolygonObstacle",
+    "PymunkGrounds",
     "QuadrotorConfig",
     "QuadrotorUAV",
     "SensorConfig",
@@ -64,6 +70,7 @@ __all__ = [
     "UAVModel",
     "UGVConfig",
     "WheelEncoders",
+    "World",
     "WorldConfig",
     "feedback_linearization",
     "get_num_threads",
