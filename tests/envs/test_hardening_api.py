@@ -70,7 +70,7 @@ def test_pixel_noise_bound_is_the_same_in_every_mode(mode):
 def test_rel_position_is_finite_when_a_ray_misses_the_ground():
     """The NaN's cause: a noisy feature whose ray does not point down has no ground point
     (depth inf); it used to enter the centroid and poison every UGV's rel_position."""
-    from uavugv_env.envs.core import relative_ground_positions  # the one formula
+    from uavugv_env.envs.modes import relative_ground_positions  # the one formula
 
     cam = PinholeCamera()
     rot = camera_rotation(0.3, -0.2, 0.7)

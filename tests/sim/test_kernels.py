@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 from uavugv_env.control.separation import min_pair_distances as np_min_pair
 from uavugv_env.envs.config import make_env_config
 from uavugv_env.envs.core import Core
-from uavugv_env.envs.core import relative_ground_positions as np_relative
+from uavugv_env.envs.modes import relative_ground_positions as np_relative
 from uavugv_env.envs.reward import REWARD_TERMS, reward_terms
 from uavugv_env.sim import PinholeCamera
 from uavugv_env.sim import kernels as K

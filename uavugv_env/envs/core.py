@@ -30,7 +30,7 @@ from ..sim.geometry import wrap_angle
 from ..sim.world import World, as_index
 from .config import EnvConfig
 from .image import render_camera_images
-from .modes import Sensed, make_mode, relative_ground_positions
+from .modes import Sensed, make_mode
 from .reward import REWARD_TERMS
 
 __all__ = [

@@ -40,9 +40,9 @@ from .kinematic_ground import BatchKinematicGround, KinematicGroundWorld
 from .quadrotor import BatchQuadrotorUAV, QuadrotorUAV
 from .sensors import IMU, Odometry, Sonar, WheelEncoders
 from .simulator import SensorFrame, Simulator
-from .world import World
 from .threads import get_num_threads, set_num_threads
 from .uav import BatchKinematicUAV, KinematicUAV, UAVModel, saturate_uav_velocity
+from .world import World
 
 __all__ = [
     "BatchKinematicGround",

@@ -21,7 +21,7 @@ over the worlds without the numpy path's temporaries:
 - :func:`min_pair_distances` (:func:`~uavugv_env.control.separation.min_pair_distances`),
   :func:`obstacle_sensing_circles` (the vector env's ``_obstacle_sensing`` for circle
   obstacles), :func:`relative_ground_positions`
-  (:func:`~uavugv_env.envs.core.relative_ground_positions`), :func:`odometry_step`
+  (:func:`~uavugv_env.envs.modes.relative_ground_positions`), :func:`odometry_step`
   (:func:`~.batch.odometry_step`) and :func:`encoder_odometry` (encoder reading and
   odometry of the vector env's ``_sense``, fused).
 
@@ -844,7 +844,7 @@ _relative = _variants(_relative_kernel)
 
 def relative_ground_positions(features, visible, height, rot, out=None):
     """``rel_position`` (B, N, 2): the back-projected ground points of the visible
-    features minus their centroid, :func:`uavugv_env.envs.core.relative_ground_positions`.
+    features minus their centroid, :func:`uavugv_env.envs.modes.relative_ground_positions`.
 
     Feature k of world b is back-projected from the camera at ``(0, 0, h_b)`` with
     ``R_c = rot[b]`` when ``visible[b, k]`` and its ray points down
