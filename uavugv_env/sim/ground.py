@@ -233,6 +233,31 @@ def check_inside_walls(config: SimConfig, poses) -> None:
         )
 
 
+def check_batch_reset(config: SimConfig, k: int, poses, obstacles) -> tuple[np.ndarray, list]:
+    """Validate a batched ground reset of k worlds (both backends): ``poses`` (k, N, 3)
+    finite and inside the walls, ``obstacles`` k tuples of obstacles. Returns the poses as
+    an array and the obstacles as a list of tuples; ``ValueError`` naming the argument."""
+    n = config.num_ugvs
+    p = np.asarray(poses, dtype=float)
+    if p.shape != (k, n, 3):
+        raise ValueError(f"poses has shape {p.shape}; expected ({k}, {n}, 3)")
+    if not np.all(np.isfinite(p)):
+        raise ValueError("poses must be finite")
+    check_inside_walls(config, p)
+    if isinstance(obstacles, (str, bytes)):
+        raise ValueError("obstacles must be a sequence of tuples of obstacles")
+    obs = [tuple(o) for o in obstacles]
+    if len(obs) != k:
+        raise ValueError(f"obstacles has {len(obs)} entries; expected one per world ({k})")
+    for j, world_obs in enumerate(obs):
+        for i, ob in enumerate(world_obs):
+            if not isinstance(ob, (CircleObstacle, PolygonObstacle)):
+                raise ValueError(
+                    f"obstacles[{j}][{i}]={ob!r} must be a CircleObstacle or PolygonObstacle"
+                )
+    return p, obs
+
+
 def check_ground_command(n: int, point_velocity_cmd) -> np.ndarray:
     """Validate one world's point-velocity commands: a finite (N, 2) float array."""
     u = np.asarray(point_velocity_cmd, dtype=float)
@@ -888,24 +913,7 @@ class PymunkGrounds:
         before any world changes; raises ``ValueError`` naming the bad argument.
         """
         idx = _kinematic()._as_index(index, self.batch_size)
-        k, n = idx.size, self.n
-        p = np.asarray(poses, dtype=float)
-        if p.shape != (k, n, 3):
-            raise ValueError(f"poses has shape {p.shape}; expected ({k}, {n}, 3)")
-        if not np.all(np.isfinite(p)):
-            raise ValueError("poses must be finite")
-        check_inside_walls(self.config, p)
-        if isinstance(obstacles, (str, bytes)):
-            raise ValueError("obstacles must be a sequence of tuples of obstacles")
-        obs = [tuple(o) for o in obstacles]
-        if len(obs) != k:
-            raise ValueError(f"obstacles has {len(obs)} entries; expected one per world ({k})")
-        for j, world_obs in enumerate(obs):
-            for i, ob in enumerate(world_obs):
-                if not isinstance(ob, (CircleObstacle, PolygonObstacle)):
-                    raise ValueError(
-                        f"obstacles[{j}][{i}]={ob!r} must be a CircleObstacle or PolygonObstacle"
-                    )
+        p, obs = check_batch_reset(self.config, idx.size, poses, obstacles)
         for j, w in enumerate(idx.tolist()):
             self.worlds[w].reset(p[j], obs[j])
         new = {name: getattr(self, name).copy() for name in _PUBLISHED}

@@ -121,7 +121,7 @@ import numpy as np
 
 from . import threads
 from .config import CircleObstacle, PolygonObstacle, SimConfig
-from .ground import check_ground_command, check_ground_reset, check_inside_walls
+from .ground import check_batch_reset, check_ground_command, check_ground_reset
 
 __all__ = [
     "BLOCK_ROBOTS",
@@ -431,24 +431,8 @@ class BatchKinematicGround:
         the reset worlds go to zero. Raises ``ValueError`` naming the bad argument.
         """
         idx = _as_index(index, self.batch_size)
-        k, n = idx.size, self.n
-        p = np.asarray(poses, dtype=float)
-        if p.shape != (k, n, 3):
-            raise ValueError(f"poses has shape {p.shape}; expected ({k}, {n}, 3)")
-        if not np.all(np.isfinite(p)):
-            raise ValueError("poses must be finite")
-        check_inside_walls(self.config, p)
-        if isinstance(obstacles, (str, bytes)):
-            raise ValueError("obstacles must be a sequence of tuples of obstacles")
-        obs = [tuple(o) for o in obstacles]
-        if len(obs) != k:
-            raise ValueError(f"obstacles has {len(obs)} entries; expected one per world ({k})")
-        for j, world_obs in enumerate(obs):
-            for i, ob in enumerate(world_obs):
-                if not isinstance(ob, (CircleObstacle, PolygonObstacle)):
-                    raise ValueError(
-                        f"obstacles[{j}][{i}]={ob!r} must be a CircleObstacle or PolygonObstacle"
-                    )
+        k = idx.size
+        p, obs = check_batch_reset(self.config, k, poses, obstacles)
         for name in ("_P", "_z", "_Vp", "_V", "_omega", "_wheel", "_wheel_speeds", "_collisions"):
             setattr(self, name, getattr(self, name).copy())  # published arrays stay unchanged
         for j, w in enumerate(idx):
