@@ -25,9 +25,11 @@ from __future__ import annotations
 import numpy as np
 
 from ..sim import kernels
+from ..sim.batch import draw_noise_batched_raw, draw_noise_per_world
 from ..sim.config import CircleObstacle
 from ..sim.geometry import wrap_angle
 from ..sim.world import World, as_index
+from ._fused import PARTS, sense_worlds
 from .config import EnvConfig
 from .image import render_camera_images
 from .modes import Sensed, make_mode, relative_ground_positions
@@ -35,6 +37,8 @@ from .reward import REWARD_TERMS
 
 __all__ = [
     "CHUNK_WORLDS",
+    "FUSED",
+    "FUSED_MODES",
     "METRICS",
     "Core",
     "UavUgvCore",
@@ -45,7 +49,12 @@ __all__ = [
 ]
 
 #: Worlds sensed per numpy pass: the temporaries of a chunk stay in the CPU's cache.
+#: (With ``noise="batched"`` the noise is drawn a chunk at a time, on either path.)
 CHUNK_WORLDS = 1024
+#: The default of ``Core(fused=None)`` for B > 1: the fused kernel where it applies.
+FUSED = True
+#: The observation modes the fused kernel (:mod:`uavugv_env.envs._fused`) computes.
+FUSED_MODES = ("known_ids", "anonymous")
 #: The metrics of every mode (``estimated`` adds ``id_accuracy``, ``localization_rmse_m``).
 METRICS = (
     "centroid_error_px",
@@ -90,9 +99,21 @@ class Core:
         config: the env config.
         batch_size: B >= 1.
         noise: ``"per_world"`` or ``"batched"`` (:mod:`uavugv_env.sim.world`).
+        fused: sense with the fused kernel (:mod:`uavugv_env.envs._fused`): one compiled
+            pass per step from the drawn noise to the observations, metrics and reward,
+            bit-identical to the generic path. It applies to the modes of
+            :data:`FUSED_MODES` while no world has a polygon obstacle (the generic path
+            runs otherwise); it keeps no :attr:`last_frame`. ``None``: :data:`FUSED`
+            for B > 1, False for B = 1 (the single envs read the frame).
     """
 
-    def __init__(self, config: EnvConfig, batch_size: int = 1, noise: str = "per_world") -> None:
+    def __init__(
+        self,
+        config: EnvConfig,
+        batch_size: int = 1,
+        noise: str = "per_world",
+        fused: bool | None = None,
+    ) -> None:
         self.config = cfg = config
         self.world = World(cfg.sim, batch_size, noise)
         self.batch_size = b = self.world.batch_size
@@ -138,6 +159,12 @@ class Core:
         self.obstacles: list[tuple] = [()] * b
         self._circles = np.zeros((b, 0, 3))
         self._slot_kind = np.zeros((b, 0), dtype=np.int8)  # 0 none, 1 circle, 2 polygon
+        self._has_polygon = False
+        if fused is None:
+            fused = FUSED and b > 1
+        self.fused = bool(fused) and self.mode.name in FUSED_MODES
+        if self.fused:
+            self._init_fused()
 
     # --- starting state -----------------------------------------------------------
     def reset_worlds(self, index, gens, starts) -> None:
@@ -185,6 +212,7 @@ class Core:
                     self._slot_kind[i, j] = 1
                 else:
                     self._slot_kind[i, j] = 2
+        self._has_polygon = bool(np.any(self._slot_kind == 2))
 
     # --- transition ---------------------------------------------------------------
     def step(self, actions, index=None) -> None:
@@ -210,6 +238,10 @@ class Core:
             return
         if idx is not None and idx.size == b and np.array_equal(idx, np.arange(b)):
             idx = None
+        if self.fused and not self._has_polygon:
+            self.last_frame = None
+            self._sense_fused(idx)
+            return
         if idx is None and b > CHUNK_WORLDS:
             self.last_frame = None
             for lo in range(0, b, CHUNK_WORLDS):
@@ -291,6 +323,171 @@ class Core:
         if self.images is not None:
             self._render_images(sel, worlds)
         self._evaluate(sel, worlds, proj, sensed)
+
+    # --- the fused path ---------------------------------------------------------------
+    def _init_fused(self) -> None:
+        """The fused kernel's constants (:mod:`uavugv_env.envs._fused`)."""
+        cfg = self.config
+        cam, sens = cfg.sim.camera, cfg.sim.sensors
+        ul, gl = self.uav_layout, self.ugv_layout
+        shapes = {
+            "detections": (self.config.num_slots, 2),
+            "mask": (self.config.num_slots,),
+            "features": (self.n, 2),
+            "visible": (self.n,),
+            "uav_state": (8,),
+            "task": (3,),
+            "own_feature": (2,),
+            "own_visible": (1,),
+            "rel_position": (2,),
+            "odometry": (4,),
+            "obstacle": (3,),
+        }
+        for lay in (ul, gl):
+            for p in lay.parts:
+                if p.name not in shapes or tuple(p.shape) != shapes[p.name]:
+                    raise ValueError(f"part {p.name!r} {p.shape} is not one the fused kernel writes")
+        self._uav_off = np.array([ul.slices[p].start if p in ul else -1 for p in PARTS])
+        self._ugv_off = np.array([gl.slices[p].start if p in gl else -1 for p in PARTS])
+        pp = cam.principal_point_px
+        self._cam_prm = np.array(
+            [cam.focal_px, pp[0], pp[1], cam.width_px, cam.height_px, cam.detection_prob,
+             self._scale[0], self._scale[1]], dtype=float,
+        )  # fmt: skip
+        lo, hi, q = sens.sonar_min_range_m, sens.sonar_max_range_m, sens.sonar_quantum_m
+        if q > 0:
+            lo_q, hi_q = np.ceil(lo / q - 1e-9) * q, np.floor(hi / q + 1e-9) * q
+        else:
+            lo_q, hi_q = lo, hi
+        self._sonar_prm = np.array([lo, hi, q, lo_q, hi_q], dtype=float)
+        self._task_prm = np.array(
+            [cfg.sigma_d[0], cfg.sigma_d[1], cfg.gamma_d, cam.focal_px,
+             self.half_size[0], self.half_size[1]], dtype=float,
+        )  # fmt: skip
+        self._all_worlds = np.arange(self.batch_size, dtype=np.intp)
+        self._metrics_f = tuple(
+            self.metrics[k]
+            for k in (
+                "centroid_error_px",
+                "variance_error_px2",
+                "formation_error_m2",
+                "uav_height_m",
+                "min_ugv_distance_m",
+            )
+        )
+        self._metrics_i = tuple(self.metrics[k] for k in ("ugvs_in_fov", "collisions", "ugv_contacts"))
+        self._terms = tuple(self.reward_terms[k] for k in REWARD_TERMS)
+        n = self.n
+        self._noise_hit = np.empty((self.batch_size, n))
+        self._noise_normals = np.empty((self.batch_size, 4 * n + 7), np.float32)
+
+    def _draw_batched(self, k: int, chunked: bool):
+        """The batched noise of k worlds, drawn a chunk of :data:`CHUNK_WORLDS` at a time
+        when ``chunked`` (the generic path's stream): (hit, normals, counts, clutter, keys)."""
+        w = self.world
+        cam = self.config.sim.camera
+        n = self.n
+        permute = self.mode.needs_detections
+        hit, normals = self._noise_hit[:k], self._noise_normals[:k]
+        if not chunked:
+            _, _, counts, clutter, keys = draw_noise_batched_raw(
+                w.batch_rng, k, n, cam, permute, out=(hit, normals)
+            )
+            return hit, normals, counts, clutter, keys
+        parts = []
+        for lo in range(0, k, CHUNK_WORLDS):
+            hi = min(lo + CHUNK_WORLDS, k)
+            out = (hit[lo:hi], normals[lo:hi])
+            parts.append(draw_noise_batched_raw(w.batch_rng, hi - lo, n, cam, permute, out)[2:])
+        counts = np.concatenate([p[0] for p in parts])
+        c_max = max(p[1].shape[1] for p in parts)
+        if all(p[1].shape[1] == c_max for p in parts):
+            clutter = np.concatenate([p[1] for p in parts])
+            keys = np.concatenate([p[2] for p in parts])
+        else:  # pad to the widest chunk: empty clutter slots are not detections
+            clutter = np.zeros((k, c_max, 2))
+            keys = np.full((k, parts[0][2].shape[1] and n + c_max), np.inf)
+            lo = 0
+            for _, cl, ks in parts:
+                hi = lo + cl.shape[0]
+                clutter[lo:hi, : cl.shape[1]] = cl
+                keys[lo:hi, : ks.shape[1]] = ks
+                lo = hi
+        return hit, normals, counts, clutter, keys
+
+    def _sense_fused(self, idx) -> None:
+        """The fused :meth:`_sense` of the worlds ``idx`` (None: all), in one pass."""
+        cfg = self.config
+        sens = cfg.sim.sensors
+        w = self.world
+        n = self.n
+        b = self.batch_size
+        worlds = self._all_worlds if idx is None else idx
+        sel = slice(None) if idx is None else idx
+        k = worlds.shape[0]
+        ground = w.ground
+        u = w.uav_state
+        if w.noise == "per_world":
+            _, _, vis_c = w._project(sel)
+            noise = draw_noise_per_world([w.gens[i] for i in worlds], n, vis_c, cfg.sim.camera)
+            hit, pixel, keys, clutter = noise.hit, noise.pixel, noise.keys, noise.clutter
+            counts, sonar, imu, gyro, enc = (
+                noise.clutter_count, noise.sonar, noise.imu, noise.gyro, noise.encoders
+            )  # fmt: skip
+        else:
+            hit, normals, counts, clutter, keys = self._draw_batched(
+                k, idx is None and b > CHUNK_WORLDS
+            )
+            pixel = normals[:, : 2 * n].reshape(k, n, 2)
+            enc = normals[:, 2 * n : 4 * n].reshape(k, n, 2)
+            sonar = normals[:, 4 * n]
+            imu = normals[:, 4 * n + 1 : 4 * n + 4]
+            gyro = normals[:, 4 * n + 4 :]
+        # numpy's trigonometry, exactly as the generic path takes it.
+        att = u.attitude[sel] + imu * sens.imu_attitude_noise_std_rad
+        att[:, 2] = wrap_angle(att[:, 2])
+        yaw = wrap_angle(att[:, 2])
+        trig = np.empty((k, 8))
+        trig[:, 0] = np.cos(att[:, 0])
+        trig[:, 1] = np.sin(att[:, 0])
+        trig[:, 2] = np.cos(att[:, 1])
+        trig[:, 3] = np.sin(att[:, 1])
+        trig[:, 4] = np.cos(yaw)
+        trig[:, 5] = np.sin(yaw)
+        trig[:, 6] = np.cos(att[:, 2])
+        trig[:, 7] = np.sin(att[:, 2])
+        # Encoders and odometry (World.sense's, in place).
+        if idx is None:
+            last, odo = w._enc_last, w.odometry_poses
+        else:
+            last, odo = w._enc_last[idx], w.odometry_poses[idx]
+        inc, _ = kernels.encoder_odometry(
+            ground.wheel_angles[sel], last, enc, sens.encoder_noise_std_rad, odo,
+            cfg.sim.ugv.wheel_radius_m, cfg.sim.ugv.wheel_base_m,
+        )  # fmt: skip
+        if idx is not None:
+            w._enc_last[idx] = last
+            w.odometry_poses[idx] = odo
+        th = odo[..., 2]
+        ndt = pixel.dtype.type
+        std = np.array(
+            [ndt(cfg.sim.camera.pixel_noise_std_px), ndt(sens.sonar_noise_std_m),
+             ndt(sens.gyro_noise_std_radps)], dtype=pixel.dtype,
+        )  # fmt: skip
+        sense_worlds(
+            worlds, self.mode.name == "anonymous",
+            ground.point_positions, ground.poses, u.position, u.rotation, u.omega_c,
+            self._circles, self._slot_kind, ground.step_collisions, self.steps, self.action_sq,
+            hit, pixel, keys, clutter, counts, sonar, gyro,
+            att, trig, inc, np.cos(th), np.sin(th),
+            self._cam_prm, self._sonar_prm, std, self._task_prm, self._reward_params,
+            float(cfg.obstacle_sensing_m), float(w.dt), int(cfg.num_slots),
+            self._uav_off, self._ugv_off, self.du, self.dg, self._low, self._high,
+            self.obs, self.true_features, self.true_visible, self.out_of_view_steps,
+            self.uav_state, self.task, self.est_height, self.est_rot,
+            self.id_features, self.id_visible, self._metrics_f, self._metrics_i,
+            self._terms, self.rewards,
+        )  # fmt: skip
 
     def _render_images(self, sel, worlds) -> None:
         """The ``"image"`` observation of the worlds: the picture from the camera model."""

@@ -37,6 +37,7 @@ __all__ = [
     "canonical_order",
     "detect",
     "draw_noise_batched",
+    "draw_noise_batched_raw",
     "draw_noise_per_world",
     "gather_rows",
     "level_features",
@@ -218,6 +219,43 @@ def _candidates(visible_canonical, hit, detection_prob, clutter_count, c_max: in
     return valid
 
 
+def draw_noise_batched_raw(
+    rng: np.random.Generator,
+    batch: int,
+    num_ugvs: int,
+    camera: CameraConfig,
+    permute: bool = True,
+    out=None,
+):
+    """The draws of :func:`draw_noise_batched`, in its order, before the detection mask.
+
+    Returns ``(hit (B, N), normals (B, 4N + 7) float32, clutter_count (B,), clutter (B, C,
+    2), keys (B, N + C))``: ``normals`` holds the pixel noise (2N), the encoders' (2N), the
+    sonar's (1), the IMU's (3) and the gyro's (3) normals; the keys are not yet set to inf
+    where a candidate is not a detection (width 0 with ``permute=False``). ``out``:
+    ``None`` or C-contiguous ``(hit, normals)`` arrays to draw into (the same numbers).
+    """
+    n = num_ugvs
+    if out is None:
+        hit = rng.random((batch, n))
+        # Every normal of the frame in one float32 draw (twice as fast as float64; the
+        # noise is scaled by standard deviations far above float32's resolution).
+        normals = rng.standard_normal((batch, 4 * n + 7), dtype=np.float32)
+    else:
+        hit, normals = out
+        rng.random(out=hit)
+        rng.standard_normal(dtype=np.float32, out=normals)
+    lam = camera.clutter_rate
+    if lam > 0 and permute:
+        counts = rng.poisson(lam, batch)
+    else:
+        counts = np.zeros(batch, dtype=np.int64)
+    c_max = int(counts.max()) if batch else 0
+    clutter = rng.random((batch, c_max, 2))
+    keys = rng.random((batch, n + c_max)) if permute else np.zeros((batch, 0))
+    return hit, normals, counts, clutter, keys
+
+
 def draw_noise_batched(
     rng: np.random.Generator,
     batch: int,
@@ -226,32 +264,24 @@ def draw_noise_batched(
     camera: CameraConfig,
     permute: bool = True,
 ) -> FrameNoise:
-    """One frame's noise for the whole batch from one generator, in a few large draws.
+    """One frame's noise for the whole batch from one generator, in a few large draws
+    (:func:`draw_noise_batched_raw`, then the keys of non-detections set to inf).
 
     ``permute=False`` skips the clutter and the random order (observations that keep
     only tagged detections, in identity order, do not depend on them).
     """
     n = num_ugvs
-    hit = rng.random((batch, n))
-    # Every normal of the frame in one float32 draw (twice as fast as float64; the noise
-    # is scaled by standard deviations far above float32's resolution).
-    normals = rng.standard_normal((batch, 4 * n + 7), dtype=np.float32)
+    hit, normals, counts, clutter, keys = draw_noise_batched_raw(
+        rng, batch, n, camera, permute
+    )
     pixel = normals[:, : 2 * n].reshape(batch, n, 2)
     enc = normals[:, 2 * n : 4 * n].reshape(batch, n, 2)
     sonar, imu, gyro = normals[:, 4 * n], normals[:, 4 * n + 1 : 4 * n + 4], normals[:, 4 * n + 4 :]
-    lam = camera.clutter_rate
-    if lam > 0 and permute:
-        counts = rng.poisson(lam, batch)
-    else:
-        counts = np.zeros(batch, dtype=np.int64)
-    c_max = int(counts.max()) if batch else 0
-    clutter = rng.random((batch, c_max, 2))
     if permute:
-        valid = _candidates(visible_canonical, hit, camera.detection_prob, counts, c_max)
-        keys = rng.random((batch, n + c_max))
+        valid = _candidates(
+            visible_canonical, hit, camera.detection_prob, counts, clutter.shape[1]
+        )
         keys[~valid] = np.inf
-    else:  # the order is not used (see the docstring)
-        keys = np.zeros((batch, 0))
     return FrameNoise(hit, pixel, clutter, counts, keys, sonar, imu, gyro, enc)
 
 
