@@ -59,31 +59,6 @@ PARTS = (
 _DET, _MASK, _FEAT, _VIS, _STATE, _TASK, _OWNF, _OWNV, _REL, _ODO, _OBST = range(11)
 
 
-@njit(cache=True, inline="always")
-def _put(obs, w, col, val, low, high):
-    """``obs[w, col] = clip(float32(val))`` with ``np.clip``'s comparisons."""
-    x = np.float32(val)
-    if x == x:
-        lo = low[col]
-        hi = high[col]
-        if not x > lo:
-            x = lo
-        if not x < hi:
-            x = hi
-    obs[w, col] = x
-
-
-@njit(cache=True, inline="always")
-def _nan_to_num(x):
-    if x != x:
-        return 0.0
-    if x == np.inf:
-        return 1.7976931348623157e308
-    if x == -np.inf:
-        return -1.7976931348623157e308
-    return x
-
-
 @njit(cache=True)
 def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
     worlds,
@@ -195,6 +170,8 @@ def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
     rel = np.zeros((n, 2))
     obst = np.zeros((n, 3))
     sep = poses[:, :, :2]
+    row = np.zeros(obs.shape[1])
+    finite = np.zeros((n, 2))
     for j in range(worlds.shape[0]):
         w = worlds[j]
         # --- projection (kernels.project_ground) -----------------------------------
@@ -438,54 +415,75 @@ def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
                 c1_ = base + off[_MASK]
                 for q in range(n_slots):
                     if q < count:
-                        _put(obs, w, c0_ + 2 * q, det[q, 0] * scale_u, low, high)
-                        _put(obs, w, c0_ + 2 * q + 1, det[q, 1] * scale_v, low, high)
-                        _put(obs, w, c1_ + q, 1.0, low, high)
+                        row[c0_ + 2 * q] = det[q, 0] * scale_u
+                        row[c0_ + 2 * q + 1] = det[q, 1] * scale_v
+                        row[c1_ + q] = 1.0
                     else:
-                        _put(obs, w, c0_ + 2 * q, 0.0, low, high)
-                        _put(obs, w, c0_ + 2 * q + 1, 0.0, low, high)
-                        _put(obs, w, c1_ + q, 0.0, low, high)
+                        row[c0_ + 2 * q] = 0.0
+                        row[c0_ + 2 * q + 1] = 0.0
+                        row[c1_ + q] = 0.0
             if off[_FEAT] >= 0:
                 c0_ = base + off[_FEAT]
                 c1_ = base + off[_VIS]
                 for k in range(n):
                     vk = 1.0 if tvis[k] else 0.0
-                    _put(obs, w, c0_ + 2 * k, det[k, 0] * scale_u * vk, low, high)
-                    _put(obs, w, c0_ + 2 * k + 1, det[k, 1] * scale_v * vk, low, high)
-                    _put(obs, w, c1_ + k, vk, low, high)
+                    row[c0_ + 2 * k] = det[k, 0] * scale_u * vk
+                    row[c0_ + 2 * k + 1] = det[k, 1] * scale_v * vk
+                    row[c1_ + k] = vk
             if off[_STATE] >= 0:
                 c0_ = base + off[_STATE]
                 for i in range(8):
-                    _put(obs, w, c0_ + i, st[i], low, high)
+                    row[c0_ + i] = st[i]
             if off[_TASK] >= 0:
                 c0_ = base + off[_TASK]
-                _put(obs, w, c0_, e0, low, high)
-                _put(obs, w, c0_ + 1, e1, low, high)
-                _put(obs, w, c0_ + 2, e2, low, high)
+                row[c0_] = e0
+                row[c0_ + 1] = e1
+                row[c0_ + 2] = e2
             if side > 0:
                 k = side - 1
                 if off[_OWNF] >= 0:
                     vk = 1.0 if tvis[k] else 0.0
                     c0_ = base + off[_OWNF]
-                    _put(obs, w, c0_, det[k, 0] * scale_u * vk, low, high)
-                    _put(obs, w, c0_ + 1, det[k, 1] * scale_v * vk, low, high)
-                    _put(obs, w, base + off[_OWNV], vk, low, high)
+                    row[c0_] = det[k, 0] * scale_u * vk
+                    row[c0_ + 1] = det[k, 1] * scale_v * vk
+                    row[base + off[_OWNV]] = vk
                 if off[_REL] >= 0:
                     c0_ = base + off[_REL]
-                    _put(obs, w, c0_, rel[k, 0], low, high)
-                    _put(obs, w, c0_ + 1, rel[k, 1], low, high)
+                    row[c0_] = rel[k, 0]
+                    row[c0_ + 1] = rel[k, 1]
                 if off[_ODO] >= 0:
                     c0_ = base + off[_ODO]
-                    _put(obs, w, c0_, odo_inc[j, k, 0] / dt, low, high)
-                    _put(obs, w, c0_ + 1, odo_inc[j, k, 2] / dt, low, high)
-                    _put(obs, w, c0_ + 2, odo_cos[j, k], low, high)
-                    _put(obs, w, c0_ + 3, odo_sin[j, k], low, high)
+                    row[c0_] = odo_inc[j, k, 0] / dt
+                    row[c0_ + 1] = odo_inc[j, k, 2] / dt
+                    row[c0_ + 2] = odo_cos[j, k]
+                    row[c0_ + 3] = odo_sin[j, k]
                 if off[_OBST] >= 0:
                     c0_ = base + off[_OBST]
-                    _put(obs, w, c0_, obst[k, 0], low, high)
-                    _put(obs, w, c0_ + 1, obst[k, 1], low, high)
-                    _put(obs, w, c0_ + 2, obst[k, 2], low, high)
+                    row[c0_] = obst[k, 0]
+                    row[c0_ + 1] = obst[k, 1]
+                    row[c0_ + 2] = obst[k, 2]
+        # float32, clipped as np.clip does (NaN kept; x > low ? x : low, then < high)
+        for c in range(row.shape[0]):
+            x = np.float32(row[c])
+            if x == x:
+                lo = low[c]
+                hi = high[c]
+                if not x > lo:
+                    x = lo
+                if not x < hi:
+                    x = hi
+            obs[w, c] = x
         # --- metrics and reward (kernels.evaluate_frame) ------------------------------
+        for k in range(n):  # np.nan_to_num
+            for i in range(2):
+                x = feats[k, i]
+                if x != x:
+                    x = 0.0
+                elif x == np.inf:
+                    x = 1.7976931348623157e308
+                elif x == -np.inf:
+                    x = -1.7976931348623157e308
+                finite[k, i] = x
         started = steps[w] > 0
         coll = 0
         if started:
@@ -494,14 +492,14 @@ def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
         m0 = 0.0
         m1 = 0.0
         for k in range(n):
-            m0 += _nan_to_num(feats[k, 0])
-            m1 += _nan_to_num(feats[k, 1])
+            m0 += finite[k, 0]
+            m1 += finite[k, 1]
         m0 /= n
         m1 /= n
         sq = 0.0
         for k in range(n):
-            d0 = _nan_to_num(feats[k, 0]) - m0
-            d1 = _nan_to_num(feats[k, 1]) - m1
+            d0 = finite[k, 0] - m0
+            d1 = finite[k, 1] - m1
             sq += d0 * d0 + d1 * d1
         gamma = 0.5 * (sq / n)
         g0 = prm[0] - m0
