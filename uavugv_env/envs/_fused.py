@@ -157,7 +157,8 @@ def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
     f, cu, cv, cam_w, cam_h = cam[0], cam[1], cam[2], cam[3], cam[4]
     p_d, scale_u, scale_v = cam[5], cam[6], cam[7]
     std_px, std_sonar, std_gyro = std[0], std[1], std[2]
-    s_lo, s_hi, s_q, s_lo_q, s_hi_q = sonar_prm[0], sonar_prm[1], sonar_prm[2], sonar_prm[3], sonar_prm[4]
+    s_lo, s_hi, s_q = sonar_prm[0], sonar_prm[1], sonar_prm[2]
+    s_lo_q, s_hi_q = sonar_prm[3], sonar_prm[4]
     feats = np.empty((n, 2))
     pix = np.empty((n, 2))
     vis = np.empty(n, dtype=np.bool_)
@@ -465,14 +466,8 @@ def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
         # float32, clipped as np.clip does (NaN kept; x > low ? x : low, then < high)
         for c in range(row.shape[0]):
             x = np.float32(row[c])
-            if x == x:
-                lo = low[c]
-                hi = high[c]
-                if not x > lo:
-                    x = lo
-                if not x < hi:
-                    x = hi
-            obs[w, c] = x
+            x = x if (x > low[c] or x != x) else low[c]
+            obs[w, c] = x if (x < high[c] or x != x) else high[c]
         # --- metrics and reward (kernels.evaluate_frame) ------------------------------
         for k in range(n):  # np.nan_to_num
             for i in range(2):

@@ -346,7 +346,9 @@ class Core:
         for lay in (ul, gl):
             for p in lay.parts:
                 if p.name not in shapes or tuple(p.shape) != shapes[p.name]:
-                    raise ValueError(f"part {p.name!r} {p.shape} is not one the fused kernel writes")
+                    raise ValueError(
+                        f"part {p.name!r} {p.shape} is not one the fused kernel writes"
+                    )
         self._uav_off = np.array([ul.slices[p].start if p in ul else -1 for p in PARTS])
         self._ugv_off = np.array([gl.slices[p].start if p in gl else -1 for p in PARTS])
         pp = cam.principal_point_px
@@ -375,7 +377,9 @@ class Core:
                 "min_ugv_distance_m",
             )
         )
-        self._metrics_i = tuple(self.metrics[k] for k in ("ugvs_in_fov", "collisions", "ugv_contacts"))
+        self._metrics_i = tuple(
+            self.metrics[k] for k in ("ugvs_in_fov", "collisions", "ugv_contacts")
+        )
         self._terms = tuple(self.reward_terms[k] for k in REWARD_TERMS)
         n = self.n
         self._noise_hit = np.empty((self.batch_size, n))

@@ -271,16 +271,12 @@ def draw_noise_batched(
     only tagged detections, in identity order, do not depend on them).
     """
     n = num_ugvs
-    hit, normals, counts, clutter, keys = draw_noise_batched_raw(
-        rng, batch, n, camera, permute
-    )
+    hit, normals, counts, clutter, keys = draw_noise_batched_raw(rng, batch, n, camera, permute)
     pixel = normals[:, : 2 * n].reshape(batch, n, 2)
     enc = normals[:, 2 * n : 4 * n].reshape(batch, n, 2)
     sonar, imu, gyro = normals[:, 4 * n], normals[:, 4 * n + 1 : 4 * n + 4], normals[:, 4 * n + 4 :]
     if permute:
-        valid = _candidates(
-            visible_canonical, hit, camera.detection_prob, counts, clutter.shape[1]
-        )
+        valid = _candidates(visible_canonical, hit, camera.detection_prob, counts, clutter.shape[1])
         keys[~valid] = np.inf
     return FrameNoise(hit, pixel, clutter, counts, keys, sonar, imu, gyro, enc)
 
