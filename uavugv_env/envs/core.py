@@ -384,6 +384,7 @@ class Core:
         n = self.n
         self._noise_hit = np.empty((self.batch_size, n))
         self._noise_normals = np.empty((self.batch_size, 4 * n + 7), np.float32)
+        self._odo_out = (np.empty((self.batch_size, n, 3)), np.empty((self.batch_size, n, 2)))
 
     def _draw_batched(self, k: int, chunked: bool):
         """The batched noise of k worlds, drawn a chunk of :data:`CHUNK_WORLDS` at a time
@@ -468,6 +469,7 @@ class Core:
         inc, _ = kernels.encoder_odometry(
             ground.wheel_angles[sel], last, enc, sens.encoder_noise_std_rad, odo,
             cfg.sim.ugv.wheel_radius_m, cfg.sim.ugv.wheel_base_m,
+            out=(self._odo_out[0][:k], self._odo_out[1][:k]),
         )  # fmt: skip
         if idx is not None:
             w._enc_last[idx] = last
