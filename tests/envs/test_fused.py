@@ -123,3 +123,26 @@ def test_fused_default_and_modes():
     assert not Core(cfg, 2, fused=False).fused
     est = make_env_config(observation_mode="image", ground_backend="kinematic")
     assert not Core(est, 2, fused=True).fused
+
+
+def test_fused_copies_continue():
+    """deepcopy and pickle of a fused core mid-run continue bit-identically."""
+    import copy
+    import pickle
+
+    cfg = make_env_config(
+        observation_mode="anonymous", ground_backend="kinematic", clutter_rate=1.0
+    )
+    b = 4
+    core = Core(cfg, b, "batched", fused=True)
+    core.world.seed_batch_noise(range(b))
+    _reset(core, cfg, np.arange(b), range(b))
+    rng = np.random.default_rng(0)
+    core.step(rng.uniform(-1, 1, (b, 3 + 2 * cfg.num_ugvs)))
+    copies = [copy.deepcopy(core), pickle.loads(pickle.dumps(core))]
+    for t in range(3):
+        a = rng.uniform(-1, 1, (b, 3 + 2 * cfg.num_ugvs))
+        for c in (core, *copies):
+            c.step(a)
+        for c in copies:
+            _assert_same(core, c, f"copy, step {t}")
