@@ -37,7 +37,7 @@ import dataclasses
 
 import numpy as np
 
-from .control import TaskPriorityController, repulsive_velocity
+from .control import TaskPriorityController, damped_gram_solve, repulsive_velocity
 from .envs.config import IDENTITY_MODES
 from .scenarios import SumOfSinesVelocities
 from .sim import CircleObstacle, PinholeCamera
@@ -435,6 +435,10 @@ class AnalyticPolicy:
         self.uav_layout = self.par.uav_layout
         self.ugv_layout = self.par.ugv_layout
         self._last_rel = np.zeros((self.n, 2))
+        self._b = cfg.sim.ugv.offset_b_m
+        self._sent_v_g = None  # (N, 2) UGV commands (m/s, W) of the last act, as sent
+        #: (N, 2) the UGVs' measured point-B velocity minus the command sent for them (m/s)
+        self.observed_deviation = np.zeros((self.n, 2))
         #: the controller's :class:`~uavugv_env.control.ControlOutput` of the last ``act``
         #: (``None`` when nothing was detected): its terms, saturation and ``avoiding``.
         self.last_output = None
@@ -443,6 +447,8 @@ class AnalyticPolicy:
         """Forget the remembered positions, the attitude filter and the identity lock
         (call at episode start)."""
         self._last_rel = np.zeros((self.n, 2))
+        self._sent_v_g = None
+        self.observed_deviation = np.zeros((self.n, 2))
         self._tilt = None
         self._tilt_count = 0
         self.trust.reset()
@@ -475,6 +481,7 @@ class AnalyticPolicy:
         self._tilt = None if other._tilt is None else other._tilt.copy()
         self._tilt_count = other._tilt_count
         self._last_rel = other._last_rel.copy()
+        self._sent_v_g = None if other._sent_v_g is None else other._sent_v_g.copy()
         if self.persistent is not None and other.persistent is not None:
             self.persistent._past = [a.copy() for a in other.persistent._past]
         if self.altitude_guard is not None and other.altitude_guard is not None:
@@ -521,6 +528,7 @@ class AnalyticPolicy:
         cfg = self.config
         use_ids = self.identities and self._identities_trusted(uav)
         self._steps += 1
+        self.observed_deviation = self._observed_deviation(ugv)
         if self.identities:
             vis = uav["visible"] > 0.5
             s = self._features(uav["features"])
@@ -561,7 +569,8 @@ class AnalyticPolicy:
                     nav_velocity=self.nav,
                     visible=vis,
                 )
-                v_c, v_g = out.v_c, out.v_g
+                v_c = out.v_c + self._deviation_compensation(out.task, self.observed_deviation)
+                v_g = out.v_g
             else:
                 sv, zv = s[vis], depths[vis]
                 out = self.free_controller.command(sv, zv, rot, gyro, nav_velocity=self.nav)
@@ -576,7 +585,47 @@ class AnalyticPolicy:
         actions = {"uav": np.clip(v_c / cfg.uav_speed_mps, -1, 1).astype(np.float32)}
         for k in range(self.n):
             actions[f"ugv_{k}"] = np.clip(v_g[k] / cfg.ugv_speed, -1, 1).astype(np.float32)
+        self._sent_v_g = np.stack(
+            [actions[f"ugv_{k}"].astype(float) * cfg.ugv_speed for k in range(self.n)]
+        )
         return actions
+
+    def _observed_deviation(self, ugv: list) -> np.ndarray:
+        """(N, 2) ``d_k = v_B,k − u_k``: UGV k's point-B velocity over the last frame,
+        from its own odometry (forward speed v, yaw rate ω, heading θ:
+        ``v_B = v (cos θ, sin θ) + b ω (−sin θ, cos θ)``), minus the command ``u_k`` this
+        policy sent for it (zero before the first command).
+
+        Zero while the UGVs follow the commands (up to odometry noise and wheel-speed
+        limits); the velocity imposed from outside when their actions come from elsewhere
+        (a user, a scripted motion), or the slip of a blocked robot's wheels."""
+        if self._sent_v_g is None:
+            return np.zeros((self.n, 2))
+        odo = np.array([u["odometry"] for u in ugv], dtype=float)
+        v, w, c, s = odo[:, 0], odo[:, 1], odo[:, 2], odo[:, 3]
+        b = self._b
+        v_b = np.stack([v * c - b * w * s, v * s + b * w * c], axis=1)
+        return v_b - self._sent_v_g
+
+    def _deviation_compensation(self, task, deviation: np.ndarray) -> np.ndarray:
+        """(3,) ``−(J^c)⁻¹ J^g d``: the UAV velocity that cancels, in the primary task, the
+        UGVs' observed deviation ``d`` (:meth:`_observed_deviation`) from their commands.
+
+        The controller's compensation (eq. 18) cancels the commanded additional-task
+        velocities on the assumption that the UGVs execute them; with this term the image
+        error obeys ``ė = −K e`` for the UGVs' *actual* velocities, predicted one frame
+        ahead as ``u + d`` (so in Scheme 2 the UAV also takes over the share of the primary
+        task that UGVs moved from outside do not carry out). ``J^c``, ``J^g`` are those of
+        ``task`` (its visible robots; the damped right inverse of the controller)."""
+        out = np.zeros(3)
+        if task is None or not np.any(deviation):
+            return out
+        rows = task.rows
+        jc = task.J_c[:rows, :rows]
+        jg2 = task.J_g_stack[:rows].reshape(rows, -1)
+        y, _ = damped_gram_solve(jc @ jc.T, jg2 @ deviation.reshape(-1), self.controller.damping_rel)
+        out[:rows] = -(jc.T @ y)
+        return out
 
     def _identities_trusted(self, uav: dict) -> bool:
         """Whether to act on the reconstructed identities (see ``min_confidence``)."""
