@@ -677,16 +677,23 @@ class RelativeLocalizer:
             rank = np.arange(order.size) - np.searchsorted(grp, grp, side="left")
             order = order[rank < 3]
             order = order[np.argsort(-score[order], kind="stable")]
-            # Coasting hypotheses are clustered only among themselves: one that coasts next
-            # to a detection lost it to another identity's lead (or is outside its gate),
-            # so it is a different target.
+            # A coasting hypothesis whose point B lies within same_target_radius_m of a
+            # detection is on that detection's robot (two points B are never that close:
+            # the bodies keep them ≥ 2 radius − 2 b apart), so it competes for that target;
+            # the others are clustered among themselves.
+            r2 = p.same_target_radius_m**2
             hb = ekf.point_b(self.mean[alive_idx[order]], self.b)
-            near = (
-                ((hb[:, None, :] - hb[None, :, :]) ** 2).sum(axis=2) < p.same_target_radius_m**2
-            ).tolist()
             label = [-1] * order.size
+            if n_det:
+                d2_det = ((hb[:, None, :] - pts[None, :, :]) ** 2).sum(axis=2)
+                on_det = np.argmin(d2_det, axis=1)
+                for i in np.nonzero(d2_det[np.arange(order.size), on_det] < r2)[0].tolist():
+                    label[i] = int(on_det[i])
+            near = (((hb[:, None, :] - hb[None, :, :]) ** 2).sum(axis=2) < r2).tolist()
             heads: list[int] = []
             for i in range(order.size):
+                if label[i] >= 0:
+                    continue
                 row = near[i]
                 for h in heads:
                     if row[h]:
