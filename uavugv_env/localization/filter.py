@@ -72,17 +72,17 @@ Hypothesis management (recovery):
 
 Assignment:
     Targets are this frame's detections plus clusters (radius ``same_target_radius_m``) of
-    each identity's three best coasting hypotheses. The score of identity k for target t is
+    each identity's three best coasting hypotheses; a coasting hypothesis whose point B
+    lies within that radius of a detection belongs to that detection's target instead
+    (two robots' points B are never that close), so two identities cannot both hold one
+    robot. (Otherwise a coasting copy of identity k on a neighbour's track, e.g. its lead
+    that lost the neighbour's detection to the neighbour's own identity, can keep more
+    evidence than k's hypothesis on its own robot when the robots have long moved alike,
+    standing still in formation; k is then reported on the neighbour with a high
+    confidence and its own robot's detection is left to nobody.) The score of identity k for target t is
     the best evidence among k's hypotheses on t; ``scipy.optimize.linear_sum_assignment``
     maximizes the total evidence with one target per identity (i.e. it minimizes the
-    summed negative log-likelihoods), plus ``log(λ / λ_c)`` for every identity on a
-    detection, ``λ_c = (κ + 0.1) / A`` the false-detection density: the single-target
-    scores count the other robots' detections as background λ, but in a joint assignment
-    a detection that no identity takes can only be a false one. Without it, a coasting
-    hypothesis of identity k on a neighbour's track (missed this frame, its evidence
-    still high when the robots have long moved alike, e.g. standing still) can outscore
-    k's hypothesis on its own robot's detection, which is then left to nobody. The
-    reported pose of k is its best hypothesis on its
+    summed negative log-likelihoods). The reported pose of k is its best hypothesis on its
     target ("best-hypothesis selection": the max-evidence mode, never a mean over modes).
     Its confidence is the log-odds margin of the joint assignment: with S* the best total
     evidence and S*₋ₖ the best total when k may not take its target,
@@ -226,11 +226,6 @@ class RelativeLocalizer:
         self._q_pos_contact = p.contact_slip_std_mps**2 * self.dt
         self._q_heading_contact = p.contact_heading_slip_std_radps**2 * self.dt
         self._beta = math.exp(-self.dt / p.evidence_time_s)
-        # log(λ / λ_c): a detection no identity takes is a false one (density
-        # λ_c = (κ + 0.1) / A), not the background λ of the single-target scores
-        self._explained_bonus = math.log(
-            (p.clutter_rate + p.detection_prob * (self.n - 1) + 0.1) / (p.clutter_rate + 0.1)
-        )
         self._log_miss_floor = math.log(1.0 - p.detection_prob)
         self._feature_var = p.pixel_noise_var_px2 / (p.focal_px * p.focal_px)
         self._tilt_var = p.filtered_attitude_std_rad**2
@@ -717,9 +712,6 @@ class RelativeLocalizer:
             best_hyp[ident[sel], tgt[sel]] = alive_idx[sel]
         finite = np.isfinite(best_score)
         cost = np.where(finite, -best_score, _BIG)
-        # An identity on a detection also explains that detection, which would otherwise
-        # be a false one (see the module docstring, "Assignment").
-        cost[:, :n_det] -= np.where(finite[:, :n_det], self._explained_bonus, 0.0)
         cost = np.concatenate([cost, np.full((n, n), _DUMMY)], axis=1)
         rows, cols = linear_sum_assignment(cost)
         t_of = np.empty(n, dtype=np.int64)
