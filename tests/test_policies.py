@@ -181,6 +181,33 @@ def test_estimated_mode_keeps_every_ugv_in_view_under_external_motion(scheme):
     assert np.mean([m["ugvs_in_fov"] == 4 for m in trace]) >= 0.99
 
 
+@pytest.mark.parametrize("scheme", [1, 2])
+def test_the_uav_cancels_ugv_motion_imposed_from_outside(scheme):
+    """Every UGV's action is replaced by the same constant velocity (0.15, 0.05) m/s. The
+    policy sees the deviation from its commands in the odometry and the UAV cancels it
+    (``ė = −K e`` for the actual motion): the centroid error decays to about a frame's
+    motion (< 2 px). Compensating only the commanded velocities, the UAV lagged 9 px
+    (Scheme 1) and 16 px (Scheme 2, the UGVs' share of the task never executed)."""
+    env = uavugv_env.parallel_env(num_ugvs=4, observation_mode="known_ids", max_cycles=150)
+    obs, _ = env.reset(seed=0)
+    pol = AnalyticPolicy(env, scheme=scheme)
+    v_ext = np.array([0.15, 0.05])
+    errs, dev_err = [], []
+    sent = None
+    while env.agents:
+        act = pol.act(obs)
+        if sent is not None:  # this act saw the frame moved by the last replaced action
+            dev_err.append(np.abs(pol.observed_deviation - (v_ext - sent)))
+        sent = np.stack([act[f"ugv_{k}"] * env.config.ugv_speed for k in range(4)])
+        for k in range(4):
+            act[f"ugv_{k}"] = (v_ext / env.config.ugv_speed).astype(np.float32)
+        obs, _, terms, _, infos = env.step(act)
+        errs.append(infos["uav"]["metrics"]["centroid_error_px"])
+    assert not any(terms.values())
+    assert np.max(dev_err) < 0.06 and np.mean(dev_err) < 0.015  # odometry noise (m/s)
+    assert np.mean(errs[-60:]) < 2.0
+
+
 def test_estimated_observation_has_the_raw_detections():
     env = uavugv_env.parallel_env(num_ugvs=3, observation_mode="estimated", clutter_rate=2.0)
     obs, _ = env.reset(seed=3)
