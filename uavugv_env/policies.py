@@ -623,7 +623,9 @@ class AnalyticPolicy:
         rows = task.rows
         jc = task.J_c[:rows, :rows]
         jg2 = task.J_g_stack[:rows].reshape(rows, -1)
-        y, _ = damped_gram_solve(jc @ jc.T, jg2 @ deviation.reshape(-1), self.controller.damping_rel)
+        y, _ = damped_gram_solve(
+            jc @ jc.T, jg2 @ deviation.reshape(-1), self.controller.damping_rel
+        )
         out[:rows] = -(jc.T @ y)
         return out
 
