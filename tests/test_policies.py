@@ -208,6 +208,35 @@ def test_the_uav_cancels_ugv_motion_imposed_from_outside(scheme):
     assert np.mean(errs[-60:]) < 2.0
 
 
+def test_estimated_mode_keeps_a_team_driven_apart_from_outside_in_view():
+    """Scheme 2 on trusted estimated identities (after 2 s of exploration), every UGV
+    driven straight away from the team's centroid by the user at 0.075–0.19 m/s (each its
+    own speed, so the filter can tell them apart). The UAV must climb to keep the
+    spreading team in view. When it compensated only the commanded UGV velocities, it
+    held its share of the task alone while the UGVs never carried out theirs (nor the
+    commanded formation, which pulls them in): it lost a robot and the episode ended at
+    14.7 s (all in view 0.86)."""
+    env = uavugv_env.parallel_env(num_ugvs=4, observation_mode="estimated", max_cycles=450)
+    obs, _ = env.reset(seed=0)
+    pol = AnalyticPolicy(env, scheme=2, seed=0, min_explore_s=2.0)
+    speed = 0.15 * (0.5 + 0.25 * np.arange(4))
+    in_view, trusted, terminated = [], [], False
+    while env.agents:
+        act = pol.act(obs)
+        p = env.core.sim.ground.point_positions
+        out = p - p.mean(axis=0)
+        v = out / np.linalg.norm(out, axis=1, keepdims=True) * speed[:, None]
+        for k in range(4):
+            act[f"ugv_{k}"] = np.clip(v[k] / env.config.ugv_speed, -1, 1).astype(np.float32)
+        obs, _, terms, _, infos = env.step(act)
+        in_view.append(infos["uav"]["metrics"]["ugvs_in_fov"] == 4)
+        trusted.append(pol.identities_trusted)
+        terminated = terminated or terms["uav"]
+    assert not terminated and len(in_view) == 450
+    assert np.mean(trusted) > 0.5  # the identity-based laws were in charge
+    assert np.mean(in_view) >= 0.99
+
+
 def test_estimated_observation_has_the_raw_detections():
     env = uavugv_env.parallel_env(num_ugvs=3, observation_mode="estimated", clutter_rate=2.0)
     obs, _ = env.reset(seed=3)
