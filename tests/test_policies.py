@@ -193,12 +193,11 @@ def test_the_uav_cancels_ugv_motion_imposed_from_outside(scheme):
     pol = AnalyticPolicy(env, scheme=scheme)
     v_ext = np.array([0.15, 0.05])
     errs, dev_err = [], []
-    sent = None
     while env.agents:
         act = pol.act(obs)
-        if sent is not None:  # this act saw the frame moved by the last replaced action
+        if errs:  # the last frame was moved by v_ext
+            sent = np.stack([act[f"ugv_{k}"] * env.config.ugv_speed for k in range(4)])
             dev_err.append(np.abs(pol.observed_deviation - (v_ext - sent)))
-        sent = np.stack([act[f"ugv_{k}"] * env.config.ugv_speed for k in range(4)])
         for k in range(4):
             act[f"ugv_{k}"] = (v_ext / env.config.ugv_speed).astype(np.float32)
         obs, _, terms, _, infos = env.step(act)

@@ -436,8 +436,8 @@ class AnalyticPolicy:
         self.ugv_layout = self.par.ugv_layout
         self._last_rel = np.zeros((self.n, 2))
         self._b = cfg.sim.ugv.offset_b_m
-        self._sent_v_g = None  # (N, 2) UGV commands (m/s, W) of the last act, as sent
-        #: (N, 2) the UGVs' measured point-B velocity minus the command sent for them (m/s)
+        #: (N, 2) with trusted identities: the UGVs' point-B velocities measured by their
+        #: odometry over the last frame minus the last ``act``'s commands (m/s, world axes)
         self.observed_deviation = np.zeros((self.n, 2))
         #: the controller's :class:`~uavugv_env.control.ControlOutput` of the last ``act``
         #: (``None`` when nothing was detected): its terms, saturation and ``avoiding``.
@@ -447,7 +447,6 @@ class AnalyticPolicy:
         """Forget the remembered positions, the attitude filter and the identity lock
         (call at episode start)."""
         self._last_rel = np.zeros((self.n, 2))
-        self._sent_v_g = None
         self.observed_deviation = np.zeros((self.n, 2))
         self._tilt = None
         self._tilt_count = 0
@@ -481,7 +480,6 @@ class AnalyticPolicy:
         self._tilt = None if other._tilt is None else other._tilt.copy()
         self._tilt_count = other._tilt_count
         self._last_rel = other._last_rel.copy()
-        self._sent_v_g = None if other._sent_v_g is None else other._sent_v_g.copy()
         if self.persistent is not None and other.persistent is not None:
             self.persistent._past = [a.copy() for a in other.persistent._past]
         if self.altitude_guard is not None and other.altitude_guard is not None:
@@ -528,7 +526,7 @@ class AnalyticPolicy:
         cfg = self.config
         use_ids = self.identities and self._identities_trusted(uav)
         self._steps += 1
-        self.observed_deviation = self._observed_deviation(ugv)
+        self.observed_deviation = np.zeros((self.n, 2))
         if self.identities:
             vis = uav["visible"] > 0.5
             s = self._features(uav["features"])
@@ -569,8 +567,9 @@ class AnalyticPolicy:
                     nav_velocity=self.nav,
                     visible=vis,
                 )
-                v_c = out.v_c + self._deviation_compensation(out.task, self.observed_deviation)
                 v_g = out.v_g
+                self.observed_deviation = self.measured_ugv_velocities(ugv) - v_g
+                v_c = out.v_c + self._deviation_compensation(out.task, self.observed_deviation)
             else:
                 sv, zv = s[vis], depths[vis]
                 out = self.free_controller.command(sv, zv, rot, gyro, nav_velocity=self.nav)
@@ -585,38 +584,30 @@ class AnalyticPolicy:
         actions = {"uav": np.clip(v_c / cfg.uav_speed_mps, -1, 1).astype(np.float32)}
         for k in range(self.n):
             actions[f"ugv_{k}"] = np.clip(v_g[k] / cfg.ugv_speed, -1, 1).astype(np.float32)
-        self._sent_v_g = np.stack(
-            [actions[f"ugv_{k}"].astype(float) * cfg.ugv_speed for k in range(self.n)]
-        )
         return actions
 
-    def _observed_deviation(self, ugv: list) -> np.ndarray:
-        """(N, 2) ``d_k = v_B,k − u_k``: UGV k's point-B velocity over the last frame,
-        from its own odometry (forward speed v, yaw rate ω, heading θ:
-        ``v_B = v (cos θ, sin θ) + b ω (−sin θ, cos θ)``), minus the command ``u_k`` this
-        policy sent for it (zero before the first command).
-
-        Zero while the UGVs follow the commands (up to odometry noise and wheel-speed
-        limits); the velocity imposed from outside when their actions come from elsewhere
-        (a user, a scripted motion), or the slip of a blocked robot's wheels."""
-        if self._sent_v_g is None:
-            return np.zeros((self.n, 2))
+    def measured_ugv_velocities(self, ugv: list) -> np.ndarray:
+        """(N, 2) each UGV's point-B velocity over the last frame (m/s, world axes) from
+        its own odometry in ``ugv`` (its unpacked observations): forward speed v, yaw rate
+        ω and heading θ give ``v_B = v (cos θ, sin θ) + b ω (−sin θ, cos θ)``."""
         odo = np.array([u["odometry"] for u in ugv], dtype=float)
         v, w, c, s = odo[:, 0], odo[:, 1], odo[:, 2], odo[:, 3]
         b = self._b
-        v_b = np.stack([v * c - b * w * s, v * s + b * w * c], axis=1)
-        return v_b - self._sent_v_g
+        return np.stack([v * c - b * w * s, v * s + b * w * c], axis=1)
 
     def _deviation_compensation(self, task, deviation: np.ndarray) -> np.ndarray:
-        """(3,) ``−(J^c)⁻¹ J^g d``: the UAV velocity that cancels, in the primary task, the
-        UGVs' observed deviation ``d`` (:meth:`_observed_deviation`) from their commands.
+        """(3,) ``−(J^c)⁻¹ J^g d`` for the UGVs' deviation ``d = v̂_g − v_g`` of their
+        predicted velocities from the commands (``observed_deviation``).
 
-        The controller's compensation (eq. 18) cancels the commanded additional-task
-        velocities on the assumption that the UGVs execute them; with this term the image
-        error obeys ``ė = −K e`` for the UGVs' *actual* velocities, predicted one frame
-        ahead as ``u + d`` (so in Scheme 2 the UAV also takes over the share of the primary
-        task that UGVs moved from outside do not carry out). ``J^c``, ``J^g`` are those of
-        ``task`` (its visible robots; the damped right inverse of the controller)."""
+        The controller's compensation (eq. 18) assumes that the UGVs execute its commands
+        ``v_g``. They may not: their actions may come from elsewhere (a user, a scripted
+        motion; in Scheme 2 their share of the primary task is then never carried out),
+        or the wheels may be limited. With their velocities predicted one frame ahead as
+        the last frame's, measured by their odometry (:meth:`measured_ugv_velocities`;
+        for UGVs that follow the commands, the last command), this term makes the image
+        error obey ``ė = −K e`` for the UGVs' actual motion, not the commanded one.
+        ``J^c``, ``J^g`` are those of ``task`` (its visible robots), inverted with the
+        controller's damping. Stateless: the same observations give the same command."""
         out = np.zeros(3)
         if task is None or not np.any(deviation):
             return out
