@@ -12,7 +12,9 @@ Per observation mode:
   plus the formation term on the relative ground positions back-projected from the
   detections (a missed robot keeps the position its own observation reported last),
   plus obstacle avoidance from the UGVs' sensors, UGV–UGV collision avoidance and the
-  ring spread on the same relative positions, all compensated on the UAV (eq. 18).
+  ring spread on the same relative positions, all compensated on the UAV (eq. 18), and
+  the UGVs' deviation from their commands too, from their odometry (UGVs moved from
+  outside the policy, :meth:`AnalyticPolicy._deviation_compensation`).
 - ``"estimated"``: identities and relative poses reconstructed by the localization
   filter (:mod:`uavugv_env.localization`). Once the identities are trusted
   (:class:`IdentityTrust`), the same laws as with known identities, on each identity's
