@@ -438,6 +438,10 @@ class AnalyticPolicy:
         self.ugv_layout = self.par.ugv_layout
         self._last_rel = np.zeros((self.n, 2))
         self._b = cfg.sim.ugv.offset_b_m
+        self._match_px = 1.0  # an identity's detection is a raw one (float32 rounding)
+        #: estimated mode: persistent raw detections that no identity held in the last
+        #: ``act`` (any makes that frame's confidence 0 for :class:`IdentityTrust`)
+        self.unexplained = 0
         #: (N, 2) with trusted identities: the UGVs' point-B velocities measured by their
         #: odometry over the last frame minus the last ``act``'s commands (m/s, world axes)
         self.observed_deviation = np.zeros((self.n, 2))
@@ -450,6 +454,7 @@ class AnalyticPolicy:
         (call at episode start)."""
         self._last_rel = np.zeros((self.n, 2))
         self.observed_deviation = np.zeros((self.n, 2))
+        self.unexplained = 0
         self._tilt = None
         self._tilt_count = 0
         self.trust.reset()
@@ -526,7 +531,10 @@ class AnalyticPolicy:
         ugv = [self.ugv_layout.unpack(observations[f"ugv_{k}"]) for k in range(self.n)]
         height, rot, gyro = self._uav_geometry(uav["uav_state"])
         cfg = self.config
-        use_ids = self.identities and self._identities_trusted(uav)
+        detected = None
+        if self.persistent is not None:  # estimated: the robots among the raw detections
+            detected = self.persistent(self._features(uav["detections"][uav["mask"] > 0.5]))
+        use_ids = self.identities and self._identities_trusted(uav, detected)
         self._steps += 1
         self.observed_deviation = np.zeros((self.n, 2))
         if self.identities:
@@ -541,11 +549,8 @@ class AnalyticPolicy:
             s = self._features(uav["detections"][mask])
             vis = np.ones(s.shape[0], dtype=bool)
             positions = None
-        detected = None
-        if self.persistent is not None:  # estimated: the robots among the raw detections
-            detected = self.persistent(self._features(uav["detections"][uav["mask"] > 0.5]))
-            if not use_ids:  # the identity-free primary task on them
-                s, vis = detected, np.ones(detected.shape[0], dtype=bool)
+        if detected is not None and not use_ids:  # the identity-free primary task on them
+            s, vis = detected, np.ones(detected.shape[0], dtype=bool)
         v_c = np.zeros(3)
         v_g = np.zeros((self.n, 2))
         self.last_output = None
@@ -622,12 +627,33 @@ class AnalyticPolicy:
         out[:rows] = -(jc.T @ y)
         return out
 
-    def _identities_trusted(self, uav: dict) -> bool:
-        """Whether to act on the reconstructed identities (see ``min_confidence``)."""
+    def _identities_trusted(self, uav: dict, detected: np.ndarray | None) -> bool:
+        """Whether to act on the reconstructed identities (see ``min_confidence``).
+
+        A frame in which a robot among the raw detections (``detected``, the persistent
+        ones) is no identity's detection counts as confidence 0 (``unexplained``): the
+        identities do not account for every robot in view, e.g. two of them hold one
+        robot (the filter's evidence cannot tell robots apart that have long moved
+        alike, standing still in formation, and its confidences can stay high while
+        wrong). Acting on them would steer the unexplained robot on another's estimate
+        and leave it out of the primary task, so it could leave the image."""
         if self.mode != "estimated":
             return self.mode == "known_ids"
-        self._trusted = self.trust.update(uav["confidence"])
+        self.unexplained = self._unexplained_detections(uav, detected)
+        conf = np.asarray(uav["confidence"], dtype=float)
+        self._trusted = self.trust.update(np.zeros_like(conf) if self.unexplained else conf)
         return self._trusted
+
+    def _unexplained_detections(self, uav: dict, detected: np.ndarray) -> int:
+        """How many of the ``detected`` features (K, 2) (normalized) lie farther than
+        ``match_px`` from every identity's detection in this frame."""
+        if detected.shape[0] == 0:
+            return 0
+        held = self._features(uav["features"])[uav["visible"] > 0.5]
+        if held.shape[0] == 0:
+            return int(detected.shape[0])
+        d2 = ((detected[:, None, :] - held[None, :, :]) ** 2).sum(axis=2).min(axis=1)
+        return int(np.count_nonzero(d2 > (self._match_px / self.f) ** 2))
 
     def _sensed_obstacles(self, positions: np.ndarray, ugv: list) -> tuple:
         """Obstacle points sensed by the UGVs, as small discs in the positions' frame.

@@ -110,35 +110,6 @@ def test_relocks_after_a_forced_swap(seed):
     assert accuracy(run, 15.0, 20.0) == 1.0  # re-locked within 7 s, and it lasts
 
 
-def test_two_identities_cannot_hold_one_robot():
-    """Identity 0 has a hypothesis on its own robot's detection (evidence 10) and a
-    coasting one 2 cm from robot 1's detection (evidence 20: e.g. its lead lost that
-    detection to identity 1's, after the robots had long stood still). Identity 1 holds
-    robot 1's detection (30). The coasting hypothesis competes for robot 1's target, so
-    identity 0 keeps its own detection; as a target of its own it won (20 + 30 > 10 + 30)
-    and robot 0's detection was left to nobody (issue 14: the robot was then steered on
-    the wrong estimate and left the image)."""
-    loc = RelativeLocalizer(2, np.random.default_rng(0))
-    m, b = loc.m, loc.b
-    pts = np.array([[0.5, 0.0], [-0.5, 0.0]])  # detections (points B, frame Y)
-
-    def put(flat, point_b, assoc, score):
-        loc.mean[flat] = (point_b[0] - b, point_b[1], 0.0)  # heading 0: B = axle + (b, 0)
-        loc.cov[flat] = np.diag([1e-4, 1e-4, 1e-2])
-        loc.alive[flat], loc.assoc[flat], loc.score[flat] = True, assoc, score
-
-    put(0, pts[0], 0, 10.0)
-    put(1, pts[1] + (0.02, 0.0), -1, 20.0)
-    put(m, pts[1], 1, 30.0)
-    est = loc._assign(pts, np.arange(2), 4.0, 0.0, 0.0)
-    assert est.detection_index.tolist() == [0, 1]
-    assert est.assigned.all()
-    np.testing.assert_allclose(est.position_m, pts, atol=1e-12)
-    # Far from every detection (0.5 m) the coasting hypothesis is a target of its own.
-    put(1, pts[1] + (0.0, 0.5), -1, 20.0)
-    assert loc._assign(pts, np.arange(2), 4.0, 0.0, 0.0).detection_index.tolist() == [-1, 1]
-
-
 def test_robots_leaving_and_reentering_the_view():
     """After a 6 s lock the UAV flies 3 m away and back (12 s): every robot leaves the
     image for seconds, coasts on odometry, and is recognised when it comes back."""

@@ -72,14 +72,7 @@ Hypothesis management (recovery):
 
 Assignment:
     Targets are this frame's detections plus clusters (radius ``same_target_radius_m``) of
-    each identity's three best coasting hypotheses; a coasting hypothesis whose point B
-    lies within that radius of a detection belongs to that detection's target instead
-    (two robots' points B are never that close), so two identities cannot both hold one
-    robot. (Otherwise a coasting copy of identity k on a neighbour's track, e.g. its lead
-    that lost the neighbour's detection to the neighbour's own identity, can keep more
-    evidence than k's hypothesis on its own robot when the robots have long moved alike,
-    standing still in formation; k is then reported on the neighbour with a high
-    confidence and its own robot's detection is left to nobody.) The score of identity k for target t is
+    each identity's three best coasting hypotheses. The score of identity k for target t is
     the best evidence among k's hypotheses on t; ``scipy.optimize.linear_sum_assignment``
     maximizes the total evidence with one target per identity (i.e. it minimizes the
     summed negative log-likelihoods). The reported pose of k is its best hypothesis on its
@@ -672,23 +665,16 @@ class RelativeLocalizer:
             rank = np.arange(order.size) - np.searchsorted(grp, grp, side="left")
             order = order[rank < 3]
             order = order[np.argsort(-score[order], kind="stable")]
-            # A coasting hypothesis whose point B lies within same_target_radius_m of a
-            # detection is on that detection's robot (two points B are never that close:
-            # the bodies keep them ≥ 2 radius − 2 b apart), so it competes for that target;
-            # the others are clustered among themselves.
-            r2 = p.same_target_radius_m**2
+            # Coasting hypotheses are clustered only among themselves: one that coasts next
+            # to a detection lost it to another identity's lead (or is outside its gate),
+            # so it is a different target.
             hb = ekf.point_b(self.mean[alive_idx[order]], self.b)
+            near = (
+                ((hb[:, None, :] - hb[None, :, :]) ** 2).sum(axis=2) < p.same_target_radius_m**2
+            ).tolist()
             label = [-1] * order.size
-            if n_det:
-                d2_det = ((hb[:, None, :] - pts[None, :, :]) ** 2).sum(axis=2)
-                on_det = np.argmin(d2_det, axis=1)
-                for i in np.nonzero(d2_det[np.arange(order.size), on_det] < r2)[0].tolist():
-                    label[i] = int(on_det[i])
-            near = (((hb[:, None, :] - hb[None, :, :]) ** 2).sum(axis=2) < r2).tolist()
             heads: list[int] = []
             for i in range(order.size):
-                if label[i] >= 0:
-                    continue
                 row = near[i]
                 for h in heads:
                     if row[h]:

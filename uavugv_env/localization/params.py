@@ -112,9 +112,7 @@ class LocalizerParams:
         merge_heading_rad: two hypotheses of one identity on the same detection with
             headings closer than this are duplicates; the weaker is dropped.
         same_target_radius_m: hypotheses not associated with a detection this frame are
-            taken to be the same target when their points B are closer than this (m),
-            and the target of a detection when it lies that close to theirs (keep it
-            below two robots' closest points B, 2 · radius − 2 b = 0.10 m by default).
+            taken to be the same target when their points B are closer than this (m).
     """
 
     detection_prob: float = 0.95
