@@ -236,6 +236,39 @@ def test_estimated_mode_keeps_a_team_driven_apart_from_outside_in_view():
     assert np.mean(in_view) >= 0.99
 
 
+def test_trust_is_lost_while_a_robot_in_view_is_no_identitys_detection():
+    """Identities trusted (confidence 1), then identity 0 reports identity 1's detection:
+    robot 0's detection, still seen, is no identity's. Each such frame counts as
+    confidence 0, so trust goes after 1/3 s (the identity-free task on the raw detections
+    then keeps robot 0 in view) and comes back 0.5 s after the identities explain every
+    robot again. (Trusting the confidences alone, the policy kept steering robot 0 on
+    robot 1's estimate and lost it: issue 14, scheme 1 clean seed 0 at 42 s.)"""
+    env = uavugv_env.parallel_env(num_ugvs=4, observation_mode="estimated")
+    obs, _ = env.reset(seed=0)
+    pol = AnalyticPolicy(env, scheme=1, min_explore_s=0.0)
+    lay = env.uav_layout
+    good = lay.unpack(obs["uav"])
+    assert good["visible"].all() and good["mask"].sum() == 4  # clean start, all in view
+    good = {k: v.copy() for k, v in good.items()}
+    good["confidence"][:] = 1.0
+    bad = {k: v.copy() for k, v in good.items()}
+    bad["features"][0] = bad["features"][1]
+
+    def run(values, steps):
+        out = []
+        for _ in range(steps):
+            pol.act({**obs, "uav": lay.pack(values)})
+            out.append((pol.identities_trusted, pol.unexplained))
+        return out
+
+    assert run(good, 15)[-1] == (True, 0)  # gained after 0.5 s
+    lost = run(bad, 10)
+    assert [u for _, u in lost] == [1] * 10
+    assert [t for t, _ in lost] == [True] * 9 + [False]  # lost after 1/3 s
+    back = run(good, 15)
+    assert [t for t, _ in back] == [False] * 14 + [True]
+
+
 def test_estimated_observation_has_the_raw_detections():
     env = uavugv_env.parallel_env(num_ugvs=3, observation_mode="estimated", clutter_rate=2.0)
     obs, _ = env.reset(seed=3)
