@@ -21,6 +21,8 @@ Per observation mode:
   assigned detection and the filter's relative positions; before, and whenever trust is
   lost, the identity-free Scheme 1 on the raw detections that persist from frame to
   frame (:class:`PersistentDetections`) while the UGVs explore by bounded random motion.
+  Trust also requires that every persistent raw detection is some identity's detection
+  (a robot in view that no identity explains counts as confidence 0).
   In both, :class:`AltitudeGuard` keeps the UAV from descending on an incomplete or
   collapsed feature set and climbs when a robot nears the border or is missing.
 - ``"anonymous"``: no identities, so the UGVs cannot take part in the primary task and
@@ -284,9 +286,10 @@ class AnalyticPolicy:
             seconds instead of carrying the first reading's noise for 1/(1 − α) frames.
         min_confidence: ``"estimated"`` mode: the reconstructed identities are used once
             every identity's confidence has stayed at or above this value for 0.5 s
-            (:class:`IdentityTrust`; at 0, at once); before, and again whenever the smallest confidence
-            stays below ``lose_confidence`` for 1/3 s, the UAV holds the identity-free
-            primary task alone (Scheme 1 on the raw detections that persist from frame to
+            (:class:`IdentityTrust`; at 0, at once); before, and again whenever the
+            smallest confidence stays below ``lose_confidence`` for 1/3 s (a frame with a
+            persistent raw detection that is no identity's counts as confidence 0), the
+            UAV holds the identity-free primary task alone (Scheme 1 on the raw detections that persist from frame to
             frame, :class:`PersistentDetections`: no identity, no clutter) and the UGVs
             drive smooth random velocities of peak speed ``explore_speed_mps`` — the
             paper's random motion, which is what lets the filter tell them apart.
