@@ -181,8 +181,8 @@ def test_estimated_mode_keeps_every_ugv_in_view_under_external_motion(scheme):
     assert np.mean([m["ugvs_in_fov"] == 4 for m in trace]) >= 0.99
 
 
-@pytest.mark.parametrize("scheme", [1, 2])
-def test_the_uav_cancels_ugv_motion_imposed_from_outside(scheme):
+@pytest.mark.parametrize(("scheme", "compensate"), [(1, True), (2, True), (2, False)])
+def test_the_uav_cancels_ugv_motion_imposed_from_outside(scheme, compensate):
     """Every UGV's action is replaced by the same constant velocity (0.15, 0.05) m/s. The
     policy sees the deviation from its commands in the odometry and the UAV cancels it
     (``ė = −K e`` for the actual motion): the centroid error decays to about a frame's
@@ -190,7 +190,7 @@ def test_the_uav_cancels_ugv_motion_imposed_from_outside(scheme):
     (Scheme 1) and 16 px (Scheme 2, the UGVs' share of the task never executed)."""
     env = uavugv_env.parallel_env(num_ugvs=4, observation_mode="known_ids", max_cycles=150)
     obs, _ = env.reset(seed=0)
-    pol = AnalyticPolicy(env, scheme=scheme)
+    pol = AnalyticPolicy(env, scheme=scheme, compensate_measured=compensate)
     v_ext = np.array([0.15, 0.05])
     errs, dev_err = [], []
     while env.agents:
@@ -204,7 +204,10 @@ def test_the_uav_cancels_ugv_motion_imposed_from_outside(scheme):
         errs.append(infos["uav"]["metrics"]["centroid_error_px"])
     assert not any(terms.values())
     assert np.max(dev_err) < 0.06 and np.mean(dev_err) < 0.015  # odometry noise (m/s)
-    assert np.mean(errs[-60:]) < 2.0
+    if compensate:
+        assert np.mean(errs[-60:]) < 2.0
+    else:  # eq. 18 alone: the UAV lags the motion it was not told about
+        assert np.mean(errs[-60:]) > 5.0
 
 
 def test_estimated_mode_keeps_a_team_driven_apart_from_outside_in_view():

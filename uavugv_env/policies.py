@@ -303,6 +303,10 @@ class AnalyticPolicy:
             command (:class:`AltitudeGuard`: no descent on an incomplete feature set or
             with a robot near the image border, a climb to bring robots back in).
         seed: seed of those random velocities.
+        compensate_measured: with (trusted) identities, also cancel on the UAV the UGVs'
+            deviation from the commands, measured by their odometry
+            (:meth:`_deviation_compensation`; for UGVs moved from outside the policy).
+            ``False``: the paper's eq. 18 alone (the commanded velocities).
     """
 
     def __init__(
@@ -331,6 +335,7 @@ class AnalyticPolicy:
         lose_confidence: float = 0.5,
         explore_excursion_m: float = 0.4,
         altitude_guard: bool | None = None,
+        compensate_measured: bool = True,
     ) -> None:
         self.par, self.gym_env = _unwrap(env)
         cfg = self.par.config
@@ -441,6 +446,7 @@ class AnalyticPolicy:
         self.ugv_layout = self.par.ugv_layout
         self._last_rel = np.zeros((self.n, 2))
         self._b = cfg.sim.ugv.offset_b_m
+        self.compensate_measured = bool(compensate_measured)
         self._match_px = 1.0  # an identity's detection is a raw one (float32 rounding)
         #: estimated mode: persistent raw detections that no identity held in the last
         #: ``act`` (any makes that frame's confidence 0 for :class:`IdentityTrust`)
@@ -577,9 +583,10 @@ class AnalyticPolicy:
                     nav_velocity=self.nav,
                     visible=vis,
                 )
-                v_g = out.v_g
+                v_c, v_g = out.v_c, out.v_g
                 self.observed_deviation = self.measured_ugv_velocities(ugv) - v_g
-                v_c = out.v_c + self._deviation_compensation(out.task, self.observed_deviation)
+                if self.compensate_measured:
+                    v_c = v_c + self._deviation_compensation(out.task, self.observed_deviation)
             else:
                 sv, zv = s[vis], depths[vis]
                 out = self.free_controller.command(sv, zv, rot, gyro, nav_velocity=self.nav)
