@@ -181,6 +181,99 @@ def test_estimated_mode_keeps_every_ugv_in_view_under_external_motion(scheme):
     assert np.mean([m["ugvs_in_fov"] == 4 for m in trace]) >= 0.99
 
 
+@pytest.mark.parametrize(("scheme", "compensate"), [(1, True), (2, True), (2, False)])
+def test_the_uav_cancels_ugv_motion_imposed_from_outside(scheme, compensate):
+    """Every UGV's action is replaced by the same constant velocity (0.15, 0.05) m/s. The
+    policy sees the deviation from its commands in the odometry and the UAV cancels it
+    (``ė = −K e`` for the actual motion): the centroid error decays to about a frame's
+    motion (< 2 px). Compensating only the commanded velocities, the UAV lagged 9 px
+    (Scheme 1) and 16 px (Scheme 2, the UGVs' share of the task never executed)."""
+    env = uavugv_env.parallel_env(num_ugvs=4, observation_mode="known_ids", max_cycles=150)
+    obs, _ = env.reset(seed=0)
+    pol = AnalyticPolicy(env, scheme=scheme, compensate_measured=compensate)
+    v_ext = np.array([0.15, 0.05])
+    errs, dev_err = [], []
+    while env.agents:
+        act = pol.act(obs)
+        if errs:  # the last frame was moved by v_ext
+            sent = np.stack([act[f"ugv_{k}"] * env.config.ugv_speed for k in range(4)])
+            dev_err.append(np.abs(pol.observed_deviation - (v_ext - sent)))
+        for k in range(4):
+            act[f"ugv_{k}"] = (v_ext / env.config.ugv_speed).astype(np.float32)
+        obs, _, terms, _, infos = env.step(act)
+        errs.append(infos["uav"]["metrics"]["centroid_error_px"])
+    assert not any(terms.values())
+    assert np.max(dev_err) < 0.06 and np.mean(dev_err) < 0.015  # odometry noise (m/s)
+    if compensate:
+        assert np.mean(errs[-60:]) < 2.0
+    else:  # eq. 18 alone: the UAV lags the motion it was not told about
+        assert np.mean(errs[-60:]) > 5.0
+
+
+def test_estimated_mode_keeps_a_team_driven_apart_from_outside_in_view():
+    """Scheme 2 on trusted estimated identities (after 2 s of exploration), every UGV
+    driven straight away from the team's centroid by the user at 0.075–0.19 m/s (each its
+    own speed, so the filter can tell them apart). The UAV must climb to keep the
+    spreading team in view. When it compensated only the commanded UGV velocities, it
+    held its share of the task alone while the UGVs never carried out theirs (nor the
+    commanded formation, which pulls them in): it lost a robot and the episode ended at
+    14.7 s (all in view 0.86). Now it climbs to about 14 m with every UGV in view."""
+    env = uavugv_env.parallel_env(num_ugvs=4, observation_mode="estimated", max_cycles=450)
+    obs, _ = env.reset(seed=0)
+    pol = AnalyticPolicy(env, scheme=2, seed=0, min_explore_s=2.0)
+    speed = 0.15 * (0.5 + 0.25 * np.arange(4))
+    in_view, trusted, terminated = [], [], False
+    while env.agents:
+        act = pol.act(obs)
+        p = env.core.sim.ground.point_positions
+        out = p - p.mean(axis=0)
+        v = out / np.linalg.norm(out, axis=1, keepdims=True) * speed[:, None]
+        for k in range(4):
+            act[f"ugv_{k}"] = np.clip(v[k] / env.config.ugv_speed, -1, 1).astype(np.float32)
+        obs, _, terms, _, infos = env.step(act)
+        in_view.append(infos["uav"]["metrics"]["ugvs_in_fov"] == 4)
+        trusted.append(pol.identities_trusted)
+        terminated = terminated or terms["uav"]
+    assert not terminated and len(in_view) == 450
+    # the identity-based laws were in charge for a good part (while the UAV climbs fast
+    # the filter leaves some detections to no identity: trust is then dropped)
+    assert np.mean(trusted) > 0.25
+    assert np.mean(in_view) >= 0.99
+
+
+def test_trust_is_lost_while_a_robot_in_view_is_no_identitys_detection():
+    """Identities trusted (confidence 1), then identity 0 reports identity 1's detection:
+    robot 0's detection, still seen, is no identity's. Each such frame counts as
+    confidence 0, so trust goes after 1/3 s (the identity-free task on the raw detections
+    then keeps robot 0 in view) and comes back 0.5 s after the identities explain every
+    robot again. (Trusting the confidences alone, the policy kept steering robot 0 on
+    robot 1's estimate and lost it: issue 14, scheme 1 clean seed 0 at 42 s.)"""
+    env = uavugv_env.parallel_env(num_ugvs=4, observation_mode="estimated")
+    obs, _ = env.reset(seed=0)
+    pol = AnalyticPolicy(env, scheme=1, min_explore_s=0.0)
+    lay = env.uav_layout
+    good = lay.unpack(obs["uav"])
+    assert good["visible"].all() and good["mask"].sum() == 4  # clean start, all in view
+    good = {k: v.copy() for k, v in good.items()}
+    good["confidence"][:] = 1.0
+    bad = {k: v.copy() for k, v in good.items()}
+    bad["features"][0] = bad["features"][1]
+
+    def run(values, steps):
+        out = []
+        for _ in range(steps):
+            pol.act({**obs, "uav": lay.pack(values)})
+            out.append((pol.identities_trusted, pol.unexplained))
+        return out
+
+    assert run(good, 15)[-1] == (True, 0)  # gained after 0.5 s
+    lost = run(bad, 10)
+    assert [u for _, u in lost] == [1] * 10
+    assert [t for t, _ in lost] == [True] * 9 + [False]  # lost after 1/3 s
+    back = run(good, 15)
+    assert [t for t, _ in back] == [False] * 14 + [True]
+
+
 def test_estimated_observation_has_the_raw_detections():
     env = uavugv_env.parallel_env(num_ugvs=3, observation_mode="estimated", clutter_rate=2.0)
     obs, _ = env.reset(seed=3)

@@ -12,13 +12,17 @@ Per observation mode:
   plus the formation term on the relative ground positions back-projected from the
   detections (a missed robot keeps the position its own observation reported last),
   plus obstacle avoidance from the UGVs' sensors, UGV–UGV collision avoidance and the
-  ring spread on the same relative positions, all compensated on the UAV (eq. 18).
+  ring spread on the same relative positions, all compensated on the UAV (eq. 18), and
+  the UGVs' deviation from their commands too, from their odometry (UGVs moved from
+  outside the policy, :meth:`AnalyticPolicy._deviation_compensation`).
 - ``"estimated"``: identities and relative poses reconstructed by the localization
   filter (:mod:`uavugv_env.localization`). Once the identities are trusted
   (:class:`IdentityTrust`), the same laws as with known identities, on each identity's
   assigned detection and the filter's relative positions; before, and whenever trust is
   lost, the identity-free Scheme 1 on the raw detections that persist from frame to
   frame (:class:`PersistentDetections`) while the UGVs explore by bounded random motion.
+  Trust also requires that every persistent raw detection is some identity's detection
+  (a robot in view that no identity explains counts as confidence 0).
   In both, :class:`AltitudeGuard` keeps the UAV from descending on an incomplete or
   collapsed feature set and climbs when a robot nears the border or is missing.
 - ``"anonymous"``: no identities, so the UGVs cannot take part in the primary task and
@@ -37,7 +41,7 @@ import dataclasses
 
 import numpy as np
 
-from .control import TaskPriorityController, repulsive_velocity
+from .control import TaskPriorityController, damped_gram_solve, repulsive_velocity
 from .envs.config import IDENTITY_MODES
 from .scenarios import SumOfSinesVelocities
 from .sim import CircleObstacle, PinholeCamera
@@ -282,9 +286,10 @@ class AnalyticPolicy:
             seconds instead of carrying the first reading's noise for 1/(1 − α) frames.
         min_confidence: ``"estimated"`` mode: the reconstructed identities are used once
             every identity's confidence has stayed at or above this value for 0.5 s
-            (:class:`IdentityTrust`; at 0, at once); before, and again whenever the smallest confidence
-            stays below ``lose_confidence`` for 1/3 s, the UAV holds the identity-free
-            primary task alone (Scheme 1 on the raw detections that persist from frame to
+            (:class:`IdentityTrust`; at 0, at once); before, and again whenever the
+            smallest confidence stays below ``lose_confidence`` for 1/3 s (a frame with a
+            persistent raw detection that is no identity's counts as confidence 0), the
+            UAV holds the identity-free primary task alone (Scheme 1 on the raw detections that persist from frame to
             frame, :class:`PersistentDetections`: no identity, no clutter) and the UGVs
             drive smooth random velocities of peak speed ``explore_speed_mps`` — the
             paper's random motion, which is what lets the filter tell them apart.
@@ -298,6 +303,10 @@ class AnalyticPolicy:
             command (:class:`AltitudeGuard`: no descent on an incomplete feature set or
             with a robot near the image border, a climb to bring robots back in).
         seed: seed of those random velocities.
+        compensate_measured: with (trusted) identities, also cancel on the UAV the UGVs'
+            deviation from the commands, measured by their odometry
+            (:meth:`_deviation_compensation`; for UGVs moved from outside the policy).
+            ``False``: the paper's eq. 18 alone (the commanded velocities).
     """
 
     def __init__(
@@ -326,6 +335,7 @@ class AnalyticPolicy:
         lose_confidence: float = 0.5,
         explore_excursion_m: float = 0.4,
         altitude_guard: bool | None = None,
+        compensate_measured: bool = True,
     ) -> None:
         self.par, self.gym_env = _unwrap(env)
         cfg = self.par.config
@@ -435,6 +445,15 @@ class AnalyticPolicy:
         self.uav_layout = self.par.uav_layout
         self.ugv_layout = self.par.ugv_layout
         self._last_rel = np.zeros((self.n, 2))
+        self._b = cfg.sim.ugv.offset_b_m
+        self.compensate_measured = bool(compensate_measured)
+        self._match_px = 1.0  # an identity's detection is a raw one (float32 rounding)
+        #: estimated mode: persistent raw detections that no identity held in the last
+        #: ``act`` (any makes that frame's confidence 0 for :class:`IdentityTrust`)
+        self.unexplained = 0
+        #: (N, 2) with trusted identities: the UGVs' point-B velocities measured by their
+        #: odometry over the last frame minus the last ``act``'s commands (m/s, world axes)
+        self.observed_deviation = np.zeros((self.n, 2))
         #: the controller's :class:`~uavugv_env.control.ControlOutput` of the last ``act``
         #: (``None`` when nothing was detected): its terms, saturation and ``avoiding``.
         self.last_output = None
@@ -443,6 +462,8 @@ class AnalyticPolicy:
         """Forget the remembered positions, the attitude filter and the identity lock
         (call at episode start)."""
         self._last_rel = np.zeros((self.n, 2))
+        self.observed_deviation = np.zeros((self.n, 2))
+        self.unexplained = 0
         self._tilt = None
         self._tilt_count = 0
         self.trust.reset()
@@ -519,8 +540,12 @@ class AnalyticPolicy:
         ugv = [self.ugv_layout.unpack(observations[f"ugv_{k}"]) for k in range(self.n)]
         height, rot, gyro = self._uav_geometry(uav["uav_state"])
         cfg = self.config
-        use_ids = self.identities and self._identities_trusted(uav)
+        detected = None
+        if self.persistent is not None:  # estimated: the robots among the raw detections
+            detected = self.persistent(self._features(uav["detections"][uav["mask"] > 0.5]))
+        use_ids = self.identities and self._identities_trusted(uav, detected)
         self._steps += 1
+        self.observed_deviation = np.zeros((self.n, 2))
         if self.identities:
             vis = uav["visible"] > 0.5
             s = self._features(uav["features"])
@@ -533,11 +558,8 @@ class AnalyticPolicy:
             s = self._features(uav["detections"][mask])
             vis = np.ones(s.shape[0], dtype=bool)
             positions = None
-        detected = None
-        if self.persistent is not None:  # estimated: the robots among the raw detections
-            detected = self.persistent(self._features(uav["detections"][uav["mask"] > 0.5]))
-            if not use_ids:  # the identity-free primary task on them
-                s, vis = detected, np.ones(detected.shape[0], dtype=bool)
+        if detected is not None and not use_ids:  # the identity-free primary task on them
+            s, vis = detected, np.ones(detected.shape[0], dtype=bool)
         v_c = np.zeros(3)
         v_g = np.zeros((self.n, 2))
         self.last_output = None
@@ -562,6 +584,9 @@ class AnalyticPolicy:
                     visible=vis,
                 )
                 v_c, v_g = out.v_c, out.v_g
+                self.observed_deviation = self.measured_ugv_velocities(ugv) - v_g
+                if self.compensate_measured:
+                    v_c = v_c + self._deviation_compensation(out.task, self.observed_deviation)
             else:
                 sv, zv = s[vis], depths[vis]
                 out = self.free_controller.command(sv, zv, rot, gyro, nav_velocity=self.nav)
@@ -578,12 +603,67 @@ class AnalyticPolicy:
             actions[f"ugv_{k}"] = np.clip(v_g[k] / cfg.ugv_speed, -1, 1).astype(np.float32)
         return actions
 
-    def _identities_trusted(self, uav: dict) -> bool:
-        """Whether to act on the reconstructed identities (see ``min_confidence``)."""
+    def measured_ugv_velocities(self, ugv: list) -> np.ndarray:
+        """(N, 2) each UGV's point-B velocity over the last frame (m/s, world axes) from
+        its own odometry in ``ugv`` (its unpacked observations): forward speed v, yaw rate
+        ω and heading θ give ``v_B = v (cos θ, sin θ) + b ω (−sin θ, cos θ)``."""
+        odo = np.array([u["odometry"] for u in ugv], dtype=float)
+        v, w, c, s = odo[:, 0], odo[:, 1], odo[:, 2], odo[:, 3]
+        b = self._b
+        return np.stack([v * c - b * w * s, v * s + b * w * c], axis=1)
+
+    def _deviation_compensation(self, task, deviation: np.ndarray) -> np.ndarray:
+        """(3,) ``−(J^c)⁻¹ J^g d`` for the UGVs' deviation ``d = v̂_g − v_g`` of their
+        predicted velocities from the commands (``observed_deviation``).
+
+        The controller's compensation (eq. 18) assumes that the UGVs execute its commands
+        ``v_g``. They may not: their actions may come from elsewhere (a user, a scripted
+        motion; in Scheme 2 their share of the primary task is then never carried out),
+        or the wheels may be limited. With their velocities predicted one frame ahead as
+        the last frame's, measured by their odometry (:meth:`measured_ugv_velocities`;
+        for UGVs that follow the commands, the last command), this term makes the image
+        error obey ``ė = −K e`` for the UGVs' actual motion, not the commanded one.
+        ``J^c``, ``J^g`` are those of ``task`` (its visible robots), inverted with the
+        controller's damping. Stateless: the same observations give the same command."""
+        out = np.zeros(3)
+        if task is None or not np.any(deviation):
+            return out
+        rows = task.rows
+        jc = task.J_c[:rows, :rows]
+        jg2 = task.J_g_stack[:rows].reshape(rows, -1)
+        y, _ = damped_gram_solve(
+            jc @ jc.T, jg2 @ deviation.reshape(-1), self.controller.damping_rel
+        )
+        out[:rows] = -(jc.T @ y)
+        return out
+
+    def _identities_trusted(self, uav: dict, detected: np.ndarray | None) -> bool:
+        """Whether to act on the reconstructed identities (see ``min_confidence``).
+
+        A frame in which a robot among the raw detections (``detected``, the persistent
+        ones) is no identity's detection counts as confidence 0 (``unexplained``): the
+        identities do not account for every robot in view, e.g. two of them hold one
+        robot (the filter's evidence cannot tell robots apart that have long moved
+        alike, standing still in formation, and its confidences can stay high while
+        wrong). Acting on them would steer the unexplained robot on another's estimate
+        and leave it out of the primary task, so it could leave the image."""
         if self.mode != "estimated":
             return self.mode == "known_ids"
-        self._trusted = self.trust.update(uav["confidence"])
+        self.unexplained = self._unexplained_detections(uav, detected)
+        conf = np.asarray(uav["confidence"], dtype=float)
+        self._trusted = self.trust.update(np.zeros_like(conf) if self.unexplained else conf)
         return self._trusted
+
+    def _unexplained_detections(self, uav: dict, detected: np.ndarray) -> int:
+        """How many of the ``detected`` features (K, 2) (normalized) lie farther than
+        ``match_px`` from every identity's detection in this frame."""
+        if detected.shape[0] == 0:
+            return 0
+        held = self._features(uav["features"])[uav["visible"] > 0.5]
+        if held.shape[0] == 0:
+            return int(detected.shape[0])
+        d2 = ((detected[:, None, :] - held[None, :, :]) ** 2).sum(axis=2).min(axis=1)
+        return int(np.count_nonzero(d2 > (self._match_px / self.f) ** 2))
 
     def _sensed_obstacles(self, positions: np.ndarray, ugv: list) -> tuple:
         """Obstacle points sensed by the UGVs, as small discs in the positions' frame.
