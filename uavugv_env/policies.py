@@ -42,7 +42,7 @@ import dataclasses
 import numpy as np
 
 from .control import TaskPriorityController, damped_gram_solve, repulsive_velocity
-from .envs.config import IDENTITY_MODES
+from .envs.modes import make_mode
 from .scenarios import SumOfSinesVelocities
 from .sim import CircleObstacle, PinholeCamera
 from .sim.geometry import camera_rotation
@@ -340,15 +340,18 @@ class AnalyticPolicy:
         self.par, self.gym_env = _unwrap(env)
         cfg = self.par.config
         self.config = cfg
-        self.mode = cfg.observation_mode
-        if self.mode == "image":
+        # The observation mode object (the env's own, rebuilt from its config): its
+        # layouts are how this policy reads the observations.
+        self.obs_mode = make_mode(cfg)
+        self.mode = self.obs_mode.name
+        if self.obs_mode.image_shape is not None:
             raise ValueError(
                 "AnalyticPolicy needs detections; observation_mode='image' has none. "
                 "Use 'known_ids' or 'anonymous', or train a policy on images."
             )
         if scheme not in (1, 2):
             raise ValueError(f"scheme={scheme!r} is not one of (1, 2)")
-        self.identities = self.mode in IDENTITY_MODES
+        self.identities = self.obs_mode.identity
         self.scheme = scheme if self.identities else 1
         if formation is None:
             formation = self.identities
@@ -442,8 +445,8 @@ class AnalyticPolicy:
         )
         self.n = cfg.num_ugvs
         self.agents = list(self.par.possible_agents)
-        self.uav_layout = self.par.uav_layout
-        self.ugv_layout = self.par.ugv_layout
+        self.uav_layout = self.obs_mode.uav_layout
+        self.ugv_layout = self.obs_mode.ugv_layout
         self._last_rel = np.zeros((self.n, 2))
         self._b = cfg.sim.ugv.offset_b_m
         self.compensate_measured = bool(compensate_measured)
