@@ -82,6 +82,7 @@ import numpy as np
 import pymunk
 import pymunk.batch as _pb
 
+from .batching import as_index, check_batch_size
 from .config import CircleObstacle, PolygonObstacle, SimConfig
 
 try:  # optional: compiles the per-substep drive law (_drive); without it, plain Python
@@ -864,12 +865,8 @@ class PymunkGrounds:
     def __init__(self, config: SimConfig, batch_size: int) -> None:
         if not isinstance(config, SimConfig):
             raise ValueError(f"config={config!r} must be a SimConfig")
-        if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)):
-            raise ValueError(f"batch_size={batch_size!r} must be an int >= 1")
-        if batch_size < 1:
-            raise ValueError(f"batch_size={batch_size!r} must be >= 1")
         self.config = config
-        self.batch_size = int(batch_size)
+        self.batch_size = check_batch_size(batch_size)
         self.n = config.num_ugvs
         self.substeps = config.substeps
         self.dt_physics = config.physics_dt_s
@@ -912,7 +909,7 @@ class PymunkGrounds:
         speeds, velocities and collision counts go to zero. Everything is validated
         before any world changes; raises ``ValueError`` naming the bad argument.
         """
-        idx = _kinematic()._as_index(index, self.batch_size)
+        idx = as_index(index, self.batch_size)
         p, obs = check_batch_reset(self.config, idx.size, poses, obstacles)
         for j, w in enumerate(idx.tolist()):
             self.worlds[w].reset(p[j], obs[j])
@@ -940,7 +937,7 @@ class PymunkGrounds:
         """
         kin = _kinematic()
         b, n = self.batch_size, self.n
-        idx = None if index is None else kin._as_index(index, b)
+        idx = None if index is None else as_index(index, b)
         u = np.asarray(u, dtype=np.float64)
         if u.shape != (b, n, 2):
             raise ValueError(f"u has shape {u.shape}; expected {(b, n, 2)}")

@@ -120,6 +120,7 @@ import functools
 import numpy as np
 
 from . import threads
+from .batching import as_index
 from .config import CircleObstacle, PolygonObstacle, SimConfig
 from .ground import check_batch_reset, check_ground_command, check_ground_reset
 
@@ -231,26 +232,6 @@ def _unit(D: np.ndarray, dist: np.ndarray) -> np.ndarray:
 def _sum_last(x: np.ndarray) -> np.ndarray:
     """Sum over the last axis (through a matmul, see :func:`_row_count`)."""
     return x @ np.ones(x.shape[-1], dtype=x.dtype)
-
-
-def _as_index(index, batch: int) -> np.ndarray:
-    """World indices (k,) from an int array or a bool mask of length B; validated."""
-    idx = np.asarray(index)
-    if idx.dtype == np.bool_:
-        if idx.shape != (batch,):
-            raise ValueError(f"index is a bool mask of shape {idx.shape}; expected ({batch},)")
-        return np.flatnonzero(idx)
-    idx = idx.reshape(-1) if idx.ndim == 0 else idx
-    if idx.ndim != 1 or (idx.size and not np.issubdtype(idx.dtype, np.integer)):
-        raise ValueError(
-            f"index={index!r} must be a 1-D int array or a bool mask of length {batch}"
-        )
-    idx = idx.astype(np.int64)
-    if idx.size and (idx.min() < 0 or idx.max() >= batch):
-        raise ValueError(f"index has entries outside [0, {batch}): {idx.tolist()}")
-    if np.unique(idx).size != idx.size:
-        raise ValueError(f"index has repeated worlds: {idx.tolist()}")
-    return idx
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -430,7 +411,7 @@ class BatchKinematicGround:
         Wheel angles, wheel speeds, velocities, contact states and collision counters of
         the reset worlds go to zero. Raises ``ValueError`` naming the bad argument.
         """
-        idx = _as_index(index, self.batch_size)
+        idx = as_index(index, self.batch_size)
         k = idx.size
         p, obs = check_batch_reset(self.config, k, poses, obstacles)
         for name in ("_P", "_z", "_Vp", "_V", "_omega", "_wheel", "_wheel_speeds", "_collisions"):
@@ -835,7 +816,7 @@ class BatchKinematicGround:
         b, n = self.batch_size, self.n
         keep = None
         if index is not None:
-            idx = _as_index(index, b)
+            idx = as_index(index, b)
             if idx.size < b:
                 keep = np.ones(b, dtype=bool)
                 keep[idx] = False

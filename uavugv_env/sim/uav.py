@@ -39,13 +39,13 @@ replace the kinematic one without changing the callers.
 from __future__ import annotations
 
 import math
-import operator
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numba import njit
 
 from .batch import camera_rotations
+from .batching import as_index, check_batch_size
 from .config import UAVConfig
 from .geometry import log_so3
 
@@ -280,16 +280,8 @@ def log_so3_rows(rot) -> np.ndarray:
 
 
 def world_index(index, batch_size: int) -> np.ndarray:
-    """Validate a batch protocol ``index``: distinct ints in ``[0, batch_size)``, (k,) int64."""
-    idx = np.asarray(index)
-    if idx.ndim != 1 or not (idx.size == 0 or np.issubdtype(idx.dtype, np.integer)):
-        raise ValueError(f"index={index!r} must be a 1-D array of world indices (ints)")
-    idx = idx.astype(np.int64)
-    if idx.size and (idx.min() < 0 or idx.max() >= batch_size):
-        raise ValueError(f"index={index!r} has worlds outside [0, {batch_size})")
-    if np.unique(idx).size != idx.size:
-        raise ValueError(f"index={index!r} repeats a world")
-    return idx
+    """Validate a batch protocol ``index`` (:func:`~uavugv_env.sim.batching.as_index`)."""
+    return as_index(index, batch_size)
 
 
 def world_generators(rng, batch_size: int):
@@ -349,17 +341,6 @@ def check_step(batch_size: int, velocity_cmd, yaw_rate_cmd, dt: float, rng, inde
             f"yaw_rate_cmd={float(r[j])!r} must be finite"
         )
     return idx, v, r, world_generators(rng, batch_size)
-
-
-def check_batch_size(batch_size) -> int:
-    """``batch_size`` as an int ≥ 1 (ValueError otherwise)."""
-    try:
-        b = operator.index(batch_size)
-    except TypeError:
-        raise ValueError(f"batch_size={batch_size!r} must be an int >= 1") from None
-    if b < 1:
-        raise ValueError(f"batch_size={batch_size!r} must be an int >= 1")
-    return b
 
 
 class BatchKinematicUAV:

@@ -48,6 +48,7 @@ from .batch import (
     imu_readings,
     sonar_ranges,
 )
+from .batching import as_index, check_batch_size
 from .camera import Detections, PinholeCamera
 from .config import SimConfig
 from .ground import PymunkGrounds
@@ -59,22 +60,6 @@ __all__ = ["NOISE_MODES", "Frame", "Projection", "UAVState", "World", "as_index"
 
 #: Values of ``World(noise=...)``.
 NOISE_MODES = ("per_world", "batched")
-
-
-def as_index(index, batch: int) -> np.ndarray:
-    """``index`` (None: every world; an int array; a bool mask of length B) as an int array."""
-    if index is None:
-        return np.arange(batch)
-    idx = np.asarray(index)
-    if idx.dtype == np.bool_:
-        if idx.shape != (batch,):
-            raise ValueError(f"index mask has shape {idx.shape}; expected ({batch},)")
-        return np.flatnonzero(idx)
-    if idx.ndim != 1 or idx.dtype.kind not in "iu":
-        raise ValueError(f"index={index!r} must be a 1-D int array or a bool mask")
-    if idx.size and (idx.min() < 0 or idx.max() >= batch):
-        raise ValueError(f"index={index!r} has worlds outside [0, {batch})")
-    return idx.astype(np.intp, copy=False)
 
 
 @dataclass(frozen=True)
@@ -195,14 +180,10 @@ class World:
     def __init__(self, config: SimConfig, batch_size: int = 1, noise: str = "per_world") -> None:
         if not isinstance(config, SimConfig):
             raise ValueError(f"config={config!r} must be a SimConfig")
-        if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)):
-            raise ValueError(f"batch_size={batch_size!r} must be an int >= 1")
-        if batch_size < 1:
-            raise ValueError(f"batch_size={batch_size!r} must be >= 1")
         if noise not in NOISE_MODES:
             raise ValueError(f"noise={noise!r} is not one of {NOISE_MODES}")
         self.config = config
-        self.batch_size = b = int(batch_size)
+        self.batch_size = b = check_batch_size(batch_size)
         self.n = n = config.num_ugvs
         self.noise = noise
         self.dt = config.control_dt_s
