@@ -1,7 +1,8 @@
 """The team reward's terms, for one world or a batch (the formula is in the env docstring).
 
-One function, used by the single envs (:class:`~uavugv_env.envs.core.UavUgvCore`) with
-scalars and by the vector env with (B,) arrays, so that both compute the same reward.
+The readable definition of the reward's terms, for scalars or (B,) arrays. The env core
+computes them in its compiled kernels (:func:`uavugv_env.sim.kernels.evaluate_frame` and
+the fused frame kernel), whose tests check them against this function.
 """
 
 from __future__ import annotations
