@@ -38,7 +38,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ..sim.kernels import _lt, _min_pair_world
+from ..sim.kernels import _frame_errors, _lt, _min_pair_world, _reward_terms
 
 __all__ = ["PARTS", "sense_worlds"]
 
@@ -484,37 +484,7 @@ def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
         if started:
             for i in range(collisions_in.shape[1]):
                 coll += collisions_in[w, i]
-        m0 = 0.0
-        m1 = 0.0
-        for k in range(n):
-            m0 += finite[k, 0]
-            m1 += finite[k, 1]
-        m0 /= n
-        m1 /= n
-        sq = 0.0
-        for k in range(n):
-            d0 = finite[k, 0] - m0
-            d1 = finite[k, 1] - m1
-            sq += d0 * d0 + d1 * d1
-        gamma = 0.5 * (sq / n)
-        g0 = prm[0] - m0
-        g1 = prm[1] - m1
-        c_err = math.sqrt(g0 * g0 + g1 * g1) * prm[3]
-        v_err = abs(prm[2] - gamma) * prm[4]
-        q0 = 0.0
-        q1 = 0.0
-        for k in range(n):
-            q0 += points[w, k, 0]
-            q1 += points[w, k, 1]
-        q0 /= n
-        q1 /= n
-        ee = 0.0
-        for k in range(n):
-            d0 = points[w, k, 0] - q0
-            d1 = points[w, k, 1] - q1
-            e_phi = prm[5] - 0.5 * (d0 * d0 + d1 * d1)
-            ee += e_phi * e_phi
-        f_err = math.sqrt(ee / n)
+        c_err, v_err, f_err = _frame_errors(finite, points[w], prm)
         in_view = 0
         for k in range(n):
             if vis[k]:
@@ -527,19 +497,7 @@ def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
         metrics_i[0][w] = in_view
         metrics_i[1][w] = coll
         metrics_i[2][w] = collisions_in[w, 0] if started else 0
-        a = action_sq[w]
-        r0 = -prm[9] * min(c_err / prm[7], 1.0)
-        r1 = -prm[10] * min(v_err / prm[8], 1.0)
-        r2 = -prm[11] * min(f_err / prm[5], 1.0)
-        r3 = -prm[12] * (1.0 - in_view / prm[6])
-        r4 = -prm[13] * coll
-        r5 = -prm[14] * a
-        r6 = prm[15] + 0.0 * a
-        terms[0][w] = r0
-        terms[1][w] = r1
-        terms[2][w] = r2
-        terms[3][w] = r3
-        terms[4][w] = r4
-        terms[5][w] = r5
-        terms[6][w] = r6
-        reward[w] = 0.0 + r0 + r1 + r2 + r3 + r4 + r5 + r6
+        t = _reward_terms(c_err, v_err, f_err, in_view, coll, action_sq[w], prm)
+        for j in range(7):
+            terms[j][w] = t[j]
+        reward[w] = t[7]

@@ -603,6 +603,61 @@ def reward_params(config) -> np.ndarray:
     return np.array([float(values[k]) for k in REWARD_PARAMS])
 
 
+@njit(cache=True, inline="always")
+def _frame_errors(s, p, prm):
+    """One world's (centroid error px, variance error px², formation error m²) from its
+    true features s (N, 2) (all N points) and ground points p (N, 2); ``prm`` as
+    :func:`reward_params` (shared by :func:`evaluate_frame` and the fused frame kernel)."""
+    n = s.shape[0]
+    # Features' centroid and variance (all N points, in view or not).
+    m0 = 0.0
+    m1 = 0.0
+    for k in range(n):
+        m0 += s[k, 0]
+        m1 += s[k, 1]
+    m0 /= n
+    m1 /= n
+    sq = 0.0
+    for k in range(n):
+        d0 = s[k, 0] - m0
+        d1 = s[k, 1] - m1
+        sq += d0 * d0 + d1 * d1
+    gamma = 0.5 * (sq / n)
+    e0 = prm[0] - m0
+    e1 = prm[1] - m1
+    c_err = math.sqrt(e0 * e0 + e1 * e1) * prm[3]
+    v_err = abs(prm[2] - gamma) * prm[4]
+    # Formation: e_φ,k = ½R² - ½|p_k - p̄|², error sqrt(mean e_φ²).
+    q0 = 0.0
+    q1 = 0.0
+    for k in range(n):
+        q0 += p[k, 0]
+        q1 += p[k, 1]
+    q0 /= n
+    q1 /= n
+    ee = 0.0
+    for k in range(n):
+        d0 = p[k, 0] - q0
+        d1 = p[k, 1] - q1
+        e_phi = prm[5] - 0.5 * (d0 * d0 + d1 * d1)
+        ee += e_phi * e_phi
+    return c_err, v_err, math.sqrt(ee / n)
+
+
+@njit(cache=True, inline="always")
+def _reward_terms(c_err, v_err, f_err, in_view, collisions, action_sq, prm):
+    """The reward's seven terms (envs.reward.reward_terms, in ``REWARD_TERMS`` order) and
+    their sum, for one world."""
+    t0 = -prm[9] * min(c_err / prm[7], 1.0)
+    t1 = -prm[10] * min(v_err / prm[8], 1.0)
+    t2 = -prm[11] * min(f_err / prm[5], 1.0)
+    t3 = -prm[12] * (1.0 - in_view / prm[6])
+    t4 = -prm[13] * collisions
+    t5 = -prm[14] * action_sq
+    t6 = prm[15] + 0.0 * action_sq
+    return t0, t1, t2, t3, t4, t5, t6, 0.0 + t0 + t1 + t2 + t3 + t4 + t5 + t6
+
+
 def _evaluate_kernel(loop):
     def kernel(
         s,
@@ -622,39 +677,7 @@ def _evaluate_kernel(loop):
     ):
         for b in loop(s.shape[0]):
             n = s.shape[1]
-            # Features' centroid and variance (all N points, in view or not).
-            m0 = 0.0
-            m1 = 0.0
-            for k in range(n):
-                m0 += s[b, k, 0]
-                m1 += s[b, k, 1]
-            m0 /= n
-            m1 /= n
-            sq = 0.0
-            for k in range(n):
-                d0 = s[b, k, 0] - m0
-                d1 = s[b, k, 1] - m1
-                sq += d0 * d0 + d1 * d1
-            gamma = 0.5 * (sq / n)
-            e0 = prm[0] - m0
-            e1 = prm[1] - m1
-            c_err = math.sqrt(e0 * e0 + e1 * e1) * prm[3]
-            v_err = abs(prm[2] - gamma) * prm[4]
-            # Formation: e_φ,k = ½R² - ½|p_k - p̄|², error sqrt(mean e_φ²).
-            q0 = 0.0
-            q1 = 0.0
-            for k in range(n):
-                q0 += p[b, k, 0]
-                q1 += p[b, k, 1]
-            q0 /= n
-            q1 /= n
-            ee = 0.0
-            for k in range(n):
-                d0 = p[b, k, 0] - q0
-                d1 = p[b, k, 1] - q1
-                e_phi = prm[5] - 0.5 * (d0 * d0 + d1 * d1)
-                ee += e_phi * e_phi
-            f_err = math.sqrt(ee / n)
+            c_err, v_err, f_err = _frame_errors(s[b], p[b], prm)
             count = 0
             for k in range(n):
                 if vis[b, k]:
@@ -664,23 +687,10 @@ def _evaluate_kernel(loop):
             formation[b] = f_err
             in_fov[b] = count
             min_dist[b] = _min_pair_world(b, sep)
-            # The reward's terms (envs.reward.reward_terms), summed in their order.
-            a = action_sq[b]
-            t0 = -prm[9] * min(c_err / prm[7], 1.0)
-            t1 = -prm[10] * min(v_err / prm[8], 1.0)
-            t2 = -prm[11] * min(f_err / prm[5], 1.0)
-            t3 = -prm[12] * (1.0 - count / prm[6])
-            t4 = -prm[13] * collisions[b]
-            t5 = -prm[14] * a
-            t6 = prm[15] + 0.0 * a
-            terms[b, 0] = t0
-            terms[b, 1] = t1
-            terms[b, 2] = t2
-            terms[b, 3] = t3
-            terms[b, 4] = t4
-            terms[b, 5] = t5
-            terms[b, 6] = t6
-            reward[b] = 0.0 + t0 + t1 + t2 + t3 + t4 + t5 + t6
+            t = _reward_terms(c_err, v_err, f_err, count, collisions[b], action_sq[b], prm)
+            for j in range(7):
+                terms[b, j] = t[j]
+            reward[b] = t[7]
 
     return kernel
 
