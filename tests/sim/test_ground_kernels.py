@@ -1,7 +1,7 @@
 """The compiled kinematic ground step (uavugv_env.sim._ground_kernels) against its oracle.
 
-``BatchKinematicGround.step`` runs the numba kernel; ``_step_reference`` is the readable
-numpy implementation of the same model (module docstring of kinematic_ground). They must
+``BatchKinematicGround.step`` runs the numba kernel; ``step_reference`` of
+``_kinematic_reference.ReferenceKinematicGround`` is the readable numpy implementation of the same model (module docstring of kinematic_ground). They must
 agree to rounding on contact-free motion and closely with contacts, with the same
 contact counts; the compiled step must be bit-identical for any thread count and must
 not recompile for new batch sizes, obstacle sets or command layouts.
@@ -17,6 +17,7 @@ import time
 import numba
 import numpy as np
 import pytest
+from _kinematic_reference import ReferenceKinematicGround
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -55,13 +56,13 @@ def make_config(n: int, arena: float, variant: str = "default") -> SimConfig:
     )
 
 
-def random_batch(seed: int, variant: str = "default"):
+def random_batch(seed: int, variant: str = "default", cls=BatchKinematicGround):
     """A crowded random batch (B <= 6 worlds of N <= 6 UGVs, 0-5 obstacles per world,
-    overlapping starts allowed), reset."""
+    overlapping starts allowed) of ``cls``, reset."""
     rng = np.random.default_rng(seed)
     b, n = int(rng.integers(1, 7)), int(rng.integers(1, 7))
     arena = float(rng.uniform(1.5, 3.0))
-    g = BatchKinematicGround(make_config(n, arena, variant), b)
+    g = cls(make_config(n, arena, variant), b)
     lim = arena - g.config.ugv.radius_m
     xy = rng.uniform(-lim, lim, (b, n, 2))
     th = rng.uniform(-np.pi, np.pi, (b, n, 1))
@@ -107,13 +108,13 @@ def test_contact_free_motion_matches_the_reference_to_rounding(seed, variant):
         ],
         axis=2,
     )
-    fast, ref = BatchKinematicGround(cfg, b), BatchKinematicGround(cfg, b)
+    fast, ref = BatchKinematicGround(cfg, b), ReferenceKinematicGround(cfg, b)
     for g in (fast, ref):
         g.reset(np.arange(b), poses, [()] * b)
     for _ in range(15):
         u = commands(rng, b, n)
         fast.step(u)
-        ref._step_reference(u)
+        ref.step_reference(u)
         assert_same(fast, ref, 1e-12)
         assert not fast.step_collisions.any() and not ref.step_collisions.any()
 
@@ -124,13 +125,13 @@ def test_one_step_with_contacts_matches_the_reference(seed, variant):
     """Crowded random worlds with circles and polygons: from the same state, one compiled
     step and one reference step agree within 1e-9 m, with the same contact counts and
     contact states (checked at every one of 12 steps of the reference's trajectory)."""
-    ref, rng = random_batch(seed, variant)
+    ref, rng = random_batch(seed, variant, ReferenceKinematicGround)
     b, n = ref.batch_size, ref.n
     for _ in range(12):
         fast = copy.deepcopy(ref)
         u = commands(rng, b, n)
         fast.step(u)
-        ref._step_reference(u)
+        ref.step_reference(u)
         assert_same(fast, ref, 1e-9)
         np.testing.assert_array_equal(fast.step_collisions, ref.step_collisions)
         for name in ("_in_pair", "_in_circ", "_in_poly", "_in_wall"):
@@ -141,13 +142,13 @@ def test_one_step_with_contacts_matches_the_reference(seed, variant):
 def test_long_crowded_runs_track_the_reference(seed):
     """120 steps of both implementations side by side: positions within 1e-9 m and the
     same total counts (the contact rule is discontinuous, so only a run is checked)."""
-    fast, rng = random_batch(seed)
-    ref = copy.deepcopy(fast)
+    ref, rng = random_batch(seed, cls=ReferenceKinematicGround)
+    fast = copy.deepcopy(ref)
     total_fast = total_ref = 0
     for _ in range(120):
         u = commands(rng, fast.batch_size, fast.n)
         fast.step(u)
-        ref._step_reference(u)
+        ref.step_reference(u)
         total_fast += fast.step_collisions.sum(axis=0)
         total_ref += ref.step_collisions.sum(axis=0)
     assert_same(fast, ref, 1e-9)
@@ -160,7 +161,7 @@ def pinned(b: int):
     cfg = SimConfig(
         num_ugvs=4, world=WorldConfig(arena_half_size_m=2.0, ground_backend="kinematic")
     )
-    g = BatchKinematicGround(cfg, b)
+    g = ReferenceKinematicGround(cfg, b)
     h = 2.0 - cfg.ugv.radius_m
     poses = np.array([[h - 0.3 * i, h, 0.0] for i in range(4)])  # a row along the wall
     g.reset(np.arange(b), np.repeat(poses[None], b, 0), [()] * b)
@@ -175,7 +176,7 @@ def test_pinned_robot_is_cheap_and_matches_the_reference():
     ref = copy.deepcopy(fast)
     for _ in range(30):
         fast.step(u)
-        ref._step_reference(u)
+        ref.step_reference(u)
     assert_same(fast, ref, 1e-9)
     # it is the capped case: after the motion, 40 Jacobi pushes leave an overlap
     U = fast._P * 0 + (0.5 + 0.5j)

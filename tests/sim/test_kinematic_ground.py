@@ -11,6 +11,7 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
+from _kinematic_reference import ReferenceKinematicGround
 from gymnasium.utils.env_checker import check_env
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -362,9 +363,9 @@ def test_capped_commands_leave_the_callers_array_alone():
 
 @pytest.mark.parametrize("n", [2, 3, 4, 6])
 def test_pair_pushes_sum_in_pair_order(n):
-    """The Jacobi push of each robot is the sum of its pair terms in pair order, exactly
+    """The numpy reference's Jacobi push of each robot is the sum of its pair terms in pair order, exactly
     the product with the signed pair-incidence matrix."""
-    g = BatchKinematicGround(config(n), 1)
+    g = ReferenceKinematicGround(config(n), 1)
     rng = np.random.default_rng(n)
     m = n * (n - 1) // 2
     gap = -rng.uniform(0, 0.05, (50, m))

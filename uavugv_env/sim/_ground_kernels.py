@@ -7,7 +7,7 @@ circles, convex polygons and the arena, then the contact-begin counting with its
 hysteresis), the final velocities and the wheel encoders, all as documented in
 :mod:`uavugv_env.sim.kinematic_ground`. It is the same model, written per robot in plain
 float64 ``(x, y)`` / ``(cos θ, sin θ)`` pairs with the floating-point operations of the
-numpy reference ``BatchKinematicGround._step_reference`` (the test oracle), in the same
+numpy reference ``tests/sim/_kinematic_reference.py`` (the test oracle), in the same
 order, fastmath off. They differ only in rounding: lengths are ``sqrt(x² + y²)`` here
 (numpy's complex ``abs`` is a differently rounded ``hypot``), and numpy's SIMD
 ``exp``/``atan2`` are not the C library's; the tests bound the results at 1e-12 on
@@ -26,7 +26,7 @@ Parameter vectors (built by ``BatchKinematicGround``):
 - ``fp`` (float64): r, b, c, v_top, u_free, u_cap, half, slop, reach, dt, frame_dt,
   half_base, inv_rw, w_max;
 - ``ip`` (int64): substeps, contact intervals, Taylor flag (1: the series of
-  ``_expi_taylor``, 0: ``cos``/``sin``/``np.sinc``), max projection iterations.
+  the reference's ``_expi_taylor``, 0: ``cos``/``sin``/``np.sinc``), max projection iterations.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ import numpy as np
 from numba import njit, prange
 
 _TINY = 1e-300
-_TOL = 1e-9  # projection tolerance (kinematic_ground._PROJECTION_TOL_M)
+_TOL = 1e-9  # projection tolerance (the module docstring of kinematic_ground: 1e-9 m)
 
 
 @njit(cache=True)
