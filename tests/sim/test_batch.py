@@ -1,20 +1,13 @@
-"""The batched maths (uavugv_env.sim.batch) against the single-world classes it mirrors."""
+"""The batched numpy maths (uavugv_env.sim.batch and the oracles of _batch_reference)
+against the single-world classes they mirror."""
 
 import numpy as np
+from _batch_reference import level_features, odometry_step, row_count, scatter_rows
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from uavugv_env.sim import PinholeCamera, SensorConfig, UGVConfig
-from uavugv_env.sim.batch import (
-    camera_rotations,
-    gather_rows,
-    level_features,
-    odometry_step,
-    row_count,
-    row_sum,
-    scatter_rows,
-    sonar_ranges,
-)
+from uavugv_env.sim.batch import camera_rotations, gather_rows, sonar_ranges
 from uavugv_env.sim.geometry import camera_rotation
 from uavugv_env.sim.sensors import Odometry, Sonar
 
@@ -83,6 +76,5 @@ def test_gather_scatter_and_row_reductions(s):
     g = gather_rows(x, idx)
     np.testing.assert_array_equal(g, np.take_along_axis(x, idx[..., None], axis=1))
     np.testing.assert_array_equal(scatter_rows(g, idx), x)
-    np.testing.assert_allclose(row_sum(x), x.sum(axis=1), rtol=1e-12)
     m = rng.random((b, n)) < 0.5
     np.testing.assert_array_equal(row_count(m), m.sum(axis=1))

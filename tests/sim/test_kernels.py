@@ -1,16 +1,19 @@
 """The numba kernels (uavugv_env.sim.kernels) against the numpy functions they replace.
 
 The oracles are the project's readable numpy code: ``PinholeCamera.project``/``in_view``,
-``sim.batch`` (level_features, canonical_order, detect, tagged_features, odometry_step),
-the env's task errors (``sim.camera.image_moments``) and metrics' formulas with ``reward_terms``,
-``separation.min_pair_distances``, ``core.relative_ground_positions`` and the vector env's
-``_obstacle_sensing``.
+``_batch_reference`` (level_features, detect, tagged_features, odometry_step), ``sim.batch``'s
+canonical_order,
+the env's task errors (``sim.camera.image_moments``) and metrics' formulas with ``reward_terms``
+and ``separation.min_pair_distances``, and ``modes.relative_ground_positions``. (Also the
+core's numpy obstacle reading, whose compiled twin is in the fused kernel.)
 """
 
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from _batch_reference import detect, level_features, tagged_features
+from _batch_reference import odometry_step as np_odometry
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -24,14 +27,10 @@ from uavugv_env.sim import kernels as K
 from uavugv_env.sim.batch import (
     camera_rotations,
     canonical_order,
-    detect,
     draw_noise_batched,
     draw_noise_per_world,
     gather_rows,
-    level_features,
-    tagged_features,
 )
-from uavugv_env.sim.batch import odometry_step as np_odometry
 from uavugv_env.sim.camera import image_moments
 from uavugv_env.sim.config import CameraConfig
 
@@ -245,6 +244,8 @@ def test_evaluate_frame_matches_metrics_and_reward_terms(s, size):
     vis = rng.random((b, n)) < 0.7
     pts = rng.uniform(-3, 3, (b, n, 2))
     poses = np.concatenate([pts + rng.normal(0, 0.1, (b, n, 2)), rng.normal(size=(b, n, 1))], 2)
+    if n >= 2:
+        poses[::2, 1, :2] = poses[::2, 0, :2]  # a coincident pair in some worlds
     collisions = rng.integers(0, 3, b)
     action_sq = rng.random(b)
     got = K.evaluate_frame(
@@ -263,48 +264,21 @@ def test_evaluate_frame_matches_metrics_and_reward_terms(s, size):
     np.testing.assert_allclose(got[6], ref_terms.sum(axis=1), **TOL)
 
 
-@settings(max_examples=30, deadline=None)
-@given(seed, st.integers(1, 5), st.integers(0, 12))
-def test_min_pair_distances_match_separation(s, b, n):
-    rng = np.random.default_rng(s)
-    pts = rng.uniform(-2, 2, (b, n, 2))
-    if n >= 2:
-        pts[:, 1] = pts[:, 0]  # a coincident pair in some worlds
-        pts[::2, 1] += 0.3
-    np.testing.assert_array_equal(K.min_pair_distances(pts), np_min_pair(pts))
-
-
 # --- obstacles, relative positions, odometry --------------------------------------------
-@settings(max_examples=30, deadline=None)
-@given(seed, sizes, st.integers(0, 4))
-def test_obstacle_sensing_matches_the_vector_env(s, size, k):
-    b, n = size
-    rng = np.random.default_rng(s)
-    pts = rng.uniform(-2, 2, (b, n, 2))
-    circles = np.concatenate([rng.uniform(-2, 2, (b, k, 2)), rng.uniform(0.1, 0.8, (b, k, 1))], 2)
-    kind = rng.integers(0, 2, (b, k)).astype(np.int8)
-    if k and n:
-        circles[0, 0, :2] = pts[0, 0]  # a point at a circle's centre
-        kind[0, 0] = 1
+def test_core_obstacle_sensing_tie_goes_to_the_first_slot():
+    # Two circles at the same distance on either side: the first slot wins.
+    pts = np.array([[[0.0, 0.0], [2.0, 0.0]]])
+    circles = np.array([[[1.0, 0.0, 0.5], [-1.0, 0.0, 0.5], [5.0, 5.0, 0.5]]])
+    kind = np.array([[1, 1, 0]], np.int8)
     core = SimpleNamespace(
         config=SimpleNamespace(obstacle_sensing_m=1.0),
         world=SimpleNamespace(ground=SimpleNamespace(point_positions=pts)),
         _circles=circles,
         _slot_kind=kind,
-        batch_size=b,
-        obstacles=[()] * b,
+        batch_size=1,
+        obstacles=[()],
     )
-    ref = Core._obstacle_sensing(core, slice(None))
-    got = K.obstacle_sensing_circles(pts, circles, kind, 1.0)
-    np.testing.assert_array_equal(got, ref)
-
-
-def test_obstacle_sensing_tie_goes_to_the_first_slot(variant):
-    # Two circles at the same distance on either side: the first slot wins, as numpy.
-    pts = np.array([[[0.0, 0.0], [2.0, 0.0]]])
-    circles = np.array([[[1.0, 0.0, 0.5], [-1.0, 0.0, 0.5], [5.0, 5.0, 0.5]]])
-    kind = np.array([[1, 1, 0]], np.int8)
-    got = K.obstacle_sensing_circles(pts, circles, kind, 1.0)
+    got = Core._obstacle_sensing(core, slice(None))
     np.testing.assert_array_equal(got[0, 0], [0.5, 0.0, 0.5])
     np.testing.assert_array_equal(got[0, 1], [-0.5, 0.0, 0.5])  # only the first in range
 
@@ -374,8 +348,6 @@ def test_parallel_and_serial_variants_agree(monkeypatch):
     rng = np.random.default_rng(3)
     pts, cam, roll, pitch, yaw = _frame(rng, b, n, 0.3)
     rot = camera_rotations(roll, pitch, yaw)
-    circles = np.concatenate([rng.uniform(-2, 2, (b, 3, 2)), rng.uniform(0.1, 0.8, (b, 3, 1))], 2)
-    kind = np.ones((b, 3), np.int8)
     poses = np.concatenate([pts, rng.normal(size=(b, n, 1))], 2)
     wheel = rng.normal(0, 0.3, (b, n, 2))
 
@@ -396,13 +368,12 @@ def test_parallel_and_serial_variants_agree(monkeypatch):
             feats, vis, pts, poses[..., :2], np.zeros(b, np.int64), np.ones(b),
             K.reward_params(cfg),
         )  # fmt: skip
-        obst = K.obstacle_sensing_circles(pts, circles, kind, 1.0)
         rel = K.relative_ground_positions(tag[0], tag[1], cam[:, 2], rot)
         p = poses.copy()
         odo = K.odometry_step(p, wheel, 0.03, 0.2)
         last = wheel.copy()
         enc = K.encoder_odometry(wheel * 2, last, wheel, 0.01, p, 0.03, 0.2)
-        return [*proj, *det, *tag, task, *ev, obst, rel, odo, p, last, *enc]
+        return [*proj, *det, *tag, task, *ev, rel, odo, p, last, *enc]
 
     monkeypatch.setattr(K, "PARALLEL_MIN_WORLDS", 10**9)
     serial = run()

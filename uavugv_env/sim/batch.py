@@ -1,4 +1,4 @@
-"""The frame's randomness for B worlds, and the readable numpy sensing it feeds.
+"""The frame's randomness for B worlds, and the numpy sensing the simulator runs.
 
 :class:`~uavugv_env.sim.world.World` draws every random number of a frame here and
 hands it to the compiled kernels (:mod:`uavugv_env.sim.kernels`). :class:`FrameNoise`
@@ -11,11 +11,11 @@ holds the draws of B worlds; they are drawn either
 - for the whole batch from one generator (:func:`draw_noise_batched`): a few large draws,
   the fast choice at large B, where a world's stream then depends on the batch.
 
-The numpy functions here are the readable definitions the kernels are tested against
-(``tests/sim/test_kernels.py``): camera rotations, the level camera's projection, the
-canonical order of the draws, the anonymous detector (:func:`detect`) and its tagged
-variant, the sonar (:func:`sonar_ranges`, which the simulator runs), the IMU
-(:func:`imu_readings`, likewise) and the odometry.
+Also here: camera rotations, the canonical order of the draws and the gather of rows in
+it, the sonar (:func:`sonar_ranges`) and the IMU (:func:`imu_readings`). The readable
+numpy definitions of the detector, its tagged variant, the level camera's projection and
+the odometry, which the compiled kernels (:mod:`uavugv_env.sim.kernels`) replace, are the
+oracles of ``tests/sim/test_kernels.py`` (``tests/sim/_batch_reference.py``).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import CameraConfig, SensorConfig, UGVConfig
+from .config import CameraConfig, SensorConfig
 from .geometry import wrap_angle
 
 __all__ = [
@@ -32,32 +32,14 @@ __all__ = [
     "FrameNoise",
     "camera_rotations",
     "canonical_order",
-    "detect",
     "draw_detector_noise",
     "draw_noise_batched",
     "draw_noise_batched_raw",
     "draw_noise_per_world",
     "imu_readings",
     "gather_rows",
-    "level_features",
-    "odometry_step",
-    "row_count",
-    "row_sum",
-    "scatter_rows",
     "sonar_ranges",
-    "tagged_features",
 ]
-
-
-def row_sum(x) -> np.ndarray:
-    """Σ over axis 1 of (B, N, ...) floats: (B, ...). (einsum: several times faster than
-    ``sum(axis=1)`` over a short middle axis.)"""
-    return np.einsum("bn...->b...", x)
-
-
-def row_count(mask) -> np.ndarray:
-    """Number of True entries per row of a (B, N) mask, int64."""
-    return np.einsum("bn->b", mask, dtype=np.int64, casting="unsafe")
 
 
 def camera_rotations(roll, pitch, yaw) -> np.ndarray:
@@ -79,26 +61,6 @@ def camera_rotations(roll, pitch, yaw) -> np.ndarray:
     return r
 
 
-def level_features(points, cam_pos, yaw_cos, yaw_sin) -> np.ndarray:
-    """Normalized features (B, N, 2) of ground points seen by level cameras.
-
-    With ``R_c = Rz(ψ) diag(1, -1, -1)`` (no roll or pitch), ``x^c = R_cᵀ (x - x_c)`` is
-    ``(c dx + s dy, s dx - c dy, h)``: every ground point has the depth h, the height.
-
-    Args:
-        points: (B, N, 2) ground points; cam_pos: (B, 3) camera positions;
-        yaw_cos, yaw_sin: (B,) cos ψ and sin ψ.
-    """
-    dx = points[..., 0] - cam_pos[:, None, 0]
-    dy = points[..., 1] - cam_pos[:, None, 1]
-    c, s = yaw_cos[:, None], yaw_sin[:, None]
-    h = cam_pos[:, None, 2]
-    out = np.empty(points.shape)
-    np.divide(dx * c + dy * s, h, out=out[..., 0])
-    np.divide(dx * s - dy * c, h, out=out[..., 1])
-    return out
-
-
 @dataclass
 class FrameNoise:
     """Every random number one frame of sensing needs, for B worlds (module docstring).
@@ -112,7 +74,7 @@ class FrameNoise:
             canonical order, then the C clutter slots): sorted by key, the detections
             come out in the frame's random order; entries that are not detections get
             a key above every real one. Width 0 when drawn without the order
-            (``draw_noise_batched(permute=False)``, for :func:`tagged_features`).
+            (``draw_noise_batched(permute=False)``, for the tagged detector).
         sonar: (B,) standard normals; imu: (B, 3); gyro: (B, 3); encoders: (B, N, 2).
     """
 
@@ -312,72 +274,6 @@ def gather_rows(values, index) -> np.ndarray:
     return values.reshape((b_count * n,) + values.shape[2:])[flat]
 
 
-def scatter_rows(values, index) -> np.ndarray:
-    """The inverse of :func:`gather_rows`: ``out[b, index[b, j]] = values[b, j]``."""
-    b_count, n = values.shape[:2]
-    flat = (index + (np.arange(b_count) * n)[:, None]).ravel()
-    out = np.empty((b_count * n,) + values.shape[2:], dtype=values.dtype)
-    out[flat] = values.reshape((b_count * n,) + values.shape[2:])
-    return out.reshape(values.shape)
-
-
-def tagged_features(pixels, visible, canonical, noise: FrameNoise, camera: CameraConfig):
-    """Each point's detection in identity order, for tagged robots: (features, detected).
-
-    The detector's points with their noise, without the random order and the clutter
-    (which a tagged observation discards): ``features`` (B, N, 2) is zero where a point
-    was not detected.
-    """
-    hit = scatter_rows(noise.hit, canonical)
-    detected = visible & (hit < camera.detection_prob)
-    noisy = pixels + scatter_rows(noise.pixel, canonical) * camera.pixel_noise_std_px
-    cu, cv = camera.principal_point_px
-    f = camera.focal_px
-    feats = np.empty(noisy.shape)
-    np.subtract(noisy[..., 0], cu, out=feats[..., 0])
-    np.subtract(noisy[..., 1], cv, out=feats[..., 1])
-    feats /= f
-    feats[~detected] = 0.0
-    return feats, detected
-
-
-def detect(pixels, canonical, noise: FrameNoise, camera: CameraConfig) -> BatchDetections:
-    """The detector of :meth:`PinholeCamera.detect_projected` for B worlds.
-
-    Args:
-        pixels: (B, N, 2) true pixels; canonical: (B, N) from :func:`canonical_order`;
-        noise: the frame's noise (its keys say which candidates are detections);
-        camera: its config.
-    """
-    b_count, n = canonical.shape
-    c_max = noise.clutter.shape[1]
-    width = n + c_max
-    cand = np.empty((b_count, width, 2))
-    cand[:, :n] = gather_rows(pixels, canonical)
-    cand[:, :n] += noise.pixel * camera.pixel_noise_std_px
-    src = np.empty((b_count, width), dtype=np.int64)
-    src[:, :n] = canonical
-    if c_max:
-        cand[:, n:] = noise.clutter * np.array([camera.width_px, camera.height_px], dtype=float)
-        src[:, n:] = -1
-    idx = np.argsort(noise.keys, axis=1, kind="stable")
-    keys = np.take_along_axis(noise.keys, idx, axis=1)
-    ok = keys < np.inf
-    count = row_count(ok)
-    pix = gather_rows(cand, idx)
-    src = gather_rows(src, idx)
-    pix[~ok] = 0.0
-    src[~ok] = -1
-    cu, cv = camera.principal_point_px
-    f = camera.focal_px
-    feats = np.empty_like(pix)
-    np.subtract(pix[..., 0], cu, out=feats[..., 0])
-    np.subtract(pix[..., 1], cv, out=feats[..., 1])
-    feats /= f
-    feats[~ok] = 0.0
-    return BatchDetections(pix, feats, src, count, ok)
-
-
 def sonar_ranges(height, cos_tilt, noise, sensors: SensorConfig):
     """Quantized noisy slant ranges (B,) and validity, as :meth:`Sonar.read` per world."""
     with np.errstate(divide="ignore"):
@@ -391,29 +287,3 @@ def sonar_ranges(height, cos_tilt, noise, sensors: SensorConfig):
         r = np.round(r / q) * q
         lo, hi = np.ceil(lo / q - 1e-9) * q, np.floor(hi / q + 1e-9) * q
     return np.minimum(np.maximum(r, lo), hi), valid
-
-
-def odometry_step(poses, wheel_increments, ugv: UGVConfig) -> np.ndarray:
-    """Dead-reckon one frame for B worlds (:class:`~uavugv_env.sim.sensors.Odometry`).
-
-    Args:
-        poses: (B, N, 3) odometry poses, updated in place.
-        wheel_increments: (B, N, 2) noisy (right, left) wheel increments (rad).
-    Returns:
-        (B, N, 3) robot-frame increments (Δx, Δy, Δθ).
-    """
-    r = ugv.wheel_radius_m
-    d_right = wheel_increments[..., 0] * r
-    d_left = wheel_increments[..., 1] * r
-    inc = np.empty(poses.shape)
-    ds = 0.5 * (d_right + d_left)
-    dth = np.divide(d_right - d_left, ugv.wheel_base_m, out=inc[..., 2])
-    half = 0.5 * dth
-    np.multiply(ds, np.cos(half), out=inc[..., 0])
-    np.multiply(ds, np.sin(half), out=inc[..., 1])
-    th = poses[..., 2]
-    c, s = np.cos(th), np.sin(th)
-    poses[..., 0] += c * inc[..., 0] - s * inc[..., 1]
-    poses[..., 1] += s * inc[..., 0] + c * inc[..., 1]
-    poses[..., 2] = wrap_angle(th + dth)
-    return inc

@@ -1,15 +1,16 @@
 """Compiled (numba) kernels for one frame of B worlds' sensing, observations and reward.
 
 Each public function here computes what a readable numpy function computes (named in its
-docstring: the oracle of ``tests/sim/test_kernels.py``), from the same inputs, in one pass
-over the worlds without the numpy path's temporaries:
+docstring: the oracle of ``tests/sim/test_kernels.py``; those marked *reference* live in
+``tests/sim/_batch_reference.py``), from the same inputs, in one pass over the worlds
+without the numpy path's temporaries:
 
 - :func:`project_ground`: projection of ground points through a general (tilted) camera
   per world, depths, pixels, the in-view mask and the canonical order of the draws
-  (``PinholeCamera.project`` / ``in_view``, :func:`~.batch.level_features`,
+  (``PinholeCamera.project`` / ``in_view``, the reference ``level_features``,
   :func:`~.batch.canonical_order`, :func:`~.batch.gather_rows`), fused;
 - :func:`detect_anonymous` and :func:`detect_tagged`: the detector from pre-drawn noise
-  (:func:`~.batch.detect`, :func:`~.batch.tagged_features`). The noise *draws* stay in
+  (the references ``detect`` and ``tagged_features``). The noise *draws* stay in
   numpy (:func:`~.batch.draw_noise_batched` / :func:`~.batch.draw_noise_per_world`), so
   the random streams are those of the numpy path;
 - :func:`task_errors`: the σ/γ task errors from features and a validity mask (the
@@ -18,12 +19,10 @@ over the worlds without the numpy path's temporaries:
   formation error, in-view count, smallest pair distance) and the reward's terms and sum
   (the vector env's ``_evaluate`` with :func:`~uavugv_env.envs.reward.reward_terms`),
   fused; :func:`reward_params` packs its constants from an env config;
-- :func:`min_pair_distances` (:func:`~uavugv_env.control.separation.min_pair_distances`),
-  :func:`obstacle_sensing_circles` (the vector env's ``_obstacle_sensing`` for circle
-  obstacles), :func:`relative_ground_positions`
-  (:func:`~uavugv_env.envs.modes.relative_ground_positions`), :func:`odometry_step`
-  (:func:`~.batch.odometry_step`) and :func:`encoder_odometry` (encoder reading and
-  odometry of the vector env's ``_sense``, fused).
+- :func:`relative_ground_positions`
+  (:func:`~uavugv_env.envs.modes.relative_ground_positions`), :func:`odometry_step` (the
+  reference ``odometry_step``) and :func:`encoder_odometry` (encoder reading and odometry
+  of the vector env's ``_sense``, fused).
 
 Conventions. Arrays are plain numpy arrays with a leading batch axis B: float64 for
 values, bool for masks, int64 for indices and counts. Every function takes optional
@@ -69,8 +68,6 @@ __all__ = [
     "detect_tagged",
     "encoder_odometry",
     "evaluate_frame",
-    "min_pair_distances",
-    "obstacle_sensing_circles",
     "odometry_step",
     "project_ground",
     "relative_ground_positions",
@@ -197,7 +194,7 @@ def project_ground(
     pixel ``f s + (c_u, c_v)``; a point is in view when ``z > 0`` and its pixel lies in
     ``[0, W] × [0, H]``. The canonical order sorts each world's points by true pixel (u,
     then v, then index; NaN last): :func:`~.batch.canonical_order`. With a level camera
-    (``R_c = camera_rotations(0, 0, ψ)``) the features are :func:`~.batch.level_features`'
+    (``R_c = camera_rotations(0, 0, ψ)``) the features are the reference ``level_features``'
     exactly (the depth is then the height).
 
     Args:
@@ -326,7 +323,7 @@ def detect_anonymous(
     height_px,
     out=None,
 ):
-    """The anonymous detector of :func:`~.batch.detect` from a frame's drawn noise.
+    """The anonymous detector (the reference ``detect``) from a frame's drawn noise.
 
     The candidates are the N points in canonical order, each at its true pixel plus
     ``pixel_noise · σ_px``, then the C clutter slots at ``clutter · (W, H)``; the
@@ -419,7 +416,7 @@ def detect_tagged(
     principal_point_px,
     out=None,
 ):
-    """Each point's detection in identity order (tagged robots): :func:`~.batch.tagged_features`.
+    """Each point's detection in identity order (tagged robots; the reference ``tagged_features``).
 
     Point ``k = canonical[b, j]`` is detected when in view and ``hit[b, j] < p_d``; its
     feature is that of its true pixel plus ``pixel_noise[b, j] · σ_px`` (zero when not
@@ -533,6 +530,9 @@ def task_errors(features, valid, sigma_d, gamma_d, focal_px, half_size_px, out=N
 # --------------------------------------------------------------------------------------
 @njit(cache=True, inline="always")
 def _min_pair_world(b, pts):
+    """Smallest distance between two of world b's points ``pts[b]`` (N, 2) (m), exact;
+    ``inf`` with fewer than two points (:func:`uavugv_env.control.separation.min_pair_distances`).
+    A loop over the N(N-1)/2 pairs without any array."""
     n = pts.shape[1]
     best = np.inf
     for i in range(n):
@@ -545,35 +545,6 @@ def _min_pair_world(b, pts):
                 best = d2
     # sqrt is monotone and correctly rounded: sqrt(min d²) = min sqrt(d²).
     return math.sqrt(best)
-
-
-def _min_pair_kernel(loop):
-    def kernel(pts, out):
-        for b in loop(pts.shape[0]):
-            out[b] = _min_pair_world(b, pts)
-
-    return kernel
-
-
-_min_pair = _variants(_min_pair_kernel)
-
-
-def min_pair_distances(points, out=None):
-    """Smallest distance between two of each world's points (m), exact; ``inf`` with fewer
-    than two points: :func:`uavugv_env.control.separation.min_pair_distances` for (B, N, 2).
-
-    A loop over the N(N-1)/2 pairs without any array (fast for the envs' team sizes,
-    N ≤ 64: at N = 64 that is 2016 distances a world).
-
-    Args:
-        points: (B, N, 2) points (m), any strides (e.g. ``poses[..., :2]``).
-        out: ``None`` or a (B,) float64 array to fill.
-    """
-    b = points.shape[0]
-    out = _out(out, (b,), np.float64)
-    run = _min_pair[_parallel(b)]
-    run(points, out)
-    return out
 
 
 def reward_params(config) -> np.ndarray:
@@ -709,7 +680,7 @@ def evaluate_frame(
     - ``centroid_error_px = |σ_d - σ| f``; ``variance_error_px2 = |γ_d - γ| f²``;
     - ``formation_error_m2 = sqrt(mean_k (½R² - ½|p_k - p̄|²)²)`` over the ground points;
     - ``ugvs_in_fov``: the number of in-view points;
-    - ``min_ugv_distance_m``: :func:`min_pair_distances` of ``separation_points``.
+    - ``min_ugv_distance_m``: the smallest distance between two ``separation_points``.
 
     Reward terms (:func:`uavugv_env.envs.reward.reward_terms`, in the order of
     ``REWARD_TERMS``: centroid, variance, formation, in_view, collision, effort, alive)
@@ -748,67 +719,8 @@ def evaluate_frame(
 
 
 # --------------------------------------------------------------------------------------
-# Obstacle sensing, relative positions, odometry
+# Relative positions, odometry
 # --------------------------------------------------------------------------------------
-def _obstacle_kernel(loop):
-    def kernel(points, circles, kind, rng_m, out):
-        for b in loop(points.shape[0]):
-            n = points.shape[1]
-            for k in range(n):
-                px, py = points[b, k, 0], points[b, k, 1]
-                best = np.inf
-                o0 = 0.0
-                o1 = 0.0
-                o2 = 0.0
-                for j in range(circles.shape[1]):
-                    if kind[b, j] != 1:
-                        continue
-                    dx = px - circles[b, j, 0]
-                    dy = py - circles[b, j, 1]
-                    dist = math.sqrt(dx * dx + dy * dy)
-                    if dist < 1e-12:
-                        n0, n1 = 1.0, 0.0
-                    else:
-                        n0, n1 = dx / dist, dy / dist
-                    rho = dist - circles[b, j, 2]
-                    if rho < best and rho < rng_m:
-                        best = rho
-                        o0 = (px - rho * n0) - px
-                        o1 = (py - rho * n1) - py
-                        o2 = 1.0 - max(rho, 0.0) / rng_m
-                out[b, k, 0] = o0
-                out[b, k, 1] = o1
-                out[b, k, 2] = o2
-
-    return kernel
-
-
-_obstacle = _variants(_obstacle_kernel)
-
-
-def obstacle_sensing_circles(points, circles, kind, range_m, out=None):
-    """Each UGV's obstacle reading (B, N, 3) from circle obstacles: the vector to the
-    nearest obstacle boundary point within range, and the proximity ``1 - max(ρ, 0)/r``
-    (zeros when no obstacle is within range), as the vector env's ``_obstacle_sensing``.
-
-    ``ρ = |p - c| - radius`` is the signed distance to a circle (negative inside); the
-    nearest slot wins (the first on ties). A point at a circle's centre takes the
-    direction +x.
-
-    Args:
-        points: (B, N, 2) the UGVs' sensing points (m).
-        circles: (B, K, 3) obstacle slots ``(c_x, c_y, radius)`` (m).
-        kind: (B, K) int8 slot kinds: 1 a circle; others (0 empty, 2 polygon) are
-            skipped: worlds with polygon obstacles need the numpy path
-            (``PolygonObstacle.closest_points``) for those slots.
-        range_m: the sensor's range r (m) > 0.
-        out: ``None`` or a (B, N, 3) float64 array to fill.
-    """
-    b, n = points.shape[:2]
-    out = _out(out, (b, n, 3), np.float64)
-    run = _obstacle[_parallel(b)]
-    run(points, circles, kind, float(range_m), out)
-    return out
 
 
 def _relative_kernel(loop):
@@ -881,39 +793,31 @@ def _wrap(a):
     return out
 
 
-@njit(cache=True)
-def _odometry_point(x, y, th, w_right, w_left, r, base):
-    """One dead-reckoning step: ``(x', y', θ', Δx, Δy, Δθ)`` (odometry_step's docstring)."""
-    d_right = w_right * r
-    d_left = w_left * r
-    ds = 0.5 * (d_right + d_left)
-    dth = (d_right - d_left) / base
-    half = 0.5 * dth
-    i0 = ds * math.cos(half)
-    i1 = ds * math.sin(half)
-    c, s = math.cos(th), math.sin(th)
-    return x + (c * i0 - s * i1), y + (s * i0 + c * i1), _wrap(th + dth), i0, i1, dth
+@njit(cache=True, inline="always")
+def _odometry_world(b, poses, wheel, r, base, inc):
+    """World b's dead-reckoning step, in place (:func:`odometry_step`'s docstring)."""
+    for k in range(poses.shape[1]):
+        d_right = wheel[b, k, 0] * r
+        d_left = wheel[b, k, 1] * r
+        ds = 0.5 * (d_right + d_left)
+        dth = (d_right - d_left) / base
+        half = 0.5 * dth
+        i0 = ds * math.cos(half)
+        i1 = ds * math.sin(half)
+        th = poses[b, k, 2]
+        c, s = math.cos(th), math.sin(th)
+        poses[b, k, 0] += c * i0 - s * i1
+        poses[b, k, 1] += s * i0 + c * i1
+        poses[b, k, 2] = _wrap(th + dth)
+        inc[b, k, 0] = i0
+        inc[b, k, 1] = i1
+        inc[b, k, 2] = dth
 
 
 def _odometry_kernel(loop):
     def kernel(poses, wheel, r, base, inc):
         for b in loop(poses.shape[0]):
-            for k in range(poses.shape[1]):
-                x, y, th, i0, i1, dth = _odometry_point(
-                    poses[b, k, 0],
-                    poses[b, k, 1],
-                    poses[b, k, 2],
-                    wheel[b, k, 0],
-                    wheel[b, k, 1],
-                    r,
-                    base,
-                )
-                poses[b, k, 0] = x
-                poses[b, k, 1] = y
-                poses[b, k, 2] = th
-                inc[b, k, 0] = i0
-                inc[b, k, 1] = i1
-                inc[b, k, 2] = dth
+            _odometry_world(b, poses, wheel, r, base, inc)
 
     return kernel
 
@@ -922,7 +826,7 @@ _odometry = _variants(_odometry_kernel)
 
 
 def odometry_step(poses, wheel_increments, wheel_radius_m, wheel_base_m, out=None):
-    """Dead-reckon one frame for B worlds, :func:`~.batch.odometry_step`.
+    """Dead-reckon one frame for B worlds (the reference ``odometry_step``).
 
     With ``d = r_w Δφ`` per wheel: ``Δs = ½(d_R + d_L)``, ``Δθ = (d_R - d_L)/L``, the
     robot-frame increment ``(Δs cos ½Δθ, Δs sin ½Δθ, Δθ)``, rotated by the pose's θ and
@@ -952,21 +856,7 @@ def _encoder_kernel(loop):
                     a = angles[b, k, w]
                     wheel[b, k, w] = (a - last[b, k, w]) + np.float64(noise[b, k, w] * std)
                     last[b, k, w] = a
-                x, y, th, i0, i1, dth = _odometry_point(
-                    poses[b, k, 0],
-                    poses[b, k, 1],
-                    poses[b, k, 2],
-                    wheel[b, k, 0],
-                    wheel[b, k, 1],
-                    r,
-                    base,
-                )
-                poses[b, k, 0] = x
-                poses[b, k, 1] = y
-                poses[b, k, 2] = th
-                inc[b, k, 0] = i0
-                inc[b, k, 1] = i1
-                inc[b, k, 2] = dth
+            _odometry_world(b, poses, wheel, r, base, inc)
 
     return kernel
 
