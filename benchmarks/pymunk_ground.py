@@ -21,7 +21,6 @@ Usage::
 
     nice python benchmarks/pymunk_ground.py --baseline 96a71c8
     nice python benchmarks/pymunk_ground.py --rounds 3 --quick
-    nice python benchmarks/pymunk_ground.py --baseline 96a71c8 --no-numba  # the fallback
 """
 
 from __future__ import annotations
@@ -40,8 +39,6 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-if "--no-numba" in sys.argv:  # time the plain-Python fallback (before any import of numba)
-    sys.modules["numba"] = None
 
 import uavugv_env  # noqa: E402
 from uavugv_env.envs import vector  # noqa: E402
@@ -196,12 +193,10 @@ def main(argv=None) -> None:
     ap.add_argument("--baseline", help="git revision whose GroundWorld is 'before'")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--quick", action="store_true", help="fewer steps, no B = 256")
-    ap.add_argument("--no-numba", action="store_true", help="time the fallback without numba")
     args = ap.parse_args(argv)
     old = load_baseline(args.baseline) if args.baseline else None
     scale = 0.3 if args.quick else 1.0
-    numba = "off" if args.no_numba else "on"
-    print(f"load average {os.getloadavg()[0]:.2f}; baseline {args.baseline or '-'}; numba {numba}")
+    print(f"load average {os.getloadavg()[0]:.2f}; baseline {args.baseline or '-'}")
     print()
     print("| what | before (CPU µs) | after (CPU µs) | after / before |")
     print("|---|---|---|---|")

@@ -241,6 +241,44 @@ def test_bad_inputs_raise_and_change_nothing():
 finite = st.floats(-50, 50, allow_nan=False)
 
 
+def frame_outputs_reference(config: SimConfig, rows: np.ndarray, before):
+    """``ground._frame_outputs`` in element-wise numpy: the readable reference of its
+    compiled kernel (``ground._frame_kernel_py``), the same operations in the same order.
+
+    Args:
+        config: the simulator config.
+        rows: (..., N, 6) robots' bodies ``(θ, x, y, vx, vy, θ̇)`` (pymunk's, θ unwrapped).
+        before: (..., N, 3) the poses at the start of the frame, or None (no travel).
+
+    ``poses`` wrap θ to [-π, π). ``travel`` (..., N, 2) is the (right, left) wheel
+    rotation that the robot's actual motion over the frame implies (forward travel along
+    the mid-frame heading, and the turn), clipped to what a wheel can turn in a frame;
+    lateral motion (the robot pushed sideways) turns no wheel. Element-wise numpy, so a
+    world of a stack gets the bits it gets alone.
+    """
+    b = config.ugv.offset_b_m
+    st = rows[..., [1, 2, 0, 3, 4, 5]]
+    st[..., 2] = (st[..., 2] + np.pi) % (2 * np.pi) - np.pi
+    c, s = np.cos(st[..., 2]), np.sin(st[..., 2])
+    poses = st[..., :3]
+    velocities = st[..., 3:]
+    points = st[..., :2] + b * np.stack([c, s], axis=-1)
+    point_vel = st[..., 3:5] + b * st[..., 5:6] * np.stack([-s, c], axis=-1)
+    if before is None:
+        return poses, velocities, points, point_vel, None
+    cfg_u = config.ugv
+    half_base = 0.5 * cfg_u.wheel_base_m
+    inv_r = 1.0 / cfg_u.wheel_radius_m
+    limit = cfg_u.max_wheel_speed_radps * (config.physics_dt_s * config.substeps)
+    dth = (poses[..., 2] - before[..., 2] + np.pi) % (2 * np.pi) - np.pi
+    mid = before[..., 2] + 0.5 * dth
+    dxy = poses[..., :2] - before[..., :2]
+    ds = dxy[..., 0] * np.cos(mid) + dxy[..., 1] * np.sin(mid)
+    travel = np.stack([ds + half_base * dth, ds - half_base * dth], axis=-1) * inv_r
+    np.clip(travel, -limit, limit, out=travel)
+    return poses, velocities, points, point_vel, travel
+
+
 @settings(max_examples=60, deadline=None)
 @given(
     rows=arrays(np.float64, (5, 6), elements=finite),
@@ -250,16 +288,16 @@ def test_frame_kernel_gives_the_numpy_reference_bits(rows, delta):
     cfg = config(5)
     before = rows[:, [1, 2, 0]] - delta  # travel around the wheel limit, clipped or not
     for prev in (before, None):
-        want = ground._frame_outputs(cfg, rows, prev)
-        got = ground._frame_outputs_fast(cfg, rows, prev)
+        want = frame_outputs_reference(cfg, rows, prev)
+        got = ground._frame_outputs(cfg, rows, prev)
         for x, y in zip(got, want, strict=True):
             if y is None:
                 assert x is None
             else:
                 np.testing.assert_array_equal(x, y)
     # the stacked form: each world of a stack gets its own bits
-    stack = ground._frame_outputs_fast(cfg, np.stack([rows, rows[::-1]]), np.stack([before] * 2))
-    want = ground._frame_outputs(cfg, rows, before)
+    stack = ground._frame_outputs(cfg, np.stack([rows, rows[::-1]]), np.stack([before] * 2))
+    want = frame_outputs_reference(cfg, rows, before)
     for x, y in zip(stack, want, strict=True):
         np.testing.assert_array_equal(x[0], y)
 
@@ -274,10 +312,8 @@ def test_drive_kernel_gives_the_python_reference_bits(state, u, scale):
     u = u * scale
     rows, controls = np.array([4, 0, 2]), np.array([1, 6, 3])
     args = (1.5 / 240, 0.2, 0.12, 1 / 0.05, 14.0)
-    got, plain, want = np.zeros((7, 3)), np.zeros((7, 3)), np.zeros((7, 3))
+    got, want = np.zeros((7, 3)), np.zeros((7, 3))
     ground._drive(state, rows, controls, u, *args, got)
-    ground._drive_plain(state, rows, controls, u, *args, plain)  # the fallback
-    ground._drive_py(state, rows, controls, u, *args, want)
+    ground._drive_py(state, rows, controls, u, *args, want)  # the plain Python function
     np.testing.assert_array_equal(got, want)
-    np.testing.assert_array_equal(plain, want)
     np.testing.assert_array_equal(got[[0, 2, 4, 5]], state[[0, 2, 4, 5], 3:])

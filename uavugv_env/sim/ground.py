@@ -59,13 +59,11 @@ counted per pair type in :attr:`GroundWorld.step_collisions`.
 Bulk state: each substep writes the velocity of every body of the space in one call and
 reads every body's pose and velocity in one call (``pymunk.batch``; the robots' own
 velocities are written back unchanged), and evaluates the drive law for all robots in
-one function (:func:`_drive_py`, compiled by numba when it is installed); the per-frame
-outputs (poses, points, velocities, encoder travel) come from one more function
-(:func:`_frame_outputs`, its compiled twin :func:`_frame_kernel_py`). These give the same
-bits as applying the law body by body through pymunk's ``Body`` properties and numpy
-(the tests check both), so runs are unchanged. numba is optional: without it the same
-functions run as plain Python (same bits; at N = 4 about 1.4× the step time of the
-former per-body code, at N >= 16 no slower; ``benchmarks/pymunk_ground.py --no-numba``).
+one numba-compiled function (:func:`_drive_py`); the per-frame outputs (poses, points,
+velocities, encoder travel) come from one more (:func:`_frame_kernel_py`, through
+:func:`_frame_outputs`). These give the same bits as applying the law body by body
+through pymunk's ``Body`` properties and numpy (the tests check both against their
+readable references), so runs are unchanged.
 
 Batches: :class:`PymunkGrounds` holds B GroundWorlds behind the interface of
 :class:`~uavugv_env.sim.kinematic_ground.BatchKinematicGround` (the batched vector env's
@@ -81,14 +79,10 @@ import pickle
 import numpy as np
 import pymunk
 import pymunk.batch as _pb
+from numba import njit
 
 from .batching import as_index, check_batch_size
 from .config import CircleObstacle, PolygonObstacle, SimConfig
-
-try:  # optional: compiles the per-substep drive law (_drive); without it, plain Python
-    from numba import njit as _njit
-except ImportError:  # pragma: no cover - numba absent
-    _njit = None
 
 __all__ = [
     "ANCHOR_EVERY_STEPS",
@@ -314,8 +308,8 @@ def _drive_py(state, body_rows, control_rows, u, lead, offset_b, half_base, inv_
             the control bodies, which get the limited law ``(v cos θ, v sin θ, ω)``.
 
     The scalar form of :func:`feedback_linearization` and :func:`limit_wheel_speeds`,
-    operation by operation (numba compiles this function when it is installed; the
-    compiled and the plain function give the same bits, which the tests check).
+    operation by operation (numba compiles this function; the compiled and the plain
+    function give the same bits, which the tests check).
     """
     for i in range(out.shape[0]):
         out[i, 0] = state[i, 3]
@@ -341,30 +335,7 @@ def _drive_py(state, body_rows, control_rows, u, lead, offset_b, half_base, inv_
         out[j, 2] = w
 
 
-def _drive_plain(state, body_rows, control_rows, u, lead, offset_b, half_base, inv_r, w_max, out):
-    """:func:`_drive_py` on Python floats through memoryviews (the same operations, so
-    the same bits): the fallback without numba, far faster than indexing numpy arrays
-    value by value. ``state`` and ``out`` must be C-contiguous."""
-    out[:] = state[:, 3:6]
-    st = memoryview(state)
-    put = memoryview(out)
-    for i, j, (u1, u2) in zip(body_rows.tolist(), control_rows.tolist(), u.tolist(), strict=True):
-        th = st[i, 0] + lead * st[i, 5]
-        c = math.cos(th)
-        sn = math.sin(th)
-        v = c * u1 + sn * u2
-        w = (c * u2 - sn * u1) / offset_b
-        peak = max(abs(v + half_base * w), abs(v - half_base * w)) * inv_r
-        if peak > w_max:
-            scale = w_max / peak
-            v *= scale
-            w *= scale
-        put[j, 0] = v * c
-        put[j, 1] = v * sn
-        put[j, 2] = w
-
-
-_drive = _drive_plain if _njit is None else _njit(cache=True)(_drive_py)
+_drive = njit(cache=True)(_drive_py)
 
 
 def _broad_phase(config: SimConfig, poses: np.ndarray, velocities: np.ndarray):
@@ -381,50 +352,13 @@ def _broad_phase(config: SimConfig, poses: np.ndarray, velocities: np.ndarray):
     return wall, reach
 
 
-def _frame_outputs(config: SimConfig, rows: np.ndarray, before):
-    """``(poses, velocities, points, point_velocities, travel)`` from the bodies.
-
-    Args:
-        config: the simulator config.
-        rows: (..., N, 6) robots' bodies ``(θ, x, y, vx, vy, θ̇)`` (pymunk's, θ unwrapped).
-        before: (..., N, 3) the poses at the start of the frame, or None (no travel).
-
-    ``poses`` wrap θ to [-π, π). ``travel`` (..., N, 2) is the (right, left) wheel
-    rotation that the robot's actual motion over the frame implies (forward travel along
-    the mid-frame heading, and the turn), clipped to what a wheel can turn in a frame;
-    lateral motion (the robot pushed sideways) turns no wheel. Element-wise numpy, so a
-    world of a stack gets the bits it gets alone.
-    """
-    b = config.ugv.offset_b_m
-    st = rows[..., [1, 2, 0, 3, 4, 5]]
-    st[..., 2] = (st[..., 2] + np.pi) % (2 * np.pi) - np.pi
-    c, s = np.cos(st[..., 2]), np.sin(st[..., 2])
-    poses = st[..., :3]
-    velocities = st[..., 3:]
-    points = st[..., :2] + b * np.stack([c, s], axis=-1)
-    point_vel = st[..., 3:5] + b * st[..., 5:6] * np.stack([-s, c], axis=-1)
-    if before is None:
-        return poses, velocities, points, point_vel, None
-    cfg_u = config.ugv
-    half_base = 0.5 * cfg_u.wheel_base_m
-    inv_r = 1.0 / cfg_u.wheel_radius_m
-    limit = cfg_u.max_wheel_speed_radps * (config.physics_dt_s * config.substeps)
-    dth = (poses[..., 2] - before[..., 2] + np.pi) % (2 * np.pi) - np.pi
-    mid = before[..., 2] + 0.5 * dth
-    dxy = poses[..., :2] - before[..., :2]
-    ds = dxy[..., 0] * np.cos(mid) + dxy[..., 1] * np.sin(mid)
-    travel = np.stack([ds + half_base * dth, ds - half_base * dth], axis=-1) * inv_r
-    np.clip(travel, -limit, limit, out=travel)
-    return poses, velocities, points, point_vel, travel
-
-
 def _frame_kernel_py(rows, before, offset_b, half_base, inv_r, limit, out):
-    """:func:`_frame_outputs` as one loop over robots (numba compiles it when installed).
+    """:func:`_frame_outputs` as one loop over robots (numba compiles it).
 
     ``rows`` (R, 6) and ``before`` (R, 3) (or (0, 3): no travel) flattened over the
     leading axes; writes ``out`` (R, 12): pose (x, y, θ), velocity (vx, vy, θ̇), point
     (x, y), point velocity (x, y), travel (right, left). The same operations in the same
-    order as the numpy reference, so the same bits (the tests check it).
+    order as the numpy reference of the tests (element-wise numpy), so the same bits.
     """
     pi = math.pi
     two_pi = 2 * math.pi
@@ -458,15 +392,25 @@ def _frame_kernel_py(rows, before, offset_b, half_base, inv_r, limit, out):
             o[11] = min(max((ds - half_base * dth) * inv_r, -limit), limit)
 
 
-_frame_kernel = None if _njit is None else _njit(cache=True)(_frame_kernel_py)
+_frame_kernel = njit(cache=True)(_frame_kernel_py)
 _NO_TRAVEL = np.zeros((0, 3))
 
 
-def _frame_outputs_fast(config: SimConfig, rows: np.ndarray, before):
-    """:func:`_frame_outputs` through :func:`_frame_kernel_py` compiled by numba (the
-    numpy function itself without numba); the same results, as views of one array."""
-    if _frame_kernel is None:
-        return _frame_outputs(config, rows, before)
+def _frame_outputs(config: SimConfig, rows: np.ndarray, before):
+    """``(poses, velocities, points, point_velocities, travel)`` from the bodies, as views
+    of one array (:func:`_frame_kernel_py`).
+
+    Args:
+        config: the simulator config.
+        rows: (..., N, 6) robots' bodies ``(θ, x, y, vx, vy, θ̇)`` (pymunk's, θ unwrapped).
+        before: (..., N, 3) the poses at the start of the frame, or None (no travel).
+
+    ``poses`` wrap θ to [-π, π). ``travel`` (..., N, 2) is the (right, left) wheel
+    rotation that the robot's actual motion over the frame implies (forward travel along
+    the mid-frame heading, and the turn), clipped to what a wheel can turn in a frame;
+    lateral motion (the robot pushed sideways) turns no wheel. Robot by robot, so a world
+    of a stack gets the bits it gets alone.
+    """
     lead = rows.shape[:-1]
     flat = np.ascontiguousarray(rows).reshape(-1, 6)
     prev = _NO_TRAVEL if before is None else np.ascontiguousarray(before).reshape(-1, 3)
@@ -673,7 +617,7 @@ class GroundWorld:
     # --- state --------------------------------------------------------------------
     def _refresh_state(self) -> None:
         """Cache poses and velocities from ``self._state`` (after a build)."""
-        out = _frame_outputs_fast(self.config, self._state[self._body_rows], None)
+        out = _frame_outputs(self.config, self._state[self._body_rows], None)
         self._poses, self._velocities, self._points, self._point_vel = out[:4]
 
     @property
@@ -703,7 +647,7 @@ class GroundWorld:
         wall, reach = _broad_phase(self.config, self._poses, self._velocities)
         before = self._poses
         self._physics(u, self._near_contacts(wall, reach))
-        self._finish(*_frame_outputs_fast(self.config, self._state[self._body_rows], before))
+        self._finish(*_frame_outputs(self.config, self._state[self._body_rows], before))
 
     def _physics(self, u: np.ndarray, near: list) -> None:
         """The physics of one control period for validated commands ``u`` (N, 2) (copied
@@ -961,9 +905,7 @@ class PymunkGrounds:
             near = world._near_contacts(wall[j], reach[j]) if busy[j] or world.obstacles else []
             world._physics(sub[j], near)
         rows = np.stack([worlds[w]._state[worlds[w]._body_rows] for w in ws])
-        poses, velocities, points, point_vel, travel = _frame_outputs_fast(
-            self.config, rows, before
-        )
+        poses, velocities, points, point_vel, travel = _frame_outputs(self.config, rows, before)
         keys = kin.COLLISION_KEYS
         counts = np.empty((len(ws), 3), dtype=np.int64)
         for j, w in enumerate(ws):
