@@ -158,21 +158,20 @@ import numpy as np
 from numba import njit
 
 from .batch import sonar_ranges
+from .batching import as_index
 from .config import GRAVITY_MPS2, SensorConfig, UAVConfig
 from .geometry import CAMERA_FROM_LEVEL
 from .uav import (
     _clip,
     _pmax,
     _pmin,
+    _SingleUAV,
     check_batch_size,
     check_step,
-    check_uav_reset,
     check_uav_resets,
     log_so3_rows,
     saturate_uav_velocities,
-    single_command,
     world_generators,
-    world_index,
 )
 
 __all__ = ["BatchQuadrotorUAV", "QuadrotorUAV", "quadrotor_allocation", "quadrotor_mixer"]
@@ -275,20 +274,8 @@ def _mul(a, b):
 
 @njit(cache=True)
 def _mul_tn(a, b):
-    """``aᵀ b`` for row-major 3×3 matrices (9-tuples)."""
-    a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
-    b0, b1, b2, b3, b4, b5, b6, b7, b8 = b
-    return (
-        a0 * b0 + a3 * b3 + a6 * b6,
-        a0 * b1 + a3 * b4 + a6 * b7,
-        a0 * b2 + a3 * b5 + a6 * b8,
-        a1 * b0 + a4 * b3 + a7 * b6,
-        a1 * b1 + a4 * b4 + a7 * b7,
-        a1 * b2 + a4 * b5 + a7 * b8,
-        a2 * b0 + a5 * b3 + a8 * b6,
-        a2 * b1 + a5 * b4 + a8 * b7,
-        a2 * b2 + a5 * b5 + a8 * b8,
-    )
+    """``aᵀ b`` for row-major 3×3 matrices (9-tuples): :func:`_mul` of the transpose."""
+    return _mul((a[0], a[3], a[6], a[1], a[4], a[7], a[2], a[5], a[8]), b)
 
 
 @njit(cache=True)
@@ -976,7 +963,7 @@ class BatchQuadrotorUAV:
         (3 normals per world, drawn also when the gusts are off). Everything is
         validated before any state changes.
         """
-        idx = world_index(index, self.batch_size)
+        idx = as_index(index, self.batch_size)
         pos, yaw = self.check_reset(positions, yaws, idx)
         if pos.shape[0] != idx.size:
             raise ValueError(f"positions has {pos.shape[0]} rows for {idx.size} worlds in index")
@@ -1087,12 +1074,11 @@ class BatchQuadrotorUAV:
         self._stepped[idx] = True
 
 
-_WORLD0 = np.zeros(1, dtype=np.int64)
-
-
-class QuadrotorUAV:
+class QuadrotorUAV(_SingleUAV):
     """Quadrotor with thrust + attitude inner loops for one world: the B = 1 view of
-    :class:`BatchQuadrotorUAV` (module docstring).
+    :class:`BatchQuadrotorUAV` (module docstring). Its reset hovers level and at rest (3
+    gust normals from ``rng``); its step is one camera frame of ``inner_rate_multiple``
+    inner steps (one sonar normal, then an (n, 14) block from ``rng``).
 
     Args:
         config: UAV limits (velocity, yaw rate, altitude envelope) and, in
@@ -1100,58 +1086,21 @@ class QuadrotorUAV:
         sensors: the noise of the onboard sonar and IMU that the low-level loops use
             (the simulator passes its own ``SimConfig.sensors``).
 
-    Diagnostics (read-only copies): :attr:`body_rate_radps` (FLU), :attr:`velocity_end`,
-    :attr:`rotor_thrusts_n`, :attr:`thrust_cmd_n`, :attr:`attitude_ref` (R_d, body FLU),
-    :attr:`wind_mps`, :attr:`estimates` and :attr:`frame_extremes` (over the last step;
-    empty after a reset).
+    State (:class:`~.uav.UAVWorldView`): ``velocity`` is the mean over the last step,
+    ``(p1 - p0)/dt``; ``omega_c`` is ``log(R_c0ᵀ R_c1)/dt``. Diagnostics (read-only
+    copies): :attr:`body_rate_radps` (FLU), :attr:`velocity_end`, :attr:`rotor_thrusts_n`,
+    :attr:`thrust_cmd_n`, :attr:`attitude_ref` (R_d, body FLU), :attr:`wind_mps`,
+    :attr:`estimates` and :attr:`frame_extremes` (over the last step; empty after a reset).
     """
 
     def __init__(
         self, config: UAVConfig | None = None, sensors: SensorConfig | None = None
     ) -> None:
-        self.batch = BatchQuadrotorUAV(config, sensors, 1)
-
-    @property
-    def config(self) -> UAVConfig:
-        return self.batch.config
+        super().__init__(BatchQuadrotorUAV(config, sensors, 1))
 
     @property
     def sensors(self) -> SensorConfig:
         return self.batch.sensors
-
-    # --- UAVModel state -------------------------------------------------------------
-    @property
-    def position(self) -> np.ndarray:
-        """Centre-of-mass (= camera focus) position in W (m), shape (3,)."""
-        return self.batch._p[0].copy()
-
-    @property
-    def rotation(self) -> np.ndarray:
-        """Camera-to-world rotation ``R_c = R · diag(1, -1, -1)``, shape (3, 3)."""
-        return self.batch._R[0].reshape(3, 3) @ CAMERA_FROM_LEVEL
-
-    @property
-    def omega_c(self) -> np.ndarray:
-        """Body rate over the last step in the camera frame (rad/s): ``log(R_c0ᵀ R_c1)/dt``."""
-        return self.batch._omega_c[0].copy()
-
-    @property
-    def velocity(self) -> np.ndarray:
-        """Mean velocity over the last step, ``(p1 - p0)/dt``, in W (m/s)."""
-        return self.batch._v_mean[0].copy()
-
-    @property
-    def attitude(self) -> np.ndarray:
-        """(roll, pitch, yaw) in rad of the body FLU frame."""
-        return self.batch.attitude[0]
-
-    @property
-    def at_altitude_limit(self) -> bool:
-        return bool(self.batch._limit[0])
-
-    @property
-    def height_m(self) -> float:
-        return float(self.batch._p[0, 2])
 
     # --- diagnostics ----------------------------------------------------------------
     @property
@@ -1202,43 +1151,3 @@ class QuadrotorUAV:
         if not self.batch._stepped[0]:
             return {}
         return {key: float(self.batch._ext[0, j]) for j, key in enumerate(EXTREMES)}
-
-    def get_state(self) -> dict:
-        """A copy of the full state (plant, estimators, references, integrators)."""
-        state = {key: value[0] for key, value in self.batch.get_state().items()}
-        for key in ("height_est", "vz_est", "z_ref", "yaw_ref", "altitude_integral"):
-            state[key] = float(state[key])
-        state["at_altitude_limit"] = bool(state["at_altitude_limit"])
-        return state
-
-    # --- reset ----------------------------------------------------------------------
-    def check_reset(self, position, yaw: float) -> np.ndarray:
-        """Validate :meth:`reset`'s arguments without changing anything; returns the position."""
-        return check_uav_reset(self.config, position, yaw)
-
-    def reset(self, position, yaw: float, rng: np.random.Generator) -> None:
-        """Hover at ``position`` (m, W) with ``yaw`` (rad), level and at rest.
-
-        Rotors at the hover thrust, estimators at the truth, references at the current
-        state, integrators zero; the gust is drawn from its stationary distribution
-        (3 normals from ``rng``, drawn also when the gusts are off).
-        """
-        pos = self.check_reset(position, yaw)
-        self.batch.reset(_WORLD0, pos[None], np.array([float(yaw)]), [rng])
-
-    # --- dynamics -------------------------------------------------------------------
-    def step(self, velocity_cmd, yaw_rate_cmd: float, dt: float, rng: np.random.Generator) -> None:
-        """Advance by ``dt`` seconds (one camera frame) holding the command.
-
-        ``dt`` is split into ``inner_rate_multiple`` equal inner steps.
-
-        Args:
-            velocity_cmd: (3,) world-frame velocity (m/s); saturated like the kinematic
-                model's.
-            yaw_rate_cmd: yaw rate (rad/s, CCW about world z), clipped.
-            dt: step (s), > 0.
-            rng: the simulation's generator: one sonar draw, then an (n, 14) block for
-                the IMU attitude, gyro, accelerometer, velocity estimate and gusts.
-        """
-        v = single_command(velocity_cmd)
-        self.batch.step(v[None], np.array([float(yaw_rate_cmd)]), dt, [rng])

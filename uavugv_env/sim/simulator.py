@@ -21,7 +21,7 @@ from .config import SimConfig
 from .ground import check_ground_command, check_ground_reset
 from .kinematic_ground import COLLISION_KEYS
 from .sensors import IMUReading, Sonar, SonarReading
-from .uav import check_uav_reset
+from .uav import UAVWorldView, check_uav_reset
 from .world import World
 
 __all__ = ["SensorFrame", "Simulator"]
@@ -48,54 +48,15 @@ class SensorFrame:
     odometry_poses: np.ndarray
 
 
-class _UAVView:
-    """World 0 of a batched UAV model, with the single model's read-only properties."""
-
-    def __init__(self, batch) -> None:
-        self._batch = batch
-        self.config = batch.config
-
-    @property
-    def position(self) -> np.ndarray:
-        """Focus position in W (m), (3,)."""
-        return np.array(self._batch.position[0])
-
-    @property
-    def rotation(self) -> np.ndarray:
-        """Camera-to-world rotation R_c, (3, 3)."""
-        return np.array(self._batch.rotation[0])
-
-    @property
-    def omega_c(self) -> np.ndarray:
-        """Mean body rate over the last step, camera frame (rad/s), (3,)."""
-        return np.array(self._batch.omega_c[0])
-
-    @property
-    def velocity(self) -> np.ndarray:
-        """Velocity applied over the last step, W (m/s), (3,)."""
-        return np.array(self._batch.velocity[0])
-
-    @property
-    def attitude(self) -> np.ndarray:
-        """(roll, pitch, yaw) in rad."""
-        return np.array(self._batch.attitude[0])
-
-    @property
-    def height_m(self) -> float:
-        return float(self._batch.position[0, 2])
-
-    def get_state(self) -> dict:
-        """A copy of world 0's full state (for save/restore)."""
-        return {
-            k: (np.array(v[0]) if isinstance(v, np.ndarray) else v)
-            for k, v in self._batch.get_state().items()
-        }
+class _UAVView(UAVWorldView):
+    """World 0 of the world's batched UAV model, with the single model's read-only state
+    and, through attribute access, the model's other diagnostics of world 0."""
 
     def __getattr__(self, name):
         # The model's other per-world diagnostics (e.g. the quadrotor's rotor thrusts).
-        if name.startswith("_"):
+        if name.startswith("_") or name == "batch":
             raise AttributeError(name)
-        value = getattr(self._batch, name)
+        value = getattr(self.batch, name)
         return np.array(value[0]) if isinstance(value, np.ndarray) else value
 
 

@@ -53,6 +53,7 @@ __all__ = [
     "BatchKinematicUAV",
     "KinematicUAV",
     "UAVModel",
+    "UAVWorldView",
     "check_uav_reset",
     "check_uav_resets",
     "log_so3_rows",
@@ -279,11 +280,6 @@ def log_so3_rows(rot) -> np.ndarray:
     return out
 
 
-def world_index(index, batch_size: int) -> np.ndarray:
-    """Validate a batch protocol ``index`` (:func:`~uavugv_env.sim.batching.as_index`)."""
-    return as_index(index, batch_size)
-
-
 def world_generators(rng, batch_size: int):
     """Validate a batch protocol ``rng``: one Generator (returned as is) or a list/tuple of
     ``batch_size`` Generators (returned as a list)."""
@@ -319,7 +315,7 @@ def check_step(batch_size: int, velocity_cmd, yaw_rate_cmd, dt: float, rng, inde
     number = isinstance(dt, (int, float, np.floating, np.integer)) and not isinstance(dt, bool)
     if not (number and np.isfinite(dt) and dt > 0):
         raise ValueError(f"dt={dt!r} must be a positive finite number (s)")
-    idx = _ALL[batch_size] if index is None else world_index(index, batch_size)
+    idx = _ALL[batch_size] if index is None else as_index(index, batch_size)
     try:
         v = np.asarray(velocity_cmd, dtype=float)
         r = np.asarray(yaw_rate_cmd, dtype=float)
@@ -426,7 +422,7 @@ class BatchKinematicUAV:
         stationary distribution (2 normals per world, module docstring). Everything is
         validated before any state changes.
         """
-        idx = world_index(index, self.batch_size)
+        idx = as_index(index, self.batch_size)
         pos, yaw = self.check_reset(positions, yaws, idx)
         if pos.shape[0] != idx.size:
             raise ValueError(f"positions has {pos.shape[0]} rows for {idx.size} worlds in index")
@@ -496,81 +492,96 @@ class BatchKinematicUAV:
 _WORLD0 = np.zeros(1, dtype=np.int64)
 
 
-class KinematicUAV:
+class UAVWorldView:
+    """World 0 of a batched UAV model (``batch``: :class:`BatchKinematicUAV` or
+    :class:`~.quadrotor.BatchQuadrotorUAV`) with the single model's read-only state of
+    :class:`UAVModel`: new arrays (never views of the model's state), Python scalars."""
+
+    def __init__(self, batch) -> None:
+        self.batch = batch
+
+    @property
+    def config(self) -> UAVConfig:
+        return self.batch.config
+
+    @property
+    def position(self) -> np.ndarray:
+        """Focus position in W (m), (3,)."""
+        return self.batch.position[0]
+
+    @property
+    def rotation(self) -> np.ndarray:
+        """Camera-to-world rotation R_c, (3, 3)."""
+        return self.batch.rotation[0]
+
+    @property
+    def omega_c(self) -> np.ndarray:
+        """Body rate over the last step in the camera frame (rad/s), (3,)."""
+        return self.batch.omega_c[0]
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """Velocity over the last step in W (m/s), (3,)."""
+        return self.batch.velocity[0]
+
+    @property
+    def attitude(self) -> np.ndarray:
+        """(roll, pitch, yaw) in rad."""
+        return self.batch.attitude[0]
+
+    @property
+    def at_altitude_limit(self) -> bool:
+        """The altitude envelope cut the vertical motion in the last step."""
+        return bool(self.batch.at_altitude_limit[0])
+
+    @property
+    def height_m(self) -> float:
+        return float(self.batch.height_m[0])
+
+    def get_state(self) -> dict:
+        """A copy of the full state (for save/restore): world 0's rows, scalars as Python
+        numbers."""
+        return {k: v[0].item() if v.ndim == 1 else v[0] for k, v in self.batch.get_state().items()}
+
+
+class _SingleUAV(UAVWorldView):
+    """A single UAV model: :class:`UAVWorldView` of its own batch of one, with
+    :class:`UAVModel`'s reset and step."""
+
+    def check_reset(self, position, yaw: float) -> np.ndarray:
+        """Validate :meth:`reset`'s arguments without changing anything; returns the position."""
+        return check_uav_reset(self.config, position, yaw)
+
+    def reset(self, position, yaw: float, rng: np.random.Generator) -> None:
+        """Place the UAV at ``position`` (m, W) with ``yaw`` (rad), at rest: the batch's
+        ``reset`` of world 0, drawing its normals from ``rng``."""
+        pos = self.check_reset(position, yaw)
+        self.batch.reset(_WORLD0, pos[None], np.array([float(yaw)]), [rng])
+
+    def step(self, velocity_cmd, yaw_rate_cmd: float, dt: float, rng: np.random.Generator) -> None:
+        """Advance by ``dt`` seconds holding the command: the batch's ``step`` of world 0.
+
+        Args:
+            velocity_cmd: (3,) world-frame velocity (m/s).
+            yaw_rate_cmd: yaw rate (rad/s, CCW about world z).
+            dt: step (s), > 0.
+            rng: the simulation's generator (the batch class says what it draws).
+        """
+        v = single_command(velocity_cmd)
+        self.batch.step(v[None], np.array([float(yaw_rate_cmd)]), dt, [rng])
+
+
+class KinematicUAV(_SingleUAV):
     """The kinematic UAV of eq. (1) for one world: the B = 1 view of
-    :class:`BatchKinematicUAV` (world-frame velocity and yaw-rate inputs).
+    :class:`BatchKinematicUAV` (world-frame velocity and yaw-rate inputs; with drift
+    enabled, 2 normals from ``rng`` at each reset and step).
 
     Args:
         config: limits and drift settings.
     """
 
     def __init__(self, config: UAVConfig | None = None) -> None:
-        self.batch = BatchKinematicUAV(config, 1)
-
-    @property
-    def config(self) -> UAVConfig:
-        return self.batch.config
-
-    # --- state (copies) -------------------------------------------------------------
-    @property
-    def position(self) -> np.ndarray:
-        return self.batch._pos[0].copy()
-
-    @property
-    def rotation(self) -> np.ndarray:
-        return self.batch._rot[0].copy()
-
-    @property
-    def omega_c(self) -> np.ndarray:
-        return self.batch._omega[0].copy()
-
-    @property
-    def velocity(self) -> np.ndarray:
-        return self.batch._vel[0].copy()
-
-    @property
-    def attitude(self) -> np.ndarray:
-        return self.batch._att[0].copy()
-
-    @property
-    def at_altitude_limit(self) -> bool:
-        return bool(self.batch._limit[0])
-
-    @property
-    def height_m(self) -> float:
-        return float(self.batch._pos[0, 2])
-
-    def get_state(self) -> dict:
-        """A copy of the full state (for save/restore)."""
-        state = {k: v[0].copy() for k, v in self.batch.get_state().items()}
-        state["at_altitude_limit"] = bool(state["at_altitude_limit"])
-        return state
-
-    # --- dynamics -----------------------------------------------------------------
-    def check_reset(self, position, yaw: float) -> np.ndarray:
-        """Validate :meth:`reset`'s arguments without changing anything; returns the position."""
-        return check_uav_reset(self.config, position, yaw)
-
-    def reset(self, position, yaw: float, rng: np.random.Generator) -> None:
-        """Place the UAV at ``position`` (m, W) with ``yaw`` (rad), at rest.
-
-        With drift enabled the initial roll and pitch are drawn from the drift's
-        stationary distribution (2 normals from ``rng``).
-        """
-        pos = self.check_reset(position, yaw)
-        self.batch.reset(_WORLD0, pos[None], np.array([float(yaw)]), [rng])
-
-    def step(self, velocity_cmd, yaw_rate_cmd: float, dt: float, rng: np.random.Generator) -> None:
-        """Advance by ``dt`` seconds holding the (saturated) command.
-
-        Args:
-            velocity_cmd: (3,) world-frame velocity (m/s).
-            yaw_rate_cmd: yaw rate (rad/s, CCW about world z).
-            dt: step (s), > 0.
-            rng: the simulation's generator (used only when drift is enabled: 2 normals).
-        """
-        v = single_command(velocity_cmd)
-        self.batch.step(v[None], np.array([float(yaw_rate_cmd)]), dt, [rng])
+        super().__init__(BatchKinematicUAV(config, 1))
 
 
 def single_command(velocity_cmd) -> np.ndarray:
