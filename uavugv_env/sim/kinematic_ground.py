@@ -129,6 +129,7 @@ __all__ = [
     "MAX_PROJECTION_ITERATIONS",
     "PARALLEL_MIN_WORLDS",
     "BatchKinematicGround",
+    "GroundWorldView",
     "KinematicGroundWorld",
 ]
 
@@ -545,68 +546,81 @@ class BatchKinematicGround:
         return self._collisions
 
 
-class KinematicGroundWorld:
-    """One kinematic ground world with the public interface of ``GroundWorld``.
+class GroundWorldView:
+    """World 0 of a batched ground (``batch``: :class:`BatchKinematicGround` or
+    :class:`~uavugv_env.sim.ground.PymunkGrounds`) with the read-only state of one
+    :class:`~uavugv_env.sim.ground.GroundWorld` (new arrays, never the batch's)."""
+
+    def __init__(self, batch) -> None:
+        self.batch = batch
+        self.config = batch.config
+        self.n = batch.n
+
+    @property
+    def obstacles(self) -> tuple:
+        """The obstacles of the current run."""
+        return self.batch.obstacles[0]
+
+    @property
+    def poses(self) -> np.ndarray:
+        """(N, 3) axle-midpoint poses (x, y, θ) with θ wrapped to [-π, π)."""
+        return self.batch.poses[0].copy()
+
+    @property
+    def point_positions(self) -> np.ndarray:
+        """(N, 2) positions of the representative points B."""
+        return self.batch.point_positions[0].copy()
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """(N, 3) body velocities (vx, vy, θ̇) in W."""
+        return self.batch.velocities[0].copy()
+
+    @property
+    def point_velocities(self) -> np.ndarray:
+        """(N, 2) velocities of the points B in W."""
+        return self.batch.point_velocities[0].copy()
+
+    @property
+    def wheel_angles(self) -> np.ndarray:
+        """(N, 2) accumulated (right, left) wheel angles (rad)."""
+        return self.batch.wheel_angles[0].copy()
+
+    @property
+    def last_wheel_speeds(self) -> np.ndarray:
+        """(N, 2) (right, left) wheel rates over the last step (rad/s)."""
+        return self.batch.last_wheel_speeds[0].copy()
+
+    @property
+    def step_collisions(self) -> dict[str, int]:
+        """Contacts that began during the last step, per pair type."""
+        c = self.batch.step_collisions[0]
+        return {k: int(v) for k, v in zip(COLLISION_KEYS, c, strict=True)}
+
+
+class KinematicGroundWorld(GroundWorldView):
+    """One kinematic ground world with the public interface of ``GroundWorld``: the
+    B = 1 view of :class:`BatchKinematicGround`.
 
     Args:
         config: the full simulator config.
     """
 
     def __init__(self, config: SimConfig) -> None:
-        self.config = config
-        self.n = config.num_ugvs
+        super().__init__(BatchKinematicGround(config, 1))
         self.substeps = config.substeps
         self.dt_physics = config.physics_dt_s
         self.time_s = 0.0
-        self._batch = BatchKinematicGround(config, 1)
-        self.obstacles = tuple(config.world.obstacles)
         self.reset(np.zeros((self.n, 3)))
 
     def reset(self, poses, obstacles=None) -> None:
         """Place the UGVs at ``poses`` (N, 3) = (x, y, θ); ``obstacles`` as GroundWorld."""
         p, obstacles = check_ground_reset(self.config, poses, obstacles)
-        self._batch.reset(np.array([0]), p[None], [obstacles])
-        self.obstacles = obstacles
+        self.batch.reset(np.array([0]), p[None], [obstacles])
         self.time_s = 0.0
 
     def step(self, point_velocity_cmd) -> None:
         """Advance one control period holding the point-velocity commands (N, 2), m/s."""
         u = check_ground_command(self.n, point_velocity_cmd)
-        self._batch.step(u[None])
+        self.batch.step(u[None])
         self.time_s += self.dt_physics * self.substeps
-
-    @property
-    def poses(self) -> np.ndarray:
-        """(N, 3) axle-midpoint poses (x, y, θ) with θ wrapped to [-π, π)."""
-        return self._batch.poses[0].copy()
-
-    @property
-    def point_positions(self) -> np.ndarray:
-        """(N, 2) positions of the representative points B."""
-        return self._batch.point_positions[0].copy()
-
-    @property
-    def velocities(self) -> np.ndarray:
-        """(N, 3) body velocities (vx, vy, θ̇) in W."""
-        return self._batch.velocities[0].copy()
-
-    @property
-    def point_velocities(self) -> np.ndarray:
-        """(N, 2) velocities of the points B in W."""
-        return self._batch.point_velocities[0].copy()
-
-    @property
-    def wheel_angles(self) -> np.ndarray:
-        """(N, 2) accumulated (right, left) wheel angles (rad)."""
-        return self._batch.wheel_angles[0].copy()
-
-    @property
-    def last_wheel_speeds(self) -> np.ndarray:
-        """(N, 2) (right, left) wheel rates over the last step (rad/s)."""
-        return self._batch.last_wheel_speeds[0].copy()
-
-    @property
-    def step_collisions(self) -> dict[str, int]:
-        """Contacts that began during the last step, per pair type."""
-        c = self._batch.step_collisions[0]
-        return {k: int(v) for k, v in zip(COLLISION_KEYS, c, strict=True)}

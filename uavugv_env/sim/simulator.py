@@ -19,7 +19,7 @@ import numpy as np
 from .camera import Detections
 from .config import SimConfig
 from .ground import check_ground_command, check_ground_reset
-from .kinematic_ground import COLLISION_KEYS
+from .kinematic_ground import GroundWorldView
 from .sensors import IMUReading, Sonar, SonarReading
 from .uav import UAVWorldView, check_uav_reset
 from .world import World
@@ -60,55 +60,15 @@ class _UAVView(UAVWorldView):
         return np.array(value[0]) if isinstance(value, np.ndarray) else value
 
 
-class _GroundView:
-    """World 0 of a batched ground, with the single ground's read-only properties."""
-
-    def __init__(self, batch) -> None:
-        self._batch = batch
-        self.config = batch.config
-        self.n = batch.n
-
-    @property
-    def obstacles(self) -> tuple:
-        return self._batch.obstacles[0]
-
-    @property
-    def poses(self) -> np.ndarray:
-        """(N, 3) axle poses (x, y, θ), θ in [-π, π)."""
-        return np.array(self._batch.poses[0])
-
-    @property
-    def point_positions(self) -> np.ndarray:
-        """(N, 2) positions of the representative points B."""
-        return np.array(self._batch.point_positions[0])
-
-    @property
-    def velocities(self) -> np.ndarray:
-        return np.array(self._batch.velocities[0])
-
-    @property
-    def point_velocities(self) -> np.ndarray:
-        return np.array(self._batch.point_velocities[0])
-
-    @property
-    def wheel_angles(self) -> np.ndarray:
-        return np.array(self._batch.wheel_angles[0])
-
-    @property
-    def last_wheel_speeds(self) -> np.ndarray:
-        return np.array(self._batch.last_wheel_speeds[0])
-
-    @property
-    def step_collisions(self) -> dict[str, int]:
-        """Contacts that began during the last step, per pair type."""
-        c = self._batch.step_collisions[0]
-        return {k: int(v) for k, v in zip(COLLISION_KEYS, c, strict=True)}
+class _GroundView(GroundWorldView):
+    """World 0 of the world's batched ground, with the single ground's read-only state
+    and, through attribute access, the pymunk world's own members (its space, bodies)."""
 
     def __getattr__(self, name):
         # Backend-specific members (the pymunk world's space, its bodies...).
-        if name.startswith("_"):
+        if name.startswith("_") or name == "batch":
             raise AttributeError(name)
-        worlds = getattr(self._batch, "worlds", None)
+        worlds = getattr(self.batch, "worlds", None)
         if worlds is None:
             raise AttributeError(name)
         return getattr(worlds[0], name)
