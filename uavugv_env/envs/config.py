@@ -23,13 +23,10 @@ from ..sim.config import (
     _check_range,
 )
 
-__all__ = ["IDENTITY_MODES", "OBSERVATION_MODES", "RewardWeights", "EnvConfig", "make_env_config"]
+__all__ = ["OBSERVATION_MODES", "RewardWeights", "EnvConfig", "make_env_config"]
 
 #: Observation modes (see the environment docstring for the layouts).
 OBSERVATION_MODES = ("known_ids", "anonymous", "image", "estimated")
-
-#: Modes whose observations carry (true or reconstructed) identities.
-IDENTITY_MODES = ("known_ids", "estimated")
 
 
 def _pair(name: str, value: Any, form: str, scalar_ok: bool = False) -> tuple:
