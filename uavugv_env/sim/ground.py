@@ -784,7 +784,50 @@ _PUBLISHED = (
 )
 
 
-class PymunkGrounds:
+class BatchGroundOutputs:
+    """The outputs of a batched ground (both backends): read-only float64 arrays (the
+    counts int64); each reset and step publishes new arrays and never writes to those
+    already returned. ``_output(key)`` gives ``poses``, ``points``, ``velocities`` and
+    ``point_vel``; ``_wheel``, ``_wheel_speeds`` and ``_collisions`` hold the rest."""
+
+    @property
+    def poses(self) -> np.ndarray:
+        """(B, N, 3) axle poses (x, y, θ), θ in [-π, π); read-only."""
+        return self._output("poses")
+
+    @property
+    def point_positions(self) -> np.ndarray:
+        """(B, N, 2) positions of the points B = axle + b (cos θ, sin θ); read-only."""
+        return self._output("points")
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """(B, N, 3) body velocities (vx, vy, θ̇) at the end of the step; read-only."""
+        return self._output("velocities")
+
+    @property
+    def point_velocities(self) -> np.ndarray:
+        """(B, N, 2) velocities of the points B; read-only."""
+        return self._output("point_vel")
+
+    @property
+    def wheel_angles(self) -> np.ndarray:
+        """(B, N, 2) accumulated (right, left) wheel angles (rad); read-only."""
+        return self._wheel
+
+    @property
+    def last_wheel_speeds(self) -> np.ndarray:
+        """(B, N, 2) (right, left) wheel rates of the last step (rad/s); read-only."""
+        return self._wheel_speeds
+
+    @property
+    def step_collisions(self) -> np.ndarray:
+        """(B, 3) int64 contacts that began in the last step, columns
+        :data:`~uavugv_env.sim.kinematic_ground.COLLISION_KEYS`."""
+        return self._collisions
+
+
+class PymunkGrounds(BatchGroundOutputs):
     """B pymunk ground worlds behind the interface of
     :class:`~uavugv_env.sim.kinematic_ground.BatchKinematicGround`.
 
@@ -933,43 +976,10 @@ class PymunkGrounds:
         self._publish()
 
     # --- outputs ------------------------------------------------------------------------
+    def _output(self, key: str) -> np.ndarray:
+        return getattr(self, "_" + key)
+
     @property
     def obstacles(self) -> list[tuple]:
         """Each world's obstacles (a new list of B tuples)."""
         return [w.obstacles for w in self.worlds]
-
-    @property
-    def poses(self) -> np.ndarray:
-        """(B, N, 3) axle poses (x, y, θ), θ in [-π, π); read-only."""
-        return self._poses
-
-    @property
-    def point_positions(self) -> np.ndarray:
-        """(B, N, 2) positions of the points B = axle + b (cos θ, sin θ); read-only."""
-        return self._points
-
-    @property
-    def velocities(self) -> np.ndarray:
-        """(B, N, 3) body velocities (vx, vy, θ̇) at the end of the step; read-only."""
-        return self._velocities
-
-    @property
-    def point_velocities(self) -> np.ndarray:
-        """(B, N, 2) velocities of the points B; read-only."""
-        return self._point_vel
-
-    @property
-    def wheel_angles(self) -> np.ndarray:
-        """(B, N, 2) accumulated (right, left) wheel angles (rad); read-only."""
-        return self._wheel
-
-    @property
-    def last_wheel_speeds(self) -> np.ndarray:
-        """(B, N, 2) (right, left) wheel rates of the last step (rad/s); read-only."""
-        return self._wheel_speeds
-
-    @property
-    def step_collisions(self) -> np.ndarray:
-        """(B, 3) int64 contacts that began in the last step, columns
-        :data:`~uavugv_env.sim.kinematic_ground.COLLISION_KEYS`."""
-        return self._collisions

@@ -122,7 +122,13 @@ import numpy as np
 from . import threads
 from .batching import as_index
 from .config import CircleObstacle, PolygonObstacle, SimConfig
-from .ground import check_batch_reset, check_ground_command, check_ground_reset
+from .ground import (
+    BatchGroundOutputs,
+    _readonly,
+    check_batch_reset,
+    check_ground_command,
+    check_ground_reset,
+)
 
 __all__ = [
     "COLLISION_KEYS",
@@ -157,12 +163,7 @@ def _set_numba_threads(n: int) -> None:
         numba.set_num_threads(n)
 
 
-def _readonly(a: np.ndarray) -> np.ndarray:
-    a.flags.writeable = False
-    return a
-
-
-class BatchKinematicGround:
+class BatchKinematicGround(BatchGroundOutputs):
     """B kinematic ground worlds of N UGVs each, stepped as arrays (module docstring).
 
     Args:
@@ -508,42 +509,11 @@ class BatchKinematicGround:
     def _make_velocities(self) -> np.ndarray:
         return np.stack([self._V.real, self._V.imag, self._omega], axis=-1)
 
-    @property
-    def poses(self) -> np.ndarray:
-        """(B, N, 3) axle poses (x, y, θ), θ in [-π, π); read-only."""
-        return self._cached("poses", self._make_poses)
+    def _make_point_vel(self) -> np.ndarray:
+        return np.stack([self._Vp.real, self._Vp.imag], -1)
 
-    @property
-    def point_positions(self) -> np.ndarray:
-        """(B, N, 2) positions of the points B = axle + b (cos θ, sin θ); read-only."""
-        return self._cached("points", self._make_points)
-
-    @property
-    def velocities(self) -> np.ndarray:
-        """(B, N, 3) body velocities (vx, vy, θ̇) at the end of the step; read-only."""
-        return self._cached("velocities", self._make_velocities)
-
-    @property
-    def point_velocities(self) -> np.ndarray:
-        """(B, N, 2) velocities of the points B; read-only."""
-        return self._cached(
-            "point_velocities", lambda: np.stack([self._Vp.real, self._Vp.imag], -1)
-        )
-
-    @property
-    def wheel_angles(self) -> np.ndarray:
-        """(B, N, 2) accumulated (right, left) wheel angles (rad); read-only."""
-        return self._wheel
-
-    @property
-    def last_wheel_speeds(self) -> np.ndarray:
-        """(B, N, 2) (right, left) wheel rates of the last step (rad/s); read-only."""
-        return self._wheel_speeds
-
-    @property
-    def step_collisions(self) -> np.ndarray:
-        """(B, 3) int64 contacts that began in the last step, columns :data:`COLLISION_KEYS`."""
-        return self._collisions
+    def _output(self, key: str) -> np.ndarray:
+        return self._cached(key, getattr(self, "_make_" + key))
 
 
 class GroundWorldView:
