@@ -172,6 +172,7 @@ from .uav import (
     log_so3_rows,
     saturate_uav_velocities,
     world_generators,
+    world_normals,
 )
 
 __all__ = ["BatchQuadrotorUAV", "QuadrotorUAV", "quadrotor_allocation", "quadrotor_mixer"]
@@ -970,12 +971,7 @@ class BatchQuadrotorUAV:
         gens = world_generators(rng, self.batch_size)
         q = self._q
         k = idx.size
-        if isinstance(gens, np.random.Generator):
-            xi = gens.standard_normal((k, 3))
-        else:
-            xi = np.empty((k, 3))
-            for j, i in enumerate(idx):
-                xi[j] = gens[i].standard_normal(3)
+        xi = world_normals(gens, idx, 3)
         c, s = np.cos(yaw), np.sin(yaw)
         rot = np.zeros((k, 9))
         rot[:, 0], rot[:, 1], rot[:, 3], rot[:, 4], rot[:, 8] = c, -s, s, c, 1.0
@@ -1048,12 +1044,7 @@ class BatchQuadrotorUAV:
         rot_c0 = self._R[idx].reshape(k, 3, 3) @ CAMERA_FROM_LEVEL
         p0 = self._p[idx]
         # Per world: the sonar normal, then the (n, 14) block (one draw of the same stream).
-        if isinstance(gens, np.random.Generator):
-            draws = gens.standard_normal((k, 1 + n * _NOISE_PER_STEP))
-        else:
-            draws = np.empty((k, 1 + n * _NOISE_PER_STEP))
-            for j, i in enumerate(idx):
-                gens[i].standard_normal(out=draws[j])
+        draws = world_normals(gens, idx, 1 + n * _NOISE_PER_STEP)
         sonar_xi = draws[:, 0]  # the sonar runs at the frame rate
         noise = draws[:, 1:].reshape(k, n, _NOISE_PER_STEP)
         sonar_r, sonar_ok = sonar_ranges(p0[:, 2], -rot_c0[:, 2, 2], sonar_xi, self.sensors)

@@ -295,6 +295,18 @@ def world_generators(rng, batch_size: int):
     )
 
 
+def world_normals(gens, idx, width: int) -> np.ndarray:
+    """(k, width) standard normals for the worlds ``idx`` (the batch protocol): ``width``
+    from each world's generator ``gens[i]``, world by world in index order, or one (k,
+    width) block from one generator."""
+    if isinstance(gens, np.random.Generator):
+        return gens.standard_normal((idx.size, width))
+    out = np.empty((idx.size, width))
+    for j, i in enumerate(idx):
+        out[j] = gens[i].standard_normal(width)
+    return out
+
+
 class _AllWorlds(dict):
     """``np.arange(b)`` per batch size, made once (internal: never written to)."""
 
@@ -431,7 +443,7 @@ class BatchKinematicUAV:
         k = idx.size
         tilt = np.zeros((k, 2))
         if cfg.drift_tilt_std_rad > 0:
-            tilt = self._normals(gens, idx) * cfg.drift_tilt_std_rad
+            tilt = world_normals(gens, idx, 2) * cfg.drift_tilt_std_rad
         att = np.empty((k, 3))
         att[:, :2] = tilt
         att[:, 2] = yaw
@@ -441,16 +453,6 @@ class BatchKinematicUAV:
         self._omega[idx] = 0.0
         self._vel[idx] = 0.0
         self._limit[idx] = False
-
-    @staticmethod
-    def _normals(gens, idx) -> np.ndarray:
-        """(k, 2) standard normals: 2 from each world's generator, or a block from one."""
-        if isinstance(gens, np.random.Generator):
-            return gens.standard_normal((idx.size, 2))
-        out = np.empty((idx.size, 2))
-        for j, i in enumerate(idx):
-            out[j] = gens[i].standard_normal(2)
-        return out
 
     def step(self, velocity_cmd, yaw_rate_cmd, dt: float, rng, index=None) -> None:
         """Advance the worlds ``index`` (all when None) by ``dt`` seconds holding the
@@ -475,7 +477,7 @@ class BatchKinematicUAV:
             a = np.exp(-dt / cfg.drift_time_constant_s)
             c = float(np.sqrt(1.0 - a * a) * cfg.drift_tilt_std_rad)
             a = float(a)
-            noise = self._normals(gens, idx)
+            noise = world_normals(gens, idx, 2)
             rot0 = self._rot[idx]
         _kinematic_step(
             idx, v_in, yaw_rate_in, noise, float(dt), a, c, cfg.max_speed_xy_mps,
