@@ -242,20 +242,9 @@ finite = st.floats(-50, 50, allow_nan=False)
 
 
 def frame_outputs_reference(config: SimConfig, rows: np.ndarray, before):
-    """``ground._frame_outputs`` in element-wise numpy: the readable reference of its
-    compiled kernel (``ground._frame_kernel_py``), the same operations in the same order.
-
-    Args:
-        config: the simulator config.
-        rows: (..., N, 6) robots' bodies ``(θ, x, y, vx, vy, θ̇)`` (pymunk's, θ unwrapped).
-        before: (..., N, 3) the poses at the start of the frame, or None (no travel).
-
-    ``poses`` wrap θ to [-π, π). ``travel`` (..., N, 2) is the (right, left) wheel
-    rotation that the robot's actual motion over the frame implies (forward travel along
-    the mid-frame heading, and the turn), clipped to what a wheel can turn in a frame;
-    lateral motion (the robot pushed sideways) turns no wheel. Element-wise numpy, so a
-    world of a stack gets the bits it gets alone.
-    """
+    """``ground._frame_outputs`` (its docstring) in element-wise numpy: the readable
+    reference of its compiled kernel ``ground._frame_kernel_py``, the same operations in
+    the same order (so a world of a stack gets the bits it gets alone)."""
     b = config.ugv.offset_b_m
     st = rows[..., [1, 2, 0, 3, 4, 5]]
     st[..., 2] = (st[..., 2] + np.pi) % (2 * np.pi) - np.pi

@@ -12,7 +12,7 @@ Modules:
     uav        kinematic UAV model (eq. 1) behind the :class:`UAVModel` interface
     quadrotor  quadrotor UAV (rotor lag, drag, gusts, thrust/attitude inner loops), same interface
     ground     pymunk world: diff-drive UGVs, feedback linearization, obstacles, walls
-    kinematic_ground  kinematic ground backend over B worlds (numba kernels, numpy reference)
+    kinematic_ground  kinematic ground backend over B worlds (numba kernels)
     threads    number of threads of the compiled kernels (``UAVUGV_NUM_THREADS``)
     sensors    sonar altimeter, IMU, wheel encoders and odometry
     world      the one simulator: B worlds stepped together at the camera rate
