@@ -52,6 +52,7 @@ from .envs import UavUgvParallelEnv
 from .policies import AnalyticPolicy
 from .scenarios import SumOfSinesVelocities, sample_poses_in_polygon
 from .scenarios.paper import PaperScenario
+from .sim.camera import image_moments
 from .sim.geometry import camera_rotation
 
 __all__ = [
@@ -140,12 +141,10 @@ def level_camera_errors(core) -> tuple[float, float]:
     p = sim.ground.point_positions
     x = np.concatenate([p, np.zeros((p.shape[0], 1))], axis=1) - sim.uav.position
     xc = x @ level  # rows: R_cᵀ (x_k - x_c)
-    s = xc[:, :2] / xc[:, 2:3]
-    sigma = s.mean(axis=0)
-    gamma = 0.5 * float(np.mean(np.sum((s - sigma) ** 2, axis=1)))
+    sigma, gamma, _ = image_moments((xc[:, :2] / xc[:, 2:3])[None])
     f = core.f
-    centroid = float(np.linalg.norm(np.asarray(cfg.sigma_d) - sigma) * f)
-    return centroid, float(abs(cfg.gamma_d - gamma) * f**2)
+    centroid = float(np.linalg.norm(np.asarray(cfg.sigma_d) - sigma[0]) * f)
+    return centroid, float(abs(cfg.gamma_d - float(gamma[0])) * f**2)
 
 
 def ring_min_gap_deg(points) -> float:
