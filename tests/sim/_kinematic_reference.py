@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from uavugv_env.sim.ground import check_batch_command
 from uavugv_env.sim.kinematic_ground import MAX_PROJECTION_ITERATIONS, BatchKinematicGround
 
 #: Worlds are stepped in blocks of about this many robots (arrays of 64 KiB).
@@ -441,7 +442,8 @@ class ReferenceKinematicGround(BatchKinematicGround):
     def step_reference(self, u) -> None:
         """:meth:`step` (every world) in numpy (module docstring): the same model, the
         same results to rounding; slower."""
-        U = self._check_command(u).view(np.complex128)[..., 0]
+        u = check_batch_command(u, self.batch_size, self.n, None)
+        U = np.ascontiguousarray(u).view(np.complex128)[..., 0]
         b, n = self.batch_size, self.n
         blk = max(1, BLOCK_ROBOTS // n)
         blocks = [slice(lo, min(lo + blk, b)) for lo in range(0, b, blk)]

@@ -263,6 +263,34 @@ def check_ground_command(n: int, point_velocity_cmd) -> np.ndarray:
     return u
 
 
+def stepped_worlds(index, batch: int):
+    """A batched ground step's ``index`` (None: every world) as an int array, or None
+    when it selects every world (:func:`~uavugv_env.sim.batching.as_index`: no repeats)."""
+    if index is None:
+        return None
+    idx = as_index(index, batch)
+    return None if idx.size == batch else idx
+
+
+def check_batch_command(u, batch: int, n: int, idx) -> np.ndarray:
+    """Validate a batched ground step's commands: ``u`` as a float64 (B, N, 2) array
+    whose rows of the stepped worlds ``idx`` (None: all) are finite; the other rows are
+    not read. ``ValueError`` names the wrong shape or the first non-finite entry."""
+    u = np.asarray(u, dtype=np.float64)
+    if u.shape != (batch, n, 2):
+        raise ValueError(f"u has shape {u.shape}; expected {(batch, n, 2)}")
+    sub = u if idx is None else u[idx]
+    if sub.size > 4096:  # two reductions (NaN propagates) beat a boolean temporary
+        finite = bool(np.isfinite(sub.min()) and np.isfinite(sub.max()))
+    else:
+        finite = bool(np.isfinite(sub).all())
+    if not finite:
+        j, i, c = np.argwhere(~np.isfinite(sub))[0].tolist()
+        w = j if idx is None else int(idx[j])
+        raise ValueError(f"u must be finite; u[{w}, {i}, {c}]={u[w, i, c]!r}")
+    return u
+
+
 #: Body fields read from pymunk in one call after every substep (``pymunk.batch``): per
 #: body ``(θ, x, y, vx, vy, θ̇)``; and those written in one call before it ``(vx, vy, θ̇)``.
 _GET_FIELDS = (
@@ -924,17 +952,9 @@ class PymunkGrounds(BatchGroundOutputs):
         """
         kin = _kinematic()
         b, n = self.batch_size, self.n
-        idx = None if index is None else as_index(index, b)
-        u = np.asarray(u, dtype=np.float64)
-        if u.shape != (b, n, 2):
-            raise ValueError(f"u has shape {u.shape}; expected {(b, n, 2)}")
-        if idx is not None and idx.size == b:  # every world (a permutation: no repeats)
-            idx = None
+        idx = stepped_worlds(index, b)
+        u = check_batch_command(u, b, n, idx)
         sub = u if idx is None else u[idx]
-        if not np.isfinite(sub).all():
-            j, i, c = np.argwhere(~np.isfinite(sub))[0].tolist()
-            w = j if idx is None else int(idx[j])
-            raise ValueError(f"u must be finite; u[{w}, {i}, {c}]={u[w, i, c]!r}")
         ws = list(range(b)) if idx is None else idx.tolist()
         if not ws:
             return

@@ -125,9 +125,11 @@ from .config import CircleObstacle, PolygonObstacle, SimConfig
 from .ground import (
     BatchGroundOutputs,
     _readonly,
+    check_batch_command,
     check_batch_reset,
     check_ground_command,
     check_ground_reset,
+    stepped_worlds,
 )
 
 __all__ = [
@@ -359,24 +361,6 @@ class BatchKinematicGround(BatchGroundOutputs):
         self._publish()
 
     # --- step -----------------------------------------------------------------------
-    def _check_command(self, u) -> np.ndarray:
-        """``u`` as a C-contiguous float64 (B, N, 2) array; ValueError if not valid."""
-        u = np.asarray(u, dtype=np.float64)
-        shape = (self.batch_size, self.n, 2)
-        if u.shape != shape:
-            raise ValueError(f"u has shape {u.shape}; expected {shape}")
-        if u.size > 4096:  # two reductions (NaN propagates) beat a boolean temporary
-            finite = bool(np.isfinite(u.min()) and np.isfinite(u.max()))
-        else:
-            finite = bool(np.isfinite(u).all())
-        if not finite:
-            bad = np.argwhere(~np.isfinite(u))[0]
-            raise ValueError(f"u must be finite; u[{bad[0]}, {bad[1]}, {bad[2]}]={u[tuple(bad)]!r}")
-        u = np.ascontiguousarray(u)
-        if not u.flags.writeable:  # one kernel signature: writeable C arrays
-            u = u.copy()
-        return u
-
     def _kernel_views(self) -> tuple:
         """The obstacle arrays as float64 (..., 2) views for the kernels (cached while
         they are views of the current arrays; a copy of the object rebuilds them)."""
@@ -407,20 +391,21 @@ class BatchKinematicGround(BatchGroundOutputs):
         asked for (:mod:`uavugv_env.sim.threads`), bit-identically for any count.
         """
         b, n = self.batch_size, self.n
+        idx = stepped_worlds(index, b)
+        U = check_batch_command(u, b, n, idx)
         keep = None
-        if index is not None:
-            idx = as_index(index, b)
-            if idx.size < b:
-                keep = np.ones(b, dtype=bool)
-                keep[idx] = False
-                u = np.array(u, dtype=float, copy=True)
-                if u.shape == (b, n, 2):
-                    u[keep] = 0.0  # not read: the kept worlds are restored below
-                saved = [a[keep].copy() for a in self._contact_arrays()]
-                old = [a[keep].copy() for a in (self._P, self._z, self._V, self._Vp,
-                                                 self._omega, self._wheel,
-                                                 self._wheel_speeds, self._collisions)]  # fmt: skip
-        U = self._check_command(u)
+        if idx is not None:
+            keep = np.ones(b, dtype=bool)
+            keep[idx] = False
+            U = U.copy()
+            U[keep] = 0.0  # not read: the kept worlds are restored below
+            saved = [a[keep].copy() for a in self._contact_arrays()]
+            old = [a[keep].copy() for a in (self._P, self._z, self._V, self._Vp,
+                                             self._omega, self._wheel,
+                                             self._wheel_speeds, self._collisions)]  # fmt: skip
+        U = np.ascontiguousarray(U)
+        if not U.flags.writeable:  # one kernel signature: writeable C arrays
+            U = U.copy()
         k = _kernels()
         # the private state is double-buffered (its arrays are never handed out); the
         # published wheel angles, wheel speeds and counts are new arrays every step
