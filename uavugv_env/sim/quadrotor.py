@@ -158,20 +158,18 @@ import numpy as np
 from numba import njit
 
 from .batch import sonar_ranges
-from .batching import as_index
 from .config import GRAVITY_MPS2, SensorConfig, UAVConfig
 from .geometry import CAMERA_FROM_LEVEL
 from .uav import (
+    _BatchUAV,
     _clip,
     _pmax,
     _pmin,
     _SingleUAV,
     check_batch_size,
     check_step,
-    check_uav_resets,
     log_so3_rows,
     saturate_uav_velocities,
-    world_generators,
     world_normals,
 )
 
@@ -704,7 +702,7 @@ def quadrotor_mixer(
     return float(f[0]), float(f[1]), float(f[2]), float(f[3])
 
 
-class BatchQuadrotorUAV:
+class BatchQuadrotorUAV(_BatchUAV):
     """B worlds' quadrotors with thrust + attitude inner loops (module docstring).
 
     State arrays have a leading batch axis B (float64; bool for flags). Every property
@@ -950,11 +948,6 @@ class BatchQuadrotorUAV:
         }
 
     # --- reset ----------------------------------------------------------------------
-    def check_reset(self, positions, yaws, index=None):
-        """Validate :meth:`reset`'s ``positions`` (k, 3) and ``yaws`` (k,) without changing
-        anything (ValueError naming the world); returns them as float arrays."""
-        return check_uav_resets(self.config, positions, yaws, index)
-
     def reset(self, index, positions, yaws, rng) -> None:
         """Hover the worlds ``index`` (k,) at ``positions`` (k, 3) m, W with ``yaws`` (k,)
         rad, level and at rest; the other worlds keep their state.
@@ -964,11 +957,7 @@ class BatchQuadrotorUAV:
         (3 normals per world, drawn also when the gusts are off). Everything is
         validated before any state changes.
         """
-        idx = as_index(index, self.batch_size)
-        pos, yaw = self.check_reset(positions, yaws, idx)
-        if pos.shape[0] != idx.size:
-            raise ValueError(f"positions has {pos.shape[0]} rows for {idx.size} worlds in index")
-        gens = world_generators(rng, self.batch_size)
+        idx, pos, yaw, gens = self._reset_arguments(index, positions, yaws, rng)
         q = self._q
         k = idx.size
         xi = world_normals(gens, idx, 3)

@@ -351,7 +351,25 @@ def check_step(batch_size: int, velocity_cmd, yaw_rate_cmd, dt: float, rng, inde
     return idx, v, r, world_generators(rng, batch_size)
 
 
-class BatchKinematicUAV:
+class _BatchUAV:
+    """The reset validation both batched UAV models share (the batch protocol)."""
+
+    def check_reset(self, positions, yaws, index=None):
+        """Validate :meth:`reset`'s ``positions`` (k, 3) and ``yaws`` (k,) without changing
+        anything (ValueError naming the world); returns them as float arrays."""
+        return check_uav_resets(self.config, positions, yaws, index)
+
+    def _reset_arguments(self, index, positions, yaws, rng):
+        """:meth:`reset`'s arguments validated: ``(idx (k,), positions (k, 3), yaws (k,),
+        rng)`` (ValueError naming the argument or the world, before any state change)."""
+        idx = as_index(index, self.batch_size)
+        pos, yaw = self.check_reset(positions, yaws, idx)
+        if pos.shape[0] != idx.size:
+            raise ValueError(f"positions has {pos.shape[0]} rows for {idx.size} worlds in index")
+        return idx, pos, yaw, world_generators(rng, self.batch_size)
+
+
+class BatchKinematicUAV(_BatchUAV):
     """B worlds' kinematic UAVs of eq. (1): world-frame velocity and yaw-rate inputs.
 
     State arrays (float64 unless said): ``position`` (B, 3) m, W; ``rotation`` (B, 3, 3)
@@ -421,11 +439,6 @@ class BatchKinematicUAV:
         }
 
     # --- dynamics -----------------------------------------------------------------
-    def check_reset(self, positions, yaws, index=None):
-        """Validate :meth:`reset`'s ``positions`` (k, 3) and ``yaws`` (k,) without changing
-        anything (ValueError naming the world); returns them as float arrays."""
-        return check_uav_resets(self.config, positions, yaws, index)
-
     def reset(self, index, positions, yaws, rng) -> None:
         """Place the worlds ``index`` (k,) at ``positions`` (k, 3) m, W with ``yaws`` (k,)
         rad, at rest; the other worlds keep their state.
@@ -434,11 +447,7 @@ class BatchKinematicUAV:
         stationary distribution (2 normals per world, module docstring). Everything is
         validated before any state changes.
         """
-        idx = as_index(index, self.batch_size)
-        pos, yaw = self.check_reset(positions, yaws, idx)
-        if pos.shape[0] != idx.size:
-            raise ValueError(f"positions has {pos.shape[0]} rows for {idx.size} worlds in index")
-        gens = world_generators(rng, self.batch_size)
+        idx, pos, yaw, gens = self._reset_arguments(index, positions, yaws, rng)
         cfg = self.config
         k = idx.size
         tilt = np.zeros((k, 2))
