@@ -53,6 +53,7 @@ __all__ = [
     "BatchKinematicUAV",
     "KinematicUAV",
     "UAVModel",
+    "UAVWorldView",
     "check_uav_reset",
     "check_uav_resets",
     "log_so3_rows",
@@ -279,11 +280,6 @@ def log_so3_rows(rot) -> np.ndarray:
     return out
 
 
-def world_index(index, batch_size: int) -> np.ndarray:
-    """Validate a batch protocol ``index`` (:func:`~uavugv_env.sim.batching.as_index`)."""
-    return as_index(index, batch_size)
-
-
 def world_generators(rng, batch_size: int):
     """Validate a batch protocol ``rng``: one Generator (returned as is) or a list/tuple of
     ``batch_size`` Generators (returned as a list)."""
@@ -297,6 +293,18 @@ def world_generators(rng, batch_size: int):
     raise ValueError(
         f"rng={rng!r} must be a numpy.random.Generator or a list of {batch_size} of them"
     )
+
+
+def world_normals(gens, idx, width: int) -> np.ndarray:
+    """(k, width) standard normals for the worlds ``idx`` (the batch protocol): ``width``
+    from each world's generator ``gens[i]``, world by world in index order, or one (k,
+    width) block from one generator."""
+    if isinstance(gens, np.random.Generator):
+        return gens.standard_normal((idx.size, width))
+    out = np.empty((idx.size, width))
+    for j, i in enumerate(idx):
+        out[j] = gens[i].standard_normal(width)
+    return out
 
 
 class _AllWorlds(dict):
@@ -319,7 +327,7 @@ def check_step(batch_size: int, velocity_cmd, yaw_rate_cmd, dt: float, rng, inde
     number = isinstance(dt, (int, float, np.floating, np.integer)) and not isinstance(dt, bool)
     if not (number and np.isfinite(dt) and dt > 0):
         raise ValueError(f"dt={dt!r} must be a positive finite number (s)")
-    idx = _ALL[batch_size] if index is None else world_index(index, batch_size)
+    idx = _ALL[batch_size] if index is None else as_index(index, batch_size)
     try:
         v = np.asarray(velocity_cmd, dtype=float)
         r = np.asarray(yaw_rate_cmd, dtype=float)
@@ -343,7 +351,25 @@ def check_step(batch_size: int, velocity_cmd, yaw_rate_cmd, dt: float, rng, inde
     return idx, v, r, world_generators(rng, batch_size)
 
 
-class BatchKinematicUAV:
+class _BatchUAV:
+    """The reset validation both batched UAV models share (the batch protocol)."""
+
+    def check_reset(self, positions, yaws, index=None):
+        """Validate :meth:`reset`'s ``positions`` (k, 3) and ``yaws`` (k,) without changing
+        anything (ValueError naming the world); returns them as float arrays."""
+        return check_uav_resets(self.config, positions, yaws, index)
+
+    def _reset_arguments(self, index, positions, yaws, rng):
+        """:meth:`reset`'s arguments validated: ``(idx (k,), positions (k, 3), yaws (k,),
+        rng)`` (ValueError naming the argument or the world, before any state change)."""
+        idx = as_index(index, self.batch_size)
+        pos, yaw = self.check_reset(positions, yaws, idx)
+        if pos.shape[0] != idx.size:
+            raise ValueError(f"positions has {pos.shape[0]} rows for {idx.size} worlds in index")
+        return idx, pos, yaw, world_generators(rng, self.batch_size)
+
+
+class BatchKinematicUAV(_BatchUAV):
     """B worlds' kinematic UAVs of eq. (1): world-frame velocity and yaw-rate inputs.
 
     State arrays (float64 unless said): ``position`` (B, 3) m, W; ``rotation`` (B, 3, 3)
@@ -413,11 +439,6 @@ class BatchKinematicUAV:
         }
 
     # --- dynamics -----------------------------------------------------------------
-    def check_reset(self, positions, yaws, index=None):
-        """Validate :meth:`reset`'s ``positions`` (k, 3) and ``yaws`` (k,) without changing
-        anything (ValueError naming the world); returns them as float arrays."""
-        return check_uav_resets(self.config, positions, yaws, index)
-
     def reset(self, index, positions, yaws, rng) -> None:
         """Place the worlds ``index`` (k,) at ``positions`` (k, 3) m, W with ``yaws`` (k,)
         rad, at rest; the other worlds keep their state.
@@ -426,16 +447,12 @@ class BatchKinematicUAV:
         stationary distribution (2 normals per world, module docstring). Everything is
         validated before any state changes.
         """
-        idx = world_index(index, self.batch_size)
-        pos, yaw = self.check_reset(positions, yaws, idx)
-        if pos.shape[0] != idx.size:
-            raise ValueError(f"positions has {pos.shape[0]} rows for {idx.size} worlds in index")
-        gens = world_generators(rng, self.batch_size)
+        idx, pos, yaw, gens = self._reset_arguments(index, positions, yaws, rng)
         cfg = self.config
         k = idx.size
         tilt = np.zeros((k, 2))
         if cfg.drift_tilt_std_rad > 0:
-            tilt = self._normals(gens, idx) * cfg.drift_tilt_std_rad
+            tilt = world_normals(gens, idx, 2) * cfg.drift_tilt_std_rad
         att = np.empty((k, 3))
         att[:, :2] = tilt
         att[:, 2] = yaw
@@ -445,16 +462,6 @@ class BatchKinematicUAV:
         self._omega[idx] = 0.0
         self._vel[idx] = 0.0
         self._limit[idx] = False
-
-    @staticmethod
-    def _normals(gens, idx) -> np.ndarray:
-        """(k, 2) standard normals: 2 from each world's generator, or a block from one."""
-        if isinstance(gens, np.random.Generator):
-            return gens.standard_normal((idx.size, 2))
-        out = np.empty((idx.size, 2))
-        for j, i in enumerate(idx):
-            out[j] = gens[i].standard_normal(2)
-        return out
 
     def step(self, velocity_cmd, yaw_rate_cmd, dt: float, rng, index=None) -> None:
         """Advance the worlds ``index`` (all when None) by ``dt`` seconds holding the
@@ -479,7 +486,7 @@ class BatchKinematicUAV:
             a = np.exp(-dt / cfg.drift_time_constant_s)
             c = float(np.sqrt(1.0 - a * a) * cfg.drift_tilt_std_rad)
             a = float(a)
-            noise = self._normals(gens, idx)
+            noise = world_normals(gens, idx, 2)
             rot0 = self._rot[idx]
         _kinematic_step(
             idx, v_in, yaw_rate_in, noise, float(dt), a, c, cfg.max_speed_xy_mps,
@@ -496,81 +503,96 @@ class BatchKinematicUAV:
 _WORLD0 = np.zeros(1, dtype=np.int64)
 
 
-class KinematicUAV:
+class UAVWorldView:
+    """World 0 of a batched UAV model (``batch``: :class:`BatchKinematicUAV` or
+    :class:`~.quadrotor.BatchQuadrotorUAV`) with the single model's read-only state of
+    :class:`UAVModel`: new arrays (never views of the model's state), Python scalars."""
+
+    def __init__(self, batch) -> None:
+        self.batch = batch
+
+    @property
+    def config(self) -> UAVConfig:
+        return self.batch.config
+
+    @property
+    def position(self) -> np.ndarray:
+        """Focus position in W (m), (3,)."""
+        return self.batch.position[0]
+
+    @property
+    def rotation(self) -> np.ndarray:
+        """Camera-to-world rotation R_c, (3, 3)."""
+        return self.batch.rotation[0]
+
+    @property
+    def omega_c(self) -> np.ndarray:
+        """Body rate over the last step in the camera frame (rad/s), (3,)."""
+        return self.batch.omega_c[0]
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """Velocity over the last step in W (m/s), (3,)."""
+        return self.batch.velocity[0]
+
+    @property
+    def attitude(self) -> np.ndarray:
+        """(roll, pitch, yaw) in rad."""
+        return self.batch.attitude[0]
+
+    @property
+    def at_altitude_limit(self) -> bool:
+        """The altitude envelope cut the vertical motion in the last step."""
+        return bool(self.batch.at_altitude_limit[0])
+
+    @property
+    def height_m(self) -> float:
+        return float(self.batch.height_m[0])
+
+    def get_state(self) -> dict:
+        """A copy of the full state (for save/restore): world 0's rows, scalars as Python
+        numbers."""
+        return {k: v[0].item() if v.ndim == 1 else v[0] for k, v in self.batch.get_state().items()}
+
+
+class _SingleUAV(UAVWorldView):
+    """A single UAV model: :class:`UAVWorldView` of its own batch of one, with
+    :class:`UAVModel`'s reset and step."""
+
+    def check_reset(self, position, yaw: float) -> np.ndarray:
+        """Validate :meth:`reset`'s arguments without changing anything; returns the position."""
+        return check_uav_reset(self.config, position, yaw)
+
+    def reset(self, position, yaw: float, rng: np.random.Generator) -> None:
+        """Place the UAV at ``position`` (m, W) with ``yaw`` (rad), at rest: the batch's
+        ``reset`` of world 0, drawing its normals from ``rng``."""
+        pos = self.check_reset(position, yaw)
+        self.batch.reset(_WORLD0, pos[None], np.array([float(yaw)]), [rng])
+
+    def step(self, velocity_cmd, yaw_rate_cmd: float, dt: float, rng: np.random.Generator) -> None:
+        """Advance by ``dt`` seconds holding the command: the batch's ``step`` of world 0.
+
+        Args:
+            velocity_cmd: (3,) world-frame velocity (m/s).
+            yaw_rate_cmd: yaw rate (rad/s, CCW about world z).
+            dt: step (s), > 0.
+            rng: the simulation's generator (the batch class says what it draws).
+        """
+        v = single_command(velocity_cmd)
+        self.batch.step(v[None], np.array([float(yaw_rate_cmd)]), dt, [rng])
+
+
+class KinematicUAV(_SingleUAV):
     """The kinematic UAV of eq. (1) for one world: the B = 1 view of
-    :class:`BatchKinematicUAV` (world-frame velocity and yaw-rate inputs).
+    :class:`BatchKinematicUAV` (world-frame velocity and yaw-rate inputs; with drift
+    enabled, 2 normals from ``rng`` at each reset and step).
 
     Args:
         config: limits and drift settings.
     """
 
     def __init__(self, config: UAVConfig | None = None) -> None:
-        self.batch = BatchKinematicUAV(config, 1)
-
-    @property
-    def config(self) -> UAVConfig:
-        return self.batch.config
-
-    # --- state (copies) -------------------------------------------------------------
-    @property
-    def position(self) -> np.ndarray:
-        return self.batch._pos[0].copy()
-
-    @property
-    def rotation(self) -> np.ndarray:
-        return self.batch._rot[0].copy()
-
-    @property
-    def omega_c(self) -> np.ndarray:
-        return self.batch._omega[0].copy()
-
-    @property
-    def velocity(self) -> np.ndarray:
-        return self.batch._vel[0].copy()
-
-    @property
-    def attitude(self) -> np.ndarray:
-        return self.batch._att[0].copy()
-
-    @property
-    def at_altitude_limit(self) -> bool:
-        return bool(self.batch._limit[0])
-
-    @property
-    def height_m(self) -> float:
-        return float(self.batch._pos[0, 2])
-
-    def get_state(self) -> dict:
-        """A copy of the full state (for save/restore)."""
-        state = {k: v[0].copy() for k, v in self.batch.get_state().items()}
-        state["at_altitude_limit"] = bool(state["at_altitude_limit"])
-        return state
-
-    # --- dynamics -----------------------------------------------------------------
-    def check_reset(self, position, yaw: float) -> np.ndarray:
-        """Validate :meth:`reset`'s arguments without changing anything; returns the position."""
-        return check_uav_reset(self.config, position, yaw)
-
-    def reset(self, position, yaw: float, rng: np.random.Generator) -> None:
-        """Place the UAV at ``position`` (m, W) with ``yaw`` (rad), at rest.
-
-        With drift enabled the initial roll and pitch are drawn from the drift's
-        stationary distribution (2 normals from ``rng``).
-        """
-        pos = self.check_reset(position, yaw)
-        self.batch.reset(_WORLD0, pos[None], np.array([float(yaw)]), [rng])
-
-    def step(self, velocity_cmd, yaw_rate_cmd: float, dt: float, rng: np.random.Generator) -> None:
-        """Advance by ``dt`` seconds holding the (saturated) command.
-
-        Args:
-            velocity_cmd: (3,) world-frame velocity (m/s).
-            yaw_rate_cmd: yaw rate (rad/s, CCW about world z).
-            dt: step (s), > 0.
-            rng: the simulation's generator (used only when drift is enabled: 2 normals).
-        """
-        v = single_command(velocity_cmd)
-        self.batch.step(v[None], np.array([float(yaw_rate_cmd)]), dt, [rng])
+        super().__init__(BatchKinematicUAV(config, 1))
 
 
 def single_command(velocity_cmd) -> np.ndarray:
