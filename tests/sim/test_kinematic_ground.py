@@ -184,9 +184,13 @@ def test_outputs_are_read_only_and_never_rewritten():
 
 # --- kinematics ----------------------------------------------------------------------
 @settings(max_examples=60, deadline=None)
-@given(th0=angles, phi=angles, frac=st.floats(0.0, 1.0), steps=st.integers(1, 40))
+@given(th0=angles, phi=angles, frac=st.floats(0.0, 0.999), steps=st.integers(1, 40))
 def test_point_tracks_constant_command_exactly(th0, phi, frac, steps):
-    """Unsaturated: B moves at exactly u, whatever the heading (known answer)."""
+    """Unsaturated: B moves at exactly u, whatever the heading (known answer).
+
+    Speeds stay below V_MAX: at exactly V_MAX, rounding in ``V_MAX · (cos, sin)`` can put
+    |u| an ulp above ``max_point_speed_mps``, where the saturated (midpoint) law applies
+    and the known answer is off by ~1e-5 m (hypothesis found frac = 1.0)."""
     w = world(1)
     w.reset([[0.3, -0.2, th0]])
     pb = w.point_positions
