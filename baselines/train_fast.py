@@ -15,6 +15,13 @@ clipped PPO loss and the checkpoints (``--algo``):
 - ``mappo``: the same decentralized policies, with one centralized critic on the global
   state (the parallel env's ``state()``, from the vector env's ``state()``).
 
+``--network set`` gives ``ppo`` a permutation-invariant policy and critic for the
+anonymous observation (:class:`SetNet`: DeepSets over the UAV's detection slots with their
+mask, the other entries through an MLP branch), in place of the MLP that has to learn
+from data that the slots' order means nothing. Its normalization keeps the symmetry
+(:class:`SetInput`): one running mean and variance per slot feature, shared by all slots
+and updated from the filled slots only; the mask as is; the other entries as the MLP's.
+
 The team reward is shared; the PPO loss sums over agents (mean over the samples and
 agents), each agent with its own probability ratio and advantage.
 
@@ -45,6 +52,7 @@ policy from one (``baselines/evaluate.py`` and ``benchmarks/learned_vs_analytic.
 
     python baselines/train_fast.py --algo ppo --total-timesteps 5000000 --out runs/fast_ppo
     python baselines/train_fast.py --algo mappo --out runs/fast_mappo
+    python baselines/train_fast.py --algo ppo --network set --out runs/fast_ppo_set
     python baselines/train_fast.py --resume runs/fast_ppo --total-timesteps 10000000
     tensorboard --logdir runs/fast_ppo/tb
 
@@ -97,6 +105,8 @@ import torch  # noqa: E402
 from torch import nn  # noqa: E402
 
 ALGOS = ("ppo", "ippo", "mappo")
+#: ``--network`` choices (``set``: ``--algo ppo`` on an observation with detection slots).
+NETWORKS = ("mlp", "set")
 RUN_FILE = "run.json"
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 POLICY_FILE = "policy.safetensors"
@@ -105,6 +115,7 @@ TRAINER_FILE = "trainer.pt"
 
 #: Observation modes with vector observations (the MLP policies read them).
 VECTOR_MODES = ("known_ids", "anonymous", "estimated")
+
 
 @dataclass
 class Args:
@@ -161,7 +172,12 @@ class Args:
     norm_reward: bool = True
     """scale rewards by a running std of the discounted return"""
     hidden: int = 64
-    """width of the two hidden layers of every policy and critic"""
+    """width of the two hidden layers of every policy and critic (and of every layer of
+    the set network)"""
+    network: str = "mlp"
+    """--algo ppo's policy and critic: mlp (the flat input) or set (permutation-invariant
+    DeepSets over the UAV's detection slots, the rest through an MLP branch: observation
+    modes with detection slots, i.e. anonymous; see :class:`SetNet`)"""
     log_std_init: float = -1.6
     """initial log standard deviation of the Gaussian policies (std 0.2)"""
     eval_every: int = 500_000
@@ -283,20 +299,123 @@ class ReturnScaler:
         return (reward / math.sqrt(float(self.stats.var[0]) + 1e-8)).float()
 
 
-def _mlp(inp: int, out: int, hidden: int, out_std: float) -> nn.Sequential:
-    def layer(a, b, std):
-        lin = nn.Linear(a, b)
-        nn.init.orthogonal_(lin.weight, std)
-        nn.init.zeros_(lin.bias)
-        return lin
+def _layer(a: int, b: int, std: float) -> nn.Linear:
+    lin = nn.Linear(a, b)
+    nn.init.orthogonal_(lin.weight, std)
+    nn.init.zeros_(lin.bias)
+    return lin
 
+
+def _mlp(inp: int, out: int, hidden: int, out_std: float) -> nn.Sequential:
     return nn.Sequential(
-        layer(inp, hidden, math.sqrt(2)),
+        _layer(inp, hidden, math.sqrt(2)),
         nn.Tanh(),
-        layer(hidden, hidden, math.sqrt(2)),
+        _layer(hidden, hidden, math.sqrt(2)),
         nn.Tanh(),
-        layer(hidden, out, out_std),
+        _layer(hidden, out, out_std),
     )
+
+
+class SetInput(nn.Module):
+    """The set network's input: a flat vector split into its detection slots, their
+    mask and the other entries, normalized without breaking the symmetry.
+
+    Args:
+        d_in: width of the vector.
+        detections: ``[start, stop)`` of the M slots (M × slot_dim entries, slot-major).
+        mask: ``[start, stop)`` of the M mask entries (1: a filled slot).
+        norm_obs: normalize (as :class:`RunningNorm`) or pass through.
+
+    ``forward(x)`` gives ``(slots, mask, rest)``: ``slots`` (B, M, slot_dim) standardized
+    per slot feature by ONE running mean and variance shared by every slot position and
+    updated from the filled slots only (so the statistics, and the map applied to each
+    slot, do not depend on the slots' order, and the padding's zeros never enter them);
+    ``mask`` (B, M) in {0, 1} as is (``> 0.5``); ``rest`` every other entry, standardized
+    by its own running statistics (as the MLP's input).
+    """
+
+    def __init__(self, d_in: int, detections, mask, norm_obs: bool = True) -> None:
+        super().__init__()
+        det, msk = range(*[int(i) for i in detections]), range(*[int(i) for i in mask])
+        n_slots = len(msk)
+        if n_slots == 0 or len(det) % n_slots or not set(det) | set(msk) <= set(range(d_in)):
+            raise ValueError(
+                f"detections {list(detections)} and mask {list(mask)} are not M slots and M "
+                f"mask entries inside a vector of {d_in}"
+            )
+        if set(det) & set(msk):
+            raise ValueError(f"detections {list(detections)} overlap mask {list(mask)}")
+        self.n_slots, self.slot_dim = n_slots, len(det) // n_slots
+        rest = [i for i in range(d_in) if i not in det and i not in msk]
+        self.n_rest = len(rest)
+        for name, idx in (("_det", list(det)), ("_mask", list(msk)), ("_rest", rest)):
+            self.register_buffer(name, torch.tensor(idx, dtype=torch.long), persistent=False)
+        self.norm_slot = RunningNorm(self.slot_dim, norm_obs)
+        self.norm_rest = RunningNorm(self.n_rest, norm_obs)
+
+    def split(self, x: torch.Tensor):
+        """The raw ``(slots, mask, rest)`` of ``x`` (B, d_in)."""
+        slots = x.index_select(1, self._det).reshape(-1, self.n_slots, self.slot_dim)
+        mask = (x.index_select(1, self._mask) > 0.5).to(x.dtype)
+        return slots, mask, x.index_select(1, self._rest)
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor) -> None:
+        slots, mask, rest = self.split(x)
+        filled = slots[mask > 0.5]  # (K, slot_dim): every filled slot of every row
+        if filled.shape[0]:
+            self.norm_slot.update(filled)
+        self.norm_rest.update(rest)
+
+    def forward(self, x: torch.Tensor):
+        slots, mask, rest = self.split(x)
+        return self.norm_slot(slots), mask, self.norm_rest(rest)
+
+
+class SetNet(nn.Module):
+    """A permutation-invariant network over ``(slots, mask, rest)`` (DeepSets, Zaheer et
+    al. 2017; the pooling of :func:`uavugv_env.rl.sets.masked_pool`, shared with the SB3
+    ``SetExtractor``)::
+
+        h_j   = φ(d_j)                     per slot, shared weights (slot_dim → H → H, tanh)
+        z_set = ρ(masked_pool(h, m))       masked mean, masked max, fill fraction (2H+1 → H)
+        z_r   = ψ(rest)                    (n_rest → H, tanh)
+        out   = head([z_set, z_r])         (2H → H, tanh, → out)
+
+    Permuting the slots (with their mask entries) leaves ``out`` unchanged, and what an
+    empty slot holds never reaches it. Orthogonal initialization as :func:`_mlp` (gain
+    √2 on the hidden layers, ``out_std`` on the last).
+    """
+
+    def __init__(self, slot_dim: int, n_rest: int, hidden: int, out: int, out_std: float):
+        from uavugv_env.rl.sets import masked_pool  # torch only
+
+        super().__init__()
+        self._pool = masked_pool
+        g = math.sqrt(2)
+        self.phi = nn.Sequential(
+            _layer(slot_dim, hidden, g), nn.Tanh(), _layer(hidden, hidden, g), nn.Tanh()
+        )
+        self.rho = nn.Sequential(_layer(2 * hidden + 1, hidden, g), nn.Tanh())
+        self.psi = nn.Sequential(_layer(n_rest, hidden, g), nn.Tanh()) if n_rest else None
+        width = hidden * (2 if n_rest else 1)
+        self.head = nn.Sequential(_layer(width, hidden, g), nn.Tanh(), _layer(hidden, out, out_std))
+
+    def forward(self, slots, mask, rest) -> torch.Tensor:
+        z = self.rho(self._pool(self.phi(slots), mask))
+        if self.psi is not None:
+            z = torch.cat([z, self.psi(rest)], dim=1)
+        return self.head(z)
+
+
+def set_slots(layout) -> dict | None:
+    """``{"detections": [start, stop], "mask": [start, stop]}`` of a layout's detection
+    slots (the anonymous observation's), or None if it has none."""
+    sl = layout.slices
+    if "detections" not in sl or "mask" not in sl:
+        return None
+    d, m = sl["detections"], sl["mask"]
+    return {"detections": [d.start, d.stop], "mask": [m.start, m.stop]}
 
 
 class Team(nn.Module):
@@ -307,6 +426,10 @@ class Team(nn.Module):
     only the entries ``ugv_own`` (its own parts: odometry, obstacle, …): the other parts of
     a UGV's vector (the UAV state, the task errors, the detections) are copies of the
     UAV's, and reading them once makes the first layer three times smaller at N = 4.
+    With ``arch="set"`` (``ppo`` only) that input goes through :class:`SetInput` (its
+    detection slots at ``set_slots``, indices into the UAV's vector) and the actor and
+    the critic are two :class:`SetNet` (no shared layers, as the MLPs); otherwise it is
+    normalized by one :class:`RunningNorm` and read by two MLPs.
 
     :meth:`mean` and :meth:`log_std_all` give the Gaussian over the (M, 3 + 2N) team
     action; :meth:`agent_sum` turns per-dimension log-probabilities into per-agent ones, (M, 1)
@@ -315,12 +438,31 @@ class Team(nn.Module):
     """
 
     def __init__(
-        self, algo, d_uav, d_ugv, n, d_state, hidden, log_std_init, norm_obs, ugv_own=None
+        self,
+        algo,
+        d_uav,
+        d_ugv,
+        n,
+        d_state,
+        hidden,
+        log_std_init,
+        norm_obs,
+        ugv_own=None,
+        arch: str = "mlp",
+        set_slots: dict | None = None,
     ) -> None:
         super().__init__()
         if algo not in ALGOS:
             raise ValueError(f"algo={algo!r} is not one of {ALGOS}")
+        if arch not in NETWORKS:
+            raise ValueError(f"arch={arch!r} is not one of {NETWORKS}")
+        if arch == "set" and (algo != "ppo" or set_slots is None):
+            raise ValueError(
+                f"arch='set' needs algo='ppo' and set_slots (got algo={algo!r}, "
+                f"set_slots={set_slots!r})"
+            )
         self.algo, self.n, self.d_uav, self.d_ugv = algo, n, d_uav, d_ugv
+        self.arch = arch
         act = 3 + 2 * n
         if algo == "ppo":
             own = list(range(d_ugv)) if ugv_own is None else [int(i) for i in ugv_own]
@@ -328,10 +470,18 @@ class Team(nn.Module):
             cols = list(range(d_uav)) + [d_uav + k * d_ugv + i for k in range(n) for i in own]
             self.register_buffer("_columns", torch.tensor(cols, dtype=torch.long), persistent=False)
             d_in = len(cols)
+            self.log_std = nn.Parameter(torch.full((act,), log_std_init))
+            if arch == "set":  # the UAV's vector comes first: its slices index the input
+                self.set_input = SetInput(
+                    d_in, set_slots["detections"], set_slots["mask"], norm_obs
+                )
+                dims = (self.set_input.slot_dim, self.set_input.n_rest, hidden)
+                self.actor = SetNet(*dims, act, 0.01)
+                self.critic = SetNet(*dims, 1, 1.0)
+                return
             self.norm = RunningNorm(d_in, norm_obs)
             self.actor = _mlp(d_in, act, hidden, 0.01)
             self.critic = _mlp(d_in, 1, hidden, 1.0)
-            self.log_std = nn.Parameter(torch.full((act,), log_std_init))
             return
         self.norm_uav = RunningNorm(d_uav, norm_obs)
         self.norm_ugv = RunningNorm(d_ugv, norm_obs)  # pooled over the UGVs
@@ -352,9 +502,16 @@ class Team(nn.Module):
     def _team_input(self, obs):
         return torch.index_select(obs, 1, self._columns)
 
+    def _ppo_input(self, obs):
+        """The centralized networks' input: normalized (MLP) or the set network's
+        normalized ``(slots, mask, rest)``."""
+        x = self._team_input(obs)
+        return self.set_input(x) if self.arch == "set" else (self.norm(x),)
+
     def update_norms(self, obs, state) -> None:
         if self.algo == "ppo":
-            self.norm.update(self._team_input(obs))
+            x = self._team_input(obs)
+            (self.set_input if self.arch == "set" else self.norm).update(x)
             return
         uav, ugv = self._split(obs)
         self.norm_uav.update(uav)
@@ -365,7 +522,7 @@ class Team(nn.Module):
     def mean(self, obs) -> torch.Tensor:
         """(M, 3 + 2N) mean action (the deterministic policy, before clipping)."""
         if self.algo == "ppo":
-            return self.actor(self.norm(self._team_input(obs)))
+            return self.actor(*self._ppo_input(obs))
         uav, ugv = self._split(obs)
         mu_ugv = self.actor_ugv(self.norm_ugv(ugv)).reshape(obs.shape[0], 2 * self.n)
         return torch.cat([self.actor_uav(self.norm_uav(uav)), mu_ugv], dim=1)
@@ -374,8 +531,8 @@ class Team(nn.Module):
         """``(mean(obs), value(obs, state))``, the shared inputs computed once."""
         if self.algo != "ppo":
             return self.mean(obs), self.value(obs, state)
-        x = self.norm(self._team_input(obs))
-        return self.actor(x), self.critic(x)
+        x = self._ppo_input(obs)
+        return self.actor(*x), self.critic(*x)
 
     def log_std_all(self) -> torch.Tensor:
         """(3 + 2N,) log standard deviations of the action dimensions."""
@@ -401,7 +558,7 @@ class Team(nn.Module):
 
     def value(self, obs, state) -> torch.Tensor:
         if self.algo == "ppo":
-            return self.critic(self.norm(self._team_input(obs)))
+            return self.critic(*self._ppo_input(obs))
         if self.algo == "mappo":
             return self.critic(self.norm_state(state))
         uav, ugv = self._split(obs)
@@ -459,6 +616,8 @@ def build_team(run: dict) -> Team:
         net["log_std_init"],
         net["norm_obs"],
         net.get("ugv_own"),
+        net.get("arch", "mlp"),  # checkpoints from before --network: the MLP
+        net.get("set_slots"),
     )
 
 
@@ -544,6 +703,12 @@ def _read_resume(path) -> tuple[Path, dict]:
         raise UsageError(f"--resume {path}: {RUN_FILE} lacks a network with {', '.join(keys)}")
     if not isinstance(env_kwargs, dict):
         raise UsageError(f"--resume {path}: {RUN_FILE} lacks env_kwargs")
+    arch = net.get("arch", "mlp")
+    if arch not in NETWORKS or (arch == "set" and run["algo"] != "ppo"):
+        raise UsageError(
+            f"--resume {path}: network arch {arch!r} in {RUN_FILE} is not one of "
+            f"{', '.join(NETWORKS)} (set: algo ppo only)"
+        )
     for key in ("global_step", "updates"):
         if isinstance(run.get(key), bool) or not isinstance(run.get(key), int):
             raise UsageError(f"--resume {path}: {RUN_FILE} lacks an integer {key}")
@@ -563,6 +728,10 @@ def check_args(args: Args) -> dict:
 
     if args.algo not in ALGOS:
         _fail(f"--algo {args.algo!r} is not one of {', '.join(ALGOS)}")
+    if args.network not in NETWORKS:
+        _fail(f"--network {args.network!r} is not one of {', '.join(NETWORKS)}")
+    if args.network == "set" and args.algo != "ppo" and not args.resume:
+        _fail(f"--network set is for --algo ppo (the centralized policy); got --algo {args.algo}")
     try:
         for flag, value, low in (
             ("--num-envs", args.num_envs, 1),
@@ -629,8 +798,19 @@ def check_args(args: Args) -> dict:
     except (ValueError, TypeError) as exc:
         _fail(f"--resume {args.resume}: {exc}" if run else exc)
     sizes = {"d_uav": probe.uav_layout.size, "d_ugv": probe.ugv_layout.size}
+    slots = set_slots(probe.uav_layout)
     probe.close()
+    if run is None and args.network == "set" and slots is None:
+        _fail(
+            f"--network set needs the detection slots of the observation (parts "
+            f"'detections' and 'mask'): --observation-mode {mode} has none; use anonymous"
+        )
     if run is not None:
+        if run["network"].get("arch") == "set" and run["network"].get("set_slots") != slots:
+            _fail(
+                f"--resume {args.resume}: network set_slots {run['network'].get('set_slots')} "
+                f"does not match its env ({slots})"
+            )
         for key, size in sizes.items():
             if run["network"][key] != size:
                 _fail(
@@ -699,6 +879,8 @@ def train(args: Args, argv=None, log_every: int = 1) -> dict:
                 "log_std_init": args.log_std_init,
                 "norm_obs": args.norm_obs,
                 "ugv_own": ugv_own_entries(venv),
+                "arch": args.network,
+                "set_slots": set_slots(venv.uav_layout) if args.network == "set" else None,
             },
         }
         team = build_team(run)

@@ -556,6 +556,13 @@ _TRAIN_ERRORS = [
     ("train_fast.py", ["--resume", "{tmp}/sb3"], "a 'sb3' run, not one of train_fast.py"),
     ("train_fast.py", ["--resume", "{tmp}/fast_algo"], "algo 'sac' in run.json is not"),
     ("train_fast.py", ["--resume", "{tmp}/fast"], "no trainer.pt in"),
+    ("train_fast.py", ["--network", "deepsets"], "--network 'deepsets' is not one of mlp, set"),
+    ("train_fast.py", ["--network", "set", "--algo", "mappo"], "--network set is for --algo ppo"),
+    (
+        "train_fast.py",
+        ["--network", "set", "--observation-mode", "known_ids"],
+        "--network set needs the detection slots of the observation",
+    ),
 ]
 
 

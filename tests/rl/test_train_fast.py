@@ -327,3 +327,158 @@ def test_evaluate_script_reads_fast_checkpoints(tf, tmp_path):
     for path in (tmp_path / "run", tmp_path / "run" / "last"):
         out = evaluate.main(["--checkpoint", str(path), "--episodes", "1", "--max-cycles", "10"])
         assert out["summary"]["length"][0] == 10
+
+
+# --- --network set: the permutation-invariant policy for the anonymous observation -----
+def _set_team(tf, num_ugvs=2, hidden=8):
+    """A ``ppo`` set team on the anonymous layout of ``num_ugvs`` UGVs, its normalizers
+    fed with some observations (non-trivial statistics), and that layout."""
+    envs = gym.make_vec(
+        "UavUgv-v0",
+        num_envs=4,
+        vectorization_mode="vector_entry_point",
+        num_ugvs=num_ugvs,
+        observation_mode="anonymous",
+    )
+    venv = envs.unwrapped
+    run = {
+        "algo": "ppo",
+        "env_kwargs": {"num_ugvs": num_ugvs},
+        "network": {
+            "d_uav": venv.uav_layout.size,
+            "d_ugv": venv.ugv_layout.size,
+            "d_state": 4 + 3 * num_ugvs,
+            "hidden": hidden,
+            "log_std_init": -1.0,
+            "norm_obs": True,
+            "ugv_own": tf.ugv_own_entries(venv),
+            "arch": "set",
+            "set_slots": tf.set_slots(venv.uav_layout),
+        },
+    }
+    torch.manual_seed(0)
+    team = tf.build_team(run)
+    obs, _ = envs.reset(seed=3)
+    team.update_norms(torch.from_numpy(obs), None)
+    return team, venv.uav_layout, venv.ugv_layout.size
+
+
+def _random_obs(layout, d_ugv, n, rng, rows=3):
+    obs = rng.uniform(-1.5, 1.5, (rows, layout.size + n * d_ugv)).astype(np.float32)
+    m = layout.slices["mask"]
+    obs[:, m] = rng.integers(0, 2, (rows, m.stop - m.start))
+    return obs
+
+
+def _permute_slots(obs, layout, perm):
+    """``obs`` with the UAV's detection slots (and their mask entries) reordered."""
+    out = obs.copy()
+    d, m = layout.slices["detections"], layout.slices["mask"]
+    slots = obs[:, d].reshape(obs.shape[0], len(perm), -1)
+    out[:, d] = slots[:, perm].reshape(obs.shape[0], -1)
+    out[:, m] = obs[:, m][:, perm]
+    return out
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1))
+def test_set_policy_is_invariant_to_a_permutation_of_the_detection_slots(tf, seed):
+    """The Gaussian's mean (and, state-independent, its std), so the action
+    distribution, and the value are the same for any order of the slots; an empty slot's
+    content changes nothing; the MLP on the same input is not invariant (the test can
+    fail)."""
+    team, layout, d_ugv = _set_team(tf)
+    rng = np.random.default_rng(seed)
+    obs = _random_obs(layout, d_ugv, 2, rng)
+    m = layout.slices["mask"]
+    perm = rng.permutation(m.stop - m.start)
+    perm_obs = _permute_slots(obs, layout, perm)
+    x, y = torch.from_numpy(obs), torch.from_numpy(perm_obs)
+    with torch.no_grad():
+        (mu_x, v_x), (mu_y, v_y) = team(x, None), team(y, None)
+        act = mu_x + 0.3
+        log_std = team.log_std_all()
+        lp_x, lp_y = team.log_prob(act, mu_x, log_std), team.log_prob(act, mu_y, log_std)
+    assert torch.allclose(mu_x, mu_y, atol=1e-5) and torch.allclose(v_x, v_y, atol=1e-5)
+    assert torch.allclose(lp_x, lp_y, atol=1e-4)
+    # Garbage in the empty slots: the same outputs.
+    d = layout.slices["detections"]
+    junk = obs.copy()
+    empty = np.repeat(obs[:, m] < 0.5, 2, axis=1)
+    junk[:, d] = np.where(empty, rng.uniform(-9, 9, empty.shape), obs[:, d])
+    with torch.no_grad():
+        assert torch.allclose(team.mean(torch.from_numpy(junk)), mu_x, atol=1e-6)
+    # The same statistics from permuted observations (shared across slots, filled only).
+    other, *_ = _set_team(tf)
+    other.update_norms(y, None)
+    team.update_norms(x, None)
+    pairs = zip(
+        team.set_input.state_dict().values(), other.set_input.state_dict().values(), strict=True
+    )
+    for a, b in pairs:
+        assert torch.allclose(a, b, rtol=1e-9)
+
+
+def test_the_mlp_is_not_invariant_to_the_slot_order(tf):
+    """The reference point of the test above: a plain MLP does see the order."""
+    team, layout, d_ugv = _set_team(tf)
+    mlp = tf.Team("ppo", layout.size, d_ugv, 2, 10, 8, -1.0, False, team.ugv_own.tolist())
+    obs = _random_obs(layout, d_ugv, 2, np.random.default_rng(1))
+    obs[:, layout.slices["mask"]] = 1.0
+    m = layout.slices["mask"]
+    perm = np.roll(np.arange(m.stop - m.start), 1)
+    with torch.no_grad():
+        a = mlp.mean(torch.from_numpy(obs))
+        b = mlp.mean(torch.from_numpy(_permute_slots(obs, layout, perm)))
+    assert not torch.allclose(a, b, atol=1e-5)
+
+
+def test_set_input_rejects_slices_that_are_not_slots(tf):
+    with pytest.raises(ValueError, match="are not M slots"):
+        tf.SetInput(10, [0, 5], [5, 7])  # 5 entries do not split into 2 slots
+    with pytest.raises(ValueError, match="overlap"):
+        tf.SetInput(10, [0, 4], [2, 4])
+    with pytest.raises(ValueError, match="arch='set' needs algo='ppo'"):
+        tf.Team("mappo", 5, 4, 2, 10, 8, -1.0, False, arch="set", set_slots={})
+
+
+def test_set_network_trains_saves_loads_and_resumes(tf, tmp_path):
+    """A few thousand steps end to end; run.json records the network; the loaded policy
+    (load_team_policy, as evaluate.py and learned_vs_analytic.py load it) acts exactly
+    as the saved weights; a resume keeps the set network and continues the count."""
+    out = tmp_path / "set"
+    args = _args(tf, out, network="set", num_envs=32, num_steps=16, total_timesteps=2048)
+    summary = tf.train(args)
+    assert summary["global_step"] == 2048 and summary["updates"] == 4
+    assert all(math.isfinite(summary[k]) for k in ("loss/policy", "loss/value"))
+    run = json.loads((out / "last" / "run.json").read_text())
+    assert run["network"]["arch"] == "set" and run["args"]["network"] == "set"
+    assert run["network"]["set_slots"] == {"detections": [0, 12], "mask": [12, 18]}
+    team, _ = tf.load_checkpoint(out)
+    assert isinstance(team.actor, tf.SetNet) and isinstance(team.critic, tf.SetNet)
+    # Round trip: save the loaded team again, load it: identical actions on real episodes.
+    _, run0, state0 = tf.load_checkpoint(out, with_trainer=True)
+    tf.save_checkpoint(tmp_path / "copy", team, state0, run0)
+    make_a, env_kwargs, _ = tf.load_team_policy(out)
+    make_b, _, _ = tf.load_team_policy(tmp_path / "copy")
+    env = UavUgvParallelEnv(**env_kwargs)
+    pa, pb = make_a(env), make_b(env)
+    obs, _ = env.reset(seed=4)
+    for _ in range(5):
+        a, b = pa.act(obs), pb.act(obs)
+        assert all(np.array_equal(a[k], b[k]) for k in a)
+        flat = np.concatenate([obs[k] for k in env.possible_agents])[None]
+        with torch.no_grad():
+            mu = team.mean(torch.from_numpy(flat.astype(np.float32)))[0].clamp(-1, 1)
+        assert np.array_equal(a["uav"], mu[:3].numpy())
+        obs, *_ = env.step(a)
+    # Resume: the set network, its statistics and the step count continue.
+    args = tf.Args(resume=str(out), progress=False, network="mlp")
+    tf.check_args(args)
+    summary = tf.train(
+        _args(tf, out, resume=str(out), num_envs=32, num_steps=16, total_timesteps=2560)
+    )
+    assert summary["global_step"] == 2560
+    resumed, run1 = tf.load_checkpoint(out)
+    assert run1["network"]["arch"] == "set" and isinstance(resumed.actor, tf.SetNet)
+    assert resumed.set_input.norm_slot.count > team.set_input.norm_slot.count

@@ -1,11 +1,16 @@
 """Reinforcement-learning support: feature extractors, multi-agent wrappers, evaluation.
 
-This subpackage imports torch and stable-baselines3 (the ``rl`` extra) at module level;
-nothing else in :mod:`uavugv_env` imports it, so the core package works without torch.
+Its modules import torch and stable-baselines3 (the ``rl`` extra) at module level, except
+:mod:`uavugv_env.rl.sets` (torch only); the package itself imports them only when one of
+the names below is used. Nothing else in :mod:`uavugv_env` imports it, so the core
+package works without torch.
 
 - :mod:`uavugv_env.rl.extractors` — :class:`SetExtractor`, a permutation-invariant
   (DeepSets) SB3 features extractor for the anonymous detection set, and
   :class:`SmallImageExtractor`, a small CNN for ``image`` mode (small checkpoints);
+- :mod:`uavugv_env.rl.sets` — :func:`masked_pool`, the set pooling (masked mean, max,
+  fill fraction) shared by :class:`SetExtractor` and ``baselines/train_fast.py``'s set
+  network;
 - :mod:`uavugv_env.rl.shared` — :class:`SharedUGVVecEnv` (all UGVs share one policy,
   each UGV a VecEnv slot) and :class:`UAVControlEnv` (the UAV alone, UGVs frozen), the
   two halves of the parameter-sharing scheme of ``baselines/train_shared.py``;
@@ -19,6 +24,13 @@ nothing else in :mod:`uavugv_env` imports it, so the core package works without 
 
 from __future__ import annotations
 
-from .extractors import SetExtractor, SmallImageExtractor, set_extractor_kwargs
-
 __all__ = ["SetExtractor", "SmallImageExtractor", "set_extractor_kwargs"]
+
+
+def __getattr__(name: str):
+    """The extractors, imported (with stable-baselines3) on first use."""
+    if name in __all__:
+        from . import extractors
+
+        return getattr(extractors, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

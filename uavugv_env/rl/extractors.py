@@ -36,6 +36,8 @@ import torch
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
+from .sets import masked_pool
+
 __all__ = [
     "FlatWorldExtractor",
     "SetExtractor",
@@ -216,14 +218,7 @@ class SetExtractor(BaseFeaturesExtractor):
         d, m, n_slots, slot_dim = self._groups[k]
         slots = obs[:, d].reshape(-1, n_slots, slot_dim)
         mask = (obs[:, m] > 0.5).to(obs.dtype)  # (B, M)
-        h = self.phi[k](slots)  # (B, M, H)
-        count = mask.sum(dim=1, keepdim=True)  # (B, 1)
-        mean = (h * mask.unsqueeze(-1)).sum(dim=1) / count.clamp(min=1.0)
-        filled = mask.unsqueeze(-1) > 0
-        neg = torch.finfo(h.dtype).min
-        mx = torch.where(filled, h, torch.full_like(h, neg)).max(dim=1).values
-        mx = torch.where(count > 0, mx, torch.zeros_like(mx))
-        return self.rho[k](torch.cat([mean, mx, count / n_slots], dim=1))
+        return self.rho[k](masked_pool(self.phi[k](slots), mask))
 
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
         parts = [self._pool(k, observations) for k in range(len(self._groups))]
