@@ -377,13 +377,15 @@ class SetNet(nn.Module):
     al. 2017; the pooling of :func:`uavugv_env.rl.sets.masked_pool`, shared with the SB3
     ``SetExtractor``)::
 
-        h_j   = φ(d_j)                     per slot, shared weights (slot_dim → H → H, tanh)
+        h_j   = φ(d_j)                     per slot, shared weights (slot_dim → H, ReLU)
         z_set = ρ(masked_pool(h, m))       masked mean, masked max, fill fraction (2H+1 → H)
         z_r   = ψ(rest)                    (n_rest → H, tanh)
         out   = head([z_set, z_r])         (2H → H, tanh, → out)
 
     Permuting the slots (with their mask entries) leaves ``out`` unchanged, and what an
-    empty slot holds never reaches it. Orthogonal initialization as :func:`_mlp` (gain
+    empty slot holds never reaches it. φ is one ReLU layer: it runs on all M slots of
+    every sample, and a second H × H layer there (or tanh) made the update 2–3× slower
+    again; ρ and the head do the rest of the work on the pooled H-vectors. Orthogonal initialization as :func:`_mlp` (gain
     √2 on the hidden layers, ``out_std`` on the last).
     """
 
@@ -393,9 +395,7 @@ class SetNet(nn.Module):
         super().__init__()
         self._pool = masked_pool
         g = math.sqrt(2)
-        self.phi = nn.Sequential(
-            _layer(slot_dim, hidden, g), nn.Tanh(), _layer(hidden, hidden, g), nn.Tanh()
-        )
+        self.phi = nn.Sequential(_layer(slot_dim, hidden, g), nn.ReLU())
         self.rho = nn.Sequential(_layer(2 * hidden + 1, hidden, g), nn.Tanh())
         self.psi = nn.Sequential(_layer(n_rest, hidden, g), nn.Tanh()) if n_rest else None
         width = hidden * (2 if n_rest else 1)

@@ -6,6 +6,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import uavugv_env  # noqa: F401
 from uavugv_env.envs import UavUgvParallelEnv
@@ -208,3 +210,27 @@ def test_set_extractor_with_world_task_stays_invariant(setup):
         a = ext(torch.as_tensor(obs, dtype=torch.float64))
         b = ext(torch.as_tensor(p, dtype=torch.float64))
     assert torch.allclose(a, b, atol=1e-10)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    b=st.integers(1, 4),
+    m=st.integers(1, 6),
+    h=st.integers(1, 5),
+    seed=st.integers(0, 2**31 - 1),
+)
+def test_masked_pool_matches_a_readable_reference(b, m, h, seed):
+    """``masked_pool`` (the product form for h ≥ 0) against the definition, row by row:
+    the mean and the max over the filled slots only (0 without one), the fill fraction."""
+    from uavugv_env.rl.sets import masked_pool
+
+    rng = np.random.default_rng(seed)
+    emb = np.maximum(rng.normal(size=(b, m, h)), 0.0)  # ReLU outputs
+    mask = rng.integers(0, 2, (b, m)).astype(float)
+    got = masked_pool(torch.from_numpy(emb), torch.from_numpy(mask)).numpy()
+    for i in range(b):
+        filled = emb[i][mask[i] > 0]
+        mean = filled.mean(0) if len(filled) else np.zeros(h)
+        mx = filled.max(0) if len(filled) else np.zeros(h)
+        ref = np.concatenate([mean, mx, [mask[i].sum() / m]])
+        np.testing.assert_allclose(got[i], ref, rtol=1e-12, atol=1e-12)

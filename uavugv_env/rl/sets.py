@@ -9,7 +9,8 @@ features extractor) and the set networks of ``baselines/train_fast.py``
              max_{j: m_j = 1} h_j,              masked max (0 when no slot is filled)
              Σ_j m_j / M ]                      fill fraction
 
-Symmetric in j (sum, max, count), so any permutation of the slots gives the same pool,
+For h ≥ 0 (both callers' φ end with a ReLU) the masked max is ``max_j m_j h_j``, one
+product shared with the mean. Symmetric in j (sum, max, count), so any permutation of the slots gives the same pool,
 and an empty slot's embedding (m_j = 0) never reaches it.
 """
 
@@ -24,13 +25,14 @@ def masked_pool(h: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """``(B, 2H + 1)`` masked mean, masked max and fill fraction (module docstring).
 
     Args:
-        h: ``(B, M, H)`` slot embeddings (finite).
+        h: ``(B, M, H)`` slot embeddings, finite and ≥ 0 (ReLU outputs, as both callers'
+            φ end with a ReLU): then the masked max is ``max_j m_j h_j``, one product
+            shared with the mean, and 0 when no slot is filled.
         mask: ``(B, M)`` with 1 for a filled slot and 0 for an empty one (a float mask of
             the embeddings' dtype).
     """
     count = mask.sum(dim=1, keepdim=True)  # (B, 1)
-    mean = (h * mask.unsqueeze(-1)).sum(dim=1) / count.clamp(min=1.0)
-    filled = mask.unsqueeze(-1) > 0
-    mx = torch.where(filled, h, torch.full_like(h, torch.finfo(h.dtype).min)).max(dim=1).values
-    mx = torch.where(count > 0, mx, torch.zeros_like(mx))
-    return torch.cat([mean, mx, count / mask.shape[1]], dim=1)
+    hm = h * mask.unsqueeze(-1)  # empty slots → 0, below or equal to every h_j ≥ 0
+    return torch.cat(
+        [hm.sum(dim=1) / count.clamp(min=1.0), hm.amax(dim=1), count / mask.shape[1]], dim=1
+    )
