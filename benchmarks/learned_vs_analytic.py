@@ -4,8 +4,9 @@ Policies: the paper's controller (Scheme 1 and 2 on ``known_ids``, Scheme 1 on
 ``anonymous``, and on ``estimated`` when the env has that mode), a random policy, the
 do-nothing policy (every action zero: the UAV hovers, the UGVs stand still), and
 the trained checkpoints under ``--checkpoints`` (default ``baselines/checkpoints/``):
-``ppo_known_ids``, ``ppo_anonymous_mlp``, ``ppo_anonymous_set``, ``ppo_image`` and any
-other folder there holding a ``run.json`` (e.g. shared-policy or RLlib runs, and the
+``ppo_known_ids``, ``ppo_anonymous_mlp``, ``ppo_anonymous_set``, ``ppo_image`` (each a
+folder, or several training seeds' folders ``<name>_s<k>``, below) and any other folder
+there holding a ``run.json`` (e.g. shared-policy or RLlib runs, and the
 PPO, IPPO and MAPPO runs of ``baselines/train_fast.py``, ``kind: "fast"``). A missing
 checkpoint is skipped with a note, and so is a pickled one (an SB3 ``model.zip`` of an
 older run, an RLlib checkpoint) unless ``--trust-pickle`` is given: checkpoints are read

@@ -233,14 +233,19 @@ def test_bad_algo_is_refused(tf, tmp_path):
 
 
 def test_learned_vs_analytic_evaluates_fast_checkpoints(tf, tmp_path):
+    """Single runs keep their row; ``fast_ppo_s0`` and ``fast_ppo_s1`` (two training
+    seeds, one of them the set network) make the row ``fast_ppo (2 seeds)``: the mean of
+    the two runs' means (listed in ``table_seeds.csv``) and the t-interval over them."""
     ckpts = tmp_path / "checkpoints"
-    for algo in ("ppo", "mappo"):
-        tf.train(_args(tf, ckpts / f"fast_{algo}", algo=algo, total_timesteps=64))
+    tf.train(_args(tf, ckpts / "fast_mappo", algo="mappo", total_timesteps=64))
+    tf.train(_args(tf, ckpts / "fast_ppo_s0", seed=0, total_timesteps=64))
+    tf.train(_args(tf, ckpts / "fast_ppo_s1", seed=1, network="set", total_timesteps=64))
     spec = importlib.util.spec_from_file_location(
         "learned_vs_analytic", ROOT / "benchmarks" / "learned_vs_analytic.py"
     )
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
+    out = tmp_path / "bench"
     rows = bench.main(
         [
             "--seeds",
@@ -250,18 +255,32 @@ def test_learned_vs_analytic_evaluates_fast_checkpoints(tf, tmp_path):
             "--checkpoints",
             str(ckpts),
             "--out",
-            str(tmp_path / "bench"),
+            str(out),
             "--no-plots",
             "--num-ugvs",
             "2",
         ]
     )
     by_name = {r["policy"]: r for r in rows}
-    for algo in ("ppo", "mappo"):
-        row = by_name[f"fast_{algo}"]
-        assert row["mode"] == "anonymous"
+    assert "fast_ppo_s0" not in by_name and "fast_ppo_s1" not in by_name
+    for name, k in (("fast_mappo", 1), ("fast_ppo (2 seeds)", 2)):
+        row = by_name[name]
+        assert row["mode"] == "anonymous" and row["train_seeds"] == k
         assert math.isfinite(row["centroid_error_px"][0])
         assert row["length"][0] == 10  # max_cycles overridden as for every row
+    seeds = {r["policy"]: r for r in csv.DictReader((out / "table_seeds.csv").open())}
+    assert set(seeds) == {"fast_ppo_s0", "fast_ppo_s1"}
+    assert {r["family"] for r in seeds.values()} == {"fast_ppo (2 seeds)"}
+    group = by_name["fast_ppo (2 seeds)"]
+    for key in ("centroid_error_px", "episode_return"):
+        m = [float(r[f"{key}_mean"]) for r in seeds.values()]
+        assert group[key][0] == pytest.approx(np.mean(m))
+        half = 12.706204736174707 * abs(m[0] - m[1]) / 2  # t(0.975, 1) · s / √2
+        assert group[key][2] - group[key][0] == pytest.approx(half, abs=1e-9)
+    table = (out / "table.md").read_text()
+    assert "| fast_ppo (2 seeds) | anonymous |" in table and "; eval [" in table
+    flat = {r["policy"]: r for r in csv.DictReader((out / "table.csv").open())}
+    assert flat["fast_ppo (2 seeds)"]["train_seeds"] == "2"
 
 
 def test_command_line_flags_from_the_dataclass(tf):
