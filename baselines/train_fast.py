@@ -177,7 +177,7 @@ class Args:
     network: str = "mlp"
     """--algo ppo's policy and critic: mlp (the flat input) or set (permutation-invariant
     DeepSets over the UAV's detection slots, the rest through an MLP branch: observation
-    modes with detection slots, i.e. anonymous; see :class:`SetNet`)"""
+    modes with detection slots, i.e. anonymous; the class SetNet below)"""
     log_std_init: float = -1.6
     """initial log standard deviation of the Gaussian policies (std 0.2)"""
     eval_every: int = 500_000

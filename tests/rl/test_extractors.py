@@ -234,3 +234,16 @@ def test_masked_pool_matches_a_readable_reference(b, m, h, seed):
         mx = filled.max(0) if len(filled) else np.zeros(h)
         ref = np.concatenate([mean, mx, [mask[i].sum() / m]])
         np.testing.assert_allclose(got[i], ref, rtol=1e-12, atol=1e-12)
+
+
+def test_the_set_pooling_imports_without_stable_baselines3():
+    """``uavugv_env.rl.sets`` (what train_fast.py's set network uses) is torch only: the
+    package imports the SB3 extractors on first use of their names."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, uavugv_env.rl.sets; assert 'stable_baselines3' not in sys.modules; "
+        "import uavugv_env.rl as r; r.SetExtractor; assert 'stable_baselines3' in sys.modules"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
