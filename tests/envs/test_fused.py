@@ -119,7 +119,7 @@ def test_fused_falls_back_for_polygons():
 
 def test_fused_default_and_modes():
     cfg = make_env_config(observation_mode="anonymous", ground_backend="kinematic")
-    assert Core(cfg, 2).fused and not Core(cfg, 1).fused
+    assert Core(cfg, 2).fused and Core(cfg, 1).fused  # the single envs too
     assert not Core(cfg, 2, fused=False).fused
     est = make_env_config(observation_mode="image", ground_backend="kinematic")
     assert not Core(est, 2, fused=True).fused
@@ -146,3 +146,99 @@ def test_fused_copies_continue():
             c.step(a)
         for c in copies:
             _assert_same(core, c, f"copy, step {t}")
+
+
+def _assert_same_frame(a, b, when: str) -> None:
+    """Two :class:`~uavugv_env.sim.world.Frame` objects, field by field, bit for bit."""
+    import dataclasses
+
+    for f in dataclasses.fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if dataclasses.is_dataclass(x):
+            _assert_same_frame(x, y, f"{when}: {f.name}")
+        else:
+            np.testing.assert_array_equal(x, y, err_msg=f"{when}: {f.name}")
+
+
+@pytest.mark.parametrize(
+    "mode,clutter,noise_var",
+    [("known_ids", 0.0, 5.0), ("anonymous", 2.0, 5.0), ("anonymous", 0.0, 0.0)],
+)
+def test_one_world_fused_equals_generic_with_its_frame(mode, clutter, noise_var):
+    """B = 1 (the single envs' core): the fused pass and its one-world draws
+    (``draw_noise_one``, the lean IMU and trigonometry) give the generic path's
+    observations, metrics, state and random streams, and the frame rebuilt from the
+    draws is the generic path's frame, over random actions, episode ends and resets."""
+    from uavugv_env.sim.config import SensorConfig
+
+    cfg = make_env_config(
+        observation_mode=mode,
+        ground_backend="kinematic",
+        num_ugvs=3,
+        num_random_obstacles=6,
+        obstacle_radius_m=(0.3, 0.8),
+        obstacle_sensing_m=5.0,
+        clutter_rate=clutter,
+        detection_prob=0.7,
+        sensors=SensorConfig(imu_attitude_noise_var_deg2=noise_var),
+        random_yaw=True,
+        max_cycles=25,
+    )
+    generic, fused = Core(cfg, 1, fused=False), Core(cfg, 1)
+    assert fused.fused
+    rng = np.random.default_rng(1)
+    resets = 0
+    for t in range(120):
+        if t % 25 == 0:
+            seed = int(rng.integers(2**31))
+            for c in (generic, fused):
+                _reset(c, cfg, [0], [seed])
+            resets += 1
+        else:
+            a = rng.uniform(-1, 1, (1, 3 + 2 * cfg.num_ugvs))
+            a[0, :3] *= 0.5
+            for c in (generic, fused):
+                c.step(a)
+        _assert_same(generic, fused, f"step {t}")
+        for x, y in zip(generic.terminal(), fused.terminal(), strict=True):
+            np.testing.assert_array_equal(x, y)
+        if t % 3 == 0:  # read the frame on some steps only: it is rebuilt when read
+            _assert_same_frame(generic.last_frame, fused.last_frame, f"frame {t}")
+    assert resets == 5
+    # the generators went through the same draws
+    assert generic.world.gens[0].random() == fused.world.gens[0].random()
+
+
+@pytest.mark.parametrize("clutter", [0.0, 0.7, 3.0])
+def test_draw_noise_one_is_draw_noise_per_world(clutter):
+    from uavugv_env.envs.core import draw_noise_one
+    from uavugv_env.sim.batch import draw_noise_per_world
+    from uavugv_env.sim.config import CameraConfig
+
+    cam = CameraConfig(clutter_rate=clutter, detection_prob=0.6)
+    vis_rng = np.random.default_rng(0)
+    for seed in range(40):
+        n = 1 + seed % 5
+        vis = vis_rng.random((1, n)) < 0.7
+        one = draw_noise_one(np.random.default_rng(seed), n, vis, cam)
+        g = np.random.default_rng(seed)
+        ref = draw_noise_per_world([g], n, vis, cam)
+        for name in ref.__dataclass_fields__:
+            x, y = getattr(one, name), getattr(ref, name)
+            assert x.shape == y.shape and x.dtype == y.dtype, name
+            np.testing.assert_array_equal(x, y, err_msg=name)
+        assert one.keys.flags.c_contiguous and one.encoders.flags.c_contiguous
+
+
+def test_wrap_scalar_is_wrap_angle():
+    from uavugv_env.envs.core import wrap_scalar
+    from uavugv_env.sim.geometry import wrap_angle
+
+    rng = np.random.default_rng(0)
+    pi = np.pi
+    edge = [0.0, -0.0, pi, -pi, 2 * pi, -2 * pi, 3 * pi, np.nextafter(pi, 0), 1e-300]
+    edge += [np.nextafter(-pi, 0), np.nextafter(-pi, -4), -1e-17, 1e-17, 7.0, -7.0, 1e6]
+    values = np.concatenate([edge, rng.uniform(-20, 20, 2000), rng.normal(0, 1e-16, 50)])
+    expect = wrap_angle(values)
+    got = np.array([wrap_scalar(float(v)) for v in values])
+    np.testing.assert_array_equal(got.view(np.uint64), expect.view(np.uint64))

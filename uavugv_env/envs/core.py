@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..sim import kernels
-from ..sim.batch import draw_noise_batched_raw, draw_noise_per_world
+from ..sim.batch import FrameNoise, draw_noise_batched_raw, draw_noise_per_world
 from ..sim.config import CircleObstacle
 from ..sim.geometry import wrap_angle
 from ..sim.world import World, as_index
@@ -50,7 +50,7 @@ __all__ = [
 #: Worlds sensed per numpy pass: the temporaries of a chunk stay in the CPU's cache.
 #: (With ``noise="batched"`` the noise is drawn a chunk at a time, on either path.)
 CHUNK_WORLDS = 1024
-#: The default of ``Core(fused=None)`` for B > 1: the fused kernel where it applies.
+#: The default of ``Core(fused=None)``: the fused kernel where it applies (B >= 1).
 FUSED = True
 #: The observation modes the fused kernel (:mod:`uavugv_env.envs._fused`) computes.
 FUSED_MODES = ("known_ids", "anonymous")
@@ -102,8 +102,9 @@ class Core:
             pass per step from the drawn noise to the observations, metrics and reward,
             bit-identical to the generic path. It applies to the modes of
             :data:`FUSED_MODES` while no world has a polygon obstacle (the generic path
-            runs otherwise); it keeps no :attr:`last_frame`. ``None``: :data:`FUSED`
-            for B > 1, False for B = 1 (the single envs read the frame).
+            runs otherwise); with per-world noise it keeps the frame's draws, and
+            :attr:`last_frame` is rebuilt from them when read (the same
+            :class:`~uavugv_env.sim.world.Frame`). ``None``: :data:`FUSED`.
     """
 
     def __init__(
@@ -154,13 +155,14 @@ class Core:
         self.metrics["num_ugvs"][:] = n
         self.reward_terms = {k: np.zeros(b) for k in REWARD_TERMS}
         self.rewards = np.zeros(b)
-        self.last_frame = None  # the last Frame, when one pass sensed every world
+        self._last_frame = None  # the last Frame, when one pass sensed every world
+        self._frame_src = None  # or the fused pass's draws to rebuild it from
         self.obstacles: list[tuple] = [()] * b
         self._circles = np.zeros((b, 0, 3))
         self._slot_kind = np.zeros((b, 0), dtype=np.int8)  # 0 none, 1 circle, 2 polygon
         self._has_polygon = False
         if fused is None:
-            fused = FUSED and b > 1
+            fused = FUSED
         self.fused = bool(fused) and self.mode.name in FUSED_MODES
         if self.fused:
             self._init_fused()
@@ -223,12 +225,31 @@ class Core:
         uav_cmd = a[:, :3] * cfg.uav_speed_mps
         ugv_cmd = a[:, 3:].reshape(b, n, 2) * cfg.ugv_speed
         idx = None if index is None else as_index(index, b)
-        self.world.step(uav_cmd, np.zeros(b), ugv_cmd, idx)
+        self.world.advance(uav_cmd, np.zeros(b), ugv_cmd, idx)  # checked by the front ends
         sel = slice(None) if idx is None else idx
         self.steps[sel] += 1
         self.action_sq[sel] = np.mean(a[sel] ** 2, axis=1)
         self.total_collisions[sel] += self.world.ground.step_collisions[sel].sum(axis=1)
         self._after_step(idx)
+
+    @property
+    def last_frame(self):
+        """The last :class:`~uavugv_env.sim.world.Frame` when one pass sensed every world
+        (``None`` otherwise, e.g. after a partial step); on the fused path rebuilt from
+        the frame's draws when first read (:meth:`World.frame_from_noise
+        <uavugv_env.sim.world.World.frame_from_noise>`)."""
+        if self._last_frame is None and self._frame_src is not None:
+            sel, noise, inc, wheel, odo = self._frame_src
+            self._last_frame = self.world.frame_from_noise(
+                sel, noise, inc.copy(), wheel.copy(), odo.copy()
+            )
+            self._frame_src = None
+        return self._last_frame
+
+    @last_frame.setter
+    def last_frame(self, frame) -> None:
+        self._last_frame = frame
+        self._frame_src = None
 
     def _after_step(self, idx) -> None:
         """Sense and evaluate the worlds ``idx`` (None: all), a chunk at a time."""
@@ -384,6 +405,7 @@ class Core:
         self._noise_hit = np.empty((self.batch_size, n))
         self._noise_normals = np.empty((self.batch_size, 4 * n + 7), np.float32)
         self._odo_out = (np.empty((self.batch_size, n, 3)), np.empty((self.batch_size, n, 2)))
+        self._std: dict = {}  # the kernel's noise scales, per noise dtype
 
     def _draw_batched(self, k: int, chunked: bool):
         """The batched noise of k worlds, drawn a chunk of :data:`CHUNK_WORLDS` at a time
@@ -431,9 +453,13 @@ class Core:
         k = worlds.shape[0]
         ground = w.ground
         u = w.uav_state
+        noise = None
         if w.noise == "per_world":
             _, _, vis_c = w._project(sel)
-            noise = draw_noise_per_world([w.gens[i] for i in worlds], n, vis_c, cfg.sim.camera)
+            if k == 1:
+                noise = draw_noise_one(w.gens[worlds[0]], n, vis_c, cfg.sim.camera)
+            else:
+                noise = draw_noise_per_world([w.gens[i] for i in worlds], n, vis_c, cfg.sim.camera)
             hit, pixel, keys, clutter = noise.hit, noise.pixel, noise.keys, noise.clutter
             counts, sonar, imu, gyro, enc = (
                 noise.clutter_count, noise.sonar, noise.imu, noise.gyro, noise.encoders
@@ -447,19 +473,12 @@ class Core:
             sonar = normals[:, 4 * n]
             imu = normals[:, 4 * n + 1 : 4 * n + 4]
             gyro = normals[:, 4 * n + 4 :]
-        # numpy's trigonometry, exactly as the generic path takes it.
+        # The IMU's attitude (World.sense's imu_readings: yaw wrapped).
         att = u.attitude[sel] + imu * sens.imu_attitude_noise_std_rad
-        att[:, 2] = wrap_angle(att[:, 2])
-        yaw = wrap_angle(att[:, 2])
-        trig = np.empty((k, 8))
-        trig[:, 0] = np.cos(att[:, 0])
-        trig[:, 1] = np.sin(att[:, 0])
-        trig[:, 2] = np.cos(att[:, 1])
-        trig[:, 3] = np.sin(att[:, 1])
-        trig[:, 4] = np.cos(yaw)
-        trig[:, 5] = np.sin(yaw)
-        trig[:, 6] = np.cos(att[:, 2])
-        trig[:, 7] = np.sin(att[:, 2])
+        if k == 1:
+            att[0, 2] = wrap_scalar(float(att[0, 2]))
+        else:
+            att[:, 2] = wrap_angle(att[:, 2])
         # Encoders and odometry (World.sense's, in place).
         if idx is None:
             last, odo = w._enc_last, w.odometry_poses
@@ -473,18 +492,46 @@ class Core:
         if idx is not None:
             w._enc_last[idx] = last
             w.odometry_poses[idx] = odo
+        if noise is not None and idx is None:  # the frame, rebuilt if it is read
+            self._frame_src = (sel, noise, inc, self._odo_out[1][:k], odo)
+        # numpy's trigonometry, exactly as the generic path takes it.
         th = odo[..., 2]
-        ndt = pixel.dtype.type
-        std = np.array(
-            [ndt(cfg.sim.camera.pixel_noise_std_px), ndt(sens.sonar_noise_std_m),
-             ndt(sens.gyro_noise_std_radps)], dtype=pixel.dtype,
-        )  # fmt: skip
+        if k == 1:  # one cos and one sin call: (roll, pitch, wrap(yaw), yaw, θ_odo...)
+            ang = np.empty(4 + n)
+            ang[:2] = att[0, :2]
+            ang[2] = wrap_scalar(float(att[0, 2]))
+            ang[3] = att[0, 2]
+            ang[4:] = th[0]
+            cos, sin = np.cos(ang), np.sin(ang)
+            trig = np.empty((1, 8))
+            trig[0, 0::2] = cos[:4]
+            trig[0, 1::2] = sin[:4]
+            odo_cos, odo_sin = cos[4:].reshape(1, n), sin[4:].reshape(1, n)
+        else:
+            yaw = wrap_angle(att[:, 2])
+            trig = np.empty((k, 8))
+            trig[:, 0] = np.cos(att[:, 0])
+            trig[:, 1] = np.sin(att[:, 0])
+            trig[:, 2] = np.cos(att[:, 1])
+            trig[:, 3] = np.sin(att[:, 1])
+            trig[:, 4] = np.cos(yaw)
+            trig[:, 5] = np.sin(yaw)
+            trig[:, 6] = np.cos(att[:, 2])
+            trig[:, 7] = np.sin(att[:, 2])
+            odo_cos, odo_sin = np.cos(th), np.sin(th)
+        std = self._std.get(pixel.dtype)
+        if std is None:
+            ndt = pixel.dtype.type
+            std = self._std[pixel.dtype] = np.array(
+                [ndt(cfg.sim.camera.pixel_noise_std_px), ndt(sens.sonar_noise_std_m),
+                 ndt(sens.gyro_noise_std_radps)], dtype=pixel.dtype,
+            )  # fmt: skip
         sense_worlds(
             worlds, self.mode.name == "anonymous",
             ground.point_positions, ground.poses, u.position, u.rotation, u.omega_c,
             self._circles, self._slot_kind, ground.step_collisions, self.steps, self.action_sq,
             hit, pixel, keys, clutter, counts, sonar, gyro,
-            att, trig, inc, np.cos(th), np.sin(th),
+            att, trig, inc, odo_cos, odo_sin,
             self._cam_prm, self._sonar_prm, std, self._task_prm, self._reward_params,
             float(cfg.obstacle_sensing_m), float(w.dt), int(cfg.num_slots),
             self._uav_off, self._ugv_off, self.du, self.dg, self._low, self._high,
@@ -605,6 +652,54 @@ class Core:
         out[:, 3] = self.world.uav_state.attitude[:, 2]
         out[:, 4:] = self.world.ground.poses.reshape(b, 3 * self.n)
         return out
+
+
+def wrap_scalar(angle: float) -> float:
+    """:func:`~uavugv_env.sim.geometry.wrap_angle` of one Python float (the same bits:
+    Python's ``%`` of floats is numpy's ``remainder``), without numpy's per-call cost."""
+    out = (angle + np.pi) % (2.0 * np.pi) - np.pi
+    return out - 2.0 * np.pi if out >= np.pi else out
+
+
+def draw_noise_one(gen, num_ugvs: int, visible_canonical, camera) -> FrameNoise:
+    """:func:`~uavugv_env.sim.batch.draw_noise_per_world` for one world (``[gen]``), the
+    same numbers in fewer generator calls: the detector's draws in its order (hit
+    uniforms (N,), pixel normals (N, 2), the clutter count and positions, the
+    permutation), then the sonar, IMU, gyro and encoder normals in one ``(7 + 2N,)``
+    draw (numpy's ``standard_normal`` of float64 takes its values one after the other
+    from the bit generator, so one draw of 7 + 2N is the four consecutive draws).
+
+    ``visible_canonical``: (1, N) the points in view, in canonical order."""
+    n = num_ugvs
+    hit = gen.random(n)
+    pixel = gen.standard_normal((n, 2))
+    detected = visible_canonical[0] & (hit < camera.detection_prob)
+    lam = camera.clutter_rate
+    if lam > 0:
+        nc = int(gen.poisson(lam))
+        clutter = gen.random((1, nc, 2))
+    else:
+        nc = 0
+        clutter = np.zeros((1, 0, 2))
+    where = np.flatnonzero(detected)
+    if nc:
+        where = np.concatenate([where, np.arange(n, n + nc)])
+    perm = gen.permutation(where.shape[0])
+    normals = gen.standard_normal(7 + 2 * n)
+    # keys[valid] = inverse(perm), as draw_detector_noise: entry perm[i] goes to place i
+    keys = np.full((1, n + nc), np.inf)
+    keys[0, where[perm]] = np.arange(where.shape[0])
+    return FrameNoise(
+        hit.reshape(1, n),
+        pixel.reshape(1, n, 2),
+        clutter,
+        np.array([nc], dtype=np.int64),
+        keys,
+        normals[:1],
+        normals[1:4].reshape(1, 3),
+        normals[4:7].reshape(1, 3),
+        normals[7:].reshape(1, n, 2),
+    )
 
 
 def _camera_rotations(roll, pitch, yaw) -> np.ndarray:

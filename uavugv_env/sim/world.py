@@ -279,9 +279,15 @@ class World:
             if not np.all(np.isfinite(a)):
                 bad = tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])
                 raise ValueError(f"{name}[{', '.join(map(str, bad))}] = {a[bad]!r} is not finite")
-        idx = None if index is None else as_index(index, b)
-        self.ground.step(u, idx)
-        self.uav.step(v, w, self.dt, self._all_rng(), idx)
+        self.advance(v, w, u, None if index is None else as_index(index, b))
+
+    def advance(self, uav_velocity, uav_yaw_rate, ugv_velocity, idx=None) -> None:
+        """:meth:`step` of commands already checked (float64 arrays of the right shapes,
+        finite; ``idx`` None or an :func:`as_index` array): the env core's call, which
+        skips the second check of actions it has validated (the ground and the UAV
+        models still check their own inputs)."""
+        self.ground.step(ugv_velocity, idx)
+        self.uav.step(uav_velocity, uav_yaw_rate, self.dt, self._all_rng(), idx)
         self._uav_state = None
         if idx is None:
             self.steps += 1
@@ -322,14 +328,43 @@ class World:
         sel = slice(None) if idx is None else idx
         worlds = np.arange(self.batch_size)[sel]
         proj, canon, vis_c = self._project(sel)
-        pix, vis = proj.pixels, proj.visible
-        k = pix.shape[0]
+        k = proj.pixels.shape[0]
         if self.noise == "per_world":
             noise = draw_noise_per_world([self.gens[i] for i in worlds], n, vis_c, cam)
             want = True
         else:
             noise = draw_noise_batched(self.batch_rng, k, n, vis_c, cam, permute=detections)
             want = detections
+        # Encoders and odometry (the last angles and the poses are updated in place).
+        view = isinstance(sel, slice)
+        last = self._enc_last[sel]
+        odo = self.odometry_poses[sel]
+        inc, wheel = kernels.encoder_odometry(
+            self.ground.wheel_angles[sel], last, noise.encoders, sens.encoder_noise_std_rad,
+            odo, cfg.ugv.wheel_radius_m, cfg.ugv.wheel_base_m,
+        )  # fmt: skip
+        if not view:
+            self._enc_last[sel] = last
+            self.odometry_poses[sel] = odo
+        return self.frame_from_noise(sel, noise, inc, wheel, odo.copy(), want, (proj, canon))
+
+    def frame_from_noise(
+        self, sel, noise, increments, wheel_increments, odometry_poses, detections=True,
+        projection=None,
+    ) -> Frame:  # fmt: skip
+        """The :class:`Frame` of the worlds ``sel`` (a slice or an int array) sensed with
+        the drawn ``noise`` (:class:`~uavugv_env.sim.batch.FrameNoise`) and the odometry's
+        outputs of that frame (``increments``, ``wheel_increments``, ``odometry_poses``),
+        as :meth:`sense` returns it: the detector, the sonar and the IMU read the worlds'
+        current state (nothing changes). ``projection``: ``(Projection, canonical)`` of
+        :meth:`_project`, when already computed. The fused env core rebuilds its frame
+        with it on demand."""
+        cam = self.config.camera
+        sens = self.config.sensors
+        if projection is None:
+            projection = self._project(sel)[:2]
+        proj, canon = projection
+        pix, vis = proj.pixels, proj.visible
         f, pp = cam.focal_px, cam.principal_point_px
         tf, tv = kernels.detect_tagged(
             pix,
@@ -343,7 +378,7 @@ class World:
             pp,
         )
         det = None
-        if want:
+        if detections:
             det = BatchDetections(
                 *kernels.detect_anonymous(
                     pix, canon, noise.keys, noise.pixel, noise.clutter, cam.pixel_noise_std_px,
@@ -355,15 +390,7 @@ class World:
         rot = u.rotation[sel]
         rng_m, valid = sonar_ranges(u.position[sel, 2], -rot[:, 2, 2], noise.sonar, sens)
         att, gyro = imu_readings(u.attitude[sel], u.omega_c[sel], noise.imu, noise.gyro, sens)
-        # Encoders and odometry (the last angles and the poses are updated in place).
-        view = isinstance(sel, slice)
-        last = self._enc_last[sel]
-        odo = self.odometry_poses[sel]
-        inc, wheel = kernels.encoder_odometry(
-            self.ground.wheel_angles[sel], last, noise.encoders, sens.encoder_noise_std_rad,
-            odo, cfg.ugv.wheel_radius_m, cfg.ugv.wheel_base_m,
+        return Frame(
+            det, tf, tv, rng_m, valid, att, gyro, wheel_increments, increments,
+            odometry_poses, proj,
         )  # fmt: skip
-        if not view:
-            self._enc_last[sel] = last
-            self.odometry_poses[sel] = odo
-        return Frame(det, tf, tv, rng_m, valid, att, gyro, wheel, inc, odo.copy(), proj)
