@@ -825,13 +825,15 @@ class UavUgvCore:
 
     @property
     def metrics(self) -> dict:
-        """World 0's metrics as Python numbers."""
-        return {
-            k: (int(v[0]) if v.dtype.kind in "iu" else float(v[0]))
-            for k, v in self.batch.metrics.items()
-        }
+        """World 0's metrics as Python numbers (a new dict)."""
+        return {k: v.item(0) for k, v in self.batch.metrics.items()}
 
     # --- observations, reward, end ---------------------------------------------------
+    def team_observation(self) -> np.ndarray:
+        """(d_uav + N d_ugv,) a copy of the flat observation: the UAV's vector, then the
+        UGVs' in order (the gym env's observation; in ``"image"`` mode its ``"vector"``)."""
+        return self.batch.obs[0].copy()
+
     def uav_observation(self) -> np.ndarray:
         return self.batch.obs[0, : self.batch.du].copy()
 
@@ -845,8 +847,8 @@ class UavUgvCore:
 
     def reward(self) -> tuple[float, dict]:
         """The team reward and its named terms (formula in the env docstring)."""
-        terms = {k: float(self.batch.reward_terms[k][0]) for k in REWARD_TERMS}
-        return float(self.batch.rewards[0]), terms
+        terms = {k: v.item(0) for k, v in self.batch.reward_terms.items()}
+        return self.batch.rewards.item(0), terms
 
     def terminal(self) -> tuple[bool, bool]:
         """``(terminated, truncated)``: see the env docstring's *Episode End*."""

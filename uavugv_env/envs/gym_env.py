@@ -109,15 +109,19 @@ class UavUgvEnv(gym.Env):
         return self._flatten(obs), infos["uav"]
 
     def step(self, action):
-        acts = self.split_action(action)
-        obs, rewards, terms, truncs, infos = self.par.step(acts)
-        return (
-            self._flatten(obs),
-            float(rewards["uav"]),
-            bool(terms["uav"]),
-            bool(truncs["uav"]),
-            infos["uav"],
-        )
+        # The parallel env's step of the whole team's action, without the action dict:
+        # the same checks (the team's action first), results and observation.
+        par = self.par
+        a = validate_action("team", action, self.action_space.shape)
+        if not par.agents:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        _, reward, terminated, truncated, info = par._advance(a)
+        vec = par.core.team_observation()
+        if self.config.observation_mode == "image":
+            obs = {"image": par.core.camera_image(), "vector": vec}
+        else:
+            obs = vec
+        return obs, float(reward), bool(terminated), bool(truncated), info
 
     def render(self):
         return self.par.render()

@@ -17,6 +17,8 @@ from .core import UavUgvCore
 __all__ = ["UavUgvAECEnv", "UavUgvParallelEnv", "check_seed", "validate_action"]
 
 RENDER_MODES = ("human", "rgb_array")
+#: Action dtypes :meth:`UavUgvParallelEnv._actions` copies without a per-agent check.
+_FAST_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
 
 
 def validate_action(agent: str, action, shape: tuple[int, ...]) -> np.ndarray:
@@ -245,6 +247,10 @@ class UavUgvParallelEnv(ParallelEnv):
             self._action_spaces[f"ugv_{k}"] = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         self.observation_spaces = self._observation_spaces
         self.action_spaces = self._action_spaces
+        # agent -> (first entry in the team's flat action, action shape)
+        self._slots = {"uav": (0, (3,))}
+        for k in range(self.num_ugvs):
+            self._slots[f"ugv_{k}"] = (3 + 2 * k, (2,))
         self._np_random: np.random.Generator | None = None
         self._np_random_seed: int | None = None
         self._renderer = None
@@ -278,25 +284,60 @@ class UavUgvParallelEnv(ParallelEnv):
     def step(self, actions: dict):
         if not self.agents:
             raise RuntimeError("step() called on a finished episode; call reset() first")
-        self.core.transition(self._actions(actions))
-        reward, terms = self.core.reward()
-        terminated, truncated = self.core.terminal()
-        truncated = truncated or self.core.steps >= self.max_cycles
+        agents, reward, terminated, truncated, info = self._advance(self._actions(actions))
         obs = self._observations()
-        infos = self._make_infos(reward, terms)
-        agents = self.agents
         rewards = dict.fromkeys(agents, reward)
         terminations = dict.fromkeys(agents, terminated)
-        truncations = dict.fromkeys(agents, bool(truncated and not terminated))
+        truncations = dict.fromkeys(agents, truncated)
+        return obs, rewards, terminations, truncations, dict.fromkeys(agents, info)
+
+    def _advance(self, flat: np.ndarray):
+        """One step of the team's checked, clipped flat action (3 + 2N,) on a live
+        episode: ``(agents that acted, reward, terminated, truncated, info)`` (truncated
+        only when not terminated); the agents are removed when the episode ends."""
+        core = self.core
+        core.transition(flat)
+        reward, terms = core.reward()
+        terminated, truncated = core.terminal()
+        info = {"reward_terms": terms, "metrics": core.metrics}
+        self._infos = info
+        agents = self.agents
         if terminated or truncated:
             self.agents = []
         if self.render_mode == "human":
             self.render()
-        return obs, rewards, terminations, truncations, infos
+        return agents, reward, terminated, truncated and not terminated, info
 
     def _actions(self, actions: dict) -> np.ndarray:
         """The team's flat action (3 + 2N,): every action validated first (state untouched
-        on error) and clipped; a live agent missing from the dict stands still."""
+        on error) and clipped; a live agent missing from the dict stands still.
+
+        The common case (every action a finite float32/float64 array of its shape) takes
+        one pass; anything else goes through :meth:`_actions_checked`, whose errors (the
+        first bad agent in the dict's order) are the ones raised."""
+        if type(actions) is dict:
+            flat = np.zeros(3 + 2 * self.num_ugvs)
+            slots, live = self._slots, self.agents
+            for agent, act in actions.items():
+                slot = slots.get(agent)
+                if (
+                    slot is None
+                    or type(act) is not np.ndarray
+                    or act.dtype not in _FAST_DTYPES
+                    or act.shape != slot[1]
+                ):
+                    break
+                if agent in live:
+                    lo = slot[0]
+                    flat[lo : lo + act.shape[0]] = act
+            else:
+                if np.isfinite(flat).all():
+                    return np.clip(flat, -1.0, 1.0, out=flat)
+        return self._actions_checked(actions)
+
+    def _actions_checked(self, actions: dict) -> np.ndarray:
+        """:meth:`_actions` one agent at a time with :func:`validate_action` (the
+        reference, and every error message)."""
         if not isinstance(actions, dict):
             raise ValueError(
                 f"actions must be a dict agent -> action, got {type(actions).__name__}"
@@ -318,20 +359,23 @@ class UavUgvParallelEnv(ParallelEnv):
         return flat
 
     def _observations(self) -> dict:
+        """Every agent's observation: views of one copy of the team's flat vector."""
         core = self.core
-        uav_vec = core.uav_observation()
-        if self.config.observation_mode == "image":
+        vec = core.team_observation()
+        du, dg = core.batch.du, core.batch.dg
+        uav_vec = vec[:du]
+        image = self.config.observation_mode == "image"
+        if image:
             obs = {"uav": {"image": core.camera_image(), "state": uav_vec}}
         else:
             obs = {"uav": uav_vec}
-        ugv = core.ugv_observations()
-        image = self.config.observation_mode == "image"
-        for k in range(self.num_ugvs):
-            obs[f"ugv_{k}"] = {"state": ugv[k]} if image else ugv[k]
+        for k, agent in enumerate(self.possible_agents[1:]):
+            ugv = vec[du + k * dg : du + (k + 1) * dg]
+            obs[agent] = {"state": ugv} if image else ugv
         return obs
 
     def _make_infos(self, reward: float, terms: dict) -> dict:
-        info = {"reward_terms": terms, "metrics": dict(self.core.metrics)}
+        info = {"reward_terms": terms, "metrics": self.core.metrics}
         self._infos = info
         return dict.fromkeys(self.possible_agents if not self.agents else self.agents, info)
 
