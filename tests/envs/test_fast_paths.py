@@ -148,6 +148,11 @@ def test_parallel_rollout_equals_the_generic_core(case):
         acts["uav"] *= 0.5
         r1, r2 = fast.step(acts), ref.step(acts)
         _equal(r1, r2, f"step {t}")
+        # world 0's end in Python numbers is the batch's (arrays), truncation unmasked
+        term, trunc = fast.core.batch.terminal()
+        steps = fast.core.batch.steps[0]
+        assert fast.core.terminal() == (bool(term[0]), bool(steps >= fast.max_cycles))
+        assert bool(trunc[0]) == (steps >= fast.max_cycles and not term[0])
         ends += not fast.agents
         if t % 7 == 0:
             np.testing.assert_array_equal(fast.state(), ref.state())
@@ -180,3 +185,16 @@ def test_gym_rollout_equals_the_parallel_env_round_trip(case):
     assert ends >= 1
     with pytest.raises(ValueError, match="'team'"):
         fast.step(np.full(fast.action_space.shape, np.nan))
+
+
+def test_mean_square_is_numpys_mean_of_squares():
+    from uavugv_env.envs.core import mean_square
+
+    rng = np.random.default_rng(0)
+    for d in (3, 5, 11, 35, 129, 131, 259):
+        a = rng.uniform(-1, 1, (7, d))
+        a[0, :2] = (-0.0, 1.0)
+        np.testing.assert_array_equal(
+            mean_square(a).view(np.uint64), np.mean(a**2, axis=1).view(np.uint64)
+        )
+        np.testing.assert_array_equal(mean_square(a[[4, 1]]), np.mean(a[[4, 1]] ** 2, axis=1))

@@ -124,6 +124,13 @@ class Core:
         self.half_size = np.array([cam.width_px / 2.0, cam.height_px / 2.0])
         self._scale = self.f / self.half_size
         self._reward_params = kernels.reward_params(cfg)
+        # constants of the step and of the episode's end
+        self._uav_speed, self._ugv_speed = cfg.uav_speed_mps, cfg.ugv_speed
+        self._yaw_rate = np.zeros(b)  # the UAV's yaw is not actuated
+        self._yaw_rate.flags.writeable = False
+        uav = cfg.sim.uav
+        self._height_range = (uav.min_height_m, uav.max_height_m)
+        self._lost_steps, self._max_cycles = cfg.lost_timeout_steps, cfg.max_cycles
         self.mode = make_mode(cfg)
         self.mode.reset(b)
         self.uav_layout = self.mode.uav_layout
@@ -219,17 +226,20 @@ class Core:
     def step(self, actions, index=None) -> None:
         """Step the worlds ``index`` (None: all) with checked actions (B, 3 + 2N) in
         [-1, 1] (the front ends check and clip them), then sense and evaluate them."""
-        cfg = self.config
         b, n = self.batch_size, self.n
         a = actions
-        uav_cmd = a[:, :3] * cfg.uav_speed_mps
-        ugv_cmd = a[:, 3:].reshape(b, n, 2) * cfg.ugv_speed
+        uav_cmd = a[:, :3] * self._uav_speed
+        ugv_cmd = a[:, 3:].reshape(b, n, 2) * self._ugv_speed
         idx = None if index is None else as_index(index, b)
-        self.world.advance(uav_cmd, np.zeros(b), ugv_cmd, idx)  # checked by the front ends
-        sel = slice(None) if idx is None else idx
-        self.steps[sel] += 1
-        self.action_sq[sel] = np.mean(a[sel] ** 2, axis=1)
-        self.total_collisions[sel] += self.world.ground.step_collisions[sel].sum(axis=1)
+        self.world.advance(uav_cmd, self._yaw_rate, ugv_cmd, idx)  # checked by the front ends
+        if idx is None:
+            self.steps += 1
+            self.action_sq[:] = mean_square(a)
+            self.total_collisions += self.world.ground.step_collisions.sum(axis=1)
+        else:
+            self.steps[idx] += 1
+            self.action_sq[idx] = mean_square(a[idx])
+            self.total_collisions[idx] += self.world.ground.step_collisions[idx].sum(axis=1)
         self._after_step(idx)
 
     @property
@@ -630,14 +640,18 @@ class Core:
     # --- episode end ----------------------------------------------------------------
     def terminal(self) -> tuple[np.ndarray, np.ndarray]:
         """``(terminated, truncated)`` (B,) bools: see the env docstring's *Episode End*."""
-        cfg = self.config
         z = self.world.uav_state.position[:, 2]
-        uav = cfg.sim.uav
-        out = (z <= uav.min_height_m) | (z >= uav.max_height_m)
-        lost = (self.steps > 0) & np.any(self.out_of_view_steps > cfg.lost_timeout_steps, axis=1)
-        term = out | lost
-        trunc = (self.steps >= cfg.max_cycles) & ~term
+        term = self.terminated(z, self.steps, self.out_of_view_steps.max(axis=1))
+        trunc = (self.steps >= self._max_cycles) & ~term
         return term, trunc
+
+    def terminated(self, height_m, steps, max_out_of_view_steps):
+        """The one definition of *terminated* (the env docstring's *Episode End*), for
+        (B,) arrays or one world's Python numbers: the UAV's height at its floor or
+        ceiling, or a UGV out of view for more than ``lost_timeout_s`` after a step."""
+        lo, hi = self._height_range
+        lost = (steps > 0) & (max_out_of_view_steps > self._lost_steps)
+        return (height_m <= lo) | (height_m >= hi) | lost
 
     # --- views ------------------------------------------------------------------------
     def split(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -652,6 +666,12 @@ class Core:
         out[:, 3] = self.world.uav_state.attitude[:, 2]
         out[:, 4:] = self.world.ground.poses.reshape(b, 3 * self.n)
         return out
+
+
+def mean_square(actions) -> np.ndarray:
+    """(K,) the mean squared action of (K, D) actions: ``np.mean(a ** 2, axis=1)``'s
+    operations (the same pairwise sum, then one division) without its Python wrapper."""
+    return np.add.reduce(actions * actions, axis=1) / actions.shape[1]
 
 
 def wrap_scalar(angle: float) -> float:
@@ -851,6 +871,11 @@ class UavUgvCore:
         return self.batch.rewards.item(0), terms
 
     def terminal(self) -> tuple[bool, bool]:
-        """``(terminated, truncated)``: see the env docstring's *Episode End*."""
-        term, trunc = self.batch.terminal()
-        return bool(term[0]), bool(self.batch.steps[0] >= self.config.max_cycles)
+        """``(terminated, truncated)``: see the env docstring's *Episode End*
+        (:meth:`Core.terminated` of world 0; truncated at ``max_cycles`` steps, also
+        when terminated)."""
+        b = self.batch
+        steps = b.steps.item(0)
+        z = b.world.uav_state.position.item(2)
+        term = b.terminated(z, steps, max(b.out_of_view_steps[0].tolist()))
+        return bool(term), steps >= self.config.max_cycles
