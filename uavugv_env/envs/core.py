@@ -416,6 +416,13 @@ class Core:
         self._noise_normals = np.empty((self.batch_size, 4 * n + 7), np.float32)
         self._odo_out = (np.empty((self.batch_size, n, 3)), np.empty((self.batch_size, n, 2)))
         self._std: dict = {}  # the kernel's noise scales, per noise dtype
+        # one world's buffers (the kernel's inputs, rewritten every step)
+        self._proj_out = (
+            np.empty((1, n, 2)), np.empty((1, n)), np.empty((1, n, 2)),
+            np.empty((1, n), dtype=np.bool_), np.empty((1, n), dtype=np.int64),
+            np.empty((1, n), dtype=np.bool_),
+        )  # fmt: skip
+        self._trig_buf = (np.empty(4 + n), np.empty(4 + n), np.empty(4 + n), np.empty((1, 8)))
 
     def _draw_batched(self, k: int, chunked: bool):
         """The batched noise of k worlds, drawn a chunk of :data:`CHUNK_WORLDS` at a time
@@ -465,10 +472,16 @@ class Core:
         u = w.uav_state
         noise = None
         if w.noise == "per_world":
-            _, _, vis_c = w._project(sel)
-            if k == 1:
-                noise = draw_noise_one(w.gens[worlds[0]], n, vis_c, cfg.sim.camera)
+            if k == 1:  # World._project's kernel into buffers (the draws need vis_c)
+                cam = cfg.sim.camera
+                out = self._proj_out
+                kernels.project_ground(
+                    ground.point_positions[sel], u.position[sel], u.rotation[sel],
+                    cam.focal_px, cam.principal_point_px, cam.width_px, cam.height_px, out,
+                )  # fmt: skip
+                noise = draw_noise_one(w.gens[worlds[0]], n, out[5], cam)
             else:
+                _, _, vis_c = w._project(sel)
                 noise = draw_noise_per_world([w.gens[i] for i in worlds], n, vis_c, cfg.sim.camera)
             hit, pixel, keys, clutter = noise.hit, noise.pixel, noise.keys, noise.clutter
             counts, sonar, imu, gyro, enc = (
@@ -486,7 +499,7 @@ class Core:
         # The IMU's attitude (World.sense's imu_readings: yaw wrapped).
         att = u.attitude[sel] + imu * sens.imu_attitude_noise_std_rad
         if k == 1:
-            att[0, 2] = wrap_scalar(float(att[0, 2]))
+            att[0, 2] = wrap_scalar(att.item(2))
         else:
             att[:, 2] = wrap_angle(att[:, 2])
         # Encoders and odometry (World.sense's, in place).
@@ -507,13 +520,13 @@ class Core:
         # numpy's trigonometry, exactly as the generic path takes it.
         th = odo[..., 2]
         if k == 1:  # one cos and one sin call: (roll, pitch, wrap(yaw), yaw, θ_odo...)
-            ang = np.empty(4 + n)
+            ang, cos, sin, trig = self._trig_buf
             ang[:2] = att[0, :2]
-            ang[2] = wrap_scalar(float(att[0, 2]))
+            ang[2] = wrap_scalar(att.item(2))
             ang[3] = att[0, 2]
             ang[4:] = th[0]
-            cos, sin = np.cos(ang), np.sin(ang)
-            trig = np.empty((1, 8))
+            np.cos(ang, out=cos)
+            np.sin(ang, out=sin)
             trig[0, 0::2] = cos[:4]
             trig[0, 1::2] = sin[:4]
             odo_cos, odo_sin = cos[4:].reshape(1, n), sin[4:].reshape(1, n)
