@@ -704,9 +704,9 @@ def draw_noise_one(gen, num_ugvs: int, visible_canonical, camera) -> FrameNoise:
 
     ``visible_canonical``: (1, N) the points in view, in canonical order."""
     n = num_ugvs
-    hit = gen.random(n)
-    pixel = gen.standard_normal((n, 2))
-    detected = visible_canonical[0] & (hit < camera.detection_prob)
+    hit = gen.random((1, n))  # the same numbers as random(n), in the batch's shape
+    pixel = gen.standard_normal((1, n, 2))
+    detected = visible_canonical[0] & (hit[0] < camera.detection_prob)
     lam = camera.clutter_rate
     if lam > 0:
         nc = int(gen.poisson(lam))
@@ -714,24 +714,23 @@ def draw_noise_one(gen, num_ugvs: int, visible_canonical, camera) -> FrameNoise:
     else:
         nc = 0
         clutter = np.zeros((1, 0, 2))
-    where = np.flatnonzero(detected)
-    if nc:
-        where = np.concatenate([where, np.arange(n, n + nc)])
-    perm = gen.permutation(where.shape[0])
-    normals = gen.standard_normal(7 + 2 * n)
+    where = detected.nonzero()[0].tolist() + list(range(n, n + nc))
+    perm = gen.permutation(len(where))
+    normals = gen.standard_normal((1, 7 + 2 * n))
     # keys[valid] = inverse(perm), as draw_detector_noise: entry perm[i] goes to place i
-    keys = np.full((1, n + nc), np.inf)
-    keys[0, where[perm]] = np.arange(where.shape[0])
+    keys = [np.inf] * (n + nc)
+    for i, p in enumerate(perm.tolist()):
+        keys[where[p]] = float(i)
     return FrameNoise(
-        hit.reshape(1, n),
-        pixel.reshape(1, n, 2),
+        hit,
+        pixel,
         clutter,
         np.array([nc], dtype=np.int64),
-        keys,
-        normals[:1],
-        normals[1:4].reshape(1, 3),
-        normals[4:7].reshape(1, 3),
-        normals[7:].reshape(1, n, 2),
+        np.array([keys]),
+        normals[0, :1],
+        normals[:, 1:4],
+        normals[:, 4:7],
+        normals[:, 7:].reshape(1, n, 2),
     )
 
 
