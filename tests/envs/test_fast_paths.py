@@ -198,3 +198,13 @@ def test_mean_square_is_numpys_mean_of_squares():
             mean_square(a).view(np.uint64), np.mean(a**2, axis=1).view(np.uint64)
         )
         np.testing.assert_array_equal(mean_square(a[[4, 1]]), np.mean(a[[4, 1]] ** 2, axis=1))
+
+
+def test_clip_unit_is_np_clip():
+    from uavugv_env.envs.parallel import clip_unit
+
+    rng = np.random.default_rng(0)
+    a = np.concatenate([[-0.0, 0.0, -1.0, 1.0, -1.5, 1.5, 1e300, -1e-300], rng.normal(0, 2, 500)])
+    expect = np.clip(a, -1.0, 1.0)
+    got = clip_unit(a.copy())
+    np.testing.assert_array_equal(got.view(np.uint64), expect.view(np.uint64))

@@ -45,14 +45,19 @@ def validate_action(agent: str, action, shape: tuple[int, ...]) -> np.ndarray:
     a = raw.astype(np.float64)
     if a.shape != shape:
         raise ValueError(f"action for {agent!r} has shape {a.shape}; expected {shape}")
-    bad = ~np.isfinite(a)
-    if bad.any():
-        i = int(np.flatnonzero(bad.ravel())[0])
+    if not np.isfinite(a).all():
+        i = int(np.flatnonzero(~np.isfinite(a).ravel())[0])
         raise ValueError(
             f"action for {agent!r} has a non-finite entry [{i}] = {a.ravel()[i]!r}; "
             "actions must be finite numbers in [-1, 1]"
         )
-    return np.clip(a, -1.0, 1.0)
+    return clip_unit(a)
+
+
+def clip_unit(a: np.ndarray) -> np.ndarray:
+    """``np.clip(a, -1, 1)`` of finite float64 ``a``, in place (the same values,
+    without ``np.clip``'s Python wrapper)."""
+    return np.minimum(np.maximum(a, -1.0, out=a), 1.0, out=a)
 
 
 def check_seed(seed) -> int | None:
@@ -332,7 +337,7 @@ class UavUgvParallelEnv(ParallelEnv):
                     flat[lo : lo + act.shape[0]] = act
             else:
                 if np.isfinite(flat).all():
-                    return np.clip(flat, -1.0, 1.0, out=flat)
+                    return clip_unit(flat)
         return self._actions_checked(actions)
 
     def _actions_checked(self, actions: dict) -> np.ndarray:
