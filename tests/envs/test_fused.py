@@ -242,3 +242,23 @@ def test_wrap_scalar_is_wrap_angle():
     expect = wrap_angle(values)
     got = np.array([wrap_scalar(float(v)) for v in values])
     np.testing.assert_array_equal(got.view(np.uint64), expect.view(np.uint64))
+
+
+def test_fused_frame_of_a_batch_is_the_generic_frame():
+    """Per-world noise, B = 3: the frame rebuilt from the fused pass's draws is the
+    generic path's; a partial step leaves no frame on either path."""
+    cfg = make_env_config(observation_mode="anonymous", ground_backend="kinematic",
+                          clutter_rate=1.0)  # fmt: skip
+    b = 3
+    cores = [Core(cfg, b, fused=f) for f in (False, True)]
+    for c in cores:
+        _reset(c, cfg, np.arange(b), [7, 8, 9])
+    rng = np.random.default_rng(3)
+    for t in range(4):
+        a = rng.uniform(-1, 1, (b, 3 + 2 * cfg.num_ugvs))
+        for c in cores:
+            c.step(a)
+        _assert_same_frame(cores[0].last_frame, cores[1].last_frame, f"step {t}")
+    for c in cores:
+        c.step(a, np.array([1]))
+        assert c.last_frame is None

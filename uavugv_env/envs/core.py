@@ -416,6 +416,10 @@ class Core:
         self._noise_normals = np.empty((self.batch_size, 4 * n + 7), np.float32)
         self._odo_out = (np.empty((self.batch_size, n, 3)), np.empty((self.batch_size, n, 2)))
         self._std: dict = {}  # the kernel's noise scales, per noise dtype
+        self._anonymous = self.mode.name == "anonymous"
+        self._kernel_scalars = (
+            float(cfg.obstacle_sensing_m), float(self.world.dt), int(cfg.num_slots)
+        )  # fmt: skip
         # one world's buffers (the kernel's inputs, rewritten every step)
         self._proj_out = (
             np.empty((1, n, 2)), np.empty((1, n)), np.empty((1, n, 2)),
@@ -475,9 +479,13 @@ class Core:
             if k == 1:  # World._project's kernel into buffers (the draws need vis_c)
                 cam = cfg.sim.camera
                 out = self._proj_out
+                if idx is None:
+                    pts, pos, rot = ground.point_positions, u.position, u.rotation
+                else:
+                    pts, pos, rot = ground.point_positions[idx], u.position[idx], u.rotation[idx]
                 kernels.project_ground(
-                    ground.point_positions[sel], u.position[sel], u.rotation[sel],
-                    cam.focal_px, cam.principal_point_px, cam.width_px, cam.height_px, out,
+                    pts, pos, rot, cam.focal_px, cam.principal_point_px, cam.width_px,
+                    cam.height_px, out,
                 )  # fmt: skip
                 noise = draw_noise_one(w.gens[worlds[0]], n, out[5], cam)
             else:
@@ -497,7 +505,8 @@ class Core:
             imu = normals[:, 4 * n + 1 : 4 * n + 4]
             gyro = normals[:, 4 * n + 4 :]
         # The IMU's attitude (World.sense's imu_readings: yaw wrapped).
-        att = u.attitude[sel] + imu * sens.imu_attitude_noise_std_rad
+        true_att = u.attitude if idx is None else u.attitude[idx]
+        att = true_att + imu * sens.imu_attitude_noise_std_rad
         if k == 1:
             att[0, 2] = wrap_scalar(att.item(2))
         else:
@@ -550,13 +559,13 @@ class Core:
                  ndt(sens.gyro_noise_std_radps)], dtype=pixel.dtype,
             )  # fmt: skip
         sense_worlds(
-            worlds, self.mode.name == "anonymous",
+            worlds, self._anonymous,
             ground.point_positions, ground.poses, u.position, u.rotation, u.omega_c,
             self._circles, self._slot_kind, ground.step_collisions, self.steps, self.action_sq,
             hit, pixel, keys, clutter, counts, sonar, gyro,
             att, trig, inc, odo_cos, odo_sin,
             self._cam_prm, self._sonar_prm, std, self._task_prm, self._reward_params,
-            float(cfg.obstacle_sensing_m), float(w.dt), int(cfg.num_slots),
+            *self._kernel_scalars,
             self._uav_off, self._ugv_off, self.du, self.dg, self._low, self._high,
             self.obs, self.true_features, self.true_visible, self.out_of_view_steps,
             self.uav_state, self.task, self.est_height, self.est_rot,
