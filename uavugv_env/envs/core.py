@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..sim import kernels
-from ..sim.batch import draw_noise_batched_raw, draw_noise_per_world
+from ..sim.batch import FrameNoise, draw_noise_batched_raw, draw_noise_per_world
 from ..sim.config import CircleObstacle
 from ..sim.geometry import wrap_angle
 from ..sim.world import World, as_index
@@ -50,7 +50,7 @@ __all__ = [
 #: Worlds sensed per numpy pass: the temporaries of a chunk stay in the CPU's cache.
 #: (With ``noise="batched"`` the noise is drawn a chunk at a time, on either path.)
 CHUNK_WORLDS = 1024
-#: The default of ``Core(fused=None)`` for B > 1: the fused kernel where it applies.
+#: The default of ``Core(fused=None)``: the fused kernel where it applies (B >= 1).
 FUSED = True
 #: The observation modes the fused kernel (:mod:`uavugv_env.envs._fused`) computes.
 FUSED_MODES = ("known_ids", "anonymous")
@@ -102,8 +102,9 @@ class Core:
             pass per step from the drawn noise to the observations, metrics and reward,
             bit-identical to the generic path. It applies to the modes of
             :data:`FUSED_MODES` while no world has a polygon obstacle (the generic path
-            runs otherwise); it keeps no :attr:`last_frame`. ``None``: :data:`FUSED`
-            for B > 1, False for B = 1 (the single envs read the frame).
+            runs otherwise); with per-world noise it keeps the frame's draws, and
+            :attr:`last_frame` is rebuilt from them when read (the same
+            :class:`~uavugv_env.sim.world.Frame`). ``None``: :data:`FUSED`.
     """
 
     def __init__(
@@ -123,6 +124,13 @@ class Core:
         self.half_size = np.array([cam.width_px / 2.0, cam.height_px / 2.0])
         self._scale = self.f / self.half_size
         self._reward_params = kernels.reward_params(cfg)
+        # constants of the step and of the episode's end
+        self._uav_speed, self._ugv_speed = cfg.uav_speed_mps, cfg.ugv_speed
+        self._yaw_rate = np.zeros(b)  # the UAV's yaw is not actuated
+        self._yaw_rate.flags.writeable = False
+        uav = cfg.sim.uav
+        self._height_range = (uav.min_height_m, uav.max_height_m)
+        self._lost_steps, self._max_cycles = cfg.lost_timeout_steps, cfg.max_cycles
         self.mode = make_mode(cfg)
         self.mode.reset(b)
         self.uav_layout = self.mode.uav_layout
@@ -154,13 +162,14 @@ class Core:
         self.metrics["num_ugvs"][:] = n
         self.reward_terms = {k: np.zeros(b) for k in REWARD_TERMS}
         self.rewards = np.zeros(b)
-        self.last_frame = None  # the last Frame, when one pass sensed every world
+        self._last_frame = None  # the last Frame, when one pass sensed every world
+        self._frame_src = None  # or the fused pass's draws to rebuild it from
         self.obstacles: list[tuple] = [()] * b
         self._circles = np.zeros((b, 0, 3))
         self._slot_kind = np.zeros((b, 0), dtype=np.int8)  # 0 none, 1 circle, 2 polygon
         self._has_polygon = False
         if fused is None:
-            fused = FUSED and b > 1
+            fused = FUSED
         self.fused = bool(fused) and self.mode.name in FUSED_MODES
         if self.fused:
             self._init_fused()
@@ -217,18 +226,40 @@ class Core:
     def step(self, actions, index=None) -> None:
         """Step the worlds ``index`` (None: all) with checked actions (B, 3 + 2N) in
         [-1, 1] (the front ends check and clip them), then sense and evaluate them."""
-        cfg = self.config
         b, n = self.batch_size, self.n
         a = actions
-        uav_cmd = a[:, :3] * cfg.uav_speed_mps
-        ugv_cmd = a[:, 3:].reshape(b, n, 2) * cfg.ugv_speed
+        uav_cmd = a[:, :3] * self._uav_speed
+        ugv_cmd = a[:, 3:].reshape(b, n, 2) * self._ugv_speed
         idx = None if index is None else as_index(index, b)
-        self.world.step(uav_cmd, np.zeros(b), ugv_cmd, idx)
-        sel = slice(None) if idx is None else idx
-        self.steps[sel] += 1
-        self.action_sq[sel] = np.mean(a[sel] ** 2, axis=1)
-        self.total_collisions[sel] += self.world.ground.step_collisions[sel].sum(axis=1)
+        self.world.advance(uav_cmd, self._yaw_rate, ugv_cmd, idx)  # checked by the front ends
+        if idx is None:
+            self.steps += 1
+            self.action_sq[:] = mean_square(a)
+            self.total_collisions += self.world.ground.step_collisions.sum(axis=1)
+        else:
+            self.steps[idx] += 1
+            self.action_sq[idx] = mean_square(a[idx])
+            self.total_collisions[idx] += self.world.ground.step_collisions[idx].sum(axis=1)
         self._after_step(idx)
+
+    @property
+    def last_frame(self):
+        """The last :class:`~uavugv_env.sim.world.Frame` when one pass sensed every world
+        (``None`` otherwise, e.g. after a partial step); on the fused path rebuilt from
+        the frame's draws when first read (:meth:`World.frame_from_noise
+        <uavugv_env.sim.world.World.frame_from_noise>`)."""
+        if self._last_frame is None and self._frame_src is not None:
+            sel, noise, inc, wheel, odo = self._frame_src
+            self._last_frame = self.world.frame_from_noise(
+                sel, noise, inc.copy(), wheel.copy(), odo.copy()
+            )
+            self._frame_src = None
+        return self._last_frame
+
+    @last_frame.setter
+    def last_frame(self, frame) -> None:
+        self._last_frame = frame
+        self._frame_src = None
 
     def _after_step(self, idx) -> None:
         """Sense and evaluate the worlds ``idx`` (None: all), a chunk at a time."""
@@ -384,6 +415,18 @@ class Core:
         self._noise_hit = np.empty((self.batch_size, n))
         self._noise_normals = np.empty((self.batch_size, 4 * n + 7), np.float32)
         self._odo_out = (np.empty((self.batch_size, n, 3)), np.empty((self.batch_size, n, 2)))
+        self._std: dict = {}  # the kernel's noise scales, per noise dtype
+        self._anonymous = self.mode.name == "anonymous"
+        self._kernel_scalars = (
+            float(cfg.obstacle_sensing_m), float(self.world.dt), int(cfg.num_slots)
+        )  # fmt: skip
+        # one world's buffers (the kernel's inputs, rewritten every step)
+        self._proj_out = (
+            np.empty((1, n, 2)), np.empty((1, n)), np.empty((1, n, 2)),
+            np.empty((1, n), dtype=np.bool_), np.empty((1, n), dtype=np.int64),
+            np.empty((1, n), dtype=np.bool_),
+        )  # fmt: skip
+        self._trig_buf = (np.empty(4 + n), np.empty(4 + n), np.empty(4 + n), np.empty((1, 8)))
 
     def _draw_batched(self, k: int, chunked: bool):
         """The batched noise of k worlds, drawn a chunk of :data:`CHUNK_WORLDS` at a time
@@ -431,9 +474,23 @@ class Core:
         k = worlds.shape[0]
         ground = w.ground
         u = w.uav_state
+        noise = None
         if w.noise == "per_world":
-            _, _, vis_c = w._project(sel)
-            noise = draw_noise_per_world([w.gens[i] for i in worlds], n, vis_c, cfg.sim.camera)
+            if k == 1:  # World._project's kernel into buffers (the draws need vis_c)
+                cam = cfg.sim.camera
+                out = self._proj_out
+                if idx is None:
+                    pts, pos, rot = ground.point_positions, u.position, u.rotation
+                else:
+                    pts, pos, rot = ground.point_positions[idx], u.position[idx], u.rotation[idx]
+                kernels.project_ground(
+                    pts, pos, rot, cam.focal_px, cam.principal_point_px, cam.width_px,
+                    cam.height_px, out,
+                )  # fmt: skip
+                noise = draw_noise_one(w.gens[worlds[0]], n, out[5], cam)
+            else:
+                _, _, vis_c = w._project(sel)
+                noise = draw_noise_per_world([w.gens[i] for i in worlds], n, vis_c, cfg.sim.camera)
             hit, pixel, keys, clutter = noise.hit, noise.pixel, noise.keys, noise.clutter
             counts, sonar, imu, gyro, enc = (
                 noise.clutter_count, noise.sonar, noise.imu, noise.gyro, noise.encoders
@@ -447,19 +504,13 @@ class Core:
             sonar = normals[:, 4 * n]
             imu = normals[:, 4 * n + 1 : 4 * n + 4]
             gyro = normals[:, 4 * n + 4 :]
-        # numpy's trigonometry, exactly as the generic path takes it.
-        att = u.attitude[sel] + imu * sens.imu_attitude_noise_std_rad
-        att[:, 2] = wrap_angle(att[:, 2])
-        yaw = wrap_angle(att[:, 2])
-        trig = np.empty((k, 8))
-        trig[:, 0] = np.cos(att[:, 0])
-        trig[:, 1] = np.sin(att[:, 0])
-        trig[:, 2] = np.cos(att[:, 1])
-        trig[:, 3] = np.sin(att[:, 1])
-        trig[:, 4] = np.cos(yaw)
-        trig[:, 5] = np.sin(yaw)
-        trig[:, 6] = np.cos(att[:, 2])
-        trig[:, 7] = np.sin(att[:, 2])
+        # The IMU's attitude (World.sense's imu_readings: yaw wrapped).
+        true_att = u.attitude if idx is None else u.attitude[idx]
+        att = true_att + imu * sens.imu_attitude_noise_std_rad
+        if k == 1:
+            att[0, 2] = wrap_scalar(att.item(2))
+        else:
+            att[:, 2] = wrap_angle(att[:, 2])
         # Encoders and odometry (World.sense's, in place).
         if idx is None:
             last, odo = w._enc_last, w.odometry_poses
@@ -473,20 +524,48 @@ class Core:
         if idx is not None:
             w._enc_last[idx] = last
             w.odometry_poses[idx] = odo
+        if noise is not None and idx is None:  # the frame, rebuilt if it is read
+            self._frame_src = (sel, noise, inc, self._odo_out[1][:k], odo)
+        # numpy's trigonometry, exactly as the generic path takes it.
         th = odo[..., 2]
-        ndt = pixel.dtype.type
-        std = np.array(
-            [ndt(cfg.sim.camera.pixel_noise_std_px), ndt(sens.sonar_noise_std_m),
-             ndt(sens.gyro_noise_std_radps)], dtype=pixel.dtype,
-        )  # fmt: skip
+        if k == 1:  # one cos and one sin call: (roll, pitch, wrap(yaw), yaw, θ_odo...)
+            ang, cos, sin, trig = self._trig_buf
+            ang[:2] = att[0, :2]
+            ang[2] = wrap_scalar(att.item(2))
+            ang[3] = att[0, 2]
+            ang[4:] = th[0]
+            np.cos(ang, out=cos)
+            np.sin(ang, out=sin)
+            trig[0, 0::2] = cos[:4]
+            trig[0, 1::2] = sin[:4]
+            odo_cos, odo_sin = cos[4:].reshape(1, n), sin[4:].reshape(1, n)
+        else:
+            yaw = wrap_angle(att[:, 2])
+            trig = np.empty((k, 8))
+            trig[:, 0] = np.cos(att[:, 0])
+            trig[:, 1] = np.sin(att[:, 0])
+            trig[:, 2] = np.cos(att[:, 1])
+            trig[:, 3] = np.sin(att[:, 1])
+            trig[:, 4] = np.cos(yaw)
+            trig[:, 5] = np.sin(yaw)
+            trig[:, 6] = np.cos(att[:, 2])
+            trig[:, 7] = np.sin(att[:, 2])
+            odo_cos, odo_sin = np.cos(th), np.sin(th)
+        std = self._std.get(pixel.dtype)
+        if std is None:
+            ndt = pixel.dtype.type
+            std = self._std[pixel.dtype] = np.array(
+                [ndt(cfg.sim.camera.pixel_noise_std_px), ndt(sens.sonar_noise_std_m),
+                 ndt(sens.gyro_noise_std_radps)], dtype=pixel.dtype,
+            )  # fmt: skip
         sense_worlds(
-            worlds, self.mode.name == "anonymous",
+            worlds, self._anonymous,
             ground.point_positions, ground.poses, u.position, u.rotation, u.omega_c,
             self._circles, self._slot_kind, ground.step_collisions, self.steps, self.action_sq,
             hit, pixel, keys, clutter, counts, sonar, gyro,
-            att, trig, inc, np.cos(th), np.sin(th),
+            att, trig, inc, odo_cos, odo_sin,
             self._cam_prm, self._sonar_prm, std, self._task_prm, self._reward_params,
-            float(cfg.obstacle_sensing_m), float(w.dt), int(cfg.num_slots),
+            *self._kernel_scalars,
             self._uav_off, self._ugv_off, self.du, self.dg, self._low, self._high,
             self.obs, self.true_features, self.true_visible, self.out_of_view_steps,
             self.uav_state, self.task, self.est_height, self.est_rot,
@@ -583,14 +662,18 @@ class Core:
     # --- episode end ----------------------------------------------------------------
     def terminal(self) -> tuple[np.ndarray, np.ndarray]:
         """``(terminated, truncated)`` (B,) bools: see the env docstring's *Episode End*."""
-        cfg = self.config
         z = self.world.uav_state.position[:, 2]
-        uav = cfg.sim.uav
-        out = (z <= uav.min_height_m) | (z >= uav.max_height_m)
-        lost = (self.steps > 0) & np.any(self.out_of_view_steps > cfg.lost_timeout_steps, axis=1)
-        term = out | lost
-        trunc = (self.steps >= cfg.max_cycles) & ~term
+        term = self.terminated(z, self.steps, self.out_of_view_steps.max(axis=1))
+        trunc = (self.steps >= self._max_cycles) & ~term
         return term, trunc
+
+    def terminated(self, height_m, steps, max_out_of_view_steps):
+        """The one definition of *terminated* (the env docstring's *Episode End*), for
+        (B,) arrays or one world's Python numbers: the UAV's height at its floor or
+        ceiling, or a UGV out of view for more than ``lost_timeout_s`` after a step."""
+        lo, hi = self._height_range
+        lost = (steps > 0) & (max_out_of_view_steps > self._lost_steps)
+        return (height_m <= lo) | (height_m >= hi) | lost
 
     # --- views ------------------------------------------------------------------------
     def split(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -605,6 +688,59 @@ class Core:
         out[:, 3] = self.world.uav_state.attitude[:, 2]
         out[:, 4:] = self.world.ground.poses.reshape(b, 3 * self.n)
         return out
+
+
+def mean_square(actions) -> np.ndarray:
+    """(K,) the mean squared action of (K, D) actions: ``np.mean(a ** 2, axis=1)``'s
+    operations (the same pairwise sum, then one division) without its Python wrapper."""
+    return np.add.reduce(actions * actions, axis=1) / actions.shape[1]
+
+
+def wrap_scalar(angle: float) -> float:
+    """:func:`~uavugv_env.sim.geometry.wrap_angle` of one Python float (the same bits:
+    Python's ``%`` of floats is numpy's ``remainder``), without numpy's per-call cost."""
+    out = (angle + np.pi) % (2.0 * np.pi) - np.pi
+    return out - 2.0 * np.pi if out >= np.pi else out
+
+
+def draw_noise_one(gen, num_ugvs: int, visible_canonical, camera) -> FrameNoise:
+    """:func:`~uavugv_env.sim.batch.draw_noise_per_world` for one world (``[gen]``), the
+    same numbers in fewer generator calls: the detector's draws in its order (hit
+    uniforms (N,), pixel normals (N, 2), the clutter count and positions, the
+    permutation), then the sonar, IMU, gyro and encoder normals in one ``(7 + 2N,)``
+    draw (numpy's ``standard_normal`` of float64 takes its values one after the other
+    from the bit generator, so one draw of 7 + 2N is the four consecutive draws).
+
+    ``visible_canonical``: (1, N) the points in view, in canonical order."""
+    n = num_ugvs
+    hit = gen.random((1, n))  # the same numbers as random(n), in the batch's shape
+    pixel = gen.standard_normal((1, n, 2))
+    detected = visible_canonical[0] & (hit[0] < camera.detection_prob)
+    lam = camera.clutter_rate
+    if lam > 0:
+        nc = int(gen.poisson(lam))
+        clutter = gen.random((1, nc, 2))
+    else:
+        nc = 0
+        clutter = np.zeros((1, 0, 2))
+    where = detected.nonzero()[0].tolist() + list(range(n, n + nc))
+    perm = gen.permutation(len(where))
+    normals = gen.standard_normal((1, 7 + 2 * n))
+    # keys[valid] = inverse(perm), as draw_detector_noise: entry perm[i] goes to place i
+    keys = [np.inf] * (n + nc)
+    for i, p in enumerate(perm.tolist()):
+        keys[where[p]] = float(i)
+    return FrameNoise(
+        hit,
+        pixel,
+        clutter,
+        np.array([nc], dtype=np.int64),
+        np.array([keys]),
+        normals[0, :1],
+        normals[:, 1:4],
+        normals[:, 4:7],
+        normals[:, 7:].reshape(1, n, 2),
+    )
 
 
 def _camera_rotations(roll, pitch, yaw) -> np.ndarray:
@@ -730,13 +866,15 @@ class UavUgvCore:
 
     @property
     def metrics(self) -> dict:
-        """World 0's metrics as Python numbers."""
-        return {
-            k: (int(v[0]) if v.dtype.kind in "iu" else float(v[0]))
-            for k, v in self.batch.metrics.items()
-        }
+        """World 0's metrics as Python numbers (a new dict)."""
+        return {k: v.item(0) for k, v in self.batch.metrics.items()}
 
     # --- observations, reward, end ---------------------------------------------------
+    def team_observation(self) -> np.ndarray:
+        """(d_uav + N d_ugv,) a copy of the flat observation: the UAV's vector, then the
+        UGVs' in order (the gym env's observation; in ``"image"`` mode its ``"vector"``)."""
+        return self.batch.obs[0].copy()
+
     def uav_observation(self) -> np.ndarray:
         return self.batch.obs[0, : self.batch.du].copy()
 
@@ -750,10 +888,15 @@ class UavUgvCore:
 
     def reward(self) -> tuple[float, dict]:
         """The team reward and its named terms (formula in the env docstring)."""
-        terms = {k: float(self.batch.reward_terms[k][0]) for k in REWARD_TERMS}
-        return float(self.batch.rewards[0]), terms
+        terms = {k: v.item(0) for k, v in self.batch.reward_terms.items()}
+        return self.batch.rewards.item(0), terms
 
     def terminal(self) -> tuple[bool, bool]:
-        """``(terminated, truncated)``: see the env docstring's *Episode End*."""
-        term, trunc = self.batch.terminal()
-        return bool(term[0]), bool(self.batch.steps[0] >= self.config.max_cycles)
+        """``(terminated, truncated)``: see the env docstring's *Episode End*
+        (:meth:`Core.terminated` of world 0; truncated at ``max_cycles`` steps, also
+        when terminated)."""
+        b = self.batch
+        steps = b.steps.item(0)
+        z = b.world.uav_state.position.item(2)
+        term = b.terminated(z, steps, max(b.out_of_view_steps[0].tolist()))
+        return bool(term), steps >= self.config.max_cycles
