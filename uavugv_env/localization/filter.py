@@ -124,7 +124,7 @@ from .geometry import (
 )
 from .params import LocalizerParams
 
-__all__ = ["LocalizationEstimate", "RelativeLocalizer"]
+__all__ = ["LocalizationEstimate", "RelativeLocalizer", "model_constants"]
 
 _BIG = 1e12
 _DUMMY = 1e11
@@ -169,6 +169,49 @@ class LocalizationEstimate:
         return np.concatenate([self.position_m, self.heading_rad[:, None]], axis=1)
 
 
+def model_constants(n: int, params: LocalizerParams, camera: CameraConfig, ugv: UGVConfig) -> dict:
+    """The filter's derived constants (one definition for the reference and the compiled
+    filter): frame time ``dt``, offset ``b``, slots ``m``, the camera's ``_cu, _cv, _f,
+    _w, _h`` and footprint ``_area_per_h2`` (m² per m² of height), the process variances
+    per frame (``_q_travel``, ``_q_pos``, ``_q_heading``, ``_q_pos_contact``,
+    ``_q_heading_contact``), the robot ``_radius``, the forgetting ``_beta``,
+    ``_log_miss_floor``, the measurement variances ``_feature_var``, ``_tilt_var``,
+    ``_height_var`` and the seeds' heading variance ``_heading_seed_var``."""
+    p, cam, u = params, camera, ugv
+    dt = 1.0 / cam.rate_hz
+    cu, cv = cam.principal_point_px
+    f = float(cam.focal_px)
+    w, h = float(cam.width_px), float(cam.height_px)
+    wheel = p.encoder_noise_std_rad * u.wheel_radius_m  # m per wheel per frame
+    return dict(
+        dt=dt,
+        b=float(u.offset_b_m),
+        m=p.slots(n),
+        _cu=cu,
+        _cv=cv,
+        _f=f,
+        _w=w,
+        _h=h,
+        _area_per_h2=w * h / (f * f),
+        _q_travel=0.5 * wheel * wheel,
+        _q_pos=p.slip_std_mps**2 * dt + (p.uav_velocity_noise_std_mps * dt) ** 2,
+        _q_heading=(
+            p.heading_slip_std_radps**2 * dt
+            + 2.0 * (wheel / u.wheel_base_m) ** 2
+            + (p.gyro_noise_std_radps * dt) ** 2
+        ),
+        _radius=float(u.radius_m),
+        _q_pos_contact=p.contact_slip_std_mps**2 * dt,
+        _q_heading_contact=p.contact_heading_slip_std_radps**2 * dt,
+        _beta=math.exp(-dt / p.evidence_time_s),
+        _log_miss_floor=math.log(1.0 - p.detection_prob),
+        _feature_var=p.pixel_noise_var_px2 / (p.focal_px * p.focal_px),
+        _tilt_var=p.filtered_attitude_std_rad**2,
+        _height_var=p.filtered_height_std_m**2,
+        _heading_seed_var=(math.pi / p.seed_headings) ** 2,
+    )
+
+
 class RelativeLocalizer:
     """Identity-reconstructing relative localization filter (module docstring).
 
@@ -199,31 +242,9 @@ class RelativeLocalizer:
         self.params = params if params is not None else LocalizerParams()
         self.camera = camera if camera is not None else CameraConfig()
         self.ugv = ugv if ugv is not None else UGVConfig()
-        p, cam, u = self.params, self.camera, self.ugv
-        self.dt = 1.0 / cam.rate_hz
-        self.b = float(u.offset_b_m)
-        self.m = p.slots(self.n)
-        self._cu, self._cv = cam.principal_point_px
-        self._f = float(cam.focal_px)
-        self._w, self._h = float(cam.width_px), float(cam.height_px)
-        self._area_per_h2 = self._w * self._h / (self._f * self._f)
-        wheel = p.encoder_noise_std_rad * u.wheel_radius_m  # m per wheel per frame
-        self._q_travel = 0.5 * wheel * wheel
-        self._q_pos = p.slip_std_mps**2 * self.dt + (p.uav_velocity_noise_std_mps * self.dt) ** 2
-        self._q_heading = (
-            p.heading_slip_std_radps**2 * self.dt
-            + 2.0 * (wheel / u.wheel_base_m) ** 2
-            + (p.gyro_noise_std_radps * self.dt) ** 2
-        )
-        self._radius = float(u.radius_m)
-        self._q_pos_contact = p.contact_slip_std_mps**2 * self.dt
-        self._q_heading_contact = p.contact_heading_slip_std_radps**2 * self.dt
-        self._beta = math.exp(-self.dt / p.evidence_time_s)
-        self._log_miss_floor = math.log(1.0 - p.detection_prob)
-        self._feature_var = p.pixel_noise_var_px2 / (p.focal_px * p.focal_px)
-        self._tilt_var = p.filtered_attitude_std_rad**2
-        self._height_var = p.filtered_height_std_m**2
-        self._heading_seed_var = (math.pi / p.seed_headings) ** 2
+        for name, value in model_constants(self.n, self.params, self.camera, self.ugv).items():
+            setattr(self, name, value)
+        p = self.params
         self.uav = UAVStateFilter(p.attitude_filter_gain, p.height_filter_gain)
         self.reset(rng)
 

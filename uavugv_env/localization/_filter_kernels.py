@@ -1,0 +1,1058 @@
+"""Compiled (numba) frame update of the relative localization filter, for B worlds.
+
+The readable reference is :class:`uavugv_env.localization.filter.RelativeLocalizer`
+(its module docstring is the specification); these kernels run the same frame, step for
+step, on each world's fixed-size slot arrays (leading batch axis), and are tested against
+it (``tests/localization/test_batch_filter.py``). A frame is two kernels because the
+filter's only random draw (the seed headings' offsets, ``rng.random((N, M))`` from each
+world's own generator, drawn only when some detection needs seeding) sits between
+"prune and drop duplicates" and "seed": :func:`frames_a` runs the UAV state filter,
+prediction, gate, association, evidence, branching, EKF update, pruning and duplicates,
+and says which worlds need the draw; the caller draws; :func:`frames_b` seeds, assigns
+the identities and writes the estimate.
+
+What is reproduced exactly (not only to rounding): every discrete decision of the
+reference, given equal floating-point inputs: ``argmax`` ties (first index), the stable
+sorts (``np.argsort(kind="stable")``, ``np.lexsort``, ``np.unique``), the slot
+allocation, the duplicate rule, and :func:`lsap`, a shortest-augmenting-path solver
+(Crouse 2016) with the tie-breaking of ``scipy.optimize.linear_sum_assignment``
+(remaining columns scanned from the last; among equal reduced costs the first free
+column), so that exact ties (e.g. the 0-evidence seeds of a first frame) are resolved
+the same way. Sums of more than two terms that numpy reduces (``np.sum``) use numpy's
+pairwise summation (:func:`_pairwise_sum`). What may differ by rounding: 3 × 3 matrix
+products (numpy may call BLAS, with fused multiply-adds) and the elementary functions
+(numpy's SIMD ``exp``/``log``/``sin``/``cos`` against libm), a few ulps per frame.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+_BIG = 1e12
+_DUMMY = 1e11
+_LOG_2PI = float(np.log(2.0 * np.pi))
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi
+_INF = np.inf
+
+# Indices into the float parameter vector ``fp`` (:func:`uavugv_env.localization.batch`).
+F_DT = 0
+F_B = 1
+F_BETA = 2
+F_FEATURE_VAR = 3
+F_TILT_VAR = 4
+F_HEIGHT_VAR = 5
+F_HEADING_SEED_VAR = 6
+F_Q_TRAVEL = 7
+F_Q_POS = 8
+F_Q_HEADING = 9
+F_Q_POS_CONTACT = 10
+F_Q_HEADING_CONTACT = 11
+F_RADIUS = 12
+F_CONTACT_MARGIN = 13
+F_LOST_MARGIN = 14
+F_PD = 15
+F_CLUTTER = 16
+F_GATE = 17
+F_BRANCH = 18
+F_MIN_SCORE = 19
+F_MERGE = 20
+F_SAME_TARGET = 21
+F_FOCAL = 22
+F_CU = 23
+F_CV = 24
+F_WIDTH = 25
+F_HEIGHT = 26
+F_AREA_PER_H2 = 27
+F_ATT_GAIN = 28
+F_HEIGHT_GAIN = 29
+NUM_F = 30
+# Indices into the int parameter vector ``ip``.
+I_N = 0
+I_M = 1
+I_HEADINGS = 2
+I_CONFIRM = 3
+I_TENTATIVE_MISSES = 4
+I_MAX_MISSES = 5
+I_LOST_MISSES = 6
+I_DENSE_BELOW = 7
+NUM_I = 8
+# Columns of the UAV state filter's state ``uav`` (B, 4) and of ``hrp`` (K, 3).
+U_ROLL = 0
+U_PITCH = 1
+U_YAW = 2
+U_HEIGHT = 3
+
+
+@njit(cache=True)
+def _wrap(a):
+    return (a + _PI) % _TWO_PI - _PI
+
+
+@njit(cache=True)
+def _pairwise_sum(a, lo, n):
+    """``np.sum(a[lo:lo + n])`` with numpy's pairwise summation (bit-identical)."""
+    if n < 8:
+        res = 0.0
+        for i in range(lo, lo + n):
+            res += a[i]
+        return res
+    if n <= 128:
+        r0 = a[lo]
+        r1 = a[lo + 1]
+        r2 = a[lo + 2]
+        r3 = a[lo + 3]
+        r4 = a[lo + 4]
+        r5 = a[lo + 5]
+        r6 = a[lo + 6]
+        r7 = a[lo + 7]
+        i = 8
+        stop = n - (n % 8)
+        while i < stop:
+            r0 += a[lo + i]
+            r1 += a[lo + i + 1]
+            r2 += a[lo + i + 2]
+            r3 += a[lo + i + 3]
+            r4 += a[lo + i + 4]
+            r5 += a[lo + i + 5]
+            r6 += a[lo + i + 6]
+            r7 += a[lo + i + 7]
+            i += 8
+        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        while i < n:
+            res += a[lo + i]
+            i += 1
+        return res
+    n2 = n // 2
+    n2 -= n2 % 8
+    return _pairwise_sum(a, lo, n2) + _pairwise_sum(a, lo + n2, n - n2)
+
+
+@njit(cache=True)
+def lsap(cost):
+    """Minimum-cost assignment of every row of ``cost`` (nr, nc), nr <= nc, all finite.
+
+    Returns ``col4row`` (nr,): the column of each row. The shortest augmenting path
+    algorithm (Crouse, "On implementing 2D rectangular assignment algorithms", IEEE TAES
+    52(4), 2016), one row at a time, with dual variables u, v; ties are broken as in
+    ``scipy.optimize.linear_sum_assignment`` (module docstring), so the two return the
+    same assignment, ties included.
+    """
+    nr, nc = cost.shape
+    u = np.zeros(nr)
+    v = np.zeros(nc)
+    spc = np.empty(nc)
+    path = np.full(nc, -1, dtype=np.int64)
+    col4row = np.full(nr, -1, dtype=np.int64)
+    row4col = np.full(nc, -1, dtype=np.int64)
+    in_sr = np.zeros(nr, dtype=np.bool_)
+    in_sc = np.zeros(nc, dtype=np.bool_)
+    remaining = np.empty(nc, dtype=np.int64)
+    for cur in range(nr):
+        min_val = 0.0
+        n_rem = nc
+        for it in range(nc):
+            remaining[it] = nc - it - 1
+        in_sr[:] = False
+        in_sc[:] = False
+        spc[:] = _INF
+        sink = -1
+        i = cur
+        while sink == -1:
+            index = -1
+            lowest = _INF
+            in_sr[i] = True
+            for it in range(n_rem):
+                j = remaining[it]
+                r = min_val + cost[i, j] - u[i] - v[j]
+                if r < spc[j]:
+                    path[j] = i
+                    spc[j] = r
+                if spc[j] < lowest or (spc[j] == lowest and row4col[j] == -1):
+                    lowest = spc[j]
+                    index = it
+            min_val = lowest
+            if index < 0 or min_val == _INF:  # infeasible (not with finite costs)
+                col4row[:] = -1
+                return col4row
+            j = remaining[index]
+            if row4col[j] == -1:
+                sink = j
+            else:
+                i = row4col[j]
+            in_sc[j] = True
+            n_rem -= 1
+            remaining[index] = remaining[n_rem]
+        u[cur] += min_val
+        for i in range(nr):
+            if in_sr[i] and i != cur:
+                u[i] += min_val - spc[col4row[i]]
+        for j in range(nc):
+            if in_sc[j]:
+                v[j] -= min_val - spc[j]
+        j = sink
+        while True:
+            i = path[j]
+            row4col[j] = i
+            prev = col4row[i]
+            col4row[i] = j
+            j = prev
+            if i == cur:
+                break
+    return col4row
+
+
+@njit(cache=True)
+def _tilt(roll, pitch):
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    r = np.empty((3, 3))
+    r[0, 0] = cp
+    r[0, 1] = -(sp * sr)
+    r[0, 2] = -(sp * cr)
+    r[1, 0] = 0.0
+    r[1, 1] = -cr
+    r[1, 2] = sr
+    r[2, 0] = -sp
+    r[2, 1] = -(cp * sr)
+    r[2, 2] = -(cp * cr)
+    return r
+
+
+@njit(cache=True)
+def _uav_update(uav, w, initialized, att, gyro, sonar_r, sonar_v, vz, dt, a_gain, h_gain):
+    """:meth:`UAVStateFilter.update` on ``uav[w]`` = (roll, pitch, yaw, height); returns Δψ."""
+    r_m, p_m, y_m = att[0], att[1], att[2]
+    dpsi = 0.0
+    if not initialized:
+        uav[w, U_ROLL] = r_m
+        uav[w, U_PITCH] = p_m
+        uav[w, U_YAW] = _wrap(y_m)
+    else:
+        p, q, r = gyro[0], -gyro[1], -gyro[2]
+        roll0, pitch0 = uav[w, U_ROLL], uav[w, U_PITCH]
+        sr, cr = math.sin(roll0), math.cos(roll0)
+        cp = max(math.cos(pitch0), 1e-6)
+        tp = math.sin(pitch0) / cp
+        roll = roll0 + dt * (p + (sr * q + cr * r) * tp)
+        pitch = pitch0 + dt * (cr * q - sr * r)
+        dpsi = dt * (sr * q + cr * r) / cp
+        yaw = uav[w, U_YAW] + dpsi
+        uav[w, U_ROLL] = roll + a_gain * (r_m - roll)
+        uav[w, U_PITCH] = pitch + a_gain * (p_m - pitch)
+        uav[w, U_YAW] = _wrap(yaw + a_gain * _wrap(y_m - yaw))
+    if initialized and math.isfinite(uav[w, U_HEIGHT]):
+        uav[w, U_HEIGHT] += vz * dt
+    if sonar_v:
+        h_m = sonar_r * max(math.cos(uav[w, U_ROLL]) * math.cos(uav[w, U_PITCH]), 0.0)
+        if math.isfinite(uav[w, U_HEIGHT]):
+            uav[w, U_HEIGHT] += h_gain * (h_m - uav[w, U_HEIGHT])
+        else:
+            uav[w, U_HEIGHT] = h_m
+    return dpsi
+
+
+@njit(cache=True)
+def _in_contact(mean, alive, leads, n, margin, radius, out):
+    """:meth:`RelativeLocalizer.in_contact` into ``out`` (N,) (brute force over pairs)."""
+    out[:] = False
+    lim = np.nextafter(2.0 * radius + margin, 0.0)
+    lim2 = lim * lim
+    for a in range(n):
+        la = leads[a]
+        if la < 0 or not alive[la]:
+            continue
+        for c in range(a + 1, n):
+            lc = leads[c]
+            if lc < 0 or not alive[lc]:
+                continue
+            dx = mean[la, 0] - mean[lc, 0]
+            dy = mean[la, 1] - mean[lc, 1]
+            if dx * dx + dy * dy <= lim2:
+                out[a] = True
+                out[c] = True
+
+
+@njit(cache=True)
+def _mat3_sandwich(f, p, out):
+    """``out = f @ p @ f.T`` for 3 × 3 arrays (sums in index order)."""
+    t = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            t[i, j] = f[i, 0] * p[0, j] + f[i, 1] * p[1, j] + f[i, 2] * p[2, j]
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = t[i, 0] * f[j, 0] + t[i, 1] * f[j, 1] + t[i, 2] * f[j, 2]
+
+
+@njit(cache=True)
+def _pht(mean, cov, k, b):
+    """``P H^T`` (3, 2) of hypothesis k and the entries a00, a01, a11 of ``H P H^T``."""
+    th = mean[k, 2]
+    bs, bc = b * math.sin(th), b * math.cos(th)
+    pht = np.empty((3, 2))
+    for i in range(3):
+        pht[i, 0] = cov[k, i, 0] - bs * cov[k, i, 2]
+        pht[i, 1] = cov[k, i, 1] + bc * cov[k, i, 2]
+    a00 = pht[0, 0] - bs * pht[2, 0]
+    a01 = pht[0, 1] - bs * pht[2, 1]
+    a11 = pht[1, 1] + bc * pht[2, 1]
+    return pht, a00, a01, a11
+
+
+@njit(cache=True)
+def _allocate(want, score, alive, leads, protect, n, m, flat_out, col_out):
+    """:meth:`RelativeLocalizer._allocate`: ``want`` (N, X) requests; ``protect`` (K,)
+    slots not to use. Writes the served (flat slot, column) pairs; returns their count."""
+    x = want.shape[1]
+    prio = np.empty(m)
+    cnt = 0
+    for k in range(n):
+        nreq = 0
+        for c in range(x):
+            if want[k, c]:
+                nreq += 1
+        if nreq == 0:
+            continue
+        for s in range(m):
+            f = k * m + s
+            prio[s] = score[f] if alive[f] else -_INF
+            if protect[f]:
+                prio[s] = _INF
+        for kk in range(n):
+            lk = leads[kk]
+            if lk >= k * m and lk < (k + 1) * m:
+                prio[lk - k * m] = _INF
+        order = np.argsort(prio, kind="mergesort")  # weakest first, stable
+        rank = 0
+        for c in range(x):
+            if not want[k, c]:
+                continue
+            if rank < m:
+                s = order[rank]
+                if prio[s] < 0.0:
+                    flat_out[cnt] = k * m + s
+                    col_out[cnt] = c
+                    cnt += 1
+            rank += 1
+    return cnt
+
+
+@njit(cache=True)
+def _world_a(
+    w, mean, cov, score, alive, age, misses, assoc, leads, uav, uav_init, evals,
+    feats, count, sonar_r, sonar_v, att, gyro, odo, vel, fp, ip,
+    pts, rvar, det_index, want, hrp,
+):  # fmt: skip
+    """Steps 1-7 (up to the seeds' draw) of one world; returns (n_det, needs_draw)."""
+    n, m = ip[I_N], ip[I_M]
+    kk_all = n * m
+    dt, b = fp[F_DT], fp[F_B]
+    gate = fp[F_GATE]
+    p_det = fp[F_PD]
+    mean = mean[w]
+    cov = cov[w]
+    score = score[w]
+    alive = alive[w]
+    age = age[w]
+    misses = misses[w]
+    assoc = assoc[w]
+    leads = leads[w]
+
+    yaw_prev = uav[w, U_YAW]
+    first = not uav_init[w]
+    dpsi = _uav_update(
+        uav, w, uav_init[w], att, gyro, sonar_r, sonar_v, vel[2], dt,
+        fp[F_ATT_GAIN], fp[F_HEIGHT_GAIN],
+    )  # fmt: skip
+    uav_init[w] = True
+    height, roll, pitch = uav[w, U_HEIGHT], uav[w, U_ROLL], uav[w, U_PITCH]
+    hrp[0], hrp[1], hrp[2] = height, roll, pitch
+
+    any_alive = False
+    for k in range(kk_all):
+        if alive[k]:
+            any_alive = True
+            break
+
+    # 1. Predict.
+    if not first and any_alive:
+        cy, sy = math.cos(yaw_prev), math.sin(yaw_prev)
+        sh0 = (cy * vel[0] + sy * vel[1]) * dt
+        sh1 = (-sy * vel[0] + cy * vel[1]) * dt
+        touch = np.zeros(kk_all, dtype=np.bool_)
+        if fp[F_Q_POS_CONTACT] != 0.0 or fp[F_Q_HEADING_CONTACT] != 0.0:
+            c_in = np.zeros(n, dtype=np.bool_)
+            _in_contact(mean, alive, leads, n, fp[F_CONTACT_MARGIN], fp[F_RADIUS], c_in)
+            for a in range(n):
+                if c_in[a]:
+                    touch[leads[a]] = True
+            _in_contact(mean, alive, leads, n, fp[F_LOST_MARGIN], fp[F_RADIUS], c_in)
+            for a in range(n):
+                if c_in[a] and misses[max(leads[a], 0)] >= ip[I_LOST_MISSES]:
+                    touch[leads[a]] = True
+        cz, sz = math.cos(dpsi), math.sin(dpsi)
+        f = np.zeros((3, 3))
+        f[2, 2] = 1.0
+        q_travel = fp[F_Q_TRAVEL]
+        for k in range(kk_all):
+            ident = k // m
+            th = mean[k, 2]
+            c, s = math.cos(th), math.sin(th)
+            dx, dy, dth = odo[ident, 0], odo[ident, 1], odo[ident, 2]
+            gx = -s * dx - c * dy
+            gy = c * dx - s * dy
+            px = mean[k, 0] + c * dx - s * dy - sh0
+            py = mean[k, 1] + s * dx + c * dy - sh1
+            mean[k, 0] = cz * px + sz * py
+            mean[k, 1] = -sz * px + cz * py
+            mean[k, 2] = (th + dth - dpsi + _PI) % _TWO_PI - _PI
+            f[0, 0] = cz
+            f[0, 1] = sz
+            f[0, 2] = cz * gx + sz * gy
+            f[1, 0] = -sz
+            f[1, 1] = cz
+            f[1, 2] = -sz * gx + cz * gy
+            _mat3_sandwich(f, cov[k], cov[k])
+            if touch[k]:
+                q_pos = fp[F_Q_POS] + fp[F_Q_POS_CONTACT]
+                q_head = fp[F_Q_HEADING] + fp[F_Q_HEADING_CONTACT]
+            else:
+                q_pos = fp[F_Q_POS]
+                q_head = fp[F_Q_HEADING]
+            uc, us = math.cos(mean[k, 2]), math.sin(mean[k, 2])
+            cov[k, 0, 0] += q_pos + q_travel * uc * uc
+            cov[k, 1, 1] += q_pos + q_travel * us * us
+            cov[k, 0, 1] += q_travel * uc * us
+            cov[k, 1, 0] += q_travel * uc * us
+            cov[k, 2, 2] += q_head
+
+    # 2. Detections in Y.
+    have_height = math.isfinite(height) and height > 0
+    n_det = 0
+    rot = _tilt(roll, pitch)
+    if have_height and count:
+        hh = max(height, 1e-3)
+        for i in range(count):
+            s0, s1 = feats[i, 0], feats[i, 1]
+            r0 = s0 * rot[0, 0] + s1 * rot[0, 1] + rot[0, 2]
+            r1 = s0 * rot[1, 0] + s1 * rot[1, 1] + rot[1, 2]
+            r2 = s0 * rot[2, 0] + s1 * rot[2, 1] + rot[2, 2]
+            if not r2 < 0:
+                continue
+            z = -height / r2
+            x0, x1 = z * r0, z * r1
+            if not (math.isfinite(x0) and math.isfinite(x1)):
+                continue
+            pts[n_det, 0] = x0
+            pts[n_det, 1] = x1
+            g = hh * (1.0 + (s0 * s0 + s1 * s1))
+            rvar[n_det] = g * g * (fp[F_FEATURE_VAR] + fp[F_TILT_VAR]) + (x0 * x0 + x1 * x1) * (
+                fp[F_HEIGHT_VAR] / (hh * hh)
+            )
+            det_index[n_det] = i
+            n_det += 1
+
+    # 3. In view, likelihood ratios, associations.
+    in_view = np.zeros(kk_all, dtype=np.bool_)
+    area = 1.0
+    if have_height:
+        for k in range(kk_all):
+            th = mean[k, 2]
+            h0 = mean[k, 0] + b * math.cos(th)
+            h1 = mean[k, 1] + b * math.sin(th)
+            xc0 = h0 * rot[0, 0] + h1 * rot[1, 0] - height * rot[2, 0]
+            xc1 = h0 * rot[0, 1] + h1 * rot[1, 1] - height * rot[2, 1]
+            xc2 = h0 * rot[0, 2] + h1 * rot[1, 2] - height * rot[2, 2]
+            safe = xc2 if abs(xc2) > 1e-9 else 1e-9
+            u_pix = fp[F_FOCAL] * (xc0 / safe) + fp[F_CU]
+            v_pix = fp[F_FOCAL] * (xc1 / safe) + fp[F_CV]
+            in_view[k] = (
+                xc2 > 0
+                and u_pix >= 0
+                and u_pix <= fp[F_WIDTH]
+                and v_pix >= 0
+                and v_pix <= fp[F_HEIGHT]
+            )
+        area = fp[F_AREA_PER_H2] * height * height
+    best = np.zeros(kk_all, dtype=np.int64)
+    hit = np.zeros(kk_all, dtype=np.bool_)
+    log_lr = np.empty(kk_all)
+    d2 = np.full((kk_all, max(n_det, 1)), _INF)
+    log_g = np.full((kk_all, max(n_det, 1)), -_INF)
+    lam = 1.0
+    if n_det and any_alive:
+        ev = 0
+        dense = kk_all * n_det < ip[I_DENSE_BELOW]
+        if dense:
+            ev = kk_all * n_det
+        rmax = -_INF
+        for j in range(n_det):
+            rmax = max(rmax, rvar[j])
+        lik_row = np.empty(n_det)
+        lam = (fp[F_CLUTTER] + p_det * (n - 1) + 0.1) / area
+        for k in range(kk_all):
+            th = mean[k, 2]
+            h0 = mean[k, 0] + b * math.cos(th)
+            h1 = mean[k, 1] + b * math.sin(th)
+            _, a00, a01, a11 = _pht(mean, cov, k, b)
+            if not dense:  # the k-d tree's candidate count (the same pairs)
+                lmax = 0.5 * (a00 + a11) + math.sqrt(0.25 * (a00 - a11) ** 2 + a01 * a01)
+                rad = math.sqrt(gate * (lmax + rmax))
+                for j in range(n_det):
+                    e0 = pts[j, 0] - h0
+                    e1 = pts[j, 1] - h1
+                    if math.sqrt(e0 * e0 + e1 * e1) <= rad:
+                        ev += 1
+            if not alive[k]:
+                continue
+            bj = 0
+            bg = -_INF
+            for j in range(n_det):
+                s00 = a00 + rvar[j]
+                s11 = a11 + rvar[j]
+                det = s00 * s11 - a01 * a01
+                nu0 = pts[j, 0] - h0
+                nu1 = pts[j, 1] - h1
+                dd = (s11 * nu0 * nu0 - 2.0 * a01 * nu0 * nu1 + s00 * nu1 * nu1) / det
+                if dd < gate:
+                    d2[k, j] = dd
+                    lg = -0.5 * dd - 0.5 * math.log(det) - _LOG_2PI
+                    log_g[k, j] = lg
+                    lik_row[j] = math.exp(lg)
+                    if lg > bg:
+                        bg = lg
+                        bj = j
+                else:
+                    lik_row[j] = 0.0
+            best[k] = bj
+            hit[k] = d2[k, bj] < gate
+            lik = _pairwise_sum(lik_row, 0, n_det) / lam
+            p_d = p_det if in_view[k] else 0.0
+            log_lr[k] = math.log(1.0 - p_d + p_d * lik)
+        evals[w] = ev
+        # Global nearest neighbour for the leads.
+        nl = 0
+        lead_rows = np.empty(n, dtype=np.int64)
+        for a in range(n):
+            la = leads[a]
+            if la >= 0 and alive[la]:
+                lead_rows[nl] = la
+                nl += 1
+        if nl:
+            cost = np.empty((nl, n_det + nl))
+            for r in range(nl):
+                for j in range(n_det):
+                    cost[r, j] = min(d2[lead_rows[r], j], gate)
+                for j in range(n_det, n_det + nl):
+                    cost[r, j] = gate
+            cols = lsap(cost)
+            for r in range(nl):
+                li = lead_rows[r]
+                cj = cols[r]
+                ok = cj < n_det and d2[li, min(cj, n_det - 1)] < gate
+                if ok:
+                    best[li] = cj
+                hit[li] = ok
+    else:
+        evals[w] = 0
+        for k in range(kk_all):
+            p_d = p_det if in_view[k] else 0.0
+            log_lr[k] = math.log(1.0 - p_d)
+    prior = np.empty(kk_all)
+    for k in range(kk_all):
+        prior[k] = fp[F_BETA] * score[k]
+        if alive[k]:
+            score[k] = prior[k] + log_lr[k]
+
+    # 4. Branching.
+    n_src = 0
+    src = np.empty(kk_all, dtype=np.int64)
+    any_hit = False
+    for k in range(kk_all):
+        if hit[k]:
+            any_hit = True
+            break
+    if any_hit and fp[F_BRANCH] < gate:
+        for k in range(kk_all):
+            if hit[k] and d2[k, best[k]] > fp[F_BRANCH]:
+                src[n_src] = k
+                n_src += 1
+    br_mean = np.empty((n_src, 3))
+    br_cov = np.empty((n_src, 3, 3))
+    br_score = np.empty(n_src)
+    br_age = np.empty(n_src, dtype=np.int64)
+    br_misses = np.empty(n_src, dtype=np.int64)
+    if n_src:
+        log_pd, log_lam = math.log(p_det), math.log(lam)
+        for i in range(n_src):
+            k = src[i]
+            score[k] = prior[k] + (log_pd + log_g[k, best[k]] - log_lam)
+            br_mean[i] = mean[k]
+            br_cov[i] = cov[k]
+            p_d = p_det if in_view[k] else 0.0
+            br_score[i] = prior[k] + math.log(1.0 - p_d)
+            br_age[i] = age[k] + 1
+            br_misses[i] = misses[k] + (1 if in_view[k] else 0)
+
+    # 5. EKF update of the hypotheses with a detection.
+    for k in range(kk_all):
+        if not hit[k]:
+            continue
+        j = best[k]
+        th = mean[k, 2]
+        h0 = mean[k, 0] + b * math.cos(th)
+        h1 = mean[k, 1] + b * math.sin(th)
+        pht, a00, a01, a11 = _pht(mean, cov, k, b)
+        s00 = a00 + rvar[j]
+        s11 = a11 + rvar[j]
+        det = s00 * s11 - a01 * a01
+        i00, i01, i11 = s11 / det, -a01 / det, s00 / det
+        nu0 = pts[j, 0] - h0
+        nu1 = pts[j, 1] - h1
+        gain = np.empty((3, 2))
+        for i in range(3):
+            gain[i, 0] = pht[i, 0] * i00 + pht[i, 1] * i01
+            gain[i, 1] = pht[i, 0] * i01 + pht[i, 1] * i11
+        for i in range(3):
+            mean[k, i] = mean[k, i] + (gain[i, 0] * nu0 + gain[i, 1] * nu1)
+        mean[k, 2] = (mean[k, 2] + _PI) % _TWO_PI - _PI
+        new = np.empty((3, 3))
+        for i in range(3):
+            for jj in range(3):
+                new[i, jj] = cov[k, i, jj] - (gain[i, 0] * pht[jj, 0] + gain[i, 1] * pht[jj, 1])
+        for i in range(3):
+            for jj in range(3):
+                cov[k, i, jj] = 0.5 * (new[i, jj] + new[jj, i])
+    for k in range(kk_all):
+        if alive[k]:
+            age[k] += 1
+        if hit[k]:
+            assoc[k] = best[k]
+            misses[k] = 0
+        else:
+            assoc[k] = -1
+            if alive[k] and in_view[k]:
+                misses[k] += 1
+    if n_src:
+        wantb = np.zeros((n, m), dtype=np.bool_)
+        protect = np.zeros(kk_all, dtype=np.bool_)
+        for i in range(n_src):
+            wantb[src[i] // m, src[i] % m] = True
+            protect[src[i]] = True
+        flat = np.empty(kk_all, dtype=np.int64)
+        cols = np.empty(kk_all, dtype=np.int64)
+        cnt = _allocate(wantb, score, alive, leads, protect, n, m, flat, cols)
+        for i in range(cnt):
+            target = (flat[i] // m) * m + cols[i]
+            pos = 0
+            while src[pos] != target:
+                pos += 1
+            fs = flat[i]
+            mean[fs] = br_mean[pos]
+            cov[fs] = br_cov[pos]
+            score[fs] = br_score[pos]
+            alive[fs] = True
+            age[fs] = br_age[pos]
+            misses[fs] = br_misses[pos]
+            assoc[fs] = -1
+
+    # 6. Prune, then drop duplicates.
+    kill = np.zeros(kk_all, dtype=np.bool_)
+    for k in range(kk_all):
+        tentative = age[k] <= ip[I_CONFIRM]
+        kill[k] = (
+            (tentative and misses[k] >= ip[I_TENTATIVE_MISSES])
+            or misses[k] > ip[I_MAX_MISSES]
+            or score[k] < fp[F_MIN_SCORE]
+        )
+    for a in range(n):
+        if leads[a] >= 0:
+            kill[leads[a]] = False
+    for k in range(kk_all):
+        alive[k] = alive[k] and not kill[k]
+    _drop_duplicates(mean, score, alive, assoc, m, fp[F_MERGE])
+
+    # 7. Unexplained detections (seeded in frames_b, after the draw).
+    need = False
+    for a in range(n):
+        for j in range(n_det):
+            want[a, j] = True
+    for k in range(kk_all):
+        if alive[k] and assoc[k] >= 0:
+            want[k // m, assoc[k]] = False
+    for a in range(n):
+        for j in range(n_det):
+            if want[a, j]:
+                need = True
+    return n_det, need
+
+
+@njit(cache=True)
+def _drop_duplicates(mean, score, alive, assoc, m, merge):
+    """:meth:`RelativeLocalizer._drop_duplicates` (in place on ``alive``)."""
+    kk_all = alive.shape[0]
+    cnt = 0
+    for k in range(kk_all):
+        if alive[k] and assoc[k] >= 0:
+            cnt += 1
+    if cnt < 2:
+        return
+    idx = np.empty(cnt, dtype=np.int64)
+    c = 0
+    amax = 0
+    for k in range(kk_all):
+        amax = max(amax, assoc[k])
+        if alive[k] and assoc[k] >= 0:
+            idx[c] = k
+            c += 1
+    th = np.empty(cnt)
+    key = np.empty(cnt, dtype=np.int64)
+    for i in range(cnt):
+        th[i] = mean[idx[i], 2]
+        key[i] = (idx[i] // m) * (amax + 1) + assoc[idx[i]]
+    o1 = np.argsort(th, kind="mergesort")  # lexsort((th, key)): th, then key, stably
+    k1 = np.empty(cnt, dtype=np.int64)
+    for i in range(cnt):
+        k1[i] = key[o1[i]]
+    o2 = np.argsort(k1, kind="mergesort")
+    order = np.empty(cnt, dtype=np.int64)
+    for i in range(cnt):
+        order[i] = o1[o2[i]]
+    sidx = np.empty(cnt, dtype=np.int64)
+    skey = np.empty(cnt, dtype=np.int64)
+    sth = np.empty(cnt)
+    ssc = np.empty(cnt)
+    for i in range(cnt):
+        sidx[i] = idx[order[i]]
+        skey[i] = key[order[i]]
+        sth[i] = th[order[i]]
+        ssc[i] = score[sidx[i]]
+    loser = np.zeros(cnt, dtype=np.bool_)
+    first = 0
+    for i in range(cnt):
+        if i > 0 and skey[i] != skey[i - 1]:
+            first = i
+        end = i == cnt - 1 or skey[i + 1] != skey[i]
+        j = first if end else i + 1
+        if j == i:
+            continue
+        d = abs((sth[j] - sth[i] + _PI) % _TWO_PI - _PI)
+        if d < merge:
+            if ssc[i] >= ssc[j]:
+                loser[j] = True
+            else:
+                loser[i] = True
+    for i in range(cnt):
+        if loser[i]:
+            alive[sidx[i]] = False
+
+
+@njit(cache=True)
+def _world_b(
+    w, mean, cov, score, alive, age, misses, assoc, leads, frames, uav, fp, ip,
+    n_det, pts, rvar, det_index, want, need, offsets, hrp,
+    o_pos, o_heading, o_cov, o_conf, o_assigned, o_det, o_feat, o_view,
+):  # fmt: skip
+    """Steps 7-8 of one world: the seeds (with the drawn ``offsets``) and the estimate."""
+    n, m, nh = ip[I_N], ip[I_M], ip[I_HEADINGS]
+    kk_all = n * m
+    b = fp[F_B]
+    mean = mean[w]
+    cov = cov[w]
+    score = score[w]
+    alive = alive[w]
+    age = age[w]
+    misses = misses[w]
+    assoc = assoc[w]
+    leads = leads[w]
+    height, roll, pitch = hrp[0], hrp[1], hrp[2]
+    step = 2.0 * _PI / nh
+
+    # 7. Seeds.
+    if n_det and need:
+        wrep = np.zeros((n, n_det * nh), dtype=np.bool_)
+        for a in range(n):
+            for j in range(n_det):
+                if want[a, j]:
+                    for h in range(nh):
+                        wrep[a, j * nh + h] = True
+        protect = np.zeros(kk_all, dtype=np.bool_)
+        flat = np.empty(kk_all, dtype=np.int64)
+        cols = np.empty(kk_all, dtype=np.int64)
+        cnt = _allocate(wrep, score, alive, leads, protect, n, m, flat, cols)
+        hv = fp[F_HEADING_SEED_VAR]
+        for i in range(cnt):
+            fs = flat[i]
+            a = fs // m
+            det = cols[i] // nh
+            head = offsets[a, det] * step + (cols[i] % nh) * step
+            c, s = math.cos(head), math.sin(head)
+            mean[fs, 0] = pts[det, 0] - b * c
+            mean[fs, 1] = pts[det, 1] - b * s
+            mean[fs, 2] = (head + _PI) % _TWO_PI - _PI
+            jx, jy = b * s, -b * c
+            r = rvar[det]
+            cov[fs, 0, 0] = r + jx * jx * hv
+            cov[fs, 1, 1] = r + jy * jy * hv
+            cov[fs, 0, 1] = jx * jy * hv
+            cov[fs, 1, 0] = jx * jy * hv
+            cov[fs, 0, 2] = jx * hv
+            cov[fs, 2, 0] = jx * hv
+            cov[fs, 1, 2] = jy * hv
+            cov[fs, 2, 1] = jy * hv
+            cov[fs, 2, 2] = hv
+            score[fs] = 0.0
+            alive[fs] = True
+            age[fs] = 0
+            misses[fs] = 0
+            assoc[fs] = det
+
+    # 8. Assignment.
+    frames[w] += 1
+    n_alive = 0
+    for k in range(kk_all):
+        if alive[k]:
+            n_alive += 1
+    aidx = np.empty(n_alive, dtype=np.int64)
+    c = 0
+    for k in range(kk_all):
+        if alive[k]:
+            aidx[c] = k
+            c += 1
+    tgt = np.empty(n_alive, dtype=np.int64)
+    keep = np.empty(n_alive, dtype=np.bool_)
+    n_coast = 0
+    for i in range(n_alive):
+        tgt[i] = assoc[aidx[i]]
+        keep[i] = tgt[i] >= 0
+        if not keep[i]:
+            n_coast += 1
+    n_tgt = n_det
+    if n_coast:
+        # Each identity's three best coasting hypotheses (lexsort by identity, then by
+        # -score), then all of them by -score, stably.
+        sel = np.empty(n_coast, dtype=np.int64)
+        n_sel = 0
+        i = 0
+        while i < n_alive:
+            a = aidx[i] // m
+            j = i
+            while j < n_alive and aidx[j] // m == a:
+                j += 1
+            nc_a = 0
+            for t in range(i, j):
+                if not keep[t]:
+                    nc_a += 1
+            if nc_a:
+                pos = np.empty(nc_a, dtype=np.int64)
+                neg = np.empty(nc_a)
+                q = 0
+                for t in range(i, j):
+                    if not keep[t]:
+                        pos[q] = t
+                        neg[q] = -score[aidx[t]]
+                        q += 1
+                o = np.argsort(neg, kind="mergesort")
+                for q in range(min(3, nc_a)):
+                    sel[n_sel] = pos[o[q]]
+                    n_sel += 1
+            i = j
+        neg = np.empty(n_sel)
+        for q in range(n_sel):
+            neg[q] = -score[aidx[sel[q]]]
+        o = np.argsort(neg, kind="mergesort")
+        order = np.empty(n_sel, dtype=np.int64)
+        hb = np.empty((n_sel, 2))
+        for q in range(n_sel):
+            order[q] = sel[o[q]]
+            k = aidx[order[q]]
+            hb[q, 0] = mean[k, 0] + b * math.cos(mean[k, 2])
+            hb[q, 1] = mean[k, 1] + b * math.sin(mean[k, 2])
+        r2 = fp[F_SAME_TARGET] ** 2
+        label = np.empty(n_sel, dtype=np.int64)
+        heads = np.empty(n_sel, dtype=np.int64)
+        n_heads = 0
+        for q in range(n_sel):
+            found = False
+            for hh in range(n_heads):
+                h = heads[hh]
+                dx = hb[q, 0] - hb[h, 0]
+                dy = hb[q, 1] - hb[h, 1]
+                if dx * dx + dy * dy < r2:
+                    label[q] = label[h]
+                    found = True
+                    break
+            if not found:
+                label[q] = n_tgt
+                heads[n_heads] = q
+                n_heads += 1
+                n_tgt += 1
+        for q in range(n_sel):
+            tgt[order[q]] = label[q]
+            keep[order[q]] = True
+    nt1 = max(n_tgt, 1)
+    best_score = np.full((n, nt1), -_INF)
+    best_hyp = np.full((n, nt1), -1, dtype=np.int64)
+    for i in range(n_alive):
+        if keep[i]:
+            k = aidx[i]
+            a = k // m
+            t = tgt[i]
+            if score[k] > best_score[a, t]:
+                best_score[a, t] = score[k]
+                best_hyp[a, t] = k
+    ncol = nt1 + n
+    cost = np.empty((n, ncol))
+    for a in range(n):
+        for t in range(nt1):
+            v = best_score[a, t]
+            cost[a, t] = -v if math.isfinite(v) else _BIG
+        for t in range(nt1, ncol):
+            cost[a, t] = _DUMMY
+    t_of = lsap(cost)
+    assigned = np.zeros(n, dtype=np.bool_)
+    chosen = np.full(n, -1, dtype=np.int64)
+    tk = np.zeros(n, dtype=np.int64)
+    for a in range(n):
+        if n_tgt:
+            tk[a] = min(t_of[a], n_tgt - 1)
+            assigned[a] = t_of[a] < n_tgt and math.isfinite(best_score[a, tk[a]])
+        if assigned[a]:
+            chosen[a] = best_hyp[a, tk[a]]
+    vals = np.empty(n)
+    for a in range(n):
+        vals[a] = cost[a, t_of[a]]
+    total = _pairwise_sum(vals, 0, n)
+    for a in range(n):
+        o_conf[w, a] = 0.0
+        if not assigned[a]:
+            continue
+        keep_v = cost[a, t_of[a]]
+        cost[a, t_of[a]] = _BIG
+        c2 = lsap(cost)
+        for r in range(n):
+            vals[r] = cost[r, c2[r]]
+        margin = _pairwise_sum(vals, 0, n) - total
+        cost[a, t_of[a]] = keep_v
+        o_conf[w, a] = 1.0 / (1.0 + math.exp(-min(margin, 700.0)))
+    for a in range(n):
+        o_assigned[w, a] = assigned[a]
+        o_det[w, a] = det_index[tk[a]] if (assigned[a] and tk[a] < n_det) else -1
+        if chosen[a] < 0:
+            bk = -1
+            bs = -_INF
+            for k in range(a * m, (a + 1) * m):
+                if alive[k] and (bk < 0 or score[k] > bs):
+                    bk = k
+                    bs = score[k]
+            chosen[a] = bk
+        leads[a] = chosen[a]
+    have_h = math.isfinite(height) and height > 0
+    rot = _tilt(roll, pitch)
+    jac = np.eye(3)
+    for a in range(n):
+        k = chosen[a]
+        if k >= 0:
+            th = mean[k, 2]
+            jac[0, 2] = -b * math.sin(th)
+            jac[1, 2] = b * math.cos(th)
+            _mat3_sandwich(jac, cov[k], o_cov[w, a])
+            o_heading[w, a] = th
+            p0 = mean[k, 0] + b * math.cos(th)
+            p1 = mean[k, 1] + b * math.sin(th)
+        else:
+            o_cov[w, a] = 0.0
+            o_cov[w, a, 0, 0] = 1e4
+            o_cov[w, a, 1, 1] = 1e4
+            o_cov[w, a, 2, 2] = _PI**2
+            o_heading[w, a] = 0.0
+            p0 = 0.0
+            p1 = 0.0
+        o_pos[w, a, 0] = p0
+        o_pos[w, a, 1] = p1
+        o_view[w, a] = False
+        o_feat[w, a, 0] = np.nan
+        o_feat[w, a, 1] = np.nan
+        if have_h:
+            xc0 = p0 * rot[0, 0] + p1 * rot[1, 0] - height * rot[2, 0]
+            xc1 = p0 * rot[0, 1] + p1 * rot[1, 1] - height * rot[2, 1]
+            xc2 = p0 * rot[0, 2] + p1 * rot[1, 2] - height * rot[2, 2]
+            safe = xc2 if abs(xc2) > 1e-9 else 1e-9
+            s0, s1 = xc0 / safe, xc1 / safe
+            u_pix = fp[F_FOCAL] * s0 + fp[F_CU]
+            v_pix = fp[F_FOCAL] * s1 + fp[F_CV]
+            if xc2 > 0:
+                o_feat[w, a, 0] = s0
+                o_feat[w, a, 1] = s1
+                o_view[w, a] = (
+                    k >= 0
+                    and u_pix >= 0
+                    and u_pix <= fp[F_WIDTH]
+                    and v_pix >= 0
+                    and v_pix <= fp[F_HEIGHT]
+                )
+
+
+@njit(cache=True)
+def _frames_a_range(
+    lo, hi, index, mean, cov, score, alive, age, misses, assoc, leads, uav, uav_init, evals,
+    feats, counts, sonar_r, sonar_v, att, gyro, odo, vel, fp, ip,
+    pts, rvar, det_index, want, hrp, n_det, need,
+):  # fmt: skip
+    for j in range(lo, hi):
+        nd, nd_need = _world_a(
+            index[j], mean, cov, score, alive, age, misses, assoc, leads, uav, uav_init,
+            evals, feats[j], counts[j], sonar_r[j], sonar_v[j], att[j], gyro[j], odo[j],
+            vel[j], fp, ip, pts[j], rvar[j], det_index[j], want[j], hrp[j],
+        )  # fmt: skip
+        n_det[j] = nd
+        need[j] = nd_need
+
+
+@njit(cache=True, parallel=True)
+def _frames_a_parallel(
+    chunks, index, mean, cov, score, alive, age, misses, assoc, leads, uav, uav_init, evals,
+    feats, counts, sonar_r, sonar_v, att, gyro, odo, vel, fp, ip,
+    pts, rvar, det_index, want, hrp, n_det, need,
+):  # fmt: skip
+    k = index.shape[0]
+    for c in prange(chunks):
+        _frames_a_range(
+            c * k // chunks, (c + 1) * k // chunks, index, mean, cov, score, alive, age,
+            misses, assoc, leads, uav, uav_init, evals, feats, counts, sonar_r, sonar_v,
+            att, gyro, odo, vel, fp, ip, pts, rvar, det_index, want, hrp, n_det, need,
+        )  # fmt: skip
+
+
+@njit(cache=True)
+def _frames_b_range(
+    lo, hi, index, mean, cov, score, alive, age, misses, assoc, leads, frames, uav, fp, ip,
+    n_det, pts, rvar, det_index, want, need, offsets, hrp,
+    o_pos, o_heading, o_cov, o_conf, o_assigned, o_det, o_feat, o_view,
+):  # fmt: skip
+    for j in range(lo, hi):
+        _world_b(
+            index[j], mean, cov, score, alive, age, misses, assoc, leads, frames, uav, fp,
+            ip, n_det[j], pts[j], rvar[j], det_index[j], want[j], need[j], offsets[j],
+            hrp[j], o_pos, o_heading, o_cov, o_conf, o_assigned, o_det, o_feat, o_view,
+        )  # fmt: skip
+
+
+@njit(cache=True, parallel=True)
+def _frames_b_parallel(
+    chunks, index, mean, cov, score, alive, age, misses, assoc, leads, frames, uav, fp, ip,
+    n_det, pts, rvar, det_index, want, need, offsets, hrp,
+    o_pos, o_heading, o_cov, o_conf, o_assigned, o_det, o_feat, o_view,
+):  # fmt: skip
+    k = index.shape[0]
+    for c in prange(chunks):
+        _frames_b_range(
+            c * k // chunks, (c + 1) * k // chunks, index, mean, cov, score, alive, age,
+            misses, assoc, leads, frames, uav, fp, ip, n_det, pts, rvar, det_index, want,
+            need, offsets, hrp, o_pos, o_heading, o_cov, o_conf, o_assigned, o_det, o_feat,
+            o_view,
+        )  # fmt: skip
