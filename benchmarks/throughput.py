@@ -174,12 +174,18 @@ def _vector(
     seconds: float,
     mode: str = MODE,
     vectorization: str = "vector_entry_point",
+    reference_filter: bool = False,
 ) -> tuple[float, float, float]:
-    """(env-steps/s, peak MB, warm-up s) of ``gym.make_vec`` with B worlds."""
+    """(env-steps/s, peak MB, warm-up s) of ``gym.make_vec`` with B worlds
+    (``reference_filter``: the estimated mode's per-world Python filter, the compiled
+    filter's reference, instead of the compiled one)."""
     import gymnasium as gym
     import numpy as np
 
     import uavugv_env  # noqa: F401
+    from uavugv_env.envs.modes import EstimatedMode
+
+    EstimatedMode.reference = bool(reference_filter)
 
     t0 = time.perf_counter()
     env = gym.make_vec(
@@ -358,6 +364,17 @@ def _measure(fn, *args):
     return value
 
 
+def _estimated_rows(sec: float) -> None:
+    """The estimated mode's rows (kinematic ground, N = 4) with the compiled filter and
+    with the per-world reference filter, side by side (one subprocess per row)."""
+    print("| B | compiled filter (env-steps/s) | reference filter (env-steps/s) | ratio |")
+    print("|---|---|---|---|")
+    for b in MODE_SIZES["estimated"]:
+        new, _, _ = _measure(_vector, b, "kinematic", sec, "estimated")
+        old, _, _ = _measure(_vector, b, "kinematic", sec, "estimated", "vector_entry_point", True)
+        print(f"| {b} | {new:,.0f} | {old:,.0f} | {new / old:.1f}x |", flush=True)
+
+
 def main(argv=None) -> None:
     from uavugv_env.cli import OneLineParser, positive_float, positive_int
 
@@ -371,8 +388,16 @@ def main(argv=None) -> None:
     parser.add_argument(
         "--big-envs", type=positive_int, default=1024, help="worlds of the B-settings rows"
     )
+    parser.add_argument(
+        "--estimated-only",
+        action="store_true",
+        help="only the estimated rows (kinematic ground), compiled and reference filter",
+    )
     args = parser.parse_args(argv)
     sec = 1.5 if args.quick else args.seconds
+    if args.estimated_only:
+        _estimated_rows(sec)
+        return
 
     # name, size, backend, mode, rate (None: not measured), MB, warm-up s
     rows: list[tuple] = []

@@ -28,8 +28,8 @@ import numpy as np
 from gymnasium import spaces
 
 from ..localization import RelativeLocalizer
+from ..localization.batch import BatchRelativeLocalizer
 from ..sim import kernels
-from ..sim.geometry import rot2d
 from .config import EnvConfig
 from .layout import Layout, Part
 
@@ -346,14 +346,20 @@ class ImageMode(ObservationMode):
 class EstimatedMode(KnownIdsMode):
     """Untagged robots whose identities the relative localization filter reconstructs.
 
-    One :class:`~uavugv_env.localization.RelativeLocalizer` per world (seeded from the
-    start's ``filter_seed``), stepped with each world's frame: ``features`` holds each
-    identity's assigned detection; ``detections``/``mask`` the raw ones for
-    identity-free use.
+    One filter per world (seeded from the start's ``filter_seed``), all B of them in one
+    compiled :class:`~uavugv_env.localization.batch.BatchRelativeLocalizer` stepped with
+    the frame's batch arrays: ``features`` holds each identity's assigned detection;
+    ``detections``/``mask`` the raw ones for identity-free use. With
+    ``reference = True`` (a class attribute, for tests and the side-by-side benchmark)
+    the worlds run the readable per-world
+    :class:`~uavugv_env.localization.RelativeLocalizer` instead, the compiled filter's
+    oracle (the same identities; poses and confidences equal to rounding).
     """
 
     name = "estimated"
     needs_detections = True
+    #: Run the readable per-world reference filter instead of the compiled batch one.
+    reference = False
 
     def _uav_parts(self) -> list[Part]:
         confidence = Part(
@@ -373,56 +379,113 @@ class EstimatedMode(KnownIdsMode):
         return [*_identity_ugv_parts(), *extra, *ObservationMode._ugv_parts(self)]
 
     def reset(self, batch_size: int) -> None:
-        self.localizers: list[RelativeLocalizer | None] = [None] * batch_size
-        self.estimates: list = [None] * batch_size
+        self._reference = bool(self.reference)
+        if self._reference:
+            self._localizers: list[RelativeLocalizer | None] = [None] * batch_size
+            self._estimates: list = [None] * batch_size
+        else:
+            self.filter = BatchRelativeLocalizer.from_sim_config(
+                self.config.sim, batch_size, params=self.config.localizer_params
+            )
 
     def reset_worlds(self, index, starts) -> None:
         cfg = self.config
-        for w, start in zip(index, starts, strict=True):
-            self.localizers[w] = RelativeLocalizer.from_sim_config(
-                cfg.sim, np.random.default_rng(start.filter_seed), params=cfg.localizer_params
+        rngs = [np.random.default_rng(start.filter_seed) for start in starts]
+        if not self._reference:
+            self.filter.reset(np.asarray(index, dtype=np.int64), rngs)
+            return
+        for w, rng in zip(index, rngs, strict=True):
+            self._localizers[w] = RelativeLocalizer.from_sim_config(
+                cfg.sim, rng, params=cfg.localizer_params
             )
-            self.estimates[w] = None
+            self._estimates[w] = None
+
+    @property
+    def localizers(self) -> list:
+        """Each world's filter: a :class:`~uavugv_env.localization.batch.WorldLocalizer`
+        view (the reference's :class:`RelativeLocalizer` with ``reference``)."""
+        if self._reference:
+            return self._localizers
+        return [self.filter.world(w) for w in range(self.filter.batch_size)]
+
+    @property
+    def estimates(self) -> list:
+        """Each world's last :class:`~uavugv_env.localization.LocalizationEstimate`."""
+        if self._reference:
+            return self._estimates
+        return [self.filter.estimate(w) for w in range(self.filter.batch_size)]
 
     def identities(self, sensed: Sensed):
         frame = sensed.frame
         det = frame.detections
         k = sensed.worlds.shape[0]
-        feats = np.zeros((k, self.n, 2))
-        vis = np.zeros((k, self.n), dtype=bool)
-        for j, w in enumerate(sensed.worlds):
-            est = self.localizers[w].step(frame.world(j), sensed.uav_velocity[j])
-            self.estimates[w] = est
-            idx = est.detection_index
-            hit = idx >= 0
-            vis[j] = hit
-            feats[j, hit] = det.features[j, idx[hit]]
+        if self._reference:
+            idx = np.empty((k, self.n), dtype=np.int64)
+            for j, w in enumerate(sensed.worlds):
+                est = self._localizers[w].step(frame.world(j), sensed.uav_velocity[j])
+                self._estimates[w] = est
+                idx[j] = est.detection_index
+        else:
+            self.filter.step(
+                det.features,
+                det.count,
+                frame.sonar_range_m,
+                frame.sonar_valid,
+                frame.imu_attitude,
+                frame.gyro,
+                frame.odometry_increments,
+                sensed.uav_velocity,
+                index=sensed.worlds,
+            )
+            idx = self.filter.est_detection_index[sensed.worlds]
+        vis = idx >= 0
+        if det.features.shape[1] == 0:
+            return np.zeros((k, self.n, 2)), vis
+        feats = np.take_along_axis(det.features, np.maximum(idx, 0)[..., None], axis=1)
+        feats[~vis] = 0.0
         return feats, vis
+
+    def _estimate_arrays(self, worlds):
+        """(position (K, N, 2), heading (K, N), confidence (K, N), UAV yaw (K,))."""
+        if self._reference:
+            ests = [self._estimates[w] for w in worlds]
+            return (
+                np.array([e.position_m for e in ests]),
+                np.array([e.heading_rad for e in ests]),
+                np.array([e.confidence for e in ests]),
+                np.array([e.uav_yaw_rad for e in ests]),
+            )
+        f = self.filter
+        return (
+            f.est_position[worlds],
+            f.est_heading[worlds],
+            f.est_confidence[worlds],
+            f.est_uav[worlds, 2],
+        )
 
     def values(self, sensed: Sensed, ids):
         uav, ugv = super().values(sensed, ids)
-        ests = [self.estimates[w] for w in sensed.worlds]
-        conf = np.array([e.confidence for e in ests])
+        _, heading, conf, yaw = self._estimate_arrays(sensed.worlds)
         uav["confidence"] = conf
         uav["detections"], uav["mask"] = sensed.slots, sensed.mask
         ugv["confidence"] = conf[..., None]
-        heading = np.array([e.heading_rad + e.uav_yaw_rad for e in ests])
+        heading = heading + yaw[:, None]
         ugv["est_heading"] = np.stack([np.cos(heading), np.sin(heading)], axis=-1)
         return uav, ugv
 
     def _rel_position(self, sensed: Sensed, ids) -> np.ndarray:
         # The filter's poses (frame Y) in world axes, relative to their centroid.
-        out = []
-        for w in sensed.worlds:
-            est = self.estimates[w]
-            ground = est.position_m @ rot2d(est.uav_yaw_rad).T
-            out.append(ground - ground.mean(axis=0))
-        return np.array(out)
+        pos, _, _, yaw = self._estimate_arrays(sensed.worlds)
+        c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+        ground = np.stack(
+            [c * pos[..., 0] - s * pos[..., 1], s * pos[..., 0] + c * pos[..., 1]], axis=-1
+        )
+        return ground - ground.mean(axis=1, keepdims=True)
 
     def metrics(self, sensed: Sensed, truth_y: np.ndarray) -> dict:
         """``id_accuracy`` (identity k right when its estimate is nearest to UGV k) and
         ``localization_rmse_m``, against the truth in the UAV's yaw-aligned frame Y."""
-        est = np.array([self.estimates[w].position_m for w in sensed.worlds])
+        est = self._estimate_arrays(sensed.worlds)[0]
         d = np.linalg.norm(est[:, :, None, :] - truth_y[:, None, :, :], axis=-1)
         right = np.argmin(d, axis=2) == np.arange(self.n)[None, :]
         err2 = np.sum((est - truth_y) ** 2, axis=-1)

@@ -312,9 +312,9 @@ def _in_contact(mean, alive, leads, n, margin, radius, out):
 
 
 @njit(cache=True)
-def _mat3_sandwich(f, p, out):
-    """``out = f @ p @ f.T`` for 3 × 3 arrays (sums in index order)."""
-    t = np.empty((3, 3))
+def _mat3_sandwich(f, p, out, t):
+    """``out = f @ p @ f.T`` for 3 × 3 arrays (sums in index order; ``t`` 3 × 3 scratch;
+    ``out`` may be ``p``)."""
     for i in range(3):
         for j in range(3):
             t[i, j] = f[i, 0] * p[0, j] + f[i, 1] * p[1, j] + f[i, 2] * p[2, j]
@@ -324,26 +324,31 @@ def _mat3_sandwich(f, p, out):
 
 
 @njit(cache=True)
-def _pht(mean, cov, k, b):
-    """``P H^T`` (3, 2) of hypothesis k and the entries a00, a01, a11 of ``H P H^T``."""
-    th = mean[k, 2]
-    bs, bc = b * math.sin(th), b * math.cos(th)
-    pht = np.empty((3, 2))
+def _pht(cov, k, bs, bc, pht):
+    """``P H^T`` of hypothesis k into ``pht`` (3, 2), and the entries a00, a01, a11 of
+    ``H P H^T`` (``bs, bc = b sin θ, b cos θ``)."""
     for i in range(3):
         pht[i, 0] = cov[k, i, 0] - bs * cov[k, i, 2]
         pht[i, 1] = cov[k, i, 1] + bc * cov[k, i, 2]
     a00 = pht[0, 0] - bs * pht[2, 0]
     a01 = pht[0, 1] - bs * pht[2, 1]
     a11 = pht[1, 1] + bc * pht[2, 1]
-    return pht, a00, a01, a11
+    return a00, a01, a11
 
 
 @njit(cache=True)
 def _allocate(want, score, alive, leads, protect, n, m, flat_out, col_out):
     """:meth:`RelativeLocalizer._allocate`: ``want`` (N, X) requests; ``protect`` (K,)
-    slots not to use. Writes the served (flat slot, column) pairs; returns their count."""
+    slots not to use. Writes the served (flat slot, column) pairs; returns their count.
+
+    The reference sorts each identity's slots by priority (dead -inf, live their
+    evidence, leads and protected +inf; stably) and gives the r-th request the r-th
+    slot if its priority is negative: the same as the dead free slots in slot order,
+    then the live ones with negative evidence by evidence (stably), which is what is
+    built here in O(M) per identity (plus an insertion sort of the few negative ones).
+    """
     x = want.shape[1]
-    prio = np.empty(m)
+    cand = np.empty(m, dtype=np.int64)
     cnt = 0
     for k in range(n):
         nreq = 0
@@ -352,26 +357,45 @@ def _allocate(want, score, alive, leads, protect, n, m, flat_out, col_out):
                 nreq += 1
         if nreq == 0:
             continue
+        nc = 0
         for s in range(m):
             f = k * m + s
-            prio[s] = score[f] if alive[f] else -_INF
-            if protect[f]:
-                prio[s] = _INF
-        for kk in range(n):
-            lk = leads[kk]
-            if lk >= k * m and lk < (k + 1) * m:
-                prio[lk - k * m] = _INF
-        order = np.argsort(prio, kind="mergesort")  # weakest first, stable
+            if alive[f] or protect[f]:
+                continue
+            lead = False
+            for kk in range(n):
+                if leads[kk] == f:
+                    lead = True
+            if not lead:
+                cand[nc] = s
+                nc += 1
+        n_dead = nc
+        if nreq > n_dead:
+            for s in range(m):
+                f = k * m + s
+                if not alive[f] or protect[f] or not score[f] < 0.0:
+                    continue
+                lead = False
+                for kk in range(n):
+                    if leads[kk] == f:
+                        lead = True
+                if lead:
+                    continue
+                v = score[f]
+                pos = nc
+                while pos > n_dead and score[k * m + cand[pos - 1]] > v:
+                    cand[pos] = cand[pos - 1]
+                    pos -= 1
+                cand[pos] = s
+                nc += 1
         rank = 0
         for c in range(x):
             if not want[k, c]:
                 continue
-            if rank < m:
-                s = order[rank]
-                if prio[s] < 0.0:
-                    flat_out[cnt] = k * m + s
-                    col_out[cnt] = c
-                    cnt += 1
+            if rank < nc:
+                flat_out[cnt] = k * m + cand[rank]
+                col_out[cnt] = c
+                cnt += 1
             rank += 1
     return cnt
 
@@ -412,9 +436,15 @@ def _world_a(
         if alive[k]:
             any_alive = True
             break
+    # cos, sin of every slot's heading after the prediction (steps 3 and 5 reuse them)
+    cth = np.empty(kk_all)
+    sth = np.empty(kk_all)
+    scratch = np.empty((3, 3))
+    pht = np.empty((3, 2))
 
     # 1. Predict.
-    if not first and any_alive:
+    predicted = not first and any_alive
+    if predicted:
         cy, sy = math.cos(yaw_prev), math.sin(yaw_prev)
         sh0 = (cy * vel[0] + sy * vel[1]) * dt
         sh1 = (-sy * vel[0] + cy * vel[1]) * dt
@@ -451,7 +481,7 @@ def _world_a(
             f[1, 0] = -sz
             f[1, 1] = cz
             f[1, 2] = -sz * gx + cz * gy
-            _mat3_sandwich(f, cov[k], cov[k])
+            _mat3_sandwich(f, cov[k], cov[k], scratch)
             if touch[k]:
                 q_pos = fp[F_Q_POS] + fp[F_Q_POS_CONTACT]
                 q_head = fp[F_Q_HEADING] + fp[F_Q_HEADING_CONTACT]
@@ -459,11 +489,15 @@ def _world_a(
                 q_pos = fp[F_Q_POS]
                 q_head = fp[F_Q_HEADING]
             uc, us = math.cos(mean[k, 2]), math.sin(mean[k, 2])
+            cth[k], sth[k] = uc, us
             cov[k, 0, 0] += q_pos + q_travel * uc * uc
             cov[k, 1, 1] += q_pos + q_travel * us * us
             cov[k, 0, 1] += q_travel * uc * us
             cov[k, 1, 0] += q_travel * uc * us
             cov[k, 2, 2] += q_head
+    else:
+        for k in range(kk_all):
+            cth[k], sth[k] = math.cos(mean[k, 2]), math.sin(mean[k, 2])
 
     # 2. Detections in Y.
     have_height = math.isfinite(height) and height > 0
@@ -496,9 +530,8 @@ def _world_a(
     area = 1.0
     if have_height:
         for k in range(kk_all):
-            th = mean[k, 2]
-            h0 = mean[k, 0] + b * math.cos(th)
-            h1 = mean[k, 1] + b * math.sin(th)
+            h0 = mean[k, 0] + b * cth[k]
+            h1 = mean[k, 1] + b * sth[k]
             xc0 = h0 * rot[0, 0] + h1 * rot[1, 0] - height * rot[2, 0]
             xc1 = h0 * rot[0, 1] + h1 * rot[1, 1] - height * rot[2, 1]
             xc2 = h0 * rot[0, 2] + h1 * rot[1, 2] - height * rot[2, 2]
@@ -530,10 +563,11 @@ def _world_a(
         lik_row = np.empty(n_det)
         lam = (fp[F_CLUTTER] + p_det * (n - 1) + 0.1) / area
         for k in range(kk_all):
-            th = mean[k, 2]
-            h0 = mean[k, 0] + b * math.cos(th)
-            h1 = mean[k, 1] + b * math.sin(th)
-            _, a00, a01, a11 = _pht(mean, cov, k, b)
+            if dense and not alive[k]:
+                continue
+            h0 = mean[k, 0] + b * cth[k]
+            h1 = mean[k, 1] + b * sth[k]
+            a00, a01, a11 = _pht(cov, k, b * sth[k], b * cth[k], pht)
             if not dense:  # the k-d tree's candidate count (the same pairs)
                 lmax = 0.5 * (a00 + a11) + math.sqrt(0.25 * (a00 - a11) ** 2 + a01 * a01)
                 rad = math.sqrt(gate * (lmax + rmax))
@@ -634,34 +668,32 @@ def _world_a(
             br_misses[i] = misses[k] + (1 if in_view[k] else 0)
 
     # 5. EKF update of the hypotheses with a detection.
+    gain = np.empty((3, 2))
     for k in range(kk_all):
         if not hit[k]:
             continue
         j = best[k]
-        th = mean[k, 2]
-        h0 = mean[k, 0] + b * math.cos(th)
-        h1 = mean[k, 1] + b * math.sin(th)
-        pht, a00, a01, a11 = _pht(mean, cov, k, b)
+        h0 = mean[k, 0] + b * cth[k]
+        h1 = mean[k, 1] + b * sth[k]
+        a00, a01, a11 = _pht(cov, k, b * sth[k], b * cth[k], pht)
         s00 = a00 + rvar[j]
         s11 = a11 + rvar[j]
         det = s00 * s11 - a01 * a01
         i00, i01, i11 = s11 / det, -a01 / det, s00 / det
         nu0 = pts[j, 0] - h0
         nu1 = pts[j, 1] - h1
-        gain = np.empty((3, 2))
         for i in range(3):
             gain[i, 0] = pht[i, 0] * i00 + pht[i, 1] * i01
             gain[i, 1] = pht[i, 0] * i01 + pht[i, 1] * i11
         for i in range(3):
             mean[k, i] = mean[k, i] + (gain[i, 0] * nu0 + gain[i, 1] * nu1)
         mean[k, 2] = (mean[k, 2] + _PI) % _TWO_PI - _PI
-        new = np.empty((3, 3))
         for i in range(3):
             for jj in range(3):
-                new[i, jj] = cov[k, i, jj] - (gain[i, 0] * pht[jj, 0] + gain[i, 1] * pht[jj, 1])
+                scratch[i, jj] = cov[k, i, jj] - (gain[i, 0] * pht[jj, 0] + gain[i, 1] * pht[jj, 1])
         for i in range(3):
             for jj in range(3):
-                cov[k, i, jj] = 0.5 * (new[i, jj] + new[jj, i])
+                cov[k, i, jj] = 0.5 * (scratch[i, jj] + scratch[jj, i])
     for k in range(kk_all):
         if alive[k]:
             age[k] += 1
@@ -728,62 +760,55 @@ def _world_a(
 
 @njit(cache=True)
 def _drop_duplicates(mean, score, alive, assoc, m, merge):
-    """:meth:`RelativeLocalizer._drop_duplicates` (in place on ``alive``)."""
+    """:meth:`RelativeLocalizer._drop_duplicates` (in place on ``alive``).
+
+    The reference's ``lexsort((θ, key))`` orders the live associated hypotheses by
+    identity, detection, then heading, ties in slot order; here each identity's (slots
+    are grouped by identity already) are insertion-sorted by (detection, heading),
+    which is the same stable order.
+    """
     kk_all = alive.shape[0]
-    cnt = 0
-    for k in range(kk_all):
-        if alive[k] and assoc[k] >= 0:
+    n = kk_all // m
+    grp = np.empty(m, dtype=np.int64)
+    loser = np.zeros(m, dtype=np.bool_)
+    for a in range(n):
+        cnt = 0
+        for s in range(m):
+            k = a * m + s
+            if not (alive[k] and assoc[k] >= 0):
+                continue
+            ka, th = assoc[k], mean[k, 2]
+            pos = cnt
+            while pos > 0:
+                prev = grp[pos - 1]
+                pa = assoc[prev]
+                if pa > ka or (pa == ka and mean[prev, 2] > th):
+                    grp[pos] = prev
+                    pos -= 1
+                else:
+                    break
+            grp[pos] = k
             cnt += 1
-    if cnt < 2:
-        return
-    idx = np.empty(cnt, dtype=np.int64)
-    c = 0
-    amax = 0
-    for k in range(kk_all):
-        amax = max(amax, assoc[k])
-        if alive[k] and assoc[k] >= 0:
-            idx[c] = k
-            c += 1
-    th = np.empty(cnt)
-    key = np.empty(cnt, dtype=np.int64)
-    for i in range(cnt):
-        th[i] = mean[idx[i], 2]
-        key[i] = (idx[i] // m) * (amax + 1) + assoc[idx[i]]
-    o1 = np.argsort(th, kind="mergesort")  # lexsort((th, key)): th, then key, stably
-    k1 = np.empty(cnt, dtype=np.int64)
-    for i in range(cnt):
-        k1[i] = key[o1[i]]
-    o2 = np.argsort(k1, kind="mergesort")
-    order = np.empty(cnt, dtype=np.int64)
-    for i in range(cnt):
-        order[i] = o1[o2[i]]
-    sidx = np.empty(cnt, dtype=np.int64)
-    skey = np.empty(cnt, dtype=np.int64)
-    sth = np.empty(cnt)
-    ssc = np.empty(cnt)
-    for i in range(cnt):
-        sidx[i] = idx[order[i]]
-        skey[i] = key[order[i]]
-        sth[i] = th[order[i]]
-        ssc[i] = score[sidx[i]]
-    loser = np.zeros(cnt, dtype=np.bool_)
-    first = 0
-    for i in range(cnt):
-        if i > 0 and skey[i] != skey[i - 1]:
-            first = i
-        end = i == cnt - 1 or skey[i + 1] != skey[i]
-        j = first if end else i + 1
-        if j == i:
+        if cnt < 2:
             continue
-        d = abs((sth[j] - sth[i] + _PI) % _TWO_PI - _PI)
-        if d < merge:
-            if ssc[i] >= ssc[j]:
-                loser[j] = True
-            else:
-                loser[i] = True
-    for i in range(cnt):
-        if loser[i]:
-            alive[sidx[i]] = False
+        loser[:cnt] = False
+        first = 0
+        for i in range(cnt):
+            if i > 0 and assoc[grp[i]] != assoc[grp[i - 1]]:
+                first = i
+            end = i == cnt - 1 or assoc[grp[i + 1]] != assoc[grp[i]]
+            j = first if end else i + 1
+            if j == i:
+                continue
+            d = abs((mean[grp[j], 2] - mean[grp[i], 2] + _PI) % _TWO_PI - _PI)
+            if d < merge:
+                if score[grp[i]] >= score[grp[j]]:
+                    loser[j] = True
+                else:
+                    loser[i] = True
+        for i in range(cnt):
+            if loser[i]:
+                alive[grp[i]] = False
 
 
 @njit(cache=True)
@@ -878,32 +903,36 @@ def _world_b(
             j = i
             while j < n_alive and aidx[j] // m == a:
                 j += 1
-            nc_a = 0
-            for t in range(i, j):
-                if not keep[t]:
-                    nc_a += 1
-            if nc_a:
-                pos = np.empty(nc_a, dtype=np.int64)
-                neg = np.empty(nc_a)
-                q = 0
+            # the first three of a stable sort by -score: the best, ties by position
+            for _ in range(3):
+                pick = -1
                 for t in range(i, j):
-                    if not keep[t]:
-                        pos[q] = t
-                        neg[q] = -score[aidx[t]]
-                        q += 1
-                o = np.argsort(neg, kind="mergesort")
-                for q in range(min(3, nc_a)):
-                    sel[n_sel] = pos[o[q]]
-                    n_sel += 1
+                    if keep[t]:
+                        continue
+                    taken = False
+                    for q in range(n_sel):
+                        if sel[q] == t:
+                            taken = True
+                    if taken:
+                        continue
+                    if pick < 0 or score[aidx[t]] > score[aidx[pick]]:
+                        pick = t
+                if pick < 0:
+                    break
+                sel[n_sel] = pick
+                n_sel += 1
             i = j
-        neg = np.empty(n_sel)
-        for q in range(n_sel):
-            neg[q] = -score[aidx[sel[q]]]
-        o = np.argsort(neg, kind="mergesort")
+        # all of them by -score, stably (insertion sort)
         order = np.empty(n_sel, dtype=np.int64)
+        for q in range(n_sel):
+            v = score[aidx[sel[q]]]
+            pos = q
+            while pos > 0 and score[aidx[order[pos - 1]]] < v:
+                order[pos] = order[pos - 1]
+                pos -= 1
+            order[pos] = sel[q]
         hb = np.empty((n_sel, 2))
         for q in range(n_sel):
-            order[q] = sel[o[q]]
             k = aidx[order[q]]
             hb[q, 0] = mean[k, 0] + b * math.cos(mean[k, 2])
             hb[q, 1] = mean[k, 1] + b * math.sin(mean[k, 2])
@@ -989,13 +1018,14 @@ def _world_b(
     have_h = math.isfinite(height) and height > 0
     rot = _tilt(roll, pitch)
     jac = np.eye(3)
+    scratch = np.empty((3, 3))
     for a in range(n):
         k = chosen[a]
         if k >= 0:
             th = mean[k, 2]
             jac[0, 2] = -b * math.sin(th)
             jac[1, 2] = b * math.cos(th)
-            _mat3_sandwich(jac, cov[k], o_cov[w, a])
+            _mat3_sandwich(jac, cov[k], o_cov[w, a], scratch)
             o_heading[w, a] = th
             p0 = mean[k, 0] + b * math.cos(th)
             p1 = mean[k, 1] + b * math.sin(th)
