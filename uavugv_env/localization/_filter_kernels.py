@@ -22,6 +22,13 @@ the same way. Sums of more than two terms that numpy reduces (``np.sum``) use nu
 pairwise summation (:func:`_pairwise_sum`). What may differ by rounding: 3 × 3 matrix
 products (numpy may call BLAS, with fused multiply-adds) and the elementary functions
 (numpy's SIMD ``exp``/``log``/``sin``/``cos`` against libm), a few ulps per frame.
+
+Dead slots are not predicted (their content is never read: slot allocation overwrites
+every field), so the only output that can differ beyond rounding is the diagnostic
+``likelihood_evaluations`` in the k-d tree regime (K · M >= 4096 pairs): here it counts
+the live hypotheses' candidate pairs (the ones whose likelihoods are evaluated), the
+reference also the dead slots' (evaluated there and discarded). In the dense regime both
+report K · M.
 """
 
 from __future__ import annotations
@@ -464,6 +471,8 @@ def _world_a(
         f[2, 2] = 1.0
         q_travel = fp[F_Q_TRAVEL]
         for k in range(kk_all):
+            if not alive[k]:  # a dead slot's content is never read
+                continue
             ident = k // m
             th = mean[k, 2]
             c, s = math.cos(th), math.sin(th)
@@ -497,6 +506,8 @@ def _world_a(
             cov[k, 2, 2] += q_head
     else:
         for k in range(kk_all):
+            if not alive[k]:  # a dead slot's content is never read
+                continue
             cth[k], sth[k] = math.cos(mean[k, 2]), math.sin(mean[k, 2])
 
     # 2. Detections in Y.
@@ -530,6 +541,8 @@ def _world_a(
     area = 1.0
     if have_height:
         for k in range(kk_all):
+            if not alive[k]:  # a dead slot's content is never read
+                continue
             h0 = mean[k, 0] + b * cth[k]
             h1 = mean[k, 1] + b * sth[k]
             xc0 = h0 * rot[0, 0] + h1 * rot[1, 0] - height * rot[2, 0]
@@ -549,8 +562,9 @@ def _world_a(
     best = np.zeros(kk_all, dtype=np.int64)
     hit = np.zeros(kk_all, dtype=np.bool_)
     log_lr = np.empty(kk_all)
-    d2 = np.full((kk_all, max(n_det, 1)), _INF)
-    log_g = np.full((kk_all, max(n_det, 1)), -_INF)
+    # (rows of the live slots only are written and read)
+    d2 = np.empty((kk_all, max(n_det, 1)))
+    log_g = np.empty((kk_all, max(n_det, 1)))
     lam = 1.0
     if n_det and any_alive:
         ev = 0
@@ -563,12 +577,12 @@ def _world_a(
         lik_row = np.empty(n_det)
         lam = (fp[F_CLUTTER] + p_det * (n - 1) + 0.1) / area
         for k in range(kk_all):
-            if dense and not alive[k]:
+            if not alive[k]:
                 continue
             h0 = mean[k, 0] + b * cth[k]
             h1 = mean[k, 1] + b * sth[k]
             a00, a01, a11 = _pht(cov, k, b * sth[k], b * cth[k], pht)
-            if not dense:  # the k-d tree's candidate count (the same pairs)
+            if not dense:  # the k-d tree's candidate count (live slots, module docstring)
                 lmax = 0.5 * (a00 + a11) + math.sqrt(0.25 * (a00 - a11) ** 2 + a01 * a01)
                 rad = math.sqrt(gate * (lmax + rmax))
                 for j in range(n_det):
@@ -576,8 +590,6 @@ def _world_a(
                     e1 = pts[j, 1] - h1
                     if math.sqrt(e0 * e0 + e1 * e1) <= rad:
                         ev += 1
-            if not alive[k]:
-                continue
             bj = 0
             bg = -_INF
             for j in range(n_det):
@@ -596,6 +608,8 @@ def _world_a(
                         bg = lg
                         bj = j
                 else:
+                    d2[k, j] = _INF
+                    log_g[k, j] = -_INF
                     lik_row[j] = 0.0
             best[k] = bj
             hit[k] = d2[k, bj] < gate
