@@ -184,23 +184,31 @@ def lsap(cost):
     same assignment, ties included.
     """
     nr, nc = cost.shape
-    u = np.zeros(nr)
-    v = np.zeros(nc)
-    spc = np.empty(nc)
-    path = np.full(nc, -1, dtype=np.int64)
-    col4row = np.full(nr, -1, dtype=np.int64)
-    row4col = np.full(nc, -1, dtype=np.int64)
-    in_sr = np.zeros(nr, dtype=np.bool_)
-    in_sc = np.zeros(nc, dtype=np.bool_)
-    remaining = np.empty(nc, dtype=np.int64)
+    col4row = np.empty(nr, dtype=np.int64)
+    _lsap(cost, col4row, np.empty(nr), np.empty(nc), np.empty(nc), np.empty(nc, dtype=np.int64),
+          np.empty(nc, dtype=np.int64), np.empty(nr, dtype=np.bool_),
+          np.empty(nc, dtype=np.bool_), np.empty(nc, dtype=np.int64))  # fmt: skip
+    return col4row
+
+
+@njit(cache=True)
+def _lsap(cost, col4row, u, v, spc, path, row4col, in_sr, in_sc, remaining):
+    """:func:`lsap` into ``col4row`` (nr,) with work arrays of at least nr (``u``,
+    ``in_sr``) and nc (the others) entries."""
+    nr, nc = cost.shape
+    u[:nr] = 0.0
+    v[:nc] = 0.0
+    path[:nc] = -1
+    col4row[:nr] = -1
+    row4col[:nc] = -1
     for cur in range(nr):
         min_val = 0.0
         n_rem = nc
         for it in range(nc):
             remaining[it] = nc - it - 1
-        in_sr[:] = False
-        in_sc[:] = False
-        spc[:] = _INF
+        in_sr[:nr] = False
+        in_sc[:nc] = False
+        spc[:nc] = _INF
         sink = -1
         i = cur
         while sink == -1:
@@ -218,8 +226,8 @@ def lsap(cost):
                     index = it
             min_val = lowest
             if index < 0 or min_val == _INF:  # infeasible (not with finite costs)
-                col4row[:] = -1
-                return col4row
+                col4row[:nr] = -1
+                return
             j = remaining[index]
             if row4col[j] == -1:
                 sink = j
@@ -244,7 +252,6 @@ def lsap(cost):
             j = prev
             if i == cur:
                 break
-    return col4row
 
 
 @njit(cache=True)
@@ -582,8 +589,12 @@ def _world_a(
             h0 = mean[k, 0] + b * cth[k]
             h1 = mean[k, 1] + b * sth[k]
             a00, a01, a11 = _pht(cov, k, b * sth[k], b * cth[k], pht)
+            # An exact pre-gate: S = H P H^T + r I, so d2 >= |ν|² / (λ_max(H P H^T) + r):
+            # pairs farther than sqrt(gate (λ_max + max r)) cannot pass (a relative margin
+            # of 1e-9 keeps the borderline ones for the exact test).
+            lmax = 0.5 * (a00 + a11) + math.sqrt(0.25 * (a00 - a11) ** 2 + a01 * a01)
+            far2 = gate * (lmax + rmax) * (1.0 + 1e-9)
             if not dense:  # the k-d tree's candidate count (live slots, module docstring)
-                lmax = 0.5 * (a00 + a11) + math.sqrt(0.25 * (a00 - a11) ** 2 + a01 * a01)
                 rad = math.sqrt(gate * (lmax + rmax))
                 for j in range(n_det):
                     e0 = pts[j, 0] - h0
@@ -593,11 +604,16 @@ def _world_a(
             bj = 0
             bg = -_INF
             for j in range(n_det):
+                nu0 = pts[j, 0] - h0
+                nu1 = pts[j, 1] - h1
+                if nu0 * nu0 + nu1 * nu1 > far2:
+                    d2[k, j] = _INF
+                    log_g[k, j] = -_INF
+                    lik_row[j] = 0.0
+                    continue
                 s00 = a00 + rvar[j]
                 s11 = a11 + rvar[j]
                 det = s00 * s11 - a01 * a01
-                nu0 = pts[j, 0] - h0
-                nu1 = pts[j, 1] - h1
                 dd = (s11 * nu0 * nu0 - 2.0 * a01 * nu0 * nu1 + s00 * nu1 * nu1) / det
                 if dd < gate:
                     d2[k, j] = dd
@@ -642,9 +658,9 @@ def _world_a(
                 hit[li] = ok
     else:
         evals[w] = 0
+        log_miss = math.log(1.0 - p_det)
         for k in range(kk_all):
-            p_d = p_det if in_view[k] else 0.0
-            log_lr[k] = math.log(1.0 - p_d)
+            log_lr[k] = log_miss if in_view[k] else 0.0  # log(1 - 0) = 0
     prior = np.empty(kk_all)
     for k in range(kk_all):
         prior[k] = fp[F_BETA] * score[k]
@@ -676,8 +692,7 @@ def _world_a(
             score[k] = prior[k] + (log_pd + log_g[k, best[k]] - log_lam)
             br_mean[i] = mean[k]
             br_cov[i] = cov[k]
-            p_d = p_det if in_view[k] else 0.0
-            br_score[i] = prior[k] + math.log(1.0 - p_d)
+            br_score[i] = prior[k] + (math.log(1.0 - p_det) if in_view[k] else 0.0)
             br_age[i] = age[k] + 1
             br_misses[i] = misses[k] + (1 if in_view[k] else 0)
 
@@ -991,7 +1006,17 @@ def _world_b(
             cost[a, t] = -v if math.isfinite(v) else _BIG
         for t in range(nt1, ncol):
             cost[a, t] = _DUMMY
-    t_of = lsap(cost)
+    t_of = np.empty(n, dtype=np.int64)
+    c2 = np.empty(n, dtype=np.int64)
+    w_u = np.empty(n)
+    w_v = np.empty(ncol)
+    w_spc = np.empty(ncol)
+    w_path = np.empty(ncol, dtype=np.int64)
+    w_r4c = np.empty(ncol, dtype=np.int64)
+    w_sr = np.empty(n, dtype=np.bool_)
+    w_sc = np.empty(ncol, dtype=np.bool_)
+    w_rem = np.empty(ncol, dtype=np.int64)
+    _lsap(cost, t_of, w_u, w_v, w_spc, w_path, w_r4c, w_sr, w_sc, w_rem)
     assigned = np.zeros(n, dtype=np.bool_)
     chosen = np.full(n, -1, dtype=np.int64)
     tk = np.zeros(n, dtype=np.int64)
@@ -1011,7 +1036,7 @@ def _world_b(
             continue
         keep_v = cost[a, t_of[a]]
         cost[a, t_of[a]] = _BIG
-        c2 = lsap(cost)
+        _lsap(cost, c2, w_u, w_v, w_spc, w_path, w_r4c, w_sr, w_sc, w_rem)
         for r in range(n):
             vals[r] = cost[r, c2[r]]
         margin = _pairwise_sum(vals, 0, n) - total
