@@ -225,11 +225,7 @@ class BatchRelativeLocalizer:
 
         Everything is validated before any world changes.
         """
-        idx = (
-            np.arange(self.batch_size)
-            if index is None
-            else as_index(index, self.batch_size)
-        )
+        idx = np.arange(self.batch_size) if index is None else as_index(index, self.batch_size)
         kk = idx.shape[0]
         feats = np.ascontiguousarray(features, dtype=float)
         if feats.ndim != 3 or feats.shape[0] != kk or feats.shape[2] != 2:
@@ -348,7 +344,5 @@ class WorldLocalizer:
     _leads = property(lambda self: self.batch.leads[self.w])
     frames = property(lambda self: int(self.batch.frames[self.w]))
     rng = property(lambda self: self.batch.rng[self.w])
-    likelihood_evaluations = property(
-        lambda self: int(self.batch.likelihood_evaluations[self.w])
-    )
+    likelihood_evaluations = property(lambda self: int(self.batch.likelihood_evaluations[self.w]))
     estimate = property(lambda self: self.batch.estimate(self.w))
