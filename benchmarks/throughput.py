@@ -174,18 +174,12 @@ def _vector(
     seconds: float,
     mode: str = MODE,
     vectorization: str = "vector_entry_point",
-    reference_filter: bool = False,
 ) -> tuple[float, float, float]:
-    """(env-steps/s, peak MB, warm-up s) of ``gym.make_vec`` with B worlds
-    (``reference_filter``: the estimated mode's per-world Python filter, the compiled
-    filter's reference, instead of the compiled one)."""
+    """(env-steps/s, peak MB, warm-up s) of ``gym.make_vec`` with B worlds."""
     import gymnasium as gym
     import numpy as np
 
     import uavugv_env  # noqa: F401
-    from uavugv_env.envs.modes import EstimatedMode
-
-    EstimatedMode.reference = bool(reference_filter)
 
     t0 = time.perf_counter()
     env = gym.make_vec(
@@ -364,15 +358,56 @@ def _measure(fn, *args):
     return value
 
 
+def _estimated(b: int, seconds: float, reference: bool) -> tuple[float, float]:
+    """(env-steps/s, env-steps per CPU-second) of the estimated vector env (kinematic
+    ground, N = 4, B worlds) with the compiled filter, or the per-world reference one."""
+    import gymnasium as gym
+    import numpy as np
+
+    import uavugv_env  # noqa: F401
+    from uavugv_env.envs.modes import EstimatedMode
+
+    EstimatedMode.reference = bool(reference)
+    env = gym.make_vec(
+        "UavUgv-v0",
+        num_envs=b,
+        vectorization_mode="vector_entry_point",
+        observation_mode="estimated",
+        ground_backend="kinematic",
+    )
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    acts = [
+        rng.uniform(-1, 1, (b, env.single_action_space.shape[0])).astype(np.float32)
+        for _ in range(8)
+    ]
+    for i in range(3):
+        env.step(acts[i])
+    steps, t0, c0 = 0, time.perf_counter(), time.process_time()
+    while steps < 3 or time.perf_counter() - t0 < seconds:
+        env.step(acts[steps % 8])
+        steps += 1
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    env.close()
+    return b * steps / wall, b * steps / max(cpu, 1e-9)
+
+
 def _estimated_rows(sec: float) -> None:
     """The estimated mode's rows (kinematic ground, N = 4) with the compiled filter and
-    with the per-world reference filter, side by side (one subprocess per row)."""
-    print("| B | compiled filter (env-steps/s) | reference filter (env-steps/s) | ratio |")
-    print("|---|---|---|---|")
+    with the per-world reference filter, side by side (one subprocess per row; threads
+    of the compiled kernels: ``UAVUGV_NUM_THREADS``, default 1)."""
+    print(
+        "| B | compiled (env-steps/s) | per CPU-s | reference (env-steps/s) | per CPU-s | ratio |"
+    )
+    print("|---|---|---|---|---|---|")
     for b in MODE_SIZES["estimated"]:
-        new, _, _ = _measure(_vector, b, "kinematic", sec, "estimated")
-        old, _, _ = _measure(_vector, b, "kinematic", sec, "estimated", "vector_entry_point", True)
-        print(f"| {b} | {new:,.0f} | {old:,.0f} | {new / old:.1f}x |", flush=True)
+        new, new_cpu = _measure(_estimated, b, sec, False)
+        old, old_cpu = _measure(_estimated, b, sec, True)
+        print(
+            f"| {b} | {new:,.0f} | {new_cpu:,.0f} | {old:,.0f} | {old_cpu:,.0f} "
+            f"| {new / old:.1f}x |",
+            flush=True,
+        )
 
 
 def main(argv=None) -> None:
