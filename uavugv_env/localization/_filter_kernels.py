@@ -196,19 +196,23 @@ def _lsap(cost, col4row, u, v, spc, path, row4col, in_sr, in_sc, remaining):
     """:func:`lsap` into ``col4row`` (nr,) with work arrays of at least nr (``u``,
     ``in_sr``) and nc (the others) entries."""
     nr, nc = cost.shape
-    u[:nr] = 0.0
-    v[:nc] = 0.0
-    path[:nc] = -1
-    col4row[:nr] = -1
-    row4col[:nc] = -1
+    for i in range(nr):
+        u[i] = 0.0
+        col4row[i] = -1
+    for j in range(nc):
+        v[j] = 0.0
+        path[j] = -1
+        row4col[j] = -1
     for cur in range(nr):
         min_val = 0.0
         n_rem = nc
         for it in range(nc):
             remaining[it] = nc - it - 1
-        in_sr[:nr] = False
-        in_sc[:nc] = False
-        spc[:nc] = _INF
+        for i in range(nr):
+            in_sr[i] = False
+        for j in range(nc):
+            in_sc[j] = False
+            spc[j] = _INF
         sink = -1
         i = cur
         while sink == -1:
@@ -252,6 +256,16 @@ def _lsap(cost, col4row, u, v, spc, path, row4col, in_sr, in_sc, remaining):
             j = prev
             if i == cur:
                 break
+
+
+@njit(cache=True)
+def _copy_pose(mean, cov, k, mean_out, cov_out, i):
+    """``mean_out[i], cov_out[i] = mean[k], cov[k]`` (element loops: numba's slice
+    assignment is slow for 3-vectors)."""
+    for a in range(3):
+        mean_out[i, a] = mean[k, a]
+        for c in range(3):
+            cov_out[i, a, c] = cov[k, a, c]
 
 
 @njit(cache=True)
@@ -690,8 +704,7 @@ def _world_a(
         for i in range(n_src):
             k = src[i]
             score[k] = prior[k] + (log_pd + log_g[k, best[k]] - log_lam)
-            br_mean[i] = mean[k]
-            br_cov[i] = cov[k]
+            _copy_pose(mean, cov, k, br_mean, br_cov, i)
             br_score[i] = prior[k] + (math.log(1.0 - p_det) if in_view[k] else 0.0)
             br_age[i] = age[k] + 1
             br_misses[i] = misses[k] + (1 if in_view[k] else 0)
@@ -748,8 +761,7 @@ def _world_a(
             while src[pos] != target:
                 pos += 1
             fs = flat[i]
-            mean[fs] = br_mean[pos]
-            cov[fs] = br_cov[pos]
+            _copy_pose(br_mean, br_cov, pos, mean, cov, fs)
             score[fs] = br_score[pos]
             alive[fs] = True
             age[fs] = br_age[pos]
@@ -820,7 +832,8 @@ def _drop_duplicates(mean, score, alive, assoc, m, merge):
             cnt += 1
         if cnt < 2:
             continue
-        loser[:cnt] = False
+        for i in range(cnt):
+            loser[i] = False
         first = 0
         for i in range(cnt):
             if i > 0 and assoc[grp[i]] != assoc[grp[i - 1]]:
