@@ -10,6 +10,8 @@ results; :mod:`.experiment` runs seeded experiments on the simulator.
 
 Modules:
     filter      the identity-reconstructing filter: model, likelihood, assignment, recovery
+                (the readable reference, one world)
+    batch       the same filter for B worlds, compiled (numba); the env runs it
     params      its frozen, validated parameters (units, ranges)
     geometry    frame Y, back-projection, the UAV's attitude/height filter
     ekf         the vectorized pose EKF shared by both estimators
@@ -38,12 +40,14 @@ in Y; :func:`.geometry.from_yaw_frame` with the UAV's position and ``est.uav_yaw
 them into world coordinates.
 """
 
+from .batch import BatchRelativeLocalizer
 from .filter import LocalizationEstimate, RelativeLocalizer
 from .geometry import from_yaw_frame, to_yaw_frame
 from .params import LocalizerParams
 from .tagged import KnownIdentityEstimator, tagged_detections
 
 __all__ = [
+    "BatchRelativeLocalizer",
     "KnownIdentityEstimator",
     "LocalizationEstimate",
     "LocalizerParams",

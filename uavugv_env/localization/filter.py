@@ -102,6 +102,12 @@ image feature.
 Randomness: only the seed headings' offsets, from the ``np.random.Generator`` given to the
 constructor or :meth:`RelativeLocalizer.reset`; the same inputs and seed give bit-identical
 outputs.
+
+Implementations: :class:`RelativeLocalizer` is the readable one (one world, numpy and
+scipy), the specification and the test oracle; the env runs
+:class:`~uavugv_env.localization.batch.BatchRelativeLocalizer`, the same filter for B
+worlds in compiled kernels (:mod:`._filter_kernels`), equal to this one in every
+decision and to rounding in every value (``tests/localization/test_batch_filter.py``).
 """
 
 from __future__ import annotations
