@@ -25,7 +25,7 @@ generator and inputs, whatever the thread count.
     >>> f = BatchRelativeLocalizer.from_sim_config(SimConfig(num_ugvs=2), batch_size=3)
     >>> f.reset(np.arange(3), [np.random.default_rng(s) for s in range(3)])
     >>> f.mean.shape, f.leads.shape
-    ((3, 96, 3), (3, 2))
+    ((3, 80, 3), (3, 2))
 """
 
 from __future__ import annotations
