@@ -53,6 +53,17 @@ def test_pairwise_sum_is_numpys():
             assert K._pairwise_sum(a, 2, n - 3) == a[2 : n - 1].sum(), n
 
 
+def test_wrap_is_numpys_modulo():
+    rng = np.random.default_rng(2)
+    a = np.concatenate(
+        [rng.uniform(-4, 4, 2000), rng.uniform(-100, 100, 2000), [-np.pi, np.pi, 0.0, -0.0]]
+    )
+    a = np.concatenate([a, np.nextafter(a, np.inf), np.nextafter(a, -np.inf)])
+    ref = (a + np.pi) % (2.0 * np.pi) - np.pi
+    got = np.array([K._wrap(x) for x in a])
+    assert got.tobytes() == ref.tobytes()
+
+
 # --- the filter against the reference ---------------------------------------------------
 def _config(n, p_detect, clutter):
     cfg = SimConfig(num_ugvs=n)

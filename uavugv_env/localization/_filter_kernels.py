@@ -96,7 +96,12 @@ U_HEIGHT = 3
 
 @njit(cache=True)
 def _wrap(a):
-    return (a + _PI) % _TWO_PI - _PI
+    """``(a + π) % 2π - π`` (Python's float modulo, as numpy's), bit for bit; the
+    modulo is skipped where it is the identity (``0 <= a + π < 2π``)."""
+    x = a + _PI
+    if x >= 0.0 and x < _TWO_PI:
+        return x - _PI
+    return x % _TWO_PI - _PI
 
 
 @njit(cache=True)
@@ -377,6 +382,10 @@ def _allocate(want, score, alive, leads, protect, n, m, flat_out, col_out):
     """
     x = want.shape[1]
     cand = np.empty(m, dtype=np.int64)
+    is_lead = np.zeros(n * m, dtype=np.bool_)
+    for kk in range(n):
+        if leads[kk] >= 0:
+            is_lead[leads[kk]] = True
     cnt = 0
     for k in range(n):
         nreq = 0
@@ -388,26 +397,15 @@ def _allocate(want, score, alive, leads, protect, n, m, flat_out, col_out):
         nc = 0
         for s in range(m):
             f = k * m + s
-            if alive[f] or protect[f]:
+            if alive[f] or protect[f] or is_lead[f]:
                 continue
-            lead = False
-            for kk in range(n):
-                if leads[kk] == f:
-                    lead = True
-            if not lead:
-                cand[nc] = s
-                nc += 1
+            cand[nc] = s
+            nc += 1
         n_dead = nc
         if nreq > n_dead:
             for s in range(m):
                 f = k * m + s
-                if not alive[f] or protect[f] or not score[f] < 0.0:
-                    continue
-                lead = False
-                for kk in range(n):
-                    if leads[kk] == f:
-                        lead = True
-                if lead:
+                if not alive[f] or protect[f] or is_lead[f] or not score[f] < 0.0:
                     continue
                 v = score[f]
                 pos = nc
@@ -504,7 +502,7 @@ def _world_a(
             py = mean[k, 1] + s * dx + c * dy - sh1
             mean[k, 0] = cz * px + sz * py
             mean[k, 1] = -sz * px + cz * py
-            mean[k, 2] = (th + dth - dpsi + _PI) % _TWO_PI - _PI
+            mean[k, 2] = _wrap(th + dth - dpsi)
             f[0, 0] = cz
             f[0, 1] = sz
             f[0, 2] = cz * gx + sz * gy
@@ -729,7 +727,7 @@ def _world_a(
             gain[i, 1] = pht[i, 0] * i01 + pht[i, 1] * i11
         for i in range(3):
             mean[k, i] = mean[k, i] + (gain[i, 0] * nu0 + gain[i, 1] * nu1)
-        mean[k, 2] = (mean[k, 2] + _PI) % _TWO_PI - _PI
+        mean[k, 2] = _wrap(mean[k, 2])
         for i in range(3):
             for jj in range(3):
                 scratch[i, jj] = cov[k, i, jj] - (gain[i, 0] * pht[jj, 0] + gain[i, 1] * pht[jj, 1])
@@ -842,7 +840,7 @@ def _drop_duplicates(mean, score, alive, assoc, m, merge):
             j = first if end else i + 1
             if j == i:
                 continue
-            d = abs((mean[grp[j], 2] - mean[grp[i], 2] + _PI) % _TWO_PI - _PI)
+            d = abs(_wrap(mean[grp[j], 2] - mean[grp[i], 2]))
             if d < merge:
                 if score[grp[i]] >= score[grp[j]]:
                     loser[j] = True
@@ -895,7 +893,7 @@ def _world_b(
             c, s = math.cos(head), math.sin(head)
             mean[fs, 0] = pts[det, 0] - b * c
             mean[fs, 1] = pts[det, 1] - b * s
-            mean[fs, 2] = (head + _PI) % _TWO_PI - _PI
+            mean[fs, 2] = _wrap(head)
             jx, jy = b * s, -b * c
             r = rvar[det]
             cov[fs, 0, 0] = r + jx * jx * hv
@@ -938,6 +936,7 @@ def _world_b(
         # Each identity's three best coasting hypotheses (lexsort by identity, then by
         # -score), then all of them by -score, stably.
         sel = np.empty(n_coast, dtype=np.int64)
+        taken = np.zeros(n_alive, dtype=np.bool_)
         n_sel = 0
         i = 0
         while i < n_alive:
@@ -949,19 +948,14 @@ def _world_b(
             for _ in range(3):
                 pick = -1
                 for t in range(i, j):
-                    if keep[t]:
-                        continue
-                    taken = False
-                    for q in range(n_sel):
-                        if sel[q] == t:
-                            taken = True
-                    if taken:
+                    if keep[t] or taken[t]:
                         continue
                     if pick < 0 or score[aidx[t]] > score[aidx[pick]]:
                         pick = t
                 if pick < 0:
                     break
                 sel[n_sel] = pick
+                taken[pick] = True
                 n_sel += 1
             i = j
         # all of them by -score, stably (insertion sort)
