@@ -39,6 +39,8 @@ Usage::
 
     python benchmarks/throughput.py            # everything (≈15 min)
     python benchmarks/throughput.py --quick    # fewer steps, no B = 4096 pymunk row
+    python benchmarks/throughput.py --estimated-only  # the estimated rows, compiled vs
+                                                      # reference filter (≈1 min)
 
 Prints a markdown table, then the issue's targets with the measured ratios.
 """
