@@ -10,8 +10,11 @@ there holding a ``run.json`` (e.g. shared-policy or RLlib runs, and the
 PPO, IPPO and MAPPO runs of ``baselines/train_fast.py``, ``kind: "fast"``). A missing
 checkpoint is skipped with a note, and so is a pickled one (an SB3 ``model.zip`` of an
 older run, an RLlib checkpoint) unless ``--trust-pickle`` is given: checkpoints are read
-as tensors plus JSON, which cannot run code. Each checkpoint runs in the env it was trained in;
-every policy gets the same seeds (``--seed`` … ``--seed + --seeds - 1``).
+as tensors plus JSON, which cannot run code. Each checkpoint runs in the env it was trained in
+(the fast trainer's runs on the kinematic ground); the analytic, random and zero-action rows
+run on ``--ground-backend`` (default the env's, pymunk: pass ``kinematic`` to put every row
+in the learned policies' world); every policy gets the same seeds (``--seed`` …
+``--seed + --seeds - 1``).
 
 **Training seeds.** Runs of one policy family trained with different seeds make one row.
 A run's family is its ``run.json``'s ``"family"`` (a string) if it has one, else its
@@ -87,6 +90,14 @@ def parse_args(argv=None) -> argparse.Namespace:
         "--num-ugvs", type=positive_int, default=4, help="N for the analytic/random rows"
     )
     p.add_argument("--max-cycles", type=positive_int, default=None, help="episode length override")
+    p.add_argument(
+        "--ground-backend",
+        choices=("pymunk", "kinematic"),
+        default=None,
+        help="ground physics of the analytic, random and zero-action rows (default: the "
+        "env's default, pymunk); checkpoints always run on the ground they were trained on "
+        "(the fast trainer's is kinematic), so pass kinematic to compare them in one world",
+    )
     p.add_argument(
         "--checkpoints",
         default=str(ROOT / "baselines" / "checkpoints"),
@@ -209,6 +220,8 @@ def main(argv=None) -> list[dict]:
     seeds = list(range(args.seed, args.seed + args.seeds))
     cycles = {} if args.max_cycles is None else {"max_cycles": args.max_cycles}
     base = {"num_ugvs": args.num_ugvs, **cycles}
+    if args.ground_backend is not None:
+        base["ground_backend"] = args.ground_backend
 
     # 1. The entries: (row name, env kwargs, one policy factory per run, the runs'
     #    training-curve CSVs (None where missing), the runs' folder names).
