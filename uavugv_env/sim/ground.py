@@ -950,10 +950,18 @@ class PymunkGrounds(BatchGroundOutputs):
         ``u`` are ignored (not validated). Raises ``ValueError`` for a wrong shape, a bad
         index or non-finite commands of a stepped world.
         """
-        kin = _kinematic()
         b, n = self.batch_size, self.n
         idx = stepped_worlds(index, b)
-        u = check_batch_command(u, b, n, idx)
+        self.advance(check_batch_command(u, b, n, idx), idx)
+
+    def advance(self, u, idx=None) -> None:
+        """:meth:`step` of checked commands (the simulator's call, which has validated
+        them): ``u`` a float64 (B, N, 2) array whose rows of the stepped worlds are
+        finite, ``idx`` None (every world) or an int array of distinct worlds in range."""
+        kin = _kinematic()
+        b = self.batch_size
+        if idx is not None and idx.size == b:
+            idx = None
         sub = u if idx is None else u[idx]
         ws = list(range(b)) if idx is None else idx.tolist()
         if not ws:

@@ -247,7 +247,8 @@ class BatchKinematicGround(BatchGroundOutputs):
             dtype=np.int64,
         )
         self._views = None
-        self._spare = None  # the step's second set of private state arrays
+        self._spare = None  # the step's second set of private state arrays (_state_set)
+        self._sv = None  # the current set (_state_views)
         # state (complex: x + i y)
         self._P = np.zeros((b, n), dtype=complex)
         self._z = np.ones((b, n), dtype=complex)
@@ -392,7 +393,15 @@ class BatchKinematicGround(BatchGroundOutputs):
         """
         b, n = self.batch_size, self.n
         idx = stepped_worlds(index, b)
-        U = check_batch_command(u, b, n, idx)
+        self.advance(check_batch_command(u, b, n, idx), idx)
+
+    def advance(self, U, idx=None) -> None:
+        """:meth:`step` of checked commands (the simulator's call, which has validated
+        them): ``U`` a float64 (B, N, 2) array whose rows of the stepped worlds are
+        finite, ``idx`` None (every world) or an int array of distinct worlds in range."""
+        b, n = self.batch_size, self.n
+        if idx is not None and idx.size == b:
+            idx = None
         keep = None
         if idx is not None:
             keep = np.ones(b, dtype=bool)
@@ -403,54 +412,39 @@ class BatchKinematicGround(BatchGroundOutputs):
             old = [a[keep].copy() for a in (self._P, self._z, self._V, self._Vp,
                                              self._omega, self._wheel,
                                              self._wheel_speeds, self._collisions)]  # fmt: skip
-        U = np.ascontiguousarray(U)
-        if not U.flags.writeable:  # one kernel signature: writeable C arrays
-            U = U.copy()
+        flags = U.flags
+        if not (flags.c_contiguous and flags.writeable):  # one kernel signature
+            U = np.array(U, order="C")
         k = _kernels()
-        # the private state is double-buffered (its arrays are never handed out); the
-        # published wheel angles, wheel speeds and counts are new arrays every step
+        # the private state is double-buffered (its arrays are never handed out, and
+        # each set keeps its float64 (B, N, 2) views); the published wheel angles, wheel
+        # speeds and counts are new arrays every step
+        cur = self._state_views()
         spare = self._spare
         if spare is None or spare[0].shape != (b, n):
-            spare = tuple(np.empty((b, n), dtype=complex) for _ in range(4)) + (np.empty((b, n)),)
-        P1, z1, V, Vp, omega = spare
+            spare = _state_set(
+                *(np.empty((b, n), dtype=complex) for _ in range(4)), np.empty((b, n))
+            )
         wheel = np.empty((b, n, 2))
         speeds = np.empty((b, n, 2))
         collisions = np.empty((b, 3), dtype=np.int64)
         wheel0 = self._wheel.view()  # read-only whatever a copy did to the flags (one
         wheel0.flags.writeable = False  # kernel signature)
-        kernel = functools.partial(k.step_range, 0, b)
-        if b >= PARALLEL_MIN_WORLDS:
+        if b >= PARALLEL_MIN_WORLDS and threads.get_num_threads() > 1:
             t = threads.get_num_threads()
-            if t > 1:
-                _set_numba_threads(t)
-                kernel = functools.partial(k.step_parallel, min(b // 8, 4 * t))
+            _set_numba_threads(t)
+            kernel = functools.partial(k.step_parallel, min(b // 8, 4 * t))
+        else:
+            kernel = functools.partial(k.step_range, 0, b)
         kernel(
-            self._P.view(np.float64).reshape(b, n, 2),
-            self._z.view(np.float64).reshape(b, n, 2),
-            self._omega,
-            U,
-            *self._kernel_views(),
-            self._pair_i,
-            self._pair_j,
-            self._fp,
-            self._ip,
-            self._in_pair,
-            self._in_circ,
-            self._in_poly,
-            self._in_wall,
-            wheel0,
-            P1.view(np.float64).reshape(b, n, 2),
-            z1.view(np.float64).reshape(b, n, 2),
-            V.view(np.float64).reshape(b, n, 2),
-            Vp.view(np.float64).reshape(b, n, 2),
-            omega,
-            wheel,
-            speeds,
-            collisions,
-        )
-        self._spare = (self._P, self._z, self._V, self._Vp, self._omega)
-        self._P, self._z = P1, z1
-        self._V, self._Vp, self._omega = V, Vp, omega
+            cur[5], cur[6], self._omega, U, *self._kernel_views(),
+            self._pair_i, self._pair_j, self._fp, self._ip,
+            self._in_pair, self._in_circ, self._in_poly, self._in_wall, wheel0,
+            spare[5], spare[6], spare[7], spare[8], spare[4], wheel, speeds, collisions,
+        )  # fmt: skip
+        self._spare = cur
+        self._P, self._z, self._V, self._Vp, self._omega = spare[:5]
+        self._sv = spare
         self._wheel = wheel
         self._wheel_speeds = speeds
         self._collisions = collisions
@@ -460,7 +454,38 @@ class BatchKinematicGround(BatchGroundOutputs):
             for a, v in zip((self._P, self._z, self._V, self._Vp, self._omega, self._wheel,
                              self._wheel_speeds, self._collisions), old, strict=True):  # fmt: skip
                 a[keep] = v
-        self._publish()
+            self._publish()
+            return
+        # every world stepped: publish, with the poses and points every step reads
+        for a in (wheel, speeds, collisions):
+            a.flags.writeable = False
+        self._cache = {
+            "poses": _readonly(self._make_poses()),
+            "points": _readonly(self._make_points()),
+        }
+
+    def _state_views(self) -> tuple:
+        """The current private state ``(P, z, V, Vp, omega, P (B, N, 2), z, V, Vp)`` (float64
+        views of the complex arrays; rebuilt when a reset or a copy replaced an array)."""
+        sv = self._sv
+        if (
+            sv is None
+            or sv[0] is not self._P
+            or sv[1] is not self._z
+            or sv[2] is not self._V
+            or sv[3] is not self._Vp
+            or sv[4] is not self._omega
+            or sv[5].base is not self._P
+        ):
+            sv = self._sv = _state_set(self._P, self._z, self._V, self._Vp, self._omega)
+        return sv
+
+    def __getstate__(self) -> dict:
+        """The state without the cached views and the spare buffers (a copy or an
+        unpickled object rebuilds them: a copied view would no longer alias its array)."""
+        state = dict(self.__dict__)
+        state.update(_views=None, _spare=None, _sv=None)
+        return state
 
     def _contact_arrays(self) -> tuple:
         """The contact states the kernel updates in place."""
@@ -480,16 +505,15 @@ class BatchKinematicGround(BatchGroundOutputs):
 
     def _make_poses(self) -> np.ndarray:
         out = np.empty((self.batch_size, self.n, 3))
-        out[..., 0] = self._P.real
-        out[..., 1] = self._P.imag
+        out[..., :2] = self._state_views()[5]
         th = np.arctan2(self._z.imag, self._z.real)
-        th[th >= np.pi] -= 2 * np.pi
+        np.subtract(th, 2 * np.pi, out=th, where=th >= np.pi)  # wrap to [-π, π)
         out[..., 2] = th
         return out
 
     def _make_points(self) -> np.ndarray:
         pb = self._P + self._b * self._z
-        return np.stack([pb.real, pb.imag], axis=-1)
+        return pb.view(np.float64).reshape(self.batch_size, self.n, 2)  # (x, y) pairs
 
     def _make_velocities(self) -> np.ndarray:
         return np.stack([self._V.real, self._V.imag, self._omega], axis=-1)
@@ -499,6 +523,12 @@ class BatchKinematicGround(BatchGroundOutputs):
 
     def _output(self, key: str) -> np.ndarray:
         return self._cached(key, getattr(self, "_make_" + key))
+
+
+def _state_set(P, z, V, Vp, omega) -> tuple:
+    """``(P, z, V, Vp, omega)`` and the float64 (B, N, 2) views of the four complex arrays."""
+    b, n = P.shape
+    return (P, z, V, Vp, omega) + tuple(a.view(np.float64).reshape(b, n, 2) for a in (P, z, V, Vp))
 
 
 class GroundWorldView:

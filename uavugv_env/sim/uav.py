@@ -478,6 +478,13 @@ class BatchKinematicUAV(_BatchUAV):
         idx, v_in, yaw_rate_in, gens = check_step(
             self.batch_size, velocity_cmd, yaw_rate_cmd, dt, rng, index
         )
+        self.advance(idx, v_in, yaw_rate_in, float(dt), gens)
+
+    def advance(self, idx, v_in, yaw_rate_in, dt: float, gens) -> None:
+        """:meth:`step` of checked arguments (the simulator's call, which has validated
+        them): ``idx`` (k,) int array of distinct worlds, ``v_in`` (k, 3) and
+        ``yaw_rate_in`` (k,) finite float64 commands of those worlds, ``dt`` > 0 a float,
+        ``gens`` the batch protocol's generators (a list of B, or one Generator)."""
         cfg = self.config
         drift = cfg.drift_tilt_std_rad > 0
         a = c = 0.0
@@ -489,7 +496,7 @@ class BatchKinematicUAV(_BatchUAV):
             noise = world_normals(gens, idx, 2)
             rot0 = self._rot[idx]
         _kinematic_step(
-            idx, v_in, yaw_rate_in, noise, float(dt), a, c, cfg.max_speed_xy_mps,
+            idx, v_in, yaw_rate_in, noise, dt, a, c, cfg.max_speed_xy_mps,
             cfg.max_speed_z_mps, cfg.max_yaw_rate_radps, cfg.min_height_m, cfg.max_height_m,
             self._pos, self._vel, self._att, self._rot, self._omega, self._limit,
         )  # fmt: skip

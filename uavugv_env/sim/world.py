@@ -54,6 +54,7 @@ from .config import SimConfig
 from .ground import PymunkGrounds
 from .kinematic_ground import BatchKinematicGround
 from .quadrotor import BatchQuadrotorUAV
+from .uav import _ALL as _ALL_WORLDS
 from .uav import BatchKinematicUAV
 
 __all__ = ["NOISE_MODES", "Frame", "Projection", "UAVState", "World", "as_index"]
@@ -189,6 +190,7 @@ class World:
         self.dt = config.control_dt_s
         self.camera = PinholeCamera(config.camera)
         self.uav = _make_uavs(config, b)
+        self._kinematic_uav = isinstance(self.uav, BatchKinematicUAV)
         self.ground = _make_grounds(config, b)
         self.gens: list[np.random.Generator | None] = [None] * b
         self.batch_rng = np.random.default_rng()
@@ -284,10 +286,17 @@ class World:
     def advance(self, uav_velocity, uav_yaw_rate, ugv_velocity, idx=None) -> None:
         """:meth:`step` of commands already checked (float64 arrays of the right shapes,
         finite; ``idx`` None or an :func:`as_index` array): the env core's call, which
-        skips the second check of actions it has validated (the ground and the UAV
-        models still check their own inputs)."""
-        self.ground.step(ugv_velocity, idx)
-        self.uav.step(uav_velocity, uav_yaw_rate, self.dt, self._all_rng(), idx)
+        skips the second check of actions it has validated (the grounds and the
+        kinematic UAV take them through their unchecked ``advance``)."""
+        self.ground.advance(ugv_velocity, idx)
+        if self._kinematic_uav:
+            if idx is None:
+                i, v, r = _ALL_WORLDS[self.batch_size], uav_velocity, uav_yaw_rate
+            else:
+                i, v, r = idx, uav_velocity[idx], uav_yaw_rate[idx]
+            self.uav.advance(i, v, r, self.dt, self._all_rng())
+        else:
+            self.uav.step(uav_velocity, uav_yaw_rate, self.dt, self._all_rng(), idx)
         self._uav_state = None
         if idx is None:
             self.steps += 1
