@@ -270,7 +270,10 @@ class Core:
             idx = None
         if self.fused and not self._has_polygon:
             self.last_frame = None
-            self._sense_fused(idx)
+            if idx is None and b == 1 and self.world.noise == "per_world":
+                self._sense_one()
+            else:
+                self._sense_fused(idx)
             return
         if idx is None and b > CHUNK_WORLDS:
             self.last_frame = None
@@ -427,6 +430,17 @@ class Core:
             np.empty((1, n), dtype=np.bool_),
         )  # fmt: skip
         self._trig_buf = (np.empty(4 + n), np.empty(4 + n), np.empty(4 + n), np.empty((1, 8)))
+        # _sense_one's bound constants (the arguments _sense_fused derives every step)
+        pp = cam.principal_point_px
+        self._proj_args = tuple(
+            float(x) for x in (cam.focal_px, pp[0], pp[1], cam.width_px, cam.height_px)
+        )
+        self._enc_std = np.float64(sens.encoder_noise_std_rad)
+        self._wheel_geom = (float(cfg.sim.ugv.wheel_radius_m), float(cfg.sim.ugv.wheel_base_m))
+        self._imu_std = sens.imu_attitude_noise_std_rad
+        self._std64 = np.array(
+            [cam.pixel_noise_std_px, sens.sonar_noise_std_m, sens.gyro_noise_std_radps]
+        )
 
     def _draw_batched(self, k: int, chunked: bool):
         """The batched noise of k worlds, drawn a chunk of :data:`CHUNK_WORLDS` at a time
@@ -461,6 +475,55 @@ class Core:
                 keys[lo:hi, : ks.shape[1]] = ks
                 lo = hi
         return hit, normals, counts, clutter, keys
+
+    def _sense_one(self) -> None:
+        """:meth:`_sense_fused` of a batch of one world with per-world noise (the single
+        envs' step): the same kernels, numpy operations and draws, in the same order,
+        with the arguments bound once (:meth:`_init_fused`)."""
+        w = self.world
+        ground = w.ground
+        u = w.uav_state
+        n = self.n
+        pts = ground.point_positions
+        out = self._proj_out
+        kernels.project_serial(pts, u.position, u.rotation, *self._proj_args, *out)
+        noise = draw_noise_one(w.gens[0], n, out[5], self.camera.config)
+        # The IMU's attitude (World.sense's imu_readings: yaw wrapped).
+        att = u.attitude + noise.imu * self._imu_std
+        att[0, 2] = wrap_scalar(att.item(2))
+        # Encoders and odometry (World.sense's, in place).
+        last, odo = w._enc_last, w.odometry_poses
+        inc, wheel_inc = self._odo_out
+        kernels.encoder_serial(
+            ground.wheel_angles, last, noise.encoders, self._enc_std, odo,
+            *self._wheel_geom, inc, wheel_inc,
+        )  # fmt: skip
+        self._frame_src = (slice(None), noise, inc, wheel_inc, odo)
+        # numpy's trigonometry: one cos and one sin call (roll, pitch, wrap(yaw), yaw, θ_odo)
+        ang, cos, sin, trig = self._trig_buf
+        ang[:2] = att[0, :2]
+        ang[2] = wrap_scalar(att.item(2))
+        ang[3] = att[0, 2]
+        ang[4:] = odo[0, :, 2]
+        np.cos(ang, out=cos)
+        np.sin(ang, out=sin)
+        trig[0, 0::2] = cos[:4]
+        trig[0, 1::2] = sin[:4]
+        sense_worlds(
+            self._all_worlds, self._anonymous,
+            pts, ground.poses, u.position, u.rotation, u.omega_c,
+            self._circles, self._slot_kind, ground.step_collisions, self.steps, self.action_sq,
+            noise.hit, noise.pixel, noise.keys, noise.clutter, noise.clutter_count,
+            noise.sonar, noise.gyro,
+            att, trig, inc, cos[4:].reshape(1, n), sin[4:].reshape(1, n),
+            self._cam_prm, self._sonar_prm, self._std64, self._task_prm, self._reward_params,
+            *self._kernel_scalars,
+            self._uav_off, self._ugv_off, self.du, self.dg, self._low, self._high,
+            self.obs, self.true_features, self.true_visible, self.out_of_view_steps,
+            self.uav_state, self.task, self.est_height, self.est_rot,
+            self.id_features, self.id_visible, self._metrics_f, self._metrics_i,
+            self._terms, self.rewards,
+        )  # fmt: skip
 
     def _sense_fused(self, idx) -> None:
         """The fused :meth:`_sense` of the worlds ``idx`` (None: all), in one pass."""

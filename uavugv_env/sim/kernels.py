@@ -180,6 +180,8 @@ def _project_kernel(loop):
 
 
 _project = _variants(_project_kernel)
+#: The serial projection kernel (:func:`project_ground`'s, called with its arguments).
+project_serial = _project[0]
 
 
 def project_ground(
@@ -862,6 +864,8 @@ def _encoder_kernel(loop):
 
 
 _encoder = _variants(_encoder_kernel)
+#: The serial encoder kernel (:func:`encoder_odometry`'s, called with its arguments).
+encoder_serial = _encoder[0]
 
 
 def encoder_odometry(

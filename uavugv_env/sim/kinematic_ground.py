@@ -115,8 +115,6 @@ along the mid-frame heading, and the turn), clipped to the wheel-speed limit.
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 
 from . import threads
@@ -150,11 +148,16 @@ PARALLEL_MIN_WORLDS = 16
 _FAR = 1e100  # centre of the empty obstacle slots (no arena is larger than 1e4 m)
 
 
+_KERNELS = []
+
+
 def _kernels():
     """The compiled kernels (numba is imported at the first compiled step)."""
-    from . import _ground_kernels
+    if not _KERNELS:
+        from . import _ground_kernels
 
-    return _ground_kernels
+        _KERNELS.append(_ground_kernels)
+    return _KERNELS[0]
 
 
 def _set_numba_threads(n: int) -> None:
@@ -433,11 +436,11 @@ class BatchKinematicGround(BatchGroundOutputs):
         if b >= PARALLEL_MIN_WORLDS and threads.get_num_threads() > 1:
             t = threads.get_num_threads()
             _set_numba_threads(t)
-            kernel = functools.partial(k.step_parallel, min(b // 8, 4 * t))
+            kernel, lead = k.step_parallel, (min(b // 8, 4 * t),)
         else:
-            kernel = functools.partial(k.step_range, 0, b)
+            kernel, lead = k.step_range, (0, b)
         kernel(
-            cur[5], cur[6], self._omega, U, *self._kernel_views(),
+            *lead, cur[5], cur[6], self._omega, U, *self._kernel_views(),
             self._pair_i, self._pair_j, self._fp, self._ip,
             self._in_pair, self._in_circ, self._in_poly, self._in_wall, wheel0,
             spare[5], spare[6], spare[7], spare[8], spare[4], wheel, speeds, collisions,
