@@ -220,9 +220,11 @@ def test_draw_noise_one_is_draw_noise_per_world(clutter):
     for seed in range(40):
         n = 1 + seed % 5
         vis = vis_rng.random((1, n)) < 0.7
-        one = draw_noise_one(np.random.default_rng(seed), n, vis, cam)
+        g1 = np.random.default_rng(seed)
+        one = draw_noise_one(g1, n, vis, cam)
         g = np.random.default_rng(seed)
         ref = draw_noise_per_world([g], n, vis, cam)
+        assert g1.bit_generator.state == g.bit_generator.state  # the same draws, no more
         for name in ref.__dataclass_fields__:
             x, y = getattr(one, name), getattr(ref, name)
             assert x.shape == y.shape and x.dtype == y.dtype, name

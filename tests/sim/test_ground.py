@@ -441,3 +441,35 @@ def test_reset_places_and_clears():
     np.testing.assert_allclose(
         w.point_positions, poses[:, :2] + b * heading(poses[:, 2]), atol=1e-12
     )
+
+
+def test_bound_substep_calls_give_the_public_calls_bits():
+    """The substeps through ``_BulkSpace`` (pymunk's native calls bound once) and through
+    pymunk's public ``set_space_bodies`` / ``Space.step`` / ``get_space_bodies`` give
+    the same bits, over a run with UGV-UGV contacts away from the walls."""
+    from uavugv_env.sim import ground as ground_mod
+
+    if not ground_mod._FAST_BULK:
+        pytest.skip("this pymunk lacks the internals _BulkSpace binds")
+    poses = np.array([[0.0, 0.0, 0.0], [0.4, 0.05, math.pi], [-0.3, 0.35, 1.0]])
+    fast, public = world(3, arena=6.0), world(3, arena=6.0)
+    for w in (fast, public):
+        w.reset(poses, ())
+    bound = fast._bulk
+    writes = []
+    write = bound.write
+    bound.write = lambda: writes.append(1) or write()
+    rng = np.random.default_rng(3)
+    contacts = 0
+    for t in range(40):
+        u = rng.uniform(-0.4, 0.4, (3, 2)) - 0.3 * fast.poses[:, :2]  # kept together
+        public._bulk = None  # the public calls (rebound at a reset or an anchor only)
+        fast.step(u)
+        public.step(u)
+        assert fast.poses.tobytes() == public.poses.tobytes(), t
+        assert fast.velocities.tobytes() == public.velocities.tobytes(), t
+        assert fast.wheel_angles.tobytes() == public.wheel_angles.tobytes(), t
+        assert fast.step_collisions == public.step_collisions, t
+        contacts += fast.step_collisions["ugv_ugv"]
+    assert len(writes) == 40 * fast.substeps  # every substep through the bound calls
+    assert contacts > 0

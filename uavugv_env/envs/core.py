@@ -778,20 +778,24 @@ def draw_noise_one(gen, num_ugvs: int, visible_canonical, camera) -> FrameNoise:
     n = num_ugvs
     hit = gen.random((1, n))  # the same numbers as random(n), in the batch's shape
     pixel = gen.standard_normal((1, n, 2))
-    detected = visible_canonical[0] & (hit[0] < camera.detection_prob)
+    p_d = camera.detection_prob
+    vis, h = visible_canonical[0].tolist(), hit[0].tolist()
+    where = [k for k in range(n) if vis[k] and h[k] < p_d]
     lam = camera.clutter_rate
     if lam > 0:
         nc = int(gen.poisson(lam))
         clutter = gen.random((1, nc, 2))
+        where.extend(range(n, n + nc))
     else:
         nc = 0
         clutter = np.zeros((1, 0, 2))
-    where = detected.nonzero()[0].tolist() + list(range(n, n + nc))
-    perm = gen.permutation(len(where))
+    m = len(where)
+    # (a permutation of 0 or 1 entries draws nothing: numpy's shuffle swaps i = m-1 .. 1)
+    perm = gen.permutation(m).tolist() if m > 1 else list(range(m))
     normals = gen.standard_normal((1, 7 + 2 * n))
     # keys[valid] = inverse(perm), as draw_detector_noise: entry perm[i] goes to place i
     keys = [np.inf] * (n + nc)
-    for i, p in enumerate(perm.tolist()):
+    for i, p in enumerate(perm):
         keys[where[p]] = float(i)
     return FrameNoise(
         hit,

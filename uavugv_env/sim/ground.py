@@ -323,6 +323,73 @@ def _check_batch_layout() -> None:
 _check_batch_layout()
 
 
+class _BulkSpace:
+    """One space's substep calls bound once: :func:`pymunk.batch.set_space_bodies` of
+    ``put``, ``Space.step`` and :func:`pymunk.batch.get_space_bodies` of ``get``, through
+    the chipmunk calls those functions make, with their argument records built once
+    (each public call allocates one and looks its iterator up: ~40 % of a substep's
+    Python at N = 4). The same native calls with the same data, so the same bits.
+
+    ``Space.step``'s Python bookkeeping is not run: the space of a :class:`GroundWorld`
+    never adds or removes anything during a step, has no post-step callback and has
+    its bodies checked by its first public ``step`` (:meth:`GroundWorld._bind` makes
+    one through the public calls when :data:`_FAST_BULK` is off). With pymunk releases
+    that lack these internals, the public calls run (:data:`_FAST_BULK`)."""
+
+    def __init__(self, space, get, put) -> None:
+        ffi, lib = _pb.ffi, _pb.lib
+        self._space = space
+        self._cp = space._space
+        self._lib = lib
+        self._step = lib.cpSpaceStep
+        self._each = lib.cpSpaceEachBody
+        self._get_fn = ffi.addressof(lib, "pmSpaceBodyGetIteratorFuncBatched")
+        self._set_fn = ffi.addressof(lib, "pmSpaceBodySetIteratorFuncBatched")
+        self._get_arr, self._put_arr = get._float_arr, put._float_arr
+        self._get_int = get._int_arr
+        self._get_data = ffi.new("pmBatchedData *")
+        self._get_data.fields = _GET_FIELDS.value
+        self._get_data.floatArray = get._float_arr
+        self._get_data.intArray = get._int_arr
+        self._set_data = ffi.new("pmBatchedData *")
+        self._set_data.fields = _SET_FIELDS.value
+        self._set_data.floatArray = put._float_arr
+        self._set_data.intArray = put._int_arr
+
+    def write(self) -> None:
+        """``set_space_bodies(space, _SET_FIELDS, put)``."""
+        arr = self._put_arr
+        num = arr.num
+        arr.num = 0
+        self._each(self._cp, self._set_fn, self._set_data)
+        arr.num = num
+
+    def step(self, dt: float) -> None:
+        """The space's native step of ``dt`` seconds."""
+        self._step(self._cp, dt)
+
+    def read(self) -> None:
+        """``get.clear()`` then ``get_space_bodies(space, _GET_FIELDS, get)``."""
+        self._get_arr.num = 0
+        self._get_int.num = 0
+        self._each(self._cp, self._get_fn, self._get_data)
+
+
+def _has_fast_bulk() -> bool:
+    """pymunk exposes the internals :class:`_BulkSpace` binds."""
+    try:
+        space = pymunk.Space()
+        buf = _pb.Buffer()
+        _BulkSpace(space, buf, buf)
+        return all(hasattr(space, a) for a in ("_bodies_to_check", "_add_later", "_remove_later"))
+    except (AttributeError, TypeError):
+        return False
+
+
+#: Substeps through :class:`_BulkSpace` (else through pymunk's public calls).
+_FAST_BULK = _has_fast_bulk()
+
+
 def _drive_py(state, body_rows, control_rows, u, lead, offset_b, half_base, inv_r, w_max, out):
     """The drive law of one substep for every robot of a world (readable reference).
 
@@ -462,6 +529,7 @@ def _frame_outputs(config: SimConfig, rows: np.ndarray, before):
 #: Attributes of a GroundWorld bound to its pymunk space (rebuilt by ``_bind``, never
 #: pickled).
 _BOUND = (
+    "_bulk",
     "_body_rows",
     "_control_rows",
     "_state",
@@ -626,16 +694,20 @@ class GroundWorld:
         m = len(order)
         self._body_rows = np.array([row[b.id] for b in self.bodies], dtype=np.intp)
         self._control_rows = np.array([row[c.id] for c in self.controls], dtype=np.intp)
-        if getattr(self, "_state", None) is not None and self._state.shape[0] == m:
-            return  # the buffers of the last build fit: reuse them (pymunk never frees one)
-        state = np.zeros((m + 1, 6))
-        self._state = state[:m]
-        self._get_buf = _pb.Buffer()
-        self._get_buf.set_float_buf(state.reshape(-1))
-        out = np.zeros((m + 1, 3))
-        self._set_out = out[:m]
-        self._set_buf = _pb.Buffer()
-        self._set_buf.set_float_buf(out.reshape(-1))
+        if getattr(self, "_state", None) is None or self._state.shape[0] != m:
+            # (else the buffers of the last build fit: reuse them, pymunk never frees one)
+            state = np.zeros((m + 1, 6))
+            self._state = state[:m]
+            self._get_buf = _pb.Buffer()
+            self._get_buf.set_float_buf(state.reshape(-1))
+            out = np.zeros((m + 1, 3))
+            self._set_out = out[:m]
+            self._set_buf = _pb.Buffer()
+            self._set_buf.set_float_buf(out.reshape(-1))
+        self._bulk = _BulkSpace(self.space, self._get_buf, self._set_buf) if _FAST_BULK else None
+        if self._bulk is not None:
+            self.space._bodies_to_check.clear()  # (valid bodies: the check of the first
+            # public step, which _BulkSpace.step does not run)
 
     def _read_bodies(self) -> None:
         """Read every body of the space into ``self._state`` (one pymunk.batch call)."""
@@ -702,6 +774,15 @@ class GroundWorld:
         space, state, out, put = self.space, self._state, self._set_out, self._set_buf
         rows, controls = self._body_rows, self._control_rows
         self._read_bodies()
+        bulk = self._bulk
+        if bulk is not None and not near:  # the common case: no robot near a wall/obstacle
+            write, step, read = bulk.write, bulk.step, bulk.read
+            for _ in range(self.substeps):
+                _drive(state, rows, controls, u, lead, b, half_base, inv_r, w_max, out)
+                write()
+                step(dt)
+                read()
+            return
         for _ in range(self.substeps):
             _drive(state, rows, controls, u, lead, b, half_base, inv_r, w_max, out)
             _pb.set_space_bodies(space, _SET_FIELDS, put)
