@@ -325,22 +325,25 @@ _check_batch_layout()
 
 class _BulkSpace:
     """One space's substep calls bound once: :func:`pymunk.batch.set_space_bodies` of
-    ``put``, ``Space.step`` and :func:`pymunk.batch.get_space_bodies` of ``get``, through
-    the chipmunk calls those functions make, with their argument records built once
-    (each public call allocates one and looks its iterator up: ~40 % of a substep's
-    Python at N = 4). The same native calls with the same data, so the same bits.
+    ``put``, ``Space.step`` and :func:`pymunk.batch.get_space_bodies` of ``get``, as
+    the chipmunk calls those functions make (``cpSpaceEachBody`` with the set iterator
+    and ``_set_data``, the put array's count at 0 during the call; ``cpSpaceStep``; the
+    get buffer's counts to 0, then ``cpSpaceEachBody`` with the get iterator and
+    ``_get_data``: :meth:`GroundWorld._physics` inlines them), with their argument
+    records built once (each public call allocates one and looks its iterator up: ~40 %
+    of a substep's Python at N = 4). The same native calls with the same data, so the
+    same bits.
 
     ``Space.step``'s Python bookkeeping is not run: the space of a :class:`GroundWorld`
     never adds or removes anything during a step, has no post-step callback and has
-    its bodies checked by its first public ``step`` (:meth:`GroundWorld._bind` makes
-    one through the public calls when :data:`_FAST_BULK` is off). With pymunk releases
-    that lack these internals, the public calls run (:data:`_FAST_BULK`)."""
+    valid bodies (:meth:`GroundWorld._bind` clears the check list of pymunk's first
+    public ``step``). With pymunk releases that lack these internals, the public calls
+    run (:data:`_FAST_BULK`)."""
 
     def __init__(self, space, get, put) -> None:
         ffi, lib = _pb.ffi, _pb.lib
         self._space = space
         self._cp = space._space
-        self._lib = lib
         self._step = lib.cpSpaceStep
         self._each = lib.cpSpaceEachBody
         self._get_fn = ffi.addressof(lib, "pmSpaceBodyGetIteratorFuncBatched")
@@ -355,24 +358,6 @@ class _BulkSpace:
         self._set_data.fields = _SET_FIELDS.value
         self._set_data.floatArray = put._float_arr
         self._set_data.intArray = put._int_arr
-
-    def write(self) -> None:
-        """``set_space_bodies(space, _SET_FIELDS, put)``."""
-        arr = self._put_arr
-        num = arr.num
-        arr.num = 0
-        self._each(self._cp, self._set_fn, self._set_data)
-        arr.num = num
-
-    def step(self, dt: float) -> None:
-        """The space's native step of ``dt`` seconds."""
-        self._step(self._cp, dt)
-
-    def read(self) -> None:
-        """``get.clear()`` then ``get_space_bodies(space, _GET_FIELDS, get)``."""
-        self._get_arr.num = 0
-        self._get_int.num = 0
-        self._each(self._cp, self._get_fn, self._get_data)
 
 
 def _has_fast_bulk() -> bool:
@@ -433,16 +418,30 @@ def _drive_py(state, body_rows, control_rows, u, lead, offset_b, half_base, inv_
 _drive = njit(cache=True)(_drive_py)
 
 
-def _broad_phase(config: SimConfig, poses: np.ndarray, velocities: np.ndarray):
+def _ground_constants(config: SimConfig) -> tuple:
+    """``(inner, travel, max_speed, limit, frame_dt)`` of :func:`_broad_phase` and
+    :func:`_frame_outputs`, derived from ``config`` once (its properties cost a call
+    each). ``limit`` is what a wheel can turn in a frame (rad)."""
+    cfg_u = config.ugv
+    frame_dt = config.physics_dt_s * config.substeps
+    return (
+        config.world.arena_half_size_m - cfg_u.radius_m - 1e-3,
+        2.0 * config.physics_dt_s * config.substeps,
+        cfg_u.max_speed_mps,
+        cfg_u.max_wheel_speed_radps * frame_dt,
+        frame_dt,
+    )
+
+
+def _broad_phase(config: SimConfig, poses: np.ndarray, velocities: np.ndarray, consts=None):
     """``(wall, reach)`` (..., N): robots that may reach a wall within a step, and how
     far any robot may travel in one (twice the step at the larger of its speed and
     ``max_speed_mps``, for safety). The broad phase of the containment clamp; a robot the
-    clamp could move is always far inside these margins."""
-    cfg_u = config.ugv
-    inner = config.world.arena_half_size_m - cfg_u.radius_m - 1e-3
-    travel = 2.0 * config.physics_dt_s * config.substeps
+    clamp could move is always far inside these margins. ``consts``:
+    :func:`_ground_constants` of ``config`` (computed when None)."""
+    inner, travel, max_speed = (consts or _ground_constants(config))[:3]
     speed = np.hypot(velocities[..., 0], velocities[..., 1])
-    reach = travel * np.maximum(speed, cfg_u.max_speed_mps)
+    reach = travel * np.maximum(speed, max_speed)
     wall = np.maximum(np.abs(poses[..., 0]), np.abs(poses[..., 1])) > inner - reach
     return wall, reach
 
@@ -491,7 +490,7 @@ _frame_kernel = njit(cache=True)(_frame_kernel_py)
 _NO_TRAVEL = np.zeros((0, 3))
 
 
-def _frame_outputs(config: SimConfig, rows: np.ndarray, before):
+def _frame_outputs(config: SimConfig, rows: np.ndarray, before, consts=None):
     """``(poses, velocities, points, point_velocities, travel)`` from the bodies, as views
     of one array (:func:`_frame_kernel_py`).
 
@@ -499,6 +498,7 @@ def _frame_outputs(config: SimConfig, rows: np.ndarray, before):
         config: the simulator config.
         rows: (..., N, 6) robots' bodies ``(θ, x, y, vx, vy, θ̇)`` (pymunk's, θ unwrapped).
         before: (..., N, 3) the poses at the start of the frame, or None (no travel).
+        consts: :func:`_ground_constants` of ``config`` (computed when None).
 
     ``poses`` wrap θ to [-π, π). ``travel`` (..., N, 2) is the (right, left) wheel
     rotation that the robot's actual motion over the frame implies (forward travel along
@@ -510,7 +510,7 @@ def _frame_outputs(config: SimConfig, rows: np.ndarray, before):
     flat = np.ascontiguousarray(rows).reshape(-1, 6)
     prev = _NO_TRAVEL if before is None else np.ascontiguousarray(before).reshape(-1, 3)
     cfg_u = config.ugv
-    limit = cfg_u.max_wheel_speed_radps * (config.physics_dt_s * config.substeps)
+    limit = (consts or _ground_constants(config))[3]
     out = np.empty((flat.shape[0], 12))
     _frame_kernel(
         flat,
@@ -776,12 +776,22 @@ class GroundWorld:
         self._read_bodies()
         bulk = self._bulk
         if bulk is not None and not near:  # the common case: no robot near a wall/obstacle
-            write, step, read = bulk.write, bulk.step, bulk.read
+            # _BulkSpace's calls (its docstring)
+            each, cp, native_step = bulk._each, bulk._cp, bulk._step
+            set_fn, set_data, put_arr = bulk._set_fn, bulk._set_data, bulk._put_arr
+            get_fn, get_data, get_arr, get_int = (
+                bulk._get_fn, bulk._get_data, bulk._get_arr, bulk._get_int
+            )  # fmt: skip
             for _ in range(self.substeps):
                 _drive(state, rows, controls, u, lead, b, half_base, inv_r, w_max, out)
-                write()
-                step(dt)
-                read()
+                num = put_arr.num
+                put_arr.num = 0
+                each(cp, set_fn, set_data)
+                put_arr.num = num
+                native_step(cp, dt)
+                get_arr.num = 0
+                get_int.num = 0
+                each(cp, get_fn, get_data)
             return
         for _ in range(self.substeps):
             _drive(state, rows, controls, u, lead, b, half_base, inv_r, w_max, out)
@@ -966,6 +976,7 @@ class PymunkGrounds(BatchGroundOutputs):
         self.n = config.num_ugvs
         self.substeps = config.substeps
         self.dt_physics = config.physics_dt_s
+        self._consts = _ground_constants(config)
         b, n = self.batch_size, self.n
         zeros = np.zeros((n, 3))
         self.worlds: list[GroundWorld] = []
@@ -1049,15 +1060,22 @@ class PymunkGrounds(BatchGroundOutputs):
             return
         before = self._poses if idx is None else self._poses[idx]
         vel = self._velocities if idx is None else self._velocities[idx]
-        wall, reach = _broad_phase(self.config, before, vel)
+        consts = self._consts
+        wall, reach = _broad_phase(self.config, before, vel, consts)
         busy = wall.any(axis=1).tolist()
         worlds = self.worlds
         for j, w in enumerate(ws):
             world = worlds[w]
             near = world._near_contacts(wall[j], reach[j]) if busy[j] or world.obstacles else []
             world._physics(sub[j], near)
-        rows = np.stack([worlds[w]._state[worlds[w]._body_rows] for w in ws])
-        poses, velocities, points, point_vel, travel = _frame_outputs(self.config, rows, before)
+        if len(ws) == 1:
+            world = worlds[ws[0]]
+            rows = world._state[world._body_rows][None]
+        else:
+            rows = np.stack([worlds[w]._state[worlds[w]._body_rows] for w in ws])
+        poses, velocities, points, point_vel, travel = _frame_outputs(
+            self.config, rows, before, consts
+        )
         keys = kin.COLLISION_KEYS
         counts = np.empty((len(ws), 3), dtype=np.int64)
         for j, w in enumerate(ws):
@@ -1065,7 +1083,7 @@ class PymunkGrounds(BatchGroundOutputs):
             world._finish(poses[j], velocities[j], points[j], point_vel[j], travel[j])
             c = world.step_collisions
             counts[j] = [c[key] for key in keys]
-        speeds = travel / (self.dt_physics * self.substeps)
+        speeds = travel / consts[4]
         if idx is None:
             self._poses, self._velocities = poses, velocities
             self._points, self._point_vel = points, point_vel
