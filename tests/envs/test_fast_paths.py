@@ -65,6 +65,11 @@ def test_one_pass_action_check_equals_the_per_agent_check():
     _same_error(env, {"ugv_2": np.array([np.inf, 0.0])})
     _same_error(env, {"uav": np.zeros(3, complex)})
     _same_error(env, [np.zeros(3)])
+    # every agent in order (the one-concatenation path), one bad entry
+    full = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.possible_agents}
+    _same_error(env, {**full, "ugv_2": np.array([0.0, np.nan], np.float32)})
+    _same_error(env, {**full, "ugv_1": np.zeros((1, 2), np.float32)})
+    _same_error(env, {**full, "ugv_0": np.zeros(2, complex)})
     # a refused action changes nothing: the next step is the same as without it
     other = _env()
     other.reset(seed=0)

@@ -256,6 +256,8 @@ class UavUgvParallelEnv(ParallelEnv):
         self._slots = {"uav": (0, (3,))}
         for k in range(self.num_ugvs):
             self._slots[f"ugv_{k}"] = (3 + 2 * k, (2,))
+        self._slot_order = list(self._slots)  # the agents in the flat action's order
+        self._slot_shapes = [shape for _, shape in self._slots.values()]
         self._np_random: np.random.Generator | None = None
         self._np_random_seed: int | None = None
         self._renderer = None
@@ -321,8 +323,23 @@ class UavUgvParallelEnv(ParallelEnv):
         one pass; anything else goes through :meth:`_actions_checked`, whose errors (the
         first bad agent in the dict's order) are the ones raised."""
         if type(actions) is dict:
+            live = self.agents
+            vals = list(actions.values())
+            if len(live) == len(vals) == len(self._slot_order) and list(actions) == live:
+                # every agent, in the flat action's order: one concatenation
+                for act, shape in zip(vals, self._slot_shapes, strict=True):
+                    if (
+                        type(act) is not np.ndarray
+                        or act.dtype not in _FAST_DTYPES
+                        or act.shape != shape
+                    ):
+                        break
+                else:
+                    flat = np.concatenate(vals, dtype=np.float64)
+                    if np.isfinite(flat).all():
+                        return clip_unit(flat)
             flat = np.zeros(3 + 2 * self.num_ugvs)
-            slots, live = self._slots, self.agents
+            slots = self._slots
             for agent, act in actions.items():
                 slot = slots.get(agent)
                 if (
