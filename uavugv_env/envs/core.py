@@ -438,9 +438,19 @@ class Core:
         self._enc_std = np.float64(sens.encoder_noise_std_rad)
         self._wheel_geom = (float(cfg.sim.ugv.wheel_radius_m), float(cfg.sim.ugv.wheel_base_m))
         self._imu_std = sens.imu_attitude_noise_std_rad
-        self._std64 = np.array(
+        std64 = np.array(
             [cam.pixel_noise_std_px, sens.sonar_noise_std_m, sens.gyro_noise_std_radps]
         )
+        # sense_worlds' constants and outputs (the core's arrays, written in place)
+        self._one_tail = (
+            self._cam_prm, self._sonar_prm, std64, self._task_prm, self._reward_params,
+            *self._kernel_scalars,
+            self._uav_off, self._ugv_off, self.du, self.dg, self._low, self._high,
+            self.obs, self.true_features, self.true_visible, self.out_of_view_steps,
+            self.uav_state, self.task, self.est_height, self.est_rot,
+            self.id_features, self.id_visible, self._metrics_f, self._metrics_i,
+            self._terms, self.rewards,
+        )  # fmt: skip
 
     def _draw_batched(self, k: int, chunked: bool):
         """The batched noise of k worlds, drawn a chunk of :data:`CHUNK_WORLDS` at a time
@@ -516,13 +526,7 @@ class Core:
             noise.hit, noise.pixel, noise.keys, noise.clutter, noise.clutter_count,
             noise.sonar, noise.gyro,
             att, trig, inc, cos[4:].reshape(1, n), sin[4:].reshape(1, n),
-            self._cam_prm, self._sonar_prm, self._std64, self._task_prm, self._reward_params,
-            *self._kernel_scalars,
-            self._uav_off, self._ugv_off, self.du, self.dg, self._low, self._high,
-            self.obs, self.true_features, self.true_visible, self.out_of_view_steps,
-            self.uav_state, self.task, self.est_height, self.est_rot,
-            self.id_features, self.id_visible, self._metrics_f, self._metrics_i,
-            self._terms, self.rewards,
+            *self._one_tail,
         )  # fmt: skip
 
     def _sense_fused(self, idx) -> None:
