@@ -530,6 +530,7 @@ def _frame_outputs(config: SimConfig, rows: np.ndarray, before, consts=None):
 #: pickled).
 _BOUND = (
     "_bulk",
+    "_drive_consts",
     "_body_rows",
     "_control_rows",
     "_state",
@@ -704,6 +705,18 @@ class GroundWorld:
             self._set_out = out[:m]
             self._set_buf = _pb.Buffer()
             self._set_buf.set_float_buf(out.reshape(-1))
+        cfg_u = self.config.ugv
+        # the drive law's constants (_drive_py): pymunk moves a body with the velocity
+        # solved in the previous step, so the velocity set now acts over the next
+        # substep: linearize at the heading predicted for the middle of it (θ + 1.5 ω
+        # dt), not at the current one.
+        self._drive_consts = (
+            1.5 * self.dt_physics,
+            cfg_u.offset_b_m,
+            0.5 * cfg_u.wheel_base_m,
+            1.0 / cfg_u.wheel_radius_m,
+            cfg_u.max_wheel_speed_radps,
+        )
         self._bulk = _BulkSpace(self.space, self._get_buf, self._set_buf) if _FAST_BULK else None
         if self._bulk is not None:
             self.space._bodies_to_check.clear()  # (valid bodies: the check of the first
@@ -759,21 +772,12 @@ class GroundWorld:
         """
         u = np.array(u, dtype=np.float64, order="C")  # owned: the log keeps it
         self._log.append(u)
-        cfg_u = self.config.ugv
         for key in self._collision_counts:
             self._collision_counts[key] = 0
         dt = self.dt_physics
-        b = cfg_u.offset_b_m
-        half_base = 0.5 * cfg_u.wheel_base_m
-        inv_r = 1.0 / cfg_u.wheel_radius_m
-        w_max = cfg_u.max_wheel_speed_radps
-        # pymunk moves a body with the velocity solved in the previous step, so the
-        # velocity set now acts over the next substep: linearize at the heading
-        # predicted for the middle of it (θ + 1.5 ω dt), not at the current one.
-        lead = 1.5 * dt
+        lead, b, half_base, inv_r, w_max = self._drive_consts
         space, state, out, put = self.space, self._state, self._set_out, self._set_buf
         rows, controls = self._body_rows, self._control_rows
-        self._read_bodies()
         bulk = self._bulk
         if bulk is not None and not near:  # the common case: no robot near a wall/obstacle
             # _BulkSpace's calls (its docstring)
@@ -782,6 +786,9 @@ class GroundWorld:
             get_fn, get_data, get_arr, get_int = (
                 bulk._get_fn, bulk._get_data, bulk._get_arr, bulk._get_int
             )  # fmt: skip
+            get_arr.num = 0  # _read_bodies
+            get_int.num = 0
+            each(cp, get_fn, get_data)
             for _ in range(self.substeps):
                 _drive(state, rows, controls, u, lead, b, half_base, inv_r, w_max, out)
                 num = put_arr.num
@@ -793,6 +800,7 @@ class GroundWorld:
                 get_int.num = 0
                 each(cp, get_fn, get_data)
             return
+        self._read_bodies()
         for _ in range(self.substeps):
             _drive(state, rows, controls, u, lead, b, half_base, inv_r, w_max, out)
             _pb.set_space_bodies(space, _SET_FIELDS, put)
@@ -880,11 +888,16 @@ class GroundWorld:
                 row[1:5] = (x, y, vx, vy)
 
 
+_KINEMATIC = []
+
+
 def _kinematic():
     """The kinematic backend module (imported late: it imports this module)."""
-    from . import kinematic_ground
+    if not _KINEMATIC:
+        from . import kinematic_ground
 
-    return kinematic_ground
+        _KINEMATIC.append(kinematic_ground)
+    return _KINEMATIC[0]
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
