@@ -457,7 +457,7 @@ def test_bound_substep_calls_give_the_public_calls_bits():
         w.reset(poses, ())
     bound = fast._bulk
     calls = []
-    each = bound._each  # the native body iteration: one write and one read per substep
+    each = bound._each  # the native body iteration: a read, then a write and a read per substep
     bound._each = lambda *a: calls.append(1) or each(*a)
     rng = np.random.default_rng(3)
     contacts = 0
@@ -471,5 +471,5 @@ def test_bound_substep_calls_give_the_public_calls_bits():
         assert fast.wheel_angles.tobytes() == public.wheel_angles.tobytes(), t
         assert fast.step_collisions == public.step_collisions, t
         contacts += fast.step_collisions["ugv_ugv"]
-    assert len(calls) == 2 * 40 * fast.substeps  # every substep through the bound calls
+    assert len(calls) == 40 * (1 + 2 * fast.substeps)  # every step through the bound calls
     assert contacts > 0
