@@ -78,3 +78,30 @@ def test_gather_scatter_and_row_reductions(s):
     np.testing.assert_array_equal(scatter_rows(g, idx), x)
     m = rng.random((b, n)) < 0.5
     np.testing.assert_array_equal(row_count(m), m.sum(axis=1))
+
+
+def test_world_uav_arrays_are_uav_states_without_copies():
+    """``World.uav_arrays`` gives uav_state's values as read-only views that follow the
+    UAV's steps, also after a deepcopy (views are rebuilt, never stale)."""
+    import copy
+
+    from uavugv_env.sim import SimConfig
+    from uavugv_env.sim.config import UAVConfig
+    from uavugv_env.sim.world import World
+
+    for model in ("kinematic", "quadrotor"):
+        world = World(SimConfig(num_ugvs=2, uav=UAVConfig(model=model)), 2)
+        gens = [np.random.default_rng(i) for i in range(2)]
+        poses = np.zeros((2, 2, 3))
+        poses[:, 1, 0] = 1.0
+        world.reset([0, 1], gens, [[0.0, 0.0, 3.0], [1.0, 0.0, 4.0]], [0.1, -0.2], poses, [(), ()])
+        for t in range(3):
+            if t == 2:
+                world = copy.deepcopy(world)
+            world.step(np.full((2, 3), 0.2), np.zeros(2), np.zeros((2, 2, 2)))
+            arrays = world.uav_arrays()
+            s = world.uav_state
+            for got, want in zip(arrays, (s.position, s.rotation, s.attitude, s.omega_c),
+                                 strict=True):  # fmt: skip
+                np.testing.assert_array_equal(got, want)
+                assert not got.flags.writeable

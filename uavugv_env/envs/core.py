@@ -492,14 +492,14 @@ class Core:
         with the arguments bound once (:meth:`_init_fused`)."""
         w = self.world
         ground = w.ground
-        u = w.uav_state
+        position, rotation, attitude, omega_c = w.uav_arrays()
         n = self.n
         pts = ground.point_positions
         out = self._proj_out
-        kernels.project_serial(pts, u.position, u.rotation, *self._proj_args, *out)
+        kernels.project_serial(pts, position, rotation, *self._proj_args, *out)
         noise = draw_noise_one(w.gens[0], n, out[5], self.camera.config)
         # The IMU's attitude (World.sense's imu_readings: yaw wrapped).
-        att = u.attitude + noise.imu * self._imu_std
+        att = attitude + noise.imu * self._imu_std
         att[0, 2] = wrap_scalar(att.item(2))
         # Encoders and odometry (World.sense's, in place).
         last, odo = w._enc_last, w.odometry_poses
@@ -521,7 +521,7 @@ class Core:
         trig[0, 1::2] = sin[:4]
         sense_worlds(
             self._all_worlds, self._anonymous,
-            pts, ground.poses, u.position, u.rotation, u.omega_c,
+            pts, ground.poses, position, rotation, omega_c,
             self._circles, self._slot_kind, ground.step_collisions, self.steps, self.action_sq,
             noise.hit, noise.pixel, noise.keys, noise.clutter, noise.clutter_count,
             noise.sonar, noise.gyro,
@@ -968,6 +968,6 @@ class UavUgvCore:
         when terminated)."""
         b = self.batch
         steps = b.steps.item(0)
-        z = b.world.uav_state.position.item(2)
+        z = b.metrics["uav_height_m"].item(0)  # the UAV's height (m), as sensed this frame
         term = b.terminated(z, steps, max(b.out_of_view_steps[0].tolist()))
         return bool(term), steps >= self.config.max_cycles

@@ -196,6 +196,7 @@ class World:
         self.batch_rng = np.random.default_rng()
         self.steps = np.zeros(b, dtype=np.int64)
         self._uav_state: UAVState | None = None
+        self._uav_views: tuple | None = None  # uav_arrays()
         self._enc_last = np.zeros((b, n, 2))
         self.odometry_poses = np.zeros((b, n, 3))
 
@@ -210,6 +211,27 @@ class World:
                 a.flags.writeable = False
             self._uav_state = UAVState(*arrays)
         return self._uav_state
+
+    def uav_arrays(self) -> tuple:
+        """``(position, rotation, attitude, omega_c)`` of :attr:`uav_state` without its
+        copies, for readers within the step (the env core's sensing): read-only views
+        of the kinematic model's own arrays, which its next step overwrites (keep
+        :attr:`uav_state` instead); the quadrotor's come from :attr:`uav_state`."""
+        if not self._kinematic_uav:
+            s = self.uav_state
+            return s.position, s.rotation, s.attitude, s.omega_c
+        u = self.uav
+        views = self._uav_views
+        if views is None or views[0].base is not u._pos or views[1].base is not u._rot or (
+            views[2].base is not u._att or views[3].base is not u._omega
+        ):  # (rebuilt after a copy: a copied view no longer shares its array's memory)
+            views = []
+            for a in (u._pos, u._rot, u._att, u._omega):
+                v = a.view()
+                v.flags.writeable = False
+                views.append(v)
+            views = self._uav_views = tuple(views)
+        return views
 
     # --- randomness -----------------------------------------------------------------
     def seed_batch_noise(self, seeds) -> None:
