@@ -213,3 +213,20 @@ def test_clip_unit_is_np_clip():
     expect = np.clip(a, -1.0, 1.0)
     got = clip_unit(a.copy())
     np.testing.assert_array_equal(got.view(np.uint64), expect.view(np.uint64))
+
+
+def test_all_finite_is_numpys_isfinite_all():
+    from uavugv_env.envs.parallel import all_finite
+
+    rng = np.random.default_rng(0)
+    big = np.finfo(float).max
+    cases = [np.zeros(0), np.array([big, big]), np.array([-big, -big, 1.0]),
+             np.array([np.inf, -np.inf]), np.array([np.nan]), np.array([1.0, np.inf]),
+             np.array([-0.0, 5e-324])]  # fmt: skip
+    for _ in range(300):
+        a = rng.uniform(-2, 2, int(rng.integers(1, 12)))
+        if rng.random() < 0.5:
+            a[rng.integers(a.size)] = rng.choice([np.nan, np.inf, -np.inf, big, -big])
+        cases.append(a)
+    for a in cases:
+        assert all_finite(a) == bool(np.isfinite(a).all()), a

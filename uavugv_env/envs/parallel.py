@@ -45,13 +45,18 @@ def validate_action(agent: str, action, shape: tuple[int, ...]) -> np.ndarray:
     a = raw.astype(np.float64)
     if a.shape != shape:
         raise ValueError(f"action for {agent!r} has shape {a.shape}; expected {shape}")
-    if not np.isfinite(a).all():
+    if not all_finite(a):
         i = int(np.flatnonzero(~np.isfinite(a).ravel())[0])
         raise ValueError(
             f"action for {agent!r} has a non-finite entry [{i}] = {a.ravel()[i]!r}; "
             "actions must be finite numbers in [-1, 1]"
         )
     return clip_unit(a)
+
+
+def all_finite(a: np.ndarray) -> bool:
+    """``np.isfinite(a).all()`` without ``ndarray.all``'s Python wrapper."""
+    return bool(np.logical_and.reduce(np.isfinite(a), axis=None))
 
 
 def clip_unit(a: np.ndarray) -> np.ndarray:
@@ -336,7 +341,7 @@ class UavUgvParallelEnv(ParallelEnv):
                         break
                 else:
                     flat = np.concatenate(vals, dtype=np.float64)
-                    if np.isfinite(flat).all():
+                    if all_finite(flat):
                         return clip_unit(flat)
             flat = np.zeros(3 + 2 * self.num_ugvs)
             slots = self._slots
@@ -353,7 +358,7 @@ class UavUgvParallelEnv(ParallelEnv):
                     lo = slot[0]
                     flat[lo : lo + act.shape[0]] = act
             else:
-                if np.isfinite(flat).all():
+                if all_finite(flat):
                     return clip_unit(flat)
         return self._actions_checked(actions)
 
