@@ -562,3 +562,23 @@ def test_a_step_of_some_worlds_leaves_the_others_exactly_as_they_were():
         np.testing.assert_array_equal(a[[0, 2]], b0[[0, 2]])
     np.testing.assert_array_equal(batch.poses[1], one.poses[0])
     np.testing.assert_array_equal(batch.wheel_angles[1], one.wheel_angles[0])
+
+
+def test_published_points_are_the_numpy_points_bits():
+    """The kernel's points B (published by a step of every world) are numpy's
+    complex ``P + b z`` of the published state, bit for bit, also with contacts."""
+    from uavugv_env.sim.config import SimConfig, WorldConfig
+    from uavugv_env.sim.kinematic_ground import BatchKinematicGround
+
+    cfg = SimConfig(num_ugvs=5, world=WorldConfig(ground_backend="kinematic", arena_half_size_m=1.2))
+    g = BatchKinematicGround(cfg, 3)
+    rng = np.random.default_rng(7)
+    poses = rng.uniform(-0.9, 0.9, (3, 5, 3))
+    poses[..., 2] *= 4.0
+    poses[0, :, 2] = [0.0, np.pi / 2, -np.pi, np.pi, -0.0]  # exact axes (signed zeros)
+    g.reset(np.arange(3), poses, [(), (), ()])
+    for _ in range(25):
+        g.step(rng.uniform(-0.8, 0.8, (3, 5, 2)))
+        assert g.point_positions.tobytes() == g._make_points().tobytes()
+    g.step(np.zeros((3, 5, 2)), index=np.array([1]))  # a partial step: numpy's points
+    assert g.point_positions.tobytes() == g._make_points().tobytes()

@@ -292,8 +292,12 @@ def _project(px, py, w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp, max
 @njit(cache=True)
 def step_range(lo, hi, P0, z0, om0, U_in, circ_c, circ_r, poly_c, poly_rad, pa, pe, pn,
                 pl2, pair_i, pair_j, fp, ip, in_pair, in_circ, in_poly, in_wall,
-                wheel0, P1, z1, V, Vp, omega, wheel1, speeds, collisions):  # fmt: skip
+                wheel0, P1, z1, V, Vp, omega, wheel1, speeds, collisions,
+                points):  # fmt: skip
     """Advance the worlds lo..hi-1 one control period each (module docstring).
+
+    ``points`` (B, N, 2) gets the points B, ``P + b z`` in the operations of numpy's
+    complex ``P + b * z`` (``b`` taken as ``b + 0j``), so the same bits.
 
     One set of scratch buffers serves every world (each overwrites them before reading
     them). The common case, a world the broad phase clears, runs inline here."""
@@ -412,6 +416,8 @@ def step_range(lo, hi, P0, z0, om0, U_in, circ_c, circ_r, poly_c, poly_rad, pa, 
             x, y = st[1, k], st[2, k]
             P1[w, k, 0], P1[w, k, 1] = x, y
             z1[w, k, 0], z1[w, k, 1] = c1, s1
+            points[w, k, 0] = x + (b * c1 - 0.0 * s1)
+            points[w, k, 1] = y + (b * s1 + 0.0 * c1)
             # encoders: travel along the mid-frame heading and the turn, clipped
             c0, s0 = z0[w, k, 0], z0[w, k, 1]
             turn = math.atan2(s1 * c0 - c1 * s0, c1 * c0 + s1 * s0) * half_base
@@ -430,7 +436,8 @@ def step_range(lo, hi, P0, z0, om0, U_in, circ_c, circ_r, poly_c, poly_rad, pa, 
 @njit(cache=True, parallel=True)
 def step_parallel(chunks, P0, z0, om0, U, circ_c, circ_r, poly_c, poly_rad, pa, pe, pn,
                   pl2, pair_i, pair_j, fp, ip, in_pair, in_circ, in_poly, in_wall,
-                  wheel0, P1, z1, V, Vp, omega, wheel1, speeds, collisions):  # fmt: skip
+                  wheel0, P1, z1, V, Vp, omega, wheel1, speeds, collisions,
+                  points):  # fmt: skip
     """Every world, in ``chunks`` contiguous runs of worlds over numba's threads
     (``prange``); which thread runs a world never changes its result."""
     b = P0.shape[0]
@@ -438,4 +445,4 @@ def step_parallel(chunks, P0, z0, om0, U, circ_c, circ_r, poly_c, poly_rad, pa, 
         step_range(i * b // chunks, (i + 1) * b // chunks, P0, z0, om0, U, circ_c, circ_r,
                     poly_c, poly_rad, pa, pe, pn, pl2, pair_i, pair_j, fp, ip, in_pair,
                     in_circ, in_poly, in_wall, wheel0, P1, z1, V, Vp, omega, wheel1,
-                    speeds, collisions)  # fmt: skip
+                    speeds, collisions, points)  # fmt: skip

@@ -431,6 +431,7 @@ class BatchKinematicGround(BatchGroundOutputs):
         wheel = np.empty((b, n, 2))
         speeds = np.empty((b, n, 2))
         collisions = np.empty((b, 3), dtype=np.int64)
+        points = np.empty((b, n, 2))
         wheel0 = self._wheel.view()  # read-only whatever a copy did to the flags (one
         wheel0.flags.writeable = False  # kernel signature)
         if b >= PARALLEL_MIN_WORLDS and threads.get_num_threads() > 1:
@@ -444,6 +445,7 @@ class BatchKinematicGround(BatchGroundOutputs):
             self._pair_i, self._pair_j, self._fp, self._ip,
             self._in_pair, self._in_circ, self._in_poly, self._in_wall, wheel0,
             spare[5], spare[6], spare[7], spare[8], spare[4], wheel, speeds, collisions,
+            points,
         )  # fmt: skip
         self._spare = cur
         self._P, self._z, self._V, self._Vp, self._omega = spare[:5]
@@ -459,13 +461,11 @@ class BatchKinematicGround(BatchGroundOutputs):
                 a[keep] = v
             self._publish()
             return
-        # every world stepped: publish, with the poses and points every step reads
-        for a in (wheel, speeds, collisions):
+        # every world stepped: publish, with the poses and the kernel's points (the bits
+        # of _make_points), which every step reads
+        for a in (wheel, speeds, collisions, points):
             a.flags.writeable = False
-        self._cache = {
-            "poses": _readonly(self._make_poses()),
-            "points": _readonly(self._make_points()),
-        }
+        self._cache = {"poses": _readonly(self._make_poses()), "points": points}
 
     def _state_views(self) -> tuple:
         """The current private state ``(P, z, V, Vp, omega, P (B, N, 2), z, V, Vp)`` (float64
