@@ -306,3 +306,28 @@ def test_drive_kernel_gives_the_python_reference_bits(state, u, scale):
     ground._drive_py(state, rows, controls, u, *args, want)  # the plain Python function
     np.testing.assert_array_equal(got, want)
     np.testing.assert_array_equal(got[[0, 2, 4, 5]], state[[0, 2, 4, 5], 3:])
+
+
+def test_clear_of_walls_never_hides_a_robot_the_broad_phase_marks():
+    """``_clear_of_walls`` (the one-world shortcut of the step) is conservative: when it
+    says a world is clear, ``_broad_phase`` marks no robot near a wall."""
+    from uavugv_env.sim import ground as gmod
+
+    cfg = SimConfig(num_ugvs=4)
+    consts = gmod._ground_constants(cfg)
+    inner = consts[0]
+    rng = np.random.default_rng(5)
+    clear = marked = 0
+    for _ in range(3000):
+        poses = rng.uniform(-1.0, 1.0, (4, 3)) * (inner + 0.05)
+        vel = rng.standard_normal((4, 3)) * rng.choice([0.0, 0.1, 1.0, 20.0])
+        if rng.random() < 0.3:  # at the margin of the test
+            k = int(rng.integers(4))
+            reach = consts[1] * max(np.hypot(*vel[k, :2]), consts[2])
+            poses[k, int(rng.integers(2))] = (inner - reach) * rng.choice([1, -1])
+        wall, _ = gmod._broad_phase(cfg, poses[None], vel[None], consts)
+        if gmod._clear_of_walls(poses, vel, consts):
+            clear += 1
+            assert not wall.any()
+        marked += bool(wall.any())
+    assert clear > 300 and marked > 300  # both sides exercised

@@ -418,6 +418,18 @@ def _drive_py(state, body_rows, control_rows, u, lead, offset_b, half_base, inv_
 _drive = njit(cache=True)(_drive_py)
 
 
+def _clear_of_walls(poses: np.ndarray, velocities: np.ndarray, consts: tuple) -> bool:
+    """No robot of one world (``poses`` (N, 3), ``velocities`` (N, 3)) is one that
+    :func:`_broad_phase` would mark as near a wall: a conservative test in Python floats
+    (``|vx| + |vy|`` bounds the speed, with 1e-9 m to spare; ``False`` leaves the
+    decision to :func:`_broad_phase`). ``consts``: :func:`_ground_constants`."""
+    inner, travel, max_speed = consts[:3]
+    for (x, y, _), (vx, vy, _) in zip(poses.tolist(), velocities.tolist(), strict=True):
+        if max(abs(x), abs(y)) > inner - travel * max(abs(vx) + abs(vy), max_speed) - 1e-9:
+            return False
+    return True
+
+
 def _ground_constants(config: SimConfig) -> tuple:
     """``(inner, travel, max_speed, limit, frame_dt)`` of :func:`_broad_phase` and
     :func:`_frame_outputs`, derived from ``config`` once (its properties cost a call
@@ -1074,13 +1086,16 @@ class PymunkGrounds(BatchGroundOutputs):
         before = self._poses if idx is None else self._poses[idx]
         vel = self._velocities if idx is None else self._velocities[idx]
         consts = self._consts
-        wall, reach = _broad_phase(self.config, before, vel, consts)
-        busy = wall.any(axis=1).tolist()
         worlds = self.worlds
-        for j, w in enumerate(ws):
-            world = worlds[w]
-            near = world._near_contacts(wall[j], reach[j]) if busy[j] or world.obstacles else []
-            world._physics(sub[j], near)
+        if len(ws) == 1 and not worlds[ws[0]].obstacles and _clear_of_walls(before[0], vel[0], consts):
+            worlds[ws[0]]._physics(sub[0], [])  # (the broad phase below finds nothing near)
+        else:
+            wall, reach = _broad_phase(self.config, before, vel, consts)
+            busy = wall.any(axis=1).tolist()
+            for j, w in enumerate(ws):
+                world = worlds[w]
+                near = world._near_contacts(wall[j], reach[j]) if busy[j] or world.obstacles else []
+                world._physics(sub[j], near)
         if len(ws) == 1:
             world = worlds[ws[0]]
             rows = world._state[world._body_rows][None]
