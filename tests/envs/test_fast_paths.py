@@ -65,6 +65,11 @@ def test_one_pass_action_check_equals_the_per_agent_check():
     _same_error(env, {"ugv_2": np.array([np.inf, 0.0])})
     _same_error(env, {"uav": np.zeros(3, complex)})
     _same_error(env, [np.zeros(3)])
+    # every agent in order (the one-concatenation path), one bad entry
+    full = {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.possible_agents}
+    _same_error(env, {**full, "ugv_2": np.array([0.0, np.nan], np.float32)})
+    _same_error(env, {**full, "ugv_1": np.zeros((1, 2), np.float32)})
+    _same_error(env, {**full, "ugv_0": np.zeros(2, complex)})
     # a refused action changes nothing: the next step is the same as without it
     other = _env()
     other.reset(seed=0)
@@ -208,3 +213,20 @@ def test_clip_unit_is_np_clip():
     expect = np.clip(a, -1.0, 1.0)
     got = clip_unit(a.copy())
     np.testing.assert_array_equal(got.view(np.uint64), expect.view(np.uint64))
+
+
+def test_all_finite_is_numpys_isfinite_all():
+    from uavugv_env.envs.parallel import all_finite
+
+    rng = np.random.default_rng(0)
+    big = np.finfo(float).max
+    cases = [np.zeros(0), np.array([big, big]), np.array([-big, -big, 1.0]),
+             np.array([np.inf, -np.inf]), np.array([np.nan]), np.array([1.0, np.inf]),
+             np.array([-0.0, 5e-324])]  # fmt: skip
+    for _ in range(300):
+        a = rng.uniform(-2, 2, int(rng.integers(1, 12)))
+        if rng.random() < 0.5:
+            a[rng.integers(a.size)] = rng.choice([np.nan, np.inf, -np.inf, big, -big])
+        cases.append(a)
+    for a in cases:
+        assert all_finite(a) == bool(np.isfinite(a).all()), a

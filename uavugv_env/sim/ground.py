@@ -323,6 +323,58 @@ def _check_batch_layout() -> None:
 _check_batch_layout()
 
 
+class _BulkSpace:
+    """One space's substep calls bound once: :func:`pymunk.batch.set_space_bodies` of
+    ``put``, ``Space.step`` and :func:`pymunk.batch.get_space_bodies` of ``get``, as
+    the chipmunk calls those functions make (``cpSpaceEachBody`` with the set iterator
+    and ``_set_data``, the put array's count at 0 during the call; ``cpSpaceStep``; the
+    get buffer's counts to 0, then ``cpSpaceEachBody`` with the get iterator and
+    ``_get_data``: :meth:`GroundWorld._physics` inlines them), with their argument
+    records built once (each public call allocates one and looks its iterator up: ~40 %
+    of a substep's Python at N = 4). The same native calls with the same data, so the
+    same bits.
+
+    ``Space.step``'s Python bookkeeping is not run: the space of a :class:`GroundWorld`
+    never adds or removes anything during a step, has no post-step callback and has
+    valid bodies (:meth:`GroundWorld._bind` clears the check list of pymunk's first
+    public ``step``). With pymunk releases that lack these internals, the public calls
+    run (:data:`_FAST_BULK`)."""
+
+    def __init__(self, space, get, put) -> None:
+        ffi, lib = _pb.ffi, _pb.lib
+        self._space = space
+        self._cp = space._space
+        self._step = lib.cpSpaceStep
+        self._each = lib.cpSpaceEachBody
+        self._get_fn = ffi.addressof(lib, "pmSpaceBodyGetIteratorFuncBatched")
+        self._set_fn = ffi.addressof(lib, "pmSpaceBodySetIteratorFuncBatched")
+        self._get_arr, self._put_arr = get._float_arr, put._float_arr
+        self._get_int = get._int_arr
+        self._get_data = ffi.new("pmBatchedData *")
+        self._get_data.fields = _GET_FIELDS.value
+        self._get_data.floatArray = get._float_arr
+        self._get_data.intArray = get._int_arr
+        self._set_data = ffi.new("pmBatchedData *")
+        self._set_data.fields = _SET_FIELDS.value
+        self._set_data.floatArray = put._float_arr
+        self._set_data.intArray = put._int_arr
+
+
+def _has_fast_bulk() -> bool:
+    """pymunk exposes the internals :class:`_BulkSpace` binds."""
+    try:
+        space = pymunk.Space()
+        buf = _pb.Buffer()
+        _BulkSpace(space, buf, buf)
+        return all(hasattr(space, a) for a in ("_bodies_to_check", "_add_later", "_remove_later"))
+    except (AttributeError, TypeError):
+        return False
+
+
+#: Substeps through :class:`_BulkSpace` (else through pymunk's public calls).
+_FAST_BULK = _has_fast_bulk()
+
+
 def _drive_py(state, body_rows, control_rows, u, lead, offset_b, half_base, inv_r, w_max, out):
     """The drive law of one substep for every robot of a world (readable reference).
 
@@ -366,16 +418,42 @@ def _drive_py(state, body_rows, control_rows, u, lead, offset_b, half_base, inv_
 _drive = njit(cache=True)(_drive_py)
 
 
-def _broad_phase(config: SimConfig, poses: np.ndarray, velocities: np.ndarray):
+def _clear_of_walls(poses: np.ndarray, velocities: np.ndarray, consts: tuple) -> bool:
+    """No robot of one world (``poses`` (N, 3), ``velocities`` (N, 3)) is one that
+    :func:`_broad_phase` would mark as near a wall: a conservative test in Python floats
+    (``|vx| + |vy|`` bounds the speed, with 1e-9 m to spare; ``False`` leaves the
+    decision to :func:`_broad_phase`). ``consts``: :func:`_ground_constants`."""
+    inner, travel, max_speed = consts[:3]
+    for (x, y, _), (vx, vy, _) in zip(poses.tolist(), velocities.tolist(), strict=True):
+        if max(abs(x), abs(y)) > inner - travel * max(abs(vx) + abs(vy), max_speed) - 1e-9:
+            return False
+    return True
+
+
+def _ground_constants(config: SimConfig) -> tuple:
+    """``(inner, travel, max_speed, limit, frame_dt)`` of :func:`_broad_phase` and
+    :func:`_frame_outputs`, derived from ``config`` once (its properties cost a call
+    each). ``limit`` is what a wheel can turn in a frame (rad)."""
+    cfg_u = config.ugv
+    frame_dt = config.physics_dt_s * config.substeps
+    return (
+        config.world.arena_half_size_m - cfg_u.radius_m - 1e-3,
+        2.0 * config.physics_dt_s * config.substeps,
+        cfg_u.max_speed_mps,
+        cfg_u.max_wheel_speed_radps * frame_dt,
+        frame_dt,
+    )
+
+
+def _broad_phase(config: SimConfig, poses: np.ndarray, velocities: np.ndarray, consts=None):
     """``(wall, reach)`` (..., N): robots that may reach a wall within a step, and how
     far any robot may travel in one (twice the step at the larger of its speed and
     ``max_speed_mps``, for safety). The broad phase of the containment clamp; a robot the
-    clamp could move is always far inside these margins."""
-    cfg_u = config.ugv
-    inner = config.world.arena_half_size_m - cfg_u.radius_m - 1e-3
-    travel = 2.0 * config.physics_dt_s * config.substeps
+    clamp could move is always far inside these margins. ``consts``:
+    :func:`_ground_constants` of ``config`` (computed when None)."""
+    inner, travel, max_speed = (consts or _ground_constants(config))[:3]
     speed = np.hypot(velocities[..., 0], velocities[..., 1])
-    reach = travel * np.maximum(speed, cfg_u.max_speed_mps)
+    reach = travel * np.maximum(speed, max_speed)
     wall = np.maximum(np.abs(poses[..., 0]), np.abs(poses[..., 1])) > inner - reach
     return wall, reach
 
@@ -424,7 +502,7 @@ _frame_kernel = njit(cache=True)(_frame_kernel_py)
 _NO_TRAVEL = np.zeros((0, 3))
 
 
-def _frame_outputs(config: SimConfig, rows: np.ndarray, before):
+def _frame_outputs(config: SimConfig, rows: np.ndarray, before, consts=None):
     """``(poses, velocities, points, point_velocities, travel)`` from the bodies, as views
     of one array (:func:`_frame_kernel_py`).
 
@@ -432,6 +510,7 @@ def _frame_outputs(config: SimConfig, rows: np.ndarray, before):
         config: the simulator config.
         rows: (..., N, 6) robots' bodies ``(θ, x, y, vx, vy, θ̇)`` (pymunk's, θ unwrapped).
         before: (..., N, 3) the poses at the start of the frame, or None (no travel).
+        consts: :func:`_ground_constants` of ``config`` (computed when None).
 
     ``poses`` wrap θ to [-π, π). ``travel`` (..., N, 2) is the (right, left) wheel
     rotation that the robot's actual motion over the frame implies (forward travel along
@@ -443,7 +522,7 @@ def _frame_outputs(config: SimConfig, rows: np.ndarray, before):
     flat = np.ascontiguousarray(rows).reshape(-1, 6)
     prev = _NO_TRAVEL if before is None else np.ascontiguousarray(before).reshape(-1, 3)
     cfg_u = config.ugv
-    limit = cfg_u.max_wheel_speed_radps * (config.physics_dt_s * config.substeps)
+    limit = (consts or _ground_constants(config))[3]
     out = np.empty((flat.shape[0], 12))
     _frame_kernel(
         flat,
@@ -462,6 +541,8 @@ def _frame_outputs(config: SimConfig, rows: np.ndarray, before):
 #: Attributes of a GroundWorld bound to its pymunk space (rebuilt by ``_bind``, never
 #: pickled).
 _BOUND = (
+    "_bulk",
+    "_drive_consts",
     "_body_rows",
     "_control_rows",
     "_state",
@@ -626,16 +707,32 @@ class GroundWorld:
         m = len(order)
         self._body_rows = np.array([row[b.id] for b in self.bodies], dtype=np.intp)
         self._control_rows = np.array([row[c.id] for c in self.controls], dtype=np.intp)
-        if getattr(self, "_state", None) is not None and self._state.shape[0] == m:
-            return  # the buffers of the last build fit: reuse them (pymunk never frees one)
-        state = np.zeros((m + 1, 6))
-        self._state = state[:m]
-        self._get_buf = _pb.Buffer()
-        self._get_buf.set_float_buf(state.reshape(-1))
-        out = np.zeros((m + 1, 3))
-        self._set_out = out[:m]
-        self._set_buf = _pb.Buffer()
-        self._set_buf.set_float_buf(out.reshape(-1))
+        if getattr(self, "_state", None) is None or self._state.shape[0] != m:
+            # (else the buffers of the last build fit: reuse them, pymunk never frees one)
+            state = np.zeros((m + 1, 6))
+            self._state = state[:m]
+            self._get_buf = _pb.Buffer()
+            self._get_buf.set_float_buf(state.reshape(-1))
+            out = np.zeros((m + 1, 3))
+            self._set_out = out[:m]
+            self._set_buf = _pb.Buffer()
+            self._set_buf.set_float_buf(out.reshape(-1))
+        cfg_u = self.config.ugv
+        # the drive law's constants (_drive_py): pymunk moves a body with the velocity
+        # solved in the previous step, so the velocity set now acts over the next
+        # substep: linearize at the heading predicted for the middle of it (θ + 1.5 ω
+        # dt), not at the current one.
+        self._drive_consts = (
+            1.5 * self.dt_physics,
+            cfg_u.offset_b_m,
+            0.5 * cfg_u.wheel_base_m,
+            1.0 / cfg_u.wheel_radius_m,
+            cfg_u.max_wheel_speed_radps,
+        )
+        self._bulk = _BulkSpace(self.space, self._get_buf, self._set_buf) if _FAST_BULK else None
+        if self._bulk is not None:
+            self.space._bodies_to_check.clear()  # (valid bodies: the check of the first
+            # public step, which _BulkSpace.step does not run)
 
     def _read_bodies(self) -> None:
         """Read every body of the space into ``self._state`` (one pymunk.batch call)."""
@@ -687,20 +784,34 @@ class GroundWorld:
         """
         u = np.array(u, dtype=np.float64, order="C")  # owned: the log keeps it
         self._log.append(u)
-        cfg_u = self.config.ugv
         for key in self._collision_counts:
             self._collision_counts[key] = 0
         dt = self.dt_physics
-        b = cfg_u.offset_b_m
-        half_base = 0.5 * cfg_u.wheel_base_m
-        inv_r = 1.0 / cfg_u.wheel_radius_m
-        w_max = cfg_u.max_wheel_speed_radps
-        # pymunk moves a body with the velocity solved in the previous step, so the
-        # velocity set now acts over the next substep: linearize at the heading
-        # predicted for the middle of it (θ + 1.5 ω dt), not at the current one.
-        lead = 1.5 * dt
+        lead, b, half_base, inv_r, w_max = self._drive_consts
         space, state, out, put = self.space, self._state, self._set_out, self._set_buf
         rows, controls = self._body_rows, self._control_rows
+        bulk = self._bulk
+        if bulk is not None and not near:  # the common case: no robot near a wall/obstacle
+            # _BulkSpace's calls (its docstring)
+            each, cp, native_step = bulk._each, bulk._cp, bulk._step
+            set_fn, set_data, put_arr = bulk._set_fn, bulk._set_data, bulk._put_arr
+            get_fn, get_data, get_arr, get_int = (
+                bulk._get_fn, bulk._get_data, bulk._get_arr, bulk._get_int
+            )  # fmt: skip
+            get_arr.num = 0  # _read_bodies
+            get_int.num = 0
+            each(cp, get_fn, get_data)
+            for _ in range(self.substeps):
+                _drive(state, rows, controls, u, lead, b, half_base, inv_r, w_max, out)
+                num = put_arr.num
+                put_arr.num = 0
+                each(cp, set_fn, set_data)
+                put_arr.num = num
+                native_step(cp, dt)
+                get_arr.num = 0
+                get_int.num = 0
+                each(cp, get_fn, get_data)
+            return
         self._read_bodies()
         for _ in range(self.substeps):
             _drive(state, rows, controls, u, lead, b, half_base, inv_r, w_max, out)
@@ -789,11 +900,16 @@ class GroundWorld:
                 row[1:5] = (x, y, vx, vy)
 
 
+_KINEMATIC = []
+
+
 def _kinematic():
     """The kinematic backend module (imported late: it imports this module)."""
-    from . import kinematic_ground
+    if not _KINEMATIC:
+        from . import kinematic_ground
 
-    return kinematic_ground
+        _KINEMATIC.append(kinematic_ground)
+    return _KINEMATIC[0]
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -885,6 +1001,7 @@ class PymunkGrounds(BatchGroundOutputs):
         self.n = config.num_ugvs
         self.substeps = config.substeps
         self.dt_physics = config.physics_dt_s
+        self._consts = _ground_constants(config)
         b, n = self.batch_size, self.n
         zeros = np.zeros((n, 3))
         self.worlds: list[GroundWorld] = []
@@ -950,25 +1067,43 @@ class PymunkGrounds(BatchGroundOutputs):
         ``u`` are ignored (not validated). Raises ``ValueError`` for a wrong shape, a bad
         index or non-finite commands of a stepped world.
         """
-        kin = _kinematic()
         b, n = self.batch_size, self.n
         idx = stepped_worlds(index, b)
-        u = check_batch_command(u, b, n, idx)
+        self.advance(check_batch_command(u, b, n, idx), idx)
+
+    def advance(self, u, idx=None) -> None:
+        """:meth:`step` of checked commands (the simulator's call, which has validated
+        them): ``u`` a float64 (B, N, 2) array whose rows of the stepped worlds are
+        finite, ``idx`` None (every world) or an int array of distinct worlds in range."""
+        kin = _kinematic()
+        b = self.batch_size
+        if idx is not None and idx.size == b:
+            idx = None
         sub = u if idx is None else u[idx]
         ws = list(range(b)) if idx is None else idx.tolist()
         if not ws:
             return
         before = self._poses if idx is None else self._poses[idx]
         vel = self._velocities if idx is None else self._velocities[idx]
-        wall, reach = _broad_phase(self.config, before, vel)
-        busy = wall.any(axis=1).tolist()
+        consts = self._consts
         worlds = self.worlds
-        for j, w in enumerate(ws):
-            world = worlds[w]
-            near = world._near_contacts(wall[j], reach[j]) if busy[j] or world.obstacles else []
-            world._physics(sub[j], near)
-        rows = np.stack([worlds[w]._state[worlds[w]._body_rows] for w in ws])
-        poses, velocities, points, point_vel, travel = _frame_outputs(self.config, rows, before)
+        if len(ws) == 1 and not worlds[ws[0]].obstacles and _clear_of_walls(before[0], vel[0], consts):
+            worlds[ws[0]]._physics(sub[0], [])  # (the broad phase below finds nothing near)
+        else:
+            wall, reach = _broad_phase(self.config, before, vel, consts)
+            busy = wall.any(axis=1).tolist()
+            for j, w in enumerate(ws):
+                world = worlds[w]
+                near = world._near_contacts(wall[j], reach[j]) if busy[j] or world.obstacles else []
+                world._physics(sub[j], near)
+        if len(ws) == 1:
+            world = worlds[ws[0]]
+            rows = world._state[world._body_rows][None]
+        else:
+            rows = np.stack([worlds[w]._state[worlds[w]._body_rows] for w in ws])
+        poses, velocities, points, point_vel, travel = _frame_outputs(
+            self.config, rows, before, consts
+        )
         keys = kin.COLLISION_KEYS
         counts = np.empty((len(ws), 3), dtype=np.int64)
         for j, w in enumerate(ws):
@@ -976,7 +1111,7 @@ class PymunkGrounds(BatchGroundOutputs):
             world._finish(poses[j], velocities[j], points[j], point_vel[j], travel[j])
             c = world.step_collisions
             counts[j] = [c[key] for key in keys]
-        speeds = travel / (self.dt_physics * self.substeps)
+        speeds = travel / consts[4]
         if idx is None:
             self._poses, self._velocities = poses, velocities
             self._points, self._point_vel = points, point_vel

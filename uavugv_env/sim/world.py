@@ -54,6 +54,7 @@ from .config import SimConfig
 from .ground import PymunkGrounds
 from .kinematic_ground import BatchKinematicGround
 from .quadrotor import BatchQuadrotorUAV
+from .uav import _ALL as _ALL_WORLDS
 from .uav import BatchKinematicUAV
 
 __all__ = ["NOISE_MODES", "Frame", "Projection", "UAVState", "World", "as_index"]
@@ -189,11 +190,13 @@ class World:
         self.dt = config.control_dt_s
         self.camera = PinholeCamera(config.camera)
         self.uav = _make_uavs(config, b)
+        self._kinematic_uav = isinstance(self.uav, BatchKinematicUAV)
         self.ground = _make_grounds(config, b)
         self.gens: list[np.random.Generator | None] = [None] * b
         self.batch_rng = np.random.default_rng()
         self.steps = np.zeros(b, dtype=np.int64)
         self._uav_state: UAVState | None = None
+        self._uav_views: tuple | None = None  # uav_arrays()
         self._enc_last = np.zeros((b, n, 2))
         self.odometry_poses = np.zeros((b, n, 3))
 
@@ -208,6 +211,27 @@ class World:
                 a.flags.writeable = False
             self._uav_state = UAVState(*arrays)
         return self._uav_state
+
+    def uav_arrays(self) -> tuple:
+        """``(position, rotation, attitude, omega_c)`` of :attr:`uav_state` without its
+        copies, for readers within the step (the env core's sensing): read-only views
+        of the kinematic model's own arrays, which its next step overwrites (keep
+        :attr:`uav_state` instead); the quadrotor's come from :attr:`uav_state`."""
+        if not self._kinematic_uav:
+            s = self.uav_state
+            return s.position, s.rotation, s.attitude, s.omega_c
+        u = self.uav
+        views = self._uav_views
+        if views is None or views[0].base is not u._pos or views[1].base is not u._rot or (
+            views[2].base is not u._att or views[3].base is not u._omega
+        ):  # (rebuilt after a copy: a copied view no longer shares its array's memory)
+            views = []
+            for a in (u._pos, u._rot, u._att, u._omega):
+                v = a.view()
+                v.flags.writeable = False
+                views.append(v)
+            views = self._uav_views = tuple(views)
+        return views
 
     # --- randomness -----------------------------------------------------------------
     def seed_batch_noise(self, seeds) -> None:
@@ -284,10 +308,17 @@ class World:
     def advance(self, uav_velocity, uav_yaw_rate, ugv_velocity, idx=None) -> None:
         """:meth:`step` of commands already checked (float64 arrays of the right shapes,
         finite; ``idx`` None or an :func:`as_index` array): the env core's call, which
-        skips the second check of actions it has validated (the ground and the UAV
-        models still check their own inputs)."""
-        self.ground.step(ugv_velocity, idx)
-        self.uav.step(uav_velocity, uav_yaw_rate, self.dt, self._all_rng(), idx)
+        skips the second check of actions it has validated (the grounds and the
+        kinematic UAV take them through their unchecked ``advance``)."""
+        self.ground.advance(ugv_velocity, idx)
+        if self._kinematic_uav:
+            if idx is None:
+                i, v, r = _ALL_WORLDS[self.batch_size], uav_velocity, uav_yaw_rate
+            else:
+                i, v, r = idx, uav_velocity[idx], uav_yaw_rate[idx]
+            self.uav.advance(i, v, r, self.dt, self._all_rng())
+        else:
+            self.uav.step(uav_velocity, uav_yaw_rate, self.dt, self._all_rng(), idx)
         self._uav_state = None
         if idx is None:
             self.steps += 1
