@@ -1,7 +1,7 @@
 """Every UGV kept in view while identities are reconstructed (``observation_mode="estimated"``).
 
 :class:`~uavugv_env.policies.AnalyticPolicy` on the estimated-identity env, N = 4, full
-60-s episodes (1800 steps at 30 Hz), over seeds 0..S-1 and the grid
+60-s episodes (1800 steps at 30 Hz), over seeds F..F+S-1 (default 0..49) and the grid
 
 - scheme: 1 (the UAV alone) and 2 (cooperative, J†);
 - detector: clean (p_D = 1, κ = 0) and p_D = 0.9 with κ = 1 false detection per frame;
@@ -23,6 +23,8 @@ Usage::
     python benchmarks/estimated_in_view.py                 # 50 seeds, the full grid
     python benchmarks/estimated_in_view.py --seeds 3 --duration 20
     python benchmarks/estimated_in_view.py --schemes 1 --detectors noisy --motions external
+    python benchmarks/estimated_in_view.py --first-seed 40 --seeds 1 --schemes 1 \
+        --detectors noisy --motions policy      # one episode
 """
 
 from __future__ import annotations
@@ -94,7 +96,8 @@ def run_episode(job: tuple) -> dict:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=50, help="seeds 0..S-1 per cell")
+    parser.add_argument("--seeds", type=int, default=50, help="seeds F..F+S-1 per cell")
+    parser.add_argument("--first-seed", type=int, default=0, help="F, the first seed")
     parser.add_argument("--duration", type=float, default=60.0, help="episode length (s)")
     parser.add_argument("--num-ugvs", type=int, default=4)
     parser.add_argument("--schemes", type=int, nargs="+", default=[1, 2])
@@ -112,7 +115,7 @@ def main(argv: list[str] | None = None) -> None:
     # seed-major order: a run stopped early has about as many seeds in every cell
     jobs = [
         (sc, de, mo, s, args.duration, args.num_ugvs)
-        for s in range(args.seeds)
+        for s in range(args.first_seed, args.first_seed + args.seeds)
         for (sc, de, mo) in cells
     ]
     t0 = time.perf_counter()

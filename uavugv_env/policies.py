@@ -103,10 +103,16 @@ class IdentityTrust:
 
     Trust is gained once ``min_explore_steps`` steps have passed and the smallest
     identity confidence has stayed ``>= gain_confidence`` for ``gain_steps`` consecutive
-    steps; it is lost when the smallest confidence stays ``< lose_confidence`` for
-    ``lose_steps`` consecutive steps (e.g. the filter swapped two identities, or lost a
-    robot), and regained by the same rule as at the start (without the minimum
-    exploration). ``update`` returns the state for this step.
+    steps; it is lost when the smallest confidence was ``< lose_confidence`` in at least
+    ``lose_steps`` of the last ``lose_window`` steps since it was gained (e.g. the filter
+    swapped two identities, or lost a robot), and regained by the same rule as at the
+    start (without the minimum exploration). ``update`` returns the state for this step.
+
+    ``lose_window = lose_steps`` (the default) asks for ``lose_steps`` low steps in a
+    row. A longer window also catches evidence that comes and goes: a wrong identity
+    shows only in the frames where the robot it fails to explain is detected, and one
+    miss in a run would restart the count (:class:`AnalyticPolicy` uses twice
+    ``lose_steps``).
     """
 
     def __init__(
@@ -117,6 +123,7 @@ class IdentityTrust:
         gain_steps: int = 15,
         lose_steps: int = 10,
         trusted: bool = False,
+        lose_window: int | None = None,
     ) -> None:
         if not 0.0 <= lose_confidence <= gain_confidence <= 1.0:
             raise ValueError(
@@ -125,18 +132,25 @@ class IdentityTrust:
             )
         if gain_steps < 1 or lose_steps < 1:
             raise ValueError(f"gain_steps={gain_steps!r}, lose_steps={lose_steps!r} must be >= 1")
+        if lose_window is None:
+            lose_window = lose_steps
+        if lose_window < lose_steps:
+            raise ValueError(f"lose_window={lose_window!r} must be >= lose_steps={lose_steps!r}")
         self.gain_confidence = float(gain_confidence)
         self.lose_confidence = float(lose_confidence)
         self.min_explore_steps = int(max(min_explore_steps, 0))
         self.gain_steps = int(gain_steps)
         self.lose_steps = int(lose_steps)
+        self.lose_window = int(lose_window)
         self.always = bool(trusted)
         self.reset()
 
     def reset(self) -> None:
         self.trusted = self.always
         self.steps = 0
-        self._run = 0  # consecutive steps satisfying the switching condition
+        self._run = 0  # untrusted: consecutive confident steps
+        # trusted: whether each of the last ``lose_window`` steps was low (a ring buffer)
+        self._low = np.zeros(self.lose_window, dtype=bool)
         self.switches = 0  # trust gained or lost, for diagnostics
 
     def update(self, confidence) -> bool:
@@ -146,8 +160,8 @@ class IdentityTrust:
             return True
         c = float(np.min(confidence)) if np.size(confidence) else 0.0
         if self.trusted:
-            self._run = self._run + 1 if c < self.lose_confidence else 0
-            if self._run >= self.lose_steps:
+            self._low[self.steps % self.lose_window] = c < self.lose_confidence
+            if np.count_nonzero(self._low) >= self.lose_steps:
                 self.trusted, self._run = False, 0
                 self.switches += 1
         else:
@@ -155,6 +169,7 @@ class IdentityTrust:
             explored = self.steps >= self.min_explore_steps or self.switches > 0
             if self._run >= self.gain_steps and explored:
                 self.trusted, self._run = True, 0
+                self._low[:] = False
                 self.switches += 1
         return self.trusted
 
@@ -287,10 +302,13 @@ class AnalyticPolicy:
         min_confidence: ``"estimated"`` mode: the reconstructed identities are used once
             every identity's confidence has stayed at or above this value for 0.5 s
             (:class:`IdentityTrust`; at 0, at once); before, and again whenever the
-            smallest confidence stays below ``lose_confidence`` for 1/3 s (a frame with a
-            persistent raw detection that is no identity's counts as confidence 0), the
-            UAV holds the identity-free primary task alone (Scheme 1 on the raw detections that persist from frame to
-            frame, :class:`PersistentDetections`: no identity, no clutter) and the UGVs
+            smallest confidence was below ``lose_confidence`` in 1/3 s worth of the
+            frames of the last 2/3 s (a frame with a persistent raw detection that is no
+            identity's counts as confidence 0; that evidence comes and goes with the
+            misses, so the frames need not be consecutive), the UAV holds the
+            identity-free primary task alone (Scheme 1 on the raw detections that persist
+            from frame to frame, :class:`PersistentDetections`: no identity, no clutter)
+            and the UGVs
             drive smooth random velocities of peak speed ``explore_speed_mps`` — the
             paper's random motion, which is what lets the filter tell them apart.
         lose_confidence: see ``min_confidence``.
@@ -410,6 +428,7 @@ class AnalyticPolicy:
             # a zero threshold trusts at once (nothing to wait for)
             gain_steps=max(1, int(round(0.5 * rate))) if self.min_confidence > 0 else 1,
             lose_steps=max(1, int(round(rate / 3.0))),
+            lose_window=2 * max(1, int(round(rate / 3.0))),
             trusted=self.mode == "known_ids",
         )
         self._trusted = self.trust.trusted
