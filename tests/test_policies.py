@@ -274,6 +274,55 @@ def test_trust_is_lost_while_a_robot_in_view_is_no_identitys_detection():
     assert [t for t, _ in back] == [False] * 14 + [True]
 
 
+def test_trust_is_lost_when_the_unexplained_robot_is_seen_only_now_and_then():
+    """As above, but robot 0 is missed in every third frame, so the evidence against the
+    identities comes and goes: frames with its detection unexplained, then a frame
+    without it (nothing to explain). Trust must still go, after 10 such frames within
+    the last 20 (here the 14th frame). With 10 low frames required in a row, one miss
+    restarted the count and trust was never lost: issue 14, scheme 1, p_D 0.9, κ 1,
+    policy motion, seed 40 steered a robot on another's estimate (the separation term
+    driving the two identities on one robot apart at 0.58 m/s) until it left the image
+    at 38 s and the episode ended."""
+    env = uavugv_env.parallel_env(num_ugvs=4, observation_mode="estimated")
+    obs, _ = env.reset(seed=0)
+    pol = AnalyticPolicy(env, scheme=1, min_explore_s=0.0)
+    lay = env.uav_layout
+    good = {k: v.copy() for k, v in lay.unpack(obs["uav"]).items()}
+    assert good["visible"].all() and good["mask"].sum() == 4
+    good["confidence"][:] = 1.0
+    bad = {k: v.copy() for k, v in good.items()}
+    bad["features"][0] = bad["features"][1]  # identity 0 holds robot 1's detection
+    missed = {k: v.copy() for k, v in bad.items()}  # ... and robot 0 is not detected
+    slot = np.argmin(np.abs(good["detections"] - good["features"][0]).sum(axis=1))
+    missed["mask"][slot] = 0.0
+    missed["detections"][slot] = 0.0
+
+    def step(values):
+        pol.act({**obs, "uav": lay.pack(values)})
+        return pol.identities_trusted, pol.unexplained
+
+    for _ in range(15):
+        assert step(good)[1] == 0
+    assert pol.identities_trusted
+    got = [step((bad, bad, missed)[i % 3]) for i in range(18)]
+    assert [u for _, u in got] == [1, 1, 0] * 6
+    trusted = [t for t, _ in got]
+    assert trusted[:13] == [True] * 13 and not any(trusted[13:])
+
+
+@pytest.mark.slow
+def test_estimated_mode_keeps_every_ugv_in_view_with_identities_lost_now_and_then():
+    """issue 14, scheme 1, p_D 0.9, κ 1, the UGVs moved by the policy, seed 40: from 35 s
+    two identities share one robot on and off (the unexplained-detection evidence in
+    ~70 % of the frames). Counting only low frames in a row, trust was kept, a robot was
+    driven out of the image at 38 s and the episode ended at 40 s (all in view 0.949)."""
+    trace, terminated = _estimated_episode(
+        40, 1, 40.0, external=False, detection_prob=0.9, clutter_rate=1.0
+    )
+    assert not terminated and len(trace) == 1200
+    assert np.mean([m["ugvs_in_fov"] == 4 for m in trace]) >= 0.99
+
+
 def test_estimated_observation_has_the_raw_detections():
     env = uavugv_env.parallel_env(num_ugvs=3, observation_mode="estimated", clutter_rate=2.0)
     obs, _ = env.reset(seed=3)
@@ -300,9 +349,27 @@ def test_identity_trust_gains_loses_and_regains():
     assert IdentityTrust(trusted=True).update(np.zeros(3))  # known ids: always
 
 
+def test_identity_trust_counts_low_steps_within_a_window():
+    trust = IdentityTrust(0.9, 0.5, gain_steps=2, lose_steps=3, lose_window=5)
+    # gained at step 2; lows at 3, 5, 7 are 3 within 5 steps: lost at step 7
+    seq = [1.0, 1.0, 0.1, 1.0, 0.1, 1.0, 0.1, 1.0]
+    got = [trust.update(np.array([c])) for c in seq]
+    assert got == [False, True, True, True, True, True, False, False]
+    # lows spread wider than the window never add up
+    trust = IdentityTrust(0.9, 0.5, gain_steps=1, lose_steps=3, lose_window=5)
+    assert all(trust.update(np.array([c])) for c in [1.0] + [0.1, 1.0, 1.0] * 10)
+    # lows from before trust was gained are forgotten: regained, then 2 lows are not 3
+    trust = IdentityTrust(0.9, 0.5, gain_steps=1, lose_steps=3, lose_window=5)
+    seq = [1.0, 0.1, 0.1, 0.1, 1.0, 0.1, 0.1, 1.0]
+    got = [trust.update(np.array([c])) for c in seq]
+    assert got == [True, True, True, False, True, True, True, True]
+
+
 def test_identity_trust_rejects_inconsistent_thresholds():
     with pytest.raises(ValueError, match="lose_confidence"):
         IdentityTrust(gain_confidence=0.5, lose_confidence=0.8)
+    with pytest.raises(ValueError, match="lose_window=2"):
+        IdentityTrust(lose_steps=3, lose_window=2)
 
 
 def _guard(**kw):
