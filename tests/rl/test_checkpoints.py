@@ -201,19 +201,45 @@ def test_resume_state_restores_optimizer_and_counters(tmp_path):
         torch.testing.assert_close(sa[i]["exp_avg_sq"], sb[i]["exp_avg_sq"], rtol=0, atol=0)
 
 
+def _train_fast():
+    import importlib.util
+    import sys
+
+    if "train_fast" not in sys.modules:
+        spec = importlib.util.spec_from_file_location(
+            "train_fast", ROOT / "baselines" / "train_fast.py"
+        )
+        module = importlib.util.module_from_spec(spec)
+        sys.modules["train_fast"] = module
+        spec.loader.exec_module(module)
+    return sys.modules["train_fast"]
+
+
 def test_shipped_checkpoints_are_tensors_and_json_only():
+    """Every shipped checkpoint is tensors plus JSON (no pickle, no zip), and one of each
+    kind (the fast trainer's and SB3's) loads and acts."""
     root = ROOT / "baselines" / "checkpoints"
     dirs = sorted(p.parent for p in root.glob("*/*/run.json"))
     assert len(dirs) >= 4
+    kinds = {}
     for d in dirs:
-        assert not list(d.glob("*.zip")), d
-        run = read_run(d)
-        assert (d / run["networks"]["policy"]["file"]).exists()
-    make_policy, env_kwargs, _ = load_checkpoint(root / "ppo_anonymous_set" / "best")
-    env = UavUgvParallelEnv(**{**env_kwargs, "max_cycles": 5})
-    obs, _ = env.reset(seed=0)
-    action = make_policy(env).act(obs)
-    assert set(action) == set(env.possible_agents)
+        assert not list(d.glob("*.zip")) and not list(d.glob("*.pkl")), d
+        run = json.loads((d / "run.json").read_text())
+        if run.get("kind") == "fast":
+            assert (d / "policy.safetensors").exists(), d
+        else:
+            assert (d / read_run(d)["networks"]["policy"]["file"]).exists(), d
+        kinds.setdefault(run.get("kind"), d)
+    assert "fast" in kinds, "no train_fast checkpoint is shipped"
+    for kind, d in kinds.items():
+        if kind == "fast":
+            make_policy, env_kwargs, _ = _train_fast().load_team_policy(d)
+        else:
+            make_policy, env_kwargs, _ = load_checkpoint(d)
+        env = UavUgvParallelEnv(**{**env_kwargs, "max_cycles": 5})
+        obs, _ = env.reset(seed=0)
+        action = make_policy(env).act(obs)
+        assert set(action) == set(env.possible_agents), d
 
 
 def test_an_env_that_does_not_fit_the_network_is_a_clear_error(tmp_path):
