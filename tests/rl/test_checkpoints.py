@@ -202,17 +202,15 @@ def test_resume_state_restores_optimizer_and_counters(tmp_path):
 
 
 def _train_fast():
+    """``baselines/train_fast.py`` as a module, through the benchmark's loader of it."""
     import importlib.util
-    import sys
 
-    if "train_fast" not in sys.modules:
-        spec = importlib.util.spec_from_file_location(
-            "train_fast", ROOT / "baselines" / "train_fast.py"
-        )
-        module = importlib.util.module_from_spec(spec)
-        sys.modules["train_fast"] = module
-        spec.loader.exec_module(module)
-    return sys.modules["train_fast"]
+    spec = importlib.util.spec_from_file_location(
+        "learned_vs_analytic", ROOT / "benchmarks" / "learned_vs_analytic.py"
+    )
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    return bench._train_fast()
 
 
 def test_shipped_checkpoints_are_tensors_and_json_only():
