@@ -9,8 +9,7 @@ the same for tagged robots (the paper's Fig. 4 comparison). :mod:`.metrics` scor
 results; :mod:`.experiment` runs seeded experiments on the simulator.
 
 Modules:
-    filter      the identity-reconstructing filter: model, likelihood, assignment, recovery
-                (the readable reference, one world)
+    filter      the identity-reconstructing filter, one world (the readable reference)
     batch       the same filter for B worlds, compiled (numba); the env runs it
     params      its frozen, validated parameters (units, ranges)
     geometry    frame Y, back-projection, the UAV's attitude/height filter
