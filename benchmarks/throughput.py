@@ -170,6 +170,28 @@ def _single(kind: str, n: int, backend: str, seconds: float) -> tuple[float, flo
     return steps / (time.perf_counter() - t0), _peak_mb()
 
 
+def _step_timed(env, b: int, seconds: float) -> tuple[float, float, float]:
+    """Reset a vector env of B worlds, take three warm-up steps, then step it with random
+    actions for ``seconds`` (at least 3 steps): (env-steps/s, env-steps per CPU-second,
+    ``time.perf_counter()`` at the end of the warm-up)."""
+    import numpy as np
+
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    acts = [
+        rng.uniform(-1, 1, (b, env.single_action_space.shape[0])).astype(np.float32)
+        for _ in range(8)
+    ]
+    for i in range(3):
+        env.step(acts[i])
+    steps, t0, c0 = 0, time.perf_counter(), time.process_time()
+    while steps < 3 or time.perf_counter() - t0 < seconds:
+        env.step(acts[steps % 8])
+        steps += 1
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return b * steps / wall, b * steps / max(cpu, 1e-9), t0
+
+
 def _vector(
     b: int,
     backend: str,
@@ -179,7 +201,6 @@ def _vector(
 ) -> tuple[float, float, float]:
     """(env-steps/s, peak MB, warm-up s) of ``gym.make_vec`` with B worlds."""
     import gymnasium as gym
-    import numpy as np
 
     import uavugv_env  # noqa: F401
 
@@ -191,22 +212,9 @@ def _vector(
         observation_mode=mode,
         ground_backend=backend,
     )
-    env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    acts = [
-        rng.uniform(-1, 1, (b, env.single_action_space.shape[0])).astype(np.float32)
-        for _ in range(8)
-    ]
-    for i in range(3):
-        env.step(acts[i])
-    warm = time.perf_counter() - t0
-    steps, t0 = 0, time.perf_counter()
-    while steps < 3 or time.perf_counter() - t0 < seconds:
-        env.step(acts[steps % 8])
-        steps += 1
-    rate = b * steps / (time.perf_counter() - t0)
+    rate, _, warm_end = _step_timed(env, b, seconds)
     env.close()
-    return rate, _peak_mb(), warm
+    return rate, _peak_mb(), warm_end - t0
 
 
 def _pymunk_cost(b: int, seconds: float) -> tuple[float, float]:
@@ -364,7 +372,6 @@ def _estimated(b: int, seconds: float, reference: bool) -> tuple[float, float]:
     """(env-steps/s, env-steps per CPU-second) of the estimated vector env (kinematic
     ground, N = 4, B worlds) with the compiled filter, or the per-world reference one."""
     import gymnasium as gym
-    import numpy as np
 
     import uavugv_env  # noqa: F401
     from uavugv_env.envs.modes import EstimatedMode
@@ -377,21 +384,9 @@ def _estimated(b: int, seconds: float, reference: bool) -> tuple[float, float]:
         observation_mode="estimated",
         ground_backend="kinematic",
     )
-    env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    acts = [
-        rng.uniform(-1, 1, (b, env.single_action_space.shape[0])).astype(np.float32)
-        for _ in range(8)
-    ]
-    for i in range(3):
-        env.step(acts[i])
-    steps, t0, c0 = 0, time.perf_counter(), time.process_time()
-    while steps < 3 or time.perf_counter() - t0 < seconds:
-        env.step(acts[steps % 8])
-        steps += 1
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    rate, cpu_rate, _ = _step_timed(env, b, seconds)
     env.close()
-    return b * steps / wall, b * steps / max(cpu, 1e-9)
+    return rate, cpu_rate
 
 
 def _estimated_rows(sec: float) -> None:
