@@ -570,7 +570,9 @@ def test_published_points_are_the_numpy_points_bits():
     from uavugv_env.sim.config import SimConfig, WorldConfig
     from uavugv_env.sim.kinematic_ground import BatchKinematicGround
 
-    cfg = SimConfig(num_ugvs=5, world=WorldConfig(ground_backend="kinematic", arena_half_size_m=1.2))
+    cfg = SimConfig(
+        num_ugvs=5, world=WorldConfig(ground_backend="kinematic", arena_half_size_m=1.2)
+    )
     g = BatchKinematicGround(cfg, 3)
     rng = np.random.default_rng(7)
     poses = rng.uniform(-0.9, 0.9, (3, 5, 3))

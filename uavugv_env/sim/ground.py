@@ -1087,7 +1087,11 @@ class PymunkGrounds(BatchGroundOutputs):
         vel = self._velocities if idx is None else self._velocities[idx]
         consts = self._consts
         worlds = self.worlds
-        if len(ws) == 1 and not worlds[ws[0]].obstacles and _clear_of_walls(before[0], vel[0], consts):
+        if (
+            len(ws) == 1
+            and not worlds[ws[0]].obstacles
+            and _clear_of_walls(before[0], vel[0], consts)
+        ):
             worlds[ws[0]]._physics(sub[0], [])  # (the broad phase below finds nothing near)
         else:
             wall, reach = _broad_phase(self.config, before, vel, consts)

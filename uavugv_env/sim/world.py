@@ -222,8 +222,11 @@ class World:
             return s.position, s.rotation, s.attitude, s.omega_c
         u = self.uav
         views = self._uav_views
-        if views is None or views[0].base is not u._pos or views[1].base is not u._rot or (
-            views[2].base is not u._att or views[3].base is not u._omega
+        if (
+            views is None
+            or views[0].base is not u._pos
+            or views[1].base is not u._rot
+            or (views[2].base is not u._att or views[3].base is not u._omega)
         ):  # (rebuilt after a copy: a copied view no longer shares its array's memory)
             views = []
             for a in (u._pos, u._rot, u._att, u._omega):
