@@ -131,6 +131,10 @@ class Args:
     """episode length in steps (900 = 30 s)"""
     ground_backend: str = "kinematic"
     """ground physics: kinematic (numpy, all worlds in one call) or pymunk"""
+    reward_weights: str = ""
+    """training reward: name=value changes of the env's reward weights, e.g.
+    collision=10,formation=1 (kept in run.json's env_kwargs; the evaluations of
+    benchmarks/learned_vs_analytic.py use the default reward)"""
     num_envs: int = 1024
     """B, the worlds stepped together"""
     num_steps: int = 32
@@ -718,6 +722,43 @@ def _read_resume(path) -> tuple[Path, dict]:
     return d, run
 
 
+def parse_reward_weights(text: str) -> dict:
+    """``--reward-weights`` ("collision=10,formation=1") as a dict of floats; names and
+    values are checked by the env config (:func:`uavugv_env.envs.config.make_env_config`).
+
+    >>> parse_reward_weights("collision=10, formation=1")
+    {'collision': 10.0, 'formation': 1.0}
+    >>> parse_reward_weights("")
+    {}
+    """
+    out = {}
+    for item in filter(None, (part.strip() for part in text.split(","))):
+        name, sep, value = item.partition("=")
+        try:
+            if not sep:
+                raise ValueError
+            out[name.strip()] = float(value)
+        except ValueError:
+            raise UsageError(
+                f"--reward-weights {text!r}: {item!r} is not name=number (e.g. collision=10)"
+            ) from None
+    return out
+
+
+def new_env_kwargs(args: Args) -> dict:
+    """The env settings of a new run (``run.json``'s ``env_kwargs``)."""
+    kwargs = {
+        "num_ugvs": args.num_ugvs,
+        "observation_mode": args.observation_mode,
+        "max_cycles": args.max_cycles,
+        "ground_backend": args.ground_backend,
+    }
+    weights = parse_reward_weights(args.reward_weights)
+    if weights:
+        kwargs["reward_weights"] = weights
+    return kwargs
+
+
 def check_args(args: Args) -> dict:
     """Refuse unusable arguments before any work (module docstring): exits with one line
     and status 2 (:func:`_fail`). Sets ``args.out`` to the resumed run's folder when it
@@ -776,12 +817,10 @@ def check_args(args: Args) -> dict:
         if args.out == Args.out:  # continue in the run directory the checkpoint belongs to
             args.out = str(d.parent if d.name in ("last", "best") else d)
     else:
-        env_kwargs = {
-            "num_ugvs": args.num_ugvs,
-            "observation_mode": args.observation_mode,
-            "max_cycles": args.max_cycles,
-            "ground_backend": args.ground_backend,
-        }
+        try:
+            env_kwargs = new_env_kwargs(args)
+        except UsageError as exc:
+            _fail(exc)
 
     # The env settings, as train() will pass them (built, never reset or stepped).
     from uavugv_env.envs.vector import UavUgvVectorEnv
@@ -851,12 +890,7 @@ def train(args: Args, argv=None, log_every: int = 1) -> dict:
         args.algo = run["algo"]
         env_kwargs = run["env_kwargs"]
     else:
-        env_kwargs = {
-            "num_ugvs": args.num_ugvs,
-            "observation_mode": args.observation_mode,
-            "max_cycles": args.max_cycles,
-            "ground_backend": args.ground_backend,
-        }
+        env_kwargs = new_env_kwargs(args)
     b, t_len = args.num_envs, args.num_steps
     envs = gym.make_vec(
         "UavUgv-v0", num_envs=b, vectorization_mode="vector_entry_point", **env_kwargs

@@ -264,6 +264,13 @@ def main(argv=None) -> list[dict]:
         except PickleRefusedError as e:
             notes.append(f"{run_name}: skipped, {e}")
             continue
+        # Every row is scored on the env's default reward: a run trained on changed
+        # weights (train_fast.py --reward-weights) is evaluated on the same env as the rest.
+        weights = env_kwargs.pop("reward_weights", None)
+        if weights is not None:
+            notes.append(
+                f"{run_name}: trained on reward weights {weights} (scored on the defaults)"
+            )
         curve = root / run_name / "eval.csv"
         runs.append((run_name, run, make_policy, env_kwargs, curve if curve.exists() else None))
     # Runs in LEARNED order, each family at its first member's place.

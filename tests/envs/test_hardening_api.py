@@ -356,3 +356,48 @@ def test_a_start_just_above_the_floor_runs():
     env.reset(seed=0, options={"uav_position": [0.0, 0.0, h], "ugv_poses": [[0.0, 0.0, 0.0]]})
     _, _, terms, truncs, _ = env.step(_zero(env))
     assert not terms["uav"] and not truncs["uav"]
+
+
+def test_reward_weights_as_a_mapping_equal_the_dataclass_and_change_only_their_terms():
+    """``reward_weights={"collision": 7.0}`` (JSON-friendly) is the default weights with
+    that one replaced: the rollout is bit-identical to the dataclass form, and the reward
+    differs from the default only by the collision term's change."""
+    from uavugv_env.envs.config import RewardWeights
+
+    kw = dict(
+        num_ugvs=6, arena_half_size_m=2.0, ground_backend="kinematic", observation_mode="anonymous"
+    )
+    envs = [
+        uavugv_env.parallel_env(**kw, reward_weights={"collision": 7.0}),
+        uavugv_env.parallel_env(**kw, reward_weights=RewardWeights(collision=7.0)),
+        uavugv_env.parallel_env(**kw),
+    ]
+    assert envs[0].config.reward_weights == RewardWeights(collision=7.0)
+    for env in envs:
+        env.reset(seed=2)
+    rng = np.random.default_rng(0)
+    total = 0
+    for _ in range(100):
+        act = {a: rng.uniform(-1, 1, envs[0].action_space(a).shape) for a in envs[0].agents}
+        outs = [env.step(act) for env in envs]
+        rewards = [o[1]["uav"] for o in outs]
+        assert rewards[0] == rewards[1]
+        contacts = outs[2][4]["uav"]["metrics"]["collisions"]
+        assert rewards[0] - rewards[2] == pytest.approx(-(7.0 - 0.5) * contacts, abs=1e-9)
+        total += contacts
+    assert total > 0  # the seed was chosen to crowd six UGVs into contacts
+
+
+@pytest.mark.parametrize(
+    "weights, match",
+    [
+        ({"colision": 1.0}, "unknown weight 'colision'; the weights are centroid"),
+        ({"collision": "1"}, "reward_weights.collision='1' must be a number"),
+        ({"collision": True}, "reward_weights.collision=True must be a number"),
+        ({"formation": -1.0}, "reward_weights.formation=-1.0 is outside"),
+        ({"alive": float("nan")}, "reward_weights.alive=nan must be finite"),
+    ],
+)
+def test_bad_reward_weight_mappings_name_the_weight(weights, match):
+    with pytest.raises(ValueError, match=match):
+        uavugv_env.parallel_env(reward_weights=weights)

@@ -501,3 +501,37 @@ def test_set_network_trains_saves_loads_and_resumes(tf, tmp_path):
     resumed, run1 = tf.load_checkpoint(out)
     assert run1["network"]["arch"] == "set" and isinstance(resumed.actor, tf.SetNet)
     assert resumed.set_input.norm_slot.count > team.set_input.norm_slot.count
+
+
+def test_reward_weights_train_on_the_changed_reward_and_are_scored_on_the_default(tf, tmp_path):
+    """``--reward-weights`` goes into run.json's env_kwargs and the trained env; a bad
+    one is refused with status 2 before any work; learned_vs_analytic scores the run on
+    the default reward (its note says so)."""
+    assert tf.parse_reward_weights(" collision=10 ,formation=1") == {
+        "collision": 10.0,
+        "formation": 1.0,
+    }
+    for text, code in (("collision", 2), ("collision=x", 2), ("colision=1", 2)):
+        out = tmp_path / f"never_{code}_{len(text)}"
+        with pytest.raises(SystemExit) as exc:
+            tf.check_args(tf.Args(reward_weights=text, out=str(out)))
+        assert exc.value.code == code and not out.exists(), text
+    ckpts = tmp_path / "checkpoints"
+    out = ckpts / "fast_rw"
+    tf.train(_args(tf, out, total_timesteps=64, reward_weights="collision=9"))
+    run = json.loads((out / "last" / "run.json").read_text())
+    assert run["env_kwargs"]["reward_weights"] == {"collision": 9.0}
+    _, env_kwargs, _ = tf.load_team_policy(out)
+    assert UavUgvParallelEnv(**env_kwargs).config.reward_weights.collision == 9.0
+    spec = importlib.util.spec_from_file_location(
+        "learned_vs_analytic", ROOT / "benchmarks" / "learned_vs_analytic.py"
+    )
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    argv = ["--seeds", "1", "--max-cycles", "10", "--no-plots", "--num-ugvs", "2"]
+    rows = bench.main([*argv, "--checkpoints", str(ckpts), "--out", str(tmp_path / "b")])
+    assert "fast_rw" in {r["policy"] for r in rows}
+    assert (
+        "fast_rw: trained on reward weights {'collision': 9.0}"
+        in (tmp_path / "b" / "table.md").read_text()
+    )

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -259,6 +260,20 @@ _COMPONENTS = ("camera", "uav", "ugv", "world", "sensors")
 _WORLD_SHORTCUTS = ("obstacles", "arena_half_size_m", "ground_backend")
 
 
+def _reward_weights_from(base: RewardWeights, changes: Mapping) -> RewardWeights:
+    """``base`` with the weights named in ``changes`` replaced (names checked, values
+    checked by :class:`RewardWeights`)."""
+    names = [f.name for f in dataclasses.fields(RewardWeights)]
+    for key, value in changes.items():
+        if key not in names:
+            raise ValueError(
+                f"reward_weights: unknown weight {key!r}; the weights are {', '.join(names)}"
+            )
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"reward_weights.{key}={value!r} must be a number")
+    return dataclasses.replace(base, **{k: float(v) for k, v in changes.items()})
+
+
 def make_env_config(config: EnvConfig | None = None, **kwargs: Any) -> EnvConfig:
     """Build an :class:`EnvConfig` from keywords.
 
@@ -266,13 +281,17 @@ def make_env_config(config: EnvConfig | None = None, **kwargs: Any) -> EnvConfig
     ``detection_prob``, ``clutter_rate``, ``pixel_noise_var_px2`` (camera),
     ``obstacles``, ``arena_half_size_m`` and ``ground_backend`` (world); and the component
     configs ``camera``, ``uav``, ``ugv``, ``world``, ``sensors`` (objects that replace
-    those of ``sim``). ``render_mode`` is not part of the config (the env takes it).
-    Unknown keywords raise ``TypeError``.
+    those of ``sim``). ``reward_weights`` may be a :class:`RewardWeights` or a mapping
+    of some of its field names to numbers (the others keep the base config's weights), so
+    that weights can travel in JSON. ``render_mode`` is not part of the config (the env
+    takes it). Unknown keywords raise ``TypeError``.
 
     >>> make_env_config(num_ugvs=6, clutter_rate=1.0).sim.camera.clutter_rate
     1.0
     >>> make_env_config(ground_backend="kinematic").sim.world.ground_backend
     'kinematic'
+    >>> make_env_config(reward_weights={"collision": 5.0}).reward_weights.collision
+    5.0
     >>> make_env_config(num_ugv=6)
     Traceback (most recent call last):
     ...
@@ -291,6 +310,10 @@ def make_env_config(config: EnvConfig | None = None, **kwargs: Any) -> EnvConfig
             hint = f" (did you mean {close[0]!r}?)" if close else ""
             raise TypeError(f"unknown keyword argument {key!r}{hint}")
     env_kwargs = {k: v for k, v in kwargs.items() if k in env_fields}
+    if isinstance(env_kwargs.get("reward_weights"), Mapping):
+        env_kwargs["reward_weights"] = _reward_weights_from(
+            base.reward_weights, env_kwargs["reward_weights"]
+        )
     sim = env_kwargs.pop("sim", base.sim)
     comps = {c: kwargs[c] for c in _COMPONENTS if c in kwargs}
     cam_changes = {}
