@@ -401,3 +401,31 @@ def test_reward_weights_as_a_mapping_equal_the_dataclass_and_change_only_their_t
 def test_bad_reward_weight_mappings_name_the_weight(weights, match):
     with pytest.raises(ValueError, match=match):
         uavugv_env.parallel_env(reward_weights=weights)
+
+
+@pytest.mark.parametrize("cap", [None, 0.05])
+def test_formation_term_saturates_at_the_formation_cap(cap):
+    """The formation term is ``-w_f · min(e_φ / cap, 1)`` with cap = 2R² by default, above
+    every random start's formation error (so the term always has a slope at the start);
+    a small cap saturates it."""
+    env = uavugv_env.parallel_env(
+        num_ugvs=4, ground_backend="kinematic", formation_radius_m=0.7, formation_cap_m2=cap
+    )
+    expected_cap = 2 * 0.7**2 if cap is None else cap
+    assert env.config.formation_cap == pytest.approx(expected_cap)
+    w = env.config.reward_weights.formation
+    saturated = 0
+    for seed in range(40):
+        env.reset(seed=seed)
+        _, _, _, _, infos = env.step({a: np.zeros(env.action_space(a).shape) for a in env.agents})
+        e = infos["uav"]["metrics"]["formation_error_m2"]
+        term = infos["uav"]["reward_terms"]["formation"]
+        assert term == pytest.approx(-w * min(e / expected_cap, 1.0), rel=1e-12, abs=1e-15)
+        saturated += e >= expected_cap
+    assert saturated == (0 if cap is None else 40)
+
+
+def test_bad_formation_cap_is_refused():
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="formation_cap_m2="):
+            uavugv_env.parallel_env(formation_cap_m2=bad)

@@ -78,11 +78,12 @@ class RewardWeights:
     Attributes:
         centroid: weight of the centroid error, normalized by the image half-diagonal.
         variance: weight of the relative variance error ``|γ - γ_d| / γ_d`` (capped at 1).
-        formation: weight of the RMS formation error normalized by R²/2 (capped at 1).
+        formation: weight of the RMS formation error normalized by the env's
+            ``formation_cap_m2`` (capped at 1).
         in_view: weight of the fraction of UGVs outside the image.
         collision: weight per contact that began during the step.
         effort: weight of the mean squared action.
-        alive: constant bonus paid every step the episode runs. Its default, 2.75, is the
+        alive: constant bonus paid every step the episode runs. Its default, 3.5, is the
             most the four capped terms (centroid + variance + formation + in_view) can
             cost together, so a step's reward is >= 0 apart from collisions and effort and
             ending the episode early (losing a UGV) never pays; keep it >= that sum if
@@ -91,11 +92,11 @@ class RewardWeights:
 
     centroid: float = 1.0
     variance: float = 0.5
-    formation: float = 0.25
+    formation: float = 1.0
     in_view: float = 1.0
     collision: float = 0.5
     effort: float = 0.01
-    alive: float = 2.75
+    alive: float = 3.5
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -120,6 +121,10 @@ class EnvConfig:
             point.
         variance_target_px2: desired variance γ_d in px².
         formation_radius_m: radius R of the formation circle.
+        formation_cap_m2: the RMS formation error (m²) at which the reward's formation
+            term saturates (``None``: 2R², 1.28 m² at the default R; a random start is
+            below it, so the term always rewards a better formation and penalizes a
+            worse one).
         init_height_m: (low, high) range of the UAV's starting height, or one number
             for a fixed height; strictly above ``sim.uav.min_height_m``.
         init_spread: UGVs start inside the camera footprint shrunk by this factor.
@@ -151,6 +156,7 @@ class EnvConfig:
     centroid_target_px: tuple[float, float] = (0.0, 0.0)
     variance_target_px2: float = 1800.0
     formation_radius_m: float = 0.8
+    formation_cap_m2: float | None = None
     init_height_m: tuple[float, float] = (3.5, 5.0)
     init_spread: float = 0.6
     random_yaw: bool = False
@@ -185,6 +191,8 @@ class EnvConfig:
         object.__setattr__(self, "centroid_target_px", tuple(float(v) for v in ct))
         _check_range("variance_target_px2", self.variance_target_px2, 0.0, 1e8, low_open=True)
         _check_range("formation_radius_m", self.formation_radius_m, 0.0, 1e3, low_open=True)
+        if self.formation_cap_m2 is not None:
+            _check_range("formation_cap_m2", self.formation_cap_m2, 0.0, 1e6, low_open=True)
         lo, hi = _pair("init_height_m", self.init_height_m, "(low, high)", scalar_ok=True)
         uav = self.sim.uav
         _check_range("init_height_m[0]", lo, uav.min_height_m, uav.max_height_m, low_open=True)
@@ -221,6 +229,13 @@ class EnvConfig:
     @property
     def num_ugvs(self) -> int:
         return self.sim.num_ugvs
+
+    @property
+    def formation_cap(self) -> float:
+        """The formation error (m²) at which the formation reward term saturates."""
+        if self.formation_cap_m2 is None:
+            return 2.0 * self.formation_radius_m**2
+        return float(self.formation_cap_m2)
 
     @property
     def num_slots(self) -> int:

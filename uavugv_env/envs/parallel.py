@@ -150,16 +150,18 @@ class UavUgvParallelEnv(ParallelEnv):
     One team reward, the same for every agent, computed once per step from ground truth:
 
         r = w_a − w_c · min(|σ − σ_d|_px / D, 1) − w_v · min(|γ − γ_d|_px² / γ_d, 1)
-            − w_f · min(e_φ / (R²/2), 1) − w_i · (1 − n_in_view / N)
+            − w_f · min(e_φ / E_φ, 1) − w_i · (1 − n_in_view / N)
             − w_col · n_contacts − w_e · mean(a²)
 
     with D the image half-diagonal (200 px), e_φ the RMS formation error
-    sqrt(mean_k (R²/2 − |p_k − p̄|²/2)²) (m²), n_contacts the contacts (UGV–UGV,
+    sqrt(mean_k (R²/2 − |p_k − p̄|²/2)²) (m²), E_φ its saturation point
+    ``formation_cap_m2`` (default 2R² = 1.28 m², above every random start's error),
+    n_contacts the contacts (UGV–UGV,
     UGV–obstacle, UGV–wall) that began during the step, mean(a²) the mean squared
     action over all agents and w_a an alive bonus paid every step. Default weights
-    (``RewardWeights``): w_c = 1, w_v = 0.5, w_f = 0.25, w_i = 1, w_col = 0.5,
-    w_e = 0.01, w_a = 2.75 = w_c + w_v + w_f + w_i, so a step with every error zero
-    earns 2.75, the four capped terms can never make a step negative, and ending the
+    (``RewardWeights``): w_c = 1, w_v = 0.5, w_f = 1, w_i = 1, w_col = 0.5,
+    w_e = 0.01, w_a = 3.5 = w_c + w_v + w_f + w_i, so a step with every error zero
+    earns 3.5, the four capped terms can never make a step negative, and ending the
     episode early (a UGV lost, see *Episode End*) never raises the return — only
     collisions and effort can push a step below 0. ``info[agent]["reward_terms"]``
     holds the seven terms (they sum to the reward).

@@ -36,7 +36,7 @@ def reward_terms(config: EnvConfig, metrics: dict, action_sq) -> dict:
         "variance": -w.variance
         * np.minimum(metrics["variance_error_px2"] / cfg.variance_target_px2, 1.0),
         "formation": -w.formation
-        * np.minimum(metrics["formation_error_m2"] / (0.5 * cfg.formation_radius_m**2), 1.0),
+        * np.minimum(metrics["formation_error_m2"] / cfg.formation_cap, 1.0),
         "in_view": -w.in_view * (1.0 - metrics["ugvs_in_fov"] / n),
         "collision": -w.collision * metrics["collisions"],
         "effort": -w.effort * action_sq,

@@ -96,6 +96,7 @@ REWARD_PARAMS = (
     "w_collision",
     "w_effort",
     "w_alive",
+    "formation_cap_m2",  # formation error at which the formation term saturates
 )
 _P = {name: i for i, name in enumerate(REWARD_PARAMS)}
 
@@ -572,6 +573,7 @@ def reward_params(config) -> np.ndarray:
         "w_collision": w.collision,
         "w_effort": w.effort,
         "w_alive": w.alive,
+        "formation_cap_m2": cfg.formation_cap,
     }
     return np.array([float(values[k]) for k in REWARD_PARAMS])
 
@@ -623,7 +625,7 @@ def _reward_terms(c_err, v_err, f_err, in_view, collisions, action_sq, prm):
     their sum, for one world."""
     t0 = -prm[9] * min(c_err / prm[7], 1.0)
     t1 = -prm[10] * min(v_err / prm[8], 1.0)
-    t2 = -prm[11] * min(f_err / prm[5], 1.0)
+    t2 = -prm[11] * min(f_err / prm[16], 1.0)
     t3 = -prm[12] * (1.0 - in_view / prm[6])
     t4 = -prm[13] * collisions
     t5 = -prm[14] * action_sq
