@@ -22,6 +22,13 @@ from data that the slots' order means nothing. Its normalization keeps the symme
 (:class:`SetInput`): one running mean and variance per slot feature, shared by all slots
 and updated from the filled slots only; the mask as is; the other entries as the MLP's.
 
+``--ugv-command team`` gives ``ppo``'s actor one UGV command in place of N: every UGV's
+mean action is the same team velocity (the exploration noise stays per UGV). On
+identity-free observations a centralized policy cannot tell which detection is which
+UGV, so it has nothing to make their commands differ by; identical point velocities move
+the team as a rigid body, which keeps the formation and spares the UGVs from running
+into each other.
+
 The team reward is shared; the PPO loss sums over agents (mean over the samples and
 agents), each agent with its own probability ratio and advantage.
 
@@ -105,6 +112,8 @@ import torch  # noqa: E402
 from torch import nn  # noqa: E402
 
 ALGOS = ("ppo", "ippo", "mappo")
+#: ``--ugv-command`` choices (``team``: ``--algo ppo``, one mean command for every UGV).
+UGV_COMMANDS = ("own", "team")
 #: ``--network`` choices (``set``: ``--algo ppo`` on an observation with detection slots).
 NETWORKS = ("mlp", "set")
 RUN_FILE = "run.json"
@@ -182,6 +191,11 @@ class Args:
     """--algo ppo's policy and critic: mlp (the flat input) or set (permutation-invariant
     DeepSets over the UAV's detection slots, the rest through an MLP branch: observation
     modes with detection slots, i.e. anonymous; the class SetNet below)"""
+    ugv_command: str = "own"
+    """--algo ppo's UGV actions: own (one command per UGV) or team (one command that
+    every UGV follows: the mean action of every UGV is the same team velocity, the
+    exploration noise stays per UGV; on identity-free observations the policy cannot
+    tell the UGVs apart, and identical point velocities keep the formation)"""
     log_std_init: float = -1.6
     """initial log standard deviation of the Gaussian policies (std 0.2)"""
     eval_every: int = 500_000
@@ -454,6 +468,7 @@ class Team(nn.Module):
         ugv_own=None,
         arch: str = "mlp",
         set_slots: dict | None = None,
+        ugv_command: str = "own",
     ) -> None:
         super().__init__()
         if algo not in ALGOS:
@@ -465,9 +480,14 @@ class Team(nn.Module):
                 f"arch='set' needs algo='ppo' and set_slots (got algo={algo!r}, "
                 f"set_slots={set_slots!r})"
             )
+        if ugv_command not in UGV_COMMANDS:
+            raise ValueError(f"ugv_command={ugv_command!r} is not one of {UGV_COMMANDS}")
+        if ugv_command == "team" and algo != "ppo":
+            raise ValueError(f"ugv_command='team' needs algo='ppo' (got algo={algo!r})")
         self.algo, self.n, self.d_uav, self.d_ugv = algo, n, d_uav, d_ugv
-        self.arch = arch
+        self.arch, self.ugv_command = arch, ugv_command
         act = 3 + 2 * n
+        out = 5 if ugv_command == "team" else act  # the actor's outputs
         if algo == "ppo":
             own = list(range(d_ugv)) if ugv_own is None else [int(i) for i in ugv_own]
             self.register_buffer("ugv_own", torch.tensor(own, dtype=torch.long))
@@ -480,11 +500,11 @@ class Team(nn.Module):
                     d_in, set_slots["detections"], set_slots["mask"], norm_obs
                 )
                 dims = (self.set_input.slot_dim, self.set_input.n_rest, hidden)
-                self.actor = SetNet(*dims, act, 0.01)
+                self.actor = SetNet(*dims, out, 0.01)
                 self.critic = SetNet(*dims, 1, 1.0)
                 return
             self.norm = RunningNorm(d_in, norm_obs)
-            self.actor = _mlp(d_in, act, hidden, 0.01)
+            self.actor = _mlp(d_in, out, hidden, 0.01)
             self.critic = _mlp(d_in, 1, hidden, 1.0)
             return
         self.norm_uav = RunningNorm(d_uav, norm_obs)
@@ -523,10 +543,18 @@ class Team(nn.Module):
         if self.algo == "mappo":
             self.norm_state.update(state)
 
+    def _actor_mean(self, x) -> torch.Tensor:
+        """The centralized actor's (M, 3 + 2N) mean from its input ``x``: with
+        ``ugv_command="team"`` its (M, 5) output, the team velocity repeated N times."""
+        mu = self.actor(*x)
+        if self.ugv_command == "team":
+            mu = torch.cat([mu[:, :3], mu[:, 3:].repeat(1, self.n)], dim=1)
+        return mu
+
     def mean(self, obs) -> torch.Tensor:
         """(M, 3 + 2N) mean action (the deterministic policy, before clipping)."""
         if self.algo == "ppo":
-            return self.actor(*self._ppo_input(obs))
+            return self._actor_mean(self._ppo_input(obs))
         uav, ugv = self._split(obs)
         mu_ugv = self.actor_ugv(self.norm_ugv(ugv)).reshape(obs.shape[0], 2 * self.n)
         return torch.cat([self.actor_uav(self.norm_uav(uav)), mu_ugv], dim=1)
@@ -536,7 +564,7 @@ class Team(nn.Module):
         if self.algo != "ppo":
             return self.mean(obs), self.value(obs, state)
         x = self._ppo_input(obs)
-        return self.actor(*x), self.critic(*x)
+        return self._actor_mean(x), self.critic(*x)
 
     def log_std_all(self) -> torch.Tensor:
         """(3 + 2N,) log standard deviations of the action dimensions."""
@@ -622,6 +650,7 @@ def build_team(run: dict) -> Team:
         net.get("ugv_own"),
         net.get("arch", "mlp"),  # checkpoints from before --network: the MLP
         net.get("set_slots"),
+        net.get("ugv_command", "own"),  # checkpoints from before --ugv-command: own
     )
 
 
@@ -707,6 +736,12 @@ def _read_resume(path) -> tuple[Path, dict]:
         raise UsageError(f"--resume {path}: {RUN_FILE} lacks a network with {', '.join(keys)}")
     if not isinstance(env_kwargs, dict):
         raise UsageError(f"--resume {path}: {RUN_FILE} lacks env_kwargs")
+    command = net.get("ugv_command", "own")
+    if command not in UGV_COMMANDS or (command == "team" and run["algo"] != "ppo"):
+        raise UsageError(
+            f"--resume {path}: network ugv_command {command!r} in {RUN_FILE} is not one of "
+            f"{', '.join(UGV_COMMANDS)} (team: algo ppo only)"
+        )
     arch = net.get("arch", "mlp")
     if arch not in NETWORKS or (arch == "set" and run["algo"] != "ppo"):
         raise UsageError(
@@ -771,6 +806,13 @@ def check_args(args: Args) -> dict:
         _fail(f"--algo {args.algo!r} is not one of {', '.join(ALGOS)}")
     if args.network not in NETWORKS:
         _fail(f"--network {args.network!r} is not one of {', '.join(NETWORKS)}")
+    if args.ugv_command not in UGV_COMMANDS:
+        _fail(f"--ugv-command {args.ugv_command!r} is not one of {', '.join(UGV_COMMANDS)}")
+    if args.ugv_command == "team" and args.algo != "ppo" and not args.resume:
+        _fail(
+            f"--ugv-command team is for --algo ppo (the centralized policy); got --algo "
+            f"{args.algo} (whose UGV policy is already one policy shared by every UGV)"
+        )
     if args.network == "set" and args.algo != "ppo" and not args.resume:
         _fail(f"--network set is for --algo ppo (the centralized policy); got --algo {args.algo}")
     try:
@@ -915,6 +957,7 @@ def train(args: Args, argv=None, log_every: int = 1) -> dict:
                 "ugv_own": ugv_own_entries(venv),
                 "arch": args.network,
                 "set_slots": set_slots(venv.uav_layout) if args.network == "set" else None,
+                "ugv_command": args.ugv_command,
             },
         }
         team = build_team(run)

@@ -535,3 +535,46 @@ def test_reward_weights_train_on_the_changed_reward_and_are_scored_on_the_defaul
         "fast_rw: trained on reward weights {'collision': 9.0}"
         in (tmp_path / "b" / "table.md").read_text()
     )
+
+
+def test_team_ugv_command_gives_every_ugv_the_same_mean_and_keeps_the_formation(tf, tmp_path):
+    """``--ugv-command team``: one actor output for all UGVs (the mean of every UGV's
+    action is the same), per-UGV exploration noise, saved and loaded with the setting;
+    on the kinematic ground the deterministic policy moves the team as a rigid body, so
+    the formation error does not change; the refusals."""
+    out = tmp_path / "team"
+    tf.train(_args(tf, out, network="set", ugv_command="team", num_ugvs=3, total_timesteps=64))
+    team, run = tf.load_checkpoint(out)
+    assert run["network"]["ugv_command"] == "team"
+    assert team.log_std.shape == (3 + 2 * 3,)
+    obs = torch.randn(7, run["network"]["d_uav"] + 3 * run["network"]["d_ugv"])
+    assert team.actor(*team._ppo_input(obs)).shape == (7, 5)
+    mu = team.mean(obs)
+    for k in (1, 2):
+        assert torch.equal(mu[:, 3:5], mu[:, 3 + 2 * k : 5 + 2 * k])
+    make_policy, env_kwargs, _ = tf.load_team_policy(out)
+    env = UavUgvParallelEnv(**{**env_kwargs, "max_cycles": 200})
+    obs, _ = env.reset(seed=4)
+    policy = make_policy(env)
+    policy.team.actor.apply(  # a policy that drives the team (the trained one barely moves)
+        lambda m: (
+            torch.nn.init.normal_(m.weight, std=1.0) if isinstance(m, torch.nn.Linear) else None
+        )
+    )
+    errors = []
+    start = env.core.sim.ground.point_positions.copy()
+    while env.agents:  # commands of norm <= 0.71: within every wheel's speed limit
+        act = {a: (v if a == "uav" else 0.5 * v) for a, v in policy.act(obs).items()}
+        obs, _, _, _, infos = env.step(act)
+        errors.append(infos["uav"]["metrics"]["formation_error_m2"])
+    moved = np.abs(env.core.sim.ground.point_positions - start).max()
+    assert moved > 0.05 and np.ptp(errors) < 1e-9
+    with pytest.raises(ValueError, match="ugv_command='team' needs algo='ppo'"):
+        tf.Team("mappo", 10, 10, 2, 10, 8, -1.0, True, ugv_command="team")
+    with pytest.raises(ValueError, match="ugv_command='x' is not one of"):
+        tf.Team("ppo", 10, 10, 2, 10, 8, -1.0, True, ugv_command="x")
+    for kw in ({"ugv_command": "team", "algo": "ippo"}, {"ugv_command": "all"}):
+        never = tmp_path / f"never_{len(kw)}"
+        with pytest.raises(SystemExit) as exc:
+            tf.check_args(tf.Args(out=str(never), **kw))
+        assert exc.value.code == 2 and not never.exists()
