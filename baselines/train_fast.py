@@ -23,7 +23,8 @@ from data that the slots' order means nothing. Its normalization keeps the symme
 and updated from the filled slots only; the mask as is; the other entries as the MLP's.
 
 ``--ugv-command team`` gives ``ppo``'s actor one UGV command in place of N: every UGV's
-mean action is the same team velocity (the exploration noise stays per UGV). On
+mean action is the same team velocity, kept inside the unit disc so that no UGV's wheels
+saturate (the exploration noise stays per UGV). On
 identity-free observations a centralized policy cannot tell which detection is which
 UGV, so it has nothing to make their commands differ by; identical point velocities move
 the team as a rigid body, which keeps the formation and spares the UGVs from running
@@ -193,8 +194,8 @@ class Args:
     modes with detection slots, i.e. anonymous; the class SetNet below)"""
     ugv_command: str = "own"
     """--algo ppo's UGV actions: own (one command per UGV) or team (one command that
-    every UGV follows: the mean action of every UGV is the same team velocity, the
-    exploration noise stays per UGV; on identity-free observations the policy cannot
+    every UGV follows: the mean action of every UGV is the same team velocity, of norm
+    <= 1, the exploration noise stays per UGV; on identity-free observations the policy cannot
     tell the UGVs apart, and identical point velocities keep the formation)"""
     log_std_init: float = -1.6
     """initial log standard deviation of the Gaussian policies (std 0.2)"""
@@ -548,7 +549,12 @@ class Team(nn.Module):
         ``ugv_command="team"`` its (M, 5) output, the team velocity repeated N times."""
         mu = self.actor(*x)
         if self.ugv_command == "team":
-            mu = torch.cat([mu[:, :3], mu[:, 3:].repeat(1, self.n)], dim=1)
+            # The team velocity inside the unit disc: |u| <= the UGVs' max point speed,
+            # which no heading saturates (UGVConfig.max_point_speed_mps), so every UGV
+            # follows it exactly and the team moves as a rigid body.
+            v = mu[:, 3:5]
+            v = v / torch.clamp(torch.linalg.vector_norm(v, dim=1, keepdim=True), min=1.0)
+            mu = torch.cat([mu[:, :3], v.repeat(1, self.n)], dim=1)
         return mu
 
     def mean(self, obs) -> torch.Tensor:

@@ -552,6 +552,7 @@ def test_team_ugv_command_gives_every_ugv_the_same_mean_and_keeps_the_formation(
     mu = team.mean(obs)
     for k in (1, 2):
         assert torch.equal(mu[:, 3:5], mu[:, 3 + 2 * k : 5 + 2 * k])
+    assert torch.all(torch.linalg.vector_norm(mu[:, 3:5], dim=1) <= 1.0 + 1e-6)
     make_policy, env_kwargs, _ = tf.load_team_policy(out)
     env = UavUgvParallelEnv(**{**env_kwargs, "max_cycles": 200})
     obs, _ = env.reset(seed=4)
@@ -563,12 +564,15 @@ def test_team_ugv_command_gives_every_ugv_the_same_mean_and_keeps_the_formation(
     )
     errors = []
     start = env.core.sim.ground.point_positions.copy()
-    while env.agents:  # commands of norm <= 0.71: within every wheel's speed limit
-        act = {a: (v if a == "uav" else 0.5 * v) for a, v in policy.act(obs).items()}
+    while env.agents:
+        act = policy.act(obs)
+        assert np.linalg.norm(act["ugv_0"]) <= 1.0 + 1e-6  # no wheel saturates
         obs, _, _, _, infos = env.step(act)
         errors.append(infos["uav"]["metrics"]["formation_error_m2"])
     moved = np.abs(env.core.sim.ground.point_positions - start).max()
-    assert moved > 0.05 and np.ptp(errors) < 1e-9
+    # (to 1e-5 m²: a command on the disc's rim may round just above it, where the
+    # ground integrates numerically instead of exactly)
+    assert moved > 0.05 and np.ptp(errors) < 1e-5
     with pytest.raises(ValueError, match="ugv_command='team' needs algo='ppo'"):
         tf.Team("mappo", 10, 10, 2, 10, 8, -1.0, True, ugv_command="team")
     with pytest.raises(ValueError, match="ugv_command='x' is not one of"):
