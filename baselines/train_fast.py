@@ -904,6 +904,14 @@ def check_args(args: Args) -> dict:
                     f"--resume {args.resume}: network {key} {run['network'][key]} does not "
                     f"match its env ({size})"
                 )
+    if run is None:
+        held = [name for name in ("eval.csv", "last") if (Path(args.out) / name).exists()]
+        if held:
+            _fail(
+                f"--out {args.out} already holds a run ({', '.join(held)}): a new run would "
+                f"mix its evaluations and its best checkpoint with that one's; continue it "
+                f"with --resume {args.out}, or give another --out"
+            )
     try:
         writable_dir(args.out, "--out")
     except UsageError as exc:

@@ -582,3 +582,15 @@ def test_team_ugv_command_gives_every_ugv_the_same_mean_and_keeps_the_formation(
         with pytest.raises(SystemExit) as exc:
             tf.check_args(tf.Args(out=str(never), **kw))
         assert exc.value.code == 2 and not never.exists()
+
+
+def test_a_new_run_into_a_run_folder_is_refused(tf, tmp_path):
+    """Without --resume, an --out that holds a run (eval.csv, last/) is refused before any
+    work: the evaluator would append to its eval.csv and keep its best checkpoint."""
+    out = tmp_path / "run"
+    tf.train(_args(tf, out, total_timesteps=64))
+    before = (out / "eval.csv").read_text()
+    with pytest.raises(SystemExit) as exc:
+        tf.check_args(tf.Args(out=str(out)))
+    assert exc.value.code == 2 and (out / "eval.csv").read_text() == before
+    assert tf.check_args(tf.Args(out=str(out), resume=str(out)))  # resuming it is fine
