@@ -24,7 +24,8 @@ and updated from the filled slots only; the mask as is; the other entries as the
 
 ``--ugv-command team`` gives ``ppo``'s actor one UGV command in place of N: every UGV's
 mean action is the same team velocity, kept inside the unit disc so that no UGV's wheels
-saturate (the exploration noise stays per UGV). On
+saturate, and the exploration noise of that command is drawn once for the team (the
+policy is a Gaussian over the UAV's 3 and the team's 2 action entries). On
 identity-free observations a centralized policy cannot tell which detection is which
 UGV, so it has nothing to make their commands differ by; identical point velocities move
 the team as a rigid body, which keeps the formation and spares the UGVs from running
@@ -194,8 +195,8 @@ class Args:
     modes with detection slots, i.e. anonymous; the class SetNet below)"""
     ugv_command: str = "own"
     """--algo ppo's UGV actions: own (one command per UGV) or team (one command that
-    every UGV follows: the mean action of every UGV is the same team velocity, of norm
-    <= 1, the exploration noise stays per UGV; on identity-free observations the policy cannot
+    every UGV follows: the same team velocity for every UGV, its mean of norm <= 1, its
+    exploration noise drawn once; on identity-free observations the policy cannot
     tell the UGVs apart, and identical point velocities keep the formation)"""
     log_std_init: float = -1.6
     """initial log standard deviation of the Gaussian policies (std 0.2)"""
@@ -578,6 +579,16 @@ class Team(nn.Module):
             return self.log_std
         return torch.cat([self.log_std_uav, self.log_std_ugv.repeat(self.n)])
 
+    def sample(self, mean, log_std, gen) -> torch.Tensor:
+        """(M, 3 + 2N) actions drawn from the policy around ``mean``: independent normals
+        per dimension, except that with ``ugv_command="team"`` the team's one UGV
+        command is drawn once and every UGV follows it (the team stays rigid while it
+        explores)."""
+        action = mean + log_std.exp() * torch.randn(mean.shape, generator=gen)
+        if self.ugv_command == "team":
+            action = torch.cat([action[:, :5], action[:, 3:5].repeat(1, self.n - 1)], dim=1)
+        return action
+
     def log_prob(self, action, mean, log_std) -> torch.Tensor:
         """(M, agents) log-densities of ``action`` under N(mean, exp(log_std)²)."""
         z = (action - mean) * torch.exp(-log_std)
@@ -588,6 +599,8 @@ class Team(nn.Module):
         return self.agent_sum((log_std + 0.5 + _HALF_LOG_2PI)[None])
 
     def agent_sum(self, per_dim) -> torch.Tensor:
+        if self.ugv_command == "team":  # the UAV and the one team command (the other
+            return per_dim[:, :5].sum(1, keepdim=True)  # UGVs' actions are copies)
         if self.algo == "ppo":
             return per_dim.sum(1, keepdim=True)
         m = per_dim.shape[0]
@@ -1066,7 +1079,7 @@ def train(args: Args, argv=None, log_every: int = 1) -> dict:
             with torch.no_grad():
                 mean, val_buf[t] = team(next_obs, next_state)
                 log_std = team.log_std_all()
-                action = mean + log_std.exp() * torch.randn(mean.shape, generator=gen)
+                action = team.sample(mean, log_std, gen)
                 logp_buf[t] = team.log_prob(action, mean, log_std)
             act_buf[t] = action
             t0 = time.perf_counter()

@@ -539,7 +539,7 @@ def test_reward_weights_train_on_the_changed_reward_and_are_scored_on_the_defaul
 
 def test_team_ugv_command_gives_every_ugv_the_same_mean_and_keeps_the_formation(tf, tmp_path):
     """``--ugv-command team``: one actor output for all UGVs (the mean of every UGV's
-    action is the same), per-UGV exploration noise, saved and loaded with the setting;
+    action is the same), one exploration draw for the team, saved and loaded with the setting;
     on the kinematic ground the deterministic policy moves the team as a rigid body, so
     the formation error does not change; the refusals."""
     out = tmp_path / "team"
@@ -553,6 +553,14 @@ def test_team_ugv_command_gives_every_ugv_the_same_mean_and_keeps_the_formation(
     for k in (1, 2):
         assert torch.equal(mu[:, 3:5], mu[:, 3 + 2 * k : 5 + 2 * k])
     assert torch.all(torch.linalg.vector_norm(mu[:, 3:5], dim=1) <= 1.0 + 1e-6)
+    # Exploration: one draw for the team; the density is the 5-entry Gaussian's.
+    log_std = team.log_std_all()
+    act = team.sample(mu, log_std, torch.Generator().manual_seed(0))
+    for k in (1, 2):
+        assert torch.equal(act[:, 3:5], act[:, 3 + 2 * k : 5 + 2 * k])
+    expect = torch.distributions.Normal(mu[:, :5], log_std[:5].exp()).log_prob(act[:, :5])
+    torch.testing.assert_close(team.log_prob(act, mu, log_std), expect.sum(1, keepdim=True))
+    assert team.entropy(log_std).shape == (1, 1)
     make_policy, env_kwargs, _ = tf.load_team_policy(out)
     env = UavUgvParallelEnv(**{**env_kwargs, "max_cycles": 200})
     obs, _ = env.reset(seed=4)
