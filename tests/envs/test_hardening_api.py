@@ -403,15 +403,15 @@ def test_bad_reward_weight_mappings_name_the_weight(weights, match):
         uavugv_env.parallel_env(reward_weights=weights)
 
 
-@pytest.mark.parametrize("cap", [None, 0.05])
+@pytest.mark.parametrize("cap", [None, 2 * 0.7**2, 0.05])
 def test_formation_term_saturates_at_the_formation_cap(cap):
-    """The formation term is ``-w_f · min(e_φ / cap, 1)`` with cap = 2R² by default, above
-    every random start's formation error (so the term always has a slope at the start);
-    a small cap saturates it."""
+    """The formation term is ``-w_f · min(e_φ / cap, 1)`` with cap = R²/2 by default
+    (some random starts are above it: the term is flat there); 2R² is above every
+    random start (the term has a slope at each); a small cap saturates it at all."""
     env = uavugv_env.parallel_env(
         num_ugvs=4, ground_backend="kinematic", formation_radius_m=0.7, formation_cap_m2=cap
     )
-    expected_cap = 2 * 0.7**2 if cap is None else cap
+    expected_cap = 0.5 * 0.7**2 if cap is None else cap
     assert env.config.formation_cap == pytest.approx(expected_cap)
     w = env.config.reward_weights.formation
     saturated = 0
@@ -422,7 +422,9 @@ def test_formation_term_saturates_at_the_formation_cap(cap):
         term = infos["uav"]["reward_terms"]["formation"]
         assert term == pytest.approx(-w * min(e / expected_cap, 1.0), rel=1e-12, abs=1e-15)
         saturated += e >= expected_cap
-    assert saturated == (0 if cap is None else 40)
+    assert saturated == {None: saturated, 0.05: 40}.get(cap, 0)
+    if cap is None:
+        assert 0 < saturated < 40
 
 
 def test_bad_formation_cap_is_refused():

@@ -83,7 +83,7 @@ class RewardWeights:
         in_view: weight of the fraction of UGVs outside the image.
         collision: weight per contact that began during the step.
         effort: weight of the mean squared action.
-        alive: constant bonus paid every step the episode runs. Its default, 3.5, is the
+        alive: constant bonus paid every step the episode runs. Its default, 2.75, is the
             most the four capped terms (centroid + variance + formation + in_view) can
             cost together, so a step's reward is >= 0 apart from collisions and effort and
             ending the episode early (losing a UGV) never pays; keep it >= that sum if
@@ -92,11 +92,11 @@ class RewardWeights:
 
     centroid: float = 1.0
     variance: float = 0.5
-    formation: float = 1.0
+    formation: float = 0.25
     in_view: float = 1.0
     collision: float = 0.5
     effort: float = 0.01
-    alive: float = 3.5
+    alive: float = 2.75
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -122,9 +122,11 @@ class EnvConfig:
         variance_target_px2: desired variance γ_d in px².
         formation_radius_m: radius R of the formation circle.
         formation_cap_m2: the RMS formation error (m²) at which the reward's formation
-            term saturates (``None``: 2R², 1.28 m² at the default R; a random start is
-            below it, so the term always rewards a better formation and penalizes a
-            worse one).
+            term saturates (``None``: R²/2, 0.32 m² at the default R, the error of a team
+            collapsed to a point). About half of the random starts are above R²/2
+            (median 0.33 m²), where the term is flat: a policy gains nothing there by
+            improving the formation nor loses by spoiling it. ``2 * R**2`` is above
+            every random start.
         init_height_m: (low, high) range of the UAV's starting height, or one number
             for a fixed height; strictly above ``sim.uav.min_height_m``.
         init_spread: UGVs start inside the camera footprint shrunk by this factor.
@@ -234,7 +236,7 @@ class EnvConfig:
     def formation_cap(self) -> float:
         """The formation error (m²) at which the formation reward term saturates."""
         if self.formation_cap_m2 is None:
-            return 2.0 * self.formation_radius_m**2
+            return 0.5 * self.formation_radius_m**2
         return float(self.formation_cap_m2)
 
     @property

@@ -155,13 +155,13 @@ class UavUgvParallelEnv(ParallelEnv):
 
     with D the image half-diagonal (200 px), e_φ the RMS formation error
     sqrt(mean_k (R²/2 − |p_k − p̄|²/2)²) (m²), E_φ its saturation point
-    ``formation_cap_m2`` (default 2R² = 1.28 m², above every random start's error),
+    ``formation_cap_m2`` (default R²/2; about half of the random starts are above it),
     n_contacts the contacts (UGV–UGV,
     UGV–obstacle, UGV–wall) that began during the step, mean(a²) the mean squared
     action over all agents and w_a an alive bonus paid every step. Default weights
-    (``RewardWeights``): w_c = 1, w_v = 0.5, w_f = 1, w_i = 1, w_col = 0.5,
-    w_e = 0.01, w_a = 3.5 = w_c + w_v + w_f + w_i, so a step with every error zero
-    earns 3.5, the four capped terms can never make a step negative, and ending the
+    (``RewardWeights``): w_c = 1, w_v = 0.5, w_f = 0.25, w_i = 1, w_col = 0.5,
+    w_e = 0.01, w_a = 2.75 = w_c + w_v + w_f + w_i, so a step with every error zero
+    earns 2.75, the four capped terms can never make a step negative, and ending the
     episode early (a UGV lost, see *Episode End*) never raises the return — only
     collisions and effort can push a step below 0. ``info[agent]["reward_terms"]``
     holds the seven terms (they sum to the reward).

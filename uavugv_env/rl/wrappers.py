@@ -4,7 +4,7 @@ An episode *terminates* when a UGV has been out of view for ``lost_timeout_s`` (
 UAV leaves its altitude range). With a reward made only of costs, ending early would
 stop the stream of negative rewards and pay (we measured −173 over 242 steps against
 −425 over 900 steps for early PPO policies). The env's own reward now carries an alive
-bonus (``RewardWeights.alive``, 3.5 by default: the most the four capped cost terms can
+bonus (``RewardWeights.alive``, 2.75 by default: the most the four capped cost terms can
 cost together), so every step the episode runs is worth >= 0 apart from collisions and
 effort, and ending early costs reward by itself. :class:`TerminationPenalty` is the
 alternative for an env built with ``alive=0`` (or to make termination costlier still):
