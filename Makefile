@@ -10,7 +10,7 @@ TORCH  := torch==2.13.0
 export MPLBACKEND ?= Agg
 export SDL_VIDEODRIVER ?= dummy
 
-.PHONY: demo test lint bench clean install docs
+.PHONY: demo test lint bench clean clean-jit install docs
 
 install: $(STAMP)
 
@@ -52,3 +52,9 @@ lint: $(STAMP)
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .hypothesis .ruff_cache
+
+# numba's cache is keyed by the file of each compiled function: a kernel that inlines a
+# helper from another module keeps its old machine code when only the helper's file
+# changed (e.g. after a git pull). Drop the cached kernels; the next run recompiles them.
+clean-jit:
+	find uavugv_env -name '*.nbi' -delete -o -name '*.nbc' -delete
