@@ -25,7 +25,10 @@ and updated from the filled slots only; the mask as is; the other entries as the
 ``--ugv-command team`` gives ``ppo``'s actor one UGV command in place of N: every UGV's
 mean action is the same team velocity, kept inside the unit disc so that no UGV's wheels
 saturate, and the exploration noise of that command is drawn once for the team (the
-policy is a Gaussian over the UAV's 3 and the team's 2 action entries). On
+policy is a Gaussian over the UAV's 3 and the team's 2 action entries). The deterministic
+policy moves the team as a rigid body; while it explores, a sampled command outside the
+disc (clipped per entry, as every action) saturates the UGVs' wheels by their headings
+and bends the formation a little. On
 identity-free observations a centralized policy cannot tell which detection is which
 UGV, so it has nothing to make their commands differ by; identical point velocities move
 the team as a rigid body, which keeps the formation and spares the UGVs from running
@@ -144,7 +147,8 @@ class Args:
     """ground physics: kinematic (numpy, all worlds in one call) or pymunk"""
     reward_weights: str = ""
     """training reward: name=value changes of the env's reward weights, e.g.
-    collision=10,formation=1 (kept in run.json's env_kwargs; the evaluations of
+    collision=10,formation=1,alive=3.5 (keep alive >= centroid + variance + formation +
+    in_view, see RewardWeights; kept in run.json's env_kwargs; the evaluations of
     benchmarks/learned_vs_analytic.py use the default reward)"""
     num_envs: int = 1024
     """B, the worlds stepped together"""
@@ -452,7 +456,9 @@ class Team(nn.Module):
     normalized by one :class:`RunningNorm` and read by two MLPs.
 
     :meth:`mean` and :meth:`log_std_all` give the Gaussian over the (M, 3 + 2N) team
-    action; :meth:`agent_sum` turns per-dimension log-probabilities into per-agent ones, (M, 1)
+    action (with ``ugv_command="team"``, over its first 5 entries, the UAV's and the
+    team command, which :meth:`sample` copies to every UGV: ``log_std[5:]`` then take no
+    part); :meth:`agent_sum` turns per-dimension log-probabilities into per-agent ones, (M, 1)
     for ``ppo`` (one team agent) and (M, 1 + N) otherwise; :meth:`value` is (M, 1) for
     ``ppo`` and ``mappo`` (one value per world) and (M, 1 + N) for ``ippo``.
     """
@@ -777,11 +783,11 @@ def _read_resume(path) -> tuple[Path, dict]:
 
 
 def parse_reward_weights(text: str) -> dict:
-    """``--reward-weights`` ("collision=10,formation=1") as a dict of floats; names and
+    """``--reward-weights`` ("collision=10,formation=1,alive=3.5") as a dict of floats; names and
     values are checked by the env config (:func:`uavugv_env.envs.config.make_env_config`).
 
-    >>> parse_reward_weights("collision=10, formation=1")
-    {'collision': 10.0, 'formation': 1.0}
+    >>> parse_reward_weights("collision=10, formation=1, alive=3.5")
+    {'collision': 10.0, 'formation': 1.0, 'alive': 3.5}
     >>> parse_reward_weights("")
     {}
     """
@@ -917,7 +923,9 @@ def check_args(args: Args) -> dict:
                     f"--resume {args.resume}: network {key} {run['network'][key]} does not "
                     f"match its env ({size})"
                 )
-    if run is None:
+    own_folder = run is not None and Path(args.out).resolve() == d.resolve().parent
+    own_folder = own_folder or (run is not None and Path(args.out).resolve() == d.resolve())
+    if not own_folder:
         held = [name for name in ("eval.csv", "last") if (Path(args.out) / name).exists()]
         if held:
             _fail(
@@ -956,7 +964,12 @@ def train(args: Args, argv=None, log_every: int = 1) -> dict:
     resumed = None
     if args.resume:
         team, run, resumed = load_checkpoint(args.resume, with_trainer=True)
+        # the checkpoint's settings win (and are what run.json's "args" records)
         args.algo = run["algo"]
+        args.network = run["network"].get("arch", "mlp")
+        args.ugv_command = run["network"].get("ugv_command", "own")
+        weights = run["env_kwargs"].get("reward_weights") or {}
+        args.reward_weights = ",".join(f"{k}={v}" for k, v in weights.items())
         env_kwargs = run["env_kwargs"]
     else:
         env_kwargs = new_env_kwargs(args)

@@ -269,7 +269,8 @@ def main(argv=None) -> list[dict]:
         weights = env_kwargs.pop("reward_weights", None)
         if weights is not None:
             notes.append(
-                f"{run_name}: trained on reward weights {weights} (scored on the defaults)"
+                f"{run_name}: trained on reward weights {weights} (scored on the defaults "
+                "here; its training curve's returns are on its training reward)"
             )
         curve = root / run_name / "eval.csv"
         runs.append((run_name, run, make_policy, env_kwargs, curve if curve.exists() else None))

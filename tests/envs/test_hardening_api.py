@@ -422,9 +422,10 @@ def test_formation_term_saturates_at_the_formation_cap(cap):
         term = infos["uav"]["reward_terms"]["formation"]
         assert term == pytest.approx(-w * min(e / expected_cap, 1.0), rel=1e-12, abs=1e-15)
         saturated += e >= expected_cap
-    assert saturated == {None: saturated, 0.05: 40}.get(cap, 0)
     if cap is None:
         assert 0 < saturated < 40
+    else:
+        assert saturated == (40 if cap == 0.05 else 0)
 
 
 def test_bad_formation_cap_is_refused():

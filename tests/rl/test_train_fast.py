@@ -560,7 +560,8 @@ def test_team_ugv_command_gives_every_ugv_the_same_mean_and_keeps_the_formation(
         assert torch.equal(act[:, 3:5], act[:, 3 + 2 * k : 5 + 2 * k])
     expect = torch.distributions.Normal(mu[:, :5], log_std[:5].exp()).log_prob(act[:, :5])
     torch.testing.assert_close(team.log_prob(act, mu, log_std), expect.sum(1, keepdim=True))
-    assert team.entropy(log_std).shape == (1, 1)
+    expect_h = log_std[:5].sum() + 5 * (0.5 + 0.5 * math.log(2 * math.pi))
+    torch.testing.assert_close(team.entropy(log_std), expect_h.reshape(1, 1))
     make_policy, env_kwargs, _ = tf.load_team_policy(out)
     env = UavUgvParallelEnv(**{**env_kwargs, "max_cycles": 200})
     obs, _ = env.reset(seed=4)
@@ -581,6 +582,11 @@ def test_team_ugv_command_gives_every_ugv_the_same_mean_and_keeps_the_formation(
     # (to 1e-5 m²: a command on the disc's rim may round just above it, where the
     # ground integrates numerically instead of exactly)
     assert moved > 0.05 and np.ptp(errors) < 1e-5
+    # Resume keeps the team command (whatever this command line says) and records it.
+    tf.train(_args(tf, out, total_timesteps=128, resume=str(out), ugv_command="own"))
+    run = json.loads((out / "last" / "run.json").read_text())
+    assert run["network"]["ugv_command"] == "team" and run["args"]["ugv_command"] == "team"
+    assert run["global_step"] == 128
     with pytest.raises(ValueError, match="ugv_command='team' needs algo='ppo'"):
         tf.Team("mappo", 10, 10, 2, 10, 8, -1.0, True, ugv_command="team")
     with pytest.raises(ValueError, match="ugv_command='x' is not one of"):
@@ -602,3 +608,13 @@ def test_a_new_run_into_a_run_folder_is_refused(tf, tmp_path):
         tf.check_args(tf.Args(out=str(out)))
     assert exc.value.code == 2 and (out / "eval.csv").read_text() == before
     assert tf.check_args(tf.Args(out=str(out), resume=str(out)))  # resuming it is fine
+
+
+def test_resume_into_another_run_folder_is_refused(tf, tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    tf.train(_args(tf, a, total_timesteps=64))
+    tf.train(_args(tf, b, total_timesteps=64))
+    with pytest.raises(SystemExit) as exc:
+        tf.check_args(tf.Args(resume=str(a), out=str(b)))
+    assert exc.value.code == 2
+    assert tf.check_args(tf.Args(resume=str(a / "last"), out=str(a)))

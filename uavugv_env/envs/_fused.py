@@ -497,6 +497,8 @@ def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
         metrics_i[0][w] = in_view
         metrics_i[1][w] = coll
         metrics_i[2][w] = collisions_in[w, 0] if started else 0
+        # (inlined from sim/kernels.py, whose changes numba's cache of this file does not
+        # see: `make clean-jit` after editing it; it reads prm[16], the formation cap)
         t = _reward_terms(c_err, v_err, f_err, in_view, coll, action_sq[w], prm)
         for j in range(7):
             terms[j][w] = t[j]

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -286,7 +287,7 @@ def _reward_weights_from(base: RewardWeights, changes: Mapping) -> RewardWeights
             raise ValueError(
                 f"reward_weights: unknown weight {key!r}; the weights are {', '.join(names)}"
             )
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
             raise ValueError(f"reward_weights.{key}={value!r} must be a number")
     return dataclasses.replace(base, **{k: float(v) for k, v in changes.items()})
 
