@@ -4,8 +4,8 @@ Policies: the paper's controller (Scheme 1 and 2 on ``known_ids``, Scheme 1 on
 ``anonymous``, and on ``estimated`` when the env has that mode), a random policy, the
 do-nothing policy (every action zero: the UAV hovers, the UGVs stand still), and
 the trained checkpoints under ``--checkpoints`` (default ``baselines/checkpoints/``):
-``ppo_known_ids``, ``ppo_anonymous_mlp``, ``ppo_anonymous_set``, ``ppo_image`` (each a
-folder, or several training seeds' folders ``<name>_s<k>``, below) and any other folder
+``ppo_known_ids``, ``ppo_anonymous_mlp``, ``ppo_anonymous_set``, their ``_team`` runs
+(``train_fast.py --ugv-command team``), ``ppo_image`` (each a folder, or several training seeds' folders ``<name>_s<k>``, below) and any other folder
 there holding a ``run.json`` (e.g. shared-policy or RLlib runs, and the
 PPO, IPPO and MAPPO runs of ``baselines/train_fast.py``, ``kind: "fast"``). A missing
 checkpoint is skipped with a note, and so is a pickled one (an SB3 ``model.zip`` of an
@@ -69,7 +69,14 @@ import numpy as np
 from uavugv_env.cli import OneLineParser, nonnegative_int, positive_int
 
 ROOT = Path(__file__).resolve().parents[1]
-LEARNED = ("ppo_known_ids", "ppo_anonymous_mlp", "ppo_anonymous_set", "ppo_image")
+LEARNED = (
+    "ppo_known_ids",
+    "ppo_anonymous_mlp",
+    "ppo_anonymous_set",
+    "ppo_anonymous_mlp_team",
+    "ppo_anonymous_set_team",
+    "ppo_image",
+)
 COLUMNS = {
     "centroid_error_px": "centroid err (px)",
     "variance_error_px2": "variance err (px²)",
