@@ -923,9 +923,7 @@ def check_args(args: Args) -> dict:
                     f"--resume {args.resume}: network {key} {run['network'][key]} does not "
                     f"match its env ({size})"
                 )
-    own_folder = run is not None and Path(args.out).resolve() == d.resolve().parent
-    own_folder = own_folder or (run is not None and Path(args.out).resolve() == d.resolve())
-    if not own_folder:
+    if run is None or Path(args.out).resolve() not in (d.resolve(), d.resolve().parent):
         held = [name for name in ("eval.csv", "last") if (Path(args.out) / name).exists()]
         if held:
             _fail(

@@ -31,6 +31,16 @@ def tf():
     return mod
 
 
+def _learned_vs_analytic():
+    """benchmarks/learned_vs_analytic.py as a module."""
+    spec = importlib.util.spec_from_file_location(
+        "learned_vs_analytic", ROOT / "benchmarks" / "learned_vs_analytic.py"
+    )
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    return bench
+
+
 def _args(tf, out, **kw):
     base = dict(
         num_envs=8,
@@ -240,11 +250,7 @@ def test_learned_vs_analytic_evaluates_fast_checkpoints(tf, tmp_path):
     tf.train(_args(tf, ckpts / "fast_mappo", algo="mappo", total_timesteps=64))
     tf.train(_args(tf, ckpts / "fast_ppo_s0", seed=0, total_timesteps=64))
     tf.train(_args(tf, ckpts / "fast_ppo_s1", seed=1, network="set", total_timesteps=64))
-    spec = importlib.util.spec_from_file_location(
-        "learned_vs_analytic", ROOT / "benchmarks" / "learned_vs_analytic.py"
-    )
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+    bench = _learned_vs_analytic()
     out = tmp_path / "bench"
     rows = bench.main(
         [
@@ -523,11 +529,7 @@ def test_reward_weights_train_on_the_changed_reward_and_are_scored_on_the_defaul
     assert run["env_kwargs"]["reward_weights"] == {"collision": 9.0}
     _, env_kwargs, _ = tf.load_team_policy(out)
     assert UavUgvParallelEnv(**env_kwargs).config.reward_weights.collision == 9.0
-    spec = importlib.util.spec_from_file_location(
-        "learned_vs_analytic", ROOT / "benchmarks" / "learned_vs_analytic.py"
-    )
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+    bench = _learned_vs_analytic()
     argv = ["--seeds", "1", "--max-cycles", "10", "--no-plots", "--num-ugvs", "2"]
     rows = bench.main([*argv, "--checkpoints", str(ckpts), "--out", str(tmp_path / "b")])
     assert "fast_rw" in {r["policy"] for r in rows}
