@@ -8,13 +8,19 @@ reward term and the derived state must agree.
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from uavugv_env.envs import core as core_mod
 from uavugv_env.envs.config import make_env_config
 from uavugv_env.envs.core import Core
 from uavugv_env.envs.start import draw_start
+from uavugv_env.sim import kernels, threads
 from uavugv_env.sim.config import CircleObstacle, PolygonObstacle
 
 STATE = (
@@ -49,11 +55,22 @@ def _reset(core: Core, cfg, index, seeds) -> None:
     core.reset_worlds(np.asarray(index), gens, starts)
 
 
+@pytest.fixture
+def restore_threads():
+    yield
+    threads._reset()
+
+
 @pytest.mark.parametrize("mode", ["known_ids", "anonymous"])
 @pytest.mark.parametrize("noise", ["per_world", "batched"])
-def test_fused_equals_generic(mode, noise, monkeypatch):
+@pytest.mark.parametrize("nthreads", [1, 2])
+def test_fused_equals_generic(mode, noise, nthreads, monkeypatch, restore_threads):
     # Small chunks: the batched noise is drawn a chunk at a time on both paths.
     monkeypatch.setattr(core_mod, "CHUNK_WORLDS", 3)
+    # With 2 threads the fused kernel runs in parallel: 3 chunks of the 7 worlds.
+    monkeypatch.setattr(core_mod, "PARALLEL_MIN_WORLDS", 2)
+    monkeypatch.setattr(core_mod, "MIN_CHUNK_WORLDS", 2)
+    threads.set_num_threads(min(nthreads, numba.config.NUMBA_NUM_THREADS))
     b = 7
     cfg = make_env_config(
         observation_mode=mode,
@@ -244,6 +261,17 @@ def test_wrap_scalar_is_wrap_angle():
     expect = wrap_angle(values)
     got = np.array([wrap_scalar(float(v)) for v in values])
     np.testing.assert_array_equal(got.view(np.uint64), expect.view(np.uint64))
+
+
+@given(st.floats(-1e6, 1e6, allow_nan=False))
+def test_kernel_wrap_and_trig_are_the_generic_paths(x):
+    """The fused kernel's wrap is wrap_angle's bits; the generic path's ufuncs are libm's."""
+    from uavugv_env.sim.geometry import wrap_angle
+
+    assert np.float64(kernels._wrap(x)).view(np.uint64) == np.float64(wrap_angle(x)).view(np.uint64)
+    assert kernels.cos(x) == math.cos(x) and kernels.sin(x) == math.sin(x)
+    arr = np.array([x, -x, x / 3.0])
+    np.testing.assert_array_equal(kernels.cos(arr), [math.cos(v) for v in arr])
 
 
 def test_fused_frame_of_a_batch_is_the_generic_frame():

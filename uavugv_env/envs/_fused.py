@@ -13,8 +13,7 @@ of :class:`~uavugv_env.envs.core.Core` computes (``World.sense``, then the core'
   :func:`~uavugv_env.sim.kernels.detect_anonymous`; the keys may be unmasked, the
   kernel applies the detection mask of :func:`~uavugv_env.sim.batch.draw_noise_batched`);
 - the sonar (:func:`~uavugv_env.sim.batch.sonar_ranges`), the gyro, the camera rotation
-  estimate (:func:`~uavugv_env.sim.batch.camera_rotations`, from cosines and sines
-  computed by numpy), the height estimate and ``uav_state``;
+  estimate (:func:`~uavugv_env.sim.batch.camera_rotations`), the height estimate and ``uav_state``;
 - the task errors (:func:`~uavugv_env.sim.kernels.task_errors`), ``rel_position``
   (:func:`~uavugv_env.sim.kernels.relative_ground_positions`), the circle obstacles'
   reading (the core's ``_obstacle_sensing``), the odometry part;
@@ -24,11 +23,11 @@ of :class:`~uavugv_env.envs.core.Core` computes (``World.sense``, then the core'
 - the metrics and the reward terms (:func:`~uavugv_env.sim.kernels.evaluate_frame`, with
   ``np.nan_to_num`` of the true features) and the out-of-view counters.
 
-What stays outside: the noise draws (numpy, so the random streams are unchanged), the
-encoders and odometry (:func:`~uavugv_env.sim.kernels.encoder_odometry`, before this
-kernel) and every cosine and sine the generic path takes with numpy (passed in, since
-libm's and numpy's may differ in the last bit). The equivalence with the generic path is
-tested in ``tests/envs/test_fused.py``.
+It also reads the encoders and steps the odometry (the per-world step of
+:func:`~uavugv_env.sim.kernels.encoder_odometry`). Only the noise draws stay outside
+(numpy, so the random streams are unchanged). Its cosines and sines are libm's, as the
+generic path's (:func:`~uavugv_env.sim.kernels.cos`, :func:`~uavugv_env.sim.kernels.sin`).
+The equivalence with the generic path is tested in ``tests/envs/test_fused.py``.
 """
 
 from __future__ import annotations
@@ -36,11 +35,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
-from ..sim.kernels import _frame_errors, _lt, _min_pair_world, _reward_terms
+from ..sim.kernels import _frame_errors, _lt, _min_pair_world, _odometry_world, _reward_terms, _wrap
 
-__all__ = ["PARTS", "sense_worlds"]
+__all__ = ["PARTS", "sense_worlds", "sense_worlds_parallel"]
 
 #: The parts the kernel writes, in the order of its offset arrays.
 PARTS = (
@@ -61,6 +60,8 @@ _DET, _MASK, _FEAT, _VIS, _STATE, _TASK, _OWNF, _OWNV, _REL, _ODO, _OBST = range
 
 @njit(cache=True)
 def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
+    lo,
+    hi,
     worlds,
     anonymous,
     # world state (B, ...) arrays
@@ -82,12 +83,15 @@ def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
     clutter_count,
     sonar_noise,
     gyro_noise,
-    # numpy-side values (K, ...)
+    # the IMU's attitude (K, 3); the encoders and odometry (B, ...)
     att,
-    trig,
+    wheel_angles,
+    enc_last,
+    enc_noise,
+    wheel_geom,
+    odo,
     odo_inc,
-    odo_cos,
-    odo_sin,
+    wheel_inc,
     # constants
     cam,
     sonar_prm,
@@ -119,9 +123,10 @@ def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
     terms,
     reward,
 ):
-    """Sense and evaluate the worlds ``worlds`` (module docstring).
+    """Sense and evaluate the worlds ``worlds[lo:hi]`` (module docstring).
 
     Args:
+        lo, hi: the rows of ``worlds`` (and of the noise and numpy-side arrays) to do.
         worlds: (K,) int64 world indices; noise and numpy-side rows j belong to
             ``worlds[j]``.
         anonymous: True for the ``anonymous`` mode, False for ``known_ids``.
@@ -132,14 +137,16 @@ def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
             action_sq: (B,) the mean squared actions.
         hit, pixel, keys, clutter, clutter_count, sonar_noise, gyro_noise: the frame's
             noise (``FrameNoise`` fields; keys masked or not).
-        att: (K, 3) the IMU's attitude (yaw wrapped); trig: (K, 8) numpy's cos and sin
-            of roll, pitch, wrap(yaw) and yaw (cr, sr, cp, sp, cy, sy, cos yaw, sin yaw).
-        odo_inc: (K, N, 3) the odometry increments; odo_cos, odo_sin: (K, N) numpy's
-            cos, sin of the odometry headings.
+        att: (K, 3) the IMU's attitude (yaw wrapped).
+        wheel_angles: (B, N, 2) the true wheel angles; enc_last: (B, N, 2) the last
+            reading's, updated; enc_noise: (K, N, 2) the encoders' standard normals;
+            wheel_geom: (r_w, L) (m); odo: (B, N, 3) the odometry poses, updated;
+            odo_inc (B, N, 3), wheel_inc (B, N, 2): outputs, the odometry and wheel
+            increments (:func:`~uavugv_env.sim.kernels.encoder_odometry`, fused here).
         cam: (f, c_u, c_v, W, H, p_d, scale_u, scale_v) float64.
         sonar_prm: (lo, hi, q, lo_q, hi_q) float64: the sonar's range, quantum and
             quantized range (:func:`~uavugv_env.sim.batch.sonar_ranges`).
-        std: (σ_px, σ_sonar, σ_gyro) in the noise's dtype (the products round in it).
+        std: (σ_px, σ_sonar, σ_gyro, σ_enc) in the noise's dtype (the products round in it).
         task_prm: (σ_d,u, σ_d,v, γ_d, f, W/2, H/2).
         prm: :func:`~uavugv_env.sim.kernels.reward_params`.
         obstacle_range: the obstacle sensor's range (m); dt: the frame period (s).
@@ -148,15 +155,17 @@ def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
             a UGV vector (-1: not in the layout); du, dg: the vectors' sizes.
         low, high: (D,) float32 the team space's bounds.
         obs ... reward: the core's arrays, written at the rows ``worlds``;
-            metrics_f: (centroid, variance, formation, uav_height, min_distance) (B,)
-            float64; metrics_i: (in_fov, collisions, contacts) (B,) int64; terms: the
-            seven (B,) reward-term arrays.
+            metrics_f: (5, B) float64, the rows (centroid, variance, formation,
+            uav_height, min_distance); metrics_i: (3, B) int64, the rows (in_fov,
+            collisions, contacts); terms: (7, B) float64, the reward terms in
+            ``REWARD_TERMS`` order.
     """
     n = points.shape[1]
     width_all = keys.shape[1] if anonymous else 0
     f, cu, cv, cam_w, cam_h = cam[0], cam[1], cam[2], cam[3], cam[4]
     p_d, scale_u, scale_v = cam[5], cam[6], cam[7]
-    std_px, std_sonar, std_gyro = std[0], std[1], std[2]
+    std_px, std_sonar, std_gyro, std_enc = std[0], std[1], std[2], std[3]
+    wheel_r, wheel_base = wheel_geom[0], wheel_geom[1]
     s_lo, s_hi, s_q = sonar_prm[0], sonar_prm[1], sonar_prm[2]
     s_lo_q, s_hi_q = sonar_prm[3], sonar_prm[4]
     feats = np.empty((n, 2))
@@ -173,8 +182,17 @@ def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
     sep = poses[:, :, :2]
     row = np.zeros(obs.shape[1])
     finite = np.zeros((n, 2))
-    for j in range(worlds.shape[0]):
+    for j in range(lo, hi):
         w = worlds[j]
+        # --- encoders and odometry (kernels.encoder_odometry) --------------------------
+        for k in range(n):
+            for i in range(2):
+                a = wheel_angles[w, k, i]
+                wheel_inc[w, k, i] = (a - enc_last[w, k, i]) + np.float64(
+                    enc_noise[j, k, i] * std_enc
+                )
+                enc_last[w, k, i] = a
+        _odometry_world(w, odo, wheel_inc, wheel_r, wheel_base, odo_inc)
         # --- projection (kernels.project_ground) -----------------------------------
         cx, cy, cz = cam_pos[w, 0], cam_pos[w, 1], cam_pos[w, 2]
         for k in range(n):
@@ -222,8 +240,10 @@ def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
         for k in range(n):
             vis_c[k] = vis[canon[k]]
         # --- the IMU's rotation estimate, sonar, height, gyro -------------------------
-        cr, sr, cp, sp = trig[j, 0], trig[j, 1], trig[j, 2], trig[j, 3]
-        cyw, syw = trig[j, 4], trig[j, 5]
+        roll, pitch, yaw = att[j, 0], att[j, 1], att[j, 2]
+        cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+        yaw_w = _wrap(yaw)  # camera_rotations of wrap_angle(yaw), as the generic path
+        cyw, syw = math.cos(yaw_w), math.sin(yaw_w)
         r00 = cyw * cp
         r01 = -(cyw * sp * sr - syw * cr)
         r02 = -(cyw * sp * cr + syw * sr)
@@ -266,8 +286,8 @@ def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
         uav_state[w, 0] = height
         uav_state[w, 1] = att[j, 0]
         uav_state[w, 2] = att[j, 1]
-        uav_state[w, 3] = trig[j, 6]
-        uav_state[w, 4] = trig[j, 7]
+        uav_state[w, 3] = math.cos(yaw)
+        uav_state[w, 4] = math.sin(yaw)
         for i in range(3):
             uav_state[w, 5 + i] = omega[w, i] + np.float64(gyro_noise[j, i] * std_gyro)
         # --- detections and the task errors -------------------------------------------
@@ -454,10 +474,10 @@ def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
                     row[c0_ + 1] = rel[k, 1]
                 if off[_ODO] >= 0:
                     c0_ = base + off[_ODO]
-                    row[c0_] = odo_inc[j, k, 0] / dt
-                    row[c0_ + 1] = odo_inc[j, k, 2] / dt
-                    row[c0_ + 2] = odo_cos[j, k]
-                    row[c0_ + 3] = odo_sin[j, k]
+                    row[c0_] = odo_inc[w, k, 0] / dt
+                    row[c0_ + 1] = odo_inc[w, k, 2] / dt
+                    row[c0_ + 2] = math.cos(odo[w, k, 2])
+                    row[c0_ + 3] = math.sin(odo[w, k, 2])
                 if off[_OBST] >= 0:
                     c0_ = base + off[_OBST]
                     row[c0_] = obst[k, 0]
@@ -489,17 +509,27 @@ def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
         for k in range(n):
             if vis[k]:
                 in_view += 1
-        metrics_f[0][w] = c_err
-        metrics_f[1][w] = v_err
-        metrics_f[2][w] = f_err
-        metrics_f[3][w] = cz
-        metrics_f[4][w] = _min_pair_world(w, sep)
-        metrics_i[0][w] = in_view
-        metrics_i[1][w] = coll
-        metrics_i[2][w] = collisions_in[w, 0] if started else 0
+        metrics_f[0, w] = c_err
+        metrics_f[1, w] = v_err
+        metrics_f[2, w] = f_err
+        metrics_f[3, w] = cz
+        metrics_f[4, w] = _min_pair_world(w, sep)
+        metrics_i[0, w] = in_view
+        metrics_i[1, w] = coll
+        metrics_i[2, w] = collisions_in[w, 0] if started else 0
         # (inlined from sim/kernels.py, whose changes numba's cache of this file does not
         # see: `make clean-jit` after editing it; it reads prm[16], the formation cap)
         t = _reward_terms(c_err, v_err, f_err, in_view, coll, action_sq[w], prm)
-        for j in range(7):
-            terms[j][w] = t[j]
+        for i in range(7):
+            terms[i, w] = t[i]
         reward[w] = t[7]
+
+
+@njit(cache=True, parallel=True)
+def sense_worlds_parallel(chunks, worlds, *args):
+    """:func:`sense_worlds` of every row of ``worlds``, in ``chunks`` contiguous runs over
+    numba's threads (``prange``); ``args`` are :func:`sense_worlds`' from ``anonymous``
+    on. Each world's result depends only on its own rows, whichever thread runs it."""
+    k = worlds.shape[0]
+    for i in prange(chunks):
+        sense_worlds(i * k // chunks, (i + 1) * k // chunks, worlds, *args)

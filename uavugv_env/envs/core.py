@@ -24,12 +24,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..sim import kernels
+from ..sim import kernels, threads
 from ..sim.batch import FrameNoise, draw_noise_batched_raw, draw_noise_per_world
 from ..sim.config import CircleObstacle
 from ..sim.geometry import wrap_angle
 from ..sim.world import World, as_index
-from ._fused import PARTS, sense_worlds
+from ._fused import PARTS, sense_worlds, sense_worlds_parallel
 from .config import EnvConfig
 from .image import render_camera_images
 from .modes import Sensed, make_mode
@@ -67,6 +67,20 @@ METRICS = (
     "min_ugv_distance_m",
 )
 INT_METRICS = ("ugvs_in_fov", "num_ugvs", "collisions", "ugv_contacts")
+# the metrics in the fused kernel's float and int blocks, in the kernel's row order
+_METRICS_F = (
+    "centroid_error_px",
+    "variance_error_px2",
+    "formation_error_m2",
+    "uav_height_m",
+    "min_ugv_distance_m",
+)
+_METRICS_I = ("ugvs_in_fov", "collisions", "ugv_contacts")
+#: Worlds from which the fused kernel runs over numba's threads (when more than one is
+#: set: :mod:`uavugv_env.sim.threads`).
+PARALLEL_MIN_WORLDS = 256
+#: The fewest worlds of one parallel task (up to four tasks a thread).
+MIN_CHUNK_WORLDS = 64
 
 
 def uav_layout(cfg: EnvConfig):
@@ -161,6 +175,11 @@ class Core:
         self.metrics = {k: np.zeros(b, np.int64 if k in INT_METRICS else np.float64) for k in names}
         self.metrics["num_ugvs"][:] = n
         self.reward_terms = {k: np.zeros(b) for k in REWARD_TERMS}
+        # the fused kernel writes (K, B) blocks; the dicts' arrays are rows of them
+        self._metrics_f = np.zeros((len(_METRICS_F), b))
+        self._metrics_i = np.zeros((len(_METRICS_I), b), np.int64)
+        self._terms = np.zeros((len(REWARD_TERMS), b))
+        self._link_blocks()
         self.rewards = np.zeros(b)
         self._last_frame = None  # the last Frame, when one pass sensed every world
         self._frame_src = None  # or the fused pass's draws to rebuild it from
@@ -173,6 +192,24 @@ class Core:
         self.fused = bool(fused) and self.mode.name in FUSED_MODES
         if self.fused:
             self._init_fused()
+
+    def _link_blocks(self) -> None:
+        """Point the metric and reward-term dicts' arrays at the rows of the blocks the
+        fused kernel writes (after ``__init__``, a copy or an unpickling: neither keeps
+        a view a view). The dicts are mutated in place: holders of them see the rows."""
+        for block, keys in (
+            (self._metrics_f, _METRICS_F),
+            (self._metrics_i, _METRICS_I),
+            (self._terms, REWARD_TERMS),
+        ):
+            for i, k in enumerate(keys):
+                d = self.reward_terms if block is self._terms else self.metrics
+                block[i] = d[k]
+                d[k] = block[i]
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._link_blocks()
 
     # --- starting state -----------------------------------------------------------
     def reset_worlds(self, index, gens, starts) -> None:
@@ -310,8 +347,8 @@ class Core:
         uav_state = np.empty((k, 8))
         uav_state[:, 0] = height
         uav_state[:, 1:3] = att[:, :2]
-        uav_state[:, 3] = np.cos(att[:, 2])
-        uav_state[:, 4] = np.sin(att[:, 2])
+        uav_state[:, 3] = kernels.cos(att[:, 2])
+        uav_state[:, 4] = kernels.sin(att[:, 2])
         uav_state[:, 5:] = frame.gyro
         # Detection slots (the first M detections, image-normalized).
         m = cfg.num_slots
@@ -339,7 +376,7 @@ class Core:
         uav_vals["task"] = task
         inc, th = frame.odometry_increments, frame.odometry_poses[..., 2]
         dt = world.dt
-        od = np.stack([inc[..., 0] / dt, inc[..., 2] / dt, np.cos(th), np.sin(th)], axis=-1)
+        od = np.stack([inc[..., 0] / dt, inc[..., 2] / dt, kernels.cos(th), kernels.sin(th)], axis=-1)
         ugv_vals["odometry"] = od
         ugv_vals["obstacle"] = self._obstacle_sensing(sel)
         ugv_vals["uav_state"] = np.broadcast_to(uav_state[:, None], (k, n, 8))
@@ -400,20 +437,6 @@ class Core:
              self.half_size[0], self.half_size[1]], dtype=float,
         )  # fmt: skip
         self._all_worlds = np.arange(self.batch_size, dtype=np.intp)
-        self._metrics_f = tuple(
-            self.metrics[k]
-            for k in (
-                "centroid_error_px",
-                "variance_error_px2",
-                "formation_error_m2",
-                "uav_height_m",
-                "min_ugv_distance_m",
-            )
-        )
-        self._metrics_i = tuple(
-            self.metrics[k] for k in ("ugvs_in_fov", "collisions", "ugv_contacts")
-        )
-        self._terms = tuple(self.reward_terms[k] for k in REWARD_TERMS)
         n = self.n
         self._noise_hit = np.empty((self.batch_size, n))
         self._noise_normals = np.empty((self.batch_size, 4 * n + 7), np.float32)
@@ -429,18 +452,17 @@ class Core:
             np.empty((1, n), dtype=np.bool_), np.empty((1, n), dtype=np.int64),
             np.empty((1, n), dtype=np.bool_),
         )  # fmt: skip
-        self._trig_buf = (np.empty(4 + n), np.empty(4 + n), np.empty(4 + n), np.empty((1, 8)))
         # _sense_one's bound constants (the arguments _sense_fused derives every step)
         pp = cam.principal_point_px
         self._proj_args = tuple(
             float(x) for x in (cam.focal_px, pp[0], pp[1], cam.width_px, cam.height_px)
         )
-        self._enc_std = np.float64(sens.encoder_noise_std_rad)
-        self._wheel_geom = (float(cfg.sim.ugv.wheel_radius_m), float(cfg.sim.ugv.wheel_base_m))
+        self._wheel_geom = np.array([cfg.sim.ugv.wheel_radius_m, cfg.sim.ugv.wheel_base_m])
         self._imu_std = sens.imu_attitude_noise_std_rad
         std64 = np.array(
-            [cam.pixel_noise_std_px, sens.sonar_noise_std_m, sens.gyro_noise_std_radps]
-        )
+            [cam.pixel_noise_std_px, sens.sonar_noise_std_m, sens.gyro_noise_std_radps,
+             sens.encoder_noise_std_rad]
+        )  # fmt: skip
         # sense_worlds' constants and outputs (the core's arrays, written in place)
         self._one_tail = (
             self._cam_prm, self._sonar_prm, std64, self._task_prm, self._reward_params,
@@ -501,31 +523,18 @@ class Core:
         # The IMU's attitude (World.sense's imu_readings: yaw wrapped).
         att = attitude + noise.imu * self._imu_std
         att[0, 2] = wrap_scalar(att.item(2))
-        # Encoders and odometry (World.sense's, in place).
-        last, odo = w._enc_last, w.odometry_poses
+        # Encoders and odometry (World.sense's): in the kernel, in place.
+        odo = w.odometry_poses
         inc, wheel_inc = self._odo_out
-        kernels.encoder_serial(
-            ground.wheel_angles, last, noise.encoders, self._enc_std, odo,
-            *self._wheel_geom, inc, wheel_inc,
-        )  # fmt: skip
         self._frame_src = (slice(None), noise, inc, wheel_inc, odo)
-        # numpy's trigonometry: one cos and one sin call (roll, pitch, wrap(yaw), yaw, θ_odo)
-        ang, cos, sin, trig = self._trig_buf
-        ang[:2] = att[0, :2]
-        ang[2] = wrap_scalar(att.item(2))
-        ang[3] = att[0, 2]
-        ang[4:] = odo[0, :, 2]
-        np.cos(ang, out=cos)
-        np.sin(ang, out=sin)
-        trig[0, 0::2] = cos[:4]
-        trig[0, 1::2] = sin[:4]
         sense_worlds(
-            self._all_worlds, self._anonymous,
+            0, 1, self._all_worlds, self._anonymous,
             pts, ground.poses, position, rotation, omega_c,
             self._circles, self._slot_kind, ground.step_collisions, self.steps, self.action_sq,
             noise.hit, noise.pixel, noise.keys, noise.clutter, noise.clutter_count,
             noise.sonar, noise.gyro,
-            att, trig, inc, cos[4:].reshape(1, n), sin[4:].reshape(1, n),
+            att, ground.wheel_angles, w._enc_last, noise.encoders, self._wheel_geom, odo,
+            inc, wheel_inc,
             *self._one_tail,
         )  # fmt: skip
 
@@ -578,59 +587,32 @@ class Core:
             att[0, 2] = wrap_scalar(att.item(2))
         else:
             att[:, 2] = wrap_angle(att[:, 2])
-        # Encoders and odometry (World.sense's, in place).
-        if idx is None:
-            last, odo = w._enc_last, w.odometry_poses
-        else:
-            last, odo = w._enc_last[idx], w.odometry_poses[idx]
-        inc, _ = kernels.encoder_odometry(
-            ground.wheel_angles[sel], last, enc, sens.encoder_noise_std_rad, odo,
-            cfg.sim.ugv.wheel_radius_m, cfg.sim.ugv.wheel_base_m,
-            out=(self._odo_out[0][:k], self._odo_out[1][:k]),
-        )  # fmt: skip
-        if idx is not None:
-            w._enc_last[idx] = last
-            w.odometry_poses[idx] = odo
+        # Encoders and odometry (World.sense's): in the kernel, in place.
+        inc, wheel_inc = self._odo_out
         if noise is not None and idx is None:  # the frame, rebuilt if it is read
-            self._frame_src = (sel, noise, inc, self._odo_out[1][:k], odo)
-        # numpy's trigonometry, exactly as the generic path takes it.
-        th = odo[..., 2]
-        if k == 1:  # one cos and one sin call: (roll, pitch, wrap(yaw), yaw, θ_odo...)
-            ang, cos, sin, trig = self._trig_buf
-            ang[:2] = att[0, :2]
-            ang[2] = wrap_scalar(att.item(2))
-            ang[3] = att[0, 2]
-            ang[4:] = th[0]
-            np.cos(ang, out=cos)
-            np.sin(ang, out=sin)
-            trig[0, 0::2] = cos[:4]
-            trig[0, 1::2] = sin[:4]
-            odo_cos, odo_sin = cos[4:].reshape(1, n), sin[4:].reshape(1, n)
-        else:
-            yaw = wrap_angle(att[:, 2])
-            trig = np.empty((k, 8))
-            trig[:, 0] = np.cos(att[:, 0])
-            trig[:, 1] = np.sin(att[:, 0])
-            trig[:, 2] = np.cos(att[:, 1])
-            trig[:, 3] = np.sin(att[:, 1])
-            trig[:, 4] = np.cos(yaw)
-            trig[:, 5] = np.sin(yaw)
-            trig[:, 6] = np.cos(att[:, 2])
-            trig[:, 7] = np.sin(att[:, 2])
-            odo_cos, odo_sin = np.cos(th), np.sin(th)
+            self._frame_src = (sel, noise, inc, wheel_inc, w.odometry_poses)
         std = self._std.get(pixel.dtype)
         if std is None:
             ndt = pixel.dtype.type
             std = self._std[pixel.dtype] = np.array(
                 [ndt(cfg.sim.camera.pixel_noise_std_px), ndt(sens.sonar_noise_std_m),
-                 ndt(sens.gyro_noise_std_radps)], dtype=pixel.dtype,
+                 ndt(sens.gyro_noise_std_radps), ndt(sens.encoder_noise_std_rad)],
+                dtype=pixel.dtype,
             )  # fmt: skip
-        sense_worlds(
-            worlds, self._anonymous,
+        t = threads.get_num_threads()
+        if t > 1 and k >= PARALLEL_MIN_WORLDS:
+            threads.apply_to_numba()
+            chunks = max(1, min(k // MIN_CHUNK_WORLDS, 4 * t))
+            kernel, lead = sense_worlds_parallel, (chunks,)
+        else:
+            kernel, lead = sense_worlds, (0, k)
+        kernel(
+            *lead, worlds, self._anonymous,
             ground.point_positions, ground.poses, u.position, u.rotation, u.omega_c,
             self._circles, self._slot_kind, ground.step_collisions, self.steps, self.action_sq,
             hit, pixel, keys, clutter, counts, sonar, gyro,
-            att, trig, inc, odo_cos, odo_sin,
+            att, ground.wheel_angles, w._enc_last, enc, self._wheel_geom, w.odometry_poses,
+            inc, wheel_inc,
             self._cam_prm, self._sonar_prm, std, self._task_prm, self._reward_params,
             *self._kernel_scalars,
             self._uav_off, self._ugv_off, self.du, self.dg, self._low, self._high,

@@ -50,13 +50,6 @@ PARALLEL_MIN_WORLDS = 16
 _DENSE_BELOW = 4096
 
 
-def _set_numba_threads(n: int) -> None:
-    import numba
-
-    if numba.get_num_threads() != n:
-        numba.set_num_threads(n)
-
-
 class BatchRelativeLocalizer:
     """B relative localization filters (module docstring).
 
@@ -271,7 +264,7 @@ class BatchRelativeLocalizer:
         t = threads.get_num_threads()
         parallel = kk >= PARALLEL_MIN_WORLDS and t > 1
         if parallel:
-            _set_numba_threads(t)
+            threads.apply_to_numba()
             chunks = min(kk // 8, 4 * t)
             run_a = functools.partial(K._frames_a_parallel, chunks)
             run_b = functools.partial(K._frames_b_parallel, chunks)

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import kernels
 from .config import CameraConfig, SensorConfig
 from .geometry import wrap_angle
 
@@ -44,9 +45,9 @@ __all__ = [
 
 def camera_rotations(roll, pitch, yaw) -> np.ndarray:
     """Camera-to-world rotations (..., 3, 3) of :func:`~uavugv_env.sim.geometry.camera_rotation`."""
-    cr, sr = np.cos(roll), np.sin(roll)
-    cp, sp = np.cos(pitch), np.sin(pitch)
-    cy, sy = np.cos(yaw), np.sin(yaw)
+    cr, sr = kernels.cos(roll), kernels.sin(roll)
+    cp, sp = kernels.cos(pitch), kernels.sin(pitch)
+    cy, sy = kernels.cos(yaw), kernels.sin(yaw)
     r = np.empty(np.shape(yaw) + (3, 3))
     # Rz(yaw) Ry(pitch) Rx(roll), then the camera's y and z columns negated.
     r[..., 0, 0] = cy * cp

@@ -45,7 +45,11 @@ machine with free cores.
 
 No ``fastmath``: the results match the numpy functions to rounding (sums run in another
 order than numpy's ``einsum``, and libm's sin/cos may differ from numpy's in the last
-bit; the projection, the detector and the pair distances are bit-identical).
+bit; the projection, the detector and the pair distances are bit-identical). The
+simulator's own cosines and sines (the camera rotations, the UAV state's yaw, the
+odometry headings) are taken with :func:`cos` and :func:`sin`, libm's through numba, in
+numpy code and in compiled code alike: numpy may use SIMD versions of its own on some
+CPUs, which would part the two paths in the last bit.
 
 Noise dtype: :func:`~.batch.draw_noise_batched` draws its normals as float32, and numpy
 multiplies a float32 array by a Python float in float32; the kernels do the same (the
@@ -59,10 +63,12 @@ import math
 
 import numba
 import numpy as np
-from numba import njit, prange
+from numba import njit, prange, vectorize
 
 __all__ = [
     "PARALLEL_MIN_WORLDS",
+    "cos",
+    "sin",
     "REWARD_PARAMS",
     "detect_anonymous",
     "detect_tagged",
@@ -74,6 +80,18 @@ __all__ = [
     "reward_params",
     "task_errors",
 ]
+
+@vectorize(["float64(float64)"], cache=True)
+def cos(x):
+    """libm's cosine as a ufunc: the one cosine of the numpy and compiled paths."""
+    return math.cos(x)
+
+
+@vectorize(["float64(float64)"], cache=True)
+def sin(x):
+    """libm's sine as a ufunc: the one sine of the numpy and compiled paths."""
+    return math.sin(x)
+
 
 #: Worlds from which a call runs the parallel variant of a kernel (module docstring).
 PARALLEL_MIN_WORLDS = 8192

@@ -160,14 +160,6 @@ def _kernels():
     return _KERNELS[0]
 
 
-def _set_numba_threads(n: int) -> None:
-    """numba's thread count for the calling thread (numba keeps one per thread)."""
-    import numba
-
-    if numba.get_num_threads() != n:
-        numba.set_num_threads(n)
-
-
 class BatchKinematicGround(BatchGroundOutputs):
     """B kinematic ground worlds of N UGVs each, stepped as arrays (module docstring).
 
@@ -436,7 +428,7 @@ class BatchKinematicGround(BatchGroundOutputs):
         wheel0.flags.writeable = False  # kernel signature)
         if b >= PARALLEL_MIN_WORLDS and threads.get_num_threads() > 1:
             t = threads.get_num_threads()
-            _set_numba_threads(t)
+            threads.apply_to_numba()
             kernel, lead = k.step_parallel, (min(b // 8, 4 * t),)
         else:
             kernel, lead = k.step_range, (0, b)

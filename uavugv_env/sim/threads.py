@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import os
 
-__all__ = ["ENV_VAR", "get_num_threads", "set_num_threads"]
+__all__ = ["ENV_VAR", "apply_to_numba", "get_num_threads", "set_num_threads"]
 
 #: Environment variable read at the first compiled step.
 ENV_VAR = "UAVUGV_NUM_THREADS"
@@ -73,6 +73,17 @@ def get_num_threads() -> int:
                 ) from None
             _from_env = _check(n, ENV_VAR)
     return _from_env or 1
+
+
+def apply_to_numba() -> int:
+    """Set numba's thread count for the calling thread (numba keeps one per thread) to
+    :func:`get_num_threads`, before a parallel kernel runs; returns the count."""
+    import numba
+
+    n = get_num_threads()
+    if numba.get_num_threads() != n:
+        numba.set_num_threads(n)
+    return n
 
 
 def _reset() -> None:
