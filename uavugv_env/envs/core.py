@@ -376,7 +376,9 @@ class Core:
         uav_vals["task"] = task
         inc, th = frame.odometry_increments, frame.odometry_poses[..., 2]
         dt = world.dt
-        od = np.stack([inc[..., 0] / dt, inc[..., 2] / dt, kernels.cos(th), kernels.sin(th)], axis=-1)
+        od = np.stack(
+            [inc[..., 0] / dt, inc[..., 2] / dt, kernels.cos(th), kernels.sin(th)], axis=-1
+        )
         ugv_vals["odometry"] = od
         ugv_vals["obstacle"] = self._obstacle_sensing(sel)
         ugv_vals["uav_state"] = np.broadcast_to(uav_state[:, None], (k, n, 8))

@@ -81,6 +81,7 @@ __all__ = [
     "task_errors",
 ]
 
+
 @vectorize(["float64(float64)"], cache=True)
 def cos(x):
     """libm's cosine as a ufunc: the one cosine of the numpy and compiled paths."""
