@@ -16,7 +16,10 @@ Rows (each measured in a fresh subprocess, which also gives its peak memory):
   fits in the camera's footprint);
 - the vector env (``gym.make_vec(..., vectorization_mode="vector_entry_point")``) for every
   observation mode at B ∈ {1, 64, 1024, 4096} with both ground backends (``estimated`` at
-  B ∈ {1, 64, 256} and ``image`` at B ∈ {1, 64, 256, 1024}, their heaviest per-world work);
+  B ∈ {1, 64, 256} and ``image`` at B ∈ {1, 64, 256, 1024}, their heaviest per-world work),
+  its compiled kernels on one thread (the default); and at B ∈ {1024, 4096} (anonymous,
+  kinematic ground) on threads = cores (``uavugv_env.sim.set_num_threads``), the setting
+  of the VMAS comparison;
 - the pymunk vector env's cost against the bare pymunk ``Space.step`` calls it performs
   (B × substeps per frame);
 - training, env-steps per second end to end (collection and updates): SB3 PPO with
@@ -39,6 +42,7 @@ Usage::
 
     python benchmarks/throughput.py            # everything (≈15 min)
     python benchmarks/throughput.py --quick    # fewer steps, no B = 4096 pymunk row
+    python benchmarks/throughput.py --targets-only  # only the rows of issue 13's targets
     python benchmarks/throughput.py --estimated-only  # the estimated rows, compiled vs
                                                       # reference filter (≈1 min)
 
@@ -64,6 +68,9 @@ SIZES = (1, 64, 1024, 4096)
 BATCHED_MODES = ("known_ids", "anonymous", "estimated", "image")
 #: Batch sizes of the modes whose per-world work is heaviest (B = 256: the issue's target).
 MODE_SIZES = {"estimated": (1, 64, 256), "image": (1, 64, 256, 1024)}
+#: The vector rows of ``--targets-only`` (batch size, mode).
+MODE_VEC = "vector_entry_point"
+TARGET_ROWS = {(1, MODE), (4096, "anonymous"), (256, "estimated"), (256, "image")}
 
 
 def _peak_mb() -> float:
@@ -198,11 +205,16 @@ def _vector(
     seconds: float,
     mode: str = MODE,
     vectorization: str = "vector_entry_point",
+    threads: int = 1,
 ) -> tuple[float, float, float]:
-    """(env-steps/s, peak MB, warm-up s) of ``gym.make_vec`` with B worlds."""
+    """(env-steps/s, peak MB, warm-up s) of ``gym.make_vec`` with B worlds, the compiled
+    kernels on ``threads`` threads."""
     import gymnasium as gym
 
     import uavugv_env  # noqa: F401
+    from uavugv_env.sim import set_num_threads
+
+    set_num_threads(threads)
 
     t0 = time.perf_counter()
     env = gym.make_vec(
@@ -421,6 +433,11 @@ def main(argv=None) -> None:
         "--big-envs", type=positive_int, default=1024, help="worlds of the B-settings rows"
     )
     parser.add_argument(
+        "--targets-only",
+        action="store_true",
+        help="only the rows of issue 13's targets (≈2 min)",
+    )
+    parser.add_argument(
         "--estimated-only",
         action="store_true",
         help="only the estimated rows (kinematic ground), compiled and reference filter",
@@ -438,8 +455,9 @@ def main(argv=None) -> None:
     has_vmas = importlib.util.find_spec("vmas") is not None
     vmas, vmas1 = {}, {}  # threads = cores (the comparison), and 1 thread
     cores = os.cpu_count() or 1
+    targets = args.targets_only
     if has_vmas:
-        for b in SIZES:
+        for b in (4096,) if targets else SIZES:
             rate, mb, warm = _measure(_vmas, b, sec, cores)
             vmas[b] = rate
             name = f"VMAS simple_spread (CPU, {cores} threads)"
@@ -451,7 +469,7 @@ def main(argv=None) -> None:
                 rows.append((name, f"B={b}, N=4", "-", "-", rate, mb, warm))
 
     for kind in ("parallel", "gym"):
-        for n in (4, 16, 64):
+        for n in (4,) if targets else (4, 16, 64):
             rate, mb = _measure(_single, kind, n, "pymunk", sec)
             rows.append((f"single {kind}", f"N={n}", "pymunk", MODE, rate, mb, None))
         rate, mb = _measure(_single, kind, 4, "kinematic", sec)
@@ -461,12 +479,19 @@ def main(argv=None) -> None:
             for b in MODE_SIZES.get(mode, SIZES):
                 if backend == "pymunk" and b == 4096 and args.quick:
                     continue
+                if targets and (backend != "kinematic" or (b, mode) not in TARGET_ROWS):
+                    continue
                 rate, mb, warm = _measure(_vector, b, backend, sec, mode)
                 rows.append(("vector env", f"B={b}, N=4", backend, mode, rate, mb, warm))
-    cost, _ = _measure(_pymunk_cost, 64, sec)
+    if cores > 1:  # the large batches again with the kernels on every core, as VMAS
+        name = f"vector env ({cores} threads)"
+        for b in (4096,) if targets else (1024, 4096):
+            rate, mb, warm = _measure(_vector, b, "kinematic", sec, "anonymous", MODE_VEC, cores)
+            rows.append((name, f"B={b}, N=4", "kinematic", "anonymous", rate, mb, warm))
+    cost = None if targets else _measure(_pymunk_cost, 64, sec)[0]
 
     train_rows: list[tuple] = []  # trainer, settings, rate, per CPU-s, MB, warm-up s
-    if not args.no_ppo:
+    if not (args.no_ppo or targets):
         small = dict(n_steps=128, batch_size=256, n_epochs=2)
         total = args.ppo_envs * 128 * (2 if args.quick else 6)
         label = f"{args.ppo_envs} envs, known_ids, 128 steps × 2 epochs, batch 256"
@@ -550,20 +575,27 @@ def main(argv=None) -> None:
         )
     if 4096 in vmas:
         kin = find("vector env", "B=4096, N=4", "kinematic", "anonymous")
-        r = kin / vmas[4096]
-        print(
-            f"| vector env B=4096 kinematic anonymous ≥ 1.5× VMAS (B=4096, {cores} threads) "
-            f"| {r:.2f}× | {r >= 1.5} |"
-        )
+        many = find(f"vector env ({cores} threads)", "B=4096, N=4", "kinematic", "anonymous")
+        if many is not None:
+            r = many / vmas[4096]
+            print(
+                f"| vector env B=4096 kinematic anonymous ≥ 1.5× VMAS (B=4096), both on "
+                f"{cores} threads | {r:.2f}× | {r >= 1.5} |"
+            )
         if 4096 in vmas1:
             r = kin / vmas1[4096]
-            print(f"| (same, against VMAS with 1 thread) | {r:.2f}× | {r >= 1.5} |")
+            print(f"| (same, both on 1 thread) | {r:.2f}× | {r >= 1.5} |")
     b1 = find("vector env", "B=1, N=4", "kinematic")
     s1 = find("single gym", "N=4", "kinematic")
     print(
         f"| vector env B=1 within 10 % of the single gym env (kinematic) | {b1 / s1:.2f}× | {b1 / s1 >= 0.9} |"
     )
-    print(f"| pymunk vector env (B=64) ≤ 2× its bare pymunk steps | {cost:.2f}× | {cost <= 2} |")
+    if cost is not None:
+        print(f"| pymunk vector env (B=64) ≤ 2× its bare pymunk steps | {cost:.2f}× | {cost <= 2} |")
+    for mode in ("estimated", "image"):
+        rate = find("vector env", "B=256, N=4", "kinematic", mode)
+        if rate is not None:
+            print(f"| vector env {mode} B=256 (kinematic) ≥ 10k | {rate:,.0f} | {rate >= 10_000} |")
     fast = next(
         (r for r in train_rows if r[0] == "train_fast.py PPO" and "anonymous" in r[1]), None
     )

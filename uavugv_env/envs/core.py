@@ -307,7 +307,7 @@ class Core:
             idx = None
         if self.fused and not self._has_polygon:
             self.last_frame = None
-            if idx is None and b == 1 and self.world.noise == "per_world":
+            if idx is None and b == 1:
                 self._sense_one()
             else:
                 self._sense_fused(idx)
@@ -461,13 +461,12 @@ class Core:
         )
         self._wheel_geom = np.array([cfg.sim.ugv.wheel_radius_m, cfg.sim.ugv.wheel_base_m])
         self._imu_std = sens.imu_attitude_noise_std_rad
-        std64 = np.array(
-            [cam.pixel_noise_std_px, sens.sonar_noise_std_m, sens.gyro_noise_std_radps,
-             sens.encoder_noise_std_rad]
-        )  # fmt: skip
-        # sense_worlds' constants and outputs (the core's arrays, written in place)
+        # sense_worlds' constants and outputs (the core's arrays, written in place),
+        # after the noise scales (in the noise's dtype: float64 drawn per world, float32
+        # batched)
+        self._one_head = (self._cam_prm, self._sonar_prm)
         self._one_tail = (
-            self._cam_prm, self._sonar_prm, std64, self._task_prm, self._reward_params,
+            self._task_prm, self._reward_params,
             *self._kernel_scalars,
             self._uav_off, self._ugv_off, self.du, self.dg, self._low, self._high,
             self.obs, self.true_features, self.true_visible, self.out_of_view_steps,
@@ -511,34 +510,56 @@ class Core:
         return hit, normals, counts, clutter, keys
 
     def _sense_one(self) -> None:
-        """:meth:`_sense_fused` of a batch of one world with per-world noise (the single
-        envs' step): the same kernels, numpy operations and draws, in the same order,
-        with the arguments bound once (:meth:`_init_fused`)."""
+        """:meth:`_sense_fused` of a batch of one world (the single envs' step, and the
+        vector env's at B = 1): the same kernels, numpy operations and draws, in the same
+        order, with the arguments bound once (:meth:`_init_fused`)."""
         w = self.world
         ground = w.ground
         position, rotation, attitude, omega_c = w.uav_arrays()
         n = self.n
         pts = ground.point_positions
-        out = self._proj_out
-        kernels.project_serial(pts, position, rotation, *self._proj_args, *out)
-        noise = draw_noise_one(w.gens[0], n, out[5], self.camera.config)
-        # The IMU's attitude (World.sense's imu_readings: yaw wrapped).
-        att = attitude + noise.imu * self._imu_std
-        att[0, 2] = wrap_scalar(att.item(2))
-        # Encoders and odometry (World.sense's): in the kernel, in place.
         odo = w.odometry_poses
         inc, wheel_inc = self._odo_out
-        self._frame_src = (slice(None), noise, inc, wheel_inc, odo)
+        if w.noise == "per_world":
+            out = self._proj_out  # the draws need the points in view
+            kernels.project_serial(pts, position, rotation, *self._proj_args, *out)
+            noise = draw_noise_one(w.gens[0], n, out[5], self.camera.config)
+            hit, pixel, keys, clutter, counts = (
+                noise.hit, noise.pixel, noise.keys, noise.clutter, noise.clutter_count
+            )  # fmt: skip
+            sonar, imu, gyro, enc = noise.sonar, noise.imu, noise.gyro, noise.encoders
+            self._frame_src = (slice(None), noise, inc, wheel_inc, odo)
+        else:
+            hit, normals, counts, clutter, keys = self._draw_batched(1, False)
+            pixel = normals[:, : 2 * n].reshape(1, n, 2)
+            enc = normals[:, 2 * n : 4 * n].reshape(1, n, 2)
+            sonar = normals[:, 4 * n]
+            imu = normals[:, 4 * n + 1 : 4 * n + 4]
+            gyro = normals[:, 4 * n + 4 :]
+        # The IMU's attitude (World.sense's imu_readings: yaw wrapped).
+        att = attitude + imu * self._imu_std
+        att[0, 2] = wrap_scalar(att.item(2))
+        # Encoders and odometry (World.sense's): in the kernel, in place.
         sense_worlds(
             0, 1, self._all_worlds, self._anonymous,
             pts, ground.poses, position, rotation, omega_c,
             self._circles, self._slot_kind, ground.step_collisions, self.steps, self.action_sq,
-            noise.hit, noise.pixel, noise.keys, noise.clutter, noise.clutter_count,
-            noise.sonar, noise.gyro,
-            att, ground.wheel_angles, w._enc_last, noise.encoders, self._wheel_geom, odo,
-            inc, wheel_inc,
-            *self._one_tail,
+            hit, pixel, keys, clutter, counts, sonar, gyro,
+            att, ground.wheel_angles, w._enc_last, enc, self._wheel_geom, odo,
+            inc, wheel_inc, *self._one_head, self._noise_std(pixel.dtype), *self._one_tail,
         )  # fmt: skip
+
+    def _noise_std(self, dtype) -> np.ndarray:
+        """(σ_px, σ_sonar, σ_gyro, σ_enc) in the noise's dtype (the kernel's products round
+        in it, as numpy's do)."""
+        std = self._std.get(dtype)
+        if std is None:
+            cam, sens = self.config.sim.camera, self.config.sim.sensors
+            std = self._std[dtype] = np.array(
+                [cam.pixel_noise_std_px, sens.sonar_noise_std_m, sens.gyro_noise_std_radps,
+                 sens.encoder_noise_std_rad], dtype=dtype,
+            )  # fmt: skip
+        return std
 
     def _sense_fused(self, idx) -> None:
         """The fused :meth:`_sense` of the worlds ``idx`` (None: all), in one pass."""
@@ -593,14 +614,7 @@ class Core:
         inc, wheel_inc = self._odo_out
         if noise is not None and idx is None:  # the frame, rebuilt if it is read
             self._frame_src = (sel, noise, inc, wheel_inc, w.odometry_poses)
-        std = self._std.get(pixel.dtype)
-        if std is None:
-            ndt = pixel.dtype.type
-            std = self._std[pixel.dtype] = np.array(
-                [ndt(cfg.sim.camera.pixel_noise_std_px), ndt(sens.sonar_noise_std_m),
-                 ndt(sens.gyro_noise_std_radps), ndt(sens.encoder_noise_std_rad)],
-                dtype=pixel.dtype,
-            )  # fmt: skip
+        std = self._noise_std(pixel.dtype)
         t = threads.get_num_threads()
         if t > 1 and k >= PARALLEL_MIN_WORLDS:
             threads.apply_to_numba()

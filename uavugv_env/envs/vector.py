@@ -352,13 +352,18 @@ class UavUgvVectorEnv(VectorEnv):
         """Vector-form infos of the worlds ``index`` (``None``: every world)."""
         if index is None:  # every world: copy the arrays once, all masks True
             out: dict = {}
-            for group, arrays in (("reward_terms", self.reward_terms), ("metrics", self.metrics)):
+            groups = (("reward_terms", self.reward_terms), ("metrics", self.metrics))
+            # every mask a row of one new block (one allocation, no two masks shared)
+            masks = iter(
+                np.ones((len(groups) + sum(len(a) for _, a in groups), self.num_envs), bool)
+            )
+            for group, arrays in groups:
                 sub = {}
                 for key, v in arrays.items():
                     sub[key] = v.copy()
-                    sub["_" + key] = np.ones(self.num_envs, dtype=bool)
+                    sub["_" + key] = next(masks)
                 out[group] = sub
-                out["_" + group] = np.ones(self.num_envs, dtype=bool)
+                out["_" + group] = next(masks)
             return out
         return self._spread(self._info_arrays(index), index)
 
