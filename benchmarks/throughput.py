@@ -591,7 +591,9 @@ def main(argv=None) -> None:
         f"| vector env B=1 within 10 % of the single gym env (kinematic) | {b1 / s1:.2f}× | {b1 / s1 >= 0.9} |"
     )
     if cost is not None:
-        print(f"| pymunk vector env (B=64) ≤ 2× its bare pymunk steps | {cost:.2f}× | {cost <= 2} |")
+        print(
+            f"| pymunk vector env (B=64) ≤ 2× its bare pymunk steps | {cost:.2f}× | {cost <= 2} |"
+        )
     for mode in ("estimated", "image"):
         rate = find("vector env", "B=256, N=4", "kinematic", mode)
         if rate is not None:
