@@ -289,15 +289,35 @@ def _project(px, py, w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp, max
         pwy[k] = py[k] - y0[k]
 
 
+@njit(cache=True, inline="always")
+def _heading(c, s):
+    """The heading θ in [-π, π) of the unit vector (cos θ, sin θ) = (c, s)."""
+    th = math.atan2(s, c)
+    return th - 2.0 * math.pi if th >= math.pi else th
+
+
+@njit(cache=True)
+def poses_of(P, z, out):
+    """``out`` (B, N, 3) ← the poses ``(x, y, θ)`` of the positions ``P`` and headings
+    ``z`` (B, N, 2) float64 ``(x, y)`` and ``(cos θ, sin θ)`` pairs (the step's own)."""
+    for w in range(P.shape[0]):
+        for k in range(P.shape[1]):
+            out[w, k, 0] = P[w, k, 0]
+            out[w, k, 1] = P[w, k, 1]
+            out[w, k, 2] = _heading(z[w, k, 0], z[w, k, 1])
+    return out
+
+
 @njit(cache=True)
 def step_range(lo, hi, P0, z0, om0, U_in, circ_c, circ_r, poly_c, poly_rad, pa, pe, pn,
                 pl2, pair_i, pair_j, fp, ip, in_pair, in_circ, in_poly, in_wall,
                 wheel0, P1, z1, V, Vp, omega, wheel1, speeds, collisions,
-                points):  # fmt: skip
+                points, poses):  # fmt: skip
     """Advance the worlds lo..hi-1 one control period each (module docstring).
 
     ``points`` (B, N, 2) gets the points B, ``P + b z`` in the operations of numpy's
-    complex ``P + b * z`` (``b`` taken as ``b + 0j``), so the same bits.
+    complex ``P + b * z`` (``b`` taken as ``b + 0j``), so the same bits; ``poses``
+    (B, N, 3) the poses ``(x, y, θ)`` (:func:`poses_of`'s).
 
     One set of scratch buffers serves every world (each overwrites them before reading
     them). The common case, a world the broad phase clears, runs inline here."""
@@ -418,6 +438,7 @@ def step_range(lo, hi, P0, z0, om0, U_in, circ_c, circ_r, poly_c, poly_rad, pa, 
             z1[w, k, 0], z1[w, k, 1] = c1, s1
             points[w, k, 0] = x + (b * c1 - 0.0 * s1)
             points[w, k, 1] = y + (b * s1 + 0.0 * c1)
+            poses[w, k, 0], poses[w, k, 1], poses[w, k, 2] = x, y, _heading(c1, s1)
             # encoders: travel along the mid-frame heading and the turn, clipped
             c0, s0 = z0[w, k, 0], z0[w, k, 1]
             turn = math.atan2(s1 * c0 - c1 * s0, c1 * c0 + s1 * s0) * half_base
@@ -437,7 +458,7 @@ def step_range(lo, hi, P0, z0, om0, U_in, circ_c, circ_r, poly_c, poly_rad, pa, 
 def step_parallel(chunks, P0, z0, om0, U, circ_c, circ_r, poly_c, poly_rad, pa, pe, pn,
                   pl2, pair_i, pair_j, fp, ip, in_pair, in_circ, in_poly, in_wall,
                   wheel0, P1, z1, V, Vp, omega, wheel1, speeds, collisions,
-                  points):  # fmt: skip
+                  points, poses):  # fmt: skip
     """Every world, in ``chunks`` contiguous runs of worlds over numba's threads
     (``prange``); which thread runs a world never changes its result."""
     b = P0.shape[0]
@@ -445,4 +466,4 @@ def step_parallel(chunks, P0, z0, om0, U, circ_c, circ_r, poly_c, poly_rad, pa, 
         step_range(i * b // chunks, (i + 1) * b // chunks, P0, z0, om0, U, circ_c, circ_r,
                     poly_c, poly_rad, pa, pe, pn, pl2, pair_i, pair_j, fp, ip, in_pair,
                     in_circ, in_poly, in_wall, wheel0, P1, z1, V, Vp, omega, wheel1,
-                    speeds, collisions, points)  # fmt: skip
+                    speeds, collisions, points, poses)  # fmt: skip

@@ -424,6 +424,7 @@ class BatchKinematicGround(BatchGroundOutputs):
         speeds = np.empty((b, n, 2))
         collisions = np.empty((b, 3), dtype=np.int64)
         points = np.empty((b, n, 2))
+        poses = np.empty((b, n, 3))
         wheel0 = self._wheel.view()  # read-only whatever a copy did to the flags (one
         wheel0.flags.writeable = False  # kernel signature)
         if b >= PARALLEL_MIN_WORLDS and threads.get_num_threads() > 1:
@@ -437,7 +438,7 @@ class BatchKinematicGround(BatchGroundOutputs):
             self._pair_i, self._pair_j, self._fp, self._ip,
             self._in_pair, self._in_circ, self._in_poly, self._in_wall, wheel0,
             spare[5], spare[6], spare[7], spare[8], spare[4], wheel, speeds, collisions,
-            points,
+            points, poses,
         )  # fmt: skip
         self._spare = cur
         self._P, self._z, self._V, self._Vp, self._omega = spare[:5]
@@ -453,11 +454,11 @@ class BatchKinematicGround(BatchGroundOutputs):
                 a[keep] = v
             self._publish()
             return
-        # every world stepped: publish, with the poses and the kernel's points (the bits
-        # of _make_points), which every step reads
-        for a in (wheel, speeds, collisions, points):
+        # every world stepped: publish, with the kernel's poses and points (the bits of
+        # _make_poses and _make_points), which every step reads
+        for a in (wheel, speeds, collisions, points, poses):
             a.flags.writeable = False
-        self._cache = {"poses": _readonly(self._make_poses()), "points": points}
+        self._cache = {"poses": poses, "points": points}
 
     def _state_views(self) -> tuple:
         """The current private state ``(P, z, V, Vp, omega, P (B, N, 2), z, V, Vp)`` (float64
@@ -499,12 +500,8 @@ class BatchKinematicGround(BatchGroundOutputs):
         return a
 
     def _make_poses(self) -> np.ndarray:
-        out = np.empty((self.batch_size, self.n, 3))
-        out[..., :2] = self._state_views()[5]
-        th = np.arctan2(self._z.imag, self._z.real)
-        np.subtract(th, 2 * np.pi, out=th, where=th >= np.pi)  # wrap to [-π, π)
-        out[..., 2] = th
-        return out
+        sv = self._state_views()
+        return _kernels().poses_of(sv[5], sv[6], np.empty((self.batch_size, self.n, 3)))
 
     def _make_points(self) -> np.ndarray:
         pb = self._P + self._b * self._z
