@@ -218,6 +218,7 @@ def test_vector_refused_reset_keeps_every_world(backend):
         e.step(act)
     gens = [copy.deepcopy(g.bit_generator.state) for g in env.gens]
     batch = copy.deepcopy(env.core.world.batch_rng.bit_generator.state)
+    noise = copy.deepcopy(env.core.world.batch_noise)
     bad_world = {
         "ugv_poses": np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0]]),
         "obstacles": [CircleObstacle((0.5, 0.0), 0.1)],
@@ -232,6 +233,8 @@ def test_vector_refused_reset_keeps_every_world(backend):
             env.reset(**bad)
     assert [g.bit_generator.state for g in env.gens] == gens
     assert env.core.world.batch_rng.bit_generator.state == batch
+    assert env.core.world.batch_noise.key == noise.key
+    np.testing.assert_array_equal(env.core.world.batch_noise.frames, noise.frames)
     np.testing.assert_array_equal(env.step(act)[0], twin.step(act)[0])
     np.testing.assert_array_equal(env.reset()[0], twin.reset()[0])
 

@@ -306,6 +306,8 @@ def _vector_fingerprint(vec) -> tuple:
     return (
         tuple(None if g is None else repr(g.bit_generator.state) for g in vec.gens),
         repr(vec.core.world.batch_rng.bit_generator.state),
+        int(vec.core.world.batch_noise.key),
+        vec.core.world.batch_noise.frames.tobytes(),
         vec.core.obs.tobytes(),
         vec.core.world.uav.position.tobytes(),
         vec.core.world.ground.poses.tobytes(),

@@ -25,6 +25,7 @@ from uavugv_env.envs.reward import REWARD_TERMS, reward_terms
 from uavugv_env.sim import PinholeCamera
 from uavugv_env.sim import kernels as K
 from uavugv_env.sim.batch import (
+    BatchNoise,
     camera_rotations,
     canonical_order,
     draw_noise_batched,
@@ -108,7 +109,8 @@ def _noise(per_world, rng_seed, b, n, vis_c, cam_cfg, permute=True):
     if per_world:
         gens = [np.random.default_rng(rng_seed + i) for i in range(b)]
         return draw_noise_per_world(gens, n, vis_c, cam_cfg)
-    return draw_noise_batched(np.random.default_rng(rng_seed), b, n, vis_c, cam_cfg, permute)
+    stream = BatchNoise(b, [rng_seed])
+    return draw_noise_batched(stream, np.arange(b), n, vis_c, cam_cfg, permute)
 
 
 @settings(max_examples=40, deadline=None)
@@ -145,7 +147,7 @@ def test_detect_anonymous_matches_detect(s, size, per_world, clutter):
 def test_detect_anonymous_rejects_noise_without_order():
     b, n = 2, 3
     vis_c = np.ones((b, n), bool)
-    noise = draw_noise_batched(np.random.default_rng(0), b, n, vis_c, CAM, permute=False)
+    noise = draw_noise_batched(BatchNoise(b, [0]), np.arange(b), n, vis_c, CAM, permute=False)
     with pytest.raises(ValueError, match="keys has width 0"):
         K.detect_anonymous(
             np.zeros((b, n, 2)),

@@ -48,7 +48,7 @@ __all__ = [
 ]
 
 #: Worlds sensed per numpy pass: the temporaries of a chunk stay in the CPU's cache.
-#: (With ``noise="batched"`` the noise is drawn a chunk at a time, on either path.)
+#: (A world's batched noise does not depend on the chunks: :class:`~uavugv_env.sim.batch.BatchNoise`.)
 CHUNK_WORLDS = 1024
 #: The default of ``Core(fused=None)``: the fused kernel where it applies (B >= 1).
 FUSED = True
@@ -441,7 +441,7 @@ class Core:
         self._all_worlds = np.arange(self.batch_size, dtype=np.intp)
         n = self.n
         self._noise_hit = np.empty((self.batch_size, n))
-        self._noise_normals = np.empty((self.batch_size, 4 * n + 7), np.float32)
+        self._noise_normals = np.empty((self.batch_size, 4 * n + 7))
         self._odo_out = (np.empty((self.batch_size, n, 3)), np.empty((self.batch_size, n, 2)))
         self._std: dict = {}  # the kernel's noise scales, per noise dtype
         self._anonymous = self.mode.name == "anonymous"
@@ -462,8 +462,7 @@ class Core:
         self._wheel_geom = np.array([cfg.sim.ugv.wheel_radius_m, cfg.sim.ugv.wheel_base_m])
         self._imu_std = sens.imu_attitude_noise_std_rad
         # sense_worlds' constants and outputs (the core's arrays, written in place),
-        # after the noise scales (in the noise's dtype: float64 drawn per world, float32
-        # batched)
+        # after the noise scales (_noise_std)
         self._one_head = (self._cam_prm, self._sonar_prm)
         self._one_tail = (
             self._task_prm, self._reward_params,
@@ -475,39 +474,15 @@ class Core:
             self._terms, self.rewards,
         )  # fmt: skip
 
-    def _draw_batched(self, k: int, chunked: bool):
-        """The batched noise of k worlds, drawn a chunk of :data:`CHUNK_WORLDS` at a time
-        when ``chunked`` (the generic path's stream): (hit, normals, counts, clutter, keys)."""
-        w = self.world
-        cam = self.config.sim.camera
-        n = self.n
-        permute = self.mode.needs_detections
-        hit, normals = self._noise_hit[:k], self._noise_normals[:k]
-        if not chunked:
-            _, _, counts, clutter, keys = draw_noise_batched_raw(
-                w.batch_rng, k, n, cam, permute, out=(hit, normals)
-            )
-            return hit, normals, counts, clutter, keys
-        parts = []
-        for lo in range(0, k, CHUNK_WORLDS):
-            hi = min(lo + CHUNK_WORLDS, k)
-            out = (hit[lo:hi], normals[lo:hi])
-            parts.append(draw_noise_batched_raw(w.batch_rng, hi - lo, n, cam, permute, out)[2:])
-        counts = np.concatenate([p[0] for p in parts])
-        c_max = max(p[1].shape[1] for p in parts)
-        if all(p[1].shape[1] == c_max for p in parts):
-            clutter = np.concatenate([p[1] for p in parts])
-            keys = np.concatenate([p[2] for p in parts])
-        else:  # pad to the widest chunk: empty clutter slots are not detections
-            clutter = np.zeros((k, c_max, 2))
-            keys = np.full((k, parts[0][2].shape[1] and n + c_max), np.inf)
-            lo = 0
-            for _, cl, ks in parts:
-                hi = lo + cl.shape[0]
-                clutter[lo:hi, : cl.shape[1]] = cl
-                keys[lo:hi, : ks.shape[1]] = ks
-                lo = hi
-        return hit, normals, counts, clutter, keys
+    def _draw_batched(self, worlds):
+        """The batched noise of the worlds ``worlds`` (the stream's next frame of each):
+        (hit, normals, counts, clutter, keys)."""
+        k = worlds.shape[0]
+        out = (self._noise_hit[:k], self._noise_normals[:k])
+        return draw_noise_batched_raw(
+            self.world.batch_noise, worlds, self.n, self.config.sim.camera,
+            self.mode.needs_detections, out,
+        )  # fmt: skip
 
     def _sense_one(self) -> None:
         """:meth:`_sense_fused` of a batch of one world (the single envs' step, and the
@@ -530,7 +505,7 @@ class Core:
             sonar, imu, gyro, enc = noise.sonar, noise.imu, noise.gyro, noise.encoders
             self._frame_src = (slice(None), noise, inc, wheel_inc, odo)
         else:
-            hit, normals, counts, clutter, keys = self._draw_batched(1, False)
+            hit, normals, counts, clutter, keys = self._draw_batched(self._all_worlds)
             pixel = normals[:, : 2 * n].reshape(1, n, 2)
             enc = normals[:, 2 * n : 4 * n].reshape(1, n, 2)
             sonar = normals[:, 4 * n]
@@ -567,7 +542,6 @@ class Core:
         sens = cfg.sim.sensors
         w = self.world
         n = self.n
-        b = self.batch_size
         worlds = self._all_worlds if idx is None else idx
         sel = slice(None) if idx is None else idx
         k = worlds.shape[0]
@@ -595,9 +569,7 @@ class Core:
                 noise.clutter_count, noise.sonar, noise.imu, noise.gyro, noise.encoders
             )  # fmt: skip
         else:
-            hit, normals, counts, clutter, keys = self._draw_batched(
-                k, idx is None and b > CHUNK_WORLDS
-            )
+            hit, normals, counts, clutter, keys = self._draw_batched(worlds)
             pixel = normals[:, : 2 * n].reshape(k, n, 2)
             enc = normals[:, 2 * n : 4 * n].reshape(k, n, 2)
             sonar = normals[:, 4 * n]

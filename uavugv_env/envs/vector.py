@@ -18,10 +18,11 @@ Noise and seeding:
   list gives one seed per world) and drawn in the single env's order. World i is then the
   same run as ``gym.make("UavUgv-v0")`` reset with that seed and given the same actions;
 - ``noise="batched"`` (the default with the kinematic backend): starts are still drawn
-  from each world's generator, but the per-frame sensor noise comes from one generator
-  for the batch (reseeded from all the worlds' seeds by a fully seeded reset, continued
-  otherwise): a few large draws instead of ten small ones per world, the fast choice at
-  large B.
+  from each world's generator, but the per-frame sensor noise comes from the batch's
+  counter-based stream (:class:`~uavugv_env.sim.batch.BatchNoise`: world i's t-th frame
+  of noise is a function of the stream's key, i and t, drawn by compiled kernels over
+  numba's threads; the key comes from all the worlds' seeds at a fully seeded reset and
+  is kept otherwise): the fast choice at large B.
 
 Autoreset: ``autoreset_mode`` is ``"NextStep"`` (Gymnasium's default; the step after an
 episode ends resets that world and returns its first observation with reward 0),

@@ -8,8 +8,10 @@ holds the draws of B worlds; they are drawn either
   (:func:`draw_noise_per_world`: the detector's draws of :func:`draw_detector_noise`, then
   the sonar, the IMU and the encoders): world b then gives the same detections and
   readings as a one-world simulator with that generator, or
-- for the whole batch from one generator (:func:`draw_noise_batched`): a few large draws,
-  the fast choice at large B, where a world's stream then depends on the batch.
+- from the batch's counter-based stream (:class:`BatchNoise`, :func:`draw_noise_batched`):
+  world w's t-th frame of noise is a function of the stream's key, w and t, drawn by
+  compiled kernels (:mod:`uavugv_env.sim._noise_kernels`), in parallel over numba's
+  threads for large batches; the fast choice at large B.
 
 Also here: camera rotations, the canonical order of the draws and the gather of rows in
 it, the sonar (:func:`sonar_ranges`) and the IMU (:func:`imu_readings`). The readable
@@ -24,12 +26,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import kernels
+from . import kernels, threads
 from .config import CameraConfig, SensorConfig
 from .geometry import wrap_angle
 
 __all__ = [
     "BatchDetections",
+    "BatchNoise",
     "FrameNoise",
     "camera_rotations",
     "canonical_order",
@@ -181,59 +184,106 @@ def _candidates(visible_canonical, hit, detection_prob, clutter_count, c_max: in
     return valid
 
 
+#: Worlds from which the batched draws run over numba's threads (when more than one is
+#: set: :mod:`uavugv_env.sim.threads`), and the fewest worlds of one parallel task.
+PARALLEL_MIN_WORLDS = 256
+MIN_CHUNK_WORLDS = 64
+
+
+class BatchNoise:
+    """The batched noise stream of B worlds (``noise="batched"``).
+
+    World w's t-th frame of noise (t counts the frames drawn for w since the stream was
+    seeded) is a pure function of ``(key, w, t)`` (:mod:`uavugv_env.sim._noise_kernels`):
+    it depends on neither the other worlds, nor how the worlds are chunked or ordered,
+    nor the thread count. A copy or a pickle goes on with the same numbers.
+
+    Args:
+        batch_size: B.
+        seeds: the worlds' seeds (the key is drawn from them), or ``None`` for fresh
+            entropy.
+    """
+
+    def __init__(self, batch_size: int, seeds=None) -> None:
+        self.frames = np.zeros(batch_size, dtype=np.uint64)
+        self.seed(seeds)
+
+    def seed(self, seeds=None) -> None:
+        """A new key from ``seeds`` (ints; ``None``: fresh entropy); every world's frame
+        count back to 0."""
+        entropy = None if seeds is None else [int(x) for x in seeds]
+        # spawn key (1,): not the SeedSequence the batch's Generator takes from the seeds
+        seq = np.random.SeedSequence(entropy, spawn_key=(1,))
+        self.key = seq.generate_state(1, np.uint64)[0]
+        self.frames[:] = 0
+
+
+def _chunks(k: int) -> int:
+    t = threads.get_num_threads()
+    if t > 1 and k >= PARALLEL_MIN_WORLDS:
+        threads.apply_to_numba()
+        return max(1, min(k // MIN_CHUNK_WORLDS, 4 * t))
+    return 1
+
+
 def draw_noise_batched_raw(
-    rng: np.random.Generator,
-    batch: int,
+    stream: BatchNoise,
+    worlds,
     num_ugvs: int,
     camera: CameraConfig,
     permute: bool = True,
     out=None,
 ):
-    """The draws of :func:`draw_noise_batched`, in its order, before the detection mask.
+    """The draws of :func:`draw_noise_batched` for the worlds ``worlds`` (K,) of the
+    stream (each world's next frame), before the detection mask.
 
-    Returns ``(hit (B, N), normals (B, 4N + 7) float32, clutter_count (B,), clutter (B, C,
-    2), keys (B, N + C))``: ``normals`` holds the pixel noise (2N), the encoders' (2N), the
-    sonar's (1), the IMU's (3) and the gyro's (3) normals; the keys are not yet set to inf
-    where a candidate is not a detection (width 0 with ``permute=False``). ``out``:
-    ``None`` or C-contiguous ``(hit, normals)`` arrays to draw into (the same numbers).
+    Returns ``(hit (K, N), normals (K, 4N + 7), clutter_count (K,), clutter (K, C, 2),
+    keys (K, N + C))``, C the largest count: ``normals`` holds the pixel noise (2N), the
+    encoders' (2N), the sonar's (1), the IMU's (3) and the gyro's (3) normals; the keys
+    of the clutter slots past a world's count are inf (width 0 with ``permute=False``,
+    which draws no clutter and no keys). ``out``: ``None`` or C-contiguous ``(hit,
+    normals)`` float64 arrays to draw into.
     """
-    n = num_ugvs
+    from . import _noise_kernels as NK
+
+    w = np.ascontiguousarray(worlds, dtype=np.int64)
+    k, n = w.shape[0], num_ugvs
     if out is None:
-        hit = rng.random((batch, n))
-        # Every normal of the frame in one float32 draw (twice as fast as float64; the
-        # noise is scaled by standard deviations far above float32's resolution).
-        normals = rng.standard_normal((batch, 4 * n + 7), dtype=np.float32)
+        hit, normals = np.empty((k, n)), np.empty((k, 4 * n + 7))
     else:
         hit, normals = out
-        rng.random(out=hit)
-        rng.standard_normal(dtype=np.float32, out=normals)
-    lam = camera.clutter_rate
-    if lam > 0 and permute:
-        counts = rng.poisson(lam, batch)
-    else:
-        counts = np.zeros(batch, dtype=np.int64)
-    c_max = int(counts.max()) if batch else 0
-    clutter = rng.random((batch, c_max, 2))
-    keys = rng.random((batch, n + c_max)) if permute else np.zeros((batch, 0))
+    counts = np.empty(k, dtype=np.int64)
+    state = np.empty(k, dtype=np.uint64)
+    frames = stream.frames[w]
+    chunks = _chunks(k)
+    lam = float(camera.clutter_rate)
+    NK.draw_frame_rows(chunks, stream.key, w, frames, lam, permute, hit, normals, counts, state)
+    stream.frames[w] = frames + np.uint64(1)
+    if not permute:
+        return hit, normals, counts, np.zeros((k, 0, 2)), np.zeros((k, 0))
+    c_max = int(counts.max()) if k else 0
+    clutter, keys = np.empty((k, c_max, 2)), np.empty((k, n + c_max))
+    NK.draw_frame_tail(chunks, n, state, counts, clutter, keys)
     return hit, normals, counts, clutter, keys
 
 
 def draw_noise_batched(
-    rng: np.random.Generator,
-    batch: int,
+    stream: BatchNoise,
+    worlds,
     num_ugvs: int,
     visible_canonical,
     camera: CameraConfig,
     permute: bool = True,
 ) -> FrameNoise:
-    """One frame's noise for the whole batch from one generator, in a few large draws
+    """One frame's noise for the worlds ``worlds`` from the batch's stream
     (:func:`draw_noise_batched_raw`, then the keys of non-detections set to inf).
 
     ``permute=False`` skips the clutter and the random order (observations that keep
     only tagged detections, in identity order, do not depend on them).
     """
     n = num_ugvs
-    hit, normals, counts, clutter, keys = draw_noise_batched_raw(rng, batch, n, camera, permute)
+    hit, normals, counts, clutter, keys = draw_noise_batched_raw(stream, worlds, n, camera, permute)
+    batch = hit.shape[0]
     pixel = normals[:, : 2 * n].reshape(batch, n, 2)
     enc = normals[:, 2 * n : 4 * n].reshape(batch, n, 2)
     sonar, imu, gyro = normals[:, 4 * n], normals[:, 4 * n + 1 : 4 * n + 4], normals[:, 4 * n + 4 :]

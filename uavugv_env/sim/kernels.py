@@ -51,10 +51,10 @@ odometry headings) are taken with :func:`cos` and :func:`sin`, libm's through nu
 numpy code and in compiled code alike: numpy may use SIMD versions of its own on some
 CPUs, which would part the two paths in the last bit.
 
-Noise dtype: :func:`~.batch.draw_noise_batched` draws its normals as float32, and numpy
-multiplies a float32 array by a Python float in float32; the kernels do the same (the
-standard deviation is cast to the noise array's dtype), so that their outputs match the
-numpy path's to float64 rounding with either noise mode.
+Noise dtype: the kernels take the standard normals as float32 or float64 and round
+their product with a standard deviation in that dtype, as numpy multiplies a float32
+array by a Python float in float32 (the standard deviation is cast to the noise array's
+dtype); both noise modes now draw float64.
 """
 
 from __future__ import annotations

@@ -43,6 +43,7 @@ import numpy as np
 from . import kernels
 from .batch import (
     BatchDetections,
+    BatchNoise,
     draw_noise_batched,
     draw_noise_per_world,
     imu_readings,
@@ -193,7 +194,8 @@ class World:
         self._kinematic_uav = isinstance(self.uav, BatchKinematicUAV)
         self.ground = _make_grounds(config, b)
         self.gens: list[np.random.Generator | None] = [None] * b
-        self.batch_rng = np.random.default_rng()
+        self.batch_rng = np.random.default_rng()  # the UAVs' batched draws
+        self.batch_noise = BatchNoise(b)  # the sensors' batched noise
         self.steps = np.zeros(b, dtype=np.int64)
         self._uav_state: UAVState | None = None
         self._uav_views: tuple | None = None  # uav_arrays()
@@ -238,8 +240,10 @@ class World:
 
     # --- randomness -----------------------------------------------------------------
     def seed_batch_noise(self, seeds) -> None:
-        """Reseed the batch's noise generator (``noise="batched"``) from the worlds' seeds."""
+        """Reseed the batch's noise (``noise="batched"``: the UAVs' generator and the
+        sensors' :class:`~uavugv_env.sim.batch.BatchNoise`) from the worlds' seeds."""
         self.batch_rng = np.random.default_rng(np.random.SeedSequence([int(s) for s in seeds]))
+        self.batch_noise.seed(seeds)
 
     def _all_rng(self):
         """The noise source of the batch protocol: every world's generator, or the batch's."""
@@ -362,12 +366,11 @@ class World:
         sel = slice(None) if idx is None else idx
         worlds = np.arange(self.batch_size)[sel]
         proj, canon, vis_c = self._project(sel)
-        k = proj.pixels.shape[0]
         if self.noise == "per_world":
             noise = draw_noise_per_world([self.gens[i] for i in worlds], n, vis_c, cam)
             want = True
         else:
-            noise = draw_noise_batched(self.batch_rng, k, n, vis_c, cam, permute=detections)
+            noise = draw_noise_batched(self.batch_noise, worlds, n, vis_c, cam, detections)
             want = detections
         # Encoders and odometry (the last angles and the poses are updated in place).
         view = isinstance(sel, slice)
