@@ -22,6 +22,12 @@ from data that the slots' order means nothing. Its normalization keeps the symme
 (:class:`SetInput`): one running mean and variance per slot feature, shared by all slots
 and updated from the filled slots only; the mask as is; the other entries as the MLP's.
 
+``--ugv-command zero`` gives ``ppo``'s actor the UAV's 3 action entries only: the UGVs
+stand still (their commands are 0, without exploration noise), as they do under the
+identity-free analytic controller, which has no task for them without identities; the
+formation cannot drift and the UGVs cannot collide, and the policy learns the primary
+task with the UAV alone.
+
 ``--ugv-command team`` gives ``ppo``'s actor one UGV command in place of N: every UGV's
 mean action is the same team velocity, kept inside the unit disc so that no UGV's wheels
 saturate, and the exploration noise of that command is drawn once for the team (the
@@ -117,8 +123,11 @@ import torch  # noqa: E402
 from torch import nn  # noqa: E402
 
 ALGOS = ("ppo", "ippo", "mappo")
-#: ``--ugv-command`` choices (``team``: ``--algo ppo``, one mean command for every UGV).
-UGV_COMMANDS = ("own", "team")
+#: ``--ugv-command`` choices (``team``, ``zero``: ``--algo ppo``; one mean command for
+#: every UGV, or none: the UGVs stand still and the policy is the UAV's).
+UGV_COMMANDS = ("own", "team", "zero")
+#: The choices that take the UGV commands out of the actor's hands (``--algo ppo`` only).
+SHARED_COMMANDS = ("team", "zero")
 #: ``--network`` choices (``set``: ``--algo ppo`` on an observation with detection slots).
 NETWORKS = ("mlp", "set")
 RUN_FILE = "run.json"
@@ -201,7 +210,9 @@ class Args:
     """--algo ppo's UGV actions: own (one command per UGV) or team (one command that
     every UGV follows: the same team velocity for every UGV, its mean of norm <= 1, its
     exploration noise drawn once; on identity-free observations the policy cannot
-    tell the UGVs apart, and identical point velocities keep the formation)"""
+    tell the UGVs apart, and identical point velocities keep the formation) or zero
+    (the UGVs stand still: the policy is the UAV's alone, as the identity-free analytic
+    Scheme 1 leaves the UGVs without a task)"""
     log_std_init: float = -1.6
     """initial log standard deviation of the Gaussian policies (std 0.2)"""
     eval_every: int = 500_000
@@ -458,7 +469,7 @@ class Team(nn.Module):
     :meth:`mean` and :meth:`log_std_all` give the Gaussian over the (M, 3 + 2N) team
     action (with ``ugv_command="team"``, over its first 5 entries, the UAV's and the
     team command, which :meth:`sample` copies to every UGV: ``log_std[5:]`` then take no
-    part); :meth:`agent_sum` turns per-dimension log-probabilities into per-agent ones, (M, 1)
+    part; with ``"zero"`` over the UAV's 3, the UGVs' commands being 0); :meth:`agent_sum` turns per-dimension log-probabilities into per-agent ones, (M, 1)
     for ``ppo`` (one team agent) and (M, 1 + N) otherwise; :meth:`value` is (M, 1) for
     ``ppo`` and ``mappo`` (one value per world) and (M, 1 + N) for ``ippo``.
     """
@@ -490,12 +501,12 @@ class Team(nn.Module):
             )
         if ugv_command not in UGV_COMMANDS:
             raise ValueError(f"ugv_command={ugv_command!r} is not one of {UGV_COMMANDS}")
-        if ugv_command == "team" and algo != "ppo":
-            raise ValueError(f"ugv_command='team' needs algo='ppo' (got algo={algo!r})")
+        if ugv_command in SHARED_COMMANDS and algo != "ppo":
+            raise ValueError(f"ugv_command={ugv_command!r} needs algo='ppo' (got algo={algo!r})")
         self.algo, self.n, self.d_uav, self.d_ugv = algo, n, d_uav, d_ugv
         self.arch, self.ugv_command = arch, ugv_command
         act = 3 + 2 * n
-        out = 5 if ugv_command == "team" else act  # the actor's outputs
+        out = {"team": 5, "zero": 3}.get(ugv_command, act)  # the actor's outputs
         if algo == "ppo":
             own = list(range(d_ugv)) if ugv_own is None else [int(i) for i in ugv_own]
             self.register_buffer("ugv_own", torch.tensor(own, dtype=torch.long))
@@ -555,6 +566,8 @@ class Team(nn.Module):
         """The centralized actor's (M, 3 + 2N) mean from its input ``x``: with
         ``ugv_command="team"`` its (M, 5) output, the team velocity repeated N times."""
         mu = self.actor(*x)
+        if self.ugv_command == "zero":  # the UGVs stand still
+            return torch.cat([mu, mu.new_zeros((mu.shape[0], 2 * self.n))], dim=1)
         if self.ugv_command == "team":
             # The team velocity inside the unit disc: |u| <= the UGVs' max point speed,
             # which no heading saturates (UGVConfig.max_point_speed_mps), so every UGV
@@ -589,8 +602,10 @@ class Team(nn.Module):
         """(M, 3 + 2N) actions drawn from the policy around ``mean``: independent normals
         per dimension, except that with ``ugv_command="team"`` the team's one UGV
         command is drawn once and every UGV follows it (the team stays rigid while it
-        explores)."""
+        explores), and with ``ugv_command="zero"`` the UGVs' commands stay 0."""
         action = mean + log_std.exp() * torch.randn(mean.shape, generator=gen)
+        if self.ugv_command == "zero":
+            return torch.cat([action[:, :3], mean[:, 3:]], dim=1)
         if self.ugv_command == "team":
             action = torch.cat([action[:, :5], action[:, 3:5].repeat(1, self.n - 1)], dim=1)
         return action
@@ -605,6 +620,8 @@ class Team(nn.Module):
         return self.agent_sum((log_std + 0.5 + _HALF_LOG_2PI)[None])
 
     def agent_sum(self, per_dim) -> torch.Tensor:
+        if self.ugv_command == "zero":  # the UAV's entries (the UGVs' are constants)
+            return per_dim[:, :3].sum(1, keepdim=True)
         if self.ugv_command == "team":  # the UAV and the one team command (the other
             return per_dim[:, :5].sum(1, keepdim=True)  # UGVs' actions are copies)
         if self.algo == "ppo":
@@ -762,10 +779,10 @@ def _read_resume(path) -> tuple[Path, dict]:
     if not isinstance(env_kwargs, dict):
         raise UsageError(f"--resume {path}: {RUN_FILE} lacks env_kwargs")
     command = net.get("ugv_command", "own")
-    if command not in UGV_COMMANDS or (command == "team" and run["algo"] != "ppo"):
+    if command not in UGV_COMMANDS or (command in SHARED_COMMANDS and run["algo"] != "ppo"):
         raise UsageError(
             f"--resume {path}: network ugv_command {command!r} in {RUN_FILE} is not one of "
-            f"{', '.join(UGV_COMMANDS)} (team: algo ppo only)"
+            f"{', '.join(UGV_COMMANDS)} (team, zero: algo ppo only)"
         )
     arch = net.get("arch", "mlp")
     if arch not in NETWORKS or (arch == "set" and run["algo"] != "ppo"):
@@ -833,9 +850,9 @@ def check_args(args: Args) -> dict:
         _fail(f"--network {args.network!r} is not one of {', '.join(NETWORKS)}")
     if args.ugv_command not in UGV_COMMANDS:
         _fail(f"--ugv-command {args.ugv_command!r} is not one of {', '.join(UGV_COMMANDS)}")
-    if args.ugv_command == "team" and args.algo != "ppo" and not args.resume:
+    if args.ugv_command in SHARED_COMMANDS and args.algo != "ppo" and not args.resume:
         _fail(
-            f"--ugv-command team is for --algo ppo (the centralized policy); got --algo "
+            f"--ugv-command {args.ugv_command} is for --algo ppo (the centralized policy); got --algo "
             f"{args.algo} (whose UGV policy is already one policy shared by every UGV)"
         )
     if args.network == "set" and args.algo != "ppo" and not args.resume:

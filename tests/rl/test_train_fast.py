@@ -600,6 +600,46 @@ def test_team_ugv_command_gives_every_ugv_the_same_mean_and_keeps_the_formation(
         assert exc.value.code == 2 and not never.exists()
 
 
+def test_zero_ugv_command_leaves_the_ugvs_still(tf, tmp_path):
+    """``--ugv-command zero``: the actor gives the UAV's 3 entries, every UGV command is 0
+    (mean and samples); the density is the 3-entry Gaussian's; saved and loaded with the
+    setting, the deterministic policy leaves the UGVs where they start; the refusals."""
+    out = tmp_path / "zero"
+    tf.train(_args(tf, out, ugv_command="zero", num_ugvs=3, total_timesteps=64))
+    team, run = tf.load_checkpoint(out)
+    assert run["network"]["ugv_command"] == "zero"
+    obs = torch.randn(7, run["network"]["d_uav"] + 3 * run["network"]["d_ugv"])
+    assert team.actor(*team._ppo_input(obs)).shape == (7, 3)
+    mu = team.mean(obs)
+    assert mu.shape == (7, 9) and torch.all(mu[:, 3:] == 0)
+    log_std = team.log_std_all()
+    act = team.sample(mu, log_std, torch.Generator().manual_seed(0))
+    assert torch.all(act[:, 3:] == 0) and not torch.equal(act[:, :3], mu[:, :3])
+    expect = torch.distributions.Normal(mu[:, :3], log_std[:3].exp()).log_prob(act[:, :3])
+    torch.testing.assert_close(team.log_prob(act, mu, log_std), expect.sum(1, keepdim=True))
+    expect_h = log_std[:3].sum() + 3 * (0.5 + 0.5 * math.log(2 * math.pi))
+    torch.testing.assert_close(team.entropy(log_std), expect_h.reshape(1, 1))
+    make_policy, env_kwargs, _ = tf.load_team_policy(out)
+    env = UavUgvParallelEnv(**{**env_kwargs, "max_cycles": 60})
+    obs, _ = env.reset(seed=4)
+    policy = make_policy(env)
+    start = env.core.sim.ground.point_positions.copy()
+    uav_start = env.core.sim.uav.position.copy()
+    while env.agents:
+        act = policy.act(obs)
+        assert all(np.all(act[f"ugv_{k}"] == 0) for k in range(3))
+        obs, *_ = env.step(act)
+    # (to rounding: the ground recomputes its points from the poses every step)
+    np.testing.assert_allclose(env.core.sim.ground.point_positions, start, rtol=0, atol=1e-12)
+    assert np.abs(env.core.sim.uav.position - uav_start).max() > 0  # the UAV did move
+    with pytest.raises(ValueError, match="ugv_command='zero' needs algo='ppo'"):
+        tf.Team("ippo", 10, 10, 2, 10, 8, -1.0, True, ugv_command="zero")
+    never = tmp_path / "never"
+    with pytest.raises(SystemExit) as exc:
+        tf.check_args(tf.Args(out=str(never), ugv_command="zero", algo="mappo"))
+    assert exc.value.code == 2 and not never.exists()
+
+
 def test_a_new_run_into_a_run_folder_is_refused(tf, tmp_path):
     """Without --resume, an --out that holds a run (eval.csv, last/) is refused before any
     work: the evaluator would append to its eval.csv and keep its best checkpoint."""
