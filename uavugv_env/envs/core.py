@@ -699,7 +699,7 @@ class Core:
     # --- episode end ----------------------------------------------------------------
     def terminal(self) -> tuple[np.ndarray, np.ndarray]:
         """``(terminated, truncated)`` (B,) bools: see the env docstring's *Episode End*."""
-        z = self.world.uav_state.position[:, 2]
+        z = self.world.uav_arrays()[0][:, 2]
         term = self.terminated(z, self.steps, self.out_of_view_steps.max(axis=1))
         trunc = (self.steps >= self._max_cycles) & ~term
         return term, trunc

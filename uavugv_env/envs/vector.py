@@ -253,13 +253,16 @@ class UavUgvVectorEnv(VectorEnv):
                 f"worlds {np.flatnonzero(resetting).tolist()} have ended; with "
                 "autoreset_mode='Disabled' reset them with reset(options={'reset_mask': mask})"
             )
-        stepping = ~resetting
         core = self.core
-        core.step(a, None if stepping.all() else np.flatnonzero(stepping))
-        step_index = np.flatnonzero(stepping)
-        term, trunc = core.terminal()
-        self.terminations[step_index] = term[step_index]
-        self.truncations[step_index] = trunc[step_index]
+        if resetting.any():
+            step_index = np.flatnonzero(~resetting)
+            core.step(a, step_index)
+            term, trunc = core.terminal()
+            self.terminations[step_index] = term[step_index]
+            self.truncations[step_index] = trunc[step_index]
+        else:  # every world steps
+            core.step(a, None)
+            self.terminations[:], self.truncations[:] = core.terminal()
         final = None
         if self.autoreset_mode == AutoresetMode.SAME_STEP:
             ended = np.flatnonzero(self.terminations | self.truncations)
