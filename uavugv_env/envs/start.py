@@ -20,18 +20,24 @@ the camera footprint shrunk by ``init_spread`` and clipped to the arena.
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..scenarios import sample_poses_in_polygon
+from ..scenarios.placement import placement_failure, sample_poses_reference, sample_worlds
 from ..sim import CircleObstacle, PinholeCamera, PolygonObstacle
 from ..sim.geometry import camera_rotation
 from .config import START_CLEARANCE_M, EnvConfig
 
-__all__ = ["START_OPTIONS", "Start", "check_start_options", "draw_start", "real_array"]
+__all__ = [
+    "START_OPTIONS",
+    "Start",
+    "check_start_options",
+    "draw_start",
+    "draw_starts",
+    "real_array",
+]
 
 #: Reset options that fix parts of the start (other keys are ignored).
 START_OPTIONS = ("uav_position", "uav_yaw", "ugv_poses", "obstacles")
@@ -192,50 +198,240 @@ def draw_start(
     """Draw a start (see the env docstring's *Starting State*).
 
     ``options`` may set ``"uav_position"`` (3,), ``"uav_yaw"``, ``"ugv_poses"`` (N, 3)
-    and ``"obstacles"`` to fix parts of the start (:func:`check_start_options`). The
-    draws are made on a copy of ``rng``; ``rng`` advances only if the start is valid, so
-    a refused start (``ValueError``/``TypeError``) leaves it untouched.
+    and ``"obstacles"`` to fix parts of the start (:func:`check_start_options`). ``rng``
+    advances only if the start is valid: a refused start (``ValueError``/``TypeError``)
+    leaves it untouched (its state is put back). :func:`draw_starts` with ``[rng]``.
+    """
+    return draw_starts(config, camera, [rng], options)[0]
+
+
+def draw_starts(
+    config: EnvConfig, camera: PinholeCamera, gens, options: dict | None = None
+) -> list[Start]:
+    """One start per generator: ``[draw_start(config, camera, g, options) for g in gens]``,
+    bit-identical (the same starts, the generators left in the same states), batched.
+
+    World ``j`` draws only from ``gens[j]``, in :func:`draw_start`'s order (module
+    docstring); the UGV poses of every world come from one compiled call
+    (:func:`~uavugv_env.scenarios.placement.sample_worlds`). A generator listed twice
+    draws for its worlds in turn, as in the loop. If any start is refused, the error is
+    the first refused world's (the loop's), and *every* generator is left untouched.
     """
     cfg = config
     opts = check_start_options(cfg, options)
-    gen = copy.deepcopy(rng)
-    filter_seed = int(gen.integers(2**63))
-    lo, hi = cfg.init_height_m
-    height = float(gen.uniform(lo, hi))
-    yaw = float(gen.uniform(-np.pi, np.pi)) if cfg.random_yaw else 0.0
-    uav_pos = opts.get("uav_position", np.array([0.0, 0.0, height]))
-    yaw = opts.get("uav_yaw", yaw)
-    footprint = camera.footprint(uav_pos, camera_rotation(0.0, 0.0, yaw))
-    obstacles = tuple(cfg.sim.world.obstacles)
+    gens = list(gens)
+    for j, g in enumerate(gens):
+        if not isinstance(g, np.random.Generator):
+            raise TypeError(f"gens[{j}]={g!r} must be a numpy Generator")
+    saved = [g.bit_generator.state for g in gens]
+    try:
+        if len({id(g) for g in gens}) < len(gens):  # shared generators: one world at a time
+            return [_draw_batch(cfg, camera, [g], opts)[0] for g in gens]
+        return _draw_batch(cfg, camera, gens, opts)
+    except BaseException:
+        for g, state in zip(gens, saved):
+            g.bit_generator.state = state
+        raise
+
+
+def _draw_batch(cfg: EnvConfig, camera: PinholeCamera, gens: list, opts: dict) -> list[Start]:
+    """The starts of distinct generators (:func:`draw_starts`); advances them, also when
+    it raises (the caller puts them back)."""
+    k = len(gens)
+    if k == 0:
+        return []
+    lo_h, hi_h = cfg.init_height_m
+    seeds, pos, yaws = [], np.zeros((k, 3)), np.zeros(k)
+    for j, g in enumerate(gens):
+        seeds.append(int(g.integers(2**63)))
+        pos[j, 2] = float(g.uniform(lo_h, hi_h))
+        yaws[j] = float(g.uniform(-np.pi, np.pi)) if cfg.random_yaw else 0.0
+    if "uav_position" in opts:
+        pos[:] = opts["uav_position"]
+    if "uav_yaw" in opts:
+        yaws[:] = opts["uav_yaw"]
+    footprints = _footprints(camera, pos, yaws)
+    base = tuple(cfg.sim.world.obstacles)
     if "obstacles" in opts:
-        obstacles = opts["obstacles"]
+        obstacles = [opts["obstacles"]] * k
     elif cfg.num_random_obstacles:
-        obstacles = obstacles + _random_obstacles(cfg, gen, footprint)
-    if "ugv_poses" in opts:
-        poses = check_ugv_poses(cfg, opts["ugv_poses"], obstacles, name="options['ugv_poses']")
+        obstacles = [base + _random_obstacles(cfg, g, fp) for g, fp in zip(gens, footprints)]
     else:
-        centre = footprint.mean(axis=0)
-        region = _clip_to_square(centre + cfg.init_spread * (footprint - centre), _start_limit(cfg))
-        if region is None:
-            raise ValueError(
-                f"the starting region (camera footprint at {uav_pos.tolist()!r} shrunk by "
+        obstacles = [base] * k
+    if "ugv_poses" in opts:
+        poses = [
+            check_ugv_poses(cfg, opts["ugv_poses"], obs, name="options['ugv_poses']")
+            for obs in obstacles
+        ]
+    else:
+        poses = _draw_poses(cfg, gens, pos, footprints, obstacles)
+    return [
+        Start(seeds[j], pos[j], float(yaws[j]), poses[j], obstacles[j]) for j in range(k)
+    ]
+
+
+def _footprints(camera: PinholeCamera, pos: np.ndarray, yaws: np.ndarray) -> np.ndarray:
+    """(k, 4, 2) ``camera.footprint(pos[j], camera_rotation(0, 0, yaws[j]))``, bit-identical:
+    the rotation, the corner rays (a matrix product) and the ground check are computed
+    once per distinct yaw with the same numpy calls as
+    :meth:`~uavugv_env.sim.camera.PinholeCamera.footprint`, and the depths and ground
+    points (elementwise operations, rounded alike at any shape) for every world at once."""
+    k = pos.shape[0]
+    corners = np.array(
+        [[0.0, 0.0], [camera.width, 0.0], [camera.width, camera.height], [0.0, camera.height]]
+    )
+    s = camera.pixels_to_features(corners)
+    out = np.empty((k, s.shape[0], 2))
+    groups: dict[str, list[int]] = {}
+    for j in range(k):
+        groups.setdefault(float(yaws[j]).hex(), []).append(j)  # -0.0 apart from 0.0
+    for js in groups.values():
+        r = np.asarray(camera_rotation(0.0, 0.0, float(yaws[js[0]])), dtype=float)
+        if np.any(s @ r[2, :2] + r[2, 2] >= 0):
+            raise ValueError("footprint: an image corner ray does not meet the ground")
+        down = r[2, 0] * s[:, 0] + r[2, 1] * s[:, 1] + r[2, 2]  # ground_depths
+        rays = np.concatenate([s, np.ones((s.shape[0], 1))], axis=1) @ r.T  # back_project
+        cam = pos[js] if len(js) < k else pos
+        with np.errstate(divide="ignore"):
+            z = np.where(down[None] < 0, -cam[:, 2:3] / down[None], np.inf)
+        out[js] = cam[:, None, :2] + z[:, :, None] * rays[None, :, :2]
+    return out
+
+
+def _no_start(cfg: EnvConfig, height: float, n_obstacles: int, exc: Exception) -> ValueError:
+    return ValueError(
+        f"no start found for num_ugvs={cfg.num_ugvs} at the UAV height "
+        f"{height:.3g} m (init_height_m={cfg.init_height_m!r}, "
+        f"init_spread={cfg.init_spread!r}, {n_obstacles} obstacles): {exc}; "
+        "start higher, spread wider or use fewer robots"
+    )
+
+
+def _draw_poses(cfg: EnvConfig, gens: list, pos, footprints, obstacles: list) -> list:
+    """Random UGV poses of every world in its shrunk, clipped footprint (module
+    docstring); raises the first refused world's error.
+
+    The footprints' regions that need no clipping (the common case) are checked together
+    (:func:`_certain_regions`); the others, and any whose checks come near a threshold,
+    take the per-world path of :func:`_clip_to_square`, :func:`_check_capacity` and
+    :class:`~uavugv_env.sim.PolygonObstacle`. Then one compiled call places the UGVs of
+    every valid world."""
+    k = len(gens)
+    centre = np.stack([fp.mean(axis=0) for fp in footprints])[:, None, :]
+    region = centre + cfg.init_spread * (footprints - centre)
+    lim = _start_limit(cfg)
+    errors: dict[int, Exception] = {}
+    inside = np.all(np.abs(region) <= lim, axis=(1, 2))
+    sure, flip = _certain_regions(cfg, region, inside)
+    regions: list = [None] * k  # each world's region as given, its CCW vertices
+    ccw: list = [None] * k
+    for j in range(k):
+        if sure[j]:
+            regions[j] = region[j]
+            ccw[j] = region[j, ::-1] if flip[j] else region[j]
+            continue
+        poly = region[j] if inside[j] else _clip_to_square(region[j], lim)
+        if poly is None:
+            errors[j] = ValueError(
+                f"the starting region (camera footprint at {pos[j].tolist()!r} shrunk by "
                 f"init_spread={cfg.init_spread!r}) does not meet the arena "
                 f"(arena_half_size_m={cfg.sim.world.arena_half_size_m!r})"
             )
+            continue
         try:
-            _check_capacity(cfg, region)
-            poses = sample_poses_in_polygon(
-                gen, cfg.num_ugvs, region, cfg.sim.ugv.radius_m, obstacles=obstacles
-            )
+            _check_capacity(cfg, poly)
+            p = np.asarray(poly, dtype=float)
+            ccw[j] = np.asarray(PolygonObstacle(tuple(map(tuple, p))).vertices)
         except ValueError as exc:
-            raise ValueError(
-                f"no start found for num_ugvs={cfg.num_ugvs} at the UAV height "
-                f"{float(uav_pos[2]):.3g} m (init_height_m={cfg.init_height_m!r}, "
-                f"init_spread={cfg.init_spread!r}, {len(obstacles)} obstacles): {exc}; "
-                "start higher, spread wider or use fewer robots"
-            ) from None
-    rng.bit_generator.state = gen.bit_generator.state
-    return Start(filter_seed, uav_pos, yaw, poses, obstacles)
+            errors[j] = _no_start(cfg, float(pos[j, 2]), len(obstacles[j]), exc)
+            continue
+        regions[j] = p
+    poses: list = [None] * k
+    ok = [j for j in range(k) if j not in errors]
+    compiled = [j for j in ok if all(type(ob) in _COMPILED for ob in obstacles[j])]
+    if compiled:
+        m = max(ccw[j].shape[0] for j in compiled)
+        verts = np.zeros((len(compiled), m, 2))
+        for i, j in enumerate(compiled):
+            verts[i, : ccw[j].shape[0]] = ccw[j]
+        given = [regions[j] for j in compiled]
+        out, placed = sample_worlds(
+            [gens[j] for j in compiled],
+            cfg.num_ugvs,
+            verts,
+            np.array([ccw[j].shape[0] for j in compiled]),
+            np.stack([r.min(axis=0) for r in given]),
+            np.stack([r.max(axis=0) for r in given]),
+            cfg.sim.ugv.radius_m,
+            [obstacles[j] for j in compiled],
+        )
+        for i, j in enumerate(compiled):
+            if placed[i] < cfg.num_ugvs:
+                msg = placement_failure(
+                    cfg.num_ugvs, cfg.sim.ugv.radius_m, regions[j], int(placed[i])
+                )
+                errors[j] = _no_start(cfg, float(pos[j, 2]), len(obstacles[j]), msg)
+            else:
+                poses[j] = out[i]
+    for j in ok:
+        if poses[j] is None and j not in errors:  # an obstacle of another type
+            try:
+                poses[j] = sample_poses_reference(
+                    gens[j], cfg.num_ugvs, regions[j], cfg.sim.ugv.radius_m,
+                    obstacles=obstacles[j],
+                )
+            except ValueError as exc:
+                errors[j] = _no_start(cfg, float(pos[j, 2]), len(obstacles[j]), exc)
+    if errors:
+        raise errors[min(errors)]
+    return poses
+
+
+_COMPILED = (CircleObstacle, PolygonObstacle)
+
+
+def _certain_regions(cfg: EnvConfig, region: np.ndarray, inside: np.ndarray):
+    """Which unclipped regions (k, K, 2) certainly pass :func:`_check_capacity` and
+    :class:`~uavugv_env.sim.PolygonObstacle`'s checks, and which of those wind clockwise.
+
+    Both checks compare sums of a few terms with thresholds. The terms are computed here
+    with the same elementwise operations (so rounded alike); only the order of the sums
+    (and numpy's ``arctan2`` loop) may differ, which moves a sum of K <= 8 terms by less
+    than ``2 K ε Σ|term|`` (ε = 2⁻⁵³) and the turn by a few ulps. A region counts as
+    certain only when every comparison clears its threshold by far more than that
+    (relative slack 1e-10); all others take the exact per-world checks.
+    """
+    k, nv = region.shape[:2]
+    sure = np.zeros(k, dtype=bool)
+    flip = np.zeros(k, dtype=bool)
+    if not inside.any():
+        return sure, flip
+    x, y = region[..., 0], region[..., 1]
+    xr, yr = np.roll(x, -1, axis=1), np.roll(y, -1, axis=1)
+    terms = x * yr - xr * y
+    area2 = terms.sum(axis=1)
+    scale = np.abs(terms).sum(axis=1)
+    slack = 1e-10 * scale
+    # PolygonObstacle: area, turn signs and the total turn
+    d = np.roll(region, -1, axis=1) - region
+    d0, d1 = d[..., 0], d[..., 1]
+    d0r, d1r = np.roll(d0, -1, axis=1), np.roll(d1, -1, axis=1)
+    cross = d0 * d1r - d1 * d0r
+    dot = d0 * d0r + d1 * d1r
+    sign = np.sign(area2)
+    convex = np.all(cross * sign[:, None] >= -1e-12, axis=1)
+    turn = np.abs(np.abs(np.arctan2(cross, dot).sum(axis=1)) - 2 * np.pi)
+    polygon_ok = (np.abs(area2) - slack > 1e-12) & convex & (turn < 1e-6 - 1e-9)
+    # capacity (Oler's bound)
+    dist = 2.0 * cfg.sim.ugv.radius_m + START_CLEARANCE_M
+    perimeter = np.sqrt(d0 * d0 + d1 * d1).sum(axis=1)
+    area = 0.5 * np.abs(area2)
+    most = 2.0 * area / (np.sqrt(3.0) * dist * dist) + perimeter / (2.0 * dist) + 1.0
+    tol = 1e-10 * (1.0 + most + scale / (dist * dist) + perimeter / dist)
+    capacity_ok = most - cfg.num_ugvs > tol
+    sure = inside & polygon_ok & capacity_ok & (nv >= 3)
+    flip = sure & (area2 < 0)
+    return sure, flip
 
 
 def _check_capacity(cfg: EnvConfig, region: np.ndarray) -> None:

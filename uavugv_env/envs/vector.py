@@ -65,7 +65,7 @@ from gymnasium.vector.utils import batch_space
 from .config import EnvConfig, make_env_config
 from .core import Core
 from .parallel import check_seed
-from .start import draw_start
+from .start import draw_starts
 
 __all__ = ["UavUgvVectorEnv"]
 
@@ -192,7 +192,7 @@ class UavUgvVectorEnv(VectorEnv):
                 gens.append(seeding.np_random(seeds[j])[0])
             else:
                 gens.append(copy.deepcopy(self.gens[i]))
-        starts = [draw_start(self.config, self.camera, g, opts) for g in gens]
+        starts = draw_starts(self.config, self.camera, gens, opts)
         if starts:
             self.core.world.check_reset(
                 np.stack([s.uav_position for s in starts]), np.array([s.uav_yaw for s in starts])
@@ -236,8 +236,8 @@ class UavUgvVectorEnv(VectorEnv):
         """Reset the worlds ``index`` to starts drawn from their own generators."""
         if index.shape[0] == 0:
             return
-        starts = [draw_start(self.config, self.camera, self.gens[i]) for i in index]
-        self.core.reset_worlds(index, [self.gens[i] for i in index], starts)
+        gens = [self.gens[i] for i in index]
+        self.core.reset_worlds(index, gens, draw_starts(self.config, self.camera, gens))
 
     # --- step ---------------------------------------------------------------------
     def step(self, actions):
