@@ -315,21 +315,21 @@ def _draw_poses(cfg: EnvConfig, gens: list, pos, footprints, obstacles: list) ->
     (:func:`_certain_regions`); the others, and any whose checks come near a threshold,
     take the per-world path of :func:`_clip_to_square`, :func:`_check_capacity` and
     :class:`~uavugv_env.sim.PolygonObstacle`. Then one compiled call places the UGVs of
-    every valid world."""
+    every valid world (the worlds' order in it does not matter: each draws from its own
+    generator)."""
     k = len(gens)
-    centre = np.stack([fp.mean(axis=0) for fp in footprints])[:, None, :]
+    n, radius = cfg.num_ugvs, cfg.sim.ugv.radius_m
+    # the centres as ndarray.mean computes them: numpy's add.reduce of each (4, 2)
+    # footprint over its corners, divided by their count
+    sums = np.stack([np.add.reduce(fp, axis=0) for fp in footprints])
+    centre = (sums / footprints.shape[1])[:, None, :]
     region = centre + cfg.init_spread * (footprints - centre)
     lim = _start_limit(cfg)
-    errors: dict[int, Exception] = {}
     inside = np.all(np.abs(region) <= lim, axis=(1, 2))
     sure, flip = _certain_regions(cfg, region, inside)
-    regions: list = [None] * k  # each world's region as given, its CCW vertices
-    ccw: list = [None] * k
-    for j in range(k):
-        if sure[j]:
-            regions[j] = region[j]
-            ccw[j] = region[j, ::-1] if flip[j] else region[j]
-            continue
+    errors: dict[int, Exception] = {}
+    slow: dict[int, tuple] = {}  # world -> (its region as given, its CCW vertices)
+    for j in np.flatnonzero(~sure).tolist():
         poly = region[j] if inside[j] else _clip_to_square(region[j], lim)
         if poly is None:
             errors[j] = ValueError(
@@ -341,45 +341,48 @@ def _draw_poses(cfg: EnvConfig, gens: list, pos, footprints, obstacles: list) ->
         try:
             _check_capacity(cfg, poly)
             p = np.asarray(poly, dtype=float)
-            ccw[j] = np.asarray(PolygonObstacle(tuple(map(tuple, p))).vertices)
+            slow[j] = (p, np.asarray(PolygonObstacle(tuple(map(tuple, p))).vertices))
         except ValueError as exc:
             errors[j] = _no_start(cfg, float(pos[j, 2]), len(obstacles[j]), exc)
-            continue
-        regions[j] = p
+    if all(obs is obstacles[0] for obs in obstacles):
+        typed = [all(type(ob) in _COMPILED for ob in obstacles[0])] * k
+    else:
+        typed = [all(type(ob) in _COMPILED for ob in obs) for obs in obstacles]
+    fast = [j for j in np.flatnonzero(sure).tolist() if typed[j]]
+    rest = [j for j in slow if typed[j]]
+    worlds = fast + rest
     poses: list = [None] * k
-    ok = [j for j in range(k) if j not in errors]
-    compiled = [j for j in ok if all(type(ob) in _COMPILED for ob in obstacles[j])]
-    if compiled:
-        m = max(ccw[j].shape[0] for j in compiled)
-        verts = np.zeros((len(compiled), m, 2))
-        for i, j in enumerate(compiled):
-            verts[i, : ccw[j].shape[0]] = ccw[j]
-        given = [regions[j] for j in compiled]
+    if worlds:
+        m = max([region.shape[1]] + [slow[j][1].shape[0] for j in rest])
+        verts = np.zeros((len(worlds), m, 2))
+        counts = np.full(len(worlds), region.shape[1])
+        lo, hi = np.empty((len(worlds), 2)), np.empty((len(worlds), 2))
+        f = len(fast)
+        if f:
+            r = region[fast]
+            verts[:f, : r.shape[1]] = np.where(flip[fast][:, None, None], r[:, ::-1], r)
+            lo[:f], hi[:f] = r.min(axis=1), r.max(axis=1)
+        for i, j in enumerate(rest, start=f):
+            given, ccw = slow[j]
+            verts[i, : ccw.shape[0]] = ccw
+            counts[i] = ccw.shape[0]
+            lo[i], hi[i] = given.min(axis=0), given.max(axis=0)
         out, placed = sample_worlds(
-            [gens[j] for j in compiled],
-            cfg.num_ugvs,
-            verts,
-            np.array([ccw[j].shape[0] for j in compiled]),
-            np.stack([r.min(axis=0) for r in given]),
-            np.stack([r.max(axis=0) for r in given]),
-            cfg.sim.ugv.radius_m,
-            [obstacles[j] for j in compiled],
-        )
-        for i, j in enumerate(compiled):
-            if placed[i] < cfg.num_ugvs:
-                msg = placement_failure(
-                    cfg.num_ugvs, cfg.sim.ugv.radius_m, regions[j], int(placed[i])
-                )
-                errors[j] = _no_start(cfg, float(pos[j, 2]), len(obstacles[j]), msg)
-            else:
-                poses[j] = out[i]
-    for j in ok:
-        if poses[j] is None and j not in errors:  # an obstacle of another type
+            [gens[j] for j in worlds], n, verts, counts, lo, hi, radius,
+            [obstacles[j] for j in worlds],
+        )  # fmt: skip
+        for i in np.flatnonzero(placed < n).tolist():
+            j = worlds[i]
+            given = region[j] if sure[j] else slow[j][0]
+            msg = placement_failure(n, radius, given, int(placed[i]))
+            errors[j] = _no_start(cfg, float(pos[j, 2]), len(obstacles[j]), msg)
+        for i, j in enumerate(worlds):
+            poses[j] = out[i]
+    for j in range(k):
+        if not typed[j] and j not in errors:  # an obstacle of another type
+            given = region[j] if sure[j] else slow[j][0]
             try:
-                poses[j] = sample_poses_reference(
-                    gens[j], cfg.num_ugvs, regions[j], cfg.sim.ugv.radius_m,
-                    obstacles=obstacles[j],
-                )
+                poses[j] = sample_poses_reference(gens[j], n, given, radius, obstacles=obstacles[j])
             except ValueError as exc:
                 errors[j] = _no_start(cfg, float(pos[j, 2]), len(obstacles[j]), exc)
     if errors:
@@ -406,16 +409,17 @@ def _certain_regions(cfg: EnvConfig, region: np.ndarray, inside: np.ndarray):
     flip = np.zeros(k, dtype=bool)
     if not inside.any():
         return sure, flip
+    nxt = (np.arange(nv) + 1) % nv  # np.roll(·, -1) along the vertices
     x, y = region[..., 0], region[..., 1]
-    xr, yr = np.roll(x, -1, axis=1), np.roll(y, -1, axis=1)
+    xr, yr = x[:, nxt], y[:, nxt]
     terms = x * yr - xr * y
     area2 = terms.sum(axis=1)
     scale = np.abs(terms).sum(axis=1)
     slack = 1e-10 * scale
     # PolygonObstacle: area, turn signs and the total turn
-    d = np.roll(region, -1, axis=1) - region
+    d = region[:, nxt] - region
     d0, d1 = d[..., 0], d[..., 1]
-    d0r, d1r = np.roll(d0, -1, axis=1), np.roll(d1, -1, axis=1)
+    d0r, d1r = d0[:, nxt], d1[:, nxt]
     cross = d0 * d1r - d1 * d0r
     dot = d0 * d0r + d1 * d1r
     sign = np.sign(area2)
