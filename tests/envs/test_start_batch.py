@@ -72,7 +72,7 @@ def _check_batch(cfg, seeds, options=None) -> bool:
         assert _states(gens) == before
         return True
     assert len(got) == len(want)
-    for a, b in zip(got, want):
+    for a, b in zip(got, want, strict=True):
         _same_start(a, b)
     assert _states(gens) == _states(refs)
     return False
@@ -167,7 +167,7 @@ def test_a_generator_listed_twice_draws_as_the_loop():
     got = draw_starts(cfg, camera, [g, h, g])
     rg, rh = np.random.default_rng(5), np.random.default_rng(6)
     want = [draw_start_reference(cfg, camera, x) for x in (rg, rh, rg)]
-    for a, b in zip(got, want):
+    for a, b in zip(got, want, strict=True):
         _same_start(a, b)
     assert _states([g, h]) == _states([rg, rh])
 

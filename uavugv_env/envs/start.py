@@ -229,7 +229,7 @@ def draw_starts(
             return [_draw_batch(cfg, camera, [g], opts)[0] for g in gens]
         return _draw_batch(cfg, camera, gens, opts)
     except BaseException:
-        for g, state in zip(gens, saved):
+        for g, state in zip(gens, saved, strict=True):
             g.bit_generator.state = state
         raise
 
@@ -255,7 +255,9 @@ def _draw_batch(cfg: EnvConfig, camera: PinholeCamera, gens: list, opts: dict) -
     if "obstacles" in opts:
         obstacles = [opts["obstacles"]] * k
     elif cfg.num_random_obstacles:
-        obstacles = [base + _random_obstacles(cfg, g, fp) for g, fp in zip(gens, footprints)]
+        obstacles = [
+            base + _random_obstacles(cfg, g, fp) for g, fp in zip(gens, footprints, strict=True)
+        ]
     else:
         obstacles = [base] * k
     if "ugv_poses" in opts:
@@ -265,9 +267,7 @@ def _draw_batch(cfg: EnvConfig, camera: PinholeCamera, gens: list, opts: dict) -
         ]
     else:
         poses = _draw_poses(cfg, gens, pos, footprints, obstacles)
-    return [
-        Start(seeds[j], pos[j], float(yaws[j]), poses[j], obstacles[j]) for j in range(k)
-    ]
+    return [Start(seeds[j], pos[j], float(yaws[j]), poses[j], obstacles[j]) for j in range(k)]
 
 
 def _footprints(camera: PinholeCamera, pos: np.ndarray, yaws: np.ndarray) -> np.ndarray:
