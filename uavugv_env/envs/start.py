@@ -8,8 +8,14 @@ mode so that the world's stream does not depend on the mode), the UAV's height, 
 the random obstacles, the UGVs' poses.
 
 Validation comes first and a refused start changes nothing: :func:`check_start_options`
-checks the reset options without drawing, and :func:`draw_start` draws on a copy of the
-generator and advances the caller's generator only when the whole start is valid.
+checks the reset options without drawing, and :func:`draw_start` saves the generator's
+state and puts it back when the start is refused, so the caller's generator advances
+only when the whole start is valid. :func:`draw_starts` draws the starts of k worlds at
+once (the vector env's resets and autoresets), bit-identically to k calls of
+:func:`draw_start`: the per-world draws are the same calls on each world's generator,
+the footprints' geometry is computed for all worlds with the same elementwise operations,
+and one compiled call places every world's UGVs
+(:func:`~uavugv_env.scenarios.placement.sample_worlds`).
 
 Every start is inside the arena: the UAV above it, strictly inside its altitude
 envelope; each UGV's disc (centre at the axle, ``ugv.radius_m``) inside the walls,
