@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 from uavugv_env.envs import start as start_mod
 from uavugv_env.envs.config import make_env_config
 from uavugv_env.envs.start import draw_start, draw_starts
+from uavugv_env.scenarios import _placement_kernels as kernels
 from uavugv_env.scenarios.placement import sample_poses_in_polygon, sample_poses_reference
 from uavugv_env.sim import PinholeCamera
 from uavugv_env.sim.config import CircleObstacle, PolygonObstacle
@@ -253,13 +254,28 @@ def test_compiled_sampler_equals_the_reference(
     assert _states([g]) == _states([r])
 
 
-def test_compiled_sampler_on_the_polygon_border():
-    # Points on an edge line (h = 0 exactly) are inside for margin 0: a square on the
-    # integer grid drawn from a generator whose draws hit the border often.
-    square = ((0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0))
-    for s in range(20):
-        g, r = np.random.default_rng(s), np.random.default_rng(s)
-        a = sample_poses_in_polygon(g, 5, square, 0.05, obstacles=(BOX,))
-        b = sample_poses_reference(r, 5, square, 0.05, obstacles=(BOX,))
-        assert a.tobytes() == b.tobytes()
-        assert g.bit_generator.state == r.bit_generator.state
+@settings(max_examples=60, deadline=None)
+@given(
+    shape=st.tuples(
+        st.integers(3, 9),
+        st.floats(0.3, 3.0),
+        st.floats(-math.pi, math.pi),
+        st.tuples(st.floats(-2, 2), st.floats(-2, 2)),
+        st.booleans(),
+    ),
+    t=st.lists(st.floats(0.0, 1.0), min_size=8, max_size=8),
+    offsets=st.lists(st.tuples(st.floats(-4, 4), st.floats(-4, 4)), min_size=8, max_size=8),
+)
+def test_compiled_signed_distance_is_the_polygon_obstacles(shape, t, offsets):
+    # the same bits as PolygonObstacle.signed_distance: at the vertices, on the edges,
+    # inside and outside (the sampler's accept/reject decisions are made on these values)
+    ob = PolygonObstacle(tuple(map(tuple, _convex(*shape))))
+    v = np.asarray(ob.vertices)
+    m = v.shape[0]
+    e, len2, nrm = np.empty((m, 2)), np.empty(m), np.empty((m, 2))
+    kernels._edges(v, m, e, len2, nrm)
+    on_edges = [v[i % m] + ti * (v[(i + 1) % m] - v[i % m]) for i, ti in enumerate(t)]
+    pts = np.concatenate([v, np.array(on_edges), np.array(offsets), v.mean(axis=0)[None]])
+    want = ob.signed_distance(pts)
+    got = np.array([kernels._polygon_rho(p[0], p[1], v, m, e, len2, nrm) for p in pts])
+    assert got.tobytes() == want.tobytes()
