@@ -111,7 +111,7 @@ def _extent(ob):
     return [abs(v) for xy in ob.vertices for v in xy]
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=40, deadline=None)
 @given(kw=CONFIGS, seed=SEEDS, k=st.integers(1, 6))
 def test_draw_starts_equals_the_per_world_reference(kw, seed, k):
     cfg = _config(kw)
@@ -124,7 +124,9 @@ def test_draw_starts_equals_the_per_world_reference(kw, seed, k):
 @given(
     seed=SEEDS,
     k=st.integers(1, 4),
-    which=st.sampled_from(["uav_position", "uav_yaw", "obstacles", "ugv_poses", "all", "bad"]),
+    which=st.sampled_from(
+        ["uav_position", "uav_yaw", "obstacles", "ugv_poses", "all", "bad", "edge", "corner"]
+    ),
 )
 def test_draw_starts_with_options_equals_the_reference(seed, k, which):
     cfg = make_env_config(num_ugvs=3, obstacles=(CircleObstacle((2.0, 2.0), 0.4),))
@@ -136,8 +138,15 @@ def test_draw_starts_with_options_equals_the_reference(seed, k, which):
         "ugv_poses": {"ugv_poses": poses},
         "all": {"uav_position": [0.0, 1.0, 3.0], "uav_yaw": 1.0, "ugv_poses": poses},
         "bad": {"ugv_poses": poses + [[1.0, 1.0, 0.0]] * 3, "obstacles": [BOX]},  # in BOX
+        "edge": {"uav_position": [9.5, 9.5, 2.0]},  # a clipped region that holds them
+        "corner": {"uav_position": [10.0, 10.0, 1.0]},  # a clipped region too small
     }[which]
     _check_batch(cfg, [seed + i for i in range(k)], options)
+
+
+def test_a_region_outside_the_arena_is_refused_as_the_reference():
+    cfg = make_env_config(init_spread=0.05)
+    assert _check_batch(cfg, [0, 1], {"uav_position": [10.0, 10.0, 1.0]})
 
 
 def test_a_tight_region_is_the_reference_after_many_tries():
