@@ -187,6 +187,8 @@ def test_draw_starts_refuses_a_non_generator():
     with pytest.raises(TypeError, match=r"gens\[1\]=.*must be a numpy Generator"):
         draw_starts(cfg, PinholeCamera(cfg.sim.camera), [np.random.default_rng(0), 3])
     assert draw_starts(cfg, PinholeCamera(cfg.sim.camera), []) == []
+    with pytest.raises(TypeError, match=r"rng=.*must be a numpy Generator"):
+        draw_start(cfg, PinholeCamera(cfg.sim.camera), np.random.RandomState(0))
 
 
 @settings(max_examples=50, deadline=None)

@@ -208,6 +208,8 @@ def draw_start(
     advances only if the start is valid: a refused start (``ValueError``/``TypeError``)
     leaves it untouched (its state is put back). :func:`draw_starts` with ``[rng]``.
     """
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"rng={rng!r} must be a numpy Generator")
     return draw_starts(config, camera, [rng], options)[0]
 
 
