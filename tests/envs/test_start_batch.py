@@ -290,3 +290,18 @@ def test_compiled_signed_distance_is_the_polygon_obstacles(shape, t, offsets):
     want = ob.signed_distance(pts)
     got = np.array([kernels._polygon_rho(p[0], p[1], v, m, e, len2, nrm) for p in pts])
     assert got.tobytes() == want.tobytes()
+
+
+class _Disc(CircleObstacle):
+    """An obstacle type the compiled sampler does not know (the reference runs)."""
+
+
+def test_other_obstacle_types_take_the_reference():
+    disc = _Disc((0.4, 0.0), 0.3)
+    cfg = make_env_config(num_ugvs=4, obstacles=(disc,))
+    _check_batch(cfg, [3, 4, 5])
+    _check_batch(make_env_config(num_ugvs=4), [3, 4], {"obstacles": [disc, BOX]})
+    g, r = np.random.default_rng(1), np.random.default_rng(1)
+    a = sample_poses_in_polygon(g, 5, _convex(6, 2.0, 0.1, (0, 0), False), 0.15, obstacles=(disc,))
+    b = sample_poses_reference(r, 5, _convex(6, 2.0, 0.1, (0, 0), False), 0.15, obstacles=(disc,))
+    assert a.tobytes() == b.tobytes() and _states([g]) == _states([r])
