@@ -305,3 +305,24 @@ def test_other_obstacle_types_take_the_reference():
     a = sample_poses_in_polygon(g, 5, _convex(6, 2.0, 0.1, (0, 0), False), 0.15, obstacles=(disc,))
     b = sample_poses_reference(r, 5, _convex(6, 2.0, 0.1, (0, 0), False), 0.15, obstacles=(disc,))
     assert a.tobytes() == b.tobytes() and _states([g]) == _states([r])
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+def test_polygons_with_a_repeated_vertex_take_the_reference():
+    # convex with a repeated vertex on a side: signed_distance is NaN everywhere (0/0
+    # normals), so the reference keeps no draw in such a region and ignores such an
+    # obstacle; the compiled kernel must not run on them
+    flat = ((0.0, 0.0), (0.5, 0.0), (0.5, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0))
+    square = ((-2.0, -2.0), (2.0, -2.0), (2.0, 2.0), (-2.0, 2.0))
+    for polygon, obstacles in ((flat, ()), (square, (PolygonObstacle(flat),))):
+        g, r = np.random.default_rng(0), np.random.default_rng(0)
+        args = (3, polygon, 0.1)
+        got = _outcome(sample_poses_in_polygon, g, *args, obstacles=obstacles, max_tries=50)
+        want = _outcome(sample_poses_reference, r, *args, obstacles=obstacles, max_tries=50)
+        if isinstance(want, tuple):
+            assert got == want
+        else:
+            assert got.tobytes() == want.tobytes()
+        assert isinstance(want, tuple) == (polygon is flat)
+        assert _states([g]) == _states([r])
+    _check_batch(make_env_config(num_ugvs=2), [0, 1], {"obstacles": [PolygonObstacle(flat)]})

@@ -31,7 +31,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..scenarios.placement import placement_failure, sample_poses_reference, sample_worlds
+from ..scenarios.placement import (
+    compiled_obstacles,
+    has_zero_edge,
+    placement_failure,
+    sample_poses_reference,
+    sample_worlds,
+)
 from ..sim import CircleObstacle, PinholeCamera, PolygonObstacle
 from ..sim.geometry import camera_rotation
 from .config import START_CLEARANCE_M, EnvConfig
@@ -353,11 +359,11 @@ def _draw_poses(cfg: EnvConfig, gens: list, pos, footprints, obstacles: list) ->
         except ValueError as exc:
             errors[j] = _no_start(cfg, float(pos[j, 2]), len(obstacles[j]), exc)
     if all(obs is obstacles[0] for obs in obstacles):
-        typed = [all(type(ob) in _COMPILED for ob in obstacles[0])] * k
+        typed = [compiled_obstacles(obstacles[0])] * k
     else:
-        typed = [all(type(ob) in _COMPILED for ob in obs) for obs in obstacles]
+        typed = [compiled_obstacles(obs) for obs in obstacles]
     fast = [j for j in np.flatnonzero(sure).tolist() if typed[j]]
-    rest = [j for j in slow if typed[j]]
+    rest = [j for j in slow if typed[j] and not has_zero_edge(slow[j][1])]
     worlds = fast + rest
     poses: list = [None] * k
     if worlds:
@@ -386,8 +392,9 @@ def _draw_poses(cfg: EnvConfig, gens: list, pos, footprints, obstacles: list) ->
             errors[j] = _no_start(cfg, float(pos[j, 2]), len(obstacles[j]), msg)
         for i, j in enumerate(worlds):
             poses[j] = out[i]
+    done = set(worlds)
     for j in range(k):
-        if not typed[j] and j not in errors:  # an obstacle of another type
+        if j not in done and j not in errors:  # what the compiled sampler does not take
             given = region[j] if sure[j] else slow[j][0]
             try:
                 poses[j] = sample_poses_reference(gens[j], n, given, radius, obstacles=obstacles[j])
@@ -396,9 +403,6 @@ def _draw_poses(cfg: EnvConfig, gens: list, pos, footprints, obstacles: list) ->
     if errors:
         raise errors[min(errors)]
     return poses
-
-
-_COMPILED = (CircleObstacle, PolygonObstacle)
 
 
 def _certain_regions(cfg: EnvConfig, region: np.ndarray, inside: np.ndarray):
@@ -436,12 +440,15 @@ def _certain_regions(cfg: EnvConfig, region: np.ndarray, inside: np.ndarray):
     polygon_ok = (np.abs(area2) - slack > 1e-12) & convex & (turn < 1e-6 - 1e-9)
     # capacity (Oler's bound)
     dist = 2.0 * cfg.sim.ugv.radius_m + START_CLEARANCE_M
-    perimeter = np.sqrt(d0 * d0 + d1 * d1).sum(axis=1)
+    len2 = d0 * d0 + d1 * d1
+    perimeter = np.sqrt(len2).sum(axis=1)
     area = 0.5 * np.abs(area2)
     most = 2.0 * area / (np.sqrt(3.0) * dist * dist) + perimeter / (2.0 * dist) + 1.0
     tol = 1e-10 * (1.0 + most + scale / (dist * dist) + perimeter / dist)
     capacity_ok = most - cfg.num_ugvs > tol
-    sure = inside & polygon_ok & capacity_ok & (nv >= 3)
+    # no edge of zero length (the compiled sampler's condition; never met by a region
+    # that passes the turn check, but stated rather than argued)
+    sure = inside & polygon_ok & capacity_ok & (nv >= 3) & np.all(len2 > 0.0, axis=1)
     flip = sure & (area2 < 0)
     return sure, flip
 

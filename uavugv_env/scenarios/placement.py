@@ -43,7 +43,7 @@ def sample_poses_in_polygon(
     poly = np.asarray(polygon, dtype=float)
     region = PolygonObstacle(tuple(map(tuple, poly)))  # built (and validated) once
     out = np.empty((n, 3))
-    if not _compiles(rng, obstacles, max_tries):
+    if not (_compiles(rng, obstacles, max_tries) and not has_zero_edge(region.vertices)):
         return sample_poses_reference(
             rng, n, poly, radius_m, margin_m, obstacles, clearance_m, max_tries
         )
@@ -81,8 +81,28 @@ def _compiles(rng, obstacles, max_tries) -> bool:
         isinstance(rng, np.random.Generator)
         and isinstance(max_tries, (int, np.integer))
         and not isinstance(max_tries, (bool, np.bool_))
-        and all(type(ob) in (CircleObstacle, PolygonObstacle) for ob in obstacles)
+        and compiled_obstacles(obstacles)
     )
+
+
+def compiled_obstacles(obstacles) -> bool:
+    """Whether :func:`sample_worlds` takes these obstacles: circles and polygons (exactly
+    these types) without an edge of zero length."""
+    return all(
+        type(ob) is CircleObstacle
+        or (type(ob) is PolygonObstacle and not has_zero_edge(ob.vertices))
+        for ob in obstacles
+    )
+
+
+def has_zero_edge(vertices) -> bool:
+    """Whether a polygon has an edge of zero squared length (a repeated vertex, which
+    convexity allows on a straight side). ``PolygonObstacle.signed_distance`` is NaN
+    everywhere for such a polygon (0/0 normals), so no draw is kept, and the reference
+    runs for it."""
+    a = np.asarray(vertices, dtype=float)
+    e = np.roll(a, -1, axis=0) - a
+    return bool(np.any(e[:, 0] * e[:, 0] + e[:, 1] * e[:, 1] == 0.0))
 
 
 def sample_poses_reference(
@@ -197,7 +217,8 @@ def sample_worlds(
         lo, hi: (k, 2) the bounding boxes of the regions as given.
         radius_m, margin_m, clearance_m, max_tries: as in :func:`sample_poses_in_polygon`.
         obstacles: k tuples of :class:`~uavugv_env.sim.config.CircleObstacle` and
-            :class:`~uavugv_env.sim.config.PolygonObstacle` (exactly these types).
+            :class:`~uavugv_env.sim.config.PolygonObstacle` (exactly these types, as
+            :func:`compiled_obstacles` checks; no region has an edge of zero length).
 
     Returns:
         (poses (k, n, 3), placed (k,) int64): a world with ``placed[j] < n`` gave up after
