@@ -14,6 +14,7 @@ from _start_reference import draw_start_reference
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from uavugv_env.envs import _start_kernels as start_kernels
 from uavugv_env.envs import start as start_mod
 from uavugv_env.envs.config import make_env_config
 from uavugv_env.envs.start import draw_start, draw_starts
@@ -211,16 +212,32 @@ def test_batched_footprints_are_the_camera_footprints(h, yaw, xy):
 @given(
     pts=st.lists(st.tuples(st.floats(-3, 3), st.floats(-3, 3)), min_size=4, max_size=4),
     n=st.integers(1, 40),
+    spread=st.floats(0.05, 1.0),
 )
-def test_certain_regions_agree_with_the_exact_checks(pts, n):
-    cfg = make_env_config(num_ugvs=min(n, 8))
-    region = np.array(pts)[None]
-    sure, flip = start_mod._certain_regions(cfg, region, np.array([True]))
+def test_certain_regions_agree_with_the_exact_checks(pts, n, spread):
+    # a footprint the compiled pass calls certain passes the exact checks, with the
+    # region, box and counter-clockwise order of the numpy expressions
+    cfg = make_env_config(num_ugvs=min(n, 8), init_spread=spread)
+    fp = np.array(pts)[None]
+    sums = np.add.reduce(fp[0], axis=0)[None]
+    region, ccw = np.empty_like(fp), np.zeros_like(fp)
+    inside, sure = np.empty(1, bool), np.empty(1, bool)
+    lo, hi = np.zeros((1, 2)), np.zeros((1, 2))
+    lim = start_mod._start_limit(cfg)
+    dist = 2.0 * cfg.sim.ugv.radius_m + 0.05
+    start_kernels.prepare_regions(
+        fp, sums, 4.0, spread, lim, float(cfg.num_ugvs), dist, region, inside, sure, ccw, lo, hi
+    )
+    centre = fp[0].mean(axis=0)
+    want = centre + spread * (fp[0] - centre)
+    assert region[0].tobytes() == want.tobytes()
+    assert inside[0] == bool(np.all(np.abs(want) <= lim))
     if not sure[0]:
         return
-    start_mod._check_capacity(cfg, region[0])  # does not raise
-    ccw = PolygonObstacle(tuple(map(tuple, region[0]))).vertices
-    assert ccw == tuple(map(tuple, region[0, ::-1] if flip[0] else region[0]))
+    start_mod._check_capacity(cfg, want)  # does not raise
+    assert tuple(map(tuple, ccw[0])) == PolygonObstacle(tuple(map(tuple, want))).vertices
+    assert lo[0].tobytes() == want.min(axis=0).tobytes()
+    assert hi[0].tobytes() == want.max(axis=0).tobytes()
 
 
 def _convex(n_vertices, radius, rotation, centre, clockwise):

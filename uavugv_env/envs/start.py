@@ -325,22 +325,30 @@ def _draw_poses(cfg: EnvConfig, gens: list, pos, footprints, obstacles: list) ->
     """Random UGV poses of every world in its shrunk, clipped footprint (module
     docstring); raises the first refused world's error.
 
-    The footprints' regions that need no clipping (the common case) are checked together
-    (:func:`_certain_regions`); the others, and any whose checks come near a threshold,
+    The footprints' regions that need no clipping (the common case) are built and checked
+    in one compiled pass (:func:`~uavugv_env.envs._start_kernels.prepare_regions`); the
+    others, and any whose checks come near a threshold,
     take the per-world path of :func:`_clip_to_square`, :func:`_check_capacity` and
     :class:`~uavugv_env.sim.PolygonObstacle`. Then one compiled call places the UGVs of
     every valid world (the worlds' order in it does not matter: each draws from its own
     generator)."""
+    from ._start_kernels import prepare_regions
+
     k = len(gens)
     n, radius = cfg.num_ugvs, cfg.sim.ugv.radius_m
-    # the centres as ndarray.mean computes them: numpy's add.reduce of each (4, 2)
+    nv = footprints.shape[1]
+    # the centres as ndarray.mean computes them: numpy's add.reduce of each (K, 2)
     # footprint over its corners, divided by their count
     sums = np.stack([np.add.reduce(fp, axis=0) for fp in footprints])
-    centre = (sums / footprints.shape[1])[:, None, :]
-    region = centre + cfg.init_spread * (footprints - centre)
+    region = np.empty_like(footprints)
+    inside, sure = np.empty(k, dtype=bool), np.empty(k, dtype=bool)
+    ccw = np.zeros_like(footprints)
+    lo, hi = np.zeros((k, 2)), np.zeros((k, 2))
     lim = _start_limit(cfg)
-    inside = np.all(np.abs(region) <= lim, axis=(1, 2))
-    sure, flip = _certain_regions(cfg, region, inside)
+    prepare_regions(
+        footprints, sums, float(nv), float(cfg.init_spread), float(lim), float(n),
+        2.0 * radius + START_CLEARANCE_M, region, inside, sure, ccw, lo, hi,
+    )  # fmt: skip
     errors: dict[int, Exception] = {}
     slow: dict[int, tuple] = {}  # world -> (its region as given, its CCW vertices)
     for j in np.flatnonzero(~sure).tolist():
@@ -367,22 +375,23 @@ def _draw_poses(cfg: EnvConfig, gens: list, pos, footprints, obstacles: list) ->
     worlds = fast + rest
     poses: list = [None] * k
     if worlds:
-        m = max([region.shape[1]] + [slow[j][1].shape[0] for j in rest])
-        verts = np.zeros((len(worlds), m, 2))
-        counts = np.full(len(worlds), region.shape[1])
-        lo, hi = np.empty((len(worlds), 2)), np.empty((len(worlds), 2))
-        f = len(fast)
-        if f:
-            r = region[fast]
-            verts[:f, : r.shape[1]] = np.where(flip[fast][:, None, None], r[:, ::-1], r)
-            lo[:f], hi[:f] = r.min(axis=1), r.max(axis=1)
-        for i, j in enumerate(rest, start=f):
-            given, ccw = slow[j]
-            verts[i, : ccw.shape[0]] = ccw
-            counts[i] = ccw.shape[0]
-            lo[i], hi[i] = given.min(axis=0), given.max(axis=0)
+        if rest:
+            m = max([nv] + [slow[j][1].shape[0] for j in rest])
+            verts = np.zeros((len(worlds), m, 2))
+            verts[: len(fast), :nv] = ccw[fast]
+            box_lo, box_hi = lo[worlds], hi[worlds]  # copies; the rest's rows set below
+            counts = np.full(len(worlds), nv)
+            for i, j in enumerate(rest, start=len(fast)):
+                given, vertices = slow[j]
+                verts[i, : vertices.shape[0]] = vertices
+                counts[i] = vertices.shape[0]
+                box_lo[i], box_hi[i] = given.min(axis=0), given.max(axis=0)
+        elif len(fast) == k:
+            verts, box_lo, box_hi, counts = ccw, lo, hi, np.full(k, nv)
+        else:
+            verts, box_lo, box_hi, counts = ccw[fast], lo[fast], hi[fast], np.full(len(fast), nv)
         out, placed = sample_worlds(
-            [gens[j] for j in worlds], n, verts, counts, lo, hi, radius,
+            [gens[j] for j in worlds], n, verts, counts, box_lo, box_hi, radius,
             [obstacles[j] for j in worlds],
         )  # fmt: skip
         for i in np.flatnonzero(placed < n).tolist():
@@ -403,54 +412,6 @@ def _draw_poses(cfg: EnvConfig, gens: list, pos, footprints, obstacles: list) ->
     if errors:
         raise errors[min(errors)]
     return poses
-
-
-def _certain_regions(cfg: EnvConfig, region: np.ndarray, inside: np.ndarray):
-    """Which unclipped regions (k, K, 2) certainly pass :func:`_check_capacity` and
-    :class:`~uavugv_env.sim.PolygonObstacle`'s checks, and which of those wind clockwise.
-
-    Both checks compare sums of a few terms with thresholds. The terms are computed here
-    with the same elementwise operations (so rounded alike); only the order of the sums
-    (and numpy's ``arctan2`` loop) may differ, which moves a sum of K <= 8 terms by less
-    than ``2 K ε Σ|term|`` (ε = 2⁻⁵³) and the turn by a few ulps. A region counts as
-    certain only when every comparison clears its threshold by far more than that
-    (relative slack 1e-10); all others take the exact per-world checks.
-    """
-    k, nv = region.shape[:2]
-    sure = np.zeros(k, dtype=bool)
-    flip = np.zeros(k, dtype=bool)
-    if not inside.any():
-        return sure, flip
-    nxt = (np.arange(nv) + 1) % nv  # np.roll(·, -1) along the vertices
-    x, y = region[..., 0], region[..., 1]
-    xr, yr = x[:, nxt], y[:, nxt]
-    terms = x * yr - xr * y
-    area2 = terms.sum(axis=1)
-    scale = np.abs(terms).sum(axis=1)
-    slack = 1e-10 * scale
-    # PolygonObstacle: area, turn signs and the total turn
-    d = region[:, nxt] - region
-    d0, d1 = d[..., 0], d[..., 1]
-    d0r, d1r = d0[:, nxt], d1[:, nxt]
-    cross = d0 * d1r - d1 * d0r
-    dot = d0 * d0r + d1 * d1r
-    sign = np.sign(area2)
-    convex = np.all(cross * sign[:, None] >= -1e-12, axis=1)
-    turn = np.abs(np.abs(np.arctan2(cross, dot).sum(axis=1)) - 2 * np.pi)
-    polygon_ok = (np.abs(area2) - slack > 1e-12) & convex & (turn < 1e-6 - 1e-9)
-    # capacity (Oler's bound)
-    dist = 2.0 * cfg.sim.ugv.radius_m + START_CLEARANCE_M
-    len2 = d0 * d0 + d1 * d1
-    perimeter = np.sqrt(len2).sum(axis=1)
-    area = 0.5 * np.abs(area2)
-    most = 2.0 * area / (np.sqrt(3.0) * dist * dist) + perimeter / (2.0 * dist) + 1.0
-    tol = 1e-10 * (1.0 + most + scale / (dist * dist) + perimeter / dist)
-    capacity_ok = most - cfg.num_ugvs > tol
-    # no edge of zero length (the compiled sampler's condition; never met by a region
-    # that passes the turn check, but stated rather than argued)
-    sure = inside & polygon_ok & capacity_ok & (nv >= 3) & np.all(len2 > 0.0, axis=1)
-    flip = sure & (area2 < 0)
-    return sure, flip
 
 
 def _check_capacity(cfg: EnvConfig, region: np.ndarray) -> None:

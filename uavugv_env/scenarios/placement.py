@@ -149,15 +149,34 @@ def sample_poses_reference(
     return out
 
 
+#: numpy's bit generators, whose ``next_double`` is one C function per class (set in
+#: their ``__init__``), so its address is looked up once per class.
+_NUMPY_BITGENS = (
+    np.random.PCG64,
+    np.random.PCG64DXSM,
+    np.random.MT19937,
+    np.random.Philox,
+    np.random.SFC64,
+)
+_NEXT_DOUBLE: dict[type, int] = {}
+
+
 def _bitgen_addresses(gens) -> tuple[np.ndarray, np.ndarray]:
     """(next_double addresses, state addresses) of the generators' bit generators."""
     k = len(gens)
     fns = np.empty(k, np.uintp)
     states = np.empty(k, np.uintp)
     for j, g in enumerate(gens):
-        c = g.bit_generator.ctypes  # built once per bit generator, then cached by numpy
+        bg = g.bit_generator
+        c = bg.ctypes  # built once per bit generator, then cached by numpy
         states[j] = c.state_address
-        fns[j] = ctypes.cast(c.next_double, ctypes.c_void_p).value
+        t = type(bg)
+        fn = _NEXT_DOUBLE.get(t)
+        if fn is None:
+            fn = ctypes.cast(c.next_double, ctypes.c_void_p).value
+            if t in _NUMPY_BITGENS:
+                _NEXT_DOUBLE[t] = fn
+        fns[j] = fn
     return fns, states
 
 
