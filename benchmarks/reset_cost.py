@@ -12,7 +12,8 @@ ground_backend="kinematic")`` is stepped 120 times with random actions (the loop
   generator states);
 - ``env.step`` with random actions (about 20 worlds end per step at B = 4096), the
   autoreset drawing its starts one way or the other, alternating bursts of 10 steps
-  after 3 warm-up steps; the median env-steps/s of the bursts.
+  after 3 warm-up steps; the median env-steps/s of the bursts;
+- ``env.reset(seed=1)`` of every world.
 
     nice python benchmarks/reset_cost.py [--num-envs 4096] [--bursts 6]
 """
@@ -112,6 +113,20 @@ def main() -> None:
         print(f"| {name} | {med:,.0f} | {1e3 * b / med:.2f} | {per:.1f} |")
     names = list(DRAWS)
     print(f"\nratio: {np.median(rates[names[1]]) / np.median(rates[names[0]]):.2f}x")
+    print()
+    print(f"| env.reset(seed=1), B = {b} | s (best of 2) |")
+    print("|---|---|")
+    try:
+        for name, draw in DRAWS.items():
+            vector_mod.draw_starts = draw
+            best = np.inf
+            for _ in range(2):
+                t0 = time.perf_counter()
+                env.reset(seed=1)
+                best = min(best, time.perf_counter() - t0)
+            print(f"| {name} | {best:.3f} |")
+    finally:
+        vector_mod.draw_starts = draw_starts
     env.close()
 
 
