@@ -37,8 +37,8 @@ def sample_poses_in_polygon(
 
     The draws and the result are those of :func:`sample_poses_reference` (bit-identical,
     and ``rng`` is left in the same state); a generator that is not a numpy
-    ``Generator``, an obstacle of another type or a non-integer ``max_tries`` runs that
-    reference itself.
+    ``Generator``, an obstacle of another type, a polygon with an edge of zero length
+    (:func:`has_zero_edge`) or a non-integer ``max_tries`` runs that reference itself.
     """
     poly = np.asarray(polygon, dtype=float)
     region = PolygonObstacle(tuple(map(tuple, poly)))  # built (and validated) once
@@ -98,8 +98,9 @@ def compiled_obstacles(obstacles) -> bool:
 def has_zero_edge(vertices) -> bool:
     """Whether a polygon has an edge of zero squared length (a repeated vertex, which
     convexity allows on a straight side). ``PolygonObstacle.signed_distance`` is NaN
-    everywhere for such a polygon (0/0 normals), so no draw is kept, and the reference
-    runs for it."""
+    everywhere for such a polygon (0/0 normals): as the region it keeps no draw, as an
+    obstacle it blocks none. The reference sampler runs for it (the compiled one would
+    divide by zero)."""
     a = np.asarray(vertices, dtype=float)
     e = np.roll(a, -1, axis=0) - a
     return bool(np.any(e[:, 0] * e[:, 0] + e[:, 1] * e[:, 1] == 0.0))
