@@ -133,7 +133,8 @@ def sample_worlds(
         obstacle: least signed distance to an obstacle (``radius + clearance``).
         circles: (k, C, 3) centre and radius, ``n_circles`` (k,) of them used.
         polys: (k, P, Q, 2) counter-clockwise vertices, ``poly_m`` (k, P) of them used,
-            ``n_polys`` (k,) polygons used.
+            ``n_polys`` (k,) polygons used. No polygon (nor the region) has an edge of
+            zero length (the callers send those to the Python reference).
         max_tries: draws per world before giving up.
         out: (k, n, 3) the poses (x, y, θ), written.
         placed: (k,) int64, written: the poses placed (``n`` unless the world gave up).
