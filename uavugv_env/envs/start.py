@@ -8,8 +8,14 @@ mode so that the world's stream does not depend on the mode), the UAV's height, 
 the random obstacles, the UGVs' poses.
 
 Validation comes first and a refused start changes nothing: :func:`check_start_options`
-checks the reset options without drawing, and :func:`draw_start` draws on a copy of the
-generator and advances the caller's generator only when the whole start is valid.
+checks the reset options without drawing, and :func:`draw_start` saves the generator's
+state and puts it back when the start is refused, so the caller's generator advances
+only when the whole start is valid. :func:`draw_starts` draws the starts of k worlds at
+once (the vector env's resets and autoresets), bit-identically to k calls of
+:func:`draw_start`: the per-world draws are the same calls on each world's generator,
+the footprints' geometry is computed for all worlds with the same elementwise operations,
+and one compiled call places every world's UGVs
+(:func:`~uavugv_env.scenarios.placement.sample_worlds`).
 
 Every start is inside the arena: the UAV above it, strictly inside its altitude
 envelope; each UGV's disc (centre at the axle, ``ugv.radius_m``) inside the walls,
@@ -20,18 +26,30 @@ the camera footprint shrunk by ``init_spread`` and clipped to the arena.
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..scenarios import sample_poses_in_polygon
+from ..scenarios.placement import (
+    compiled_obstacles,
+    has_zero_edge,
+    placement_failure,
+    sample_poses_reference,
+    sample_worlds,
+)
 from ..sim import CircleObstacle, PinholeCamera, PolygonObstacle
 from ..sim.geometry import camera_rotation
 from .config import START_CLEARANCE_M, EnvConfig
 
-__all__ = ["START_OPTIONS", "Start", "check_start_options", "draw_start", "real_array"]
+__all__ = [
+    "START_OPTIONS",
+    "Start",
+    "check_start_options",
+    "draw_start",
+    "draw_starts",
+    "real_array",
+]
 
 #: Reset options that fix parts of the start (other keys are ignored).
 START_OPTIONS = ("uav_position", "uav_yaw", "ugv_poses", "obstacles")
@@ -192,50 +210,208 @@ def draw_start(
     """Draw a start (see the env docstring's *Starting State*).
 
     ``options`` may set ``"uav_position"`` (3,), ``"uav_yaw"``, ``"ugv_poses"`` (N, 3)
-    and ``"obstacles"`` to fix parts of the start (:func:`check_start_options`). The
-    draws are made on a copy of ``rng``; ``rng`` advances only if the start is valid, so
-    a refused start (``ValueError``/``TypeError``) leaves it untouched.
+    and ``"obstacles"`` to fix parts of the start (:func:`check_start_options`). ``rng``
+    advances only if the start is valid: a refused start (``ValueError``/``TypeError``)
+    leaves it untouched (its state is put back). :func:`draw_starts` with ``[rng]``.
+    """
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"rng={rng!r} must be a numpy Generator")
+    return draw_starts(config, camera, [rng], options)[0]
+
+
+def draw_starts(
+    config: EnvConfig, camera: PinholeCamera, gens, options: dict | None = None
+) -> list[Start]:
+    """One start per generator: ``[draw_start(config, camera, g, options) for g in gens]``,
+    bit-identical (the same starts, the generators left in the same states), batched.
+
+    World ``j`` draws only from ``gens[j]``, in :func:`draw_start`'s order (module
+    docstring); the UGV poses of every world come from one compiled call
+    (:func:`~uavugv_env.scenarios.placement.sample_worlds`). A generator listed twice
+    draws for its worlds in turn, as in the loop. If any start is refused, the error is
+    the first refused world's (the loop's), and *every* generator is left untouched.
     """
     cfg = config
     opts = check_start_options(cfg, options)
-    gen = copy.deepcopy(rng)
-    filter_seed = int(gen.integers(2**63))
-    lo, hi = cfg.init_height_m
-    height = float(gen.uniform(lo, hi))
-    yaw = float(gen.uniform(-np.pi, np.pi)) if cfg.random_yaw else 0.0
-    uav_pos = opts.get("uav_position", np.array([0.0, 0.0, height]))
-    yaw = opts.get("uav_yaw", yaw)
-    footprint = camera.footprint(uav_pos, camera_rotation(0.0, 0.0, yaw))
-    obstacles = tuple(cfg.sim.world.obstacles)
+    gens = list(gens)
+    for j, g in enumerate(gens):
+        if not isinstance(g, np.random.Generator):
+            raise TypeError(f"gens[{j}]={g!r} must be a numpy Generator")
+    saved = [g.bit_generator.state for g in gens]
+    try:
+        if len({id(g) for g in gens}) < len(gens):  # shared generators: one world at a time
+            return [_draw_batch(cfg, camera, [g], opts)[0] for g in gens]
+        return _draw_batch(cfg, camera, gens, opts)
+    except BaseException:
+        for g, state in zip(gens, saved, strict=True):
+            g.bit_generator.state = state
+        raise
+
+
+def _draw_batch(cfg: EnvConfig, camera: PinholeCamera, gens: list, opts: dict) -> list[Start]:
+    """The starts of distinct generators (:func:`draw_starts`); advances them, also when
+    it raises (the caller puts them back)."""
+    k = len(gens)
+    if k == 0:
+        return []
+    lo_h, hi_h = cfg.init_height_m
+    seeds, pos, yaws = [], np.zeros((k, 3)), np.zeros(k)
+    for j, g in enumerate(gens):
+        seeds.append(int(g.integers(2**63)))
+        pos[j, 2] = float(g.uniform(lo_h, hi_h))
+        yaws[j] = float(g.uniform(-np.pi, np.pi)) if cfg.random_yaw else 0.0
+    if "uav_position" in opts:
+        pos[:] = opts["uav_position"]
+    if "uav_yaw" in opts:
+        yaws[:] = opts["uav_yaw"]
+    footprints = _footprints(camera, pos, yaws)
+    base = tuple(cfg.sim.world.obstacles)
     if "obstacles" in opts:
-        obstacles = opts["obstacles"]
+        obstacles = [opts["obstacles"]] * k
     elif cfg.num_random_obstacles:
-        obstacles = obstacles + _random_obstacles(cfg, gen, footprint)
-    if "ugv_poses" in opts:
-        poses = check_ugv_poses(cfg, opts["ugv_poses"], obstacles, name="options['ugv_poses']")
+        obstacles = [
+            base + _random_obstacles(cfg, g, fp) for g, fp in zip(gens, footprints, strict=True)
+        ]
     else:
-        centre = footprint.mean(axis=0)
-        region = _clip_to_square(centre + cfg.init_spread * (footprint - centre), _start_limit(cfg))
-        if region is None:
-            raise ValueError(
-                f"the starting region (camera footprint at {uav_pos.tolist()!r} shrunk by "
+        obstacles = [base] * k
+    if "ugv_poses" in opts:
+        poses = [
+            check_ugv_poses(cfg, opts["ugv_poses"], obs, name="options['ugv_poses']")
+            for obs in obstacles
+        ]
+    else:
+        poses = _draw_poses(cfg, gens, pos, footprints, obstacles)
+    return [Start(seeds[j], pos[j], float(yaws[j]), poses[j], obstacles[j]) for j in range(k)]
+
+
+def _footprints(camera: PinholeCamera, pos: np.ndarray, yaws: np.ndarray) -> np.ndarray:
+    """(k, 4, 2) ``camera.footprint(pos[j], camera_rotation(0, 0, yaws[j]))``, bit-identical:
+    the rotation, the corner rays (a matrix product) and the ground check are computed
+    once per distinct yaw with the same numpy calls as
+    :meth:`~uavugv_env.sim.camera.PinholeCamera.footprint`, and the depths and ground
+    points (elementwise operations, rounded alike at any shape) for every world at once."""
+    k = pos.shape[0]
+    corners = np.array(
+        [[0.0, 0.0], [camera.width, 0.0], [camera.width, camera.height], [0.0, camera.height]]
+    )
+    s = camera.pixels_to_features(corners)
+    out = np.empty((k, s.shape[0], 2))
+    groups: dict[str, list[int]] = {}
+    for j in range(k):
+        groups.setdefault(float(yaws[j]).hex(), []).append(j)  # -0.0 apart from 0.0
+    for js in groups.values():
+        r = np.asarray(camera_rotation(0.0, 0.0, float(yaws[js[0]])), dtype=float)
+        if np.any(s @ r[2, :2] + r[2, 2] >= 0):
+            raise ValueError("footprint: an image corner ray does not meet the ground")
+        down = r[2, 0] * s[:, 0] + r[2, 1] * s[:, 1] + r[2, 2]  # ground_depths
+        rays = np.concatenate([s, np.ones((s.shape[0], 1))], axis=1) @ r.T  # back_project
+        cam = pos[js] if len(js) < k else pos
+        with np.errstate(divide="ignore"):
+            z = np.where(down[None] < 0, -cam[:, 2:3] / down[None], np.inf)
+        out[js] = cam[:, None, :2] + z[:, :, None] * rays[None, :, :2]
+    return out
+
+
+def _no_start(cfg: EnvConfig, height: float, n_obstacles: int, exc: Exception) -> ValueError:
+    return ValueError(
+        f"no start found for num_ugvs={cfg.num_ugvs} at the UAV height "
+        f"{height:.3g} m (init_height_m={cfg.init_height_m!r}, "
+        f"init_spread={cfg.init_spread!r}, {n_obstacles} obstacles): {exc}; "
+        "start higher, spread wider or use fewer robots"
+    )
+
+
+def _draw_poses(cfg: EnvConfig, gens: list, pos, footprints, obstacles: list) -> list:
+    """Random UGV poses of every world in its shrunk, clipped footprint (module
+    docstring); raises the first refused world's error.
+
+    The footprints' regions that need no clipping (the common case) are built and checked
+    in one compiled pass (:func:`~uavugv_env.envs._start_kernels.prepare_regions`); the
+    others, and any whose checks come near a threshold,
+    take the per-world path of :func:`_clip_to_square`, :func:`_check_capacity` and
+    :class:`~uavugv_env.sim.PolygonObstacle`. Then one compiled call places the UGVs of
+    every valid world (the worlds' order in it does not matter: each draws from its own
+    generator)."""
+    from ._start_kernels import prepare_regions
+
+    k = len(gens)
+    n, radius = cfg.num_ugvs, cfg.sim.ugv.radius_m
+    nv = footprints.shape[1]
+    # the centres as ndarray.mean computes them: numpy's add.reduce of each (K, 2)
+    # footprint over its corners, divided by their count
+    sums = np.stack([np.add.reduce(fp, axis=0) for fp in footprints])
+    region = np.empty_like(footprints)
+    inside, sure = np.empty(k, dtype=bool), np.empty(k, dtype=bool)
+    ccw = np.zeros_like(footprints)
+    lo, hi = np.zeros((k, 2)), np.zeros((k, 2))
+    lim = _start_limit(cfg)
+    prepare_regions(
+        footprints, sums, float(nv), float(cfg.init_spread), float(lim), float(n),
+        2.0 * radius + START_CLEARANCE_M, region, inside, sure, ccw, lo, hi,
+    )  # fmt: skip
+    errors: dict[int, Exception] = {}
+    slow: dict[int, tuple] = {}  # world -> (its region as given, its CCW vertices)
+    for j in np.flatnonzero(~sure).tolist():
+        poly = region[j] if inside[j] else _clip_to_square(region[j], lim)
+        if poly is None:
+            errors[j] = ValueError(
+                f"the starting region (camera footprint at {pos[j].tolist()!r} shrunk by "
                 f"init_spread={cfg.init_spread!r}) does not meet the arena "
                 f"(arena_half_size_m={cfg.sim.world.arena_half_size_m!r})"
             )
+            continue
         try:
-            _check_capacity(cfg, region)
-            poses = sample_poses_in_polygon(
-                gen, cfg.num_ugvs, region, cfg.sim.ugv.radius_m, obstacles=obstacles
-            )
+            _check_capacity(cfg, poly)
+            p = np.asarray(poly, dtype=float)
+            slow[j] = (p, np.asarray(PolygonObstacle(tuple(map(tuple, p))).vertices))
         except ValueError as exc:
-            raise ValueError(
-                f"no start found for num_ugvs={cfg.num_ugvs} at the UAV height "
-                f"{float(uav_pos[2]):.3g} m (init_height_m={cfg.init_height_m!r}, "
-                f"init_spread={cfg.init_spread!r}, {len(obstacles)} obstacles): {exc}; "
-                "start higher, spread wider or use fewer robots"
-            ) from None
-    rng.bit_generator.state = gen.bit_generator.state
-    return Start(filter_seed, uav_pos, yaw, poses, obstacles)
+            errors[j] = _no_start(cfg, float(pos[j, 2]), len(obstacles[j]), exc)
+    if all(obs is obstacles[0] for obs in obstacles):
+        typed = [compiled_obstacles(obstacles[0])] * k
+    else:
+        typed = [compiled_obstacles(obs) for obs in obstacles]
+    fast = [j for j in np.flatnonzero(sure).tolist() if typed[j]]
+    rest = [j for j in slow if typed[j] and not has_zero_edge(slow[j][1])]
+    worlds = fast + rest
+    poses: list = [None] * k
+    if worlds:
+        if rest:
+            m = max([nv] + [slow[j][1].shape[0] for j in rest])
+            verts = np.zeros((len(worlds), m, 2))
+            verts[: len(fast), :nv] = ccw[fast]
+            box_lo, box_hi = lo[worlds], hi[worlds]  # copies; the rest's rows set below
+            counts = np.full(len(worlds), nv)
+            for i, j in enumerate(rest, start=len(fast)):
+                given, vertices = slow[j]
+                verts[i, : vertices.shape[0]] = vertices
+                counts[i] = vertices.shape[0]
+                box_lo[i], box_hi[i] = given.min(axis=0), given.max(axis=0)
+        elif len(fast) == k:
+            verts, box_lo, box_hi, counts = ccw, lo, hi, np.full(k, nv)
+        else:
+            verts, box_lo, box_hi, counts = ccw[fast], lo[fast], hi[fast], np.full(len(fast), nv)
+        out, placed = sample_worlds(
+            [gens[j] for j in worlds], n, verts, counts, box_lo, box_hi, radius,
+            [obstacles[j] for j in worlds],
+        )  # fmt: skip
+        for i in np.flatnonzero(placed < n).tolist():
+            j = worlds[i]
+            given = region[j] if sure[j] else slow[j][0]
+            msg = placement_failure(n, radius, given, int(placed[i]))
+            errors[j] = _no_start(cfg, float(pos[j, 2]), len(obstacles[j]), msg)
+        for i, j in enumerate(worlds):
+            poses[j] = out[i]
+    done = set(worlds)
+    for j in range(k):
+        if j not in done and j not in errors:  # what the compiled sampler does not take
+            given = region[j] if sure[j] else slow[j][0]
+            try:
+                poses[j] = sample_poses_reference(gens[j], n, given, radius, obstacles=obstacles[j])
+            except ValueError as exc:
+                errors[j] = _no_start(cfg, float(pos[j, 2]), len(obstacles[j]), exc)
+    if errors:
+        raise errors[min(errors)]
+    return poses
 
 
 def _check_capacity(cfg: EnvConfig, region: np.ndarray) -> None:
