@@ -254,7 +254,11 @@ class UavUgvVectorEnv(VectorEnv):
                 "autoreset_mode='Disabled' reset them with reset(options={'reset_mask': mask})"
             )
         core = self.core
-        if resetting.any():
+        # With batched noise the worlds about to be reset may step too (their step is
+        # discarded by the reset, which draws only from their own generators): one full
+        # pass instead of a partial one. Per-env noise keeps them still: their
+        # generators must not advance, so that world i stays the single env's run.
+        if resetting.any() and self.noise == "per_env":
             step_index = np.flatnonzero(~resetting)
             core.step(a, step_index)
             term, trunc = core.terminal()
