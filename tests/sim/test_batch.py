@@ -2,6 +2,7 @@
 against the single-world classes they mirror."""
 
 import numpy as np
+import pytest
 from _batch_reference import level_features, odometry_step, row_count, scatter_rows
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -105,3 +106,25 @@ def test_world_uav_arrays_are_uav_states_without_copies():
                                  strict=True):  # fmt: skip
                 np.testing.assert_array_equal(got, want)
                 assert not got.flags.writeable
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(0, 9), max_size=12))
+def test_as_index_accepts_distinct_worlds_only(worlds):
+    """``as_index``: distinct in-range ints in any order (and masks, None) pass through;
+    a repeated world is refused, sorted or not."""
+    from uavugv_env.sim.batching import as_index
+
+    arr = np.array(worlds, dtype=np.int64)
+    if len(set(worlds)) == len(worlds):
+        np.testing.assert_array_equal(as_index(arr, 10), arr)
+        mask = np.zeros(10, bool)
+        mask[arr] = True
+        np.testing.assert_array_equal(as_index(mask, 10), np.sort(arr))
+    else:
+        for a in (arr, np.sort(arr)):
+            with pytest.raises(ValueError, match="repeats a world"):
+                as_index(a, 10)
+    np.testing.assert_array_equal(as_index(None, 3), [0, 1, 2])
+    with pytest.raises(ValueError, match="outside"):
+        as_index(np.array([0, 10]), 10)

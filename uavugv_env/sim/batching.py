@@ -43,6 +43,7 @@ def as_index(index, batch: int) -> np.ndarray:
     idx = idx.astype(np.int64)
     if idx.size and (idx.min() < 0 or idx.max() >= batch):
         raise ValueError(f"index has entries outside [0, {batch}): {idx.tolist()}")
-    if idx.size > 1 and np.unique(idx).size != idx.size:
+    # (strictly increasing indices, the usual case, are distinct without a sort)
+    if idx.size > 1 and not (idx[1:] > idx[:-1]).all() and np.unique(idx).size != idx.size:
         raise ValueError(f"index repeats a world: {idx.tolist()}")
     return idx
