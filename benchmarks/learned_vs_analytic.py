@@ -5,7 +5,8 @@ Policies: the paper's controller (Scheme 1 and 2 on ``known_ids``, Scheme 1 on
 do-nothing policy (every action zero: the UAV hovers, the UGVs stand still), and
 the trained checkpoints under ``--checkpoints`` (default ``baselines/checkpoints/``):
 ``ppo_known_ids``, ``ppo_anonymous_mlp``, ``ppo_anonymous_set``, their ``_team`` runs
-(``train_fast.py --ugv-command team``), ``ppo_image`` (each a folder, or several training seeds' folders ``<name>_s<k>``, below) and any other folder
+(``train_fast.py --ugv-command team``) and ``_zero`` runs (``--ugv-command zero``: the
+UAV's policy, the UGVs standing still), ``ppo_image`` (each a folder, or several training seeds' folders ``<name>_s<k>``, below) and any other folder
 there holding a ``run.json`` (e.g. shared-policy or RLlib runs, and the
 PPO, IPPO and MAPPO runs of ``baselines/train_fast.py``, ``kind: "fast"``). A missing
 checkpoint is skipped with a note, and so is a pickled one (an SB3 ``model.zip`` of an
@@ -75,6 +76,8 @@ LEARNED = (
     "ppo_anonymous_set",
     "ppo_anonymous_mlp_team",
     "ppo_anonymous_set_team",
+    "ppo_anonymous_mlp_zero",
+    "ppo_anonymous_set_zero",
     "ppo_image",
 )
 COLUMNS = {
