@@ -700,7 +700,11 @@ class Core:
     def terminal(self) -> tuple[np.ndarray, np.ndarray]:
         """``(terminated, truncated)`` (B,) bools: see the env docstring's *Episode End*."""
         z = self.world.uav_arrays()[0][:, 2]
-        term = self.terminated(z, self.steps, self.out_of_view_steps.max(axis=1))
+        oov = self.out_of_view_steps
+        most = oov[:, 0].copy()  # max over the UGVs (a column loop: 10x numpy's axis=1)
+        for k in range(1, oov.shape[1]):
+            np.maximum(most, oov[:, k], out=most)
+        term = self.terminated(z, self.steps, most)
         trunc = (self.steps >= self._max_cycles) & ~term
         return term, trunc
 
