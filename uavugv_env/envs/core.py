@@ -272,7 +272,8 @@ class Core:
         if idx is None:
             self.steps += 1
             self.action_sq[:] = mean_square(a)
-            self.total_collisions += self.world.ground.step_collisions.sum(axis=1)
+            for column in self.world.ground.step_collisions.T:  # (integers: exact, and
+                self.total_collisions += column  # 5x numpy's sum(axis=1) over 3 columns)
         else:
             self.steps[idx] += 1
             self.action_sq[idx] = mean_square(a[idx])
