@@ -210,11 +210,12 @@ def _vector(
     """(env-steps/s, peak MB, warm-up s) of ``gym.make_vec`` with B worlds, the compiled
     kernels on ``threads`` threads."""
     import gymnasium as gym
+    import numba
 
     import uavugv_env  # noqa: F401
     from uavugv_env.sim import set_num_threads
 
-    set_num_threads(threads)
+    set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
 
     t0 = time.perf_counter()
     env = gym.make_vec(
@@ -454,7 +455,9 @@ def main(argv=None) -> None:
     mpe_start = _measure(_mpe, sec) if mpe_mod is not None else None
     has_vmas = importlib.util.find_spec("vmas") is not None
     vmas, vmas1 = {}, {}  # threads = cores (the comparison), and 1 thread
-    cores = os.cpu_count() or 1
+    # the cores this process may run on (VMAS's torch threads and our kernels' threads)
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    cores = cores or 1
     targets = args.targets_only
     if has_vmas:
         for b in (4096,) if targets else SIZES:

@@ -180,6 +180,15 @@ def test_outputs_are_read_only_and_never_rewritten():
     assert g.velocities.shape == (3, 2, 3) and g.point_velocities.shape == (3, 2, 2)
     assert g.wheel_angles.shape == g.last_wheel_speeds.shape == (3, 2, 2)
     assert g.step_collisions.shape == (3, 3) and g.step_collisions.dtype == np.int64
+    # copies and unpickled grounds publish read-only arrays too
+    import copy
+    import pickle
+
+    g.poses, g.point_positions  # noqa: B018 (cached)
+    for c in (copy.deepcopy(g), pickle.loads(pickle.dumps(g))):
+        for a in (c.poses, c.point_positions, c.wheel_angles, c.step_collisions):
+            with pytest.raises(ValueError):
+                a.flat[0] = 1.0
 
 
 # --- kinematics ----------------------------------------------------------------------

@@ -25,7 +25,8 @@ of :class:`~uavugv_env.envs.core.Core` computes (``World.sense``, then the core'
 
 It also reads the encoders and steps the odometry (the per-world step of
 :func:`~uavugv_env.sim.kernels.encoder_odometry`). Only the noise draws stay outside
-(numpy, so the random streams are unchanged). Its cosines and sines are libm's, as the
+(:class:`~uavugv_env.sim.batch.BatchNoise` or the worlds' generators, the same numbers
+as the generic path's). Its cosines and sines are libm's, as the
 generic path's (:func:`~uavugv_env.sim.kernels.cos`, :func:`~uavugv_env.sim.kernels.sin`).
 The equivalence with the generic path is tested in ``tests/envs/test_fused.py``.
 """

@@ -200,7 +200,8 @@ class UavUgvVectorEnv(VectorEnv):
             )
         for j, i in enumerate(index):
             self.gens[i] = gens[j]
-        if mask is None and self.noise == "batched" and all(s is not None for s in seeds):
+        every = mask is None or index.shape[0] == self.num_envs
+        if every and self.noise == "batched" and all(s is not None for s in seeds):
             # A fully seeded reset reseeds the batch's noise stream; otherwise it goes on.
             self.core.world.seed_batch_noise(seeds)
         self.core.reset_worlds(index, gens, starts)
@@ -254,10 +255,15 @@ class UavUgvVectorEnv(VectorEnv):
                 "autoreset_mode='Disabled' reset them with reset(options={'reset_mask': mask})"
             )
         core = self.core
-        # With batched noise the worlds about to be reset may step too (their step is
-        # discarded by the reset, which draws only from their own generators): one full
-        # pass instead of a partial one. Per-env noise keeps them still: their
-        # generators must not advance, so that world i stays the single env's run.
+        # With batched noise the worlds about to be reset step too, one full pass instead
+        # of a partial one: the reset overwrites all of their state (their starts come
+        # from their own generators, which the step does not touch). The step does take
+        # their frame of the batch's streams: the sensor noise's frame counter and, with
+        # attitude drift or the quadrotor, the UAVs' draws of the batch's generator, so
+        # the other worlds' UAV noise depends on when worlds end (as it depends on the
+        # batch anyway; the rollout stays a function of the seeds and actions). Per-env
+        # noise keeps them still: their generators must not advance, so that world i
+        # stays the single env's run.
         if resetting.any() and self.noise == "per_env":
             step_index = np.flatnonzero(~resetting)
             core.step(a, step_index)

@@ -10,6 +10,7 @@ compiled call.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 
 import numpy as np
@@ -252,24 +253,29 @@ def sample_worlds(
     circles, n_circles, polys, poly_m, n_polys = _pack_obstacles(list(obstacles))
     out = np.empty((k, n, 3))
     placed = np.zeros(k, np.int64)
-    kernel(
-        fns,
-        states,
-        int(n),
-        np.ascontiguousarray(region, dtype=float),
-        np.asarray(region_m, np.int64),
-        np.ascontiguousarray(lo, dtype=float),
-        np.ascontiguousarray(hi, dtype=float),
-        float(-margin_m),
-        float(2 * radius_m + clearance_m),
-        float(radius_m + clearance_m),
-        circles,
-        n_circles,
-        polys,
-        poly_m,
-        n_polys,
-        int(max_tries),
-        out,
-        placed,
-    )
+    # numpy's own draws hold each bit generator's lock; so does the compiled sampler,
+    # which draws through their C interface (the distinct ones, in a fixed order)
+    with contextlib.ExitStack() as held:
+        for g in sorted({id(g): g for g in gens}.values(), key=id):
+            held.enter_context(g.bit_generator.lock)
+        kernel(
+            fns,
+            states,
+            int(n),
+            np.ascontiguousarray(region, dtype=float),
+            np.asarray(region_m, np.int64),
+            np.ascontiguousarray(lo, dtype=float),
+            np.ascontiguousarray(hi, dtype=float),
+            float(-margin_m),
+            float(2 * radius_m + clearance_m),
+            float(radius_m + clearance_m),
+            circles,
+            n_circles,
+            polys,
+            poly_m,
+            n_polys,
+            int(max_tries),
+            out,
+            placed,
+        )
     return out, placed

@@ -32,8 +32,8 @@ their state once, upstream); shapes are as documented. Units: metres, radians, p
 (px) and normalized image coordinates (features, ``(pixel - principal point) / f``).
 
 Each kernel exists as a serial and a parallel (``prange`` over the worlds) variant; a
-call runs the parallel one for at least :data:`PARALLEL_MIN_WORLDS` worlds when numba has
-more than one thread (``numba.get_num_threads()``; nothing here sets it). A serial
+call runs the parallel one for at least :data:`PARALLEL_MIN_WORLDS` worlds when more than
+one thread is asked for (:mod:`uavugv_env.sim.threads`, which it applies to numba). A serial
 kernel takes tens of microseconds per thousand worlds, so threads pay only for large
 batches on free cores: on a loaded machine, GNU OpenMP (numba's default threading layer
 where it is installed) spin-waits its workers after each parallel region, and a frame of
@@ -61,9 +61,10 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 from numba import njit, prange, vectorize
+
+from . import threads
 
 __all__ = [
     "PARALLEL_MIN_WORLDS",
@@ -121,7 +122,12 @@ _P = {name: i for i, name in enumerate(REWARD_PARAMS)}
 
 
 def _parallel(b: int) -> bool:
-    return b >= PARALLEL_MIN_WORLDS and numba.get_num_threads() > 1
+    """Whether a call over b worlds runs the parallel variant: b large enough and more
+    than one thread asked for (:mod:`uavugv_env.sim.threads`, applied to numba)."""
+    if b < PARALLEL_MIN_WORLDS or threads.get_num_threads() < 2:
+        return False
+    threads.apply_to_numba()
+    return True
 
 
 def _variants(factory):

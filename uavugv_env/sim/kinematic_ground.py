@@ -483,6 +483,15 @@ class BatchKinematicGround(BatchGroundOutputs):
         state.update(_views=None, _spare=None, _sv=None)
         return state
 
+    def __setstate__(self, state: dict) -> None:
+        """Restore, with the published arrays read-only again (a copy or an unpickling
+        gives writeable arrays)."""
+        self.__dict__.update(state)
+        for name in ("_wheel", "_wheel_speeds", "_collisions"):
+            _readonly(getattr(self, name))
+        for a in self._cache.values():
+            _readonly(a)
+
     def _contact_arrays(self) -> tuple:
         """The contact states the kernel updates in place."""
         return (self._in_pair, self._in_circ, self._in_poly, self._in_wall)

@@ -1,9 +1,12 @@
 """Number of threads of the compiled (numba) kernels.
 
-The compiled step of :class:`~uavugv_env.sim.kinematic_ground.BatchKinematicGround` can
-spread a batch of at least ``PARALLEL_MIN_WORLDS`` worlds over numba's threads (runs of
-worlds per task; the results are bit-identical whatever the count). The count is, in
-order of precedence:
+The compiled kernels spread large batches over numba's threads (runs of worlds per task;
+the results are bit-identical whatever the count): the kinematic ground's step
+(:data:`~uavugv_env.sim.kinematic_ground.PARALLEL_MIN_WORLDS` worlds and up), the fused
+sensing pass (:data:`~uavugv_env.envs.core.PARALLEL_MIN_WORLDS`), the batched noise
+(:data:`~uavugv_env.sim.batch.PARALLEL_MIN_WORLDS`), the localization filter and the
+generic sensing kernels (:data:`~uavugv_env.sim.kernels.PARALLEL_MIN_WORLDS`). The count
+is, in order of precedence:
 
 - :func:`set_num_threads` (process-wide; it applies to every Python thread);
 - the environment variable ``UAVUGV_NUM_THREADS`` (an int >= 1, read at the first

@@ -26,9 +26,12 @@ the quadrotor's disturbances), then the detector (hit uniforms (N,), pixel norma
 in the points' canonical order, the clutter count and positions, the detections'
 permutation), the sonar normal, the IMU's attitude (3) and gyro (3) normals, the encoder
 normals (N, 2). World i of a batch is then bit-identical to a batch of one world given the
-same generator and commands. ``noise="batched"``: one generator for the batch
-(:meth:`World.seed_batch_noise`) makes a few large draws for all worlds; a world's stream
-then depends on the batch (the fast choice at large B).
+same generator and commands. ``noise="batched"`` (the fast choice at large B): the
+sensors' noise comes from the batch's counter-based stream
+(:class:`~uavugv_env.sim.batch.BatchNoise`: world w's t-th frame is a function of the
+key, w and t), and the UAVs' draws (drift, gusts) from one generator for the batch, in
+draws for all the stepped worlds at once (that stream depends on the batch); both are
+seeded by :meth:`World.seed_batch_noise`.
 
 Ground truth (poses, UAV position and rotation, the true projection) is for evaluation and
 rendering; what a robot could really measure is in the :class:`Frame`.
@@ -363,6 +366,8 @@ class World:
         cam = cfg.camera
         sens = cfg.sensors
         n = self.n
+        if idx is not None and not isinstance(idx, slice):
+            idx = as_index(idx, self.batch_size)  # distinct worlds (one noise row each)
         sel = slice(None) if idx is None else idx
         worlds = np.arange(self.batch_size)[sel]
         proj, canon, vis_c = self._project(sel)
