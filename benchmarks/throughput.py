@@ -571,8 +571,8 @@ def main(argv=None) -> None:
         print(
             f"| single parallel env (pymunk), N=4 ≥ 5× mpe2 | {single / mpe:.2f}× | {single / mpe >= 5} |"
         )
-    if mpe:
-        kin = find("vector env", "B=4096, N=4", "kinematic")
+    kin = find("vector env", "B=4096, N=4", "kinematic")
+    if mpe and kin is not None:
         print(
             f"| vector env B=4096 kinematic ≥ 500× mpe2 | {kin / mpe:.0f}× | {kin / mpe >= 500} |"
         )

@@ -84,15 +84,18 @@ __all__ = [
 
 
 @vectorize(["float64(float64)"], cache=True)
-def cos(x):
-    """libm's cosine as a ufunc: the one cosine of the numpy and compiled paths."""
+def _cos(x):
     return math.cos(x)
 
 
 @vectorize(["float64(float64)"], cache=True)
-def sin(x):
-    """libm's sine as a ufunc: the one sine of the numpy and compiled paths."""
+def _sin(x):
     return math.sin(x)
+
+
+#: libm's cosine and sine as numpy ufuncs (numba's compilations, without the Python-level
+#: dispatch of its DUFunc wrapper): the one cosine and sine of the numpy and compiled paths.
+cos, sin = _cos.ufunc, _sin.ufunc
 
 
 #: Worlds from which a call runs the parallel variant of a kernel (module docstring).
