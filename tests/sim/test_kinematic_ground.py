@@ -593,3 +593,23 @@ def test_published_points_are_the_numpy_points_bits():
         assert g.point_positions.tobytes() == g._make_points().tobytes()
     g.step(np.zeros((3, 5, 2)), index=np.array([1]))  # a partial step: numpy's points
     assert g.point_positions.tobytes() == g._make_points().tobytes()
+
+
+def test_a_partial_reset_keeps_the_other_worlds_poses_and_points():
+    """After a step, resetting some worlds recomputes only their rows of the published
+    poses and points: the result is the full recomputation's, bit for bit."""
+    g = BatchKinematicGround(config(3), 5)
+    rng = np.random.default_rng(3)
+    start = np.zeros((5, 3, 3))
+    start[..., 0] = [0.0, 1.0, 2.0]
+    g.reset(np.arange(5), start, [()] * 5)
+    g.step(rng.uniform(-0.5, 0.5, (5, 3, 2)))
+    before = g.poses.copy(), g.point_positions.copy()
+    new = start[[1, 3]] + [0.1, -0.2, 2.5]
+    g.reset(np.array([1, 3]), new, [()] * 2)
+    keep = [0, 2, 4]
+    np.testing.assert_array_equal(g.poses[keep], before[0][keep])
+    np.testing.assert_array_equal(g.point_positions[keep], before[1][keep])
+    np.testing.assert_array_equal(g.poses, g._make_poses())
+    np.testing.assert_array_equal(g.point_positions, g._make_points())
+    np.testing.assert_allclose(g.poses[[1, 3]], new, rtol=0, atol=1e-12)

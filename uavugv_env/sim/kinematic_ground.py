@@ -354,7 +354,21 @@ class BatchKinematicGround(BatchGroundOutputs):
         self._in_wall[idx] = False
         self._in_circ[idx] = False
         self._in_poly[idx] = False
+        cached = self._cache
         self._publish()
+        # The other worlds' poses and points are unchanged: new arrays with the reset
+        # rows recomputed (elementwise, so the same bits as recomputing every row).
+        n = self.n
+        if "poses" in cached:
+            P, z = (a[idx].view(np.float64).reshape(k, n, 2) for a in (self._P, self._z))
+            poses = cached["poses"].copy()
+            poses[idx] = _kernels().poses_of(P, z, np.empty((k, n, 3)))
+            self._cache["poses"] = _readonly(poses)
+        if "points" in cached:
+            points = cached["points"].copy()
+            pb = self._P[idx] + self._b * self._z[idx]
+            points[idx] = pb.view(np.float64).reshape(k, n, 2)
+            self._cache["points"] = _readonly(points)
 
     # --- step -----------------------------------------------------------------------
     def _kernel_views(self) -> tuple:
