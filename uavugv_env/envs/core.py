@@ -211,6 +211,14 @@ class Core:
         self.__dict__.update(state)
         self._link_blocks()
 
+    def info_copies(self) -> tuple:
+        """``(("reward_terms", terms), ("metrics", metrics))``: new arrays of the reward
+        terms and the metrics (in the dicts' order), one copy per block."""
+        f, i, t = self._metrics_f.copy(), self._metrics_i.copy(), self._terms.copy()
+        rows = {**dict(zip(_METRICS_F, f, strict=True)), **dict(zip(_METRICS_I, i, strict=True))}
+        metrics = {k: rows[k] if k in rows else v.copy() for k, v in self.metrics.items()}
+        return ("reward_terms", dict(zip(REWARD_TERMS, t, strict=True))), ("metrics", metrics)
+
     # --- starting state -----------------------------------------------------------
     def reset_worlds(self, index, gens, starts) -> None:
         """Start the worlds ``index`` from ``starts`` (:func:`~uavugv_env.envs.start.draw_start`),
@@ -700,6 +708,11 @@ class Core:
     # --- episode end ----------------------------------------------------------------
     def terminal(self) -> tuple[np.ndarray, np.ndarray]:
         """``(terminated, truncated)`` (B,) bools: see the env docstring's *Episode End*."""
+        if self.batch_size == 1:  # (Python numbers: a third of the arrays' cost)
+            steps = self.steps.item(0)
+            z = self.world.uav_arrays()[0].item(2)
+            term = bool(self.terminated(z, steps, max(self.out_of_view_steps[0].tolist())))
+            return np.array([term]), np.array([steps >= self._max_cycles and not term])
         z = self.world.uav_arrays()[0][:, 2]
         oov = self.out_of_view_steps
         most = oov[:, 0].copy()  # max over the UGVs (a column loop: 10x numpy's axis=1)

@@ -132,6 +132,8 @@ class UavUgvVectorEnv(VectorEnv):
         self.uav_layout = core.uav_layout
         self.ugv_layout = core.ugv_layout
         self._du, self._dg = core.du, core.dg
+        # the vector infos' masks: one per metric and reward term, one per group
+        self._n_masks = 2 + len(core.metrics) + len(core.reward_terms)
         self.single_observation_space = core.mode.team_space()
         self.single_action_space = spaces.Box(-1.0, 1.0, (3 + 2 * n,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, b)
@@ -366,15 +368,12 @@ class UavUgvVectorEnv(VectorEnv):
         """Vector-form infos of the worlds ``index`` (``None``: every world)."""
         if index is None:  # every world: copy the arrays once, all masks True
             out: dict = {}
-            groups = (("reward_terms", self.reward_terms), ("metrics", self.metrics))
             # every mask a row of one new block (one allocation, no two masks shared)
-            masks = iter(
-                np.ones((len(groups) + sum(len(a) for _, a in groups), self.num_envs), bool)
-            )
-            for group, arrays in groups:
+            masks = iter(np.ones((self._n_masks, self.num_envs), bool))
+            for group, arrays in self.core.info_copies():
                 sub = {}
                 for key, v in arrays.items():
-                    sub[key] = v.copy()
+                    sub[key] = v
                     sub["_" + key] = next(masks)
                 out[group] = sub
                 out["_" + group] = next(masks)
