@@ -65,7 +65,7 @@ from gymnasium.vector.utils import batch_space
 
 from .config import EnvConfig, make_env_config
 from .core import Core
-from .parallel import check_seed
+from .parallel import all_finite, check_seed, clip_unit
 from .start import draw_starts
 
 __all__ = ["UavUgvVectorEnv"]
@@ -251,7 +251,8 @@ class UavUgvVectorEnv(VectorEnv):
         a = self._check_actions(actions)
         b = self.num_envs
         resetting = self._autoreset.copy()
-        if self.autoreset_mode == AutoresetMode.DISABLED and resetting.any():
+        any_reset = bool(resetting.any())
+        if any_reset and self.autoreset_mode == AutoresetMode.DISABLED:
             raise RuntimeError(
                 f"worlds {np.flatnonzero(resetting).tolist()} have ended; with "
                 "autoreset_mode='Disabled' reset them with reset(options={'reset_mask': mask})"
@@ -266,7 +267,7 @@ class UavUgvVectorEnv(VectorEnv):
         # batch anyway; the rollout stays a function of the seeds and actions). Per-env
         # noise keeps them still: their generators must not advance, so that world i
         # stays the single env's run.
-        if resetting.any() and self.noise == "per_env":
+        if any_reset and self.noise == "per_env":
             step_index = np.flatnonzero(~resetting)
             core.step(a, step_index)
             term, trunc = core.terminal()
@@ -283,7 +284,7 @@ class UavUgvVectorEnv(VectorEnv):
                 rewards = self.rewards.copy()
                 self._reset_worlds(ended)
                 self.rewards[:] = rewards
-        elif resetting.any():
+        elif any_reset:
             index = np.flatnonzero(resetting)
             self._reset_worlds(index)
             self.rewards[index] = 0.0
@@ -331,14 +332,13 @@ class UavUgvVectorEnv(VectorEnv):
         a = raw.astype(np.float64)
         if a.shape != shape:
             raise ValueError(f"actions has shape {a.shape}; expected {shape}")
-        bad = ~np.isfinite(a)
-        if bad.any():
-            i, j = (int(v) for v in np.argwhere(bad)[0])
+        if not all_finite(a):
+            i, j = (int(v) for v in np.argwhere(~np.isfinite(a))[0])
             raise ValueError(
                 f"actions[{i}, {j}] = {a[i, j]!r} is not finite; actions must be finite "
                 "numbers in [-1, 1] (no world was stepped)"
             )
-        return np.clip(a, -1.0, 1.0)
+        return clip_unit(a)  # (a is a new array)
 
     # --- infos --------------------------------------------------------------------
     def _info_arrays(self, index) -> dict:
