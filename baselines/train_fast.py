@@ -197,6 +197,10 @@ class Args:
     """normalize advantages per minibatch"""
     norm_obs: bool = True
     """normalize observations (and the state) by running mean and variance"""
+    norm_obs_until: int = 0
+    """stop updating the observation statistics after this many env steps (0: they
+    follow every rollout, as before); frozen statistics keep the policy's input scale
+    fixed once the first learning has set it"""
     norm_reward: bool = True
     """scale rewards by a running std of the discounted return"""
     hidden: int = 64
@@ -871,6 +875,7 @@ def check_args(args: Args) -> dict:
             ("--eval-every", args.eval_every, 0),
             ("--eval-episodes", args.eval_episodes, 1),
             ("--eval-seed", args.eval_seed, 0),
+            ("--norm-obs-until", args.norm_obs_until, 0),
             ("--max-minutes", args.max_minutes, 0.0),
             ("--torch-threads", args.torch_threads, 1),
         ):
@@ -1178,7 +1183,8 @@ def train(args: Args, argv=None, log_every: int = 1) -> dict:
         wall = max(time.time() - started, 1e-9)
         # The rollout's observations join the statistics after its update, so that a
         # rollout and its update normalize with the same statistics.
-        if bounds:  # (no update, no new statistics for a rollout of resets only)
+        follow = not args.norm_obs_until or global_step <= args.norm_obs_until
+        if bounds and follow:  # (no update, no new statistics for a rollout of resets only)
             team.update_norms(obs_buf.reshape(batch, d_obs)[keep], f_state)
         if steady is None:
             steady = (time.time(), time.process_time(), global_step)

@@ -660,3 +660,19 @@ def test_resume_into_another_run_folder_is_refused(tf, tmp_path):
         tf.check_args(tf.Args(resume=str(a), out=str(b)))
     assert exc.value.code == 2
     assert tf.check_args(tf.Args(resume=str(a / "last"), out=str(a)))
+
+
+def test_norm_obs_until_freezes_the_observation_statistics(tf, tmp_path):
+    """``--norm-obs-until``: the statistics follow the rollouts up to that step, then stay
+    as they are (the first observations and the first rollout's: 8 envs x 8 steps)."""
+    counts = {}
+    for until in (0, 64):
+        out = tmp_path / f"until_{until}"
+        tf.train(_args(tf, out, norm_obs_until=until, total_timesteps=8 * 8 * 4))
+        team, _ = tf.load_checkpoint(out)
+        counts[until] = float(team.norm.count)
+    assert counts[64] == pytest.approx(8 + 8 * 8, abs=1e-3)  # reset obs + one rollout
+    # every rollout's (less the autoreset steps, which the loss leaves out too)
+    assert counts[0] > counts[64] + 2 * 8 * 8
+    with pytest.raises(SystemExit):
+        tf.check_args(tf.Args(out=str(tmp_path / "never"), norm_obs_until=-1))
