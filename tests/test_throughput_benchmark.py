@@ -93,6 +93,7 @@ def test_table_has_every_mode_size_and_trainer_row(bench, monkeypatch, capsys):
 
     monkeypatch.setattr(bench, "_measure", fake)
     monkeypatch.setattr(bench.os, "cpu_count", lambda: 2)
+    monkeypatch.setattr(bench.os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
     monkeypatch.setattr(bench, "mpe_spread", lambda: (object(), "simple_spread_v4"))
     find_spec = bench.importlib.util.find_spec  # VMAS "installed" (the rows are faked)
     monkeypatch.setattr(
@@ -129,8 +130,19 @@ def test_table_has_every_mode_size_and_trainer_row(bench, monkeypatch, capsys):
     ):
         assert f"| {name} |" in out, name
     assert "| train_fast.py PPO | 1024 envs, anonymous, 32 steps × 4 epochs, batch 1024 |" in out
+    for b in (1024, 4096):  # the kernels on threads = cores, next to VMAS on as many
+        row = f"| vector env (2 threads) | B={b}, N=4 | kinematic | anonymous | 4,000 |"
+        assert any(line.startswith(row) for line in lines), row
     assert (
-        "| vector env B=4096 kinematic anonymous ≥ 1.5× VMAS (B=4096, 2 threads) | 2.00× | True |"
-        in out
+        "| vector env B=4096 kinematic anonymous ≥ 1.5× VMAS (B=4096), both on 2 threads "
+        "| 2.00× | True |" in out
     )
+    assert "| (same, both on 1 thread) | 2.00× | True |" in out
     assert "load average" in out
+    # --targets-only: the target rows alone
+    bench.main(["--seconds", "0.01", "--targets-only"])
+    out = capsys.readouterr().out
+    rows = [line for line in out.splitlines() if line.startswith("| vector env")]
+    assert len([r for r in rows if r.startswith("| vector env |")]) == 4  # B=1, 4096, 256 x2
+    assert "| vector env estimated B=256 (kinematic) ≥ 10k | 4,000 | False |" in out
+    assert "SB3 PPO" not in out and "B=64" not in out
