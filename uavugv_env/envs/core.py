@@ -195,8 +195,9 @@ class Core:
 
     def _link_blocks(self) -> None:
         """Point the metric and reward-term dicts' arrays at the rows of the blocks the
-        fused kernel writes (after ``__init__``, a copy or an unpickling: neither keeps
-        a view a view). The dicts are mutated in place: holders of them see the rows."""
+        fused kernel writes: after ``__init__``, and after a copy or an unpickling, which
+        turn views into separate arrays. The dicts are mutated in place, so holders of
+        them see the rows."""
         for block, keys in (
             (self._metrics_f, _METRICS_F),
             (self._metrics_i, _METRICS_I),
