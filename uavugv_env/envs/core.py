@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..sim import kernels, threads
-from ..sim.batch import FrameNoise, draw_noise_batched_raw, draw_noise_per_world
+from ..sim.batch import FrameNoise, draw_noise_batched_raw, draw_noise_per_world, split_normals
 from ..sim.config import CircleObstacle
 from ..sim.geometry import wrap_angle
 from ..sim.world import World, as_index
@@ -516,11 +516,7 @@ class Core:
             self._frame_src = (slice(None), noise, inc, wheel_inc, odo)
         else:
             hit, normals, counts, clutter, keys = self._draw_batched(self._all_worlds)
-            pixel = normals[:, : 2 * n].reshape(1, n, 2)
-            enc = normals[:, 2 * n : 4 * n].reshape(1, n, 2)
-            sonar = normals[:, 4 * n]
-            imu = normals[:, 4 * n + 1 : 4 * n + 4]
-            gyro = normals[:, 4 * n + 4 :]
+            pixel, enc, sonar, imu, gyro = split_normals(normals, n)
         # The IMU's attitude (World.sense's imu_readings: yaw wrapped).
         att = attitude + imu * self._imu_std
         att[0, 2] = wrap_scalar(att.item(2))
@@ -580,11 +576,7 @@ class Core:
             )  # fmt: skip
         else:
             hit, normals, counts, clutter, keys = self._draw_batched(worlds)
-            pixel = normals[:, : 2 * n].reshape(k, n, 2)
-            enc = normals[:, 2 * n : 4 * n].reshape(k, n, 2)
-            sonar = normals[:, 4 * n]
-            imu = normals[:, 4 * n + 1 : 4 * n + 4]
-            gyro = normals[:, 4 * n + 4 :]
+            pixel, enc, sonar, imu, gyro = split_normals(normals, n)
         # The IMU's attitude (World.sense's imu_readings: yaw wrapped).
         true_att = u.attitude if idx is None else u.attitude[idx]
         att = true_att + imu * sens.imu_attitude_noise_std_rad

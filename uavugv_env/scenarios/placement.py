@@ -43,7 +43,6 @@ def sample_poses_in_polygon(
     """
     poly = np.asarray(polygon, dtype=float)
     region = PolygonObstacle(tuple(map(tuple, poly)))  # built (and validated) once
-    out = np.empty((n, 3))
     if not (_compiles(rng, obstacles, max_tries) and not has_zero_edge(region.vertices)):
         return sample_poses_reference(
             rng, n, poly, radius_m, margin_m, obstacles, clearance_m, max_tries
@@ -64,8 +63,7 @@ def sample_poses_in_polygon(
     )
     if placed[0] < n:
         raise ValueError(placement_failure(n, radius_m, poly, int(placed[0])))
-    out[:] = poses[0]
-    return out
+    return poses[0]
 
 
 def placement_failure(n: int, radius_m, poly: np.ndarray, placed: int) -> str:

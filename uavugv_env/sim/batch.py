@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import _noise_kernels as NK
 from . import kernels, threads
 from .config import CameraConfig, SensorConfig
 from .geometry import wrap_angle
@@ -43,6 +44,7 @@ __all__ = [
     "imu_readings",
     "gather_rows",
     "sonar_ranges",
+    "split_normals",
 ]
 
 
@@ -244,8 +246,6 @@ def draw_noise_batched_raw(
     which draws no clutter and no keys). ``out``: ``None`` or C-contiguous ``(hit,
     normals)`` float64 arrays to draw into.
     """
-    from . import _noise_kernels as NK
-
     w = np.ascontiguousarray(worlds, dtype=np.int64)
     k, n = w.shape[0], num_ugvs
     if out is None:
@@ -267,6 +267,19 @@ def draw_noise_batched_raw(
     return hit, normals, counts, clutter, keys
 
 
+def split_normals(normals: np.ndarray, num_ugvs: int) -> tuple:
+    """Views of a (K, 4N + 7) row of normals (:func:`draw_noise_batched_raw`): ``(pixel
+    (K, N, 2), encoders (K, N, 2), sonar (K,), imu (K, 3), gyro (K, 3))``."""
+    n, k = num_ugvs, normals.shape[0]
+    return (
+        normals[:, : 2 * n].reshape(k, n, 2),
+        normals[:, 2 * n : 4 * n].reshape(k, n, 2),
+        normals[:, 4 * n],
+        normals[:, 4 * n + 1 : 4 * n + 4],
+        normals[:, 4 * n + 4 :],
+    )
+
+
 def draw_noise_batched(
     stream: BatchNoise,
     worlds,
@@ -283,10 +296,7 @@ def draw_noise_batched(
     """
     n = num_ugvs
     hit, normals, counts, clutter, keys = draw_noise_batched_raw(stream, worlds, n, camera, permute)
-    batch = hit.shape[0]
-    pixel = normals[:, : 2 * n].reshape(batch, n, 2)
-    enc = normals[:, 2 * n : 4 * n].reshape(batch, n, 2)
-    sonar, imu, gyro = normals[:, 4 * n], normals[:, 4 * n + 1 : 4 * n + 4], normals[:, 4 * n + 4 :]
+    pixel, enc, sonar, imu, gyro = split_normals(normals, n)
     if permute:
         valid = _candidates(visible_canonical, hit, camera.detection_prob, counts, clutter.shape[1])
         keys[~valid] = np.inf
