@@ -14,6 +14,8 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import uavugv_env
 from uavugv_env.envs import core as core_mod
@@ -192,41 +194,59 @@ def test_gym_rollout_equals_the_parallel_env_round_trip(case):
         fast.step(np.full(fast.action_space.shape, np.nan))
 
 
-def test_mean_square_is_numpys_mean_of_squares():
-    from uavugv_env.envs.core import mean_square
+@settings(max_examples=200, deadline=None)
+@given(st.integers(1, 3000), st.integers(0, 2**32 - 1))
+def test_pairwise_sum_is_numpys_add_reduce(n, seed):
+    """numpy's pairwise summation, bit for bit, at every length (the blocks of 8 and 128
+    and the halving above), on terms of mixed magnitudes."""
+    from uavugv_env.sim.kernels import pairwise_sum
+
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-1, 1, n) * 10.0 ** rng.integers(-12, 12, n)
+    assert np.float64(pairwise_sum(x)).view(np.uint64) == np.add.reduce(x).view(np.uint64)
+
+
+def test_count_step_is_the_cores_counters():
+    """steps + 1, the mean squared action (np.mean(a ** 2, axis=1)'s bits) and the
+    contacts added, for the worlds given only."""
+    from uavugv_env.sim.kernels import count_step
 
     rng = np.random.default_rng(0)
     for d in (3, 5, 11, 35, 129, 131, 259):
         a = rng.uniform(-1, 1, (7, d))
         a[0, :2] = (-0.0, 1.0)
+        col = rng.integers(0, 3, (7, 3))
+        steps, sq = np.arange(7), np.full(7, -1.0)
+        total = np.arange(7) * 10
+        worlds = np.array([4, 1, 0])
+        count_step(a, worlds, col, steps, sq, total)
+        expect = np.full(7, -1.0)
+        expect[worlds] = np.mean(a[worlds] ** 2, axis=1)
+        np.testing.assert_array_equal(sq.view(np.uint64), expect.view(np.uint64))
+        np.testing.assert_array_equal(steps, np.arange(7) + np.isin(np.arange(7), worlds))
         np.testing.assert_array_equal(
-            mean_square(a).view(np.uint64), np.mean(a**2, axis=1).view(np.uint64)
+            total, np.arange(7) * 10 + np.where(np.isin(np.arange(7), worlds), col.sum(1), 0)
         )
-        np.testing.assert_array_equal(mean_square(a[[4, 1]]), np.mean(a[[4, 1]] ** 2, axis=1))
 
 
-def test_clip_unit_is_np_clip():
-    from uavugv_env.envs.parallel import clip_unit
-
-    rng = np.random.default_rng(0)
-    a = np.concatenate([[-0.0, 0.0, -1.0, 1.0, -1.5, 1.5, 1e300, -1e-300], rng.normal(0, 2, 500)])
-    expect = np.clip(a, -1.0, 1.0)
-    got = clip_unit(a.copy())
-    np.testing.assert_array_equal(got.view(np.uint64), expect.view(np.uint64))
-
-
-def test_all_finite_is_numpys_isfinite_all():
-    from uavugv_env.envs.parallel import all_finite
+def test_clip_unit_finite_is_np_clip_of_finite_arrays():
+    """The actions' one-pass check: np.clip's bits when every entry is finite, else False
+    with the array untouched (any shape, the empty array included)."""
+    from uavugv_env.sim.kernels import clip_unit_finite
 
     rng = np.random.default_rng(0)
     big = np.finfo(float).max
-    cases = [np.zeros(0), np.array([big, big]), np.array([-big, -big, 1.0]),
-             np.array([np.inf, -np.inf]), np.array([np.nan]), np.array([1.0, np.inf]),
-             np.array([-0.0, 5e-324])]  # fmt: skip
+    special = [-0.0, 0.0, -1.0, 1.0, -1.5, 1.5, 1e300, -1e-300, big, -big, 5e-324]
+    cases = [np.zeros(0), np.array(special), rng.normal(0, 2, 500), rng.normal(0, 2, (7, 5))]
+    cases += [np.array([np.inf, -np.inf]), np.array([np.nan]), np.array([1.0, np.inf])]
     for _ in range(300):
         a = rng.uniform(-2, 2, int(rng.integers(1, 12)))
         if rng.random() < 0.5:
             a[rng.integers(a.size)] = rng.choice([np.nan, np.inf, -np.inf, big, -big])
         cases.append(a)
     for a in cases:
-        assert all_finite(a) == bool(np.isfinite(a).all()), a
+        got = a.copy()
+        finite = bool(np.isfinite(a).all())
+        assert clip_unit_finite(got) is finite, a
+        expect = np.clip(a, -1.0, 1.0) if finite else a
+        np.testing.assert_array_equal(got.view(np.uint64), expect.view(np.uint64))

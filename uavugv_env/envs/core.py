@@ -187,6 +187,7 @@ class Core:
         self._circles = np.zeros((b, 0, 3))
         self._slot_kind = np.zeros((b, 0), dtype=np.int8)  # 0 none, 1 circle, 2 polygon
         self._has_polygon = False
+        self._all_worlds = np.arange(b, dtype=np.int64)
         if fused is None:
             fused = FUSED
         self.fused = bool(fused) and self.mode.name in FUSED_MODES
@@ -273,20 +274,15 @@ class Core:
         """Step the worlds ``index`` (None: all) with checked actions (B, 3 + 2N) in
         [-1, 1] (the front ends check and clip them), then sense and evaluate them."""
         b, n = self.batch_size, self.n
-        a = actions
+        a = np.ascontiguousarray(actions)
         uav_cmd = a[:, :3] * self._uav_speed
         ugv_cmd = a[:, 3:].reshape(b, n, 2) * self._ugv_speed
         idx = None if index is None else as_index(index, b)
         self.world.advance(uav_cmd, self._yaw_rate, ugv_cmd, idx)  # checked by the front ends
-        if idx is None:
-            self.steps += 1
-            self.action_sq[:] = mean_square(a)
-            for column in self.world.ground.step_collisions.T:  # (integers: exact, and
-                self.total_collisions += column  # 5x numpy's sum(axis=1) over 3 columns)
-        else:
-            self.steps[idx] += 1
-            self.action_sq[idx] = mean_square(a[idx])
-            self.total_collisions[idx] += self.world.ground.step_collisions[idx].sum(axis=1)
+        kernels.count_step(
+            a, self._all_worlds if idx is None else idx, self.world.ground.step_collisions,
+            self.steps, self.action_sq, self.total_collisions,
+        )  # fmt: skip
         self._after_step(idx)
 
     @property
@@ -448,7 +444,6 @@ class Core:
             [cfg.sigma_d[0], cfg.sigma_d[1], cfg.gamma_d, cam.focal_px,
              self.half_size[0], self.half_size[1]], dtype=float,
         )  # fmt: skip
-        self._all_worlds = np.arange(self.batch_size, dtype=np.intp)
         n = self.n
         self._noise_hit = np.empty((self.batch_size, n))
         self._noise_normals = np.empty((self.batch_size, 4 * n + 7))
@@ -736,12 +731,6 @@ class Core:
         out[:, 3] = self.world.uav_state.attitude[:, 2]
         out[:, 4:] = self.world.ground.poses.reshape(b, 3 * self.n)
         return out
-
-
-def mean_square(actions) -> np.ndarray:
-    """(K,) the mean squared action of (K, D) actions: ``np.mean(a ** 2, axis=1)``'s
-    operations (the same pairwise sum, then one division) without its Python wrapper."""
-    return np.add.reduce(actions * actions, axis=1) / actions.shape[1]
 
 
 def wrap_scalar(angle: float) -> float:

@@ -11,6 +11,7 @@ from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
+from ..sim.kernels import clip_unit_finite
 from .config import EnvConfig, make_env_config
 from .core import UavUgvCore
 
@@ -42,27 +43,16 @@ def validate_action(agent: str, action, shape: tuple[int, ...]) -> np.ndarray:
             f"action for {agent!r} must be an array of real numbers of shape {shape} "
             f"(got dtype {raw.dtype})"
         )
-    a = raw.astype(np.float64)
+    a = raw.astype(np.float64, order="C")
     if a.shape != shape:
         raise ValueError(f"action for {agent!r} has shape {a.shape}; expected {shape}")
-    if not all_finite(a):
+    if not clip_unit_finite(a):
         i = int(np.flatnonzero(~np.isfinite(a).ravel())[0])
         raise ValueError(
             f"action for {agent!r} has a non-finite entry [{i}] = {a.ravel()[i]!r}; "
             "actions must be finite numbers in [-1, 1]"
         )
-    return clip_unit(a)
-
-
-def all_finite(a: np.ndarray) -> bool:
-    """``np.isfinite(a).all()`` without ``ndarray.all``'s Python wrapper."""
-    return bool(np.logical_and.reduce(np.isfinite(a), axis=None))
-
-
-def clip_unit(a: np.ndarray) -> np.ndarray:
-    """``np.clip(a, -1, 1)`` of finite float64 ``a``, in place (the same values,
-    without ``np.clip``'s Python wrapper)."""
-    return np.minimum(np.maximum(a, -1.0, out=a), 1.0, out=a)
+    return a
 
 
 def check_seed(seed) -> int | None:
@@ -343,8 +333,8 @@ class UavUgvParallelEnv(ParallelEnv):
                         break
                 else:
                     flat = np.concatenate(vals, dtype=np.float64)
-                    if all_finite(flat):
-                        return clip_unit(flat)
+                    if clip_unit_finite(flat):
+                        return flat
             flat = np.zeros(3 + 2 * self.num_ugvs)
             slots = self._slots
             for agent, act in actions.items():
@@ -360,8 +350,8 @@ class UavUgvParallelEnv(ParallelEnv):
                     lo = slot[0]
                     flat[lo : lo + act.shape[0]] = act
             else:
-                if all_finite(flat):
-                    return clip_unit(flat)
+                if clip_unit_finite(flat):
+                    return flat
         return self._actions_checked(actions)
 
     def _actions_checked(self, actions: dict) -> np.ndarray:

@@ -63,9 +63,10 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from ..sim.kernels import clip_unit_finite
 from .config import EnvConfig, make_env_config
 from .core import Core
-from .parallel import all_finite, check_seed, clip_unit
+from .parallel import check_seed
 from .start import draw_starts
 
 __all__ = ["UavUgvVectorEnv"]
@@ -329,16 +330,16 @@ class UavUgvVectorEnv(VectorEnv):
             raise TypeError(
                 f"actions must be an array of real numbers of shape {shape} (got dtype {raw.dtype})"
             )
-        a = raw.astype(np.float64)
+        a = raw.astype(np.float64, order="C")
         if a.shape != shape:
             raise ValueError(f"actions has shape {a.shape}; expected {shape}")
-        if not all_finite(a):
+        if not clip_unit_finite(a):
             i, j = (int(v) for v in np.argwhere(~np.isfinite(a))[0])
             raise ValueError(
                 f"actions[{i}, {j}] = {a[i, j]!r} is not finite; actions must be finite "
                 "numbers in [-1, 1] (no world was stepped)"
             )
-        return clip_unit(a)  # (a is a new array)
+        return a  # (a new array)
 
     # --- infos --------------------------------------------------------------------
     def _info_arrays(self, index) -> dict:

@@ -68,6 +68,7 @@ from . import threads
 
 __all__ = [
     "PARALLEL_MIN_WORLDS",
+    "clip_unit_finite",
     "cos",
     "sin",
     "REWARD_PARAMS",
@@ -140,6 +141,102 @@ def _variants(factory):
     a per-world helper function called from two drivers cost ~0.4 µs a world in argument
     passing.)"""
     return njit(cache=True)(factory(range)), njit(cache=True, parallel=True)(factory(prange))
+
+
+@njit(cache=True)
+def clip_unit_finite(a) -> bool:
+    """Clip the C-contiguous float64 array ``a`` to [-1, 1] in place if every entry is
+    finite (``np.clip``'s values) and return True; return False, ``a`` untouched, if
+    one is not. (One compiled pass for the actions' check: numpy's ``isfinite``,
+    ``all`` and two clipping ufuncs cost ~3 µs for a team's action.)"""
+    flat = a.reshape(a.size)
+    for x in flat:
+        if not math.isfinite(x):
+            return False
+    for i in range(flat.size):
+        x = flat[i]
+        flat[i] = 1.0 if x > 1.0 else (-1.0 if x < -1.0 else x)
+    return True
+
+
+@njit(cache=True)
+def _pairwise_block(x, lo, n):
+    """numpy's pairwise sum of ``x[lo:lo + n]`` for n <= 128: a plain sum from 0 below 8
+    terms, else eight accumulators, combined as a tree, then the tail."""
+    if n < 8:
+        res = 0.0
+        for i in range(lo, lo + n):
+            res += x[i]
+        return res
+    r0, r1, r2, r3 = x[lo], x[lo + 1], x[lo + 2], x[lo + 3]
+    r4, r5, r6, r7 = x[lo + 4], x[lo + 5], x[lo + 6], x[lo + 7]
+    i = lo + 8
+    end = lo + n - n % 8
+    while i < end:
+        r0 += x[i]
+        r1 += x[i + 1]
+        r2 += x[i + 2]
+        r3 += x[i + 3]
+        r4 += x[i + 4]
+        r5 += x[i + 5]
+        r6 += x[i + 6]
+        r7 += x[i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    for j in range(i, lo + n):
+        res += x[j]
+    return res
+
+
+@njit(cache=True)
+def pairwise_sum(x):
+    """``np.add.reduce(x)`` of a 1-D float64 array, the same bits: numpy's pairwise
+    summation (blocks of up to 128 terms, :func:`_pairwise_block`; above, the sum of
+    the two halves, the first a multiple of 8 long), here without recursion (numba
+    cannot cache recursive functions): a stack of the nodes still to add."""
+    n = x.shape[0]
+    if n <= 128:
+        return _pairwise_block(x, 0, n)
+    task_lo = np.empty(192, np.int64)  # depth <= 60 for any int64 length
+    task_n = np.empty(192, np.int64)  # -1: add the last two values
+    vals = np.empty(64)
+    top, nv = 1, 0
+    task_lo[0], task_n[0] = 0, n
+    while top > 0:
+        top -= 1
+        lo, m = task_lo[top], task_n[top]
+        if m < 0:
+            nv -= 1
+            vals[nv - 1] += vals[nv]
+        elif m <= 128:
+            vals[nv] = _pairwise_block(x, lo, m)
+            nv += 1
+        else:
+            m2 = m // 2
+            m2 -= m2 % 8
+            task_n[top] = -1  # after both halves
+            task_lo[top + 1], task_n[top + 1] = lo + m2, m - m2  # the second half
+            task_lo[top + 2], task_n[top + 2] = lo, m2  # the first half, done first
+            top += 3
+    return vals[0]
+
+
+@njit(cache=True)
+def count_step(actions, worlds, collisions, steps, action_sq, total_collisions) -> None:
+    """The env core's per-step counters of the worlds ``worlds``, in place: ``steps``
+    + 1, ``action_sq`` the mean squared action (``np.mean(a ** 2, axis=1)``'s bits:
+    numpy's pairwise sum, :func:`pairwise_sum`) and
+    ``total_collisions`` + the step's contacts (``collisions`` (B, 3)).
+
+    ``actions`` (B, D) C-contiguous float64 (only the rows of ``worlds`` are read)."""
+    d = actions.shape[1]
+    sq = np.empty(d)
+    for w in worlds:
+        steps[w] += 1
+        for i in range(d):
+            sq[i] = actions[w, i] * actions[w, i]
+        action_sq[w] = pairwise_sum(sq) / d
+        total_collisions[w] += collisions[w, 0] + collisions[w, 1] + collisions[w, 2]
 
 
 def _out(out, shape, dtype):

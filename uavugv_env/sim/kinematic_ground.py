@@ -408,29 +408,46 @@ class BatchKinematicGround(BatchGroundOutputs):
         """:meth:`step` of checked commands (the simulator's call, which has validated
         them): ``U`` a float64 (B, N, 2) array whose rows of the stepped worlds are
         finite, ``idx`` None (every world) or an int array of distinct worlds in range."""
-        b, n = self.batch_size, self.n
+        b = self.batch_size
         if idx is not None and idx.size == b:
             idx = None
-        keep = None
-        if idx is not None:
-            keep = np.ones(b, dtype=bool)
-            keep[idx] = False
-            U = U.copy()
-            U[keep] = 0.0  # not read: the kept worlds are restored below
-            saved = [a[keep].copy() for a in self._contact_arrays()]
-            old = [a[keep].copy() for a in (self._P, self._z, self._V, self._Vp,
-                                             self._omega, self._wheel,
-                                             self._wheel_speeds, self._collisions)]  # fmt: skip
+        if idx is None:
+            points, poses = self._run_kernel(U)
+            for a in (self._wheel, self._wheel_speeds, self._collisions, points, poses):
+                a.flags.writeable = False
+            # the kernel's poses and points (the bits of _make_poses and _make_points),
+            # which every step reads
+            self._cache = {"poses": poses, "points": points}
+            return
+        keep = np.ones(b, dtype=bool)
+        keep[idx] = False
+        U = U.copy()
+        U[keep] = 0.0  # not read: the kept worlds are restored below
+        saved = [a[keep].copy() for a in self._contact_arrays()]
+        old = [a[keep].copy() for a in (self._P, self._z, self._V, self._Vp, self._omega,
+                                         self._wheel, self._wheel_speeds, self._collisions)]  # fmt: skip
+        self._run_kernel(U)
+        for a, v in zip(self._contact_arrays(), saved, strict=True):
+            a[keep] = v
+        for a, v in zip((self._P, self._z, self._V, self._Vp, self._omega, self._wheel,
+                         self._wheel_speeds, self._collisions), old, strict=True):  # fmt: skip
+            a[keep] = v
+        self._publish()
+
+    def _run_kernel(self, U) -> tuple:
+        """Step every world with the checked commands ``U``: the new state, wheel angles,
+        wheel speeds and counts (new arrays, writeable); returns the new points and
+        poses."""
+        b, n = self.batch_size, self.n
         flags = U.flags
         if not (flags.c_contiguous and flags.writeable):  # one kernel signature
             U = np.array(U, order="C")
-        k = _kernels()
         # the private state is double-buffered (its arrays are never handed out, and
         # each set keeps its float64 (B, N, 2) views); the published wheel angles, wheel
-        # speeds and counts are new arrays every step
+        # speeds, counts, points and poses are new arrays every step
         cur = self._state_views()
         spare = self._spare
-        if spare is None or spare[0].shape != (b, n):
+        if spare is None or spare[0].shape[0] != b:
             spare = _state_set(
                 *(np.empty((b, n), dtype=complex) for _ in range(4)), np.empty((b, n))
             )
@@ -441,8 +458,9 @@ class BatchKinematicGround(BatchGroundOutputs):
         poses = np.empty((b, n, 3))
         wheel0 = self._wheel.view()  # read-only whatever a copy did to the flags (one
         wheel0.flags.writeable = False  # kernel signature)
-        if b >= PARALLEL_MIN_WORLDS and threads.get_num_threads() > 1:
-            t = threads.get_num_threads()
+        k = _kernels()
+        t = threads.get_num_threads() if b >= PARALLEL_MIN_WORLDS else 1
+        if t > 1:
             threads.apply_to_numba()
             kernel, lead = k.step_parallel, (min(b // 8, 4 * t),)
         else:
@@ -457,22 +475,8 @@ class BatchKinematicGround(BatchGroundOutputs):
         self._spare = cur
         self._P, self._z, self._V, self._Vp, self._omega = spare[:5]
         self._sv = spare
-        self._wheel = wheel
-        self._wheel_speeds = speeds
-        self._collisions = collisions
-        if keep is not None:
-            for a, v in zip(self._contact_arrays(), saved, strict=True):
-                a[keep] = v
-            for a, v in zip((self._P, self._z, self._V, self._Vp, self._omega, self._wheel,
-                             self._wheel_speeds, self._collisions), old, strict=True):  # fmt: skip
-                a[keep] = v
-            self._publish()
-            return
-        # every world stepped: publish, with the kernel's poses and points (the bits of
-        # _make_poses and _make_points), which every step reads
-        for a in (wheel, speeds, collisions, points, poses):
-            a.flags.writeable = False
-        self._cache = {"poses": poses, "points": points}
+        self._wheel, self._wheel_speeds, self._collisions = wheel, speeds, collisions
+        return points, poses
 
     def _state_views(self) -> tuple:
         """The current private state ``(P, z, V, Vp, omega, P (B, N, 2), z, V, Vp)`` (float64
