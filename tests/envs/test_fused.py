@@ -249,9 +249,9 @@ def test_draw_noise_one_is_draw_noise_per_world(clutter):
         assert one.keys.flags.c_contiguous and one.encoders.flags.c_contiguous
 
 
-def test_wrap_scalar_is_wrap_angle():
-    from uavugv_env.envs.core import wrap_scalar
+def test_kernel_wrap_is_wrap_angle_at_the_edges():
     from uavugv_env.sim.geometry import wrap_angle
+    from uavugv_env.sim.kernels import _wrap
 
     rng = np.random.default_rng(0)
     pi = np.pi
@@ -259,7 +259,7 @@ def test_wrap_scalar_is_wrap_angle():
     edge += [np.nextafter(-pi, 0), np.nextafter(-pi, -4), -1e-17, 1e-17, 7.0, -7.0, 1e6]
     values = np.concatenate([edge, rng.uniform(-20, 20, 2000), rng.normal(0, 1e-16, 50)])
     expect = wrap_angle(values)
-    got = np.array([wrap_scalar(float(v)) for v in values])
+    got = np.array([_wrap(float(v)) for v in values])
     np.testing.assert_array_equal(got.view(np.uint64), expect.view(np.uint64))
 
 

@@ -84,8 +84,9 @@ def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
     clutter_count,
     sonar_noise,
     gyro_noise,
-    # the IMU's attitude (K, 3); the encoders and odometry (B, ...)
-    att,
+    imu_noise,
+    # the true attitude (B, 3); the encoders and odometry (B, ...)
+    attitude,
     wheel_angles,
     enc_last,
     enc_noise,
@@ -137,8 +138,10 @@ def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
         collisions_in: (B, 3) int64 the step's contacts; steps: (B,) int64;
             action_sq: (B,) the mean squared actions.
         hit, pixel, keys, clutter, clutter_count, sonar_noise, gyro_noise: the frame's
-            noise (``FrameNoise`` fields; keys masked or not).
-        att: (K, 3) the IMU's attitude (yaw wrapped).
+            noise (``FrameNoise`` fields; keys masked or not); imu_noise: (K, 3) the
+            IMU's standard normals.
+        attitude: (B, 3) the true (roll, pitch, yaw); the IMU reads ``attitude + σ_att
+            ξ``, yaw wrapped (``World.sense``'s ``imu_readings``).
         wheel_angles: (B, N, 2) the true wheel angles; enc_last: (B, N, 2) the last
             reading's, updated; enc_noise: (K, N, 2) the encoders' standard normals;
             wheel_geom: (r_w, L) (m); odo: (B, N, 3) the odometry poses, updated;
@@ -147,7 +150,8 @@ def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
         cam: (f, c_u, c_v, W, H, p_d, scale_u, scale_v) float64.
         sonar_prm: (lo, hi, q, lo_q, hi_q) float64: the sonar's range, quantum and
             quantized range (:func:`~uavugv_env.sim.batch.sonar_ranges`).
-        std: (σ_px, σ_sonar, σ_gyro, σ_enc) in the noise's dtype (the products round in it).
+        std: (σ_px, σ_sonar, σ_gyro, σ_enc, σ_att) in the noise's dtype (the products
+            round in it).
         task_prm: (σ_d,u, σ_d,v, γ_d, f, W/2, H/2).
         prm: :func:`~uavugv_env.sim.kernels.reward_params`.
         obstacle_range: the obstacle sensor's range (m); dt: the frame period (s).
@@ -165,7 +169,7 @@ def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
     width_all = keys.shape[1] if anonymous else 0
     f, cu, cv, cam_w, cam_h = cam[0], cam[1], cam[2], cam[3], cam[4]
     p_d, scale_u, scale_v = cam[5], cam[6], cam[7]
-    std_px, std_sonar, std_gyro, std_enc = std[0], std[1], std[2], std[3]
+    std_px, std_sonar, std_gyro, std_enc, std_att = std[0], std[1], std[2], std[3], std[4]
     wheel_r, wheel_base = wheel_geom[0], wheel_geom[1]
     s_lo, s_hi, s_q = sonar_prm[0], sonar_prm[1], sonar_prm[2]
     s_lo_q, s_hi_q = sonar_prm[3], sonar_prm[4]
@@ -241,7 +245,9 @@ def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
         for k in range(n):
             vis_c[k] = vis[canon[k]]
         # --- the IMU's rotation estimate, sonar, height, gyro -------------------------
-        roll, pitch, yaw = att[j, 0], att[j, 1], att[j, 2]
+        roll = attitude[w, 0] + np.float64(imu_noise[j, 0] * std_att)
+        pitch = attitude[w, 1] + np.float64(imu_noise[j, 1] * std_att)
+        yaw = _wrap(attitude[w, 2] + np.float64(imu_noise[j, 2] * std_att))
         cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
         yaw_w = _wrap(yaw)  # camera_rotations of wrap_angle(yaw), as the generic path
         cyw, syw = math.cos(yaw_w), math.sin(yaw_w)
@@ -285,8 +291,8 @@ def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
         height = rng_m * tilt
         est_height[w] = height
         uav_state[w, 0] = height
-        uav_state[w, 1] = att[j, 0]
-        uav_state[w, 2] = att[j, 1]
+        uav_state[w, 1] = roll
+        uav_state[w, 2] = pitch
         uav_state[w, 3] = math.cos(yaw)
         uav_state[w, 4] = math.sin(yaw)
         for i in range(3):

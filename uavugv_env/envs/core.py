@@ -465,7 +465,6 @@ class Core:
             float(x) for x in (cam.focal_px, pp[0], pp[1], cam.width_px, cam.height_px)
         )
         self._wheel_geom = np.array([cfg.sim.ugv.wheel_radius_m, cfg.sim.ugv.wheel_base_m])
-        self._imu_std = sens.imu_attitude_noise_std_rad
         # sense_worlds' constants and outputs (the core's arrays, written in place),
         # after the noise scales (_noise_std)
         self._one_head = (self._cam_prm, self._sonar_prm)
@@ -512,35 +511,31 @@ class Core:
         else:
             hit, normals, counts, clutter, keys = self._draw_batched(self._all_worlds)
             pixel, enc, sonar, imu, gyro = split_normals(normals, n)
-        # The IMU's attitude (World.sense's imu_readings: yaw wrapped).
-        att = attitude + imu * self._imu_std
-        att[0, 2] = wrap_scalar(att.item(2))
-        # Encoders and odometry (World.sense's): in the kernel, in place.
+        # The IMU, the encoders and the odometry (World.sense's): in the kernel.
         sense_worlds(
             0, 1, self._all_worlds, self._anonymous,
             pts, ground.poses, position, rotation, omega_c,
             self._circles, self._slot_kind, ground.step_collisions, self.steps, self.action_sq,
-            hit, pixel, keys, clutter, counts, sonar, gyro,
-            att, ground.wheel_angles, w._enc_last, enc, self._wheel_geom, odo,
+            hit, pixel, keys, clutter, counts, sonar, gyro, imu,
+            attitude, ground.wheel_angles, w._enc_last, enc, self._wheel_geom, odo,
             inc, wheel_inc, *self._one_head, self._noise_std(pixel.dtype), *self._one_tail,
         )  # fmt: skip
 
     def _noise_std(self, dtype) -> np.ndarray:
-        """(σ_px, σ_sonar, σ_gyro, σ_enc) in the noise's dtype (the kernel's products round
+        """(σ_px, σ_sonar, σ_gyro, σ_enc, σ_att) in the noise's dtype (the kernel's products round
         in it, as numpy's do)."""
         std = self._std.get(dtype)
         if std is None:
             cam, sens = self.config.sim.camera, self.config.sim.sensors
             std = self._std[dtype] = np.array(
                 [cam.pixel_noise_std_px, sens.sonar_noise_std_m, sens.gyro_noise_std_radps,
-                 sens.encoder_noise_std_rad], dtype=dtype,
+                 sens.encoder_noise_std_rad, sens.imu_attitude_noise_std_rad], dtype=dtype,
             )  # fmt: skip
         return std
 
     def _sense_fused(self, idx) -> None:
         """The fused :meth:`_sense` of the worlds ``idx`` (None: all), in one pass."""
         cfg = self.config
-        sens = cfg.sim.sensors
         w = self.world
         n = self.n
         worlds = self._all_worlds if idx is None else idx
@@ -572,14 +567,7 @@ class Core:
         else:
             hit, normals, counts, clutter, keys = self._draw_batched(worlds)
             pixel, enc, sonar, imu, gyro = split_normals(normals, n)
-        # The IMU's attitude (World.sense's imu_readings: yaw wrapped).
-        true_att = u.attitude if idx is None else u.attitude[idx]
-        att = true_att + imu * sens.imu_attitude_noise_std_rad
-        if k == 1:
-            att[0, 2] = wrap_scalar(att.item(2))
-        else:
-            att[:, 2] = wrap_angle(att[:, 2])
-        # Encoders and odometry (World.sense's): in the kernel, in place.
+        # The IMU, the encoders and the odometry (World.sense's): in the kernel.
         inc, wheel_inc = self._odo_out
         if noise is not None and idx is None:  # the frame, rebuilt if it is read
             self._frame_src = (sel, noise, inc, wheel_inc, w.odometry_poses)
@@ -595,8 +583,8 @@ class Core:
             *lead, worlds, self._anonymous,
             ground.point_positions, ground.poses, u.position, u.rotation, u.omega_c,
             self._circles, self._slot_kind, ground.step_collisions, self.steps, self.action_sq,
-            hit, pixel, keys, clutter, counts, sonar, gyro,
-            att, ground.wheel_angles, w._enc_last, enc, self._wheel_geom, w.odometry_poses,
+            hit, pixel, keys, clutter, counts, sonar, gyro, imu,
+            u.attitude, ground.wheel_angles, w._enc_last, enc, self._wheel_geom, w.odometry_poses,
             inc, wheel_inc,
             self._cam_prm, self._sonar_prm, std, self._task_prm, self._reward_params,
             *self._kernel_scalars,
@@ -731,13 +719,6 @@ class Core:
         out[:, 3] = self.world.uav_state.attitude[:, 2]
         out[:, 4:] = self.world.ground.poses.reshape(b, 3 * self.n)
         return out
-
-
-def wrap_scalar(angle: float) -> float:
-    """:func:`~uavugv_env.sim.geometry.wrap_angle` of one Python float (the same bits:
-    Python's ``%`` of floats is numpy's ``remainder``), without numpy's per-call cost."""
-    out = (angle + np.pi) % (2.0 * np.pi) - np.pi
-    return out - 2.0 * np.pi if out >= np.pi else out
 
 
 def draw_noise_one(gen, num_ugvs: int, visible_canonical, camera) -> FrameNoise:
