@@ -226,27 +226,38 @@ def test_one_world_fused_equals_generic_with_its_frame(mode, clutter, noise_var)
     assert generic.world.gens[0].random() == fused.world.gens[0].random()
 
 
-@pytest.mark.parametrize("clutter", [0.0, 0.7, 3.0])
-def test_draw_noise_one_is_draw_noise_per_world(clutter):
-    from uavugv_env.envs.core import draw_noise_one
-    from uavugv_env.sim.batch import draw_noise_per_world
+@pytest.mark.parametrize("clutter", [0.0, 0.7, 3.0, 25.0])
+def test_compiled_per_world_draws_are_the_generator_methods(clutter):
+    """draw_noise_per_world (numpy's C draws called from compiled code) gives the Python
+    loop's numbers and leaves each generator where the loop leaves it: 1 to 6 worlds,
+    partial views, clutter (the buffers grow at 25 a frame), shared generators."""
+    from uavugv_env.sim import _generator_kernels
+    from uavugv_env.sim.batch import draw_noise_per_world, draw_noise_per_world_reference
     from uavugv_env.sim.config import CameraConfig
 
+    assert _generator_kernels.distributions() is not None  # this numpy: the compiled path
     cam = CameraConfig(clutter_rate=clutter, detection_prob=0.6)
     vis_rng = np.random.default_rng(0)
     for seed in range(40):
-        n = 1 + seed % 5
-        vis = vis_rng.random((1, n)) < 0.7
-        g1 = np.random.default_rng(seed)
-        one = draw_noise_one(g1, n, vis, cam)
-        g = np.random.default_rng(seed)
-        ref = draw_noise_per_world([g], n, vis, cam)
-        assert g1.bit_generator.state == g.bit_generator.state  # the same draws, no more
+        n, k = 1 + seed % 5, 1 + seed % 6
+        vis = vis_rng.random((k, n)) < 0.7
+        if seed % 4 == 3:  # worlds 0 and the last share one generator
+            mine = [np.random.default_rng(seed + i) for i in range(k - 1)]
+            mine.append(mine[0])
+            ref_gens = [np.random.default_rng(seed + i) for i in range(k - 1)]
+            ref_gens.append(ref_gens[0])
+        else:
+            mine = [np.random.default_rng(seed + i) for i in range(k)]
+            ref_gens = [np.random.default_rng(seed + i) for i in range(k)]
+        got = draw_noise_per_world(mine, n, vis, cam)
+        ref = draw_noise_per_world_reference(ref_gens, n, vis, cam)
+        for a, b in zip(mine, ref_gens, strict=True):
+            assert a.bit_generator.state == b.bit_generator.state  # the same draws, no more
         for name in ref.__dataclass_fields__:
-            x, y = getattr(one, name), getattr(ref, name)
+            x, y = getattr(got, name), getattr(ref, name)
             assert x.shape == y.shape and x.dtype == y.dtype, name
             np.testing.assert_array_equal(x, y, err_msg=name)
-        assert one.keys.flags.c_contiguous and one.encoders.flags.c_contiguous
+            assert x.flags.c_contiguous, name
 
 
 def test_kernel_wrap_is_wrap_angle_at_the_edges():

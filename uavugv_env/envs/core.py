@@ -25,7 +25,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..sim import kernels, threads
-from ..sim.batch import FrameNoise, draw_noise_batched_raw, draw_noise_per_world, split_normals
+from ..sim._generator_kernels import bitgen_addresses
+from ..sim.batch import draw_noise_batched_raw, draw_noise_per_world, split_normals
 from ..sim.config import CircleObstacle
 from ..sim.geometry import wrap_angle
 from ..sim.world import World, as_index
@@ -208,6 +209,11 @@ class Core:
                 d = self.reward_terms if block is self._terms else self.metrics
                 block[i] = d[k]
                 d[k] = block[i]
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state["_bitgens"] = None  # addresses of this object's generators, not the copy's
+        return state
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
@@ -449,6 +455,7 @@ class Core:
         self._noise_normals = np.empty((self.batch_size, 4 * n + 7))
         self._odo_out = (np.empty((self.batch_size, n, 3)), np.empty((self.batch_size, n, 2)))
         self._std: dict = {}  # the kernel's noise scales, per noise dtype
+        self._bitgens = None  # (world 0's generator, its bitgen_t address) at B = 1
         self._anonymous = self.mode.name == "anonymous"
         self._kernel_scalars = (
             float(cfg.obstacle_sensing_m), float(self.world.dt), int(cfg.num_slots)
@@ -502,7 +509,11 @@ class Core:
         if w.noise == "per_world":
             out = self._proj_out  # the draws need the points in view
             kernels.project_serial(pts, position, rotation, *self._proj_args, *out)
-            noise = draw_noise_one(w.gens[0], n, out[5], self.camera.config)
+            gens = w.gens
+            cached = self._bitgens
+            if cached is None or cached[0] is not gens[0]:  # (a reseed or a copy)
+                cached = self._bitgens = (gens[0], bitgen_addresses(gens))
+            noise = draw_noise_per_world(gens, n, out[5], self.camera.config, cached[1])
             hit, pixel, keys, clutter, counts = (
                 noise.hit, noise.pixel, noise.keys, noise.clutter, noise.clutter_count
             )  # fmt: skip
@@ -556,7 +567,7 @@ class Core:
                     pts, pos, rot, cam.focal_px, cam.principal_point_px, cam.width_px,
                     cam.height_px, out,
                 )  # fmt: skip
-                noise = draw_noise_one(w.gens[worlds[0]], n, out[5], cam)
+                noise = draw_noise_per_world([w.gens[worlds[0]]], n, out[5], cam)
             else:
                 _, _, vis_c = w._project(sel)
                 noise = draw_noise_per_world([w.gens[i] for i in worlds], n, vis_c, cfg.sim.camera)
@@ -719,50 +730,6 @@ class Core:
         out[:, 3] = self.world.uav_state.attitude[:, 2]
         out[:, 4:] = self.world.ground.poses.reshape(b, 3 * self.n)
         return out
-
-
-def draw_noise_one(gen, num_ugvs: int, visible_canonical, camera) -> FrameNoise:
-    """:func:`~uavugv_env.sim.batch.draw_noise_per_world` for one world (``[gen]``), the
-    same numbers in fewer generator calls: the detector's draws in its order (hit
-    uniforms (N,), pixel normals (N, 2), the clutter count and positions, the
-    permutation), then the sonar, IMU, gyro and encoder normals in one ``(7 + 2N,)``
-    draw (numpy's ``standard_normal`` of float64 takes its values one after the other
-    from the bit generator, so one draw of 7 + 2N is the four consecutive draws).
-
-    ``visible_canonical``: (1, N) the points in view, in canonical order."""
-    n = num_ugvs
-    hit = gen.random((1, n))  # the same numbers as random(n), in the batch's shape
-    pixel = gen.standard_normal((1, n, 2))
-    p_d = camera.detection_prob
-    vis, h = visible_canonical[0].tolist(), hit[0].tolist()
-    where = [k for k in range(n) if vis[k] and h[k] < p_d]
-    lam = camera.clutter_rate
-    if lam > 0:
-        nc = int(gen.poisson(lam))
-        clutter = gen.random((1, nc, 2))
-        where.extend(range(n, n + nc))
-    else:
-        nc = 0
-        clutter = np.zeros((1, 0, 2))
-    m = len(where)
-    # (a permutation of 0 or 1 entries draws nothing: numpy's shuffle swaps i = m-1 .. 1)
-    perm = gen.permutation(m).tolist() if m > 1 else list(range(m))
-    normals = gen.standard_normal((1, 7 + 2 * n))
-    # keys[valid] = inverse(perm), as draw_detector_noise: entry perm[i] goes to place i
-    keys = [np.inf] * (n + nc)
-    for i, p in enumerate(perm):
-        keys[where[p]] = float(i)
-    return FrameNoise(
-        hit,
-        pixel,
-        clutter,
-        np.array([nc], dtype=np.int64),
-        np.array([keys]),
-        normals[0, :1],
-        normals[:, 1:4],
-        normals[:, 4:7],
-        normals[:, 7:].reshape(1, n, 2),
-    )
 
 
 def _camera_rotations(roll, pitch, yaw) -> np.ndarray:

@@ -22,12 +22,13 @@ oracles of ``tests/sim/test_kernels.py`` (``tests/sim/_batch_reference.py``).
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 
 import numpy as np
 
+from . import _generator_kernels, kernels, threads
 from . import _noise_kernels as NK
-from . import kernels, threads
 from .config import CameraConfig, SensorConfig
 from .geometry import wrap_angle
 
@@ -41,6 +42,7 @@ __all__ = [
     "draw_noise_batched",
     "draw_noise_batched_raw",
     "draw_noise_per_world",
+    "draw_noise_per_world_reference",
     "imu_readings",
     "gather_rows",
     "sonar_ranges",
@@ -139,14 +141,48 @@ def draw_detector_noise(gens, num_ugvs: int, visible_canonical, camera: CameraCo
 
 
 def draw_noise_per_world(
-    gens, num_ugvs: int, visible_canonical, camera: CameraConfig
+    gens, num_ugvs: int, visible_canonical, camera: CameraConfig, bitgens=None
 ) -> FrameNoise:
     """One frame's noise drawn from each world's generator, in the frame's order: the
-    detector's draws (:func:`draw_detector_noise`), the sonar normal, the IMU's attitude (3)
-    and gyro (3) normals, the encoder normals (N, 2).
+    detector's draws (:func:`draw_detector_noise`) world after world, then world after
+    world the sonar normal, the IMU's attitude (3) and gyro (3) normals, the encoder
+    normals (N, 2).
 
-    ``gens`` holds B generators; ``visible_canonical`` (B, N) as for the detector.
+    ``gens`` holds K generators; ``visible_canonical`` (K, N) as for the detector;
+    ``bitgens``: None or their :func:`~uavugv_env.sim._generator_kernels.bitgen_addresses`
+    (a caller that keeps its generators may keep these). Compiled (:func:`~uavugv_env.sim._generator_kernels.draw_frames`: numpy's own draws,
+    holding each generator's lock) where numpy allows it, else
+    :func:`draw_noise_per_world_reference`; the same numbers either way.
     """
+    fns = _generator_kernels.distributions()
+    if fns is None:
+        return draw_noise_per_world_reference(gens, num_ugvs, visible_canonical, camera)
+    k, n = len(gens), num_ugvs
+    hit, pixel = np.empty((k, n)), np.empty((k, n, 2))
+    counts, sonar = np.empty(k, np.int64), np.empty(k)
+    imu, gyro, enc = np.empty((k, 3)), np.empty((k, 3)), np.empty((k, n, 2))
+    vis = np.ascontiguousarray(visible_canonical, dtype=np.bool_)
+    args = (
+        fns, _generator_kernels.bitgen_addresses(gens) if bitgens is None else bitgens, n,
+        vis, float(camera.detection_prob),
+        float(camera.clutter_rate), hit, pixel, counts, sonar, imu, gyro, enc,
+    )  # fmt: skip
+    if k == 1:
+        with gens[0].bit_generator.lock:
+            clutter, keys = _generator_kernels.draw_frames(*args)
+    else:
+        with contextlib.ExitStack() as held:  # the distinct generators, in a fixed order
+            for g in sorted({id(g): g for g in gens}.values(), key=id):
+                held.enter_context(g.bit_generator.lock)
+            clutter, keys = _generator_kernels.draw_frames(*args)
+    return FrameNoise(hit, pixel, clutter, counts, keys, sonar, imu, gyro, enc)
+
+
+def draw_noise_per_world_reference(
+    gens, num_ugvs: int, visible_canonical, camera: CameraConfig
+) -> FrameNoise:
+    """:func:`draw_noise_per_world` through the ``Generator`` methods (the readable
+    reference, and the path of a numpy whose draws cannot be called from compiled code)."""
     hit, pixel, clutter, counts, keys = draw_detector_noise(
         gens, num_ugvs, visible_canonical, camera
     )
