@@ -181,6 +181,11 @@ class Core:
         self._metrics_i = np.zeros((len(_METRICS_I), b), np.int64)
         self._terms = np.zeros((len(REWARD_TERMS), b))
         self._link_blocks()
+        # info_copies' plan: the metrics (in the dict's order) among the blocks' rows,
+        # then the metrics outside the blocks
+        self._metric_extra = tuple(k for k in names if k not in _METRICS_F + _METRICS_I)
+        src = _METRICS_F + _METRICS_I + self._metric_extra
+        self._metric_order = tuple(src.index(k) for k in self.metrics)
         self.rewards = np.zeros(b)
         self._last_frame = None  # the last Frame, when one pass sensed every world
         self._frame_src = None  # or the fused pass's draws to rebuild it from
@@ -223,8 +228,8 @@ class Core:
         """``(("reward_terms", terms), ("metrics", metrics))``: new arrays of the reward
         terms and the metrics (in the dicts' order), one copy per block."""
         f, i, t = self._metrics_f.copy(), self._metrics_i.copy(), self._terms.copy()
-        rows = {**dict(zip(_METRICS_F, f, strict=True)), **dict(zip(_METRICS_I, i, strict=True))}
-        metrics = {k: rows[k] if k in rows else v.copy() for k, v in self.metrics.items()}
+        rows = [*f, *i, *(self.metrics[k].copy() for k in self._metric_extra)]
+        metrics = dict(zip(self.metrics, [rows[j] for j in self._metric_order], strict=True))
         return ("reward_terms", dict(zip(REWARD_TERMS, t, strict=True))), ("metrics", metrics)
 
     # --- starting state -----------------------------------------------------------

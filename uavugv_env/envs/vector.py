@@ -135,6 +135,9 @@ class UavUgvVectorEnv(VectorEnv):
         self._du, self._dg = core.du, core.dg
         # the vector infos' masks: one per metric and reward term, one per group
         self._n_masks = 2 + len(core.metrics) + len(core.reward_terms)
+        self._mask_keys = {
+            group: tuple("_" + k for k in arrays) for group, arrays in core.info_copies()
+        }
         self.single_observation_space = core.mode.team_space()
         self.single_action_space = spaces.Box(-1.0, 1.0, (3 + 2 * n,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, b)
@@ -372,10 +375,8 @@ class UavUgvVectorEnv(VectorEnv):
             # every mask a row of one new block (one allocation, no two masks shared)
             masks = iter(np.ones((self._n_masks, self.num_envs), bool))
             for group, arrays in self.core.info_copies():
-                sub = {}
-                for key, v in arrays.items():
-                    sub[key] = v
-                    sub["_" + key] = next(masks)
+                sub = dict(arrays)  # the values, then their masks
+                sub.update(zip(self._mask_keys[group], masks, strict=False))  # (masks: an iterator)
                 out[group] = sub
                 out["_" + group] = next(masks)
             return out

@@ -205,3 +205,27 @@ def draw_frame_tail(chunks, n, state, counts, clutter, keys) -> None:
         _tail_parallel(chunks, n, state, counts, clutter, keys)
     else:
         _tail(0, state.shape[0], n, state, counts, clutter, keys)
+
+
+@njit(cache=True)
+def draw_frames_serial(key, worlds, frames, clutter_rate, permute, hit, normals, counts):
+    """:func:`draw_frame_rows` then :func:`draw_frame_tail` on one thread, in one call:
+    world ``worlds[j]``'s frame ``frames[worlds[j]]`` into row j, then ``frames`` of the
+    worlds + 1 (``frames`` (B,) uint64, every world's count). Returns ``(clutter (K, C,
+    2), keys (K, N + C))``, C the largest count (both of width 0 without ``permute``)."""
+    k, n = worlds.shape[0], hit.shape[1]
+    mine = np.empty(k, np.uint64)
+    for j in range(k):
+        mine[j] = frames[worlds[j]]
+    state = np.empty(k, np.uint64)
+    _rows(0, k, key, worlds, mine, clutter_rate, permute, hit, normals, counts, state)
+    for j in range(k):
+        frames[worlds[j]] = mine[j] + np.uint64(1)
+    if not permute:
+        return np.zeros((k, 0, 2)), np.zeros((k, 0))
+    c_max = 0
+    for j in range(k):
+        c_max = max(c_max, counts[j])
+    clutter, keys = np.empty((k, c_max, 2)), np.empty((k, n + c_max))
+    _tail(0, k, n, state, counts, clutter, keys)
+    return clutter, keys

@@ -289,10 +289,15 @@ def draw_noise_batched_raw(
     else:
         hit, normals = out
     counts = np.empty(k, dtype=np.int64)
-    state = np.empty(k, dtype=np.uint64)
-    frames = stream.frames[w]
     chunks = _chunks(k)
     lam = float(camera.clutter_rate)
+    if chunks == 1:
+        clutter, keys = NK.draw_frames_serial(
+            stream.key, w, stream.frames, lam, permute, hit, normals, counts
+        )
+        return hit, normals, counts, clutter, keys
+    state = np.empty(k, dtype=np.uint64)
+    frames = stream.frames[w]
     NK.draw_frame_rows(chunks, stream.key, w, frames, lam, permute, hit, normals, counts, state)
     stream.frames[w] = frames + np.uint64(1)
     if not permute:
