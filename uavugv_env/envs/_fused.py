@@ -186,7 +186,10 @@ def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
     obst = np.zeros((n, 3))
     sep = poses[:, :, :2]
     row = np.zeros(obs.shape[1])
-    finite = np.zeros((n, 2))
+    finite = np.zeros((1, n, 2))
+    offs = np.empty((2, uav_off.shape[0]), np.int64)  # (UAV, UGV) part offsets (an index,
+    offs[0] = uav_off  # not an array variable per side: no reference counting per world)
+    offs[1] = ugv_off
     for j in range(lo, hi):
         w = worlds[j]
         # --- encoders and odometry (kernels.encoder_odometry) --------------------------
@@ -430,17 +433,12 @@ def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
             obst[k, 1] = o1
             obst[k, 2] = o2
         # --- the observation row ------------------------------------------------------
-        st = uav_state[w]
         for side in range(n + 1):
-            if side == 0:
-                base = 0
-                off = uav_off
-            else:
-                base = du + (side - 1) * dg
-                off = ugv_off
-            if off[_DET] >= 0:
-                c0_ = base + off[_DET]
-                c1_ = base + off[_MASK]
+            ks = 0 if side == 0 else 1
+            base = 0 if side == 0 else du + (side - 1) * dg
+            if offs[ks, _DET] >= 0:
+                c0_ = base + offs[ks, _DET]
+                c1_ = base + offs[ks, _MASK]
                 for q in range(n_slots):
                     if q < count:
                         row[c0_ + 2 * q] = det[q, 0] * scale_u
@@ -450,51 +448,54 @@ def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
                         row[c0_ + 2 * q] = 0.0
                         row[c0_ + 2 * q + 1] = 0.0
                         row[c1_ + q] = 0.0
-            if off[_FEAT] >= 0:
-                c0_ = base + off[_FEAT]
-                c1_ = base + off[_VIS]
+            if offs[ks, _FEAT] >= 0:
+                c0_ = base + offs[ks, _FEAT]
+                c1_ = base + offs[ks, _VIS]
                 for k in range(n):
                     vk = 1.0 if tvis[k] else 0.0
                     row[c0_ + 2 * k] = det[k, 0] * scale_u * vk
                     row[c0_ + 2 * k + 1] = det[k, 1] * scale_v * vk
                     row[c1_ + k] = vk
-            if off[_STATE] >= 0:
-                c0_ = base + off[_STATE]
+            if offs[ks, _STATE] >= 0:
+                c0_ = base + offs[ks, _STATE]
                 for i in range(8):
-                    row[c0_ + i] = st[i]
-            if off[_TASK] >= 0:
-                c0_ = base + off[_TASK]
+                    row[c0_ + i] = uav_state[w, i]
+            if offs[ks, _TASK] >= 0:
+                c0_ = base + offs[ks, _TASK]
                 row[c0_] = e0
                 row[c0_ + 1] = e1
                 row[c0_ + 2] = e2
             if side > 0:
                 k = side - 1
-                if off[_OWNF] >= 0:
+                if offs[ks, _OWNF] >= 0:
                     vk = 1.0 if tvis[k] else 0.0
-                    c0_ = base + off[_OWNF]
+                    c0_ = base + offs[ks, _OWNF]
                     row[c0_] = det[k, 0] * scale_u * vk
                     row[c0_ + 1] = det[k, 1] * scale_v * vk
-                    row[base + off[_OWNV]] = vk
-                if off[_REL] >= 0:
-                    c0_ = base + off[_REL]
+                    row[base + offs[ks, _OWNV]] = vk
+                if offs[ks, _REL] >= 0:
+                    c0_ = base + offs[ks, _REL]
                     row[c0_] = rel[k, 0]
                     row[c0_ + 1] = rel[k, 1]
-                if off[_ODO] >= 0:
-                    c0_ = base + off[_ODO]
+                if offs[ks, _ODO] >= 0:
+                    c0_ = base + offs[ks, _ODO]
                     row[c0_] = odo_inc[w, k, 0] / dt
                     row[c0_ + 1] = odo_inc[w, k, 2] / dt
                     row[c0_ + 2] = math.cos(odo[w, k, 2])
                     row[c0_ + 3] = math.sin(odo[w, k, 2])
-                if off[_OBST] >= 0:
-                    c0_ = base + off[_OBST]
+                if offs[ks, _OBST] >= 0:
+                    c0_ = base + offs[ks, _OBST]
                     row[c0_] = obst[k, 0]
                     row[c0_ + 1] = obst[k, 1]
                     row[c0_ + 2] = obst[k, 2]
-        # float32, clipped as np.clip does (NaN kept; x > low ? x : low, then < high)
+        # float32, clipped as np.clip does (NaN kept; x > low ? x : low, then < high),
+        # written without branches (selects, which the compiler vectorizes)
         for c in range(row.shape[0]):
             x = np.float32(row[c])
-            x = x if (x > low[c] or x != x) else low[c]
-            obs[w, c] = x if (x < high[c] or x != x) else high[c]
+            lo_c, hi_c = low[c], high[c]
+            y = x if x > lo_c else lo_c
+            y = y if y < hi_c else hi_c
+            obs[w, c] = x if x != x else y
         # --- metrics and reward (kernels.evaluate_frame) ------------------------------
         for k in range(n):  # np.nan_to_num
             for i in range(2):
@@ -505,13 +506,13 @@ def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
                     x = 1.7976931348623157e308
                 elif x == -np.inf:
                     x = -1.7976931348623157e308
-                finite[k, i] = x
+                finite[0, k, i] = x
         started = steps[w] > 0
         coll = 0
         if started:
             for i in range(collisions_in.shape[1]):
                 coll += collisions_in[w, i]
-        c_err, v_err, f_err = _frame_errors(finite, points[w], prm)
+        c_err, v_err, f_err = _frame_errors(finite, 0, points, w, prm)
         in_view = 0
         for k in range(n):
             if vis[k]:

@@ -387,9 +387,10 @@ def step_range(lo, hi, P0, z0, om0, U_in, circ_c, circ_r, poly_c, poly_rad, pa, 
             i, j = pair_i[p], pair_j[p]
             dx, dy = P0[w, j, 0] - P0[w, i, 0], P0[w, j, 1] - P0[w, i, 1]
             busy |= dx * dx + dy * dy < lim_pair2
-        counts = collisions[w]
-        counts[:] = 0
+        for i in range(collisions.shape[1]):  # (by index: a view costs two atomic
+            collisions[w, i] = 0  # reference-count updates a world)
         if busy:  # contact intervals: the motion, then the projection (last push: st[5:7])
+            counts = collisions[w]
             for _ in range(intervals):
                 _advance(st, U, sat, om0[w], per, fp, taylor)
                 _project(

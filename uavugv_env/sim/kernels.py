@@ -704,23 +704,25 @@ def reward_params(config) -> np.ndarray:
 
 
 @njit(cache=True, inline="always")
-def _frame_errors(s, p, prm):
+def _frame_errors(s, i, p, j, prm):
     """One world's (centroid error px, variance error px², formation error m²) from its
-    true features s (N, 2) (all N points) and ground points p (N, 2); ``prm`` as
-    :func:`reward_params` (shared by :func:`evaluate_frame` and the fused frame kernel)."""
-    n = s.shape[0]
+    true features ``s[i]`` (N, 2) (all N points) and ground points ``p[j]`` (N, 2);
+    ``prm`` as :func:`reward_params` (shared by :func:`evaluate_frame` and the fused
+    frame kernel; rows by index, not as views: a view is a reference count to keep, two
+    atomic operations a world)."""
+    n = s.shape[1]
     # Features' centroid and variance (all N points, in view or not).
     m0 = 0.0
     m1 = 0.0
     for k in range(n):
-        m0 += s[k, 0]
-        m1 += s[k, 1]
+        m0 += s[i, k, 0]
+        m1 += s[i, k, 1]
     m0 /= n
     m1 /= n
     sq = 0.0
     for k in range(n):
-        d0 = s[k, 0] - m0
-        d1 = s[k, 1] - m1
+        d0 = s[i, k, 0] - m0
+        d1 = s[i, k, 1] - m1
         sq += d0 * d0 + d1 * d1
     gamma = 0.5 * (sq / n)
     e0 = prm[0] - m0
@@ -731,14 +733,14 @@ def _frame_errors(s, p, prm):
     q0 = 0.0
     q1 = 0.0
     for k in range(n):
-        q0 += p[k, 0]
-        q1 += p[k, 1]
+        q0 += p[j, k, 0]
+        q1 += p[j, k, 1]
     q0 /= n
     q1 /= n
     ee = 0.0
     for k in range(n):
-        d0 = p[k, 0] - q0
-        d1 = p[k, 1] - q1
+        d0 = p[j, k, 0] - q0
+        d1 = p[j, k, 1] - q1
         e_phi = prm[5] - 0.5 * (d0 * d0 + d1 * d1)
         ee += e_phi * e_phi
     return c_err, v_err, math.sqrt(ee / n)
@@ -777,7 +779,7 @@ def _evaluate_kernel(loop):
     ):
         for b in loop(s.shape[0]):
             n = s.shape[1]
-            c_err, v_err, f_err = _frame_errors(s[b], p[b], prm)
+            c_err, v_err, f_err = _frame_errors(s, b, p, b, prm)
             count = 0
             for k in range(n):
                 if vis[b, k]:

@@ -327,8 +327,9 @@ class BatchKinematicGround(BatchGroundOutputs):
         idx = as_index(index, self.batch_size)
         k = idx.size
         p, obs = check_batch_reset(self.config, k, poses, obstacles)
-        for name in ("_P", "_z", "_Vp", "_V", "_omega", "_wheel", "_wheel_speeds", "_collisions"):
-            setattr(self, name, getattr(self, name).copy())  # published arrays stay unchanged
+        for name in ("_wheel", "_wheel_speeds", "_collisions"):  # published arrays stay
+            setattr(self, name, getattr(self, name).copy())  # unchanged (the private
+        # state, P z V Vp omega, is never handed out: its reset rows are written in place)
         for j, w in enumerate(idx):
             self.obstacles[w] = obs[j]
         kc = max(
