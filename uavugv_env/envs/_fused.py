@@ -67,7 +67,7 @@ def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
     anonymous,
     # world state (B, ...) arrays
     points,
-    poses,
+    positions,
     cam_pos,
     rot,
     omega,
@@ -132,7 +132,7 @@ def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
         worlds: (K,) int64 world indices; noise and numpy-side rows j belong to
             ``worlds[j]``.
         anonymous: True for the ``anonymous`` mode, False for ``known_ids``.
-        points: (B, N, 2) the UGVs' points; poses: (B, N, 3) their poses.
+        points: (B, N, 2) the UGVs' points; positions: (B, N, 2) their axle positions.
         cam_pos, rot, omega: (B, 3), (B, 3, 3), (B, 3) the UAVs' position, R_c, ω_c.
         circles: (B, S, 3) circle slots; kind: (B, S) int8 (0 empty, 1 circle).
         collisions_in: (B, 3) int64 the step's contacts; steps: (B,) int64;
@@ -184,7 +184,7 @@ def sense_worlds(  # noqa: PLR0912, PLR0913, PLR0915
     tvis = np.zeros(n, dtype=np.bool_)
     rel = np.zeros((n, 2))
     obst = np.zeros((n, 3))
-    sep = poses[:, :, :2]
+    sep = positions
     row = np.zeros(obs.shape[1])
     finite = np.zeros((1, n, 2))
     offs = np.empty((2, uav_off.shape[0]), np.int64)  # (UAV, UGV) part offsets (an index,

@@ -530,7 +530,7 @@ class Core:
         # The IMU, the encoders and the odometry (World.sense's): in the kernel.
         sense_worlds(
             0, 1, self._all_worlds, self._anonymous,
-            pts, ground.poses, position, rotation, omega_c,
+            pts, ground.positions, position, rotation, omega_c,
             self._circles, self._slot_kind, ground.step_collisions, self.steps, self.action_sq,
             hit, pixel, keys, clutter, counts, sonar, gyro, imu,
             attitude, ground.wheel_angles, w._enc_last, enc, self._wheel_geom, odo,
@@ -597,7 +597,7 @@ class Core:
             kernel, lead = sense_worlds, (0, k)
         kernel(
             *lead, worlds, self._anonymous,
-            ground.point_positions, ground.poses, u.position, u.rotation, u.omega_c,
+            ground.point_positions, ground.positions, u.position, u.rotation, u.omega_c,
             self._circles, self._slot_kind, ground.step_collisions, self.steps, self.action_sq,
             hit, pixel, keys, clutter, counts, sonar, gyro, imu,
             u.attitude, ground.wheel_angles, w._enc_last, enc, self._wheel_geom, w.odometry_poses,

@@ -109,17 +109,17 @@ def _midpoint_robot(x, y, c0, s0, u1, u2, om, substeps, dt, b, c, v_top, taylor)
     return x, y, c0, s0
 
 
-@njit(cache=True)
-def _advance(st, U, sat, om, substeps, fp, taylor):
-    """One world's robots over ``substeps`` physics steps; state rows of ``st``:
-    |u|, x, y, cos θ, sin θ (in place)."""
+@njit(cache=True, inline="always")
+def _advance(st, U, sat, om0, w, substeps, fp, taylor):
+    """World w's robots over ``substeps`` physics steps (``om0[w]`` their turn rates
+    before); state rows of ``st``: |u|, x, y, cos θ, sin θ (in place)."""
     b, c, v_top, dt = fp[1], fp[2], fp[3], fp[9]
     duration = substeps * dt
     k_free = -duration / b
     for k in range(U.shape[0]):
         if sat[k]:
             x, y, c1, s1 = _midpoint_robot(st[1, k], st[2, k], st[3, k], st[4, k], U[k, 0],
-                                           U[k, 1], om[k], substeps, dt, b, c, v_top, taylor)  # fmt: skip
+                                           U[k, 1], om0[w, k], substeps, dt, b, c, v_top, taylor)  # fmt: skip
         else:
             x, y, c1, s1 = _free_robot(st[1, k], st[2, k], st[3, k], st[4, k], U[k, 0],
                                        U[k, 1], st[0, k], duration, k_free, b)  # fmt: skip
@@ -135,23 +135,26 @@ def _unit(dx, dy, dist):
     return dx * inv, dy * inv
 
 
-@njit(cache=True)
-def _detect(px, py, w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp,
+@njit(cache=True, inline="always")
+def _detect(st, w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp,
             g_pair, d_pair, g_circ, d_circ, g_poly, d_poly, g_wall):  # fmt: skip
-    """Gaps (negative = overlap) and push directions of every contact pair of world w,
-    into the given buffers; returns the smallest gap."""
+    """Gaps (negative = overlap) and push directions of every contact pair of world w
+    (positions: rows 1 and 2 of ``st``), into the given buffers; returns the smallest
+    gap. (Inlined, and every array is read by index, not through a row view: a view
+    or a call's array argument costs two atomic reference-count updates, which made
+    most of the contact path's time.)"""
     r, half = fp[0], fp[6]
-    n = px.size
+    n = st.shape[1]
     low = np.inf
     for p in range(pair_i.size):
         i, j = pair_i[p], pair_j[p]
-        dx, dy = px[j] - px[i], py[j] - py[i]
+        dx, dy = st[1, j] - st[1, i], st[2, j] - st[2, i]
         dist = _norm(dx, dy)
         g_pair[p] = dist - 2 * r
         d_pair[p, 0], d_pair[p, 1] = _unit(dx, dy, dist)
         low = min(low, g_pair[p])
     for k in range(n):
-        x, y = px[k], py[k]
+        x, y = st[1, k], st[2, k]
         for m in range(circ_r.shape[1]):
             dx, dy = x - circ_c[w, m, 0], y - circ_c[w, m, 1]
             dist = _norm(dx, dy)
@@ -190,19 +193,20 @@ def _detect(px, py, w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp,
     return low
 
 
-@njit(cache=True)
-def _project(px, py, w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp, max_iter,
-             in_pair, in_circ, in_poly, in_wall, counts, pwx, pwy, work, g_pair, d_pair,
+@njit(cache=True, inline="always")
+def _project(st, w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp, max_iter,
+             in_pair, in_circ, in_poly, in_wall, collisions, work, g_pair, d_pair,
              g_circ, d_circ, g_poly, d_poly, g_wall, pre_pair, pre_circ, pre_poly,
              pre_wall):  # fmt: skip
-    """Remove the overlaps of world w (positions in place): Jacobi iterations, then the
-    contact states and begins (added to ``counts``); the total push into (pwx, pwy).
-    The other arrays are scratch buffers (:func:`step_range`)."""
+    """Remove the overlaps of world w (positions: rows 1 and 2 of ``st``, in place):
+    Jacobi iterations, then the contact states and begins (added to
+    ``collisions[w]``); the total push into rows 5 and 6. The other arrays are scratch
+    buffers (:func:`step_range`); rows by index, as :func:`_detect`."""
     r_slop = fp[7]
     half = fp[6]
-    n, m = px.size, pair_i.size
+    n, m = st.shape[1], pair_i.size
     kc, kp = circ_r.shape[1], pl2.shape[1]
-    low = _detect(px, py, w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp,
+    low = _detect(st, w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp,
                   g_pair, d_pair, g_circ, d_circ, g_poly, d_poly, g_wall)  # fmt: skip
     # the contacts before projection (overlaps after the motion)
     for p in range(m):
@@ -214,40 +218,41 @@ def _project(px, py, w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp, max
             pre_poly[k, q] = g_poly[k, q] < 0.0
         for q in range(4):
             pre_wall[k, q] = g_wall[k, q] < 0.0
-    x0, y0 = work[0], work[1]
-    sx, sy = work[2], work[3]  # pair sums of the Jacobi push
-    cx, cy = work[4], work[5]  # circle sums
-    x0[:] = px
-    y0[:] = py
+    # work rows: 0, 1 the positions before; 2, 3 the pair sums of the Jacobi push;
+    # 4, 5 the circle sums
+    for k in range(n):
+        work[0, k] = st[1, k]
+        work[1, k] = st[2, k]
     fresh = True  # the gaps are those of the current positions
     if low < -_TOL:
         for _ in range(max_iter):
             if not fresh:
-                low = _detect(px, py, w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp,
+                low = _detect(st, w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp,
                               g_pair, d_pair, g_circ, d_circ, g_poly, d_poly, g_wall)  # fmt: skip
                 fresh = True
             if not low < -_TOL:
                 break
-            sx[:] = 0.0
-            sy[:] = 0.0
+            for k in range(n):
+                work[2, k] = 0.0
+                work[3, k] = 0.0
             for p in range(m):  # half the overlap each, summed per robot in pair order
                 pen = max(-g_pair[p], 0.0) * 0.5
                 hx, hy = pen * d_pair[p, 0], pen * d_pair[p, 1]
                 i, j = pair_i[p], pair_j[p]
-                sx[j] += hx
-                sy[j] += hy
-                sx[i] += -hx
-                sy[i] += -hy
+                work[2, j] += hx
+                work[3, j] += hy
+                work[2, i] += -hx
+                work[3, i] += -hy
             for k in range(n):
-                dx, dy = sx[k], sy[k]
+                dx, dy = work[2, k], work[3, k]
                 if kc:
-                    cx[k], cy[k] = 0.0, 0.0
+                    work[4, k], work[5, k] = 0.0, 0.0
                     for q in range(kc):
                         pen = max(-g_circ[k, q], 0.0)
-                        cx[k] += pen * d_circ[k, q, 0]
-                        cy[k] += pen * d_circ[k, q, 1]
-                    dx += cx[k]
-                    dy += cy[k]
+                        work[4, k] += pen * d_circ[k, q, 0]
+                        work[5, k] += pen * d_circ[k, q, 1]
+                    dx += work[4, k]
+                    dy += work[5, k]
                 if kp:
                     ex, ey = 0.0, 0.0
                     for q in range(kp):
@@ -256,37 +261,37 @@ def _project(px, py, w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp, max
                         ey += pen * d_poly[k, q, 1]
                     dx += ex
                     dy += ey
-                px[k] = min(max(px[k] + dx, -half), half)
-                py[k] = min(max(py[k] + dy, -half), half)
+                st[1, k] = min(max(st[1, k] + dx, -half), half)
+                st[2, k] = min(max(st[2, k] + dy, -half), half)
             fresh = False
     if not fresh:  # the gaps after the last push
-        _detect(px, py, w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp,
+        _detect(st, w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp,
                 g_pair, d_pair, g_circ, d_circ, g_poly, d_poly, g_wall)  # fmt: skip
     # contact states: overlapped after the motion, or in contact before and still within
     # the slop after the projection; a begin is a new contact
     for p in range(m):
         new = pre_pair[p] or (in_pair[w, p] and g_pair[p] <= r_slop)
         if new and not in_pair[w, p]:
-            counts[0] += 1
+            collisions[w, 0] += 1
         in_pair[w, p] = new
     for k in range(n):
         for q in range(kc):
             new = pre_circ[k, q] or (in_circ[w, k, q] and g_circ[k, q] <= r_slop)
             if new and not in_circ[w, k, q]:
-                counts[1] += 1
+                collisions[w, 1] += 1
             in_circ[w, k, q] = new
         for q in range(kp):
             new = pre_poly[k, q] or (in_poly[w, k, q] and g_poly[k, q] <= r_slop)
             if new and not in_poly[w, k, q]:
-                counts[1] += 1
+                collisions[w, 1] += 1
             in_poly[w, k, q] = new
         for q in range(4):
             new = pre_wall[k, q] or (in_wall[w, k, q] and g_wall[k, q] <= r_slop)
             if new and not in_wall[w, k, q]:
-                counts[2] += 1
+                collisions[w, 2] += 1
             in_wall[w, k, q] = new
-        pwx[k] = px[k] - x0[k]
-        pwy[k] = py[k] - y0[k]
+        st[5, k] = st[1, k] - work[0, k]
+        st[6, k] = st[2, k] - work[1, k]
 
 
 @njit(cache=True, inline="always")
@@ -312,12 +317,12 @@ def poses_of(P, z, out):
 def step_range(lo, hi, P0, z0, om0, U_in, circ_c, circ_r, poly_c, poly_rad, pa, pe, pn,
                 pl2, pair_i, pair_j, fp, ip, in_pair, in_circ, in_poly, in_wall,
                 wheel0, P1, z1, V, Vp, omega, wheel1, speeds, collisions,
-                points, poses):  # fmt: skip
+                points):  # fmt: skip
     """Advance the worlds lo..hi-1 one control period each (module docstring).
 
     ``points`` (B, N, 2) gets the points B, ``P + b z`` in the operations of numpy's
-    complex ``P + b * z`` (``b`` taken as ``b + 0j``), so the same bits; ``poses``
-    (B, N, 3) the poses ``(x, y, θ)`` (:func:`poses_of`'s).
+    complex ``P + b * z`` (``b`` taken as ``b + 0j``), so the same bits (the poses'
+    headings are left to :func:`poses_of`, for the callers that read them).
 
     One set of scratch buffers serves every world (each overwrites them before reading
     them). The common case, a world the broad phase clears, runs inline here."""
@@ -387,17 +392,16 @@ def step_range(lo, hi, P0, z0, om0, U_in, circ_c, circ_r, poly_c, poly_rad, pa, 
             i, j = pair_i[p], pair_j[p]
             dx, dy = P0[w, j, 0] - P0[w, i, 0], P0[w, j, 1] - P0[w, i, 1]
             busy |= dx * dx + dy * dy < lim_pair2
-        for i in range(collisions.shape[1]):  # (by index: a view costs two atomic
-            collisions[w, i] = 0  # reference-count updates a world)
+        for i in range(collisions.shape[1]):  # (by index, as in _project)
+            collisions[w, i] = 0
         if busy:  # contact intervals: the motion, then the projection (last push: st[5:7])
-            counts = collisions[w]
             for _ in range(intervals):
-                _advance(st, U, sat, om0[w], per, fp, taylor)
+                _advance(st, U, sat, om0, w, per, fp, taylor)
                 _project(
-                    st[1], st[2], w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp,
-                    max_iter, in_pair, in_circ, in_poly, in_wall, counts, st[5], st[6], work,
-                    g_pair, d_pair, g_circ, d_circ, g_poly, d_poly, g_wall, pre_pair,
-                    pre_circ, pre_poly, pre_wall,
+                    st, w, circ_c, circ_r, pa, pe, pn, pl2, pair_i, pair_j, fp, max_iter,
+                    in_pair, in_circ, in_poly, in_wall, collisions, work, g_pair, d_pair,
+                    g_circ, d_circ, g_poly, d_poly, g_wall, pre_pair, pre_circ, pre_poly,
+                    pre_wall,
                 )  # fmt: skip
         else:
             for k in range(n):
@@ -439,7 +443,6 @@ def step_range(lo, hi, P0, z0, om0, U_in, circ_c, circ_r, poly_c, poly_rad, pa, 
             z1[w, k, 0], z1[w, k, 1] = c1, s1
             points[w, k, 0] = x + (b * c1 - 0.0 * s1)
             points[w, k, 1] = y + (b * s1 + 0.0 * c1)
-            poses[w, k, 0], poses[w, k, 1], poses[w, k, 2] = x, y, _heading(c1, s1)
             # encoders: travel along the mid-frame heading and the turn, clipped
             c0, s0 = z0[w, k, 0], z0[w, k, 1]
             turn = math.atan2(s1 * c0 - c1 * s0, c1 * c0 + s1 * s0) * half_base
@@ -459,7 +462,7 @@ def step_range(lo, hi, P0, z0, om0, U_in, circ_c, circ_r, poly_c, poly_rad, pa, 
 def step_parallel(chunks, P0, z0, om0, U, circ_c, circ_r, poly_c, poly_rad, pa, pe, pn,
                   pl2, pair_i, pair_j, fp, ip, in_pair, in_circ, in_poly, in_wall,
                   wheel0, P1, z1, V, Vp, omega, wheel1, speeds, collisions,
-                  points, poses):  # fmt: skip
+                  points):  # fmt: skip
     """Every world, in ``chunks`` contiguous runs of worlds over numba's threads
     (``prange``); which thread runs a world never changes its result."""
     b = P0.shape[0]
@@ -467,4 +470,4 @@ def step_parallel(chunks, P0, z0, om0, U, circ_c, circ_r, poly_c, poly_rad, pa, 
         step_range(i * b // chunks, (i + 1) * b // chunks, P0, z0, om0, U, circ_c, circ_r,
                     poly_c, poly_rad, pa, pe, pn, pl2, pair_i, pair_j, fp, ip, in_pair,
                     in_circ, in_poly, in_wall, wheel0, P1, z1, V, Vp, omega, wheel1,
-                    speeds, collisions, points, poses)  # fmt: skip
+                    speeds, collisions, points)  # fmt: skip

@@ -940,6 +940,17 @@ class BatchGroundOutputs:
         return self._output("poses")
 
     @property
+    def positions(self) -> np.ndarray:
+        """(B, N, 2) axle positions (x, y), the poses' first two columns; read-only, and
+        possibly a view of the ground's state that its next step or reset overwrites
+        (for readers within a step; keep :attr:`poses`)."""
+        return self._output("poses")[..., :2]
+
+    def pose_rows(self, idx) -> np.ndarray:
+        """(k, N, 3) the poses of the worlds ``idx`` (a new array)."""
+        return self.poses[idx]
+
+    @property
     def point_positions(self) -> np.ndarray:
         """(B, N, 2) positions of the points B = axle + b (cos θ, sin θ); read-only."""
         return self._output("points")

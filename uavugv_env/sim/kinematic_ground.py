@@ -413,12 +413,12 @@ class BatchKinematicGround(BatchGroundOutputs):
         if idx is not None and idx.size == b:
             idx = None
         if idx is None:
-            points, poses = self._run_kernel(U)
-            for a in (self._wheel, self._wheel_speeds, self._collisions, points, poses):
+            points = self._run_kernel(U)
+            for a in (self._wheel, self._wheel_speeds, self._collisions, points):
                 a.flags.writeable = False
-            # the kernel's poses and points (the bits of _make_poses and _make_points),
-            # which every step reads
-            self._cache = {"poses": poses, "points": points}
+            # the kernel's points (the bits of _make_points), which every step reads; the
+            # poses' headings (an atan2 a robot) only when read
+            self._cache = {"points": points}
             return
         keep = np.ones(b, dtype=bool)
         keep[idx] = False
@@ -437,8 +437,7 @@ class BatchKinematicGround(BatchGroundOutputs):
 
     def _run_kernel(self, U) -> tuple:
         """Step every world with the checked commands ``U``: the new state, wheel angles,
-        wheel speeds and counts (new arrays, writeable); returns the new points and
-        poses."""
+        wheel speeds and counts (new arrays, writeable); returns the new points."""
         b, n = self.batch_size, self.n
         flags = U.flags
         if not (flags.c_contiguous and flags.writeable):  # one kernel signature
@@ -456,7 +455,6 @@ class BatchKinematicGround(BatchGroundOutputs):
         speeds = np.empty((b, n, 2))
         collisions = np.empty((b, 3), dtype=np.int64)
         points = np.empty((b, n, 2))
-        poses = np.empty((b, n, 3))
         wheel0 = self._wheel.view()  # read-only whatever a copy did to the flags (one
         wheel0.flags.writeable = False  # kernel signature)
         k = _kernels()
@@ -471,13 +469,13 @@ class BatchKinematicGround(BatchGroundOutputs):
             self._pair_i, self._pair_j, self._fp, self._ip,
             self._in_pair, self._in_circ, self._in_poly, self._in_wall, wheel0,
             spare[5], spare[6], spare[7], spare[8], spare[4], wheel, speeds, collisions,
-            points, poses,
+            points,
         )  # fmt: skip
         self._spare = cur
         self._P, self._z, self._V, self._Vp, self._omega = spare[:5]
         self._sv = spare
         self._wheel, self._wheel_speeds, self._collisions = wheel, speeds, collisions
-        return points, poses
+        return points
 
     def _state_views(self) -> tuple:
         """The current private state ``(P, z, V, Vp, omega, P (B, N, 2), z, V, Vp)`` (float64
@@ -526,6 +524,22 @@ class BatchKinematicGround(BatchGroundOutputs):
         if a is None:
             a = self._cache[key] = _readonly(make())
         return a
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(B, N, 2) axle positions: a read-only view of the state, which the next step
+        or reset overwrites (:attr:`BatchGroundOutputs.positions`)."""
+        v = self._state_views()[5].view()
+        v.flags.writeable = False
+        return v
+
+    def pose_rows(self, idx) -> np.ndarray:
+        """(k, N, 3) the poses of the worlds ``idx``, computed for those rows only."""
+        cached = self._cache.get("poses")
+        if cached is not None:
+            return cached[idx]
+        P, z = (a[idx].view(np.float64).reshape(-1, self.n, 2) for a in (self._P, self._z))
+        return _kernels().poses_of(P, z, np.empty((P.shape[0], self.n, 3)))
 
     def _make_poses(self) -> np.ndarray:
         sv = self._state_views()

@@ -285,7 +285,7 @@ class World:
         self.uav.reset(idx, pos, yaw, self._all_rng())
         self._uav_state = None
         self._enc_last[idx] = self.ground.wheel_angles[idx]
-        self.odometry_poses[idx] = self.ground.poses[idx]
+        self.odometry_poses[idx] = self.ground.pose_rows(idx)
         self.steps[idx] = 0
 
     # --- step -------------------------------------------------------------------------
