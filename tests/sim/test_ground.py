@@ -443,10 +443,12 @@ def test_reset_places_and_clears():
     )
 
 
-def test_bound_substep_calls_give_the_public_calls_bits():
-    """The substeps through ``_BulkSpace`` (pymunk's native calls bound once) and through
-    pymunk's public ``set_space_bodies`` / ``Space.step`` / ``get_space_bodies`` give
-    the same bits, over a run with UGV-UGV contacts away from the walls."""
+def test_bound_substep_calls_give_the_public_calls_bits(monkeypatch):
+    """The substeps through ``_BulkSpace`` (pymunk's native calls, made from compiled
+    code: ``_pymunk_kernels.substeps``) and through pymunk's public
+    ``set_space_bodies`` / ``Space.step`` / ``get_space_bodies`` give the same bits,
+    over a run with UGV-UGV contacts (their Python callbacks count them) away from the
+    walls."""
     from uavugv_env.sim import ground as ground_mod
 
     if not ground_mod._FAST_BULK:
@@ -455,10 +457,11 @@ def test_bound_substep_calls_give_the_public_calls_bits():
     fast, public = world(3, arena=6.0), world(3, arena=6.0)
     for w in (fast, public):
         w.reset(poses, ())
-    bound = fast._bulk
     calls = []
-    each = bound._each  # the native body iteration: a read, then a write and a read per substep
-    bound._each = lambda *a: calls.append(1) or each(*a)
+    compiled = ground_mod._substeps()
+    monkeypatch.setattr(
+        ground_mod, "_substeps", lambda: lambda *a: calls.append(1) or compiled(*a)
+    )
     rng = np.random.default_rng(3)
     contacts = 0
     for t in range(40):
@@ -471,5 +474,5 @@ def test_bound_substep_calls_give_the_public_calls_bits():
         assert fast.wheel_angles.tobytes() == public.wheel_angles.tobytes(), t
         assert fast.step_collisions == public.step_collisions, t
         contacts += fast.step_collisions["ugv_ugv"]
-    assert len(calls) == 40 * (1 + 2 * fast.substeps)  # every step through the bound calls
+    assert len(calls) == 40  # every step of `fast` through the compiled substeps
     assert contacts > 0

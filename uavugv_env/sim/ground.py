@@ -358,6 +358,21 @@ class _BulkSpace:
         self._set_data.fields = _SET_FIELDS.value
         self._set_data.floatArray = put._float_arr
         self._set_data.intArray = put._int_arr
+        # the same calls from compiled code (_pymunk_kernels.substeps): their addresses,
+        # and int32 views of the records' counts (a record's first field)
+        def address(p) -> int:
+            return int(ffi.cast("uintptr_t", p))
+
+        self.addresses = np.array(
+            [address(ffi.addressof(lib, "cpSpaceEachBody")),
+             address(ffi.addressof(lib, "cpSpaceStep")), address(self._cp),
+             address(self._get_fn), address(self._get_data), address(self._set_fn),
+             address(self._set_data)], dtype=np.uintp,
+        )  # fmt: skip
+        self.counts = tuple(
+            np.frombuffer(ffi.buffer(a, 4), dtype=np.int32)
+            for a in (put._float_arr, get._float_arr, get._int_arr)
+        )
 
 
 def _has_fast_bulk() -> bool:
@@ -373,6 +388,17 @@ def _has_fast_bulk() -> bool:
 
 #: Substeps through :class:`_BulkSpace` (else through pymunk's public calls).
 _FAST_BULK = _has_fast_bulk()
+_SUBSTEPS: list = []
+
+
+def _substeps():
+    """:func:`uavugv_env.sim._pymunk_kernels.substeps` (imported at the first use: that
+    module compiles this one's drive law)."""
+    if not _SUBSTEPS:
+        from ._pymunk_kernels import substeps
+
+        _SUBSTEPS.append(substeps)
+    return _SUBSTEPS[0]
 
 
 def _drive_py(state, body_rows, control_rows, u, lead, offset_b, half_base, inv_r, w_max, out):
@@ -423,9 +449,16 @@ def _clear_of_walls(poses: np.ndarray, velocities: np.ndarray, consts: tuple) ->
     :func:`_broad_phase` would mark as near a wall: a conservative test in Python floats
     (``|vx| + |vy|`` bounds the speed, with 1e-9 m to spare; ``False`` leaves the
     decision to :func:`_broad_phase`). ``consts``: :func:`_ground_constants`."""
-    inner, travel, max_speed = consts[:3]
-    for (x, y, _), (vx, vy, _) in zip(poses.tolist(), velocities.tolist(), strict=True):
-        if max(abs(x), abs(y)) > inner - travel * max(abs(vx) + abs(vy), max_speed) - 1e-9:
+    return _clear_kernel(poses, velocities, consts[0], consts[1], consts[2])
+
+
+@njit(cache=True)
+def _clear_kernel(poses, velocities, inner, travel, max_speed):
+    """:func:`_clear_of_walls`' test, compiled (the same float64 operations)."""
+    for k in range(poses.shape[0]):
+        x, y = poses[k, 0], poses[k, 1]
+        speed = max(abs(velocities[k, 0]) + abs(velocities[k, 1]), max_speed)
+        if max(abs(x), abs(y)) > inner - travel * speed - 1e-9:
             return False
     return True
 
@@ -792,25 +825,11 @@ class GroundWorld:
         rows, controls = self._body_rows, self._control_rows
         bulk = self._bulk
         if bulk is not None and not near:  # the common case: no robot near a wall/obstacle
-            # _BulkSpace's calls (its docstring)
-            each, cp, native_step = bulk._each, bulk._cp, bulk._step
-            set_fn, set_data, put_arr = bulk._set_fn, bulk._set_data, bulk._put_arr
-            get_fn, get_data, get_arr, get_int = (
-                bulk._get_fn, bulk._get_data, bulk._get_arr, bulk._get_int
+            # _BulkSpace's calls (its docstring), every substep in one compiled call
+            _substeps()(
+                bulk.addresses, *bulk.counts, self.substeps, dt, state, rows, controls, u,
+                lead, b, half_base, inv_r, w_max, out,
             )  # fmt: skip
-            get_arr.num = 0  # _read_bodies
-            get_int.num = 0
-            each(cp, get_fn, get_data)
-            for _ in range(self.substeps):
-                _drive(state, rows, controls, u, lead, b, half_base, inv_r, w_max, out)
-                num = put_arr.num
-                put_arr.num = 0
-                each(cp, set_fn, set_data)
-                put_arr.num = num
-                native_step(cp, dt)
-                get_arr.num = 0
-                get_int.num = 0
-                each(cp, get_fn, get_data)
             return
         self._read_bodies()
         for _ in range(self.substeps):
@@ -1032,7 +1051,7 @@ class PymunkGrounds(BatchGroundOutputs):
 
     def _publish(self) -> None:
         for name in _PUBLISHED:
-            _readonly(getattr(self, name))
+            getattr(self, name).flags.writeable = False
 
     def __setstate__(self, state) -> None:
         self.__dict__.update(state)
