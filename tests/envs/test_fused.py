@@ -268,7 +268,12 @@ def test_kernel_wrap_is_wrap_angle_at_the_edges():
     pi = np.pi
     edge = [0.0, -0.0, pi, -pi, 2 * pi, -2 * pi, 3 * pi, np.nextafter(pi, 0), 1e-300]
     edge += [np.nextafter(-pi, 0), np.nextafter(-pi, -4), -1e-17, 1e-17, 7.0, -7.0, 1e6]
-    values = np.concatenate([edge, rng.uniform(-20, 20, 2000), rng.normal(0, 1e-16, 50)])
+    # a few ulps around every multiple of π from -7π to 7π (the edges of _wrap's
+    # branches: (a + π) at 0 and ±2π)
+    near = [np.nextafter(k * pi, d * np.inf) if j else k * pi
+            for k in range(-7, 8) for d in (-1, 1) for j in range(2)]  # fmt: skip
+    near += [x + d * np.spacing(x) * i for x in near for d in (-1, 1) for i in range(1, 4)]
+    values = np.concatenate([edge, near, rng.uniform(-20, 20, 2000), rng.normal(0, 1e-16, 50)])
     expect = wrap_angle(values)
     got = np.array([_wrap(float(v)) for v in values])
     np.testing.assert_array_equal(got.view(np.uint64), expect.view(np.uint64))

@@ -917,10 +917,23 @@ def relative_ground_positions(features, visible, height, rot, out=None):
 
 @njit(cache=True)
 def _wrap(a):
-    """:func:`~.geometry.wrap_angle` of a scalar: to [-π, π)."""
-    out = (a + np.pi) % (2.0 * np.pi) - np.pi
+    """:func:`~.geometry.wrap_angle` of a scalar: to [-π, π). ``(a + π) mod 2π`` without
+    the C library's ``fmod`` where it is exact without it (``fmod(x, 2π) = x`` for
+    ``|x| < 2π``; the remainder then adds 2π to a negative x, and is +0 at x = ±0), the
+    same bits as numpy's ``remainder``."""
+    x = a + np.pi
+    two_pi = 2.0 * np.pi
+    if 0.0 < x < two_pi:
+        m = x
+    elif -two_pi < x < 0.0:
+        m = x + two_pi
+    elif x == 0.0:
+        m = 0.0
+    else:
+        m = x % two_pi
+    out = m - np.pi
     if out >= np.pi:
-        out -= 2.0 * np.pi
+        out -= two_pi
     return out
 
 

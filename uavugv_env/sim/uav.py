@@ -488,7 +488,9 @@ class BatchKinematicUAV(_BatchUAV):
         cfg = self.config
         drift = cfg.drift_tilt_std_rad > 0
         a = c = 0.0
-        noise = np.empty((idx.size, 0))
+        noise = _NO_NOISE.get(idx.size)
+        if noise is None:  # (k, 0): no data, only the kernel's signature
+            noise = _NO_NOISE.setdefault(idx.size, np.empty((idx.size, 0)))
         if drift:
             a = np.exp(-dt / cfg.drift_time_constant_s)
             c = float(np.sqrt(1.0 - a * a) * cfg.drift_tilt_std_rad)
@@ -508,6 +510,7 @@ class BatchKinematicUAV(_BatchUAV):
 
 
 _WORLD0 = np.zeros(1, dtype=np.int64)
+_NO_NOISE: dict = {}  # (k, 0) float64 arrays, by k: the tilt noise without drift
 
 
 class UAVWorldView:
