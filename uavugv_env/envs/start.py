@@ -38,7 +38,7 @@ from ..scenarios.placement import (
     sample_poses_reference,
     sample_worlds,
 )
-from ..sim import CircleObstacle, PinholeCamera, PolygonObstacle
+from ..sim import CircleObstacle, PinholeCamera, PolygonObstacle, _generator_kernels
 from ..sim.geometry import camera_rotation
 from .config import START_CLEARANCE_M, EnvConfig
 
@@ -255,11 +255,23 @@ def _draw_batch(cfg: EnvConfig, camera: PinholeCamera, gens: list, opts: dict) -
     if k == 0:
         return []
     lo_h, hi_h = cfg.init_height_m
-    seeds, pos, yaws = [], np.zeros((k, 3)), np.zeros(k)
-    for j, g in enumerate(gens):
-        seeds.append(int(g.integers(2**63)))
-        pos[j, 2] = float(g.uniform(lo_h, hi_h))
-        yaws[j] = float(g.uniform(-np.pi, np.pi)) if cfg.random_yaw else 0.0
+    pos, yaws = np.zeros((k, 3)), np.zeros(k)
+    fns = _generator_kernels.distributions()
+    if fns is not None:  # the same draws, compiled (numpy's C draws, under the locks)
+        seeds_a, heights = np.empty(k, np.int64), np.empty(k)
+        with _generator_kernels.held(gens):
+            _generator_kernels.draw_start_scalars(
+                fns, _generator_kernels.bitgen_addresses(gens), float(lo_h), float(hi_h),
+                bool(cfg.random_yaw), seeds_a, heights, yaws,
+            )  # fmt: skip
+        seeds = seeds_a.tolist()
+        pos[:, 2] = heights
+    else:
+        seeds = []
+        for j, g in enumerate(gens):
+            seeds.append(int(g.integers(2**63)))
+            pos[j, 2] = float(g.uniform(lo_h, hi_h))
+            yaws[j] = float(g.uniform(-np.pi, np.pi)) if cfg.random_yaw else 0.0
     if "uav_position" in opts:
         pos[:] = opts["uav_position"]
     if "uav_yaw" in opts:

@@ -10,11 +10,11 @@ compiled call.
 
 from __future__ import annotations
 
-import contextlib
 import ctypes
 
 import numpy as np
 
+from ..sim._generator_kernels import held
 from ..sim.config import CircleObstacle, PolygonObstacle
 
 __all__ = ["sample_poses_in_polygon", "sample_poses_reference", "sample_worlds"]
@@ -253,9 +253,7 @@ def sample_worlds(
     placed = np.zeros(k, np.int64)
     # numpy's own draws hold each bit generator's lock; so does the compiled sampler,
     # which draws through their C interface (the distinct ones, in a fixed order)
-    with contextlib.ExitStack() as held:
-        for g in sorted({id(g): g for g in gens}.values(), key=id):
-            held.enter_context(g.bit_generator.lock)
+    with held(gens):
         kernel(
             fns,
             states,

@@ -1,28 +1,33 @@
-"""Compiled per-world noise draws: a frame of sensor noise from each world's own numpy
-``Generator``, the same numbers as the Python loop of
-:func:`~uavugv_env.sim.batch.draw_noise_per_world`, in one call.
+r"""Compiled draws from numpy ``Generator``\ s: a frame of sensor noise from each world's
+own generator (the same numbers as the Python loop of
+:func:`~uavugv_env.sim.batch.draw_noise_per_world`) and the scalar draws of a start
+(:mod:`uavugv_env.envs.start`), in one call for K worlds.
 
 numpy's ``Generator`` methods are thin wrappers over C functions of its random module
 (``random_standard_uniform``, ``random_standard_normal``, ``random_poisson``,
-``random_interval``, each taking the generator's ``bitgen_t *``), which its extension
-module exports. :func:`draw_frames` calls them through their addresses (numba code calls
-a C function pointer given as an integer: :func:`call_double` and its two siblings), so
-its draws are the methods' own:
+``random_interval``, ``random_bounded_uint64``, ``random_uniform``, each taking the
+generator's ``bitgen_t *``), which its extension module exports. The kernels here call
+them through their addresses (numba code calls a C function pointer given as an
+integer: :func:`call_double` and its siblings), so their draws are the methods' own:
 
 - ``g.random(n)`` is n ``random_standard_uniform`` calls; ``g.standard_normal(n)`` n
   ``random_standard_normal`` calls; ``g.poisson(lam)`` one ``random_poisson``;
 - ``g.permutation(m)`` shuffles ``arange(m)``: for i = m - 1 down to 1, swap entries i
-  and ``random_interval(i)`` (Fisher–Yates, numpy's ``shuffle``).
+  and ``random_interval(i)`` (Fisher–Yates, numpy's ``shuffle``);
+- ``g.integers(2**63)`` is ``random_bounded_uint64(0, 2**63 - 1)`` (Lemire's method);
+  ``g.uniform(lo, hi)`` is ``random_uniform(lo, hi - lo)``.
 
 The functions are found once per process (:func:`distributions`), and only used after a
 check against the ``Generator`` methods on a scratch generator; a numpy without these
-exports (they are not a documented ABI) leaves :data:`distributions` ``None`` and the
-callers draw in Python. The tests compare draws and generator states with the Python
-loop over random seeds, visibilities, clutter rates and shared generators.
+exports (they are not a documented ABI) leaves :func:`distributions` ``None`` and the
+callers draw in Python. The callers hold the generators' locks (:func:`held`), as
+numpy's methods do. The tests compare draws and generator states with the Python loops
+over random seeds, visibilities, clutter rates and shared generators.
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 
 import numpy as np
@@ -30,10 +35,24 @@ from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
-__all__ = ["call_double", "distributions", "draw_frames"]
+__all__ = [
+    "bitgen_addresses",
+    "call_double",
+    "distributions",
+    "draw_frames",
+    "draw_start_scalars",
+    "held",
+]
 
-_NAMES = ("random_standard_uniform", "random_standard_normal", "random_poisson", "random_interval")
-_UNIFORM, _NORMAL, _POISSON, _INTERVAL = range(4)
+_NAMES = (
+    "random_standard_uniform",
+    "random_standard_normal",
+    "random_poisson",
+    "random_interval",
+    "random_bounded_uint64",
+    "random_uniform",
+)
+_UNIFORM, _NORMAL, _POISSON, _INTERVAL, _BOUNDED, _UNIFORM_AB = range(6)
 
 
 @intrinsic
@@ -75,6 +94,65 @@ def _call_interval(typingctx, fn, arg, top):
         return builder.call(f, [builder.inttoptr(args[1], vp), args[2]])
 
     return sig, codegen
+
+
+@intrinsic
+def _call_bounded(typingctx, fn, arg, top):
+    """``fn(arg, 0, top, 0, false)`` for numpy's ``random_bounded_uint64(bitgen_t *,
+    uint64_t off, uint64_t rng, uint64_t mask, bool use_masked)``: an integer in [0,
+    top] by Lemire's method, ``Generator.integers``' draw (the bool passed in a full
+    zeroed register)."""
+    sig = types.uint64(types.uintp, types.uintp, types.uint64)
+
+    def codegen(context, builder, signature, args):
+        vp = ir.IntType(8).as_pointer()
+        i64, i32 = ir.IntType(64), ir.IntType(32)
+        fnty = ir.FunctionType(i64, [vp, i64, i64, i64, i32])
+        f = builder.inttoptr(args[0], fnty.as_pointer())
+        zero = ir.Constant(i64, 0)
+        return builder.call(
+            f, [builder.inttoptr(args[1], vp), zero, args[2], zero, ir.Constant(i32, 0)]
+        )
+
+    return sig, codegen
+
+
+@intrinsic
+def _call_uniform(typingctx, fn, arg, low, width):
+    """``fn(arg, low, width)`` for ``double (*)(void *, double, double)`` (numpy's
+    ``random_uniform``: ``low + width · next_double``)."""
+    sig = types.float64(types.uintp, types.uintp, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        vp = ir.IntType(8).as_pointer()
+        d = ir.DoubleType()
+        f = builder.inttoptr(args[0], ir.FunctionType(d, [vp, d, d]).as_pointer())
+        return builder.call(f, [builder.inttoptr(args[1], vp), args[2], args[3]])
+
+    return sig, codegen
+
+
+@njit(cache=True)
+def draw_start_scalars(fns, bitgens, lo_h, hi_h, random_yaw, seeds, heights, yaws):
+    """Each world's first start draws, world after world (``envs.start``'s order):
+    ``integers(2**63)`` (the start's seed), ``uniform(lo_h, hi_h)`` (the UAV's height)
+    and, with ``random_yaw``, ``uniform(-π, π)`` (its yaw; else 0). ``seeds`` (K,)
+    int64, ``heights`` and ``yaws`` (K,) float64 are written."""
+    top = np.uint64(2**63 - 1)
+    for j in range(bitgens.shape[0]):
+        g = bitgens[j]
+        seeds[j] = np.int64(_call_bounded(fns[_BOUNDED], g, top))
+        heights[j] = _call_uniform(fns[_UNIFORM_AB], g, lo_h, hi_h - lo_h)
+        yaws[j] = _call_uniform(fns[_UNIFORM_AB], g, -np.pi, np.pi - -np.pi) if random_yaw else 0.0
+
+
+def held(gens) -> contextlib.ExitStack:
+    """A context holding the locks of the distinct generators of ``gens`` (in a fixed
+    order), as numpy's own draws hold them."""
+    stack = contextlib.ExitStack()
+    for g in sorted({id(g): g for g in gens}.values(), key=id):
+        stack.enter_context(g.bit_generator.lock)
+    return stack
 
 
 @njit(cache=True)
@@ -216,8 +294,13 @@ def _agrees(fns: np.ndarray) -> bool:
     where = np.concatenate([np.flatnonzero(vis[0] & (r_hit < p_d)), n + np.arange(nc)])
     r_keys = np.full(n + nc, np.inf)
     r_keys[where[perm]] = np.arange(perm.shape[0])
+    seeds, heights, yaws = np.empty(2, np.int64), np.empty(2), np.empty(2)
+    draw_start_scalars(fns, bitgen_addresses([mine, mine]), 2.5, 4.5, True, seeds, heights, yaws)
+    r_start = [(int(ref.integers(2**63)), ref.uniform(2.5, 4.5), ref.uniform(-np.pi, np.pi))
+               for _ in range(2)]  # fmt: skip
     return (
-        np.array_equal(hit[0], r_hit)
+        list(zip(seeds.tolist(), heights.tolist(), yaws.tolist(), strict=True)) == r_start
+        and np.array_equal(hit[0], r_hit)
         and np.array_equal(pixel[0], r_pixel)
         and int(counts[0]) == nc
         and np.array_equal(clutter[0], r_clutter)

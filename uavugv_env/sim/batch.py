@@ -22,7 +22,6 @@ oracles of ``tests/sim/test_kernels.py`` (``tests/sim/_batch_reference.py``).
 
 from __future__ import annotations
 
-import contextlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -171,9 +170,7 @@ def draw_noise_per_world(
         with gens[0].bit_generator.lock:
             clutter, keys = _generator_kernels.draw_frames(*args)
     else:
-        with contextlib.ExitStack() as held:  # the distinct generators, in a fixed order
-            for g in sorted({id(g): g for g in gens}.values(), key=id):
-                held.enter_context(g.bit_generator.lock)
+        with _generator_kernels.held(gens):
             clutter, keys = _generator_kernels.draw_frames(*args)
     return FrameNoise(hit, pixel, clutter, counts, keys, sonar, imu, gyro, enc)
 

@@ -358,6 +358,7 @@ class _BulkSpace:
         self._set_data.fields = _SET_FIELDS.value
         self._set_data.floatArray = put._float_arr
         self._set_data.intArray = put._int_arr
+
         # the same calls from compiled code (_pymunk_kernels.substeps): their addresses,
         # and int32 views of the records' counts (a record's first field)
         def address(p) -> int:
