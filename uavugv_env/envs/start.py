@@ -300,28 +300,49 @@ def _footprints(camera: PinholeCamera, pos: np.ndarray, yaws: np.ndarray) -> np.
     """(k, 4, 2) ``camera.footprint(pos[j], camera_rotation(0, 0, yaws[j]))``, bit-identical:
     the rotation, the corner rays (a matrix product) and the ground check are computed
     once per distinct yaw with the same numpy calls as
-    :meth:`~uavugv_env.sim.camera.PinholeCamera.footprint`, and the depths and ground
-    points (elementwise operations, rounded alike at any shape) for every world at once."""
+    :meth:`~uavugv_env.sim.camera.PinholeCamera.footprint` (and kept, :func:`_corner_rays`),
+    and the depths and ground points (elementwise operations, rounded alike at any
+    shape) for every world at once."""
     k = pos.shape[0]
-    corners = np.array(
-        [[0.0, 0.0], [camera.width, 0.0], [camera.width, camera.height], [0.0, camera.height]]
-    )
-    s = camera.pixels_to_features(corners)
-    out = np.empty((k, s.shape[0], 2))
+    out = np.empty((k, 4, 2))
     groups: dict[str, list[int]] = {}
     for j in range(k):
         groups.setdefault(float(yaws[j]).hex(), []).append(j)  # -0.0 apart from 0.0
     for js in groups.values():
-        r = np.asarray(camera_rotation(0.0, 0.0, float(yaws[js[0]])), dtype=float)
-        if np.any(s @ r[2, :2] + r[2, 2] >= 0):
-            raise ValueError("footprint: an image corner ray does not meet the ground")
-        down = r[2, 0] * s[:, 0] + r[2, 1] * s[:, 1] + r[2, 2]  # ground_depths
-        rays = np.concatenate([s, np.ones((s.shape[0], 1))], axis=1) @ r.T  # back_project
+        down, rays = _corner_rays(camera, float(yaws[js[0]]))
         cam = pos[js] if len(js) < k else pos
         with np.errstate(divide="ignore"):
             z = np.where(down[None] < 0, -cam[:, 2:3] / down[None], np.inf)
         out[js] = cam[:, None, :2] + z[:, :, None] * rays[None, :, :2]
     return out
+
+
+_RAYS: dict = {}  # (camera config, yaw.hex()) -> (down (4,), rays (4, 3))
+
+
+def _corner_rays(camera: PinholeCamera, yaw: float) -> tuple[np.ndarray, np.ndarray]:
+    """The image corners' ground depths (``ground_depths``) and rays (``back_project``)
+    for a level camera at ``yaw``; ``ValueError`` when a corner ray misses the ground.
+    Kept per camera config and yaw (a few hundred at most): a reset then needs no matrix
+    product, whose threaded BLAS contends with the compiled kernels' threads."""
+    key = (camera.config, yaw.hex())
+    hit = _RAYS.get(key)
+    if hit is None:
+        corners = np.array(
+            [[0.0, 0.0], [camera.width, 0.0], [camera.width, camera.height],
+             [0.0, camera.height]]
+        )  # fmt: skip
+        s = camera.pixels_to_features(corners)
+        r = np.asarray(camera_rotation(0.0, 0.0, yaw), dtype=float)
+        if np.any(s @ r[2, :2] + r[2, 2] >= 0):
+            raise ValueError("footprint: an image corner ray does not meet the ground")
+        down = r[2, 0] * s[:, 0] + r[2, 1] * s[:, 1] + r[2, 2]  # ground_depths
+        rays = np.concatenate([s, np.ones((s.shape[0], 1))], axis=1) @ r.T  # back_project
+        down.flags.writeable = rays.flags.writeable = False  # (shared by every call)
+        if len(_RAYS) >= 512:
+            _RAYS.clear()
+        hit = _RAYS[key] = (down, rays)
+    return hit
 
 
 def _no_start(cfg: EnvConfig, height: float, n_obstacles: int, exc: Exception) -> ValueError:
