@@ -38,9 +38,18 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from ..sim.kernels import _frame_errors, _lt, _min_pair_world, _odometry_world, _reward_terms, _wrap
+from ..sim._generator_kernels import draw_frames
+from ..sim.kernels import (
+    _frame_errors,
+    _lt,
+    _min_pair_world,
+    _odometry_world,
+    _reward_terms,
+    _wrap,
+    project_serial,
+)
 
-__all__ = ["PARTS", "sense_worlds", "sense_worlds_parallel"]
+__all__ = ["PARTS", "sense_one_drawn", "sense_worlds", "sense_worlds_parallel"]
 
 #: The parts the kernel writes, in the order of its offset arrays.
 PARTS = (
@@ -541,3 +550,29 @@ def sense_worlds_parallel(chunks, worlds, *args):
     k = worlds.shape[0]
     for i in prange(chunks):
         sense_worlds(i * k // chunks, (i + 1) * k // chunks, worlds, *args)
+
+
+@njit(cache=True)
+def sense_one_drawn(fns, bitgens, p_d, clutter_rate, proj, proj_out, noise, worlds, anonymous,
+                    points, positions, cam_pos, rot, omega, circles, kind, collisions_in,
+                    steps, action_sq, attitude, wheel_angles, enc_last, wheel_geom, odo,
+                    odo_inc, wheel_inc, *tail):  # fmt: skip
+    """One world's frame with per-world noise in one call: the projection
+    (:func:`~uavugv_env.sim.kernels.project_serial` into ``proj_out``, with ``proj`` =
+    (f, c_u, c_v, W, H)), the world's draws from its generator
+    (:func:`~uavugv_env.sim._generator_kernels.draw_frames`, into ``noise`` = (hit,
+    pixel, counts, sonar, imu, gyro, encoders), the caller holding the generator's
+    lock), then :func:`sense_worlds` (``tail``: its arguments from ``cam`` on). The
+    same calls as the env core's separate ones, so the same numbers; returns the
+    draws' ``(clutter, keys)``."""
+    feats, depths, pix, vis, canon, vis_c = proj_out
+    hit, pixel, counts, sonar, imu, gyro, enc = noise
+    project_serial(points, cam_pos, rot, proj[0], proj[1], proj[2], proj[3], proj[4], feats,
+                   depths, pix, vis, canon, vis_c)  # fmt: skip
+    clutter, keys = draw_frames(fns, bitgens, points.shape[1], vis_c, p_d, clutter_rate, hit,
+                                pixel, counts, sonar, imu, gyro, enc)  # fmt: skip
+    sense_worlds(0, 1, worlds, anonymous, points, positions, cam_pos, rot, omega, circles,
+                 kind, collisions_in, steps, action_sq, hit, pixel, keys, clutter, counts,
+                 sonar, gyro, imu, attitude, wheel_angles, enc_last, enc, wheel_geom, odo,
+                 odo_inc, wheel_inc, *tail)  # fmt: skip
+    return clutter, keys

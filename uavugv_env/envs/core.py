@@ -24,13 +24,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..sim import kernels, threads
+from ..sim import _generator_kernels, kernels, threads
 from ..sim._generator_kernels import bitgen_addresses
-from ..sim.batch import draw_noise_batched_raw, draw_noise_per_world, split_normals
+from ..sim.batch import FrameNoise, draw_noise_batched_raw, draw_noise_per_world, split_normals
 from ..sim.config import CircleObstacle
 from ..sim.geometry import wrap_angle
 from ..sim.world import World, as_index
-from ._fused import PARTS, sense_worlds, sense_worlds_parallel
+from ._fused import PARTS, sense_one_drawn, sense_worlds, sense_worlds_parallel
 from .config import EnvConfig
 from .image import render_camera_images
 from .modes import Sensed, make_mode
@@ -304,6 +304,8 @@ class Core:
         <uavugv_env.sim.world.World.frame_from_noise>`)."""
         if self._last_frame is None and self._frame_src is not None:
             sel, noise, inc, wheel, odo = self._frame_src
+            if isinstance(noise, tuple):  # the one world's buffers, which the next step reuses
+                noise = FrameNoise(*(a.copy() for a in noise))
             self._last_frame = self.world.frame_from_noise(
                 sel, noise, inc.copy(), wheel.copy(), odo.copy()
             )
@@ -466,6 +468,10 @@ class Core:
             float(cfg.obstacle_sensing_m), float(self.world.dt), int(cfg.num_slots)
         )  # fmt: skip
         # one world's buffers (the kernel's inputs, rewritten every step)
+        self._noise_one = (
+            np.empty((1, n)), np.empty((1, n, 2)), np.empty(1, np.int64), np.empty(1),
+            np.empty((1, 3)), np.empty((1, 3)), np.empty((1, n, 2)),
+        )  # fmt: skip
         self._proj_out = (
             np.empty((1, n, 2)), np.empty((1, n)), np.empty((1, n, 2)),
             np.empty((1, n), dtype=np.bool_), np.empty((1, n), dtype=np.int64),
@@ -511,14 +517,34 @@ class Core:
         pts = ground.point_positions
         odo = w.odometry_poses
         inc, wheel_inc = self._odo_out
-        if w.noise == "per_world":
-            out = self._proj_out  # the draws need the points in view
-            kernels.project_serial(pts, position, rotation, *self._proj_args, *out)
+        fns = _generator_kernels.distributions()
+        if w.noise == "per_world" and fns is not None:
+            # projection, draws and sensing in one compiled call (into the one world's
+            # noise buffers: the frame, when read, is rebuilt from copies of them)
             gens = w.gens
             cached = self._bitgens
             if cached is None or cached[0] is not gens[0]:  # (a reseed or a copy)
                 cached = self._bitgens = (gens[0], bitgen_addresses(gens))
-            noise = draw_noise_per_world(gens, n, out[5], self.camera.config, cached[1])
+            cam = self.camera.config
+            buf = self._noise_one
+            with gens[0].bit_generator.lock:
+                clutter, keys = sense_one_drawn(
+                    fns, cached[1], float(cam.detection_prob), float(cam.clutter_rate), self._proj_args,
+                    self._proj_out, buf, self._all_worlds, self._anonymous,
+                    pts, ground.positions, position, rotation, omega_c,
+                    self._circles, self._slot_kind, ground.step_collisions, self.steps,
+                    self.action_sq, attitude, ground.wheel_angles, w._enc_last,
+                    self._wheel_geom, odo, inc, wheel_inc,
+                    *self._one_head, self._noise_std(np.dtype(float)), *self._one_tail,
+                )  # fmt: skip
+            hit, pixel, counts, sonar, imu, gyro, enc = buf
+            noise = (hit, pixel, clutter, counts, keys, sonar, imu, gyro, enc)  # (FrameNoise's)
+            self._frame_src = (slice(None), noise, inc, wheel_inc, odo)
+            return
+        if w.noise == "per_world":
+            out = self._proj_out  # the draws need the points in view
+            kernels.project_serial(pts, position, rotation, *self._proj_args, *out)
+            noise = draw_noise_per_world(w.gens, n, out[5], self.camera.config)
             hit, pixel, keys, clutter, counts = (
                 noise.hit, noise.pixel, noise.keys, noise.clutter, noise.clutter_count
             )  # fmt: skip
