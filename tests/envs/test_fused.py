@@ -182,8 +182,8 @@ def _assert_same_frame(a, b, when: str) -> None:
     [("known_ids", 0.0, 5.0), ("anonymous", 2.0, 5.0), ("anonymous", 0.0, 0.0)],
 )
 def test_one_world_fused_equals_generic_with_its_frame(mode, clutter, noise_var):
-    """B = 1 (the single envs' core): the fused pass and its one-world draws
-    (``draw_noise_one``, the lean IMU and trigonometry) give the generic path's
+    """B = 1 (the single envs' core): the fused pass and its one-world call
+    (``sense_one_drawn``: projection, numpy's draws and sensing) give the generic path's
     observations, metrics, state and random streams, and the frame rebuilt from the
     draws is the generic path's frame, over random actions, episode ends and resets."""
     from uavugv_env.sim.config import SensorConfig

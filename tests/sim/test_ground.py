@@ -459,9 +459,7 @@ def test_bound_substep_calls_give_the_public_calls_bits(monkeypatch):
         w.reset(poses, ())
     calls = []
     compiled = ground_mod._substeps()
-    monkeypatch.setattr(
-        ground_mod, "_substeps", lambda: lambda *a: calls.append(1) or compiled(*a)
-    )
+    monkeypatch.setattr(ground_mod, "_substeps", lambda: lambda *a: calls.append(1) or compiled(*a))
     rng = np.random.default_rng(3)
     contacts = 0
     for t in range(40):

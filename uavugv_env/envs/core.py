@@ -285,7 +285,7 @@ class Core:
         """Step the worlds ``index`` (None: all) with checked actions (B, 3 + 2N) in
         [-1, 1] (the front ends check and clip them), then sense and evaluate them."""
         b, n = self.batch_size, self.n
-        a = np.ascontiguousarray(actions)
+        a = np.ascontiguousarray(actions, dtype=np.float64)
         uav_cmd = a[:, :3] * self._uav_speed
         ugv_cmd = a[:, 3:].reshape(b, n, 2) * self._ugv_speed
         idx = None if index is None else as_index(index, b)

@@ -27,7 +27,6 @@ over random seeds, visibilities, clutter rates and shared generators.
 
 from __future__ import annotations
 
-import contextlib
 import ctypes
 
 import numpy as np
@@ -146,13 +145,29 @@ def draw_start_scalars(fns, bitgens, lo_h, hi_h, random_yaw, seeds, heights, yaw
         yaws[j] = _call_uniform(fns[_UNIFORM_AB], g, -np.pi, np.pi - -np.pi) if random_yaw else 0.0
 
 
-def held(gens) -> contextlib.ExitStack:
-    """A context holding the locks of the distinct generators of ``gens`` (in a fixed
-    order), as numpy's own draws hold them."""
-    stack = contextlib.ExitStack()
-    for g in sorted({id(g): g for g in gens}.values(), key=id):
-        stack.enter_context(g.bit_generator.lock)
-    return stack
+class held:
+    """A context holding the locks of the distinct generators of ``gens`` (taken in a
+    fixed order, released in the reverse one), as numpy's own draws hold them."""
+
+    def __init__(self, gens) -> None:
+        # (by bit generator: the lock is its, and two Generators may share one)
+        distinct = {id(g.bit_generator): g.bit_generator for g in gens}
+        self._locks = [distinct[key].lock for key in sorted(distinct)]
+
+    def __enter__(self) -> None:
+        taken = []
+        try:
+            for lock in self._locks:
+                lock.acquire()
+                taken.append(lock)
+        except BaseException:
+            for lock in reversed(taken):
+                lock.release()
+            raise
+
+    def __exit__(self, *exc) -> None:
+        for lock in reversed(self._locks):
+            lock.release()
 
 
 @njit(cache=True)
@@ -162,7 +177,7 @@ def draw_frames(fns, bitgens, n, vis_c, p_d, lam, hit, pixel, counts, sonar, imu
     world (two worlds may share a generator).
 
     Args:
-        fns: (4,) uintp addresses of numpy's uniform, normal, Poisson and interval draws.
+        fns: :func:`distributions`' (6,) uintp addresses of numpy's draws.
         bitgens: (K,) uintp each world's ``bitgen_t *``.
         n: N; vis_c: (K, N) bool the points in view, canonical order.
         p_d: the detection probability; lam: the clutter rate (0: no clutter draws).
@@ -314,10 +329,14 @@ _FOUND: list = []
 
 
 def distributions() -> np.ndarray | None:
-    """(4,) uintp addresses of numpy's uniform, normal, Poisson and interval draws, once
-    checked against the ``Generator`` methods; None when they are not available (or
-    disagree), and the callers draw in Python."""
+    """(6,) uintp addresses of numpy's draws (:data:`_NAMES`), once checked against the
+    ``Generator`` methods; None when they are not available, disagree or fail to run
+    (another numpy or numba), and the callers draw in Python."""
     if not _FOUND:
         fns = _find()
-        _FOUND.append(fns if fns is not None and _agrees(fns) else None)
+        try:
+            ok = fns is not None and _agrees(fns)
+        except Exception:  # noqa: BLE001 (any failure of the check: draw in Python)
+            ok = False
+        _FOUND.append(fns if ok else None)
     return _FOUND[0]

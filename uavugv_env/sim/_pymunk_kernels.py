@@ -8,8 +8,9 @@ code: chipmunk's ``cpSpaceEachBody`` with pymunk.batch's set and get iterators a
 ``pmBatchedData`` records, and ``cpSpaceStep``, through their addresses (numba calls a C
 function pointer given as an integer), setting the buffers' counts (``num``, the first
 ``int`` of a ``pmFloatArray`` / ``pmIntArray``) as pymunk.batch's Python calls do. The
-collision callbacks run as before (the compiled code holds the GIL, as the Python loop
-does). The same bits as the Python loop, which the tests compare.
+compiled code holds the GIL through every substep (cffi's ``cpSpaceStep`` released it
+during each step); the collision callbacks, which take it, run as before. The same bits
+as the Python loop, which the tests compare.
 """
 
 from __future__ import annotations

@@ -140,16 +140,15 @@ def draw_detector_noise(gens, num_ugvs: int, visible_canonical, camera: CameraCo
 
 
 def draw_noise_per_world(
-    gens, num_ugvs: int, visible_canonical, camera: CameraConfig, bitgens=None
+    gens, num_ugvs: int, visible_canonical, camera: CameraConfig
 ) -> FrameNoise:
     """One frame's noise drawn from each world's generator, in the frame's order: the
     detector's draws (:func:`draw_detector_noise`) world after world, then world after
     world the sonar normal, the IMU's attitude (3) and gyro (3) normals, the encoder
     normals (N, 2).
 
-    ``gens`` holds K generators; ``visible_canonical`` (K, N) as for the detector;
-    ``bitgens``: None or their :func:`~uavugv_env.sim._generator_kernels.bitgen_addresses`
-    (a caller that keeps its generators may keep these). Compiled (:func:`~uavugv_env.sim._generator_kernels.draw_frames`: numpy's own draws,
+    ``gens`` holds K generators; ``visible_canonical`` (K, N) as for the detector.
+    Compiled (:func:`~uavugv_env.sim._generator_kernels.draw_frames`: numpy's own draws,
     holding each generator's lock) where numpy allows it, else
     :func:`draw_noise_per_world_reference`; the same numbers either way.
     """
@@ -162,8 +161,7 @@ def draw_noise_per_world(
     imu, gyro, enc = np.empty((k, 3)), np.empty((k, 3)), np.empty((k, n, 2))
     vis = np.ascontiguousarray(visible_canonical, dtype=np.bool_)
     args = (
-        fns, _generator_kernels.bitgen_addresses(gens) if bitgens is None else bitgens, n,
-        vis, float(camera.detection_prob),
+        fns, _generator_kernels.bitgen_addresses(gens), n, vis, float(camera.detection_prob),
         float(camera.clutter_rate), hit, pixel, counts, sonar, imu, gyro, enc,
     )  # fmt: skip
     if k == 1:

@@ -967,7 +967,7 @@ class BatchGroundOutputs:
         return self._output("poses")[..., :2]
 
     def pose_rows(self, idx) -> np.ndarray:
-        """(k, N, 3) the poses of the worlds ``idx`` (a new array)."""
+        """(k, N, 3) the poses of the worlds ``idx`` (an int array; a new array)."""
         return self.poses[idx]
 
     @property

@@ -70,6 +70,8 @@ __all__ = [
     "PARALLEL_MIN_WORLDS",
     "clip_unit_finite",
     "cos",
+    "count_step",
+    "pairwise_sum",
     "sin",
     "REWARD_PARAMS",
     "detect_anonymous",
@@ -195,8 +197,8 @@ def pairwise_sum(x):
     the two halves, the first a multiple of 8 long), here without recursion (numba
     cannot cache recursive functions): a stack of the nodes still to add."""
     n = x.shape[0]
-    if n <= 128:
-        return _pairwise_block(x, 0, n)
+    if n <= 128:  # (0.0 + : numpy adds the sum to its +0 identity, so -0 sums give +0)
+        return 0.0 + _pairwise_block(x, 0, n)
     task_lo = np.empty(192, np.int64)  # depth <= 60 for any int64 length
     task_n = np.empty(192, np.int64)  # -1: add the last two values
     vals = np.empty(64)
@@ -218,7 +220,7 @@ def pairwise_sum(x):
             task_lo[top + 1], task_n[top + 1] = lo + m2, m - m2  # the second half
             task_lo[top + 2], task_n[top + 2] = lo, m2  # the first half, done first
             top += 3
-    return vals[0]
+    return 0.0 + vals[0]
 
 
 @njit(cache=True)

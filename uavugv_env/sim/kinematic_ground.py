@@ -344,7 +344,7 @@ class BatchKinematicGround(BatchGroundOutputs):
         )
         if (kc, kp, nv) != (self._circ_c.shape[1], *self._poly_a.shape[1:]):
             self._set_slots(kc, kp, nv)
-        else:
+        elif kc or kp:  # (no slots: nothing to pack)
             for j, w in enumerate(idx):
                 self._pack(int(w), obs[j])
         self._P[idx] = p[..., 0] + 1j * p[..., 1]
@@ -527,14 +527,15 @@ class BatchKinematicGround(BatchGroundOutputs):
 
     @property
     def positions(self) -> np.ndarray:
-        """(B, N, 2) axle positions: a read-only view of the state, which the next step
-        or reset overwrites (:attr:`BatchGroundOutputs.positions`)."""
+        """(B, N, 2) axle positions: a read-only view of the state (double-buffered: the
+        step after next, or a reset, overwrites it; :attr:`BatchGroundOutputs.positions`)."""
         v = self._state_views()[5].view()
         v.flags.writeable = False
         return v
 
     def pose_rows(self, idx) -> np.ndarray:
-        """(k, N, 3) the poses of the worlds ``idx``, computed for those rows only."""
+        """(k, N, 3) the poses of the worlds ``idx`` (an int array), computed for those
+        rows only (a new array)."""
         cached = self._cache.get("poses")
         if cached is not None:
             return cached[idx]
