@@ -43,6 +43,8 @@ Usage::
     python benchmarks/throughput.py            # everything (≈15 min)
     python benchmarks/throughput.py --quick    # fewer steps, no B = 4096 pymunk row
     python benchmarks/throughput.py --targets-only  # only the rows of issue 13's targets
+    python benchmarks/throughput.py --targets-only --repeats 5  # 5 rounds: each target's
+                                                    # ratio per round, median, min, max
     python benchmarks/throughput.py --estimated-only  # the estimated rows, compiled vs
                                                       # reference filter (≈1 min)
 
@@ -57,6 +59,7 @@ import io
 import multiprocessing as mp
 import os
 import resource
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -439,6 +442,14 @@ def main(argv=None) -> None:
         help="only the rows of issue 13's targets (≈2 min)",
     )
     parser.add_argument(
+        "--repeats",
+        type=positive_int,
+        default=1,
+        help="with --targets-only: measure every target row this many times, in rounds "
+        "(each round all the rows, one after the other), and print each target's ratio "
+        "in every round with their median, min and max",
+    )
+    parser.add_argument(
         "--estimated-only",
         action="store_true",
         help="only the estimated rows (kinematic ground), compiled and reference filter",
@@ -448,18 +459,54 @@ def main(argv=None) -> None:
     if args.estimated_only:
         _estimated_rows(sec)
         return
-
-    # name, size, backend, mode, rate (None: not measured), MB, warm-up s
-    rows: list[tuple] = []
-    mpe_mod, mpe_name = mpe_spread()
-    mpe_start = _measure(_mpe, sec) if mpe_mod is not None else None
-    has_vmas = importlib.util.find_spec("vmas") is not None
-    vmas, vmas1 = {}, {}  # threads = cores (the comparison), and 1 thread
+    if args.repeats > 1 and not args.targets_only:
+        parser.error("--repeats: only with --targets-only")
     # the cores this process may run on (VMAS's torch threads and our kernels' threads)
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     cores = cores or 1
+    rounds = [_measure_rows(args, sec, cores) for _ in range(args.repeats)]
+    m = rounds[-1]
+    _print_tables(m, cores)
+    results = [_targets(r, cores, args.big_envs) for r in rounds]
+    print("\n| target | measured | met |")
+    print("|---|---:|---|")
+    for label, value, unit, threshold, at_most in results[-1]:
+        met = value <= threshold if at_most else value >= threshold
+        print(f"| {label} | {_fmt(value, unit)} | {met} |")
+    if len(rounds) > 1:
+        print(f"\n{len(rounds)} rounds (each target's ratio within one round):\n")
+        print("| target | rounds | median | min | max | met (median) |")
+        print("|---|---|---:|---:|---:|---|")
+        for j, (label, _, unit, threshold, at_most) in enumerate(results[-1]):
+            values = [res[j][1] for res in results]
+            med = statistics.median(values)
+            met = med <= threshold if at_most else med >= threshold
+            each = ", ".join(_fmt(v, unit) for v in values)
+            print(
+                f"| {label} | {each} | {_fmt(med, unit)} | {_fmt(min(values), unit)} "
+                f"| {_fmt(max(values), unit)} | {met} |"
+            )
+    if m["mpe"] is None:
+        print("\n(mpe2 not installed: `pip install --no-deps mpe2` to measure the comparison)")
+    if not m["vmas"]:
+        print("(VMAS not installed: `pip install --no-deps vmas gym gym-notices six`)")
+
+
+def _fmt(value: float, unit: str) -> str:
+    return f"{value:.2f}×" if unit == "x" else f"{value:,.0f}"
+
+
+def _measure_rows(args, sec: float, cores: int) -> dict:
+    """One round of every row the arguments ask for: ``rows`` (name, size, ground, mode,
+    rate, MB, warm-up s), ``train_rows``, the mpe2 rate (the mean of the first and the
+    last measurement), the VMAS rates by B (threads = cores, and 1 thread) and the
+    pymunk cost ratio."""
     targets = args.targets_only
-    if has_vmas:
+    rows: list[tuple] = []
+    mpe_mod, mpe_name = mpe_spread()
+    mpe_start = _measure(_mpe, sec) if mpe_mod is not None else None
+    vmas, vmas1 = {}, {}  # threads = cores (the comparison), and 1 thread
+    if importlib.util.find_spec("vmas") is not None:
         for b in (4096,) if targets else SIZES:
             rate, mb, warm = _measure(_vmas, b, sec, cores)
             vmas[b] = rate
@@ -529,7 +576,12 @@ def main(argv=None) -> None:
         mpe_end = _measure(_mpe, sec)
         mpe = 0.5 * (mpe_start[0] + mpe_end[0])
         rows.insert(0, (f"mpe2 {mpe_name} (parallel)", "N=4", "-", "-", mpe, mpe_start[1], None))
+    return dict(rows=rows, train_rows=train_rows, mpe=mpe, vmas=vmas, vmas1=vmas1, cost=cost)
 
+
+def _print_tables(m: dict, cores: int) -> None:
+    """The rows of one round (:func:`_measure_rows`) as markdown tables."""
+    mpe, vmas = m["mpe"], m["vmas"]
     load = os.getloadavg()
     print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores")
     print("env-steps per second (warm-up excluded); peak RSS of the measuring process\n")
@@ -537,7 +589,7 @@ def main(argv=None) -> None:
         "| env | size | ground | mode | steps/s | × mpe2 | × VMAS (same B) | warm-up s | peak MB |"
     )
     print("|---|---|---|---|---:|---:|---:|---:|---:|")
-    for name, size, backend, mode, rate, mb, warm in rows:
+    for name, size, backend, mode, rate, mb, warm in m["rows"]:
         if rate is None:
             print(f"| {name} | {size} | {backend} | {mode} | not batched | | | | |")
             continue
@@ -548,71 +600,68 @@ def main(argv=None) -> None:
         print(
             f"| {name} | {size} | {backend} | {mode} | {rate:,.0f} | {ratio} | {vr} | {w} | {mb:,.0f} |"
         )
-    if train_rows:
+    if m["train_rows"]:
         print("\nTraining, env-steps per second end to end (collection + updates)\n")
         print("| trainer | settings | ground | steps/s | per CPU-s | warm-up s | peak MB |")
         print("|---|---|---|---:|---:|---:|---:|")
-        for name, label, backend, rate, cpu, mb, warm in train_rows:
+        for name, label, backend, rate, cpu, mb, warm in m["train_rows"]:
             print(
                 f"| {name} | {label} | {backend} | {rate:,.0f} | {cpu:,.0f} | {warm:.1f} | {mb:,.0f} |"
             )
 
+
+def _targets(m: dict, cores: int, big_envs: int) -> list[tuple]:
+    """Issue 13's targets from one round: ``(label, value, unit ("x" a ratio, "" a
+    count), threshold, at_most)`` (met when ``value >= threshold``, or ``<=`` when
+    ``at_most``)."""
+    rows, mpe, vmas, vmas1 = m["rows"], m["mpe"], m["vmas"], m["vmas1"]
+
     def find(name, size, backend, mode=MODE):
         return next((r[4] for r in rows if r[:4] == (name, size, backend, mode)), None)
 
-    print("\n| target | measured | met |")
-    print("|---|---:|---|")
+    out = []
     if mpe:
         single = find("single parallel", "N=4", "kinematic")
-        print(
-            f"| single parallel env (kinematic), N=4 ≥ 10× mpe2 | {single / mpe:.2f}× | {single / mpe >= 10} |"
+        out.append(
+            ("single parallel env (kinematic), N=4 ≥ 10× mpe2", single / mpe, "x", 10, False)
         )
         single = find("single parallel", "N=4", "pymunk")
-        print(
-            f"| single parallel env (pymunk), N=4 ≥ 5× mpe2 | {single / mpe:.2f}× | {single / mpe >= 5} |"
-        )
-    kin = find("vector env", "B=4096, N=4", "kinematic")
-    if mpe and kin is not None:
-        print(
-            f"| vector env B=4096 kinematic ≥ 500× mpe2 | {kin / mpe:.0f}× | {kin / mpe >= 500} |"
-        )
+        out.append(("single parallel env (pymunk), N=4 ≥ 5× mpe2", single / mpe, "x", 5, False))
+        kin = find("vector env", "B=4096, N=4", "kinematic")
+        if kin is not None:
+            out.append(("vector env B=4096 kinematic ≥ 500× mpe2", kin / mpe, "x", 500, False))
     if 4096 in vmas:
         kin = find("vector env", "B=4096, N=4", "kinematic", "anonymous")
         many = find(f"vector env ({cores} threads)", "B=4096, N=4", "kinematic", "anonymous")
         if many is not None:
-            r = many / vmas[4096]
-            print(
-                f"| vector env B=4096 kinematic anonymous ≥ 1.5× VMAS (B=4096), both on "
-                f"{cores} threads | {r:.2f}× | {r >= 1.5} |"
+            label = (
+                f"vector env B=4096 kinematic anonymous ≥ 1.5× VMAS (B=4096), both on "
+                f"{cores} threads"
             )
+            out.append((label, many / vmas[4096], "x", 1.5, False))
         if 4096 in vmas1:
-            r = kin / vmas1[4096]
-            print(f"| (same, both on 1 thread) | {r:.2f}× | {r >= 1.5} |")
+            out.append(("(same, both on 1 thread)", kin / vmas1[4096], "x", 1.5, False))
     b1 = find("vector env", "B=1, N=4", "kinematic")
     s1 = find("single gym", "N=4", "kinematic")
-    print(
-        f"| vector env B=1 within 10 % of the single gym env (kinematic) | {b1 / s1:.2f}× | {b1 / s1 >= 0.9} |"
+    out.append(
+        ("vector env B=1 within 10 % of the single gym env (kinematic)", b1 / s1, "x", 0.9, False)
     )
-    if cost is not None:
-        print(
-            f"| pymunk vector env (B=64) ≤ 2× its bare pymunk steps | {cost:.2f}× | {cost <= 2} |"
-        )
+    if m["cost"] is not None:
+        out.append(("pymunk vector env (B=64) ≤ 2× its bare pymunk steps", m["cost"], "x", 2, True))
     for mode in ("estimated", "image"):
         rate = find("vector env", "B=256, N=4", "kinematic", mode)
         if rate is not None:
-            print(f"| vector env {mode} B=256 (kinematic) ≥ 10k | {rate:,.0f} | {rate >= 10_000} |")
+            out.append((f"vector env {mode} B=256 (kinematic) ≥ 10k", rate, "", 10_000, False))
     fast = next(
-        (r for r in train_rows if r[0] == "train_fast.py PPO" and "anonymous" in r[1]), None
+        (r for r in m["train_rows"] if r[0] == "train_fast.py PPO" and "anonymous" in r[1]), None
     )
     if fast:
-        print(
-            f"| train_fast.py PPO ≥ 50k env-steps/s end to end ({args.big_envs} envs, anonymous, "
-            f"kinematic) | {fast[3]:,.0f} (per CPU-s {fast[4]:,.0f}) | {fast[3] >= 50_000} |"
+        label = (
+            f"train_fast.py PPO ≥ 50k env-steps/s end to end ({big_envs} envs, anonymous, "
+            f"kinematic; per CPU-s {fast[4]:,.0f})"
         )
-    if mpe is None:
-        print("\n(mpe2 not installed: `pip install --no-deps mpe2` to measure the comparison)")
-    if not has_vmas:
-        print("(VMAS not installed: `pip install --no-deps vmas gym gym-notices six`)")
+        out.append((label, fast[3], "", 50_000, False))
+    return out
 
 
 if __name__ == "__main__":

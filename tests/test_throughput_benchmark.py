@@ -146,3 +146,25 @@ def test_table_has_every_mode_size_and_trainer_row(bench, monkeypatch, capsys):
     assert len([r for r in rows if r.startswith("| vector env |")]) == 4  # B=1, 4096, 256 x2
     assert "| vector env estimated B=256 (kinematic) ≥ 10k | 4,000 | False |" in out
     assert "SB3 PPO" not in out and "B=64" not in out
+    # --repeats: every round's ratio, and their median, min and max
+    calls = iter(range(1000))
+    rates["_single"] = 3000.0
+
+    def varying(fn, *args):  # the single envs' rate changes from round to round
+        if fn.__name__ == "_single":
+            return (1000.0 * (8 + next(calls) % 5), 10.0)
+        return fake(fn, *args)
+
+    monkeypatch.setattr(bench, "_measure", varying)
+    bench.main(["--seconds", "0.01", "--targets-only", "--repeats", "3"])
+    out = capsys.readouterr().out
+    assert "3 rounds" in out
+    summary = [line for line in out.splitlines() if line.startswith("| single parallel env (kin")]
+    # the per-round table's line, then the summary's: three rounds, median between min and max
+    assert len(summary) == 2
+    cells = summary[1].split(" | ")
+    values = [float(v.rstrip("×")) for v in cells[1].split(", ")]
+    assert len(values) == 3
+    assert min(values) <= float(cells[2].rstrip("×")) <= max(values)
+    with pytest.raises(SystemExit):
+        bench.main(["--repeats", "2"])  # only with --targets-only
