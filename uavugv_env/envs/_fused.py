@@ -24,9 +24,10 @@ of :class:`~uavugv_env.envs.core.Core` computes (``World.sense``, then the core'
   ``np.nan_to_num`` of the true features) and the out-of-view counters.
 
 It also reads the encoders and steps the odometry (the per-world step of
-:func:`~uavugv_env.sim.kernels.encoder_odometry`). Only the noise draws stay outside
+:func:`~uavugv_env.sim.kernels.encoder_odometry`). The noise is drawn before it
 (:class:`~uavugv_env.sim.batch.BatchNoise` or the worlds' generators, the same numbers
-as the generic path's). Its cosines and sines are libm's, as the
+as the generic path's); for one world with its own generator :func:`sense_one_drawn`
+projects, draws and senses in one call. Its cosines and sines are libm's, as the
 generic path's (:func:`~uavugv_env.sim.kernels.cos`, :func:`~uavugv_env.sim.kernels.sin`).
 The equivalence with the generic path is tested in ``tests/envs/test_fused.py``.
 """

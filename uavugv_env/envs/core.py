@@ -529,8 +529,8 @@ class Core:
             buf = self._noise_one
             with gens[0].bit_generator.lock:
                 clutter, keys = sense_one_drawn(
-                    fns, cached[1], float(cam.detection_prob), float(cam.clutter_rate), self._proj_args,
-                    self._proj_out, buf, self._all_worlds, self._anonymous,
+                    fns, cached[1], float(cam.detection_prob), float(cam.clutter_rate),
+                    self._proj_args, self._proj_out, buf, self._all_worlds, self._anonymous,
                     pts, ground.positions, position, rotation, omega_c,
                     self._circles, self._slot_kind, ground.step_collisions, self.steps,
                     self.action_sq, attitude, ground.wheel_angles, w._enc_last,
@@ -564,8 +564,8 @@ class Core:
         )  # fmt: skip
 
     def _noise_std(self, dtype) -> np.ndarray:
-        """(σ_px, σ_sonar, σ_gyro, σ_enc, σ_att) in the noise's dtype (the kernel's products round
-        in it, as numpy's do)."""
+        """(σ_px, σ_sonar, σ_gyro, σ_enc, σ_att) in the noise's dtype (the kernel's
+        products round in it, as numpy's do)."""
         std = self._std.get(dtype)
         if std is None:
             cam, sens = self.config.sim.camera, self.config.sim.sensors

@@ -329,7 +329,8 @@ class BatchKinematicGround(BatchGroundOutputs):
         p, obs = check_batch_reset(self.config, k, poses, obstacles)
         for name in ("_wheel", "_wheel_speeds", "_collisions"):  # published arrays stay
             setattr(self, name, getattr(self, name).copy())  # unchanged (the private
-        # state, P z V Vp omega, is never handed out: its reset rows are written in place)
+        # state, P z V Vp omega, is written in place: it is handed out only as the
+        # transient view `positions`, documented as overwritten by a reset)
         for j, w in enumerate(idx):
             self.obstacles[w] = obs[j]
         kc = max(
