@@ -5,8 +5,9 @@ draws from its own numpy ``BitGenerator`` through the generator's C interface
 (``bit_generator.ctypes``: the address of its state and of its ``next_double``
 function), so the draws are the generator's own: ``Generator.random(2)`` is two
 ``next_double`` calls and ``Generator.uniform(-π, π)`` is ``-π + 2π · next_double``
-(numpy's ``random_uniform``), exactly as :func:`_next_double` and the loop below make
-them, and the generator's state afterwards is the one the Python loop leaves.
+(numpy's ``random_uniform``), exactly as the loop below makes them (through
+:func:`~uavugv_env.sim._generator_kernels.call_double`), and the generator's state
+afterwards is the one the Python loop leaves.
 
 Every accept/reject decision is the Python reference's, made from the same floating-point
 values: a try ``p = lo + u · (hi - lo)`` is kept when
@@ -35,25 +36,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from llvmlite import ir
-from numba import njit, types
-from numba.extending import intrinsic
+from numba import njit
+
+from ..sim._generator_kernels import call_double
 
 __all__ = ["sample_worlds"]
-
-
-@intrinsic
-def _next_double(typingctx, fn, state):
-    """``fn(state)`` for a C function ``double (*)(void *)`` at address ``fn``."""
-    sig = types.float64(types.uintp, types.uintp)
-
-    def codegen(context, builder, signature, args):
-        vp = ir.IntType(8).as_pointer()
-        fnty = ir.FunctionType(ir.DoubleType(), [vp])
-        f = builder.inttoptr(args[0], fnty.as_pointer())
-        return builder.call(f, [builder.inttoptr(args[1], vp)])
-
-    return sig, codegen
 
 
 @njit(cache=True)
@@ -162,9 +149,9 @@ def sample_worlds(
         tries = 0
         while count < n and tries < max_tries:
             tries += 1
-            px = lo_x + _next_double(fn, st) * w_x
-            py = lo_y + _next_double(fn, st) * w_y
-            theta = lower + width * _next_double(fn, st)
+            px = lo_x + call_double(fn, st) * w_x
+            py = lo_y + call_double(fn, st) * w_y
+            theta = lower + width * call_double(fn, st)
             if not _polygon_rho(px, py, region[w], m, e, len2, nrm) <= inner:
                 continue
             ok = True

@@ -37,6 +37,7 @@ from numba.extending import intrinsic
 __all__ = [
     "bitgen_addresses",
     "call_double",
+    "emit_c_call",
     "distributions",
     "draw_frames",
     "draw_start_scalars",
@@ -54,45 +55,52 @@ _NAMES = (
 _UNIFORM, _NORMAL, _POISSON, _INTERVAL, _BOUNDED, _UNIFORM_AB = range(6)
 
 
+_VP = ir.IntType(8).as_pointer()
+_I32, _I64, _F64 = ir.IntType(32), ir.IntType(64), ir.DoubleType()
+
+
+def emit_c_call(context, builder, ret, params, values):
+    """The code of an intrinsic that calls a C function by address: ``values[0]`` the
+    function's address, the others its arguments (``uintp`` addresses where ``params``
+    has a pointer); ``ret`` and ``params`` its llvmlite types (``None``: void)."""
+    fnty = ir.FunctionType(ir.VoidType() if ret is None else ret, params)
+    f = builder.inttoptr(values[0], fnty.as_pointer())
+    args = [
+        builder.inttoptr(v, t) if isinstance(t, ir.PointerType) else v
+        for v, t in zip(values[1:], params, strict=True)
+    ]
+    out = builder.call(f, args)
+    return context.get_dummy_value() if ret is None else out
+
+
 @intrinsic
 def call_double(typingctx, fn, arg):
     """``fn(arg)`` for a C function ``double (*)(void *)`` at the address ``fn``."""
-    sig = types.float64(types.uintp, types.uintp)
 
     def codegen(context, builder, signature, args):
-        vp = ir.IntType(8).as_pointer()
-        f = builder.inttoptr(args[0], ir.FunctionType(ir.DoubleType(), [vp]).as_pointer())
-        return builder.call(f, [builder.inttoptr(args[1], vp)])
+        return emit_c_call(context, builder, _F64, [_VP], args)
 
-    return sig, codegen
+    return types.float64(types.uintp, types.uintp), codegen
 
 
 @intrinsic
 def _call_poisson(typingctx, fn, arg, lam):
     """``fn(arg, lam)`` for ``int64_t (*)(void *, double)`` (numpy's ``random_poisson``)."""
-    sig = types.int64(types.uintp, types.uintp, types.float64)
 
     def codegen(context, builder, signature, args):
-        vp = ir.IntType(8).as_pointer()
-        fnty = ir.FunctionType(ir.IntType(64), [vp, ir.DoubleType()])
-        f = builder.inttoptr(args[0], fnty.as_pointer())
-        return builder.call(f, [builder.inttoptr(args[1], vp), args[2]])
+        return emit_c_call(context, builder, _I64, [_VP, _F64], args)
 
-    return sig, codegen
+    return types.int64(types.uintp, types.uintp, types.float64), codegen
 
 
 @intrinsic
 def _call_interval(typingctx, fn, arg, top):
     """``fn(arg, top)`` for ``uint64_t (*)(void *, uint64_t)`` (``random_interval``)."""
-    sig = types.uint64(types.uintp, types.uintp, types.uint64)
 
     def codegen(context, builder, signature, args):
-        vp = ir.IntType(8).as_pointer()
-        fnty = ir.FunctionType(ir.IntType(64), [vp, ir.IntType(64)])
-        f = builder.inttoptr(args[0], fnty.as_pointer())
-        return builder.call(f, [builder.inttoptr(args[1], vp), args[2]])
+        return emit_c_call(context, builder, _I64, [_VP, _I64], args)
 
-    return sig, codegen
+    return types.uint64(types.uintp, types.uintp, types.uint64), codegen
 
 
 @intrinsic
@@ -101,34 +109,24 @@ def _call_bounded(typingctx, fn, arg, top):
     uint64_t off, uint64_t rng, uint64_t mask, bool use_masked)``: an integer in [0,
     top] by Lemire's method, ``Generator.integers``' draw (the bool passed in a full
     zeroed register)."""
-    sig = types.uint64(types.uintp, types.uintp, types.uint64)
 
     def codegen(context, builder, signature, args):
-        vp = ir.IntType(8).as_pointer()
-        i64, i32 = ir.IntType(64), ir.IntType(32)
-        fnty = ir.FunctionType(i64, [vp, i64, i64, i64, i32])
-        f = builder.inttoptr(args[0], fnty.as_pointer())
-        zero = ir.Constant(i64, 0)
-        return builder.call(
-            f, [builder.inttoptr(args[1], vp), zero, args[2], zero, ir.Constant(i32, 0)]
-        )
+        zero = ir.Constant(_I64, 0)
+        values = [args[0], args[1], zero, args[2], zero, ir.Constant(_I32, 0)]
+        return emit_c_call(context, builder, _I64, [_VP, _I64, _I64, _I64, _I32], values)
 
-    return sig, codegen
+    return types.uint64(types.uintp, types.uintp, types.uint64), codegen
 
 
 @intrinsic
 def _call_uniform(typingctx, fn, arg, low, width):
     """``fn(arg, low, width)`` for ``double (*)(void *, double, double)`` (numpy's
     ``random_uniform``: ``low + width · next_double``)."""
-    sig = types.float64(types.uintp, types.uintp, types.float64, types.float64)
 
     def codegen(context, builder, signature, args):
-        vp = ir.IntType(8).as_pointer()
-        d = ir.DoubleType()
-        f = builder.inttoptr(args[0], ir.FunctionType(d, [vp, d, d]).as_pointer())
-        return builder.call(f, [builder.inttoptr(args[1], vp), args[2], args[3]])
+        return emit_c_call(context, builder, _F64, [_VP, _F64, _F64], args)
 
-    return sig, codegen
+    return types.float64(types.uintp, types.uintp, types.float64, types.float64), codegen
 
 
 @njit(cache=True)

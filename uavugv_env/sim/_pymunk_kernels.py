@@ -19,6 +19,7 @@ from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
+from ._generator_kernels import _VP, emit_c_call
 from .ground import _drive
 
 __all__ = ["substeps"]
@@ -27,31 +28,21 @@ __all__ = ["substeps"]
 @intrinsic
 def _call_each(typingctx, fn, space, func, data):
     """``fn(space, func, data)`` for ``void (*)(void *, void *, void *)``."""
-    sig = types.void(types.uintp, types.uintp, types.uintp, types.uintp)
 
     def codegen(context, builder, signature, args):
-        vp = ir.IntType(8).as_pointer()
-        fnty = ir.FunctionType(ir.VoidType(), [vp, vp, vp])
-        f = builder.inttoptr(args[0], fnty.as_pointer())
-        builder.call(f, [builder.inttoptr(a, vp) for a in args[1:]])
-        return context.get_dummy_value()
+        return emit_c_call(context, builder, None, [_VP, _VP, _VP], args)
 
-    return sig, codegen
+    return types.void(types.uintp, types.uintp, types.uintp, types.uintp), codegen
 
 
 @intrinsic
 def _call_step(typingctx, fn, space, dt):
     """``fn(space, dt)`` for ``void (*)(void *, double)`` (``cpSpaceStep``)."""
-    sig = types.void(types.uintp, types.uintp, types.float64)
 
     def codegen(context, builder, signature, args):
-        vp = ir.IntType(8).as_pointer()
-        fnty = ir.FunctionType(ir.VoidType(), [vp, ir.DoubleType()])
-        f = builder.inttoptr(args[0], fnty.as_pointer())
-        builder.call(f, [builder.inttoptr(args[1], vp), args[2]])
-        return context.get_dummy_value()
+        return emit_c_call(context, builder, None, [_VP, ir.DoubleType()], args)
 
-    return sig, codegen
+    return types.void(types.uintp, types.uintp, types.float64), codegen
 
 
 @njit(cache=True)
