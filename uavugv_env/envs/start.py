@@ -419,8 +419,6 @@ def _draw_poses(cfg: EnvConfig, gens: list, pos, footprints, obstacles: list) ->
                 verts[i, : vertices.shape[0]] = vertices
                 counts[i] = vertices.shape[0]
                 box_lo[i], box_hi[i] = given.min(axis=0), given.max(axis=0)
-        elif len(fast) == k:
-            verts, box_lo, box_hi, counts = ccw, lo, hi, np.full(k, nv)
         else:
             verts, box_lo, box_hi, counts = ccw[fast], lo[fast], hi[fast], np.full(len(fast), nv)
         out, placed = sample_worlds(

@@ -164,12 +164,8 @@ def draw_noise_per_world(
         fns, _generator_kernels.bitgen_addresses(gens), n, vis, float(camera.detection_prob),
         float(camera.clutter_rate), hit, pixel, counts, sonar, imu, gyro, enc,
     )  # fmt: skip
-    if k == 1:
-        with gens[0].bit_generator.lock:
-            clutter, keys = _generator_kernels.draw_frames(*args)
-    else:
-        with _generator_kernels.held(gens):
-            clutter, keys = _generator_kernels.draw_frames(*args)
+    with _generator_kernels.held(gens):
+        clutter, keys = _generator_kernels.draw_frames(*args)
     return FrameNoise(hit, pixel, clutter, counts, keys, sonar, imu, gyro, enc)
 
 
