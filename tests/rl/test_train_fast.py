@@ -560,10 +560,7 @@ def test_team_ugv_command_gives_every_ugv_the_same_mean_and_keeps_the_formation(
     act = team.sample(mu, log_std, torch.Generator().manual_seed(0))
     for k in (1, 2):
         assert torch.equal(act[:, 3:5], act[:, 3 + 2 * k : 5 + 2 * k])
-    expect = torch.distributions.Normal(mu[:, :5], log_std[:5].exp()).log_prob(act[:, :5])
-    torch.testing.assert_close(team.log_prob(act, mu, log_std), expect.sum(1, keepdim=True))
-    expect_h = log_std[:5].sum() + 5 * (0.5 + 0.5 * math.log(2 * math.pi))
-    torch.testing.assert_close(team.entropy(log_std), expect_h.reshape(1, 1))
+    _assert_gaussian_of_first(team, act, mu, log_std, 5)
     make_policy, env_kwargs, _ = tf.load_team_policy(out)
     env = UavUgvParallelEnv(**{**env_kwargs, "max_cycles": 200})
     obs, _ = env.reset(seed=4)
@@ -600,6 +597,15 @@ def test_team_ugv_command_gives_every_ugv_the_same_mean_and_keeps_the_formation(
         assert exc.value.code == 2 and not never.exists()
 
 
+def _assert_gaussian_of_first(team, act, mu, log_std, m: int) -> None:
+    """The policy's log-density and entropy are the m-entry diagonal Gaussian's of the
+    action's first m entries (the others: copies or zeros, no density of their own)."""
+    expect = torch.distributions.Normal(mu[:, :m], log_std[:m].exp()).log_prob(act[:, :m])
+    torch.testing.assert_close(team.log_prob(act, mu, log_std), expect.sum(1, keepdim=True))
+    expect_h = log_std[:m].sum() + m * (0.5 + 0.5 * math.log(2 * math.pi))
+    torch.testing.assert_close(team.entropy(log_std), expect_h.reshape(1, 1))
+
+
 def test_zero_ugv_command_leaves_the_ugvs_still(tf, tmp_path):
     """``--ugv-command zero``: the actor gives the UAV's 3 entries, every UGV command is 0
     (mean and samples); the density is the 3-entry Gaussian's; saved and loaded with the
@@ -615,10 +621,7 @@ def test_zero_ugv_command_leaves_the_ugvs_still(tf, tmp_path):
     log_std = team.log_std_all()
     act = team.sample(mu, log_std, torch.Generator().manual_seed(0))
     assert torch.all(act[:, 3:] == 0) and not torch.equal(act[:, :3], mu[:, :3])
-    expect = torch.distributions.Normal(mu[:, :3], log_std[:3].exp()).log_prob(act[:, :3])
-    torch.testing.assert_close(team.log_prob(act, mu, log_std), expect.sum(1, keepdim=True))
-    expect_h = log_std[:3].sum() + 3 * (0.5 + 0.5 * math.log(2 * math.pi))
-    torch.testing.assert_close(team.entropy(log_std), expect_h.reshape(1, 1))
+    _assert_gaussian_of_first(team, act, mu, log_std, 3)
     make_policy, env_kwargs, _ = tf.load_team_policy(out)
     env = UavUgvParallelEnv(**{**env_kwargs, "max_cycles": 60})
     obs, _ = env.reset(seed=4)
