@@ -178,14 +178,22 @@ def _assert_same_frame(a, b, when: str) -> None:
 
 
 @pytest.mark.parametrize(
-    "mode,clutter,noise_var",
-    [("known_ids", 0.0, 5.0), ("anonymous", 2.0, 5.0), ("anonymous", 0.0, 0.0)],
+    "mode,clutter,noise_var,noise",
+    [
+        ("known_ids", 0.0, 5.0, "per_world"),
+        ("anonymous", 2.0, 5.0, "per_world"),
+        ("anonymous", 0.0, 0.0, "per_world"),
+        ("known_ids", 0.0, 5.0, "batched"),
+        ("anonymous", 2.0, 5.0, "batched"),
+    ],
 )
-def test_one_world_fused_equals_generic_with_its_frame(mode, clutter, noise_var):
-    """B = 1 (the single envs' core): the fused pass and its one-world call
-    (``sense_one_drawn``: projection, numpy's draws and sensing) give the generic path's
-    observations, metrics, state and random streams, and the frame rebuilt from the
-    draws is the generic path's frame, over random actions, episode ends and resets."""
+def test_one_world_fused_equals_generic_with_its_frame(mode, clutter, noise_var, noise):
+    """B = 1 (the single envs' core, and the vector env's at B = 1): the fused pass and
+    its one-world calls (``sense_one_drawn``: projection, numpy's draws and sensing;
+    ``sense_one_batched``: the batch's stream and sensing) give the generic path's
+    observations, metrics, state and random streams; with per-world noise the frame
+    rebuilt from the draws is the generic path's frame, over random actions, episode
+    ends and resets."""
     from uavugv_env.sim.config import SensorConfig
 
     cfg = make_env_config(
@@ -201,8 +209,11 @@ def test_one_world_fused_equals_generic_with_its_frame(mode, clutter, noise_var)
         random_yaw=True,
         max_cycles=25,
     )
-    generic, fused = Core(cfg, 1, fused=False), Core(cfg, 1)
+    generic, fused = Core(cfg, 1, noise, fused=False), Core(cfg, 1, noise)
     assert fused.fused
+    if noise == "batched":
+        for c in (generic, fused):
+            c.world.seed_batch_noise([3])
     rng = np.random.default_rng(1)
     resets = 0
     for t in range(120):
@@ -219,11 +230,16 @@ def test_one_world_fused_equals_generic_with_its_frame(mode, clutter, noise_var)
         _assert_same(generic, fused, f"step {t}")
         for x, y in zip(generic.terminal(), fused.terminal(), strict=True):
             np.testing.assert_array_equal(x, y)
-        if t % 3 == 0:  # read the frame on some steps only: it is rebuilt when read
+        if t % 3 == 0 and noise == "per_world":  # (rebuilt when read: on some steps)
             _assert_same_frame(generic.last_frame, fused.last_frame, f"frame {t}")
     assert resets == 5
-    # the generators went through the same draws
+    # the generators (and the batch's stream) went through the same draws
     assert generic.world.gens[0].random() == fused.world.gens[0].random()
+    if noise == "batched":
+        streams = [c.world.batch_noise for c in (generic, fused)]
+        assert streams[0].key == streams[1].key
+        np.testing.assert_array_equal(streams[0].frames, streams[1].frames)
+        assert streams[1].frames[0] == 120  # 115 steps and 5 resets: a frame each
 
 
 @pytest.mark.parametrize("clutter", [0.0, 0.7, 3.0, 25.0])

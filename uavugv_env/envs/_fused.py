@@ -26,8 +26,8 @@ of :class:`~uavugv_env.envs.core.Core` computes (``World.sense``, then the core'
 It also reads the encoders and steps the odometry (the per-world step of
 :func:`~uavugv_env.sim.kernels.encoder_odometry`). The noise is drawn before it
 (:class:`~uavugv_env.sim.batch.BatchNoise` or the worlds' generators, the same numbers
-as the generic path's); for one world with its own generator :func:`sense_one_drawn`
-projects, draws and senses in one call. Its cosines and sines are libm's, as the
+as the generic path's); for one world, :func:`sense_one_drawn` (its own generator)
+and :func:`sense_one_batched` (the batch's stream) draw and sense in one call. Its cosines and sines are libm's, as the
 generic path's (:func:`~uavugv_env.sim.kernels.cos`, :func:`~uavugv_env.sim.kernels.sin`).
 The equivalence with the generic path is tested in ``tests/envs/test_fused.py``.
 """
@@ -40,6 +40,7 @@ import numpy as np
 from numba import njit, prange
 
 from ..sim._generator_kernels import draw_frames
+from ..sim._noise_kernels import draw_frames_serial
 from ..sim.kernels import (
     _frame_errors,
     _lt,
@@ -50,7 +51,13 @@ from ..sim.kernels import (
     project_serial,
 )
 
-__all__ = ["PARTS", "sense_one_drawn", "sense_worlds", "sense_worlds_parallel"]
+__all__ = [
+    "PARTS",
+    "sense_one_batched",
+    "sense_one_drawn",
+    "sense_worlds",
+    "sense_worlds_parallel",
+]
 
 #: The parts the kernel writes, in the order of its offset arrays.
 PARTS = (
@@ -577,3 +584,32 @@ def sense_one_drawn(fns, bitgens, p_d, clutter_rate, proj, proj_out, noise, worl
                  sonar, gyro, imu, attitude, wheel_angles, enc_last, enc, wheel_geom, odo,
                  odo_inc, wheel_inc, *tail)  # fmt: skip
     return clutter, keys
+
+
+@njit(cache=True)
+def sense_one_batched(key, frames, clutter_rate, permute, normals, noise, worlds, anonymous,
+                      points, positions, cam_pos, rot, omega, circles, kind, collisions_in,
+                      steps, action_sq, attitude, wheel_angles, enc_last, wheel_geom, odo,
+                      odo_inc, wheel_inc, *tail):  # fmt: skip
+    """One world's frame with the batch's noise in one call: the stream's next frame of
+    the world (:func:`~uavugv_env.sim._noise_kernels.draw_frames_serial`, its normals
+    into the (1, 4N + 7) scratch ``normals``, then copied into ``noise`` = (hit, pixel,
+    counts, sonar, imu, gyro, encoders) as :func:`~uavugv_env.sim.batch.split_normals`
+    splits them), then :func:`sense_worlds` (``tail``: its arguments from ``cam`` on).
+    The same calls as the env core's separate ones, so the same numbers."""
+    hit, pixel, counts, sonar, imu, gyro, enc = noise
+    clutter, keys = draw_frames_serial(key, worlds, frames, clutter_rate, permute, hit, normals,
+                                       counts)  # fmt: skip
+    n = hit.shape[1]
+    for k in range(n):
+        for i in range(2):
+            pixel[0, k, i] = normals[0, 2 * k + i]
+            enc[0, k, i] = normals[0, 2 * n + 2 * k + i]
+    sonar[0] = normals[0, 4 * n]
+    for i in range(3):
+        imu[0, i] = normals[0, 4 * n + 1 + i]
+        gyro[0, i] = normals[0, 4 * n + 4 + i]
+    sense_worlds(0, 1, worlds, anonymous, points, positions, cam_pos, rot, omega, circles,
+                 kind, collisions_in, steps, action_sq, hit, pixel, keys, clutter, counts,
+                 sonar, gyro, imu, attitude, wheel_angles, enc_last, enc, wheel_geom, odo,
+                 odo_inc, wheel_inc, *tail)  # fmt: skip

@@ -30,7 +30,13 @@ from ..sim.batch import FrameNoise, draw_noise_batched_raw, draw_noise_per_world
 from ..sim.config import CircleObstacle
 from ..sim.geometry import wrap_angle
 from ..sim.world import World, as_index
-from ._fused import PARTS, sense_one_drawn, sense_worlds, sense_worlds_parallel
+from ._fused import (
+    PARTS,
+    sense_one_batched,
+    sense_one_drawn,
+    sense_worlds,
+    sense_worlds_parallel,
+)
 from .config import EnvConfig
 from .image import render_camera_images
 from .modes import Sensed, make_mode
@@ -181,11 +187,9 @@ class Core:
         self._metrics_i = np.zeros((len(_METRICS_I), b), np.int64)
         self._terms = np.zeros((len(REWARD_TERMS), b))
         self._link_blocks()
-        # info_copies' plan: the metrics (in the dict's order) among the blocks' rows,
-        # then the metrics outside the blocks
+        # info_copies' plan: the metrics outside the blocks, and the dict's key order
         self._metric_extra = tuple(k for k in names if k not in _METRICS_F + _METRICS_I)
-        src = _METRICS_F + _METRICS_I + self._metric_extra
-        self._metric_order = tuple(src.index(k) for k in self.metrics)
+        self._metric_keys = dict.fromkeys(names)
         self.rewards = np.zeros(b)
         self._last_frame = None  # the last Frame, when one pass sensed every world
         self._frame_src = None  # or the fused pass's draws to rebuild it from
@@ -228,8 +232,11 @@ class Core:
         """``(("reward_terms", terms), ("metrics", metrics))``: new arrays of the reward
         terms and the metrics (in the dicts' order), one copy per block."""
         f, i, t = self._metrics_f.copy(), self._metrics_i.copy(), self._terms.copy()
-        rows = [*f, *i, *(self.metrics[k].copy() for k in self._metric_extra)]
-        metrics = dict(zip(self.metrics, [rows[j] for j in self._metric_order], strict=True))
+        metrics = self._metric_keys.copy()  # (the dict's order; every value replaced)
+        metrics.update(zip(_METRICS_F, f, strict=True))
+        metrics.update(zip(_METRICS_I, i, strict=True))
+        for k in self._metric_extra:
+            metrics[k] = self.metrics[k].copy()
         return ("reward_terms", dict(zip(REWARD_TERMS, t, strict=True))), ("metrics", metrics)
 
     # --- starting state -----------------------------------------------------------
@@ -461,6 +468,7 @@ class Core:
         self._noise_hit = np.empty((self.batch_size, n))
         self._noise_normals = np.empty((self.batch_size, 4 * n + 7))
         self._odo_out = (np.empty((self.batch_size, n, 3)), np.empty((self.batch_size, n, 2)))
+        self._clutter_rate = float(cam.clutter_rate)
         self._std: dict = {}  # the kernel's noise scales, per noise dtype
         self._bitgens = None  # (world 0's generator, its bitgen_t address) at B = 1
         self._anonymous = self.mode.name == "anonymous"
@@ -550,9 +558,18 @@ class Core:
             )  # fmt: skip
             sonar, imu, gyro, enc = noise.sonar, noise.imu, noise.gyro, noise.encoders
             self._frame_src = (slice(None), noise, inc, wheel_inc, odo)
-        else:
-            hit, normals, counts, clutter, keys = self._draw_batched(self._all_worlds)
-            pixel, enc, sonar, imu, gyro = split_normals(normals, n)
+        else:  # the stream's draws and sensing in one compiled call
+            stream = w.batch_noise
+            sense_one_batched(
+                stream.key, stream.frames, self._clutter_rate, self.mode.needs_detections,
+                self._noise_normals, self._noise_one, self._all_worlds, self._anonymous,
+                pts, ground.positions, position, rotation, omega_c,
+                self._circles, self._slot_kind, ground.step_collisions, self.steps,
+                self.action_sq, attitude, ground.wheel_angles, w._enc_last,
+                self._wheel_geom, odo, inc, wheel_inc,
+                *self._one_head, self._noise_std(np.dtype(float)), *self._one_tail,
+            )  # fmt: skip
+            return
         # The IMU, the encoders and the odometry (World.sense's): in the kernel.
         sense_worlds(
             0, 1, self._all_worlds, self._anonymous,

@@ -32,8 +32,10 @@ episode ends resets that world and returns its first observation with reward 0),
 ``reset(options={"reset_mask": mask})``). ``metadata["autoreset_mode"]`` says which.
 
 Infos are in Gymnasium's vector form: ``infos["metrics"][name]`` and
-``infos["reward_terms"][name]`` are (B,) arrays, with the masks ``infos["_metrics"]``
-and ``infos["_reward_terms"]``.
+``infos["reward_terms"][name]`` are (B,) arrays (new ones every step), with the masks
+``infos["_metrics"]``, ``infos["_reward_terms"]`` and ``infos[group]["_" + name]``. After a
+step of every world the masks are all True and read-only (one array shared by every key:
+build a new array to combine them); after a partial reset they are new arrays.
 
 Every configuration runs batched: the four observation modes (in ``"image"`` mode the
 observation is the single env's ``Dict`` with a batch axis), both UAV models, attitude
@@ -133,10 +135,12 @@ class UavUgvVectorEnv(VectorEnv):
         self.uav_layout = core.uav_layout
         self.ugv_layout = core.ugv_layout
         self._du, self._dg = core.du, core.dg
-        # the vector infos' masks: one per metric and reward term, one per group
-        self._n_masks = 2 + len(core.metrics) + len(core.reward_terms)
-        self._mask_keys = {
-            group: tuple("_" + k for k in arrays) for group, arrays in core.info_copies()
+        # the vector infos' masks after a step of every world: all True, so one
+        # read-only array serves every key (no step's infos can change another's)
+        self._all_true = np.ones(b, dtype=bool)
+        self._all_true.flags.writeable = False
+        self._masks = {
+            group: {"_" + k: self._all_true for k in arrays} for group, arrays in core.info_copies()
         }
         self.single_observation_space = core.mode.team_space()
         self.single_action_space = spaces.Box(-1.0, 1.0, (3 + 2 * n,), dtype=np.float32)
@@ -370,15 +374,12 @@ class UavUgvVectorEnv(VectorEnv):
 
     def _infos(self, index) -> dict:
         """Vector-form infos of the worlds ``index`` (``None``: every world)."""
-        if index is None:  # every world: copy the arrays once, all masks True
+        if index is None:  # every world: new arrays of the values, the read-only masks
             out: dict = {}
-            # every mask a row of one new block (one allocation, no two masks shared)
-            masks = iter(np.ones((self._n_masks, self.num_envs), bool))
             for group, arrays in self.core.info_copies():
-                sub = dict(arrays)  # the values, then their masks
-                sub.update(zip(self._mask_keys[group], masks, strict=False))  # (masks: an iterator)
-                out[group] = sub
-                out["_" + group] = next(masks)
+                arrays.update(self._masks[group])  # the values, then their masks
+                out[group] = arrays
+                out["_" + group] = self._all_true
             return out
         return self._spread(self._info_arrays(index), index)
 
