@@ -741,21 +741,28 @@ class Core:
         self.rewards[sel] = reward
 
     # --- episode end ----------------------------------------------------------------
-    def terminal(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(terminated, truncated)`` (B,) bools: see the env docstring's *Episode End*."""
+    def terminal(self, out=None) -> tuple[np.ndarray, np.ndarray]:
+        """``(terminated, truncated)`` (B,) bools: see the env docstring's *Episode End*.
+        ``out``: ``None`` (new arrays) or two (B,) bool arrays to write them into."""
+        if out is None:
+            out = np.empty(self.batch_size, bool), np.empty(self.batch_size, bool)
+        term_out, trunc_out = out
         if self.batch_size == 1:  # (Python numbers: a third of the arrays' cost)
             steps = self.steps.item(0)
             z = self.world.uav_arrays()[0].item(2)
             term = bool(self.terminated(z, steps, max(self.out_of_view_steps[0].tolist())))
-            return np.array([term]), np.array([steps >= self._max_cycles and not term])
+            term_out[0] = term
+            trunc_out[0] = steps >= self._max_cycles and not term
+            return out
         z = self.world.uav_arrays()[0][:, 2]
         oov = self.out_of_view_steps
         most = oov[:, 0].copy()  # max over the UGVs (a column loop: 10x numpy's axis=1)
         for k in range(1, oov.shape[1]):
             np.maximum(most, oov[:, k], out=most)
-        term = self.terminated(z, self.steps, most)
-        trunc = (self.steps >= self._max_cycles) & ~term
-        return term, trunc
+        term_out[:] = self.terminated(z, self.steps, most)
+        np.greater_equal(self.steps, self._max_cycles, out=trunc_out)
+        trunc_out &= ~term_out
+        return out
 
     def terminated(self, height_m, steps, max_out_of_view_steps):
         """The one definition of *terminated* (the env docstring's *Episode End*), for

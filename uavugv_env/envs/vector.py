@@ -258,8 +258,8 @@ class UavUgvVectorEnv(VectorEnv):
             raise RuntimeError("step() called before reset()")
         a = self._check_actions(actions)
         b = self.num_envs
-        resetting = self._autoreset.copy()
-        any_reset = bool(resetting.any())
+        resetting = self._autoreset  # (replaced, not written, below)
+        any_reset = np.count_nonzero(resetting) > 0
         if any_reset and self.autoreset_mode == AutoresetMode.DISABLED:
             raise RuntimeError(
                 f"worlds {np.flatnonzero(resetting).tolist()} have ended; with "
@@ -283,7 +283,7 @@ class UavUgvVectorEnv(VectorEnv):
             self.truncations[step_index] = trunc[step_index]
         else:  # every world steps
             core.step(a, None)
-            self.terminations[:], self.truncations[:] = core.terminal()
+            core.terminal(out=(self.terminations, self.truncations))
         final = None
         if self.autoreset_mode == AutoresetMode.SAME_STEP:
             ended = np.flatnonzero(self.terminations | self.truncations)
