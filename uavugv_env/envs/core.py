@@ -189,7 +189,7 @@ class Core:
         self._link_blocks()
         # info_copies' plan: the metrics outside the blocks, and the dict's key order
         self._metric_extra = tuple(k for k in names if k not in _METRICS_F + _METRICS_I)
-        self._metric_keys = dict.fromkeys(names)
+        self._info_keys = (dict.fromkeys(REWARD_TERMS), dict.fromkeys(names))
         self.rewards = np.zeros(b)
         self._last_frame = None  # the last Frame, when one pass sensed every world
         self._frame_src = None  # or the fused pass's draws to rebuild it from
@@ -228,16 +228,23 @@ class Core:
         self.__dict__.update(state)
         self._link_blocks()
 
-    def info_copies(self) -> tuple:
+    def info_copies(self, templates=None) -> tuple:
         """``(("reward_terms", terms), ("metrics", metrics))``: new arrays of the reward
-        terms and the metrics (in the dicts' order), one copy per block."""
+        terms and the metrics (in the dicts' order), one copy per block.
+
+        ``templates``: ``None`` or a ``(terms, metrics)`` pair of dicts whose keys start
+        with the names (in the dicts' order); the results are copies of them with the
+        names' values replaced (the vector env's templates hold its masks)."""
+        if templates is None:
+            templates = self._info_keys
         f, i, t = self._metrics_f.copy(), self._metrics_i.copy(), self._terms.copy()
-        metrics = self._metric_keys.copy()  # (the dict's order; every value replaced)
+        terms, metrics = templates[0].copy(), templates[1].copy()
+        terms.update(zip(REWARD_TERMS, t, strict=True))
         metrics.update(zip(_METRICS_F, f, strict=True))
         metrics.update(zip(_METRICS_I, i, strict=True))
         for k in self._metric_extra:
             metrics[k] = self.metrics[k].copy()
-        return ("reward_terms", dict(zip(REWARD_TERMS, t, strict=True))), ("metrics", metrics)
+        return ("reward_terms", terms), ("metrics", metrics)
 
     # --- starting state -----------------------------------------------------------
     def reset_worlds(self, index, gens, starts) -> None:

@@ -139,9 +139,10 @@ class UavUgvVectorEnv(VectorEnv):
         # read-only array serves every key (no step's infos can change another's)
         self._all_true = np.ones(b, dtype=bool)
         self._all_true.flags.writeable = False
-        self._masks = {
-            group: {"_" + k: self._all_true for k in arrays} for group, arrays in core.info_copies()
-        }
+        self._info_templates = tuple(
+            {**dict.fromkeys(arrays), **{"_" + k: self._all_true for k in arrays}}
+            for _, arrays in core.info_copies()
+        )  # (the values, then their masks)
         self.single_observation_space = core.mode.team_space()
         self.single_action_space = spaces.Box(-1.0, 1.0, (3 + 2 * n,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, b)
@@ -168,10 +169,13 @@ class UavUgvVectorEnv(VectorEnv):
     def _obs(self, index=None):
         """The observations of every world (copies), or of the worlds ``index``."""
         core = self.core
-        sel = slice(None) if index is None else index
+        if index is None:
+            if core.images is None:
+                return core.obs.copy()
+            return {"image": core.images.copy(), "vector": core.obs.copy()}
         if core.images is None:
-            return core.obs[sel].copy()
-        return {"image": core.images[sel].copy(), "vector": core.obs[sel].copy()}
+            return core.obs[index].copy()
+        return {"image": core.images[index].copy(), "vector": core.obs[index].copy()}
 
     # --- reset --------------------------------------------------------------------
     def reset(self, *, seed: int | list | None = None, options: dict | None = None):
@@ -375,12 +379,9 @@ class UavUgvVectorEnv(VectorEnv):
     def _infos(self, index) -> dict:
         """Vector-form infos of the worlds ``index`` (``None``: every world)."""
         if index is None:  # every world: new arrays of the values, the read-only masks
-            out: dict = {}
-            for group, arrays in self.core.info_copies():
-                arrays.update(self._masks[group])  # the values, then their masks
-                out[group] = arrays
-                out["_" + group] = self._all_true
-            return out
+            (g0, terms), (g1, metrics) = self.core.info_copies(self._info_templates)
+            mask = self._all_true
+            return {g0: terms, "_" + g0: mask, g1: metrics, "_" + g1: mask}
         return self._spread(self._info_arrays(index), index)
 
     # --- multi-agent views ----------------------------------------------------------
