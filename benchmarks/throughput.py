@@ -74,6 +74,8 @@ MODE_SIZES = {"estimated": (1, 64, 256), "image": (1, 64, 256, 1024)}
 #: The vector rows of ``--targets-only`` (batch size, mode).
 MODE_VEC = "vector_entry_point"
 TARGET_ROWS = {(1, MODE), (4096, "anonymous"), (256, "estimated"), (256, "image")}
+#: Random actions (or action batches) each of our rows cycles through.
+ACTION_CYCLE = 64
 
 
 def _peak_mb() -> float:
@@ -139,16 +141,18 @@ def _run_parallel(env, seconds: float) -> float:
     env.reset(seed=0)
     for i, a in enumerate(env.possible_agents):
         env.action_space(a).seed(i)
-    acts = [{a: env.action_space(a).sample() for a in env.possible_agents} for _ in range(64)]
+    acts = [
+        {a: env.action_space(a).sample() for a in env.possible_agents} for _ in range(ACTION_CYCLE)
+    ]
     for i in range(20):  # warm-up
         if not env.agents:
             env.reset()
-        env.step({a: acts[i % 64][a] for a in env.agents})
+        env.step({a: acts[i % ACTION_CYCLE][a] for a in env.agents})
     steps, t0 = 0, time.perf_counter()
     while steps % 50 or time.perf_counter() - t0 < seconds:
         if not env.agents:
             env.reset()
-        env.step({a: acts[steps % 64][a] for a in env.agents})
+        env.step({a: acts[steps % ACTION_CYCLE][a] for a in env.agents})
         steps += 1
     return steps / (time.perf_counter() - t0)
 
@@ -166,14 +170,14 @@ def _single(kind: str, n: int, backend: str, seconds: float) -> tuple[float, flo
     env = gym.make("UavUgv-v0", **kw)
     env.reset(seed=0)
     env.action_space.seed(0)
-    acts = [env.action_space.sample() for _ in range(64)]
+    acts = [env.action_space.sample() for _ in range(ACTION_CYCLE)]
     for i in range(20):  # warm-up
-        _, _, term, trunc, _ = env.step(acts[i % 64])
+        _, _, term, trunc, _ = env.step(acts[i % ACTION_CYCLE])
         if term or trunc:
             env.reset()
     steps, t0 = 0, time.perf_counter()
     while steps % 50 or time.perf_counter() - t0 < seconds:
-        _, _, term, trunc, _ = env.step(acts[steps % 64])
+        _, _, term, trunc, _ = env.step(acts[steps % ACTION_CYCLE])
         if term or trunc:
             env.reset()
         steps += 1
@@ -183,20 +187,25 @@ def _single(kind: str, n: int, backend: str, seconds: float) -> tuple[float, flo
 def _step_timed(env, b: int, seconds: float) -> tuple[float, float, float]:
     """Reset a vector env of B worlds, take three warm-up steps, then step it with random
     actions for ``seconds`` (at least 3 steps): (env-steps/s, env-steps per CPU-second,
-    ``time.perf_counter()`` at the end of the warm-up)."""
+    ``time.perf_counter()`` at the end of the warm-up).
+
+    The actions cycle through 64 random batches, as the single envs' rows cycle through
+    64 random actions: the same episode lengths (≈ 270–290 steps at N = 4), so the rows
+    reset as often. (A cycle of 8 drifts the UAV further each cycle and ends episodes
+    twice as early.)"""
     import numpy as np
 
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     acts = [
         rng.uniform(-1, 1, (b, env.single_action_space.shape[0])).astype(np.float32)
-        for _ in range(8)
+        for _ in range(ACTION_CYCLE)
     ]
     for i in range(3):
         env.step(acts[i])
     steps, t0, c0 = 0, time.perf_counter(), time.process_time()
     while steps < 3 or time.perf_counter() - t0 < seconds:
-        env.step(acts[steps % 8])
+        env.step(acts[steps % ACTION_CYCLE])
         steps += 1
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     return b * steps / wall, b * steps / max(cpu, 1e-9), t0
