@@ -20,7 +20,7 @@ from uavugv_env.envs import core as core_mod
 from uavugv_env.envs.config import make_env_config
 from uavugv_env.envs.core import Core
 from uavugv_env.envs.start import draw_start
-from uavugv_env.sim import kernels, threads
+from uavugv_env.sim import _generator_kernels, kernels, threads
 from uavugv_env.sim.config import CircleObstacle, PolygonObstacle
 
 STATE = (
@@ -185,16 +185,23 @@ def _assert_same_frame(a, b, when: str) -> None:
         ("anonymous", 0.0, 0.0, "per_world"),
         ("known_ids", 0.0, 5.0, "batched"),
         ("anonymous", 2.0, 5.0, "batched"),
+        ("anonymous", 2.0, 5.0, "per_world, Python draws"),
     ],
 )
-def test_one_world_fused_equals_generic_with_its_frame(mode, clutter, noise_var, noise):
+def test_one_world_fused_equals_generic_with_its_frame(
+    mode, clutter, noise_var, noise, monkeypatch
+):
     """B = 1 (the single envs' core, and the vector env's at B = 1): the fused pass and
     its one-world calls (``sense_one_drawn``: projection, numpy's draws and sensing;
     ``sense_one_batched``: the batch's stream and sensing) give the generic path's
     observations, metrics, state and random streams; with per-world noise the frame
     rebuilt from the draws is the generic path's frame, over random actions, episode
-    ends and resets."""
+    ends and resets; also where numpy's draws cannot be called (the Python draws)."""
     from uavugv_env.sim.config import SensorConfig
+
+    if noise == "per_world, Python draws":
+        monkeypatch.setattr(_generator_kernels, "distributions", lambda: None)
+        noise = "per_world"
 
     cfg = make_env_config(
         observation_mode=mode,
@@ -247,7 +254,6 @@ def test_compiled_per_world_draws_are_the_generator_methods(clutter):
     """draw_noise_per_world (numpy's C draws called from compiled code) gives the Python
     loop's numbers and leaves each generator where the loop leaves it: 1 to 6 worlds,
     partial views, clutter (the buffers grow at 25 a frame), shared generators."""
-    from uavugv_env.sim import _generator_kernels
     from uavugv_env.sim.batch import draw_noise_per_world, draw_noise_per_world_reference
     from uavugv_env.sim.config import CameraConfig
 

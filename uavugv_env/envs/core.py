@@ -498,9 +498,9 @@ class Core:
             float(x) for x in (cam.focal_px, pp[0], pp[1], cam.width_px, cam.height_px)
         )
         self._wheel_geom = np.array([cfg.sim.ugv.wheel_radius_m, cfg.sim.ugv.wheel_base_m])
-        # sense_worlds' constants and outputs (the core's arrays, written in place),
-        # after the noise scales (_noise_std)
-        self._one_head = (self._cam_prm, self._sonar_prm)
+        # sense_worlds' constants (with the float64 noise scales) and outputs (the core's
+        # arrays, written in place)
+        self._one_head = (self._cam_prm, self._sonar_prm, self._noise_std(np.dtype(np.float64)))
         self._one_tail = (
             self._task_prm, self._reward_params,
             *self._kernel_scalars,
@@ -550,7 +550,7 @@ class Core:
                     self._circles, self._slot_kind, ground.step_collisions, self.steps,
                     self.action_sq, attitude, ground.wheel_angles, w._enc_last,
                     self._wheel_geom, odo, inc, wheel_inc,
-                    *self._one_head, self._noise_std(np.dtype(float)), *self._one_tail,
+                    *self._one_head, *self._one_tail,
                 )  # fmt: skip
             hit, pixel, counts, sonar, imu, gyro, enc = buf
             noise = (hit, pixel, clutter, counts, keys, sonar, imu, gyro, enc)  # (FrameNoise's)
@@ -574,7 +574,7 @@ class Core:
                 self._circles, self._slot_kind, ground.step_collisions, self.steps,
                 self.action_sq, attitude, ground.wheel_angles, w._enc_last,
                 self._wheel_geom, odo, inc, wheel_inc,
-                *self._one_head, self._noise_std(np.dtype(float)), *self._one_tail,
+                *self._one_head, *self._one_tail,
             )  # fmt: skip
             return
         # The IMU, the encoders and the odometry (World.sense's): in the kernel.
@@ -584,7 +584,8 @@ class Core:
             self._circles, self._slot_kind, ground.step_collisions, self.steps, self.action_sq,
             hit, pixel, keys, clutter, counts, sonar, gyro, imu,
             attitude, ground.wheel_angles, w._enc_last, enc, self._wheel_geom, odo,
-            inc, wheel_inc, *self._one_head, self._noise_std(pixel.dtype), *self._one_tail,
+            inc, wheel_inc, self._cam_prm, self._sonar_prm, self._noise_std(pixel.dtype),
+            *self._one_tail,
         )  # fmt: skip
 
     def _noise_std(self, dtype) -> np.ndarray:

@@ -530,9 +530,7 @@ class BatchKinematicGround(BatchGroundOutputs):
     def positions(self) -> np.ndarray:
         """(B, N, 2) axle positions: a read-only view of the state (double-buffered: the
         step after next, or a reset, overwrites it; :attr:`BatchGroundOutputs.positions`)."""
-        v = self._state_views()[5].view()
-        v.flags.writeable = False
-        return v
+        return self._state_views()[9]  # (made once per state set)
 
     def pose_rows(self, idx) -> np.ndarray:
         """(k, N, 3) the poses of the worlds ``idx`` (an int array), computed for those
@@ -562,9 +560,11 @@ class BatchKinematicGround(BatchGroundOutputs):
 
 
 def _state_set(P, z, V, Vp, omega) -> tuple:
-    """``(P, z, V, Vp, omega)`` and the float64 (B, N, 2) views of the four complex arrays."""
+    """``(P, z, V, Vp, omega)``, the float64 (B, N, 2) views of the four complex arrays,
+    and a read-only view of P's (the published :attr:`BatchKinematicGround.positions`)."""
     b, n = P.shape
-    return (P, z, V, Vp, omega) + tuple(a.view(np.float64).reshape(b, n, 2) for a in (P, z, V, Vp))
+    views = tuple(a.view(np.float64).reshape(b, n, 2) for a in (P, z, V, Vp))
+    return (P, z, V, Vp, omega) + views + (_readonly(views[0].view()),)
 
 
 class GroundWorldView:
