@@ -381,16 +381,13 @@ class UavUgvParallelEnv(ParallelEnv):
         """Every agent's observation: views of one copy of the team's flat vector."""
         core = self.core
         vec = core.team_observation()
-        du, dg = core.batch.du, core.batch.dg
-        uav_vec = vec[:du]
-        image = self.config.observation_mode == "image"
-        if image:
-            obs = {"uav": {"image": core.camera_image(), "state": uav_vec}}
-        else:
-            obs = {"uav": uav_vec}
-        for k, agent in enumerate(self.possible_agents[1:]):
-            ugv = vec[du + k * dg : du + (k + 1) * dg]
-            obs[agent] = {"state": ugv} if image else ugv
+        du = core.batch.du
+        uav_vec, ugv_rows = vec[:du], vec[du:].reshape(self.num_ugvs, core.batch.dg)
+        if self.config.observation_mode != "image":
+            return dict(zip(self.possible_agents, (uav_vec, *ugv_rows), strict=True))
+        obs = {"uav": {"image": core.camera_image(), "state": uav_vec}}
+        for agent, ugv in zip(self.possible_agents[1:], ugv_rows, strict=True):
+            obs[agent] = {"state": ugv}
         return obs
 
     def _make_infos(self, reward: float, terms: dict) -> dict:

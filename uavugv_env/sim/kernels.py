@@ -68,6 +68,7 @@ from . import threads
 
 __all__ = [
     "PARALLEL_MIN_WORLDS",
+    "add_one",
     "clip_unit_finite",
     "cos",
     "count_step",
@@ -221,6 +222,14 @@ def pairwise_sum(x):
             task_lo[top + 2], task_n[top + 2] = lo, m2  # the first half, done first
             top += 3
     return 0.0 + vals[0]
+
+
+@njit(cache=True)
+def add_one(counts, worlds) -> None:
+    """``counts[worlds] += 1`` in place (``worlds`` distinct): one compiled call, a
+    quarter of numpy's in-place add on a few worlds."""
+    for w in worlds:
+        counts[w] += 1
 
 
 @njit(cache=True)

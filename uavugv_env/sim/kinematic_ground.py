@@ -416,7 +416,7 @@ class BatchKinematicGround(BatchGroundOutputs):
         if idx is None:
             points = self._run_kernel(U)
             for a in (self._wheel, self._wheel_speeds, self._collisions, points):
-                a.flags.writeable = False
+                a.setflags(write=False)
             # the kernel's points (the bits of _make_points), which every step reads; the
             # poses' headings (an atan2 a robot) only when read
             self._cache = {"points": points}
@@ -457,7 +457,7 @@ class BatchKinematicGround(BatchGroundOutputs):
         collisions = np.empty((b, 3), dtype=np.int64)
         points = np.empty((b, n, 2))
         wheel0 = self._wheel.view()  # read-only whatever a copy did to the flags (one
-        wheel0.flags.writeable = False  # kernel signature)
+        wheel0.setflags(write=False)  # kernel signature)
         k = _kernels()
         t = threads.get_num_threads() if b >= PARALLEL_MIN_WORLDS else 1
         if t > 1:

@@ -321,19 +321,17 @@ class World:
         skips the second check of actions it has validated (the grounds and the
         kinematic UAV take them through their unchecked ``advance``)."""
         self.ground.advance(ugv_velocity, idx)
+        worlds = _ALL_WORLDS[self.batch_size] if idx is None else idx
         if self._kinematic_uav:
             if idx is None:
-                i, v, r = _ALL_WORLDS[self.batch_size], uav_velocity, uav_yaw_rate
+                v, r = uav_velocity, uav_yaw_rate
             else:
-                i, v, r = idx, uav_velocity[idx], uav_yaw_rate[idx]
-            self.uav.advance(i, v, r, self.dt, self._all_rng())
+                v, r = uav_velocity[idx], uav_yaw_rate[idx]
+            self.uav.advance(worlds, v, r, self.dt, self._all_rng())
         else:
             self.uav.step(uav_velocity, uav_yaw_rate, self.dt, self._all_rng(), idx)
         self._uav_state = None
-        if idx is None:
-            self.steps += 1
-        else:
-            self.steps[idx] += 1
+        kernels.add_one(self.steps, worlds)
 
     # --- ground truth ---------------------------------------------------------------
     def project(self, idx=None) -> Projection:
