@@ -108,16 +108,23 @@ def test_world_uav_arrays_are_uav_states_without_copies():
                 assert not got.flags.writeable
 
 
-@settings(max_examples=60, deadline=None)
-@given(st.lists(st.integers(0, 9), max_size=12))
-def test_as_index_accepts_distinct_worlds_only(worlds):
-    """``as_index``: distinct in-range ints in any order (and masks, None) pass through;
-    a repeated world is refused, sorted or not."""
+@settings(max_examples=80, deadline=None)
+@given(st.lists(st.integers(-2, 11), max_size=12), st.sampled_from([np.int64, np.int32]))
+def test_as_index_accepts_distinct_worlds_only(worlds, dtype):
+    """``as_index``: distinct in-range ints in any order (and masks, None) pass through
+    as a new int64 array; a world outside [0, B) or a repeated world is refused, sorted
+    or not (int64 arrays take the compiled check, others numpy's: the same rule)."""
     from uavugv_env.sim.batching import as_index
 
-    arr = np.array(worlds, dtype=np.int64)
-    if len(set(worlds)) == len(worlds):
-        np.testing.assert_array_equal(as_index(arr, 10), arr)
+    arr = np.array(worlds, dtype=dtype)
+    if any(w < 0 or w >= 10 for w in worlds):
+        for a in (arr, np.sort(arr)):
+            with pytest.raises(ValueError, match="outside"):
+                as_index(a, 10)
+    elif len(set(worlds)) == len(worlds):
+        out = as_index(arr, 10)
+        assert out.dtype == np.int64 and not np.shares_memory(out, arr)
+        np.testing.assert_array_equal(out, arr)
         mask = np.zeros(10, bool)
         mask[arr] = True
         np.testing.assert_array_equal(as_index(mask, 10), np.sort(arr))

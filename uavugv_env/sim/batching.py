@@ -13,6 +13,7 @@ grounds) takes a batch size B >= 1 and world indices in the same forms:
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 __all__ = ["as_index", "check_batch_size"]
 
@@ -26,11 +27,30 @@ def check_batch_size(batch_size) -> int:
     return int(batch_size)
 
 
+@njit(cache=True)
+def _increasing_in_range(idx, batch) -> bool:
+    """Every entry of the int64 array ``idx`` in [0, ``batch``) and each larger than the
+    one before (so distinct)."""
+    for j in range(idx.shape[0]):
+        v = idx[j]
+        if v < 0 or v >= batch or (j > 0 and v <= idx[j - 1]):
+            return False
+    return True
+
+
 def as_index(index, batch: int) -> np.ndarray:
     """World indices (k,) int64 from ``index``: None (every world), a bool mask of length
-    B, or a 1-D array of distinct ints in [0, B); ``ValueError`` otherwise."""
+    B, or a 1-D array of distinct ints in [0, B); ``ValueError`` otherwise. The result is
+    a new array."""
     if index is None:
         return np.arange(batch, dtype=np.int64)
+    if (
+        type(index) is np.ndarray
+        and index.dtype == np.int64
+        and index.ndim == 1
+        and _increasing_in_range(index, batch)
+    ):  # the usual case, one compiled pass (anything else: the checks below)
+        return index.copy()
     idx = np.asarray(index)
     if idx.dtype == np.bool_:
         if idx.shape != (batch,):
