@@ -95,6 +95,19 @@ def _unit(D: np.ndarray, dist: np.ndarray) -> np.ndarray:
     return out
 
 
+def _length(D: np.ndarray) -> np.ndarray:
+    """``|D|`` of a complex array as ``sqrt(re² + im²)``, the floating-point operations
+    of the kernel's ``_norm`` (the same bits for the same D).
+
+    Every contact gap is measured with it, never with numpy's complex ``abs``: that is a
+    differently rounded ``hypot`` (an ulp apart), so at a pair left exactly touching the
+    two implementations would put the gap on opposite sides of 0 and disagree on the
+    overlap (a contact begin in one only)."""
+    out = D.real * D.real
+    out += D.imag * D.imag
+    return np.sqrt(out, out=out)
+
+
 def _sum_last(x: np.ndarray) -> np.ndarray:
     """Sum over the last axis (through a matmul, see :func:`_row_count`)."""
     return x @ np.ones(x.shape[-1], dtype=x.dtype)
@@ -297,18 +310,19 @@ class ReferenceKinematicGround(BatchKinematicGround):
 
         Returns a list of (gap, direction, kind) for the UGV pairs i < j (S, M) (direction
         from i to j; coincident centres: +x), circles (S, N, Kc) and polygons (S, N, Kp)
-        (direction outward), and the wall gaps (S, N, 4).
+        (direction outward), and the wall gaps (S, N, 4). Lengths by :func:`_length`
+        (the kernel's bits: the signs of these gaps decide the contacts).
         """
         r = self._r
         out = []
         if self._npairs:
             D = np.empty((P.shape[0], self._npairs), dtype=complex)
             np.subtract(P[:, self._pair_j], P[:, self._pair_i], out=D)  # (S, M): P_j - P_i
-            dist = np.abs(D)
+            dist = _length(D)
             out.append((dist - 2 * r, _unit(D, dist), None))
         if self._circ_c.shape[1]:
             D = P[:, :, None] - self._circ_c[w][:, None, :]
-            dist = np.abs(D)
+            dist = _length(D)
             gap = dist - (r + self._circ_r[w][:, None, :])
             out.append((gap, _unit(D, dist), 1))
         kp = self._poly_a.shape[1]
@@ -338,7 +352,7 @@ class ReferenceKinematicGround(BatchKinematicGround):
             (rel.real * E.real + rel.imag * E.imag) / self._poly_len2[w, k][:, None, :], 0, 1
         )
         gapv = rel - t * E
-        seg = np.abs(gapv)
+        seg = _length(gapv)
         i_in = np.argmax(h, axis=2)[..., None]
         h_max = np.take_along_axis(h, i_in, axis=2)[..., 0]
         i_out = np.argmin(seg, axis=2)[..., None]

@@ -138,6 +138,35 @@ def test_one_step_with_contacts_matches_the_reference(seed, variant):
             np.testing.assert_array_equal(getattr(fast, name), getattr(ref, name), err_msg=name)
 
 
+def test_a_ugv_resting_a_rounding_error_inside_a_vertex_begins_one_contact_in_both():
+    """The case that made the contact test flaky (hypothesis seeds 181274871 and 11058):
+    a still UGV that an earlier projection left in the wedge between the pentagon and the
+    circle (0.6, 0.6), at a distance from the vertex (0.3, 0.1) that is r - 2.1e-17 m
+    exactly. Its gap, sqrt(dx² + dy²) - r, rounds to -2.8e-17 < 0: an overlap after the
+    motion, so a begin (nothing is in contact after a reset). numpy's complex ``abs``
+    rounds that distance up to r (gap 0, no overlap), which the reference used to count
+    as no contact; both now measure lengths alike and count two obstacle begins (the
+    circle overlaps by 4.8e-10 m, within the projection tolerance)."""
+    from fractions import Fraction
+
+    x, y = 0.4481281493605392, 0.1236231108667293
+    r = UGVConfig().radius_m
+    d2 = (Fraction(x) - Fraction(0.3)) ** 2 + (Fraction(y) - Fraction(0.1)) ** 2
+    assert d2 < Fraction(r) ** 2  # exactly: it overlaps the vertex
+    assert math.sqrt((x - 0.3) ** 2 + (y - 0.1) ** 2) - r < 0.0
+    ref = ReferenceKinematicGround(make_config(1, 2.0), 1)
+    ref.reset(np.array([0]), np.array([[[x, y, 0.0]]]), [(SHAPES[4], SHAPES[0])])
+    fast = copy.deepcopy(ref)
+    u = np.zeros((1, 1, 2))
+    fast.step(u)
+    ref.step_reference(u)
+    for g in (fast, ref):
+        assert g.positions[0, 0].tolist() == [x, y]  # at rest: no motion, no push
+        np.testing.assert_array_equal(g.step_collisions, [[0, 2, 0]])
+        np.testing.assert_array_equal(g._in_poly, [[[True]]])
+        np.testing.assert_array_equal(g._in_circ, [[[True]]])
+
+
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_long_crowded_runs_track_the_reference(seed):
     """120 steps of both implementations side by side: positions within 1e-9 m and the

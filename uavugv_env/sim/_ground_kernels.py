@@ -9,7 +9,9 @@ hysteresis), the final velocities and the wheel encoders, all as documented in
 float64 ``(x, y)`` / ``(cos θ, sin θ)`` pairs with the floating-point operations of the
 numpy reference ``tests/sim/_kinematic_reference.py`` (the test oracle), in the same
 order, fastmath off. They differ only in rounding: lengths are ``sqrt(x² + y²)`` here
-(numpy's complex ``abs`` is a differently rounded ``hypot``), and numpy's SIMD
+(numpy's complex ``abs`` is a differently rounded ``hypot``; the reference measures
+every contact gap as ``sqrt(x² + y²)`` too, its ``_length``, since the sign of a gap of
+a pair left touching by a projection decides a contact begin), and numpy's SIMD
 ``exp``/``atan2`` are not the C library's; the tests bound the results at 1e-12 on
 contact-free motion (measured ≲ 3e-15) and 1e-9 per step with contacts, with identical
 contact counts. The broad phase compares squared distances (its flag only decides

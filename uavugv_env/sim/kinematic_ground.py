@@ -66,6 +66,19 @@ one per step). A contact begins when a pair is in contact and was not at the end
 previous interval; after a reset nothing is in contact, so bodies that start
 overlapping count in the first step (as with pymunk's ``begin``).
 
+Precisely, the gaps are float64 values: ``|D| - 2r`` for two UGVs, ``|D| - (r + ρ)``
+for a circle of radius ρ (D from the other centre), the distance to the nearest
+boundary point minus r for a polygon (the largest edge-normal distance, <= 0, minus r
+inside it) and ``h - x``, ``x + h``, ``h - y``, ``y + h`` (``h = a - r``) for the walls,
+every length ``|D|`` computed as ``sqrt(dx² + dy²)`` (each operation rounded).
+"Overlapped" is ``gap < 0`` and "within the slop" is ``gap <= collision_slop_m``, with
+no further tolerance. A projection leaves a pushed pair touching to within rounding (or
+overlapping by less than its 1e-9 m tolerance), so a pair the projection pressed
+together without an overlap after the motion (a UGV pushed out of a circle against a
+polygon's vertex) is not in contact at that interval's end, and at the next one the
+sign of a gap of a few 1e-17 m decides whether it begins: it is that float64 gap,
+computed as above, that counts.
+
 What differs from pymunk
 ------------------------
 No masses, forces or traction limits: the commanded ``(v, ω)`` is reached instantly
