@@ -18,7 +18,7 @@ import numba
 import numpy as np
 import pytest
 from _kinematic_reference import ReferenceKinematicGround
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from uavugv_env.sim import _ground_kernels as kernels
@@ -121,6 +121,8 @@ def test_contact_free_motion_matches_the_reference_to_rounding(seed, variant):
 
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), variant=st.sampled_from(sorted(VARIANTS)))
+@example(seed=181274871, variant="default")  # a touching gap rounded apart (see below)
+@example(seed=11058, variant="default")
 def test_one_step_with_contacts_matches_the_reference(seed, variant):
     """Crowded random worlds with circles and polygons: from the same state, one compiled
     step and one reference step agree within 1e-9 m, with the same contact counts and
