@@ -141,7 +141,7 @@ def test_one_step_with_contacts_matches_the_reference(seed, variant):
 
 
 def test_a_ugv_resting_a_rounding_error_inside_a_vertex_begins_one_contact_in_both():
-    """The case that made the contact test flaky (hypothesis seeds 181274871 and 11058):
+    """The case that made the contact test flaky (its examples seed=181274871, 11058):
     a still UGV that an earlier projection left in the wedge between the pentagon and the
     circle (0.6, 0.6), at a distance from the vertex (0.3, 0.1) that is r - 2.1e-17 m
     exactly. Its gap, sqrt(dx² + dy²) - r, rounds to -2.8e-17 < 0: an overlap after the
