@@ -140,7 +140,7 @@ def test_one_step_with_contacts_matches_the_reference(seed, variant):
             np.testing.assert_array_equal(getattr(fast, name), getattr(ref, name), err_msg=name)
 
 
-def test_a_ugv_resting_a_rounding_error_inside_a_vertex_begins_one_contact_in_both():
+def test_a_ugv_resting_a_rounding_error_inside_a_vertex_begins_that_contact_in_both():
     """The case that made the contact test flaky (its examples seed=181274871, 11058):
     a still UGV that an earlier projection left in the wedge between the pentagon and the
     circle (0.6, 0.6), at a distance from the vertex (0.3, 0.1) that is r - 2.1e-17 m
