@@ -32,6 +32,12 @@ Rows (each measured in a fresh subprocess, which also gives its peak memory):
   minibatches: the settings that learn, 16× the gradient steps). The rate per CPU-second (the measuring process's CPU time) is
   given too: on a loaded machine it is the steadier figure.
 
+With ``--targets-only`` each round also measures mpe2 and the single envs of the targets
+(the parallel env on both grounds, the gym env and the vector env at B = 1, all at N =
+4) interleaved in one process: blocks of 50 steps of each env in turn, so that all of
+them meet the same changes of the host's speed (:func:`_interleaved`); the targets are
+given from these and from the separate rows.
+
 Warm-up (building the env, the first reset and the first steps; the first rollout and
 update for the trainers) is excluded from every rate and reported in its own column.
 Random actions are pre-sampled; episodes reset when they end (their cost is included).
@@ -182,6 +188,92 @@ def _single(kind: str, n: int, backend: str, seconds: float) -> tuple[float, flo
             env.reset()
         steps += 1
     return steps / (time.perf_counter() - t0), _peak_mb()
+
+
+#: The envs of the interleaved measurement (:func:`_interleaved`), in its rotation order.
+PAIRED = ("mpe2", "parallel kinematic", "parallel pymunk", "gym kinematic", "vector B=1")
+
+
+def _blocks(kind: str):
+    """A function running one block of 50 steps of the env ``kind`` (:data:`PAIRED`),
+    each with the next of 64 pre-sampled random actions, resetting ended episodes."""
+    import gymnasium as gym
+
+    import uavugv_env
+
+    kw = dict(num_ugvs=4, observation_mode=MODE)
+    if kind in ("mpe2", "parallel kinematic", "parallel pymunk"):
+        if kind == "mpe2":
+            env = mpe_spread()[0].parallel_env(N=4, continuous_actions=True, max_cycles=25)
+        else:
+            env = uavugv_env.parallel_env(ground_backend=kind.split()[1], **kw)
+        env.reset(seed=0)
+        for i, a in enumerate(env.possible_agents):
+            env.action_space(a).seed(i)
+        acts = [
+            {a: env.action_space(a).sample() for a in env.possible_agents}
+            for _ in range(ACTION_CYCLE)
+        ]
+
+        def step(t):
+            if not env.agents:
+                env.reset()
+            env.step({a: acts[t % ACTION_CYCLE][a] for a in env.agents})
+
+    elif kind == "gym kinematic":
+        env = gym.make("UavUgv-v0", ground_backend="kinematic", **kw)
+        env.reset(seed=0)
+        env.action_space.seed(0)
+        acts = [env.action_space.sample() for _ in range(ACTION_CYCLE)]
+
+        def step(t):
+            _, _, term, trunc, _ = env.step(acts[t % ACTION_CYCLE])
+            if term or trunc:
+                env.reset()
+
+    else:  # the vector env at B = 1, with the gym env's actions
+        env = gym.make_vec(
+            "UavUgv-v0", num_envs=1, vectorization_mode=MODE_VEC, ground_backend="kinematic", **kw
+        )
+        env.reset(seed=0)
+        env.single_action_space.seed(0)
+        acts = [env.single_action_space.sample()[None] for _ in range(ACTION_CYCLE)]
+
+        def step(t):
+            env.step(acts[t % ACTION_CYCLE])
+
+    count = [0]
+
+    def block():
+        t = count[0]
+        for i in range(t, t + 50):
+            step(i)
+        count[0] = t + 50
+
+    return block
+
+
+def _interleaved(seconds: float) -> tuple:
+    """Steps per second of every env of :data:`PAIRED` (mpe2's None without mpe2),
+    measured side by side: blocks of 50 steps of each env in turn, for ``seconds`` in
+    all (20 warm-up blocks each first), each env's rate its steps over its blocks' time.
+    The host's speed changes from minute to minute; interleaved, every env meets the
+    same changes, so the ratios are steadier than those of rows measured one after the
+    other."""
+    kinds = [k for k in PAIRED if k != "mpe2" or mpe_spread()[0] is not None]
+    blocks = {k: _blocks(k) for k in kinds}
+    for _ in range(20):
+        for k in kinds:
+            blocks[k]()
+    spent = dict.fromkeys(kinds, 0.0)
+    n, t_end = 0, time.perf_counter() + seconds
+    while time.perf_counter() < t_end:
+        for k in kinds:
+            t0 = time.perf_counter()
+            blocks[k]()
+            spent[k] += time.perf_counter() - t0
+        n += 1
+    return tuple(50 * n / spent[k] if k in spent else None for k in PAIRED)
 
 
 def _step_timed(env, b: int, seconds: float) -> tuple[float, float, float]:
@@ -548,6 +640,7 @@ def _measure_rows(args, sec: float, cores: int) -> dict:
             rate, mb, warm = _measure(_vector, b, "kinematic", sec, "anonymous", MODE_VEC, cores)
             rows.append((name, f"B={b}, N=4", "kinematic", "anonymous", rate, mb, warm))
     cost = None if targets else _measure(_pymunk_cost, 64, sec)[0]
+    paired = _measure(_interleaved, 5 * sec) if targets else None
 
     train_rows: list[tuple] = []  # trainer, settings, rate, per CPU-s, MB, warm-up s
     if not (args.no_ppo or targets):
@@ -585,7 +678,9 @@ def _measure_rows(args, sec: float, cores: int) -> dict:
         mpe_end = _measure(_mpe, sec)
         mpe = 0.5 * (mpe_start[0] + mpe_end[0])
         rows.insert(0, (f"mpe2 {mpe_name} (parallel)", "N=4", "-", "-", mpe, mpe_start[1], None))
-    return dict(rows=rows, train_rows=train_rows, mpe=mpe, vmas=vmas, vmas1=vmas1, cost=cost)
+    return dict(
+        rows=rows, train_rows=train_rows, mpe=mpe, vmas=vmas, vmas1=vmas1, cost=cost, paired=paired
+    )
 
 
 def _print_tables(m: dict, cores: int) -> None:
@@ -609,6 +704,15 @@ def _print_tables(m: dict, cores: int) -> None:
         print(
             f"| {name} | {size} | {backend} | {mode} | {rate:,.0f} | {ratio} | {vr} | {w} | {mb:,.0f} |"
         )
+    if m["paired"] is not None:
+        print("\nInterleaved (blocks of 50 steps of each env in turn, one process; N = 4)\n")
+        print("| env | steps/s | × mpe2 (interleaved) |")
+        print("|---|---:|---:|")
+        ref = m["paired"][0]
+        for kind, rate in zip(PAIRED, m["paired"], strict=True):
+            if rate is not None:
+                ratio = f"{rate / ref:,.2f}" if ref else "n/a"
+                print(f"| {kind} | {rate:,.0f} | {ratio} |")
     if m["train_rows"]:
         print("\nTraining, env-steps per second end to end (collection + updates)\n")
         print("| trainer | settings | ground | steps/s | per CPU-s | warm-up s | peak MB |")
@@ -629,6 +733,22 @@ def _targets(m: dict, cores: int, big_envs: int) -> list[tuple]:
         return next((r[4] for r in rows if r[:4] == (name, size, backend, mode)), None)
 
     out = []
+    paired = m.get("paired")
+    if paired is not None:  # the single-env targets from the interleaved measurement
+        mp, kin, pym, gym1, vec1 = paired
+        if mp:
+            out.append(
+                ("single parallel env (kinematic), N=4 ≥ 10× mpe2 (interleaved)", kin / mp, "x",
+                 10, False)
+            )  # fmt: skip
+            out.append(
+                ("single parallel env (pymunk), N=4 ≥ 5× mpe2 (interleaved)", pym / mp, "x", 5,
+                 False)
+            )  # fmt: skip
+        out.append(
+            ("vector env B=1 within 10 % of the single gym env (kinematic, interleaved)",
+             vec1 / gym1, "x", 0.9, False)
+        )  # fmt: skip
     if mpe:
         single = find("single parallel", "N=4", "kinematic")
         out.append(
