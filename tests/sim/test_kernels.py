@@ -383,3 +383,19 @@ def test_parallel_and_serial_variants_agree(monkeypatch):
     parallel = run()
     for a, p in zip(serial, parallel, strict=True):
         np.testing.assert_array_equal(a, p)
+
+
+@given(seed, st.integers(1, 5), st.integers(1, 6))
+def test_scale_actions_are_the_products_of_actions_and_scales(s, b, n):
+    """``scale_actions``: the UAV's and the UGVs' commands are ``actions * scale``'s
+    entries, bit for bit, the UGVs' as (x, y) pairs."""
+    rng = np.random.default_rng(s)
+    a = rng.uniform(-1, 1, (b, 3 + 2 * n))
+    a[0, 0] = -0.0  # a signed zero keeps its sign
+    scale = rng.uniform(0.1, 5.0, 3 + 2 * n)
+    uav, ugv = np.full((b, 3), np.nan), np.full((b, n, 2), np.nan)
+    K.scale_actions(a, scale, uav, ugv)
+    want = a * scale
+    np.testing.assert_array_equal(uav, want[:, :3])
+    np.testing.assert_array_equal(ugv, want[:, 3:].reshape(b, n, 2))
+    assert np.signbit(uav[0, 0])

@@ -146,7 +146,10 @@ class Core:
         self._scale = self.f / self.half_size
         self._reward_params = kernels.reward_params(cfg)
         # constants of the step and of the episode's end
-        self._uav_speed, self._ugv_speed = cfg.uav_speed_mps, cfg.ugv_speed
+        # the actions' scales (the UAV's speed for its 3 entries, the UGVs' for theirs)
+        # and the commands' buffers (rewritten every step; the world does not keep them)
+        self._cmd_scale = np.array([float(cfg.uav_speed_mps)] * 3 + [float(cfg.ugv_speed)] * 2 * n)
+        self._uav_cmd, self._ugv_cmd = np.empty((b, 3)), np.empty((b, n, 2))
         self._yaw_rate = np.zeros(b)  # the UAV's yaw is not actuated
         self._yaw_rate.flags.writeable = False
         uav = cfg.sim.uav
@@ -298,10 +301,10 @@ class Core:
     def step(self, actions, index=None) -> None:
         """Step the worlds ``index`` (None: all) with checked actions (B, 3 + 2N) in
         [-1, 1] (the front ends check and clip them), then sense and evaluate them."""
-        b, n = self.batch_size, self.n
+        b = self.batch_size
         a = np.ascontiguousarray(actions, dtype=np.float64)
-        uav_cmd = a[:, :3] * self._uav_speed
-        ugv_cmd = a[:, 3:].reshape(b, n, 2) * self._ugv_speed
+        uav_cmd, ugv_cmd = self._uav_cmd, self._ugv_cmd
+        kernels.scale_actions(a, self._cmd_scale, uav_cmd, ugv_cmd)
         idx = None if index is None else as_index(index, b)
         self.world.advance(uav_cmd, self._yaw_rate, ugv_cmd, idx)  # checked by the front ends
         kernels.count_step(

@@ -73,6 +73,7 @@ __all__ = [
     "cos",
     "count_step",
     "pairwise_sum",
+    "scale_actions",
     "sin",
     "REWARD_PARAMS",
     "detect_anonymous",
@@ -222,6 +223,21 @@ def pairwise_sum(x):
             task_lo[top + 2], task_n[top + 2] = lo, m2  # the first half, done first
             top += 3
     return 0.0 + vals[0]
+
+
+@njit(cache=True)
+def scale_actions(actions, scale, uav_out, ugv_out) -> None:
+    """The commands of actions (B, 3 + 2N), in place: ``uav_out`` (B, 3) the first three
+    entries times ``scale[:3]``, ``ugv_out`` (B, N, 2) the rest times ``scale[3:]`` as
+    (x, y) pairs (the products of ``actions * scale``, bit for bit)."""
+    n = ugv_out.shape[1]
+    for w in range(actions.shape[0]):
+        for i in range(3):
+            uav_out[w, i] = actions[w, i] * scale[i]
+        for k in range(n):
+            for i in range(2):
+                j = 3 + 2 * k + i
+                ugv_out[w, k, i] = actions[w, j] * scale[j]
 
 
 @njit(cache=True)
