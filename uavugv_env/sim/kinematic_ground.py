@@ -533,12 +533,6 @@ class BatchKinematicGround(BatchGroundOutputs):
         for name in ("_wheel", "_wheel_speeds", "_collisions"):
             _readonly(getattr(self, name))
 
-    def _cached(self, key: str, make) -> np.ndarray:
-        a = self._cache.get(key)
-        if a is None:
-            a = self._cache[key] = _readonly(make())
-        return a
-
     @property
     def positions(self) -> np.ndarray:
         """(B, N, 2) axle positions: a read-only view of the state (double-buffered: the
@@ -569,7 +563,12 @@ class BatchKinematicGround(BatchGroundOutputs):
         return np.stack([self._Vp.real, self._Vp.imag], -1)
 
     def _output(self, key: str) -> np.ndarray:
-        return self._cached(key, getattr(self, "_make_" + key))
+        """The published array ``key``, made (``_make_<key>``, read-only) on first read
+        after a step or a reset."""
+        a = self._cache.get(key)
+        if a is None:
+            a = self._cache[key] = _readonly(getattr(self, "_make_" + key)())
+        return a
 
 
 def _state_set(P, z, V, Vp, omega) -> tuple:
