@@ -478,9 +478,9 @@ class Core:
         self._noise_hit = np.empty((self.batch_size, n))
         self._noise_normals = np.empty((self.batch_size, 4 * n + 7))
         self._odo_out = (np.empty((self.batch_size, n, 3)), np.empty((self.batch_size, n, 2)))
-        self._clutter_rate = float(cam.clutter_rate)
+        self._p_d, self._clutter_rate = float(cam.detection_prob), float(cam.clutter_rate)
         self._std: dict = {}  # the kernel's noise scales, per noise dtype
-        self._bitgens = None  # (world 0's generator, its bitgen_t address) at B = 1
+        self._bitgens = None  # (world 0's generator, its bitgen_t address, its lock) at B = 1
         self._anonymous = self.mode.name == "anonymous"
         self._kernel_scalars = (
             float(cfg.obstacle_sensing_m), float(self.world.dt), int(cfg.num_slots)
@@ -542,12 +542,12 @@ class Core:
             gens = w.gens
             cached = self._bitgens
             if cached is None or cached[0] is not gens[0]:  # (a reseed or a copy)
-                cached = self._bitgens = (gens[0], bitgen_addresses(gens))
-            cam = self.camera.config
+                lock = gens[0].bit_generator.lock
+                cached = self._bitgens = (gens[0], bitgen_addresses(gens), lock)
             buf = self._noise_one
-            with gens[0].bit_generator.lock:
+            with cached[2]:
                 clutter, keys = sense_one_drawn(
-                    fns, cached[1], float(cam.detection_prob), float(cam.clutter_rate),
+                    fns, cached[1], self._p_d, self._clutter_rate,
                     self._proj_args, self._proj_out, buf, self._all_worlds, self._anonymous,
                     pts, ground.positions, position, rotation, omega_c,
                     self._circles, self._slot_kind, ground.step_collisions, self.steps,
