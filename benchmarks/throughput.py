@@ -34,7 +34,7 @@ Rows (each measured in a fresh subprocess, which also gives its peak memory):
 
 With ``--targets-only`` each round also measures mpe2 and the single envs of the targets
 (the parallel env on both grounds, the gym env and the vector env at B = 1, all at N =
-4) interleaved in one process: blocks of 50 steps of each env in turn, so that all of
+4) interleaved in one process: blocks of 400 steps of each env in turn, so that all of
 them meet the same changes of the host's speed (:func:`_interleaved`); the targets are
 given from these and from the separate rows.
 
@@ -192,11 +192,16 @@ def _single(kind: str, n: int, backend: str, seconds: float) -> tuple[float, flo
 
 #: The envs of the interleaved measurement (:func:`_interleaved`), in its rotation order.
 PAIRED = ("mpe2", "parallel kinematic", "parallel pymunk", "gym kinematic", "vector B=1")
+#: Steps of one env in a row in the interleaved measurement: long enough for its code
+#: and data to be back in the caches (blocks of 50 measured ours 15 % slower against
+#: mpe2 than the separate rows do), short enough (≈ 0.2 s of mpe2) to follow the host.
+BLOCK_STEPS = 400
 
 
 def _blocks(kind: str):
-    """A function running one block of 50 steps of the env ``kind`` (:data:`PAIRED`),
-    each with the next of 64 pre-sampled random actions, resetting ended episodes."""
+    """A function running one block of :data:`BLOCK_STEPS` steps of the env ``kind``
+    (:data:`PAIRED`), each with the next of 64 pre-sampled random actions, resetting
+    ended episodes."""
     import gymnasium as gym
 
     import uavugv_env
@@ -246,23 +251,24 @@ def _blocks(kind: str):
 
     def block():
         t = count[0]
-        for i in range(t, t + 50):
+        for i in range(t, t + BLOCK_STEPS):
             step(i)
-        count[0] = t + 50
+        count[0] = t + BLOCK_STEPS
 
     return block
 
 
 def _interleaved(seconds: float) -> tuple:
     """Steps per second of every env of :data:`PAIRED` (mpe2's None without mpe2),
-    measured side by side: blocks of 50 steps of each env in turn, for ``seconds`` in
-    all (20 warm-up blocks each first), each env's rate its steps over its blocks' time.
+    measured side by side: blocks of :data:`BLOCK_STEPS` steps of each env in turn, for
+    ``seconds`` in all (3 warm-up blocks each first), each env's rate its steps over its
+    blocks' time.
     The host's speed changes from minute to minute; interleaved, every env meets the
     same changes, so the ratios are steadier than those of rows measured one after the
     other."""
     kinds = [k for k in PAIRED if k != "mpe2" or mpe_spread()[0] is not None]
     blocks = {k: _blocks(k) for k in kinds}
-    for _ in range(20):
+    for _ in range(3):
         for k in kinds:
             blocks[k]()
     spent = dict.fromkeys(kinds, 0.0)
@@ -273,7 +279,7 @@ def _interleaved(seconds: float) -> tuple:
             blocks[k]()
             spent[k] += time.perf_counter() - t0
         n += 1
-    return tuple(50 * n / spent[k] if k in spent else None for k in PAIRED)
+    return tuple(BLOCK_STEPS * n / spent[k] if k in spent else None for k in PAIRED)
 
 
 def _step_timed(env, b: int, seconds: float) -> tuple[float, float, float]:
@@ -705,7 +711,10 @@ def _print_tables(m: dict, cores: int) -> None:
             f"| {name} | {size} | {backend} | {mode} | {rate:,.0f} | {ratio} | {vr} | {w} | {mb:,.0f} |"
         )
     if m["paired"] is not None:
-        print("\nInterleaved (blocks of 50 steps of each env in turn, one process; N = 4)\n")
+        print(
+            f"\nInterleaved (blocks of {BLOCK_STEPS} steps of each env in turn, one process; "
+            "N = 4)\n"
+        )
         print("| env | steps/s | × mpe2 (interleaved) |")
         print("|---|---:|---:|")
         ref = m["paired"][0]
