@@ -87,6 +87,8 @@ def test_table_has_every_mode_size_and_trainer_row(bench, monkeypatch, capsys):
             return (5000.0, 10.0, 0.5, 9000.0)
         if name == "_pymunk_cost":
             return (1.5, 10.0)
+        if name == "_interleaved":  # mpe2, parallel kinematic / pymunk, gym, vector B=1
+            return (1000.0, 11000.0, 4000.0, 20000.0, 17000.0)
         if name in ("_mpe", "_single"):
             return (rates[name], 10.0)
         return (rates[name], 10.0, 0.25)
@@ -146,6 +148,15 @@ def test_table_has_every_mode_size_and_trainer_row(bench, monkeypatch, capsys):
     assert len([r for r in rows if r.startswith("| vector env |")]) == 4  # B=1, 4096, 256 x2
     assert "| vector env estimated B=256 (kinematic) ≥ 10k | 4,000 | False |" in out
     assert "SB3 PPO" not in out and "B=64" not in out
+    # the single envs' targets also from the interleaved measurement
+    assert "| parallel kinematic | 11,000 | 11.00 |" in out
+    assert "| vector B=1 | 17,000 | 17.00 |" in out
+    assert "| single parallel env (kinematic), N=4 ≥ 10× mpe2 (interleaved) | 11.00× | True |" in out
+    assert "| single parallel env (pymunk), N=4 ≥ 5× mpe2 (interleaved) | 4.00× | False |" in out
+    assert (
+        "| vector env B=1 within 10 % of the single gym env (kinematic, interleaved) | 0.85× "
+        "| False |" in out
+    )
     # --repeats: every round's ratio, and their median, min and max
     calls = iter(range(1000))
     rates["_single"] = 3000.0
@@ -159,7 +170,11 @@ def test_table_has_every_mode_size_and_trainer_row(bench, monkeypatch, capsys):
     bench.main(["--seconds", "0.01", "--targets-only", "--repeats", "3"])
     out = capsys.readouterr().out
     assert "3 rounds" in out
-    summary = [line for line in out.splitlines() if line.startswith("| single parallel env (kin")]
+    summary = [
+        line
+        for line in out.splitlines()
+        if line.startswith("| single parallel env (kin") and "interleaved" not in line
+    ]
     # the per-round table's line, then the summary's: three rounds, median between min and max
     assert len(summary) == 2
     cells = summary[1].split(" | ")
