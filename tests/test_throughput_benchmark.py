@@ -151,7 +151,9 @@ def test_table_has_every_mode_size_and_trainer_row(bench, monkeypatch, capsys):
     # the single envs' targets also from the interleaved measurement
     assert "| parallel kinematic | 11,000 | 11.00 |" in out
     assert "| vector B=1 | 17,000 | 17.00 |" in out
-    assert "| single parallel env (kinematic), N=4 ≥ 10× mpe2 (interleaved) | 11.00× | True |" in out
+    assert (
+        "| single parallel env (kinematic), N=4 ≥ 10× mpe2 (interleaved) | 11.00× | True |" in out
+    )
     assert "| single parallel env (pymunk), N=4 ≥ 5× mpe2 (interleaved) | 4.00× | False |" in out
     assert (
         "| vector env B=1 within 10 % of the single gym env (kinematic, interleaved) | 0.85× "
