@@ -200,8 +200,8 @@ BLOCK_STEPS = 400
 
 def _blocks(kind: str):
     """A function running one block of :data:`BLOCK_STEPS` steps of the env ``kind``
-    (:data:`PAIRED`), each with the next of 64 pre-sampled random actions, resetting
-    ended episodes."""
+    (:data:`PAIRED`), each with the next of :data:`ACTION_CYCLE` pre-sampled random
+    actions, resetting ended episodes."""
     import gymnasium as gym
 
     import uavugv_env
@@ -260,9 +260,9 @@ def _blocks(kind: str):
 
 def _interleaved(seconds: float) -> tuple:
     """Steps per second of every env of :data:`PAIRED` (mpe2's None without mpe2),
-    measured side by side: blocks of :data:`BLOCK_STEPS` steps of each env in turn, for
-    ``seconds`` in all (3 warm-up blocks each first), each env's rate its steps over its
-    blocks' time.
+    measured side by side: blocks of :data:`BLOCK_STEPS` steps of each env in turn
+    (each round starting one env further on), for ``seconds`` in all and at least one
+    round (3 warm-up blocks each first), each env's rate its steps over its blocks' time.
     The host's speed changes from minute to minute; interleaved, every env meets the
     same changes, so the ratios are steadier than those of rows measured one after the
     other."""
@@ -273,8 +273,9 @@ def _interleaved(seconds: float) -> tuple:
             blocks[k]()
     spent = dict.fromkeys(kinds, 0.0)
     n, t_end = 0, time.perf_counter() + seconds
-    while time.perf_counter() < t_end:
-        for k in kinds:
+    while n == 0 or time.perf_counter() < t_end:
+        # each round starts one env further on: no env always follows the same one
+        for k in kinds[n % len(kinds) :] + kinds[: n % len(kinds)]:
             t0 = time.perf_counter()
             blocks[k]()
             spent[k] += time.perf_counter() - t0
@@ -487,7 +488,9 @@ def _measure(fn, *args):
     proc.join()
     if not ok:
         raise RuntimeError(f"{fn.__name__}{args} failed: {value}")
-    print(f"  {fn.__name__}{args}: {value[0]:,.2f}", file=sys.stderr, flush=True)
+    first = next((v for v in value if v is not None), None)  # (the interleaved rates
+    shown = "-" if first is None else f"{first:,.2f}"  # have None without mpe2)
+    print(f"  {fn.__name__}{args}: {shown}", file=sys.stderr, flush=True)
     return value
 
 

@@ -335,3 +335,28 @@ def test_a_bad_seed_is_a_clear_error():
     vec = UavUgvVectorEnv(2)
     with pytest.raises(ValueError, match="seed=True"):
         vec.reset(seed=True)
+
+
+def test_info_masks_are_read_only_and_new_values_every_step_also_in_copies():
+    """The masks of a step are one all-True read-only array (in a deep copy and an
+    unpickled env too); the values are new arrays, which a later step does not touch."""
+    import copy
+    import pickle
+
+    vec = UavUgvVectorEnv(num_envs=2, num_ugvs=2, ground_backend="kinematic")
+    vec.reset(seed=0)
+    a = np.zeros((2, 7), np.float32)
+    for env in (vec, copy.deepcopy(vec), pickle.loads(pickle.dumps(vec))):
+        _, _, _, _, infos = env.step(a)
+        masks = [infos["_metrics"], infos["_reward_terms"], infos["metrics"]["_ugvs_in_fov"]]
+        for m in masks:
+            assert m.dtype == np.bool_ and m.all() and not m.flags.writeable
+            with pytest.raises(ValueError, match="read-only"):
+                m[0] = False
+        kept = infos["metrics"]["uav_height_m"]
+        want = kept.copy()
+        kept_terms = infos["reward_terms"]["effort"]
+        env.step(np.ones((2, 7), np.float32))
+        np.testing.assert_array_equal(kept, want)  # (a new array each step)
+        assert kept.flags.writeable and not np.shares_memory(kept, env.core.metrics["uav_height_m"])
+        assert not np.shares_memory(kept_terms, env.core.reward_terms["effort"])

@@ -399,3 +399,11 @@ def test_scale_actions_are_the_products_of_actions_and_scales(s, b, n):
     np.testing.assert_array_equal(uav, want[:, :3])
     np.testing.assert_array_equal(ugv, want[:, 3:].reshape(b, n, 2))
     assert np.signbit(uav[0, 0])
+
+
+def test_scale_actions_refuses_mismatched_shapes():
+    a = np.zeros((2, 7))
+    with pytest.raises(ValueError, match="shapes"):
+        K.scale_actions(a, np.ones(7), np.empty((2, 3)), np.empty((2, 3, 2)))  # N = 3: 9
+    with pytest.raises(ValueError, match="shapes"):
+        K.scale_actions(a, np.ones(7), np.empty((1, 3)), np.empty((2, 2, 2)))  # B = 1 out

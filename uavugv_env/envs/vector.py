@@ -33,9 +33,10 @@ episode ends resets that world and returns its first observation with reward 0),
 
 Infos are in Gymnasium's vector form: ``infos["metrics"][name]`` and
 ``infos["reward_terms"][name]`` are (B,) arrays (new ones every step), with the masks
-``infos["_metrics"]``, ``infos["_reward_terms"]`` and ``infos[group]["_" + name]``. After a
-step of every world the masks are all True and read-only (one array shared by every key:
-build a new array to combine them); after a partial reset they are new arrays.
+``infos["_metrics"]``, ``infos["_reward_terms"]`` and ``infos[group]["_" + name]``. The
+masks of ``step()`` and of a full ``reset()`` are all True and read-only (one array shared
+by every key, also in a copy of the env: build a new array to combine them); those of a
+``reset()`` with a ``reset_mask`` are new arrays.
 
 Every configuration runs batched: the four observation modes (in ``"image"`` mode the
 observation is the single env's ``Dict`` with a batch axis), both UAV models, attitude
@@ -135,7 +136,7 @@ class UavUgvVectorEnv(VectorEnv):
         self.uav_layout = core.uav_layout
         self.ugv_layout = core.ugv_layout
         self._du, self._dg = core.du, core.dg
-        # the vector infos' masks after a step of every world: all True, so one
+        # the vector infos' masks of step() and of a full reset(): all True, so one
         # read-only array serves every key (no step's infos can change another's)
         self._all_true = np.ones(b, dtype=bool)
         self._all_true.flags.writeable = False
@@ -152,6 +153,11 @@ class UavUgvVectorEnv(VectorEnv):
         self.truncations = np.zeros(b, dtype=bool)
         self._autoreset = np.zeros(b, dtype=bool)
         self._started = False
+
+    def __setstate__(self, state: dict) -> None:
+        # a copy or an unpickling makes arrays writeable: the shared masks stay read-only
+        self.__dict__.update(state)
+        self._all_true.setflags(write=False)
 
     # --- the core's arrays ----------------------------------------------------------
     @property

@@ -230,8 +230,17 @@ def scale_actions(actions, scale, uav_out, ugv_out) -> None:
     """The commands of actions (B, 3 + 2N), in place: ``uav_out`` (B, 3) the first three
     entries times ``scale[:3]``, ``ugv_out`` (B, N, 2) the rest times ``scale[3:]`` as
     (x, y) pairs (the products of ``actions * scale``, bit for bit)."""
-    n = ugv_out.shape[1]
-    for w in range(actions.shape[0]):
+    b, n = actions.shape[0], ugv_out.shape[1]
+    if (
+        actions.shape[1] != 3 + 2 * n
+        or scale.shape[0] != actions.shape[1]
+        or uav_out.shape[0] != b
+        or uav_out.shape[1] != 3
+        or ugv_out.shape[0] != b
+        or ugv_out.shape[2] != 2
+    ):
+        raise ValueError("scale_actions: the shapes do not match (B, 3 + 2N) actions")
+    for w in range(b):
         for i in range(3):
             uav_out[w, i] = actions[w, i] * scale[i]
         for k in range(n):
