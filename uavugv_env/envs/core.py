@@ -759,11 +759,9 @@ class Core:
             out = np.empty(self.batch_size, bool), np.empty(self.batch_size, bool)
         term_out, trunc_out = out
         if self.batch_size == 1:  # (Python numbers: a third of the arrays' cost)
-            steps = self.steps.item(0)
-            z = self.world.uav_arrays()[0].item(2)
-            term = bool(self.terminated(z, steps, max(self.out_of_view_steps[0].tolist())))
+            term, at_max = self.terminal_one()
             term_out[0] = term
-            trunc_out[0] = steps >= self._max_cycles and not term
+            trunc_out[0] = at_max and not term
             return out
         z = self.world.uav_arrays()[0][:, 2]
         oov = self.out_of_view_steps
@@ -774,6 +772,17 @@ class Core:
         np.greater_equal(self.steps, self._max_cycles, out=trunc_out)
         trunc_out &= ~term_out
         return out
+
+    def terminal_one(self) -> tuple[bool, bool]:
+        """World 0's ``(terminated, steps >= max_cycles)`` as Python bools (the B = 1
+        envs' episode end; the height is the one sensed this frame, the UAV's true
+        height, ``metrics["uav_height_m"]``)."""
+        steps = self.steps.item(0)
+        z = self.metrics["uav_height_m"].item(0)
+        lo, hi = self._height_range
+        most = max(self.out_of_view_steps[0].tolist())
+        term = z <= lo or z >= hi or (steps > 0 and most > self._lost_steps)
+        return term, steps >= self._max_cycles
 
     def terminated(self, height_m, steps, max_out_of_view_steps):
         """The one definition of *terminated* (the env docstring's *Episode End*), for
@@ -948,10 +957,6 @@ class UavUgvCore:
 
     def terminal(self) -> tuple[bool, bool]:
         """``(terminated, truncated)``: see the env docstring's *Episode End*
-        (:meth:`Core.terminated` of world 0; truncated at ``max_cycles`` steps, also
-        when terminated)."""
-        b = self.batch
-        steps = b.steps.item(0)
-        z = b.metrics["uav_height_m"].item(0)  # the UAV's height (m), as sensed this frame
-        term = b.terminated(z, steps, max(b.out_of_view_steps[0].tolist()))
-        return bool(term), steps >= self.config.max_cycles
+        (:meth:`Core.terminal_one`; truncated at ``max_cycles`` steps, also when
+        terminated)."""
+        return self.batch.terminal_one()
