@@ -75,6 +75,7 @@ from .start import draw_starts
 __all__ = ["UavUgvVectorEnv"]
 
 NOISE_MODES = ("per_env", "batched")
+_FAST_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
 
 
 class UavUgvVectorEnv(VectorEnv):
@@ -295,7 +296,8 @@ class UavUgvVectorEnv(VectorEnv):
             core.step(a, None)
             core.terminal(out=(self.terminations, self.truncations))
         final = None
-        if self.autoreset_mode == AutoresetMode.SAME_STEP:
+        same_step = self.autoreset_mode is AutoresetMode.SAME_STEP
+        if same_step:
             ended = np.flatnonzero(self.terminations | self.truncations)
             if ended.shape[0]:
                 final = (ended, self._obs(ended), self._info_arrays(ended))
@@ -308,7 +310,7 @@ class UavUgvVectorEnv(VectorEnv):
             self.rewards[index] = 0.0
             self.terminations[index] = False
             self.truncations[index] = False
-        if self.autoreset_mode != AutoresetMode.SAME_STEP:
+        if not same_step:
             self._autoreset = self.terminations | self.truncations
         infos = self._infos(None)
         if final is not None:
@@ -334,6 +336,13 @@ class UavUgvVectorEnv(VectorEnv):
 
     def _check_actions(self, actions) -> np.ndarray:
         shape = (self.num_envs, 3 + 2 * self.n)
+        if (
+            type(actions) is np.ndarray
+            and actions.dtype in _FAST_DTYPES
+            and actions.shape == shape
+            and clip_unit_finite(a := actions.astype(np.float64, order="C"))
+        ):  # the usual case: a float array of the right shape, finite
+            return a  # (a new array)
         if isinstance(actions, (dict, str, bytes)):
             raise TypeError(
                 f"actions must be an array of real numbers of shape {shape}, "
