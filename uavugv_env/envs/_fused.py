@@ -27,8 +27,9 @@ It also reads the encoders and steps the odometry (the per-world step of
 :func:`~uavugv_env.sim.kernels.encoder_odometry`). The noise is drawn before it
 (:class:`~uavugv_env.sim.batch.BatchNoise` or the worlds' generators, the same numbers
 as the generic path's); for one world, :func:`sense_one_drawn` (its own generator)
-and :func:`sense_one_batched` (the batch's stream) draw and sense in one call. Its cosines and sines are libm's, as the
-generic path's (:func:`~uavugv_env.sim.kernels.cos`, :func:`~uavugv_env.sim.kernels.sin`).
+and :func:`sense_one_batched` (the batch's stream) draw and sense in one call. Its
+cosines and sines are libm's, as the generic path's (:func:`~uavugv_env.sim.kernels.cos`,
+:func:`~uavugv_env.sim.kernels.sin`).
 The equivalence with the generic path is tested in ``tests/envs/test_fused.py``.
 """
 
