@@ -535,8 +535,20 @@ class Core:
         pts = ground.point_positions
         odo = w.odometry_poses
         inc, wheel_inc = self._odo_out
+        if w.noise != "per_world":  # the stream's draws and sensing in one compiled call
+            stream = w.batch_noise
+            sense_one_batched(
+                stream.key, stream.frames, self._clutter_rate, self.mode.needs_detections,
+                self._noise_normals, self._noise_one, self._all_worlds, self._anonymous,
+                pts, ground.positions, position, rotation, omega_c,
+                self._circles, self._slot_kind, ground.step_collisions, self.steps,
+                self.action_sq, attitude, ground.wheel_angles, w._enc_last,
+                self._wheel_geom, odo, inc, wheel_inc,
+                *self._one_head, *self._one_tail,
+            )  # fmt: skip
+            return
         fns = _generator_kernels.distributions()
-        if w.noise == "per_world" and fns is not None:
+        if fns is not None:
             # projection, draws and sensing in one compiled call (into the one world's
             # noise buffers: the frame, when read, is rebuilt from copies of them)
             gens = w.gens
@@ -559,27 +571,15 @@ class Core:
             noise = (hit, pixel, clutter, counts, keys, sonar, imu, gyro, enc)  # (FrameNoise's)
             self._frame_src = (slice(None), noise, inc, wheel_inc, odo)
             return
-        if w.noise == "per_world":
-            out = self._proj_out  # the draws need the points in view
-            kernels.project_serial(pts, position, rotation, *self._proj_args, *out)
-            noise = draw_noise_per_world(w.gens, n, out[5], self.camera.config)
-            hit, pixel, keys, clutter, counts = (
-                noise.hit, noise.pixel, noise.keys, noise.clutter, noise.clutter_count
-            )  # fmt: skip
-            sonar, imu, gyro, enc = noise.sonar, noise.imu, noise.gyro, noise.encoders
-            self._frame_src = (slice(None), noise, inc, wheel_inc, odo)
-        else:  # the stream's draws and sensing in one compiled call
-            stream = w.batch_noise
-            sense_one_batched(
-                stream.key, stream.frames, self._clutter_rate, self.mode.needs_detections,
-                self._noise_normals, self._noise_one, self._all_worlds, self._anonymous,
-                pts, ground.positions, position, rotation, omega_c,
-                self._circles, self._slot_kind, ground.step_collisions, self.steps,
-                self.action_sq, attitude, ground.wheel_angles, w._enc_last,
-                self._wheel_geom, odo, inc, wheel_inc,
-                *self._one_head, *self._one_tail,
-            )  # fmt: skip
-            return
+        # per-world noise where numpy's draws cannot be called: the draws in Python
+        out = self._proj_out  # the draws need the points in view
+        kernels.project_serial(pts, position, rotation, *self._proj_args, *out)
+        noise = draw_noise_per_world(w.gens, n, out[5], self.camera.config)
+        hit, pixel, keys, clutter, counts = (
+            noise.hit, noise.pixel, noise.keys, noise.clutter, noise.clutter_count
+        )  # fmt: skip
+        sonar, imu, gyro, enc = noise.sonar, noise.imu, noise.gyro, noise.encoders
+        self._frame_src = (slice(None), noise, inc, wheel_inc, odo)
         # The IMU, the encoders and the odometry (World.sense's): in the kernel.
         sense_worlds(
             0, 1, self._all_worlds, self._anonymous,
@@ -779,10 +779,8 @@ class Core:
         height, ``metrics["uav_height_m"]``)."""
         steps = self.steps.item(0)
         z = self.metrics["uav_height_m"].item(0)
-        lo, hi = self._height_range
-        most = max(self.out_of_view_steps[0].tolist())
-        term = z <= lo or z >= hi or (steps > 0 and most > self._lost_steps)
-        return term, steps >= self._max_cycles
+        term = self.terminated(z, steps, max(self.out_of_view_steps[0].tolist()))
+        return bool(term), steps >= self._max_cycles
 
     def terminated(self, height_m, steps, max_out_of_view_steps):
         """The one definition of *terminated* (the env docstring's *Episode End*), for

@@ -75,7 +75,6 @@ from .start import draw_starts
 __all__ = ["UavUgvVectorEnv"]
 
 NOISE_MODES = ("per_env", "batched")
-_FAST_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
 
 
 class UavUgvVectorEnv(VectorEnv):
@@ -176,13 +175,10 @@ class UavUgvVectorEnv(VectorEnv):
     def _obs(self, index=None):
         """The observations of every world (copies), or of the worlds ``index``."""
         core = self.core
-        if index is None:
-            if core.images is None:
-                return core.obs.copy()
-            return {"image": core.images.copy(), "vector": core.obs.copy()}
+        sel = slice(None) if index is None else index
         if core.images is None:
-            return core.obs[index].copy()
-        return {"image": core.images[index].copy(), "vector": core.obs[index].copy()}
+            return core.obs[sel].copy()
+        return {"image": core.images[sel].copy(), "vector": core.obs[sel].copy()}
 
     # --- reset --------------------------------------------------------------------
     def reset(self, *, seed: int | list | None = None, options: dict | None = None):
@@ -336,13 +332,6 @@ class UavUgvVectorEnv(VectorEnv):
 
     def _check_actions(self, actions) -> np.ndarray:
         shape = (self.num_envs, 3 + 2 * self.n)
-        if (
-            type(actions) is np.ndarray
-            and actions.dtype in _FAST_DTYPES
-            and actions.shape == shape
-            and clip_unit_finite(a := actions.astype(np.float64, order="C"))
-        ):  # the usual case: a float array of the right shape, finite
-            return a  # (a new array)
         if isinstance(actions, (dict, str, bytes)):
             raise TypeError(
                 f"actions must be an array of real numbers of shape {shape}, "

@@ -492,9 +492,8 @@ class BatchKinematicGround(BatchGroundOutputs):
         return points
 
     def _state_views(self) -> tuple:
-        """The current private state ``(P, z, V, Vp, omega, P (B, N, 2), z, V, Vp, P
-        read-only)`` (float64 views of the complex arrays, the last one read-only, of which
-        :attr:`positions` gives views; rebuilt when a reset or a copy replaced an array)."""
+        """The current private state ``(P, z, V, Vp, omega, P (B, N, 2), z, V, Vp)`` (float64
+        views of the complex arrays; rebuilt when a reset or a copy replaced an array)."""
         sv = self._sv
         if (
             sv is None
@@ -538,7 +537,9 @@ class BatchKinematicGround(BatchGroundOutputs):
     def positions(self) -> np.ndarray:
         """(B, N, 2) axle positions: a read-only view of the state (double-buffered: the
         step after next, or a reset, overwrites it; :attr:`BatchGroundOutputs.positions`)."""
-        return self._state_views()[9].view()  # (a new view of the read-only one)
+        v = self._state_views()[5].view()
+        v.setflags(write=False)
+        return v
 
     def pose_rows(self, idx) -> np.ndarray:
         """(k, N, 3) the poses of the worlds ``idx`` (an int array), computed for those
@@ -573,11 +574,9 @@ class BatchKinematicGround(BatchGroundOutputs):
 
 
 def _state_set(P, z, V, Vp, omega) -> tuple:
-    """``(P, z, V, Vp, omega)``, the float64 (B, N, 2) views of the four complex arrays,
-    and a read-only view of P's (:attr:`BatchKinematicGround.positions` gives views of it)."""
+    """``(P, z, V, Vp, omega)`` and the float64 (B, N, 2) views of the four complex arrays."""
     b, n = P.shape
-    views = tuple(a.view(np.float64).reshape(b, n, 2) for a in (P, z, V, Vp))
-    return (P, z, V, Vp, omega) + views + (_readonly(views[0].view()),)
+    return (P, z, V, Vp, omega) + tuple(a.view(np.float64).reshape(b, n, 2) for a in (P, z, V, Vp))
 
 
 class GroundWorldView:
