@@ -143,24 +143,55 @@ def _vmas(b: int, seconds: float, threads: int | None = None) -> tuple[float, fl
     return b * steps / (time.perf_counter() - t0), _peak_mb(), warm
 
 
-def _run_parallel(env, seconds: float) -> float:
+def _parallel_stepper(env):
+    """``step(t)`` of a PettingZoo parallel env, reset with seed 0: the t-th of
+    :data:`ACTION_CYCLE` pre-sampled random action dicts (each agent's space seeded with
+    its index), resetting an ended episode first."""
     env.reset(seed=0)
     for i, a in enumerate(env.possible_agents):
         env.action_space(a).seed(i)
     acts = [
         {a: env.action_space(a).sample() for a in env.possible_agents} for _ in range(ACTION_CYCLE)
     ]
-    for i in range(20):  # warm-up
+
+    def step(t):
         if not env.agents:
             env.reset()
-        env.step({a: acts[i % ACTION_CYCLE][a] for a in env.agents})
+        env.step({a: acts[t % ACTION_CYCLE][a] for a in env.agents})
+
+    return step
+
+
+def _gym_stepper(env):
+    """``step(t)`` of a Gymnasium env, reset with seed 0: the t-th of
+    :data:`ACTION_CYCLE` pre-sampled random actions (space seeded with 0), resetting
+    an episode that ended."""
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    acts = [env.action_space.sample() for _ in range(ACTION_CYCLE)]
+
+    def step(t):
+        _, _, term, trunc, _ = env.step(acts[t % ACTION_CYCLE])
+        if term or trunc:
+            env.reset()
+
+    return step
+
+
+def _rate(step, seconds: float) -> float:
+    """Steps per second of ``step`` (a stepper's) over ``seconds`` (whole 50s of steps),
+    after 20 warm-up steps."""
+    for i in range(20):
+        step(i)
     steps, t0 = 0, time.perf_counter()
     while steps % 50 or time.perf_counter() - t0 < seconds:
-        if not env.agents:
-            env.reset()
-        env.step({a: acts[steps % ACTION_CYCLE][a] for a in env.agents})
+        step(steps)
         steps += 1
     return steps / (time.perf_counter() - t0)
+
+
+def _run_parallel(env, seconds: float) -> float:
+    return _rate(_parallel_stepper(env), seconds)
 
 
 def _single(kind: str, n: int, backend: str, seconds: float) -> tuple[float, float]:
@@ -173,21 +204,7 @@ def _single(kind: str, n: int, backend: str, seconds: float) -> tuple[float, flo
         kw.update(init_height_m=(7.5, 8.5), init_spread=0.8)
     if kind == "parallel":
         return _run_parallel(uavugv_env.parallel_env(**kw), seconds), _peak_mb()
-    env = gym.make("UavUgv-v0", **kw)
-    env.reset(seed=0)
-    env.action_space.seed(0)
-    acts = [env.action_space.sample() for _ in range(ACTION_CYCLE)]
-    for i in range(20):  # warm-up
-        _, _, term, trunc, _ = env.step(acts[i % ACTION_CYCLE])
-        if term or trunc:
-            env.reset()
-    steps, t0 = 0, time.perf_counter()
-    while steps % 50 or time.perf_counter() - t0 < seconds:
-        _, _, term, trunc, _ = env.step(acts[steps % ACTION_CYCLE])
-        if term or trunc:
-            env.reset()
-        steps += 1
-    return steps / (time.perf_counter() - t0), _peak_mb()
+    return _rate(_gym_stepper(gym.make("UavUgv-v0", **kw)), seconds), _peak_mb()
 
 
 #: The envs of the interleaved measurement (:func:`_interleaved`), in its rotation order.
@@ -207,35 +224,14 @@ def _blocks(kind: str):
     import uavugv_env
 
     kw = dict(num_ugvs=4, observation_mode=MODE)
-    if kind in ("mpe2", "parallel kinematic", "parallel pymunk"):
-        if kind == "mpe2":
-            env = mpe_spread()[0].parallel_env(N=4, continuous_actions=True, max_cycles=25)
-        else:
-            env = uavugv_env.parallel_env(ground_backend=kind.split()[1], **kw)
-        env.reset(seed=0)
-        for i, a in enumerate(env.possible_agents):
-            env.action_space(a).seed(i)
-        acts = [
-            {a: env.action_space(a).sample() for a in env.possible_agents}
-            for _ in range(ACTION_CYCLE)
-        ]
-
-        def step(t):
-            if not env.agents:
-                env.reset()
-            env.step({a: acts[t % ACTION_CYCLE][a] for a in env.agents})
-
+    if kind == "mpe2":
+        step = _parallel_stepper(
+            mpe_spread()[0].parallel_env(N=4, continuous_actions=True, max_cycles=25)
+        )
+    elif kind.startswith("parallel"):
+        step = _parallel_stepper(uavugv_env.parallel_env(ground_backend=kind.split()[1], **kw))
     elif kind == "gym kinematic":
-        env = gym.make("UavUgv-v0", ground_backend="kinematic", **kw)
-        env.reset(seed=0)
-        env.action_space.seed(0)
-        acts = [env.action_space.sample() for _ in range(ACTION_CYCLE)]
-
-        def step(t):
-            _, _, term, trunc, _ = env.step(acts[t % ACTION_CYCLE])
-            if term or trunc:
-                env.reset()
-
+        step = _gym_stepper(gym.make("UavUgv-v0", ground_backend="kinematic", **kw))
     else:  # the vector env at B = 1, with the gym env's actions
         env = gym.make_vec(
             "UavUgv-v0", num_envs=1, vectorization_mode=MODE_VEC, ground_backend="kinematic", **kw
